@@ -1,0 +1,26 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Exceptions shared by the core, the glue and the command line.
+
+Every message names the file or datablock and the problem, so that a user or
+a pipeline log can act on it without reading a traceback.
+"""
+
+
+class BumpKitError(Exception):
+    """Base class: a problem with the user's input, reported without a traceback."""
+
+
+class ImageReadError(BumpKitError):
+    """A missing, truncated, unsupported or unreadable image."""
+
+
+class InvalidImageError(BumpKitError):
+    """An image that was read but holds unusable data (empty, NaN, infinite)."""
+
+
+class OutputExistsError(BumpKitError):
+    """Refusing to replace an existing file or datablock without being asked."""
+
+
+class MeshError(BumpKitError):
+    """A mesh that cannot be processed (no UVs, no faces, ...)."""

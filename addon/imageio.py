@@ -1,0 +1,247 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Image files through OpenImageIO, the module bundled with Blender.
+
+Rows stay in file order (row 0 = top of the image). Writes are atomic: the
+data goes to a temporary file in the destination folder, which is renamed
+over the destination only when complete. Existing files are never replaced
+unless ``overwrite=True``.
+
+OpenImageIO is imported lazily: inside Blender its bundled module is on the
+path; with the bpy wheel, the project's launcher (a ``.pth`` file written by
+``make venv``) or the tests put it there. This module never changes sys.path.
+"""
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .core.errors import ImageReadError, OutputExistsError, BumpKitError
+from .core.image import height_from_pixels
+
+READ_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
+WRITE_FORMATS = {"png": ".png", "tif": ".tif", "tiff": ".tif", "exr": ".exr"}
+# Bit depths each format can store: 32 means float (16 in EXR means half).
+FORMAT_BITS = {".png": (8, 16), ".tif": (8, 16, 32), ".tiff": (8, 16, 32), ".exr": (16, 32)}
+
+
+def oiio():
+    """The OpenImageIO module, with a clear message when it is not importable."""
+    try:
+        import OpenImageIO
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise BumpKitError(
+            "OpenImageIO is not importable: run inside Blender, or through the "
+            "project's .venv (make venv adds Blender's bundled site-packages)"
+        ) from exc
+    return OpenImageIO
+
+
+@dataclass
+class ImageData:
+    """Pixels of a file as stored, with what is known about them.
+
+    ``pixels`` is ``(H, W, C)`` in file row order, dtype uint8, uint16 or
+    float32 (half is widened to float32).
+    """
+
+    path: str
+    pixels: np.ndarray
+    bits: int
+    is_float: bool
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def height(self):
+        return self.pixels.shape[0]
+
+    @property
+    def width(self):
+        return self.pixels.shape[1]
+
+    @property
+    def channels(self):
+        return self.pixels.shape[2]
+
+
+_TYPE_FOR_BITS = {8: "uint8", 16: "uint16", 32: "float"}
+
+
+def _native(spec_format):
+    base = str(spec_format)
+    if base in ("uint8", "int8"):
+        return "uint8", 8, False
+    if base in ("uint16", "int16"):
+        return "uint16", 16, False
+    if base == "half":
+        return "float", 16, True
+    if base in ("float", "double"):
+        return "float", 32, True
+    # 32-bit integer data and anything else: read as float.
+    return "float", 32, True
+
+
+def read_image(path, unassociated_alpha=False):
+    """Read an image file as stored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    unassociated_alpha : bool
+        Keep RGB independent of alpha (for hybrid maps, where alpha is data).
+
+    Raises
+    ------
+    ImageReadError for a missing, truncated, unsupported or unreadable file.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if not os.path.exists(path):
+        raise ImageReadError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise ImageReadError(f"{path}: is a folder, not an image")
+    if ext not in READ_EXTENSIONS:
+        raise ImageReadError(
+            f"{path}: unsupported format {ext or '(no extension)'}; "
+            f"use one of {', '.join(READ_EXTENSIONS)}"
+        )
+    io = oiio()
+    config = io.ImageSpec()
+    if unassociated_alpha:
+        config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = io.ImageInput.open(path, config)
+    if inp is None:
+        msg = io.geterror() or "unknown error"
+        raise ImageReadError(f"{path}: cannot open image ({msg.strip()})")
+    try:
+        spec = inp.spec()
+        if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
+            raise ImageReadError(f"{path}: the image is empty")
+        fmt, bits, is_float = _native(spec.format)
+        pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
+        err = inp.geterror() if inp.has_error else ""
+        if pixels is None or err:
+            raise ImageReadError(f"{path}: truncated or corrupt image ({(err or 'read failed').strip()})")
+        metadata = {}
+        for attr in spec.extra_attribs:
+            try:
+                metadata[attr.name] = attr.value
+            except Exception:  # noqa: BLE001 - exotic attribute types are skipped
+                continue
+    finally:
+        inp.close()
+        io.geterror()  # clear any pending global message
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    if is_float:
+        pixels = pixels.astype(np.float32, copy=False)
+    return ImageData(path=path, pixels=np.ascontiguousarray(pixels), bits=bits,
+                     is_float=is_float, metadata=metadata)
+
+
+def read_height(path, channel=None):
+    """Height in [0, 1], float32 ``(H, W)`` in file row order."""
+    data = read_image(path)
+    return height_from_pixels(data.pixels, channel=channel, name=os.fspath(path))
+
+
+def output_extension(path):
+    ext = os.path.splitext(os.fspath(path))[1].lower()
+    if ext not in FORMAT_BITS:
+        raise BumpKitError(
+            f"{path}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr"
+        )
+    return ext
+
+
+def check_bits(path, bits):
+    """Raise BumpKitError if the file format cannot store ``bits``."""
+    ext = output_extension(path)
+    if bits not in FORMAT_BITS[ext]:
+        allowed = ", ".join(str(b) for b in FORMAT_BITS[ext])
+        raise BumpKitError(f"{path}: {ext} cannot store {bits}-bit data (allowed: {allowed})")
+
+
+def check_writable(path, overwrite=False):
+    """Refuse an existing output unless ``overwrite`` (the file stays untouched)."""
+    path = os.fspath(path)
+    if os.path.exists(path) and not overwrite:
+        raise OutputExistsError(f"{path}: exists; refusing to overwrite (ask with --overwrite)")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise BumpKitError(f"{path}: the folder {folder} does not exist")
+
+
+def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociated_alpha=False):
+    """Write ``pixels`` atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike; the format follows the extension.
+    pixels : ndarray (H, W) or (H, W, C), file row order. Integer arrays of the
+        target depth are written as they are; float arrays are written as
+        float (bits 32, or half for EXR with bits 16), or, for integer depths,
+        must already be in [0, 1] and are rounded to the nearest code.
+    bits : 8, 16 or 32
+    metadata : dict of str to str/int/float, stored in the file's header.
+    unassociated_alpha : bool
+        Store RGB as given, not divided by alpha (alpha is data).
+    """
+    path = os.fspath(path)
+    check_bits(path, bits)
+    check_writable(path, overwrite)
+    ext = output_extension(path)
+    pixels = np.asarray(pixels)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    h, w, c = pixels.shape
+    if h == 0 or w == 0:
+        raise BumpKitError(f"{path}: refusing to write an empty image")
+    if bits == 32 or (ext == ".exr"):
+        data = pixels.astype(np.float32, copy=False)
+        type_name = "half" if (ext == ".exr" and bits == 16) else "float"
+    else:
+        target = np.uint8 if bits == 8 else np.uint16
+        if pixels.dtype == target:
+            data = pixels
+        elif np.issubdtype(pixels.dtype, np.floating):
+            top = 255.0 if bits == 8 else 65535.0
+            data = np.rint(np.clip(pixels, 0.0, 1.0) * top).astype(target)
+        else:
+            raise BumpKitError(f"{path}: cannot store {pixels.dtype} data as {bits}-bit")
+        type_name = _TYPE_FOR_BITS[bits]
+    io = oiio()
+    spec = io.ImageSpec(w, h, c, type_name)
+    if c == 4:
+        spec.alpha_channel = 3
+    elif c == 2:
+        spec.alpha_channel = 1
+    if unassociated_alpha:
+        spec.attribute("oiio:UnassociatedAlpha", 1)
+    if ext == ".exr":
+        spec.attribute("compression", "zip")
+    for key, value in (metadata or {}).items():
+        spec.attribute(str(key), value if isinstance(value, (int, float)) else str(value))
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".bumpkit-", suffix=ext, dir=folder)
+    os.close(fd)
+    try:
+        out = io.ImageOutput.create(tmp)
+        if out is None:
+            raise BumpKitError(f"{path}: cannot create a writer ({io.geterror().strip()})")
+        if not out.open(tmp, spec):
+            raise BumpKitError(f"{path}: cannot open for writing ({out.geterror().strip()})")
+        ok = out.write_image(np.ascontiguousarray(data))
+        ok = out.close() and ok
+        if not ok:
+            raise BumpKitError(f"{path}: write failed ({out.geterror().strip()})")
+        if not overwrite and os.path.exists(path):
+            raise OutputExistsError(f"{path}: appeared while writing; refusing to overwrite")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
