@@ -1,0 +1,124 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Blender images <-> numpy arrays in file row order.
+
+Blender stores ``Image.pixels`` bottom row first; the arrays of BumpKit are in
+file order (row 0 = top, ``t = 1``). The flip goes through
+``core.texture.to_blender_rows`` / ``from_blender_rows``, the one place of the
+code that flips rows. Data images (height, normal, distance) get the
+Non-Color colour space so that Blender never colour-manages them.
+"""
+
+import os
+
+import bpy
+import numpy as np
+
+from .core.errors import ImageReadError, OutputExistsError
+from .core.image import height_from_pixels
+from .core.texture import from_blender_rows, to_blender_rows
+
+NON_COLOR = "Non-Color"
+
+
+def set_non_color(image):
+    """Mark an image as data (Non-Color)."""
+    image.colorspace_settings.is_data = True
+    try:
+        image.colorspace_settings.name = NON_COLOR
+    except TypeError:  # pragma: no cover - a config without the name
+        pass
+
+
+def image_to_array(image):
+    """Pixels of a Blender image, float32 ``(H, W, 4)`` in file row order.
+
+    Blender gives every image four channels; for a float image the values are
+    as stored, for a byte image they are codes / 255.
+    """
+    w, h = image.size
+    if w == 0 or h == 0:
+        # A datablock whose file is missing has size (0, 0).
+        source = image.filepath_raw or image.name
+        raise ImageReadError(f"image {image.name!r} has no pixels (file {source!r} missing or unreadable)")
+    channels = image.channels
+    buf = np.empty(w * h * channels, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    return np.ascontiguousarray(from_blender_rows(buf.reshape(h, w, channels)))
+
+
+def height_from_image(image, channel=None):
+    """Height in [0, 1] (float32 ``(H, W)``, file order) of a Blender image.
+
+    Blender images always have RGBA; an image whose file has one channel
+    carries it in R=G=B, so the luminance equals that channel.
+    """
+    pixels = image_to_array(image)
+    if channel is None and pixels.shape[2] >= 3:
+        pixels = pixels[:, :, :3]
+    return height_from_pixels(pixels, channel=channel, name=f"image {image.name!r}")
+
+
+def array_to_image(name, pixels, float_buffer=False, non_color=True, alpha_mode=None, overwrite=False):
+    """Create (or, with ``overwrite``, refill) a Blender image from an array.
+
+    Parameters
+    ----------
+    name : str
+        Datablock name. An existing image of this name is never replaced
+        unless ``overwrite`` is True (then its pixels are replaced in place, so
+        materials that use it keep working).
+    pixels : ndarray (H, W) or (H, W, C), float in [0, 1] (or any float for a
+        float buffer), file row order. Missing channels: grey is spread to RGB,
+        alpha is 1.
+    float_buffer : bool
+        32-bit float pixels instead of 8-bit.
+    alpha_mode : None or a Blender alpha mode ('CHANNEL_PACKED' for hybrid maps).
+    """
+    pixels = np.asarray(pixels, dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = pixels[:, :, None]
+    h, w, c = pixels.shape
+    rgba = np.ones((h, w, 4), dtype=np.float32)
+    if c == 1:
+        rgba[:, :, :3] = pixels
+    elif c == 2:
+        rgba[:, :, :3] = pixels[:, :, :1]
+        rgba[:, :, 3] = pixels[:, :, 1]
+    else:
+        rgba[:, :, :c] = pixels[:, :, :4]
+    existing = bpy.data.images.get(name)
+    if existing is not None and not overwrite:
+        raise OutputExistsError(f"image {name!r} already exists; refusing to replace it")
+    if existing is not None and tuple(existing.size) == (w, h) and existing.is_float == float_buffer:
+        image = existing
+    else:
+        if existing is not None:
+            existing.name = name + ".bumpkit-old"
+        image = bpy.data.images.new(name, w, h, alpha=True, float_buffer=float_buffer)
+        if existing is not None:
+            existing.user_remap(image)
+            bpy.data.images.remove(existing)
+            image.name = name
+    if non_color:
+        set_non_color(image)
+    if alpha_mode is not None:
+        image.alpha_mode = alpha_mode
+    image.pixels.foreach_set(np.ascontiguousarray(to_blender_rows(rgba)).ravel())
+    image.update()
+    return image
+
+
+def load_image(path, non_color=True, check_existing=True, alpha_mode=None):
+    """Load a file as a Blender image (Non-Color by default for data maps)."""
+    path = os.path.abspath(os.fspath(path))
+    if not os.path.isfile(path):
+        raise ImageReadError(f"{path}: no such file")
+    try:
+        image = bpy.data.images.load(path, check_existing=check_existing)
+    except RuntimeError as exc:
+        raise ImageReadError(f"{path}: Blender cannot read it ({exc})") from exc
+    if non_color:
+        set_non_color(image)
+    if alpha_mode is not None:
+        image.alpha_mode = alpha_mode
+    return image

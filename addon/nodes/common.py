@@ -1,0 +1,190 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Helpers shared by the node-group builders.
+
+``TreeBuilder`` wraps a node tree so that arithmetic reads like the formula it
+implements: every operand is either an output socket or a constant, and each
+operation returns the output socket of the node it made.
+
+Versioning: a group carries ``group["bumpkit_revision"]``; ``get_or_create``
+rebuilds a group whose revision is older than the builder's.
+"""
+
+import bpy
+
+REVISION_KEY = "bumpkit_revision"
+REPEAT_ZONES = bpy.app.version >= (5, 0, 0)
+
+_SOCKET_TYPES = {
+    "FLOAT": "NodeSocketFloat",
+    "VECTOR": "NodeSocketVector",
+    "COLOR": "NodeSocketColor",
+    "INT": "NodeSocketInt",
+    "BOOLEAN": "NodeSocketBool",
+    "SHADER": "NodeSocketShader",
+}
+
+
+def get_or_create(name, revision, build, tree_type="ShaderNodeTree"):
+    """The node group ``name``, built by ``build(group)`` if missing or older.
+
+    An older revision is cleared and rebuilt in place, so materials that use
+    it pick up the new version.
+    """
+    group = bpy.data.node_groups.get(name)
+    if group is not None and group.get(REVISION_KEY, -1) >= revision:
+        return group
+    if group is None:
+        group = bpy.data.node_groups.new(name, tree_type)
+    else:
+        group.nodes.clear()
+        group.interface.clear()
+    build(group)
+    group[REVISION_KEY] = revision
+    return group
+
+
+def add_socket(group, name, in_out, kind, default=None, min_value=None, max_value=None, description=""):
+    """Add an interface socket (kind: FLOAT, VECTOR, COLOR, INT, BOOLEAN, SHADER)."""
+    sock = group.interface.new_socket(name=name, in_out=in_out, socket_type=_SOCKET_TYPES[kind])
+    if default is not None and hasattr(sock, "default_value"):
+        sock.default_value = default
+    if min_value is not None and hasattr(sock, "min_value"):
+        sock.min_value = min_value
+    if max_value is not None and hasattr(sock, "max_value"):
+        sock.max_value = max_value
+    if description:
+        sock.description = description
+    return sock
+
+
+def group_sockets(group):
+    """``(inputs, outputs)``: the interface socket names of a group, in order."""
+    ins, outs = [], []
+    for item in group.interface.items_tree:
+        if item.item_type != "SOCKET":
+            continue
+        (ins if item.in_out == "INPUT" else outs).append(item.name)
+    return ins, outs
+
+
+class TreeBuilder:
+    """Builds nodes into ``tree`` with constants or sockets as operands."""
+
+    def __init__(self, tree):
+        self.tree = tree
+        self.nodes = tree.nodes
+        self.links = tree.links
+        self._column = 0
+        self._row = 0
+
+    # -- placement and wiring -------------------------------------------
+    def node(self, bl_idname, label=None, **props):
+        node = self.nodes.new(bl_idname)
+        for key, value in props.items():
+            setattr(node, key, value)
+        if label:
+            node.label = label
+        node.location = (self._column * 200.0, -self._row * 180.0)
+        self._row += 1
+        if self._row >= 12:
+            self._row = 0
+            self._column += 1
+        return node
+
+    def next_column(self):
+        self._column += 1
+        self._row = 0
+
+    def set_input(self, socket, value):
+        """Link ``value`` into ``socket`` if it is a socket, else set the default."""
+        if value is None:
+            return
+        if isinstance(value, bpy.types.NodeSocket):
+            self.links.new(value, socket)
+        else:
+            if getattr(socket, "type", "") == "VECTOR" and isinstance(value, (int, float)):
+                value = (value, value, value)
+            socket.default_value = value
+
+    def link(self, from_socket, to_socket):
+        return self.links.new(from_socket, to_socket)
+
+    # -- arithmetic -----------------------------------------------------
+    def math(self, operation, a, b=None, c=None, clamp=False):
+        """Scalar Math node; returns its output socket."""
+        n = self.node("ShaderNodeMath", operation=operation, use_clamp=clamp)
+        for i, v in enumerate((a, b, c)):
+            self.set_input(n.inputs[i], v)
+        return n.outputs[0]
+
+    def add(self, a, b):
+        return self.math("ADD", a, b)
+
+    def sub(self, a, b):
+        return self.math("SUBTRACT", a, b)
+
+    def mul(self, a, b):
+        return self.math("MULTIPLY", a, b)
+
+    def div(self, a, b):
+        return self.math("DIVIDE", a, b)
+
+    def madd(self, a, b, c):
+        """a * b + c."""
+        return self.math("MULTIPLY_ADD", a, b, c)
+
+    def vmath(self, operation, a, b=None, c=None, scale=None):
+        """Vector Math node; returns 'Value' for DOT_PRODUCT/LENGTH/DISTANCE, else 'Vector'."""
+        n = self.node("ShaderNodeVectorMath", operation=operation)
+        for i, v in enumerate((a, b, c)):
+            self.set_input(n.inputs[i], v)
+        if scale is not None:
+            self.set_input(n.inputs["Scale"], scale)
+        if operation in ("DOT_PRODUCT", "LENGTH", "DISTANCE"):
+            return n.outputs["Value"]
+        return n.outputs["Vector"]
+
+    def vadd(self, a, b):
+        return self.vmath("ADD", a, b)
+
+    def vsub(self, a, b):
+        return self.vmath("SUBTRACT", a, b)
+
+    def vscale(self, v, s):
+        return self.vmath("SCALE", v, scale=s)
+
+    def dot(self, a, b):
+        return self.vmath("DOT_PRODUCT", a, b)
+
+    def cross(self, a, b):
+        return self.vmath("CROSS_PRODUCT", a, b)
+
+    def normalize(self, v):
+        return self.vmath("NORMALIZE", v)
+
+    def combine(self, x=0.0, y=0.0, z=0.0):
+        n = self.node("ShaderNodeCombineXYZ")
+        for i, v in enumerate((x, y, z)):
+            self.set_input(n.inputs[i], v)
+        return n.outputs[0]
+
+    def separate(self, v):
+        n = self.node("ShaderNodeSeparateXYZ")
+        self.set_input(n.inputs[0], v)
+        return n.outputs[0], n.outputs[1], n.outputs[2]
+
+    def mix_float(self, factor, a, b):
+        """(1 - factor) * a + factor * b, as a Mix node (FLOAT)."""
+        n = self.node("ShaderNodeMix", data_type="FLOAT", clamp_factor=False)
+        self.set_input(n.inputs["Factor"], factor)
+        self.set_input(n.inputs[2], a)
+        self.set_input(n.inputs[3], b)
+        return n.outputs[0]
+
+    def mix_vector(self, factor, a, b):
+        """(1 - factor) * a + factor * b for vectors (scalar factor)."""
+        n = self.node("ShaderNodeMix", data_type="VECTOR", clamp_factor=False)
+        self.set_input(n.inputs["Factor"], factor)
+        self.set_input(n.inputs[4], a)
+        self.set_input(n.inputs[5], b)
+        return n.outputs[1]
