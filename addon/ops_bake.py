@@ -1,10 +1,205 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""(not built yet)"""
+"""Operator ``bumpkit.bake_normal_map``: a height image to a new normal or hybrid image.
+
+The result is a NEW Non-Color image datablock (hybrid 'alpha' maps get the
+alpha mode Channel Packed, as alpha is data). With ``filepath`` the encoded
+map is also written to a file through :mod:`addon.imageio`, and the image
+then reads that file. An existing image or file is never replaced unless
+``overwrite`` is set.
+
+The height is read from the image's file when the image comes unchanged from
+a file on disk (exact codes, whatever its colour space); otherwise from its
+pixels, which Blender may have colour-managed unless the image is Non-Color.
+"""
+
+import os
+
+import bpy
+import numpy as np
+
+from . import imageio, images
+from .bake import bake_arrays, default_suffix
+from .core.errors import BumpKitError
+from .core.image import height_from_pixels
+
+_METHODS = [
+    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
+    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
+    ("sobel", "Sobel", "3x3 Sobel divided by 8"),
+    ("scharr", "Scharr", "3x3 Scharr (3, 10, 3) divided by 32"),
+]
+_WRAPS = [("repeat", "Repeat", "The image tiles"), ("clamp", "Clamp", "The edge texel is repeated")]
+_CONVENTIONS = [("opengl", "OpenGL", "Blender's convention (Y up)"),
+                ("directx", "DirectX", "Green flipped (Y down)")]
+_HYBRIDS = [("none", "Normal Map", "RGB normal"),
+            ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
+            ("blue", "Hybrid (Blue)", "R, G normal x, y; height in blue")]
+_BITS = [("8", "8 bit", "8-bit integer codes"), ("16", "16 bit", "16-bit integer codes"),
+         ("32", "32 bit float", "Float normals as they are")]
+_CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance of RGB"),
+             ("R", "R", "Red"), ("G", "G", "Green"), ("B", "B", "Blue"), ("A", "A", "Alpha")]
+
+# "//" (blend-relative) paths are resolved with bpy.path.abspath; Blender 4.5+
+# wants that declared.
+_PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
+
+
+def _file_height(image, channel):
+    """Height from the image's file, or None when the pixels must be used."""
+    if image.source != "FILE" or image.packed_file is not None or image.is_dirty:
+        return None
+    path = bpy.path.abspath(image.filepath_raw or image.filepath)
+    if not path or not os.path.isfile(path):
+        return None
+    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
+        return None
+    data = imageio.read_image(path)
+    return height_from_pixels(data.pixels, channel=channel, name=path)
+
+
+def height_of_image(image, channel=None):
+    """``(height (H, W) float32 file order, source description)`` of a Blender image."""
+    height = _file_height(image, channel)
+    if height is not None:
+        return height, "file"
+    return images.height_from_image(image, channel=channel), "pixels"
+
+
+class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
+    """Bake a normal map (or a hybrid map) from a height image into a new Non-Color image"""
+
+    bl_idname = "bumpkit.bake_normal_map"
+    bl_label = "Bake Normal Map from Height"
+    bl_options = {"REGISTER", "UNDO"}
+
+    height_image: bpy.props.StringProperty(name="Height Image", description="Height image in this file")
+    output_name: bpy.props.StringProperty(
+        name="Output Name", description="Name of the new image (default: <height>_normal or _hybrid)")
+    method: bpy.props.EnumProperty(name="Method", items=_METHODS, default="central")
+    strength: bpy.props.FloatProperty(name="Strength", default=1.0, description="k in normalize(-k b_s, -k b_t, 1)")
+    use_physical: bpy.props.BoolProperty(
+        name="Physical Size", default=False,
+        description="Derive the strength from height scale / texel size (matches the Displace modifier)")
+    height_scale: bpy.props.FloatProperty(name="Height Scale", default=0.05, unit="LENGTH",
+                                          description="Object units of a height difference of 1")
+    texel_size: bpy.props.FloatProperty(name="Texel Size", default=0.001, min=0.0, unit="LENGTH",
+                                        description="Object units one texel spans")
+    wrap: bpy.props.EnumProperty(name="Edges", items=_WRAPS, default="repeat")
+    invert: bpy.props.BoolProperty(name="Invert", default=False, description="Depth map: flip the slopes")
+    convention: bpy.props.EnumProperty(name="Convention", items=_CONVENTIONS, default="opengl")
+    hybrid: bpy.props.EnumProperty(name="Map", items=_HYBRIDS, default="none")
+    bits: bpy.props.EnumProperty(name="Bits", items=_BITS, default="8")
+    channel: bpy.props.EnumProperty(name="Height Channel", items=_CHANNELS, default="AUTO")
+    filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,
+                                       description="Also write the map to this file (optional)")
+    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
+                                      description="Replace an existing image of that name and an existing file")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.prop_search(self, "height_image", bpy.data, "images")
+        layout.prop(self, "output_name")
+        layout.prop(self, "hybrid")
+        layout.prop(self, "method")
+        layout.prop(self, "use_physical")
+        if self.use_physical:
+            layout.prop(self, "height_scale")
+            layout.prop(self, "texel_size")
+        else:
+            layout.prop(self, "strength")
+        layout.prop(self, "wrap")
+        layout.prop(self, "invert")
+        layout.prop(self, "convention")
+        layout.prop(self, "channel")
+        layout.prop(self, "bits")
+        layout.prop(self, "filepath")
+        layout.prop(self, "overwrite")
+
+    def invoke(self, context, event):
+        if not self.height_image:
+            space = getattr(context, "space_data", None)
+            image = getattr(space, "image", None) if space is not None else None
+            if image is not None:
+                self.height_image = image.name
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        try:
+            message = self._bake()
+        except BumpKitError as exc:
+            # A warning, not an error: a refused input is reported and the
+            # operator returns CANCELLED (an ERROR report raises in scripts).
+            self.report({"WARNING"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+    def _bake(self):
+        source = bpy.data.images.get(self.height_image) if self.height_image else None
+        if source is None:
+            raise BumpKitError(f"no height image named {self.height_image!r} in this file")
+        bits = int(self.bits)
+        name = self.output_name or (source.name.rsplit(".", 1)[0] if "." in source.name else source.name) \
+            + default_suffix(self.hybrid)
+        if name == source.name:
+            raise BumpKitError(f"the output image {name!r} would replace the height image")
+        if name in bpy.data.images and not self.overwrite:
+            raise BumpKitError(f"image {name!r} already exists; refusing to replace it (enable Overwrite)")
+        path = bpy.path.abspath(self.filepath) if self.filepath else ""
+        if path:
+            imageio.check_bits(path, bits)
+            imageio.check_writable(path, self.overwrite)
+        if self.use_physical:
+            kwargs = dict(height_scale=self.height_scale, texel_size=self.texel_size)
+        else:
+            kwargs = dict(strength=self.strength)
+        channel = None if self.channel == "AUTO" else self.channel
+        height, read_from = height_of_image(source, channel)
+        encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,
+                              convention=self.convention, hybrid=self.hybrid, bits=bits, **kwargs)
+        if path:
+            from .bake import file_metadata, resolve_strength
+            opts = dict(method=self.method, wrap=self.wrap, invert=self.invert,
+                        convention=self.convention, hybrid=self.hybrid)
+            imageio.write_image(path, encoded, bits=bits, overwrite=self.overwrite,
+                                metadata=file_metadata(resolve_strength(**kwargs), opts),
+                                unassociated_alpha=(self.hybrid == "alpha"))
+        image = images.array_to_image(
+            name, _as_image_values(encoded, bits, self.hybrid), float_buffer=(bits != 8),
+            alpha_mode=("CHANNEL_PACKED" if self.hybrid == "alpha" else None),
+            overwrite=self.overwrite)
+        if path and bits != 32:
+            # The image now stands for that file (same codes); a float file
+            # holds unbiased n, so a float image is not linked to it.
+            image.filepath_raw = path
+        w, h = height.shape[1], height.shape[0]
+        kind = "hybrid map" if self.hybrid != "none" else "normal map"
+        saved = f", saved to {path}" if path else ""
+        return (f"Baked {kind} {image.name!r} ({w}x{h}, {self.method}, {bits}-bit) "
+                f"from {source.name!r} (height from its {read_from}){saved}")
+
+
+def _as_image_values(encoded, bits, hybrid):
+    """Stored codes as the float values a Blender image holds ((H, W, C) float32).
+
+    Float maps store n as it is (conventions.md), but Blender's Normal Map node
+    expects (n + 1) / 2 in an image, so the datablock gets biased normals; the
+    height channel of a hybrid map is never biased.
+    """
+    if bits == 8:
+        return encoded.astype(np.float32) / np.float32(255.0)
+    if bits == 16:
+        return encoded.astype(np.float32) / np.float32(65535.0)
+    values = encoded.astype(np.float32, copy=True)
+    normal_channels = 2 if hybrid == "blue" else 3
+    values[:, :, :normal_channels] *= np.float32(0.5)
+    values[:, :, :normal_channels] += np.float32(0.5)
+    return values
 
 
 def register():
-    pass
+    bpy.utils.register_class(BUMPKIT_OT_bake_normal_map)
 
 
 def unregister():
-    pass
+    bpy.utils.unregister_class(BUMPKIT_OT_bake_normal_map)

@@ -1,10 +1,80 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""(not built yet)"""
+"""Operator ``bumpkit.compute_tangents``: tangent frames on the selected meshes.
+
+Writes the CORNER attributes ``bumpkit_tangent`` / ``bumpkit_bitangent``
+(object space) with LENGYEL, APPROXIMATE, CHEAT (BumpKit's, any polygon size)
+or MIKKTSPACE (Blender's ``calc_tangents``, triangles and quads only), in
+TEXTURE space (S, T with lengths) or TANGENT space (unit t', b').
+Works from Object and Edit Mode; every object is reported.
+"""
+
+import bpy
+
+from . import mesh as mesh_glue
+from .core.errors import BumpKitError
+
+_METHOD_ITEMS = (
+    ("LENGYEL", "Lengyel", "Per-triangle solve, averaged over corners sharing position, UV, normal and handedness"),
+    ("APPROXIMATE", "Approximate", "Polygon sides weighted by their change in s and t"),
+    ("CHEAT", "Cheat", "From the normal alone (x cross n); ignores UVs"),
+    ("MIKKTSPACE", "MikkTSpace", "Blender's own tangents (triangles and quads only)"),
+)
+_SPACE_ITEMS = (
+    ("TANGENT", "Tangent Space", "Orthonormal t', b' = sign * (N x t')"),
+    ("TEXTURE", "Texture Space", "S = dP/ds, T = dP/dt, object units per UV unit (for parallax and relief)"),
+)
+
+
+class BUMPKIT_OT_compute_tangents(bpy.types.Operator):
+    """Compute tangent frames from a UV map and store them as corner attributes"""
+
+    bl_idname = "bumpkit.compute_tangents"
+    bl_label = "Compute Tangent Frames"
+    bl_options = {"REGISTER", "UNDO"}
+
+    method: bpy.props.EnumProperty(name="Method", items=_METHOD_ITEMS, default="LENGYEL")
+    space: bpy.props.EnumProperty(name="Space", items=_SPACE_ITEMS, default="TANGENT")
+    uv_map: bpy.props.StringProperty(name="UV Map", description="UV map to use; empty: the active render UV map", default="")
+
+    @classmethod
+    def poll(cls, context):
+        return any(o.type == "MESH" for o in context.selected_objects)
+
+    def execute(self, context):
+        objects = [o for o in context.selected_objects if o.type == "MESH"]
+        if not objects:
+            self.report({"ERROR"}, "Select at least one mesh object")
+            return {"CANCELLED"}
+        done, failed = [], []
+        with mesh_glue.object_mode(context):
+            for obj in objects:
+                try:
+                    uv = mesh_glue.store_tangents(obj.data, self.method, self.space, self.uv_map or None)
+                except BumpKitError as exc:
+                    failed.append(f"{obj.name}: {exc}")
+                    continue
+                done.append(obj.name)
+                self.report(
+                    {"INFO"},
+                    f"{obj.name}: {self.method} {self.space.lower()}-space frames from UV map '{uv}' "
+                    f"on {len(obj.data.loops)} corners",
+                )
+        if not done:
+            self.report({"ERROR"}, "No tangent frames written. " + "; ".join(failed))
+            return {"CANCELLED"}
+        for message in failed:
+            self.report({"WARNING"}, message)
+        return {"FINISHED"}
+
+
+_CLASSES = (BUMPKIT_OT_compute_tangents,)
 
 
 def register():
-    pass
+    for cls in _CLASSES:
+        bpy.utils.register_class(cls)
 
 
 def unregister():
-    pass
+    for cls in reversed(_CLASSES):
+        bpy.utils.unregister_class(cls)

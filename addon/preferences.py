@@ -1,10 +1,134 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""(not built yet)"""
+"""Add-on preferences: default methods, output folder and shader path.
+
+``bl_idname`` is the extension's base package (``bl_ext.<repo>.bumpkit`` when
+installed as an extension, ``addon`` when the tests register the package
+directly). ``get()`` returns the preferences when Blender knows the add-on,
+and otherwise an object with the same attributes holding the defaults, so
+operators can always read ``get().default_tangent_method`` and so on.
+
+User data (baked maps when no folder is chosen) goes to
+``bpy.utils.extension_path_user(base_package, create=True)`` as the extension
+rules ask; outside an extension (tests, the bpy wheel) a folder in the system
+temp directory is used instead. Never the add-on's own folder.
+"""
+
+import os
+import tempfile
+
+import bpy
+from bpy.props import EnumProperty, StringProperty
+
+from . import base_package
+
+NORMAL_METHODS = (
+    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
+    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
+    ("sobel", "Sobel", "3x3 Sobel kernel divided by 8 (smooths noise)"),
+    ("scharr", "Scharr", "3x3 Scharr kernel (3, 10, 3) divided by 32 (most rotation invariant)"),
+)
+TANGENT_METHODS = (
+    ("MIKKTSPACE", "MikkTSpace", "Blender's own tangents (refuses n-gons)"),
+    ("LENGYEL", "Lengyel", "Per-triangle solve, accumulated over shared corners; works on n-gons"),
+    ("APPROXIMATE", "Approximate", "Polygon sides weighted by their change in s and t"),
+    ("CHEAT", "Cheat", "From the normal and a fixed axis; no UVs needed for the direction"),
+)
+SHADER_PATHS = (
+    ("AUTO", "Automatic", "OSL when rendering with Cycles on the CPU with Open Shading Language on, else node groups"),
+    ("NODES", "Node Groups", "Node groups: work in Eevee and Cycles"),
+    ("OSL", "OSL", "Open Shading Language script nodes: Cycles only, true loops with early exit"),
+)
+
+_FALLBACK_FOLDER = os.path.join(tempfile.gettempdir(), "bumpkit")
+
+
+def default_output_folder():
+    """Where baked files go by default: the extension's user folder, or a temp folder."""
+    pkg = base_package()
+    if pkg.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):
+        try:
+            return bpy.utils.extension_path_user(pkg, path="bakes", create=True)
+        except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
+            pass
+    os.makedirs(_FALLBACK_FOLDER, exist_ok=True)
+    return _FALLBACK_FOLDER
+
+
+class BUMPKIT_AP_preferences(bpy.types.AddonPreferences):
+    bl_idname = base_package()
+
+    default_normal_method: EnumProperty(
+        name="Normal Method", items=NORMAL_METHODS, default="central",
+        description="Slope estimator used by the normal and hybrid bakers unless chosen otherwise")
+    default_tangent_method: EnumProperty(
+        name="Tangent Method", items=TANGENT_METHODS, default="LENGYEL",
+        description="Tangent frame method used by Compute Tangents unless chosen otherwise")
+    output_folder: StringProperty(
+        name="Output Folder", subtype="DIR_PATH", default="",
+        description="Folder for baked maps saved to disk (empty: the extension's own user folder)")
+    shader_path: EnumProperty(
+        name="Shader Path", items=SHADER_PATHS, default="AUTO",
+        description="Build parallax-family materials with node groups or with OSL")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        col = layout.column()
+        col.prop(self, "default_normal_method")
+        col.prop(self, "default_tangent_method")
+        col.prop(self, "shader_path")
+        col.prop(self, "output_folder")
+        if not self.output_folder:
+            col.label(text="Empty: " + default_output_folder(), icon="INFO")
+
+
+class _Defaults:
+    """The preferences' defaults, for when the add-on is not known to Blender by its package."""
+
+    default_normal_method = "central"
+    default_tangent_method = "LENGYEL"
+    output_folder = ""
+    shader_path = "AUTO"
+
+
+def get(context=None):
+    """The add-on preferences (or an object with the defaults)."""
+    context = context or bpy.context
+    addon = context.preferences.addons.get(base_package())
+    if addon is not None and addon.preferences is not None:
+        return addon.preferences
+    return _Defaults()
+
+
+def output_folder(context=None):
+    """The folder for files written without an explicit path (created if missing)."""
+    folder = bpy.path.abspath(get(context).output_folder) if get(context).output_folder else ""
+    if folder:
+        os.makedirs(folder, exist_ok=True)
+        return folder
+    return default_output_folder()
+
+
+def use_osl(context=None):
+    """Whether materials should be built with OSL: the shader path, the engine and its settings."""
+    choice = get(context).shader_path
+    if choice != "AUTO":
+        return choice == "OSL"
+    scene = (context or bpy.context).scene
+    if scene is None or scene.render.engine != "CYCLES":
+        return False
+    cycles = getattr(scene, "cycles", None)
+    return bool(cycles and cycles.shading_system and cycles.device == "CPU")
+
+
+classes = (BUMPKIT_AP_preferences,)
 
 
 def register():
-    pass
+    for cls in classes:
+        bpy.utils.register_class(cls)
 
 
 def unregister():
-    pass
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,6 +1,175 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command `bake-normal` (not built yet)."""
+"""Command ``bake-normal``: height maps to normal or hybrid maps, many at a time.
+
+Each input is baked on its own: a bad one is reported and the rest go on. The
+run ends with a summary; the exit status is 0 when every input succeeded, 1
+when any failed, 2 for a usage error (nothing is read or written then).
+Progress goes to stderr, the summary to stdout.
+"""
+
+import argparse
+import math
+import os
+import sys
+
+from ..core.errors import BumpKitError
+from ..core import heightmap
+
+# Bit depths each output format can store (32 = float; 16 in EXR = half).
+FORMAT_BITS = {"png": (8, 16), "tif": (8, 16, 32), "exr": (16, 32)}
+EXTENSIONS = {".png": "png", ".tif": "tif", ".tiff": "tif", ".exr": "exr"}
+
+EPILOG = """\
+examples:
+  bake-normal height.png -o normal.png --strength 4
+  bake-normal height.png -o normal.png --height-scale 0.05 --texel-size 0.002 --bits 16
+  bake-normal *.png --out-dir maps --hybrid alpha --format tif --bits 16
+exit status: 0 all inputs baked, 1 any input failed, 2 usage error
+"""
 
 
 def add_parser(subparsers):
-    subparsers.add_parser("bake-normal", help="(not built yet)")
+    p = subparsers.add_parser(
+        "bake-normal",
+        help="bake normal or hybrid maps from height maps",
+        description="Bake normal maps (or hybrid maps: normal + height) from height maps. "
+                    "Slopes, encoding and orientation follow shared/conventions.md: "
+                    "n = normalize(-k*b_s, -k*b_t, 1), stored as (n+1)/2 in integer files.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("-o", "--output", metavar="OUT",
+                     help="output file for a single input; the format follows the extension")
+    out.add_argument("--out-dir", metavar="DIR",
+                     help="write <stem>_normal.<ext> (or <stem>_hybrid.<ext>) into DIR")
+    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
+                   help="file format with --out-dir (default png)")
+    p.add_argument("--method", choices=heightmap.METHODS, default="central",
+                   help="slope estimate (default central)")
+    p.add_argument("--strength", type=float, default=None, metavar="K",
+                   help="strength k (default 1); or give --height-scale and --texel-size")
+    p.add_argument("--height-scale", type=float, default=None, metavar="H",
+                   help="object units of a height difference of 1 (with --texel-size: k = H / X)")
+    p.add_argument("--texel-size", type=float, default=None, metavar="X",
+                   help="object units that one texel spans")
+    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
+                   help="edges: repeat (tiling, default) or clamp")
+    p.add_argument("--invert", action="store_true", help="the input is a depth map (flip slopes)")
+    p.add_argument("--convention", choices=heightmap.CONVENTIONS, default="opengl",
+                   help="opengl (Blender, default) or directx (G flipped)")
+    p.add_argument("--hybrid", choices=heightmap.HYBRIDS, default="none",
+                   help="alpha: RGB normal + A height; blue: RG normal + B height")
+    p.add_argument("--bits", type=int, choices=heightmap.BITS, default=None,
+                   help="8 or 16-bit integer, or 32 float (default 8; 32 for EXR; 16 in EXR = half)")
+    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
+                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run, _parser=p)
+    return p
+
+
+class UsageError(BumpKitError):
+    """A bad combination of arguments (exit status 2)."""
+
+
+def _format_of(path):
+    ext = os.path.splitext(path)[1].lower()
+    fmt = EXTENSIONS.get(ext)
+    if fmt is None:
+        raise UsageError(f"{path}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr")
+    return fmt
+
+
+def plan(args):
+    """Check the arguments and list ``(input, output)`` pairs; raises UsageError.
+
+    Returns
+    -------
+    (pairs, options): pairs is a list of (input path, output path); options
+    the keyword arguments of :func:`addon.bake.bake_normal_file`.
+    """
+    if args.output and len(args.inputs) != 1:
+        raise UsageError(f"-o takes exactly one input ({len(args.inputs)} given); use --out-dir for many")
+    if args.output and args.format:
+        raise UsageError("--format is for --out-dir; with -o the format follows the extension")
+    if args.strength is not None and (args.height_scale is not None or args.texel_size is not None):
+        raise UsageError("give either --strength or --height-scale with --texel-size, not both")
+    if (args.height_scale is None) != (args.texel_size is None):
+        raise UsageError("--height-scale and --texel-size go together")
+    if args.texel_size is not None and not args.texel_size > 0:
+        raise UsageError(f"--texel-size must be positive (got {args.texel_size})")
+    for name in ("strength", "height_scale", "texel_size"):
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
+    fmt = _format_of(args.output) if args.output else (args.format or "png")
+    bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 8)
+    if bits not in FORMAT_BITS[fmt]:
+        allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
+        raise UsageError(f"{fmt} cannot store --bits {bits} (allowed: {allowed})")
+    if args.output:
+        pairs = [(args.inputs[0], args.output)]
+    else:
+        suffix = "_hybrid" if args.hybrid != "none" else "_normal"
+        pairs = []
+        for path in args.inputs:
+            stem = os.path.splitext(os.path.basename(path))[0]
+            pairs.append((path, os.path.join(args.out_dir, f"{stem}{suffix}.{fmt}")))
+    options = dict(method=args.method, wrap=args.wrap, invert=args.invert,
+                   convention=args.convention, hybrid=args.hybrid, bits=bits,
+                   channel=args.channel, overwrite=args.overwrite, strength=args.strength,
+                   height_scale=args.height_scale, texel_size=args.texel_size)
+    return pairs, options
+
+
+def run(args):
+    """Bake every input; returns the exit status (0, 1 or 2)."""
+    from ..bake import bake_normal_file
+
+    def progress(msg):
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    try:
+        pairs, options = plan(args)
+    except UsageError as exc:
+        print(f"bumpkit bake-normal: error: {exc}", file=sys.stderr)
+        return 2
+    if args.out_dir and not os.path.isdir(args.out_dir):
+        if os.path.exists(args.out_dir):
+            print(f"bumpkit bake-normal: error: {args.out_dir}: exists and is not a folder", file=sys.stderr)
+            return 2
+        os.makedirs(args.out_dir, exist_ok=True)
+    ok, failed = [], []
+    seen = {}
+    total = len(pairs)
+    for i, (src, dst) in enumerate(pairs, 1):
+        progress(f"[{i}/{total}] {src} -> {dst}")
+        key = os.path.normcase(os.path.abspath(dst))
+        if key in seen:
+            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
+            progress(f"[{i}/{total}] FAILED: {msg}")
+            failed.append((src, msg))
+            continue
+        seen[key] = src
+        try:
+            info = bake_normal_file(src, dst, **options)
+        except BumpKitError as exc:
+            progress(f"[{i}/{total}] FAILED: {exc}")
+            failed.append((src, str(exc)))
+            continue
+        except MemoryError:
+            msg = f"{src}: not enough memory for this image"
+            progress(f"[{i}/{total}] FAILED: {msg}")
+            failed.append((src, msg))
+            continue
+        w, h = info["size"]
+        progress(f"[{i}/{total}] ok: {w}x{h}, k = {info['strength']:g}, {info['seconds']:.2f} s")
+        ok.append(dst)
+    print(f"bake-normal: {len(ok)} of {total} baked, {len(failed)} failed")
+    for src, msg in failed:
+        print(f"  failed: {msg}")
+    return 1 if failed else 0

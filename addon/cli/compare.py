@@ -1,6 +1,106 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command `compare` (not built yet)."""
+"""Command ``compare HEIGHT --out DIR``: every technique against the Displace modifier.
+
+Exit status: 0 everything asked for was rendered and written; 1 an input
+failed (unreadable height map, existing outputs without ``--overwrite``, a
+technique that is not available: the others are still rendered); 2 usage.
+Progress goes to stderr, the paths of the results to stdout.
+"""
+
+import sys
+
+from ..core.errors import BumpKitError
+
+_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm")
+
+
+def _list(text, kind, allowed=None):
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise ValueError(f"--{kind}: empty list")
+    if allowed is not None:
+        bad = [x for x in items if x not in allowed]
+        if bad:
+            raise ValueError(f"--{kind}: unknown {', '.join(bad)}; choose from {', '.join(allowed)}")
+    return items
 
 
 def add_parser(subparsers):
-    subparsers.add_parser("compare", help="(not built yet)")
+    p = subparsers.add_parser(
+        "compare",
+        help="render every technique and Blender's Displace modifier; sheets and metrics",
+        description="Render the same height map with every technique and with Blender's Displace "
+                    "modifier (ground truth), per view angle; write every render, contact_sheet.png, "
+                    "error_sheet.png, metrics.json and metrics.md into DIR.",
+    )
+    p.add_argument("height", metavar="HEIGHT", help="height map (PNG, TIFF or EXR; white is high)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--engine", default="cycles", choices=("cycles", "eevee", "both"))
+    p.add_argument("--angles", default="90,60,45,30,15",
+                   help="camera elevations above the surface, degrees (default 90,60,45,30,15)")
+    p.add_argument("--techniques", default=",".join(_TECHNIQUES),
+                   help=f"comma-separated, from {','.join(_TECHNIQUES)} (default all)")
+    p.add_argument("--height-scale", type=float, default=0.05, metavar="H",
+                   help="relief depth in object units (default 0.05; the surface is 2 x 2 units)")
+    p.add_argument("--midlevel", type=float, default=1.0, help="height that stays on the polygon (default 1)")
+    p.add_argument("--uv-scale", type=float, default=1.0, metavar="S", help="UV tiling factor (default 1)")
+    p.add_argument("--surface", default="plane", choices=("plane", "sphere", "cylinder"))
+    p.add_argument("--resolution", type=int, default=64, metavar="PX", help="render size in pixels (default 64)")
+    p.add_argument("--samples", type=int, default=4, metavar="N", help="render samples (default 4)")
+    p.add_argument("--steps", type=int, default=32, help="ray-march steps (relief, POM maximum; default 32)")
+    p.add_argument("--min-steps", type=int, default=8, help="POM steps at normal incidence (default 8)")
+    p.add_argument("--refine-steps", type=int, default=6, help="relief bisection steps (default 6)")
+    p.add_argument("--color", metavar="IMAGE", default=None,
+                   help="base-colour texture (default: Blender's generated Color Grid)")
+    p.add_argument("--no-cycles-displacement", action="store_true",
+                   help="skip the second reference (Cycles material displacement)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args):
+    try:
+        angles = tuple(float(a) for a in _list(args.angles, "angles"))
+        techniques = tuple(_list(args.techniques, "techniques", _TECHNIQUES))
+    except ValueError as exc:
+        print(f"bumpkit compare: {exc}", file=sys.stderr)
+        return 2
+    angles = tuple(int(a) if a == int(a) else a for a in angles)
+    engines = ("cycles", "eevee") if args.engine == "both" else (args.engine,)
+
+    try:
+        import bpy  # noqa: F401 - the comparison renders with Blender
+    except ImportError:
+        print("bumpkit compare: needs Blender (bpy); run it through the project's .venv "
+              "or `blender -b -c bumpkit compare ...`", file=sys.stderr)
+        return 1
+    from .. import compare
+
+    options = compare.CompareOptions(
+        height_path=args.height, out_dir=args.out, engines=engines, angles=angles,
+        techniques=techniques, height_scale=args.height_scale, midlevel=args.midlevel,
+        uv_scale=args.uv_scale, surface=args.surface, resolution=args.resolution,
+        samples=args.samples, color_path=args.color, overwrite=args.overwrite,
+        steps=args.steps, min_steps=args.min_steps, refine_steps=args.refine_steps,
+        cycles_displacement=not args.no_cycles_displacement, progress=compare.stderr_progress,
+    )
+    try:
+        options.check()
+    except BumpKitError as exc:
+        print(f"bumpkit compare: {exc}", file=sys.stderr)
+        return 2
+    try:
+        result = compare.run_comparison(options)
+    except BumpKitError as exc:
+        print(f"bumpkit compare: {exc}", file=sys.stderr)
+        return 1
+    print(f"contact sheet: {result.contact_sheet}")
+    print(f"error sheet:   {result.error_sheet}")
+    print(f"metrics:       {result.metrics_json}")
+    print(f"table:         {result.metrics_md}")
+    if result.unavailable:
+        for tech, why in result.unavailable.items():
+            print(f"bumpkit compare: {tech} not rendered: {why}", file=sys.stderr)
+        return 1
+    return 0

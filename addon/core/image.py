@@ -25,10 +25,11 @@ def normalize_pixels(pixels):
     ndarray float32 (uint8 / 255, uint16 / 65535)
     """
     pixels = np.asarray(pixels)
-    if pixels.dtype == np.uint8:
-        return pixels.astype(np.float32) / np.float32(255.0)
-    if pixels.dtype == np.uint16:
-        return pixels.astype(np.float32) / np.float32(65535.0)
+    if pixels.dtype in (np.uint8, np.uint16):
+        # In place: one float32 copy, not two (large height maps).
+        values = pixels.astype(np.float32)
+        values /= np.float32(255.0 if pixels.dtype == np.uint8 else 65535.0)
+        return values
     if np.issubdtype(pixels.dtype, np.floating):
         return pixels.astype(np.float32, copy=False)
     raise InvalidImageError(f"unsupported pixel type {pixels.dtype}")

@@ -1,0 +1,335 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Height maps to normal maps and hybrid maps, as shared/conventions.md defines them.
+
+Arrays are in file row order (row 0 = top of the image, ``t = 1``), so the
+texel "above" (``t + 1``) is the *previous* row. Nothing here flips rows.
+
+Slopes are per texel (one texel step = 1), so one strength ``k`` means the same
+slope for every method:
+
+- forward: ``b_s = h[s+1] - h[s]``, ``b_t = h[t+1] - h[t]``
+- central: ``b_s = (h[s+1] - h[s-1]) / 2``, likewise ``b_t``
+- sobel:   3x3 Sobel (1, 2, 1 smoothing) divided by 8
+- scharr:  3x3 Scharr (3, 10, 3 smoothing) divided by 32
+
+The normal is ``n = normalize(-k * b_s, -k * b_t, 1)`` (``invert`` flips both
+slopes); ``directx`` stores ``-n_y``. Integer files store ``(n + 1) / 2``
+rounded to the nearest code; float files store ``n`` as it is.
+
+The bake runs in blocks of rows that fit a CPU cache, in float32, writing each
+block straight into the preallocated output, so that peak memory is the
+output plus the input plus a few small block buffers.
+"""
+
+import numpy as np
+
+from .errors import BumpKitError, InvalidImageError
+
+METHODS = ("forward", "central", "sobel", "scharr")
+WRAPS = ("repeat", "clamp")
+CONVENTIONS = ("opengl", "directx")
+HYBRIDS = ("none", "alpha", "blue")
+BITS = (8, 16, 32)
+
+# Texels per block: about 64 Ki float32 values (256 KiB) per block buffer.
+_BLOCK_TEXELS = 1 << 16
+
+
+def strength_from_physical(height_scale, texel_size):
+    """Strength ``k = H / texel_size`` that makes the map match the Displace modifier.
+
+    Parameters
+    ----------
+    height_scale : float
+        H, object units for a height difference of 1.
+    texel_size : float
+        Object units that one texel spans (> 0).
+    """
+    height_scale = float(height_scale)
+    texel_size = float(texel_size)
+    if not np.isfinite(height_scale) or not np.isfinite(texel_size) or texel_size <= 0.0:
+        raise BumpKitError(
+            f"texel size must be a positive finite number (got {texel_size}); "
+            f"height scale must be finite (got {height_scale})"
+        )
+    return height_scale / texel_size
+
+
+def _check_options(method, wrap, convention, hybrid, bits):
+    if method not in METHODS:
+        raise BumpKitError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
+    if wrap not in WRAPS:
+        raise BumpKitError(f"unknown wrap {wrap!r}; use one of {', '.join(WRAPS)}")
+    if convention not in CONVENTIONS:
+        raise BumpKitError(f"unknown convention {convention!r}; use one of {', '.join(CONVENTIONS)}")
+    if hybrid not in HYBRIDS:
+        raise BumpKitError(f"unknown hybrid mode {hybrid!r}; use one of {', '.join(HYBRIDS)}")
+    if bits not in BITS:
+        raise BumpKitError(f"unsupported bit depth {bits}; use 8, 16 or 32 (float)")
+
+
+def _check_height(height):
+    height = np.asarray(height)
+    if height.ndim != 2 or height.shape[0] == 0 or height.shape[1] == 0:
+        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    if not np.issubdtype(height.dtype, np.floating):
+        height = height.astype(np.float32)
+    bad = int(np.count_nonzero(~np.isfinite(height)))
+    if bad:
+        raise InvalidImageError(f"height has {bad} texel(s) that are not finite")
+    return height
+
+
+def _padded_rows(height, r0, r1, wrap, scale, buf):
+    """Rows ``r0 - 1 .. r1`` of ``height`` times ``scale``, padded by one column each side.
+
+    ``buf`` is a float32 ``(>= r1 - r0 + 2, W + 2)`` scratch array; returns the
+    view ``(r1 - r0 + 2, W + 2)`` of it that was filled.
+    """
+    h, w = height.shape
+    n = r1 - r0 + 2
+    block = buf[:n]
+    inner = block[:, 1:w + 1]
+    if r0 >= 1 and r1 < h:
+        np.multiply(height[r0 - 1:r1 + 1], scale, out=inner)
+    else:
+        rows = np.arange(r0 - 1, r1 + 1)
+        rows = np.mod(rows, h) if wrap == "repeat" else np.clip(rows, 0, h - 1)
+        np.multiply(height[rows], scale, out=inner)
+    if wrap == "repeat":
+        block[:, 0] = block[:, w]
+        block[:, w + 1] = block[:, 1]
+    else:
+        block[:, 0] = block[:, 1]
+        block[:, w + 1] = block[:, w]
+    return block
+
+
+def _gradient(g, method, gx, gy, tmp):
+    """Per-texel slopes of a padded block ``g`` (already scaled), into ``gx``, ``gy``.
+
+    ``g`` is ``(n + 2, W + 2)``; ``gx``, ``gy`` are ``(n, W)``; ``tmp`` is scratch
+    of at least ``(n + 2, W)``. ``gx`` is the slope toward ``s + 1`` (next
+    column), ``gy`` toward ``t + 1`` (previous row).
+    """
+    if method == "forward":
+        np.subtract(g[1:-1, 2:], g[1:-1, 1:-1], out=gx)
+        np.subtract(g[:-2, 1:-1], g[1:-1, 1:-1], out=gy)
+    elif method == "central":
+        # The 1/2 is folded into the scale of g.
+        np.subtract(g[1:-1, 2:], g[1:-1, :-2], out=gx)
+        np.subtract(g[:-2, 1:-1], g[2:, 1:-1], out=gy)
+    else:
+        # Separable: difference across, smoothing (1, c, 1) along; the
+        # normalisation (8 or 32) is folded into the scale of g.
+        c = 2.0 if method == "sobel" else 10.0 / 3.0
+        n = gx.shape[0]
+        w = gx.shape[1]
+        d = np.subtract(g[:, 2:], g[:, :-2], out=tmp[:n + 2, :w])
+        np.multiply(d[1:-1], c, out=gx)
+        gx += d[:-2]
+        gx += d[2:]
+        # Previous row minus next row: t + 1 is the row above.
+        e = np.subtract(g[:-2, :], g[2:, :], out=tmp[:n, :w + 2])
+        np.multiply(e[:, 1:-1], c, out=gy)
+        gy += e[:, :-2]
+        gy += e[:, 2:]
+
+
+def _method_scale(method):
+    return {"forward": 1.0, "central": 0.5, "sobel": 1.0 / 8.0, "scharr": 3.0 / 32.0}[method]
+
+
+def normals_from_height(height, strength=1.0, method="central", wrap="repeat", invert=False,
+                        convention="opengl"):
+    """Unit normals ``(H, W, 3)`` float32 of a height map (no encoding).
+
+    Parameters
+    ----------
+    height : ndarray (H, W) float, file row order
+    strength : float, k
+    method : "forward" | "central" | "sobel" | "scharr"
+    wrap : "repeat" | "clamp"
+    invert : bool, flip both slopes (depth maps)
+    convention : "opengl" | "directx" (directx negates n_y)
+    """
+    return bake_normal_map(height, strength=strength, method=method, wrap=wrap, invert=invert,
+                           convention=convention, hybrid="none", bits=32)
+
+
+def slopes(height, method="central", wrap="repeat"):
+    """Per-texel slopes ``(b_s, b_t)``, each float32 ``(H, W)``, as conventions.md defines them."""
+    height = _check_height(height)
+    _check_options(method, wrap, "opengl", "none", 32)
+    h, w = height.shape
+    buf = np.empty((h + 2, w + 2), np.float32)
+    g = _padded_rows(height, 0, h, wrap, np.float32(_method_scale(method)), buf)
+    gx = np.empty((h, w), np.float32)
+    gy = np.empty((h, w), np.float32)
+    tmp = np.empty((h + 2, w + 2), np.float32)
+    _gradient(g, method, gx, gy, tmp)
+    return gx, gy
+
+
+def output_channels(hybrid):
+    """Channels of a baked map: 3 for a normal map or a 'blue' hybrid, 4 for 'alpha'."""
+    return 4 if hybrid == "alpha" else 3
+
+
+def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", invert=False,
+                    convention="opengl", hybrid="none", bits=8, out=None, block_rows=None):
+    """Normal map or hybrid map of a height map, encoded for storage.
+
+    Parameters
+    ----------
+    height : ndarray (H, W) float in [0, 1] (any finite float is accepted), file row order
+    strength : float
+        k in ``n = normalize(-k b_s, -k b_t, 1)``; see :func:`strength_from_physical`.
+    method, wrap, invert, convention : see the module docstring.
+    hybrid : "none" | "alpha" | "blue"
+        ``alpha``: RGB normal, A height. ``blue``: R, G = n_x, n_y; B = height.
+    bits : 8 | 16 | 32
+        8 / 16: uint8 / uint16 codes of ``(n + 1) / 2`` (and of h, clipped to
+        [0, 1]) rounded to the nearest code; 32: float32 with ``n`` as is.
+    out : optional preallocated output of the right shape and dtype.
+    block_rows : rows per block (default: about 64 Ki texels per block).
+
+    Returns
+    -------
+    ndarray (H, W, 3 or 4), uint8, uint16 or float32, file row order.
+    """
+    _check_options(method, wrap, convention, hybrid, bits)
+    height = _check_height(height)
+    strength = float(strength)
+    if not np.isfinite(strength):
+        raise BumpKitError(f"strength must be finite (got {strength})")
+    h, w = height.shape
+    nch = output_channels(hybrid)
+    dtype = {8: np.uint8, 16: np.uint16, 32: np.float32}[bits]
+    if out is None:
+        out = np.empty((h, w, nch), dtype)
+    elif out.shape != (h, w, nch) or out.dtype != dtype:
+        raise BumpKitError(f"output array must be {(h, w, nch)} {np.dtype(dtype)}")
+    if bits == 32:
+        half, offset = 1.0, 0.0
+    else:
+        top = 255.0 if bits == 8 else 65535.0
+        # code = floor((n + 1) / 2 * top + 0.5) = floor(n * top/2 + top/2 + 0.5); the
+        # values are never negative, so truncation in the cast is the floor.
+        half, offset = top / 2.0, top / 2.0 + 0.5
+    sign = 1.0 if invert else -1.0
+    g_scale = np.float32(sign * strength * _method_scale(method))
+
+    rows = block_rows or max(1, _BLOCK_TEXELS // max(w, 1))
+    rows = int(min(rows, h))
+    buf = np.empty((rows + 2, w + 2), np.float32)
+    tmp = np.empty((rows + 2, w + 2), np.float32)
+    gx_b = np.empty((rows, w), np.float32)
+    gy_b = np.empty((rows, w), np.float32)
+    q_b = np.empty((rows, w), np.float32)
+    f_b = np.empty((rows, w, nch), np.float32) if bits != 32 else None
+    half32 = np.float32(half)
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        n = r1 - r0
+        gx, gy, q = gx_b[:n], gy_b[:n], q_b[:n]
+        g = _padded_rows(height, r0, r1, wrap, g_scale, buf)
+        # gx, gy are now -k b_s, -k b_t: the unnormalised normal's x and y.
+        _gradient(g, method, gx, gy, tmp)
+        # q = half / |(gx, gy, 1)|: the encoding's scale folded into the normalisation.
+        np.multiply(gx, gx, out=q)
+        np.multiply(gy, gy, out=tmp[:n, :w])
+        q += tmp[:n, :w]
+        q += np.float32(1.0)
+        np.sqrt(q, out=q)
+        np.divide(half32, q, out=q)
+        dst = out[r0:r1] if bits == 32 else f_b[:n]
+        np.multiply(gx, q, out=dst[:, :, 0])
+        np.multiply(gy, q, out=dst[:, :, 1])
+        if convention == "directx":
+            np.negative(dst[:, :, 1], out=dst[:, :, 1])
+        hc = 2 if hybrid == "blue" else (3 if hybrid == "alpha" else None)
+        if hybrid != "blue":
+            dst[:, :, 2] = q
+        if bits == 32:
+            if hc is not None:
+                dst[:, :, hc] = height[r0:r1]
+            continue
+        if hc is not None:
+            dst[:, :, hc] = 0.0
+        dst += np.float32(offset)
+        np.copyto(out[r0:r1], dst, casting="unsafe")
+        if hc is not None:
+            # Height codes in float64: h = code / top from a file comes back as
+            # exactly that code, and rounding is to the nearest code.
+            hcodes = np.clip(height[r0:r1], 0.0, 1.0).astype(np.float64)
+            hcodes *= 2.0 * half
+            hcodes += 0.5
+            np.copyto(out[r0:r1, :, hc], hcodes, casting="unsafe")
+    return out
+
+
+def _to_unit(pixels, biased):
+    """Integer codes or floats to floats; ``biased`` says whether values are (n + 1) / 2."""
+    pixels = np.asarray(pixels)
+    if pixels.ndim != 3 or pixels.shape[2] < 3:
+        raise InvalidImageError(f"a normal map needs (H, W, >=3) pixels, got shape {pixels.shape}")
+    if pixels.dtype == np.uint8:
+        values, default = pixels.astype(np.float32) / np.float32(255.0), True
+    elif pixels.dtype == np.uint16:
+        values, default = pixels.astype(np.float32) / np.float32(65535.0), True
+    elif np.issubdtype(pixels.dtype, np.floating):
+        values, default = pixels.astype(np.float32), False
+    else:
+        raise InvalidImageError(f"unsupported pixel type {pixels.dtype}")
+    return values, (default if biased is None else bool(biased))
+
+
+def decode_normal_map(pixels, convention="opengl", biased=None, normalize=True):
+    """Normals ``(H, W, 3)`` float32 (OpenGL orientation) from stored pixels.
+
+    Parameters
+    ----------
+    pixels : ndarray (H, W, C>=3), uint8 / uint16 codes or float
+    convention : the convention the map was stored in ("directx" negates G back).
+    biased : None: integer codes are ``(n + 1) / 2``, floats are ``n``;
+        True / False forces it (a Blender image gives floats in [0, 1]: True).
+    normalize : renormalise (undoes quantisation's length error).
+    """
+    values, biased = _to_unit(pixels, biased)
+    n = values[:, :, :3].copy()
+    if biased:
+        n *= 2.0
+        n -= 1.0
+    if convention == "directx":
+        n[:, :, 1] *= -1.0
+    if normalize:
+        length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
+        n /= np.maximum(length, np.float32(1e-12))[:, :, None]
+    return n
+
+
+def decode_hybrid(pixels, mode="alpha", convention="opengl", biased=None):
+    """``(normal (H, W, 3) float32, height (H, W) float32)`` of a hybrid map.
+
+    ``alpha``: RGB normal, A height. ``blue``: R, G = n_x, n_y, B = height and
+    ``n_z = sqrt(1 - n_x^2 - n_y^2)`` (clamped at 0). Integer heights are
+    codes / max; float heights as stored.
+    """
+    values, biased = _to_unit(pixels, biased)
+    if mode == "alpha":
+        if values.shape[2] < 4:
+            raise InvalidImageError("an 'alpha' hybrid map needs 4 channels")
+        normal = decode_normal_map(values, convention, biased=biased)
+        return normal, np.ascontiguousarray(values[:, :, 3])
+    if mode != "blue":
+        raise BumpKitError(f"unknown hybrid mode {mode!r}; use 'alpha' or 'blue'")
+    xy = values[:, :, :2].copy()
+    if biased:
+        xy *= 2.0
+        xy -= 1.0
+    if convention == "directx":
+        xy[:, :, 1] *= -1.0
+    nz = np.sqrt(np.maximum(0.0, 1.0 - xy[:, :, 0] ** 2 - xy[:, :, 1] ** 2))
+    normal = np.concatenate([xy, nz[:, :, None]], axis=2).astype(np.float32)
+    return normal, np.ascontiguousarray(values[:, :, 2])

@@ -1,0 +1,107 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Reference sphere tracer for distance-map displacement (PPDM), numpy only.
+
+Donnelly, "Per-Pixel Displacement Mapping with Distance Functions", GPU Gems 2
+ch. 8 (2005). The authority for the PPDM node group (addon/nodes/ppdm.py) and
+the OSL shader (shaders/bumpkit_ppdm.osl).
+
+Ray geometry is that of :mod:`addon.core.raymarch`: the toward-eye vector ``V``
+in texture space (:func:`raymarch.view_to_texture`), the eye ray
+``uv(z) = uv0 + z * V.xy / max(V.z, MIN_VZ)``, the relief between
+``z_top = (1 - m) * H`` and ``z_bottom = -m * H``.
+
+Voxel space. The distance volume (core/distance.py) measures distances in
+voxels: one texel of the (possibly resampled) tile across, one slice high.
+Its coordinates are ``x = s * W``, ``y = t * Ht`` and the level
+``w = (z / H + m) * D`` (0 at z_bottom, D at z_top). Per unit of descent in z
+the ray moves ``L = |(V.x / V.z * W, V.y / V.z * Ht, D / H)|`` voxels, so a
+safe step of ``r`` voxels is a descent of ``r / L``. Marching in voxel space
+makes the distance field's empty spheres apply as they are, at any UV scale
+and height scale: no object-space scaling guess is needed.
+
+Iteration (fixed count ``steps``, no early exit, identical in the shaders)::
+
+    z = z_top
+    repeat steps times:
+        w = (z / H + m) * D
+        r = D * sample_atlas(s, t, w) - 0.5
+        z = clamp(z - r / L, z_bottom, z_top)
+
+``sample_atlas`` is the trilinear lookup of :func:`addon.core.distance.sample_atlas`
+(two bilinear atlas reads mixed by the fractional slice, levels clamped to
+the slice centres). The stored distance is to the nearest *solid voxel
+centre*; the half voxel subtracted is the distance from such a centre to the
+voxel's face, so on a flat relief the march converges to the voxelised
+surface instead of half a voxel below it. Inside the solid (r = -0.5) the
+step is negative and the ray backs out towards the surface. The voxelised
+surface lies at ``round(h * D)`` slices, within half a slice (``H / (2 D)``)
+of the true relief.
+
+Outputs per ray: hit UV, ``depth = -z`` (object units), ``mask`` as in
+raymarch (1 for repeat, else 1 where the hit UV is in [0, 1]^2).
+"""
+
+import numpy as np
+
+from .distance import check_layout, pack_atlas, sample_atlas
+from .raymarch import MIN_VZ, _as_rays, _mask, ray_uv
+
+#: Half a voxel: from a solid voxel's centre to its face (see the module docstring).
+SURFACE_OFFSET = 0.5
+
+
+def voxel_ray_length(view_ts, layout, height_scale):
+    """Voxels travelled per unit of descent in z, ``(n,)`` (see the module docstring)."""
+    vz = np.maximum(view_ts[:, 2], MIN_VZ)
+    w = layout["tile_width"]
+    h = layout["tile_height"]
+    d = layout["slices"]
+    if not height_scale > 0.0:
+        raise ValueError("PPDM needs a positive height scale")
+    return np.sqrt((view_ts[:, 0] / vz * w) ** 2 + (view_ts[:, 1] / vz * h) ** 2 + (d / height_scale) ** 2)
+
+
+def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, wrap=None):
+    """Sphere-trace the eye rays through a packed distance atlas.
+
+    Parameters
+    ----------
+    atlas : ndarray (atlas_height, atlas_width) or (..., C) float, file order,
+        normalised distances (channel 0 is used)
+    layout : dict from :func:`addon.core.distance.pack_atlas`
+    height_scale, midlevel : float, H (object units, > 0) and m
+    uv0 : (n, 2) start UV on the polygon; view_ts : (n, 3) toward-eye in texture space
+    steps : int >= 1, fixed iteration count
+    wrap : None (the atlas layout's wrap), 'repeat' or 'clamp' (for the mask)
+
+    Returns
+    -------
+    uv (n, 2), depth (n,), mask (n,)
+    """
+    check_layout(layout)
+    atlas = np.asarray(atlas, dtype=np.float64)
+    if atlas.ndim == 3:
+        atlas = atlas[:, :, 0]
+    uv0, view_ts = _as_rays(uv0, view_ts)
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError("sphere_trace needs steps >= 1")
+    wrap = wrap or layout.get("wrap", "repeat")
+    d = layout["slices"]
+    z_top = (1.0 - midlevel) * height_scale
+    z_bottom = -midlevel * height_scale
+    length = voxel_ray_length(view_ts, layout, height_scale)
+    z = np.full(uv0.shape[0], z_top)
+    for _ in range(steps):
+        uv = ray_uv(uv0, view_ts, z)
+        w = (z / height_scale + midlevel) * d
+        r = d * sample_atlas(atlas, layout, uv[:, 0], uv[:, 1], w) - SURFACE_OFFSET
+        z = np.clip(z - r / length, z_bottom, z_top)
+    uv = ray_uv(uv0, view_ts, z)
+    return uv, -z, _mask(uv, wrap)
+
+
+def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat"):
+    """:func:`sphere_trace` on an unpacked volume ``(D, rows, cols)`` (packs it first)."""
+    atlas, layout = pack_atlas(volume, wrap=wrap)
+    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap)

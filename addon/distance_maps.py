@@ -1,0 +1,221 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Distance-map baking: files on disk and Blender images (glue around core/distance.py).
+
+Files: the atlas is written as a single-channel image (8 or 16-bit integer
+PNG/TIFF, or float EXR) holding distance / D; its layout is a JSON string in
+the file's metadata, under ``bumpkit:distance_layout`` and
+``ImageDescription`` (TIFF keeps only the latter), and in a sidecar
+``<output without extension>.json``. Neither the image nor the sidecar
+replaces an existing file unless ``overwrite``.
+
+Blender: :func:`ensure_distance_atlas` builds a float Non-Color image named
+``"<height> distance D<slices>"`` (plus the size when resampled), stores the
+layout in the image's custom property ``bumpkit_distance_layout`` and reuses
+a matching image instead of rebuilding; an image of that name that is not a
+matching atlas is never touched (the new one gets a free name).
+"""
+
+import json
+import os
+
+import numpy as np
+
+from .core import distance as core
+from .core.errors import BumpKitError, OutputExistsError
+from .imageio import check_bits, check_writable, output_extension, read_height, read_image, write_image
+
+LAYOUT_KEY = "bumpkit:distance_layout"
+LAYOUT_PROP = "bumpkit_distance_layout"
+SOURCE_PROP = "bumpkit_height_source"
+#: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
+MAX_ATLAS_WIDTH = 16384
+
+
+def sidecar_path(path):
+    """The layout sidecar of an atlas file: same name, ``.json``."""
+    return os.path.splitext(os.fspath(path))[0] + ".json"
+
+
+def fit_size(rows, cols, slices, size=None):
+    """Tile size ``(rows, cols)`` for a height map: ``size`` if given (int
+    for square or a pair), else the map's own, shrunk (keeping the aspect)
+    so that the strip atlas is at most :data:`MAX_ATLAS_WIDTH` wide."""
+    if size is not None:
+        if np.isscalar(size):
+            size = (int(size), int(size))
+        size = (int(size[0]), int(size[1]))
+        if min(size) < 1:
+            raise BumpKitError(f"size must be positive, got {size}")
+        if slices * (size[1] + 2) > MAX_ATLAS_WIDTH:
+            raise BumpKitError(
+                f"an atlas of {slices} slices {size[1]} texels wide would be "
+                f"{slices * (size[1] + 2)} texels wide (at most {MAX_ATLAS_WIDTH}); use a smaller --size or fewer --slices"
+            )
+        return size
+    limit = MAX_ATLAS_WIDTH // slices - 2
+    if limit < 1:
+        raise BumpKitError(f"{slices} slices do not fit in an atlas {MAX_ATLAS_WIDTH} texels wide")
+    if cols <= limit:
+        return rows, cols
+    return max(1, int(round(rows * limit / cols))), limit
+
+
+def bake_atlas(height, slices=16, size=None, wrap="repeat"):
+    """Height ``(rows, cols)`` in [0, 1] -> ``(atlas float32 (h, w), layout)``."""
+    slices = int(slices)
+    if slices < 1:
+        raise BumpKitError(f"slices must be at least 1, got {slices}")
+    rows, cols = np.asarray(height).shape[:2]
+    size = fit_size(rows, cols, slices, size)
+    volume = core.distance_volume(height, slices=slices, size=size, wrap=wrap)
+    atlas, layout = core.pack_atlas(volume, wrap=wrap)
+    return atlas, layout
+
+
+def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwrite=False, channel=None,
+                       wrap="repeat"):
+    """Bake the distance atlas of a height file into ``out_path`` (+ sidecar).
+
+    Parameters
+    ----------
+    in_path, out_path : str; the output format follows the extension
+    slices : int D; size : None, int or (rows, cols) tile size
+    bits : 8 | 16 (PNG, TIFF) or 16 | 32 (EXR: half or float)
+    overwrite : replace existing output and sidecar
+    channel : None (luminance) or 'R' | 'G' | 'B' | 'A'
+
+    Returns
+    -------
+    layout dict. Raises BumpKitError subclasses for bad input; nothing is
+    written then.
+    """
+    in_path = os.fspath(in_path)
+    out_path = os.fspath(out_path)
+    output_extension(out_path)
+    check_bits(out_path, bits)
+    if os.path.abspath(in_path) == os.path.abspath(out_path):
+        raise OutputExistsError(f"{out_path}: is the input file; refusing to overwrite it")
+    side = sidecar_path(out_path)
+    if os.path.abspath(side) == os.path.abspath(in_path):
+        raise OutputExistsError(f"{side}: sidecar would replace the input; choose another output name")
+    check_writable(out_path, overwrite)
+    check_writable(side, overwrite)
+    height = read_height(in_path, channel=channel)
+    atlas, layout = bake_atlas(height, slices, size, wrap)
+    layout = dict(layout, source=os.path.basename(in_path), bits=int(bits))
+    text = core.layout_to_json(layout)
+    write_image(out_path, atlas, bits=bits, overwrite=overwrite,
+                metadata={LAYOUT_KEY: text, "ImageDescription": text})
+    tmp = side + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(layout, fh, indent=2, sort_keys=True)
+        fh.write("\n")
+    os.replace(tmp, side)
+    return layout
+
+
+def read_layout(path):
+    """Layout of an atlas file: from its metadata, else from its sidecar."""
+    path = os.fspath(path)
+    data = read_image(path)
+    for key in (LAYOUT_KEY, "ImageDescription"):
+        text = data.metadata.get(key)
+        if isinstance(text, str) and core.LAYOUT_FORMAT in text:
+            return core.layout_from_json(text)
+    side = sidecar_path(path)
+    if os.path.isfile(side):
+        with open(side, encoding="utf-8") as fh:
+            return core.layout_from_json(fh.read())
+    raise BumpKitError(f"{path}: no distance-atlas layout in its metadata and no sidecar {side}")
+
+
+def read_atlas(path):
+    """``(atlas float32 (h, w) in [0, 1], layout)`` of an atlas file."""
+    data = read_image(path)
+    layout = read_layout(path)
+    from .core.image import normalize_pixels
+
+    atlas = normalize_pixels(data.pixels)[:, :, 0]
+    core.unpack_atlas(atlas, layout)  # checks the size against the layout
+    return atlas, layout
+
+
+# --------------------------------------------------------------------------
+# Blender images
+# --------------------------------------------------------------------------
+
+def atlas_name(height_image, slices, size=None):
+    base = f"{height_image.name} distance D{int(slices)}"
+    if size is not None:
+        base += f" {int(size[1])}x{int(size[0])}"
+    return base
+
+
+def image_layout(image):
+    """The layout stored on a Blender atlas image, or None."""
+    text = image.get(LAYOUT_PROP) if image is not None else None
+    if not text:
+        return None
+    try:
+        return core.layout_from_json(text)
+    except BumpKitError:
+        return None
+
+
+def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", overwrite=False, channel=None):
+    """The distance atlas of a Blender height image, baked when missing.
+
+    Parameters
+    ----------
+    height_image : bpy.types.Image
+    slices : int D; size : None (the image's own size, shrunk to fit
+        :data:`MAX_ATLAS_WIDTH`), int or (rows, cols)
+    wrap : 'repeat' | 'clamp'
+    overwrite : rebake into the existing matching image (in place)
+
+    Returns
+    -------
+    (atlas bpy.types.Image (float, Non-Color, Closest-safe layout), layout dict)
+    """
+    import bpy
+
+    from .images import array_to_image, height_from_image
+
+    if height_image is None:
+        raise BumpKitError("no height image given")
+    w, h = height_image.size
+    if size is not None and np.isscalar(size) and int(size) <= 0:
+        size = None
+    tile = fit_size(h, w, int(slices), size)
+    name = atlas_name(height_image, slices, None if size is None else tile)
+    existing = bpy.data.images.get(name)
+    layout = image_layout(existing)
+    matches = (
+        layout is not None
+        and layout["slices"] == int(slices)
+        and (layout["tile_height"], layout["tile_width"]) == tuple(tile)
+        and layout.get("wrap") == wrap
+        and existing.get(SOURCE_PROP) == height_image.name
+    )
+    if matches and not overwrite:
+        return existing, layout
+    height = height_from_image(height_image, channel=channel)
+    atlas, layout = bake_atlas(height, slices, tile, wrap)
+    layout = dict(layout, source=height_image.name)
+    if matches:
+        image = array_to_image(name, atlas, float_buffer=True, non_color=True, overwrite=True)
+    else:
+        unique = name
+        i = 1
+        while unique in bpy.data.images:
+            unique = f"{name}.{i:03d}"
+            i += 1
+        image = array_to_image(unique, atlas, float_buffer=True, non_color=True)
+    image[LAYOUT_PROP] = core.layout_to_json(layout)
+    image[SOURCE_PROP] = height_image.name
+    # Kept with the .blend: a generated image is lost on save otherwise.
+    try:
+        image.pack()
+    except RuntimeError:
+        pass
+    return image, layout

@@ -1,0 +1,196 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Mesh arrays in and tangent attributes out (bpy glue for core/tangents.py).
+
+Everything moves with ``foreach_get`` / ``foreach_set`` into typed numpy
+buffers. Frames are written as CORNER-domain FLOAT_VECTOR attributes
+``bumpkit_tangent`` and ``bumpkit_bitangent`` in object space.
+
+Edit Mode: a mesh in Edit Mode keeps its edits in the BMesh, and attributes
+written to ``Mesh`` data would be overwritten when Edit Mode is left.
+:func:`object_mode` leaves Edit Mode for the duration (which writes the edits
+into the mesh first) and goes back afterwards.
+"""
+
+import contextlib
+
+import bpy
+import numpy as np
+
+from .core import tangents as core_tangents
+from .core.errors import MeshError
+
+TANGENT_ATTR = "bumpkit_tangent"
+BITANGENT_ATTR = "bumpkit_bitangent"
+METHODS = core_tangents.METHODS + ("MIKKTSPACE",)
+SPACES = core_tangents.SPACES
+
+
+def uv_map_name(mesh, uv_map=None):
+    """Name of the UV map to use: ``uv_map`` if given, else the active render UV map.
+
+    Raises MeshError when the mesh has no UV map or not the one asked for.
+    """
+    layers = mesh.uv_layers
+    if len(layers) == 0:
+        raise MeshError(f"mesh '{mesh.name}' has no UV map: add one (UV > Unwrap) before computing tangents")
+    if uv_map:
+        if uv_map not in layers:
+            names = ", ".join(layer.name for layer in layers)
+            raise MeshError(f"mesh '{mesh.name}' has no UV map '{uv_map}' (it has: {names})")
+        return uv_map
+    for layer in layers:
+        if layer.active_render:
+            return layer.name
+    return layers.active.name if layers.active else layers[0].name
+
+
+def read_arrays(mesh, uv_map=None):
+    """Arrays for :func:`core.tangents.compute_tangents`.
+
+    Returns
+    -------
+    dict with ``positions`` (V, 3) float32, ``corner_verts`` (L,) int32,
+    ``poly_sizes`` (P,) int32, ``uvs`` (L, 2) float32, ``normals`` (L, 3) float32,
+    ``uv_map`` (str).
+
+    Raises MeshError for a mesh without faces or UVs.
+    """
+    if len(mesh.polygons) == 0:
+        raise MeshError(f"mesh '{mesh.name}' has no faces: tangent frames need polygons")
+    name = uv_map_name(mesh, uv_map)
+    V, L, P = len(mesh.vertices), len(mesh.loops), len(mesh.polygons)
+    positions = np.empty(V * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", positions)
+    corner_verts = np.empty(L, dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corner_verts)
+    poly_sizes = np.empty(P, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", poly_sizes)
+    uvs = np.empty(L * 2, dtype=np.float32)
+    mesh.uv_layers[name].uv.foreach_get("vector", uvs)
+    normals = np.empty(L * 3, dtype=np.float32)
+    if hasattr(mesh, "corner_normals"):  # Blender 4.1+
+        mesh.corner_normals.foreach_get("vector", normals)
+    else:  # pragma: no cover - Blender 4.0 and older
+        mesh.calc_normals_split()
+        mesh.loops.foreach_get("normal", normals)
+    return {
+        "positions": positions.reshape(V, 3),
+        "corner_verts": corner_verts,
+        "poly_sizes": poly_sizes,
+        "uvs": uvs.reshape(L, 2),
+        "normals": normals.reshape(L, 3),
+        "uv_map": name,
+    }
+
+
+def _corner_vector_attribute(mesh, name):
+    attr = mesh.attributes.get(name)
+    if attr is not None and (attr.domain != "CORNER" or attr.data_type != "FLOAT_VECTOR"):
+        mesh.attributes.remove(attr)
+        attr = None
+    if attr is None:
+        attr = mesh.attributes.new(name, "FLOAT_VECTOR", "CORNER")
+    return attr
+
+
+def write_frames(mesh, tangent, bitangent):
+    """Store ``(L, 3)`` arrays as the CORNER attributes ``bumpkit_tangent`` / ``bumpkit_bitangent``."""
+    L = len(mesh.loops)
+    for name, data in ((TANGENT_ATTR, tangent), (BITANGENT_ATTR, bitangent)):
+        data = np.ascontiguousarray(data, dtype=np.float32).reshape(-1)
+        if data.size != L * 3:
+            raise MeshError(f"{data.size // 3} frame vectors for {L} corners of mesh '{mesh.name}'")
+        # Look the attribute up again after each creation: adding an attribute
+        # can reallocate the collection and invalidate earlier references.
+        _corner_vector_attribute(mesh, name)
+        mesh.attributes[name].data.foreach_set("vector", data)
+    mesh.update()
+
+
+def read_frames(mesh):
+    """``(tangent, bitangent)`` as stored, each ``(L, 3)`` float32 (KeyError if missing)."""
+    L = len(mesh.loops)
+    out = []
+    for name in (TANGENT_ATTR, BITANGENT_ATTR):
+        buf = np.empty(L * 3, dtype=np.float32)
+        mesh.attributes[name].data.foreach_get("vector", buf)
+        out.append(buf.reshape(L, 3))
+    return tuple(out)
+
+
+def mikktspace_frames(mesh, uv_map=None):
+    """Blender's MikkTSpace: ``(tangent, bitangent, sign)`` with ``b = sign * (N x t)``.
+
+    Raises MeshError where Blender refuses the mesh (n-gons, no UVs, no faces).
+    """
+    if len(mesh.polygons) == 0:
+        raise MeshError(f"mesh '{mesh.name}' has no faces: tangent frames need polygons")
+    name = uv_map_name(mesh, uv_map)
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    if (sizes > 4).any():
+        raise MeshError(
+            f"mesh '{mesh.name}' has {int((sizes > 4).sum())} n-gon(s): Blender's MikkTSpace accepts only "
+            "triangles and quads; triangulate, or use LENGYEL, APPROXIMATE or CHEAT, which accept n-gons"
+        )
+    try:
+        mesh.calc_tangents(uvmap=name)
+    except RuntimeError as exc:
+        raise MeshError(f"Blender's MikkTSpace refused mesh '{mesh.name}': {exc}") from None
+    L = len(mesh.loops)
+    t = np.empty(L * 3, dtype=np.float32)
+    s = np.empty(L, dtype=np.float32)
+    n = np.empty(L * 3, dtype=np.float32)
+    mesh.loops.foreach_get("tangent", t)
+    mesh.loops.foreach_get("bitangent_sign", s)
+    mesh.loops.foreach_get("normal", n)
+    mesh.free_tangents()
+    t = t.reshape(L, 3).astype(np.float64)
+    n = n.reshape(L, 3).astype(np.float64)
+    s = s.astype(np.float64)
+    return t, s[:, None] * np.cross(n, t), s
+
+
+def compute_frames(mesh, method="LENGYEL", space="TANGENT", uv_map=None):
+    """Frames of ``mesh`` (Object Mode data) without writing them.
+
+    MIKKTSPACE in TEXTURE space keeps Blender's directions and gives them the
+    lengths of LENGYEL's S and T (Blender does not expose MikkTSpace's magnitudes).
+
+    Returns ``(TangentFrames, uv_map_name)``.
+    """
+    if method not in METHODS:
+        raise MeshError(f"unknown tangent method {method!r}; expected one of {METHODS}")
+    if space not in SPACES:
+        raise MeshError(f"unknown tangent space {space!r}; expected one of {SPACES}")
+    arrays = read_arrays(mesh, uv_map)
+    name = arrays.pop("uv_map")
+    if method != "MIKKTSPACE":
+        return core_tangents.compute_tangents(method=method, space=space, **arrays), name
+    t, b, s = mikktspace_frames(mesh, name)
+    if space == "TEXTURE":
+        ref = core_tangents.compute_tangents(method="LENGYEL", space="TEXTURE", **arrays)
+        t = t * np.linalg.norm(ref.tangent, axis=1)[:, None]
+        b = b * np.linalg.norm(ref.bitangent, axis=1)[:, None]
+    return core_tangents.TangentFrames(t, b, s), name
+
+
+def store_tangents(mesh, method="LENGYEL", space="TANGENT", uv_map=None):
+    """Compute and write the frames of ``mesh``; returns the UV map name used."""
+    frames, name = compute_frames(mesh, method, space, uv_map)
+    write_frames(mesh, frames.tangent, frames.bitangent)
+    return name
+
+
+@contextlib.contextmanager
+def object_mode(context=None):
+    """Leave Edit Mode (all objects in it) for the block and return to it afterwards."""
+    context = context or bpy.context
+    was_edit = context.mode == "EDIT_MESH"
+    if was_edit:
+        bpy.ops.object.mode_set(mode="OBJECT")
+    try:
+        yield was_edit
+    finally:
+        if was_edit:
+            bpy.ops.object.mode_set(mode="EDIT")

@@ -1,0 +1,135 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Normal-map node groups that shade with BumpKit's stored tangent frames.
+
+Groups
+------
+``"BumpKit Normal Map v1"`` (tangent space)
+    Frame: the CORNER attributes ``bumpkit_tangent`` (t') and
+    ``bumpkit_bitangent`` (b' = sign * (N x t')), as written by
+    ``bumpkit.compute_tangents`` in TANGENT space (any method, MIKKTSPACE too).
+    ``n_obj = x t' + y b' + z N``.
+``"BumpKit Normal Map (Texture Space) v1"``
+    Frame: S = dP/ds and T = dP/dt with their lengths (TEXTURE space). The map
+    is read as the normal of a height field z(s, t) in (s, t, z) coordinates,
+    n = (-z_s, -z_t, 1) up to length, whose surface ``P + z N`` has the normal
+    ``(S + z_s N) x (T + z_t N) ~ x (T x N) + y (N x S) + z (S x T)``, i.e. the
+    inverse transpose of [S T N] applied to n; multiplied by sign(det[S T N]) so
+    that mirrored islands face outward. With orthonormal S, T this is exactly
+    the tangent-space formula.
+
+Interface (both groups)
+-----------------------
+Inputs: ``Color`` (COLOR, the map sampled Non-Color), ``Strength`` (FLOAT,
+default 1: Blender's Normal Map node rule ``normalize(N + (n - N) * Strength)``),
+``Hybrid Blue`` (FLOAT 0/1: 1 reads a 'blue' hybrid map, R and G hold n_x and
+n_y, B holds the height, and n_z = sqrt(1 - n_x^2 - n_y^2)).
+Outputs: ``Normal`` (VECTOR, world-space shading normal for a BSDF's Normal
+input), ``Height`` (FLOAT, the B channel: the height of a 'blue' hybrid map).
+
+Spaces (measured with bpy 5.0.1, tests/test_normal_map_group.py)
+------------------------------------------------------------------
+The Attribute node delivers the CORNER FLOAT_VECTOR attributes in *object
+space* in both Cycles and Eevee: a rotated and non-uniformly scaled object
+renders exactly the stored numbers. The Texture Coordinate node's Normal is
+the object-space shading normal. The frame algebra therefore runs in object
+space, and the result goes to world space with a Vector Transform node
+(type NORMAL, object -> world: the inverse transpose of the object matrix),
+which is also what Cycles' own Normal Map node does; so a non-uniformly scaled
+object gets the normal of the scaled surface, not a skewed one.
+"""
+
+from . import common
+
+TANGENT_GROUP = "BumpKit Normal Map v1"
+TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
+REVISION = 1
+TANGENT_ATTR = "bumpkit_tangent"
+BITANGENT_ATTR = "bumpkit_bitangent"
+
+
+def _interface(group):
+    common.add_socket(group, "Color", "INPUT", "COLOR", default=(0.5, 0.5, 1.0, 1.0),
+                      description="Normal map colour, sampled as Non-Color data")
+    common.add_socket(group, "Strength", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=10.0,
+                      description="0: the mesh's normal, 1: the map's normal")
+    common.add_socket(group, "Hybrid Blue", "INPUT", "FLOAT", default=0.0, min_value=0.0, max_value=1.0,
+                      description="1: blue hybrid map (B holds height, n_z rebuilt from R and G)")
+    common.add_socket(group, "Normal", "OUTPUT", "VECTOR", description="World-space shading normal")
+    common.add_socket(group, "Height", "OUTPUT", "FLOAT", description="The B channel (height of a blue hybrid map)")
+
+
+def _decode(b, group_in):
+    """(x, y, z) of the map's normal and the raw B channel, as sockets."""
+    r, g, bl = b.separate(group_in.outputs["Color"])
+    x = b.madd(r, 2.0, -1.0)
+    y = b.madd(g, 2.0, -1.0)
+    z_map = b.madd(bl, 2.0, -1.0)
+    rest = b.sub(b.sub(1.0, b.mul(x, x)), b.mul(y, y))
+    z_blue = b.math("SQRT", b.math("MAXIMUM", rest, 0.0))
+    z = b.mix_float(group_in.outputs["Hybrid Blue"], z_map, z_blue)
+    return x, y, z, bl
+
+
+def _attribute(b, name):
+    node = b.node("ShaderNodeAttribute", label=name, attribute_type="GEOMETRY", attribute_name=name)
+    return node.outputs["Vector"]
+
+
+def _finish(b, group_in, group_out, n_obj, height):
+    """Object-space normal -> world, Strength mix with the shading normal, outputs."""
+    b.next_column()
+    xf = b.node("ShaderNodeVectorTransform", label="object -> world (normal)",
+                vector_type="NORMAL", convert_from="OBJECT", convert_to="WORLD")
+    b.link(n_obj, xf.inputs["Vector"])
+    n_world = b.normalize(xf.outputs["Vector"])
+    geo = b.node("ShaderNodeNewGeometry")
+    base = geo.outputs["Normal"]
+    mixed = b.vadd(base, b.vscale(b.vsub(n_world, base), group_in.outputs["Strength"]))
+    b.link(b.normalize(mixed), group_out.inputs["Normal"])
+    b.link(height, group_out.inputs["Height"])
+
+
+def _build_tangent(group):
+    _interface(group)
+    b = common.TreeBuilder(group)
+    gin = b.node("NodeGroupInput")
+    b.next_column()
+    x, y, z, height = _decode(b, gin)
+    b.next_column()
+    t = _attribute(b, TANGENT_ATTR)
+    bt = _attribute(b, BITANGENT_ATTR)
+    n = b.node("ShaderNodeTexCoord").outputs["Normal"]  # object space
+    n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
+    b.next_column()
+    gout = b.node("NodeGroupOutput")
+    _finish(b, gin, gout, n_obj, height)
+
+
+def _build_texture(group):
+    _interface(group)
+    b = common.TreeBuilder(group)
+    gin = b.node("NodeGroupInput")
+    b.next_column()
+    x, y, z, height = _decode(b, gin)
+    b.next_column()
+    S = _attribute(b, TANGENT_ATTR)
+    T = _attribute(b, BITANGENT_ATTR)
+    N = b.normalize(b.node("ShaderNodeTexCoord").outputs["Normal"])
+    TxN = b.cross(T, N)
+    NxS = b.cross(N, S)
+    SxT = b.cross(S, T)
+    handed = b.math("SIGN", b.dot(S, TxN))
+    n_obj = b.vadd(b.vadd(b.vscale(TxN, x), b.vscale(NxS, y)), b.vscale(SxT, z))
+    n_obj = b.vscale(n_obj, handed)
+    b.next_column()
+    gout = b.node("NodeGroupOutput")
+    _finish(b, gin, gout, n_obj, height)
+
+
+def ensure_normal_map_group(space="TANGENT"):
+    """The normal-map group for ``space`` ('TANGENT' or 'TEXTURE'), built if missing or older."""
+    if space == "TANGENT":
+        return common.get_or_create(TANGENT_GROUP, REVISION, _build_tangent)
+    if space == "TEXTURE":
+        return common.get_or_create(TEXTURE_GROUP, REVISION, _build_texture)
+    raise ValueError(f"unknown tangent space {space!r}; expected 'TANGENT' or 'TEXTURE'")

@@ -1,0 +1,324 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Shader node group for PPDM: per-pixel displacement with distance maps.
+
+Donnelly, GPU Gems 2 ch. 8: sphere tracing through a distance volume. The
+numpy authority is :func:`addon.core.sphere_trace.sphere_trace`; this group
+runs the same iteration with the same constants::
+
+    z = z_top
+    repeat Steps times:
+        uv = T0 + z * V.xy / V.z
+        w  = (z / H + m) * D                  level in slices
+        r  = D * trilinear(atlas, uv, w) - 0.5   safe distance, voxels
+        z  = clamp(z - r / L, z_bottom, z_top)
+
+``L`` is the ray's length in voxel space per unit of descent (texel across,
+slice high; see core/sphere_trace.py), so the step is safe at any UV and
+height scale. The trilinear lookup is two Linear (EXTEND) reads of the atlas
+in the two slices around ``w - 0.5``, mixed by the fractional slice; the
+atlas tiles carry a one-texel border so a read never mixes two slices
+(core/distance.py).
+
+Name: ``"BumpKit PPDM v1 [height] {atlas}"`` plus tags for non-default
+options as the parallax groups (``unrolled16``, ``attr``, ``clamp``...).
+
+Interface (the parallax family's, addon/nodes/parallax.py):
+    inputs  UV (VECTOR), Height Scale (FLOAT, object units), Midlevel (FLOAT,
+            default 1), Steps (INT, default 16; leave unlinked for Cycles),
+            UV Size (VECTOR, object units per UV unit along s, t; (1, 1) with
+            texture-space attributes), and with a shadow variant Shadow Steps,
+            Light Direction (world, toward the light), Shadow Softness
+    outputs UV (VECTOR), Depth (FLOAT), Normal (VECTOR, world space),
+            Mask (FLOAT), Shadow (FLOAT, 1 = lit)
+
+The shadow march is the parallax family's (raymarch.shadow, on the height
+image), started from the sphere tracer's hit.
+"""
+
+from . import common
+from .common import TreeBuilder, add_socket
+from . import parallax as px
+
+VERSION = 1
+REVISION = 1
+STEP_STATE = ("Z",)
+#: MANUAL: bilinear from 4 Closest reads per slice (exact in Eevee and
+#: Cycles); LINEAR: 2 Linear reads per step (Cycles only: Eevee mipmaps them).
+FILTERINGS = ("MANUAL", "LINEAR")
+
+
+def _layout_consts(layout):
+    d = int(layout["slices"])
+    w = int(layout["tile_width"])
+    h = int(layout["tile_height"])
+    b = int(layout["border"])
+    return d, w, h, b
+
+
+def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
+    """One sphere-tracing step: state Z; constants T0, R (= V.xy / V.z),
+    L (voxels per unit descent), Top, Bottom, H, m.
+
+    Name ``"BumpKit PPDM Step v1 {atlas}"``; D, tile size and border come
+    from ``layout`` at build time.
+    """
+    d, w, h, bd = _layout_consts(layout)
+    repeat = layout.get("wrap", "repeat") == "repeat"
+    if filtering not in FILTERINGS:
+        raise ValueError(f"{filtering!r} is not one of {FILTERINGS}")
+    # One group per filtering; the name says which.
+    tag = " linear" if filtering == "LINEAR" else ""
+    name = f"BumpKit PPDM Step v{VERSION}{tag} {{{atlas_image.name}}}"
+    tw = w + 2 * bd
+
+    def build(g):
+        add_socket(g, "Z", "INPUT", "FLOAT")
+        for s in ("T0", "R"):
+            add_socket(g, s, "INPUT", "VECTOR")
+        for s in ("L", "Top", "Bottom", "H", "m"):
+            add_socket(g, s, "INPUT", "FLOAT")
+        add_socket(g, "Z", "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi = b.node("NodeGroupInput")
+        go = b.node("NodeGroupOutput")
+        o = gi.outputs
+        z = o["Z"]
+        uv = b.vadd(o["T0"], b.vscale(o["R"], z))
+        s, t, _ = b.separate(uv)
+        if repeat:
+            s = b.math("FRACT", s)
+            t = b.math("FRACT", t)
+        else:
+            s = b.math("MINIMUM", b.math("MAXIMUM", s, 0.0), 1.0)
+            t = b.math("MINIMUM", b.math("MAXIMUM", t, 0.0), 1.0)
+        level = b.mul(b.add(b.div(z, o["H"]), o["m"]), float(d))
+        f = b.math("MINIMUM", b.math("MAXIMUM", b.sub(level, 0.5), 0.0), float(d - 1))
+        k0 = b.math("MINIMUM", b.math("FLOOR", f), float(max(d - 2, 0)))
+        frac = b.sub(f, k0)
+        if filtering == "LINEAR":
+            # u0 = (k0 * tw + border + s * W) / (D * tw); the next slice is 1/D to the right.
+            u0 = b.div(b.madd(s, float(w), b.madd(k0, float(tw), float(bd))), float(d * tw))
+            v = b.div(b.madd(t, float(h), float(bd)), float(h + 2 * bd))
+
+            def read(u):
+                tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension="EXTEND")
+                tex.image = atlas_image
+                b.link(b.combine(u, v, 0.0), tex.inputs["Vector"])
+                # Non-Color grey: R is the stored value.
+                return b.separate(tex.outputs["Color"])[0]
+
+            a = read(u0)
+            c = read(b.add(u0, 1.0 / d)) if d > 1 else None
+        else:
+            # Bilinear by hand from four Closest reads at texel centres: the
+            # atlas coordinate jumps between slices from pixel to pixel, which
+            # makes Eevee's Linear lookups pick a coarse mipmap (blurring
+            # slices together); Closest reads are exact in both engines.
+            x = b.madd(s, float(w), float(bd) - 0.5)
+            y = b.madd(t, float(h), float(bd) - 0.5)
+            x0 = b.math("FLOOR", x)
+            y0 = b.math("FLOOR", y)
+            fx = b.sub(x, x0)
+            fy = b.sub(y, y0)
+            du = 1.0 / (d * tw)
+            dv = 1.0 / (h + 2 * bd)
+            # Texel centre (x0, y0) of slice k0 in atlas coordinates.
+            p00 = b.combine(b.madd(b.add(x0, 0.5), du, b.mul(k0, 1.0 / d)), b.mul(b.add(y0, 0.5), dv), 0.0)
+
+            def fetch(p):
+                tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
+                tex.image = atlas_image
+                b.link(p, tex.inputs["Vector"])
+                # Grey Non-Color texel: every channel holds the stored value.
+                return tex.outputs["Color"]
+
+            def read(p):
+                bottom = b.mix_vector(fx, fetch(p), fetch(b.vadd(p, (du, 0.0, 0.0))))
+                top = b.mix_vector(fx, fetch(b.vadd(p, (0.0, dv, 0.0))), fetch(b.vadd(p, (du, dv, 0.0))))
+                return b.mix_vector(fy, bottom, top)
+
+            a = read(p00)
+            c = read(b.vadd(p00, (1.0 / d, 0.0, 0.0))) if d > 1 else None
+            if c is not None:
+                a = b.mix_vector(frac, a, c)
+                c = None
+            a = b.separate(a)[0]
+        dist = b.mix_float(frac, a, c) if c is not None else a
+        r = b.sub(b.mul(dist, float(d)), 0.5)
+        z_new = b.sub(z, b.div(r, o["L"]))
+        z_new = b.math("MINIMUM", b.math("MAXIMUM", z_new, o["Bottom"]), o["Top"])
+        b.link(z_new, go.inputs["Z"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map, wrap, normal_source,
+               normal_image, shadow, shadow_steps, filtering="MANUAL"):
+    tags = []
+    if filtering == "LINEAR":
+        tags.append("linear")
+    if loop == "UNROLLED":
+        tags.append(f"unrolled{steps}")
+    if tangent_source == "ATTRIBUTE":
+        tags.append("attr")
+    if uv_map:
+        tags.append(f"uv={uv_map}")
+    if wrap == "CLAMP":
+        tags.append("clamp")
+    if normal_source != "HEIGHT":
+        tags.append(f"{normal_source.lower()}={normal_image.name if normal_image else '?'}")
+    if shadow != "NONE":
+        tags.append(f"shadow-{shadow.lower()}" + (f"{shadow_steps}" if loop == "UNROLLED" else ""))
+    tag = (" " + " ".join(tags)) if tags else ""
+    return f"BumpKit PPDM v{VERSION}{tag} [{height_image.name}] {{{atlas_image.name}}}"
+
+
+def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None, *, tangent_source="MIKKTSPACE",
+                      uv_map="", normal_source="HEIGHT", normal_image=None, shadow="NONE", shadow_steps=16,
+                      filtering="MANUAL", **_ignored):
+    """Get or build the PPDM group.
+
+    Parameters
+    ----------
+    height_image : bpy.types.Image, the height map (normal from its slopes,
+        shadow march)
+    atlas_image, layout : from :func:`addon.distance_maps.ensure_distance_atlas`
+    steps : default of the Steps input (UNROLLED: the steps built; the
+        input is clamped to them)
+    unrolled : None (repeat zone on 5.0+, unrolled on 4.x), True or False
+    tangent_source, uv_map, normal_source, normal_image, shadow,
+    shadow_steps : as :func:`addon.nodes.parallax.ensure_parallax_group`.
+    filtering : "MANUAL" (default; 8 Closest reads per step, exact in both
+        engines) or "LINEAR" (2 Linear reads; exact in Cycles only, Eevee
+        blurs them through mipmaps).
+    The wrap (REPEAT / CLAMP) is the atlas layout's. Unknown keyword
+    options (e.g. min_steps from a caller that passes the parallax set) are
+    ignored.
+    """
+    from ..core.distance import check_layout
+
+    check_layout(layout)
+    if unrolled is None:
+        loop = px.default_loop()
+    else:
+        loop = "UNROLLED" if unrolled else "REPEAT"
+    if loop == "REPEAT" and not common.REPEAT_ZONES:
+        raise ValueError("repeat zones in shader nodes need Blender 5.0 or later; use unrolled=True")
+    wrap = "CLAMP" if layout.get("wrap") == "clamp" else "REPEAT"
+    for value, allowed in ((tangent_source, px.TANGENT_SOURCES), (normal_source, px.NORMAL_SOURCES),
+                           (shadow, px.SHADOWS)):
+        if value not in allowed:
+            raise ValueError(f"{value!r} is not one of {allowed}")
+    if normal_source != "HEIGHT" and normal_image is None:
+        raise ValueError(f"normal_source {normal_source!r} needs a normal_image")
+    steps = int(steps)
+    if steps < 1:
+        raise ValueError("PPDM needs steps >= 1")
+    name = group_name(height_image, atlas_image, loop=loop, steps=steps, tangent_source=tangent_source,
+                      uv_map=uv_map, wrap=wrap, normal_source=normal_source, normal_image=normal_image,
+                      shadow=shadow, shadow_steps=shadow_steps, filtering=filtering)
+
+    def build(g):
+        _build(g, height_image, atlas_image, layout, loop, steps, tangent_source, uv_map, wrap, normal_source,
+               normal_image, shadow, shadow_steps, filtering)
+
+    g = common.get_or_create(name, REVISION, build)
+    g["bumpkit_technique"] = "PPDM"
+    g["bumpkit_loop"] = loop
+    return g
+
+
+def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, wrap, normal_source, normal_image,
+           shadow, shadow_steps, filtering):
+    add_socket(g, "UV", "INPUT", "VECTOR", description="Texture coordinates of the shading point")
+    g.interface.items_tree["UV"].hide_value = True
+    add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
+    add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
+    add_socket(g, "Steps", "INPUT", "INT", steps, 1, 1024, description="Sphere-tracing steps; keep unlinked for Cycles")
+    add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
+    if shadow != "NONE":
+        add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light")
+        add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0), description="World space, toward the light")
+        add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6, description="SOFT: blocker height (fraction of H) for a full shadow")
+    for name, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT")):
+        add_socket(g, name, "OUTPUT", kind)
+
+    d, w, h, _ = _layout_consts(layout)
+    b = TreeBuilder(g)
+    gi = b.node("NodeGroupInput")
+    go = b.node("NodeGroupOutput")
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    t0 = b.vmath("MULTIPLY", o["UV"], (1.0, 1.0, 0.0))
+    S, T, N, geo = px._frame(b, gi, tangent_source, uv_map)
+    e_obj = b.normalize(px._transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
+    vs, vt, vz = px._to_texture(b, e_obj, S, T, N)
+    vz_safe = b.math("MAXIMUM", vz, px.MIN_VZ)
+    rs = b.div(vs, vz_safe)
+    rt = b.div(vt, vz_safe)
+    r = b.combine(rs, rt, 0.0)
+    z_top = b.mul(b.sub(1.0, m), H)
+    z_bottom = b.mul(b.mul(m, -1.0), H)
+    # Voxels per unit descent: |(Vs/Vz W, Vt/Vz Ht, D/H)| (core/sphere_trace.py).
+    lx = b.mul(rs, float(w))
+    ly = b.mul(rt, float(h))
+    lz = b.div(float(d), H)
+    length = b.math("SQRT", b.add(b.add(b.mul(lx, lx), b.mul(ly, ly)), b.mul(lz, lz)))
+    b.next_column()
+
+    step = ensure_sphere_step_group(atlas_image, layout, filtering)
+    consts = {"T0": t0, "R": r, "L": length, "Top": z_top, "Bottom": z_bottom, "H": H, "m": m}
+    if loop == "UNROLLED":
+        # The Steps input still counts: steps past it leave Z unchanged.
+        state = {"Z": z_top}
+        for i in range(steps):
+            n = px._group_node(b, step)
+            for k, v in list(state.items()) + list(consts.items()):
+                b.set_input(n.inputs[k], v)
+            active = b.math("LESS_THAN", float(i), b.sub(o["Steps"], 0.5))
+            state = {"Z": px._lerp(b, active, state["Z"], n.outputs["Z"])}
+    else:
+        state = px._run_loop(b, step, STEP_STATE, {"Z": z_top}, consts, o["Steps"], "REPEAT", steps)
+    z_hit = state["Z"]
+    uv_hit = px._uv_at(b, t0, r, z_hit)
+    b.next_column()
+
+    depth = b.mul(z_hit, -1.0)
+    if wrap == "CLAMP":
+        sx, sy, _ = b.separate(uv_hit)
+        inside = b.mul(b.mul(b.math("GREATER_THAN", sx, -1e-7), b.math("LESS_THAN", sx, 1.0 + 1e-7)),
+                       b.mul(b.math("GREATER_THAN", sy, -1e-7), b.math("LESS_THAN", sy, 1.0 + 1e-7)))
+    else:
+        inside = 1.0
+
+    hgroup = px.ensure_height_group(image, wrap)
+    iw, ih = image.size
+    if normal_source == "HEIGHT":
+        n_obj = px._height_normal(b, hgroup, uv_hit, S, T, N, H, max(iw, 1), max(ih, 1))
+    else:
+        n_obj = px._map_normal(b, normal_image, uv_hit, S, T, N, normal_source, wrap)
+    n_world = b.normalize(px._transform(b, n_obj, "NORMAL", "OBJECT", "WORLD"))
+
+    lit = 1.0
+    if shadow != "NONE":
+        l_obj = b.normalize(px._transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
+        ls, lt, lzz = px._to_texture(b, l_obj, S, T, N)
+        lz_safe = b.math("MAXIMUM", lzz, px.MIN_VZ)
+        lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
+        sn = o["Shadow Steps"]
+        if loop == "UNROLLED":
+            sn = b.math("MINIMUM", sn, float(shadow_steps))
+        sstep = b.div(b.sub(z_top, z_hit), sn)
+        sgroup = px.ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"))
+        sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_hit, "Step": sstep, "N": sn, "H": H, "m": m,
+                   "Softness": o["Shadow Softness"]}
+        ss = px._run_loop(b, sgroup, px.SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop,
+                          shadow_steps)
+        facing = b.math("GREATER_THAN", lzz, 0.0)
+        lit = b.mul(facing, px._not(b, b.math("MINIMUM", b.math("MAXIMUM", ss["Occ"], 0.0), 1.0)))
+
+    b.set_input(go.inputs["UV"], uv_hit)
+    b.set_input(go.inputs["Depth"], depth)
+    b.set_input(go.inputs["Normal"], n_world)
+    b.set_input(go.inputs["Mask"], inside)
+    b.set_input(go.inputs["Shadow"], lit)

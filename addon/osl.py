@@ -1,0 +1,203 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""OSL script nodes for the parallax family (Cycles only, CPU or OptiX).
+
+The shader is ``shaders/bumpkit_parallax.osl`` (beside the add-on package);
+its definitions are those of :mod:`addon.core.raymarch`. It is loaded as an
+*internal* text datablock (so nothing is written next to the add-on, which an
+external script's ``.oso`` would be) and compiled through Cycles' own OSL
+path, which needs ``oslquery`` importable (inside Blender it is; with the bpy
+wheel the project's ``.pth`` puts Blender's bundled site-packages on the path).
+
+Sockets of the Script node (names as the node groups of addon/nodes/parallax.py):
+inputs "Height File" (string, a path), "Technique" (int: 0 PARALLAX,
+1 PARALLAX_LIMITED, 2 RELIEF, 3 POM), "UV", "Tangent", "Bitangent" (object
+space S = dP/ds, T = dP/dt with lengths), "Use Derivatives" (int: 1 = solve S,
+T from the screen-space derivatives of P and UV instead), "Height Scale",
+"Midlevel", "Steps" (POM: the maximum), "Min Steps", "Refine Steps", "Wrap"
+(0 repeat, 1 clamp), "Light Direction" (world space, toward the light),
+"Shadow Mode" (0 none, 1 hard, 2 soft), "Shadow Steps", "Shadow Softness";
+outputs "UV", "Depth", "Normal" (world space), "Mask", "Shadow".
+
+OSL's texture() reads image *files* by path: a packed, generated or edited
+image is first written to a float EXR in BumpKit's user folder
+(:func:`image_file_for_osl`); the user's own files are never written.
+"""
+
+import hashlib
+import os
+import tempfile
+
+import bpy
+import numpy as np
+
+from .core.errors import BumpKitError
+from .imageio import write_image
+
+SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "shaders")
+PARALLAX_SHADER = "bumpkit_parallax.osl"
+#: Bumped when the shader's interface changes (text datablock names carry it).
+REVISION = 1
+TECHNIQUE_CODES = {"PARALLAX": 0, "PARALLAX_LIMITED": 1, "RELIEF": 2, "POM": 3}
+SHADOW_CODES = {"NONE": 0, "HARD": 1, "SOFT": 2}
+WRAP_CODES = {"REPEAT": 0, "CLAMP": 1, "repeat": 0, "clamp": 1}
+
+
+def shader_path(name=PARALLAX_SHADER):
+    """Absolute path of a shader shipped in ``shaders/``."""
+    path = os.path.join(SHADER_DIR, name)
+    if not os.path.isfile(path):
+        raise BumpKitError(f"{path}: the OSL shader is missing from the installation")
+    return path
+
+
+def enable_osl(scene):
+    """Cycles with Open Shading Language on the CPU (OSL does not run on the GPU but OptiX)."""
+    scene.render.engine = "CYCLES"
+    scene.cycles.shading_system = True
+
+
+def ensure_text(name=PARALLAX_SHADER):
+    """The shader's source as a text datablock ``"<name> v<REVISION>"``, refreshed from disk."""
+    source = open(shader_path(name), encoding="utf-8").read()
+    text_name = f"{name} v{REVISION}"
+    text = bpy.data.texts.get(text_name)
+    if text is None:
+        text = bpy.data.texts.new(text_name)
+    if text.as_string() != source:
+        text.clear()
+        text.write(source)
+    return text
+
+
+def compile_script_node(node):
+    """Compile a Script node through Cycles; raise :class:`BumpKitError` on failure.
+
+    Returns the list of (level, message) Cycles reported.
+    """
+    try:
+        from cycles import osl as cycles_osl
+    except ImportError as exc:  # pragma: no cover - a build without Cycles
+        raise BumpKitError("Cycles is not available: OSL shaders need Cycles") from exc
+    messages = []
+
+    def report(kind, message):
+        messages.append((sorted(kind)[0] if kind else "INFO", str(message)))
+
+    try:
+        ok = cycles_osl.update_script_node(node, report)
+    except ImportError as exc:
+        raise BumpKitError(
+            "OSL compile needs the 'oslquery' module (bundled with Blender; with the bpy wheel, "
+            "run through the project's .venv, whose .pth adds Blender's site-packages)") from exc
+    if not ok:
+        detail = "; ".join(m for _, m in messages) or "no message"
+        raise BumpKitError(f"OSL shader {node.name!r} failed to compile: {detail}")
+    return messages
+
+
+def image_file_for_osl(image, folder=None):
+    """A file path OSL's texture() can read with the pixels of ``image``.
+
+    A clean, unpacked image whose file exists is used where it is. Otherwise
+    (packed, generated, edited in Blender, or missing on disk) its pixels are
+    written to a float EXR named after the image and a hash of its pixels in
+    ``folder`` (default: BumpKit's extension user folder, else the temporary
+    folder); the same pixels reuse the same file.
+    """
+    if image is None:
+        raise BumpKitError("no height image given for the OSL shader")
+    path = bpy.path.abspath(image.filepath_raw or image.filepath, library=image.library) if image.filepath else ""
+    if (path and os.path.isfile(path) and image.packed_file is None and not image.is_dirty
+            and image.source == "FILE"):
+        return os.path.abspath(path)
+    from .images import image_to_array
+
+    pixels = image_to_array(image)  # (H, W, 4) file order
+    digest = hashlib.sha1(np.ascontiguousarray(pixels).tobytes()).hexdigest()[:16]
+    folder = folder or _user_folder()
+    os.makedirs(folder, exist_ok=True)
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in image.name)[:48]
+    out = os.path.join(folder, f"{safe}-{digest}.exr")
+    if not os.path.isfile(out):
+        write_image(out, pixels[:, :, :3], bits=32, overwrite=False)
+    return out
+
+
+def _user_folder():
+    package = __package__ or ""
+    if package.startswith("bl_ext."):
+        try:
+            return os.path.join(bpy.utils.extension_path_user(package, create=True), "osl_textures")
+        except (ValueError, RuntimeError):
+            pass
+    return os.path.join(tempfile.gettempdir(), "bumpkit-osl")
+
+
+def add_parallax_script_node(tree, technique, height_image=None, *, height_file=None, uv_socket=None,
+                             height_scale=0.05, midlevel=1.0, steps=32, min_steps=8, refine_steps=6,
+                             wrap="REPEAT", shadow="NONE", shadow_steps=16, shadow_softness=0.1,
+                             light_direction=(0.0, 0.0, 1.0), tangent_source="ATTRIBUTE", uv_map="",
+                             scene=None):
+    """Add a compiled ``bumpkit_parallax`` Script node to ``tree`` and wire its inputs.
+
+    Parameters
+    ----------
+    tree : bpy.types.ShaderNodeTree (a material's)
+    technique : 'PARALLAX' | 'PARALLAX_LIMITED' | 'RELIEF' | 'POM'
+    height_image : bpy.types.Image, or height_file : str (a path OSL can read)
+    uv_socket : an output socket giving the start UV; default a new UV Map node (``uv_map``).
+    tangent_source : 'ATTRIBUTE' (Attribute nodes ``bumpkit_tangent`` / ``bumpkit_bitangent``,
+        texture-space mode, object space) or 'DERIVATIVES' (solved per pixel in the shader).
+    scene : if given, switched to Cycles with OSL (:func:`enable_osl`).
+    Other parameters as the node groups; ``steps`` is POM's maximum.
+
+    Returns
+    -------
+    bpy.types.ShaderNodeScript, with outputs "UV", "Depth", "Normal", "Mask", "Shadow".
+    """
+    if technique not in TECHNIQUE_CODES:
+        raise BumpKitError(f"unknown technique {technique!r}; OSL offers {sorted(TECHNIQUE_CODES)}")
+    if shadow not in SHADOW_CODES:
+        raise BumpKitError(f"unknown shadow mode {shadow!r}; expected one of {sorted(SHADOW_CODES)}")
+    if wrap not in WRAP_CODES:
+        raise BumpKitError(f"unknown wrap {wrap!r}; expected REPEAT or CLAMP")
+    if tangent_source not in ("ATTRIBUTE", "DERIVATIVES"):
+        raise BumpKitError(f"unknown tangent source {tangent_source!r} for OSL; expected ATTRIBUTE or DERIVATIVES")
+    if height_file is None:
+        height_file = image_file_for_osl(height_image)
+    if scene is not None:
+        enable_osl(scene)
+    node = tree.nodes.new("ShaderNodeScript")
+    node.name = node.label = f"BumpKit OSL {technique}"
+    node.mode = "INTERNAL"
+    node.script = ensure_text()
+    compile_script_node(node)
+    inputs = node.inputs
+    inputs["Height File"].default_value = os.fspath(height_file)
+    inputs["Technique"].default_value = TECHNIQUE_CODES[technique]
+    inputs["Height Scale"].default_value = float(height_scale)
+    inputs["Midlevel"].default_value = float(midlevel)
+    inputs["Steps"].default_value = int(steps)
+    inputs["Min Steps"].default_value = int(min_steps)
+    inputs["Refine Steps"].default_value = int(refine_steps)
+    inputs["Wrap"].default_value = WRAP_CODES[wrap]
+    inputs["Light Direction"].default_value = tuple(light_direction)
+    inputs["Shadow Mode"].default_value = SHADOW_CODES[shadow]
+    inputs["Shadow Steps"].default_value = int(shadow_steps)
+    inputs["Shadow Softness"].default_value = float(shadow_softness)
+    inputs["Use Derivatives"].default_value = 1 if tangent_source == "DERIVATIVES" else 0
+    x, y = node.location
+    if uv_socket is None:
+        uv = tree.nodes.new("ShaderNodeUVMap")
+        uv.uv_map = uv_map
+        uv.location = (x - 400, y)
+        uv_socket = uv.outputs["UV"]
+    tree.links.new(uv_socket, inputs["UV"])
+    if tangent_source == "ATTRIBUTE":
+        for i, (name, socket) in enumerate((("bumpkit_tangent", "Tangent"), ("bumpkit_bitangent", "Bitangent"))):
+            attr = tree.nodes.new("ShaderNodeAttribute")
+            attr.attribute_type = "GEOMETRY"
+            attr.attribute_name = name
+            attr.location = (x - 400, y - 150 * (i + 1))
+            tree.links.new(attr.outputs["Vector"], inputs[socket])
+    return node

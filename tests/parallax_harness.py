@@ -1,0 +1,324 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Render-versus-reference harness for the parallax family (node groups and OSL).
+
+Used by tests/test_osl.py and by the node-group tests. The workflow::
+
+    scene = build_plane_scene(elevation_deg=45)             # plane, camera, attributes
+    image, path = height_image(height_array, tmp_path)      # float EXR, Non-Color
+    mat = ...  a material on scene.plane whose node gives the shifted UV ...
+    rendered = render_emission(scene, mat, uv_socket, "CYCLES")   # (h, w, 4) file order
+    ref = reference(scene, "POM", height_array, H, m, steps=..)   # same camera rays
+    stats = compare_uv(rendered, ref)                       # errors on valid pixels
+
+Definitions
+-----------
+* The plane (object ``BumpKitPlane``) spans ``size = (sx, sy)`` object units
+  centred on its origin in the XY plane, normal +Z, with UVs
+  ``s = (x/sx + 1/2) * uv_repeat[0]``, ``t = (y/sy + 1/2) * uv_repeat[1]``: so
+  ``S = (sx/us, 0, 0)``, ``T = (0, sy/ut, 0)`` (object space). The corner
+  attributes ``bumpkit_tangent = S`` and ``bumpkit_bitangent = T`` are stored
+  (texture-space mode of the shared contract), so shaders can be tested
+  without the tangent baker. The object may be moved / rotated / scaled via
+  ``obj_matrix``; the reference works in object space throughout.
+* The camera looks at the plane's centre from ``elevation_deg`` above the
+  plane and ``azimuth_deg`` around +Z (0 = from -Y), at ``distance``;
+  ``angle`` is the field of view of the larger image side (sensor fit AUTO).
+* Renders: emission only, black world, transparent film (alpha = coverage),
+  view transform Standard, 32-bit float EXR, read back in file row order.
+  Cycles: 1 sample, CPU, box filter 0.01 px, no denoising, no adaptive
+  sampling, no bounces (lands within ~0.05 px of pixel centres). Eevee: 1 TAA
+  sample (lands on pixel centres).
+* Reference: the camera rays through pixel centres
+  (:func:`addon.core.raymarch.camera_rays_to_plane`) marched with
+  :func:`addon.core.raymarch.march` on the same height array.
+* Excluded pixels (:func:`discontinuity_mask`): pixels whose ray misses the
+  plane or whose 8 neighbours do not all hit it, and pixels on depth
+  discontinuities, where the reference hit UV jumps between neighbours by
+  more than ``factor`` times the jump of the unshifted UV (there a 0.05 px
+  sampling offset changes the answer completely).
+"""
+
+import math
+import os
+
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from addon.core import raymarch
+from addon.imageio import read_image, write_image
+from addon.images import load_image
+
+PLANE_NAME = "BumpKitPlane"
+
+
+def eevee_engine():
+    """Eevee's engine id in this Blender ('BLENDER_EEVEE_NEXT' on 4.2-4.5, 'BLENDER_EEVEE' on 5.0)."""
+    ids = [item.identifier for item in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items]
+    return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in ids else "BLENDER_EEVEE"
+
+
+class PlaneScene:
+    """What :func:`build_plane_scene` made; all the numbers the reference needs."""
+
+    def __init__(self, scene, plane, camera, size, uv_repeat, resolution):
+        self.scene = scene
+        self.plane = plane
+        self.camera = camera
+        self.size = size
+        self.uv_repeat = uv_repeat
+        self.resolution = resolution
+
+    @property
+    def S(self):
+        return np.array([self.size[0] / self.uv_repeat[0], 0.0, 0.0])
+
+    @property
+    def T(self):
+        return np.array([0.0, self.size[1] / self.uv_repeat[1], 0.0])
+
+    @property
+    def N(self):
+        return np.array([0.0, 0.0, 1.0])
+
+    def rays(self):
+        """uv0 (h, w, 2), view_ts (h, w, 3), hit (h, w), cos_theta (h, w): see camera_rays_to_plane."""
+        bpy.context.view_layer.update()
+        origin = np.array([-0.5 * self.size[0], -0.5 * self.size[1], 0.0])
+        uv0, view_ts, hit, cos_theta = raymarch.camera_rays_to_plane(
+            np.array(self.camera.matrix_world), self.camera.data.angle, self.resolution,
+            np.array(self.plane.matrix_world), origin, self.S, self.T, self.N)
+        with np.errstate(invalid="ignore"):
+            on = ((uv0[..., 0] >= 0) & (uv0[..., 0] <= self.uv_repeat[0])
+                  & (uv0[..., 1] >= 0) & (uv0[..., 1] <= self.uv_repeat[1]))
+        return uv0, view_ts, hit & on, cos_theta
+
+
+def build_plane_scene(elevation_deg=45.0, azimuth_deg=20.0, resolution=(48, 48), size=(2.0, 2.0),
+                      uv_repeat=(1.0, 1.0), distance=4.0, angle=None, obj_matrix=None):
+    """A plane with UVs and tangent attributes and a camera; returns a :class:`PlaneScene`.
+
+    Uses the current scene (call after factory settings, e.g. the clean_blender fixture).
+    ``angle`` defaults to the one that frames the plane's diagonal.
+    """
+    scene = bpy.context.scene
+    sx, sy = size
+    us, ut = uv_repeat
+    mesh = bpy.data.meshes.new(PLANE_NAME)
+    verts = [(-sx / 2, -sy / 2, 0.0), (sx / 2, -sy / 2, 0.0), (sx / 2, sy / 2, 0.0), (-sx / 2, sy / 2, 0.0)]
+    mesh.from_pydata(verts, [], [(0, 1, 2, 3)])
+    uv = mesh.uv_layers.new(name="UVMap")
+    uv.data.foreach_set("uv", np.array([0, 0, us, 0, us, ut, 0, ut], dtype=np.float32))
+    S = (sx / us, 0.0, 0.0)
+    T = (0.0, sy / ut, 0.0)
+    for name, vec in (("bumpkit_tangent", S), ("bumpkit_bitangent", T)):
+        attr = mesh.attributes.new(name, "FLOAT_VECTOR", "CORNER")
+        attr.data.foreach_set("vector", np.tile(np.array(vec, dtype=np.float32), 4))
+    mesh.update()
+    plane = bpy.data.objects.new(PLANE_NAME, mesh)
+    scene.collection.objects.link(plane)
+    if obj_matrix is not None:
+        plane.matrix_world = Matrix(np.asarray(obj_matrix).tolist())
+
+    cam_data = bpy.data.cameras.new("BumpKitCamera")
+    cam_data.sensor_fit = "AUTO"
+    if angle is None:
+        angle = 2.0 * math.atan(0.5 * math.hypot(sx, sy) * 0.85 / distance)
+    cam_data.angle = angle
+    cam_data.clip_start = 0.01
+    cam = bpy.data.objects.new("BumpKitCamera", cam_data)
+    scene.collection.objects.link(cam)
+    el = math.radians(elevation_deg)
+    az = math.radians(azimuth_deg)
+    centre = Vector(plane.matrix_world.translation)
+    offset = Vector((math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el))) * distance
+    cam.location = centre + offset
+    cam.rotation_euler = (-offset).to_track_quat("-Z", "Y").to_euler()
+    scene.camera = cam
+
+    scene.render.resolution_x, scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.render.film_transparent = True
+    scene.view_settings.view_transform = "Standard"
+    scene.view_settings.look = "None"
+    scene.view_settings.exposure = 0.0
+    scene.view_settings.gamma = 1.0
+    # A black world: emission is then the only light (5.0 worlds always have nodes).
+    world = bpy.data.worlds.new("BumpKitWorld")
+    world.color = (0.0, 0.0, 0.0)
+    if world.node_tree is not None:
+        for node in world.node_tree.nodes:
+            if node.bl_idname == "ShaderNodeBackground":
+                node.inputs["Strength"].default_value = 0.0
+    scene.world = world
+    bpy.context.view_layer.update()
+    return PlaneScene(scene, plane, cam, tuple(size), tuple(uv_repeat), tuple(resolution))
+
+
+def height_image(height, folder, name="height.exr"):
+    """Write ``height`` (H, W) file order as a float EXR and load it Non-Color.
+
+    Returns ``(image, path)``. A file-backed image serves both the Image
+    Texture node and OSL's texture() (which reads files by path).
+    """
+    path = os.path.join(os.fspath(folder), name)
+    write_image(path, np.asarray(height, dtype=np.float32), bits=32, overwrite=True)
+    return load_image(path, non_color=True, check_existing=False), path
+
+
+def assign_material(scene_info, material):
+    """Make ``material`` the plane's only material."""
+    mesh = scene_info.plane.data
+    mesh.materials.clear()
+    mesh.materials.append(material)
+
+
+def render_emission(scene_info, material, socket, engine, path, shading_system=False):
+    """Render ``socket`` (any output socket of ``material``'s tree) as emission.
+
+    An Emission node and an active Material Output are added to the material
+    (the material is assigned to the plane). Returns float32 (h, w, 4) in file
+    row order: RGB = the socket's value (a vector's x, y, z), A = coverage.
+    """
+    scene = scene_info.scene
+    tree = material.node_tree
+    emit = tree.nodes.new("ShaderNodeEmission")
+    emit.inputs["Strength"].default_value = 1.0
+    # Other outputs are removed: which of several outputs is active is not
+    # reliably settable from Python (a second output does not win in 5.0).
+    for node in [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]:
+        tree.nodes.remove(node)
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    out.target = "ALL"
+    tree.links.new(socket, emit.inputs["Color"])
+    tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    assign_material(scene_info, material)
+    configure_engine(scene, engine, shading_system=shading_system)
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = os.fspath(path)
+    bpy.ops.render.render(write_still=True)
+    data = read_image(os.fspath(path))
+    return data.pixels.astype(np.float32)
+
+
+def configure_engine(scene, engine, shading_system=False):
+    """Engine settings for exactness renders (see the module docstring)."""
+    if engine == "CYCLES":
+        scene.render.engine = "CYCLES"
+        cy = scene.cycles
+        cy.device = "CPU"
+        cy.samples = 1
+        cy.use_adaptive_sampling = False
+        cy.use_denoising = False
+        cy.pixel_filter_type = "BOX"
+        cy.filter_width = 0.01
+        cy.max_bounces = 0
+        cy.shading_system = bool(shading_system)
+    else:
+        scene.render.engine = eevee_engine()
+        scene.eevee.taa_render_samples = 1
+        if hasattr(scene.render, "filter_size"):
+            scene.render.filter_size = 0.01
+
+
+class Reference:
+    """Reference hits for every pixel: uv (h, w, 2), depth (h, w), mask (h, w), uv0, hit, valid."""
+
+    def __init__(self, uv, depth, mask, uv0, hit, valid):
+        self.uv = uv
+        self.depth = depth
+        self.mask = mask
+        self.uv0 = uv0
+        self.hit = hit
+        self.valid = valid
+
+    @property
+    def excluded(self):
+        """Pixels on the plane that the comparison leaves out (count them in reports)."""
+        return int(np.count_nonzero(self.hit & ~self.valid))
+
+
+def reference(scene_info, technique, height, height_scale, midlevel, steps=32, min_steps=8, refine_steps=6,
+              wrap="repeat", factor=3.0):
+    """March the camera rays of ``scene_info`` with the numpy reference."""
+    uv0, view_ts, hit, cos_theta = scene_info.rays()
+    h, w = hit.shape
+    uv = np.full((h, w, 2), np.nan)
+    depth = np.full((h, w), np.nan)
+    mask = np.zeros((h, w))
+    idx = hit.ravel()
+    if idx.any():
+        r_uv, r_depth, r_mask = raymarch.march(
+            technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx],
+            steps=steps, min_steps=min_steps, refine_steps=refine_steps, cos_theta=cos_theta.ravel()[idx],
+            wrap=wrap)
+        uv.reshape(-1, 2)[idx] = r_uv
+        depth.reshape(-1)[idx] = r_depth
+        mask.reshape(-1)[idx] = r_mask
+    valid = ~discontinuity_mask(uv, uv0, hit, factor) & hit
+    return Reference(uv, depth, mask, uv0, hit, valid)
+
+
+def _neighbour_max(values, hit):
+    """Largest |difference| to the 8 neighbours (values (h, w, c)); inf where a neighbour misses."""
+    h, w = hit.shape
+    pad_v = np.pad(values, ((1, 1), (1, 1), (0, 0)), constant_values=np.nan)
+    pad_h = np.pad(hit, 1, constant_values=False)
+    out = np.zeros((h, w))
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dx == 0 and dy == 0:
+                continue
+            nb = pad_v[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            nh = pad_h[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+            d = np.max(np.abs(nb - values), axis=-1)
+            d = np.where(nh & hit, d, np.inf)
+            out = np.maximum(out, d)
+    return out
+
+
+def discontinuity_mask(uv, uv0, hit, factor=3.0):
+    """True where a pixel must be excluded: plane border, or a jump of the hit UV.
+
+    uv, uv0 (h, w, 2); hit (h, w) bool. A pixel is a discontinuity when its
+    largest hit-UV difference to a neighbour exceeds ``factor`` times its
+    largest start-UV difference (the parallax shift changing abruptly).
+    """
+    d_uv = _neighbour_max(np.nan_to_num(uv, nan=0.0), hit)
+    d_0 = _neighbour_max(np.nan_to_num(uv0, nan=0.0), hit)
+    return ~np.isfinite(d_uv) | (d_uv > factor * d_0)
+
+
+def compare_uv(rendered, ref, use_mask=False):
+    """Per-pixel UV errors on the valid pixels.
+
+    rendered (h, w, >=2) float (R = s, G = t); ref a :class:`Reference`.
+    With ``use_mask`` only pixels whose reference mask is 1 count.
+    Returns a dict: max, median, p99 (UV units), valid, excluded, pixels (on the plane),
+    and ``error`` (h, w) with NaN off the valid set.
+    """
+    valid = ref.valid.copy()
+    if use_mask:
+        valid &= ref.mask > 0.5
+    err = np.full(valid.shape, np.nan)
+    diff = np.max(np.abs(rendered[..., :2].astype(np.float64) - ref.uv), axis=-1)
+    err[valid] = diff[valid]
+    vals = diff[valid]
+    return {
+        "max": float(vals.max()) if vals.size else float("nan"),
+        "median": float(np.median(vals)) if vals.size else float("nan"),
+        "p99": float(np.percentile(vals, 99)) if vals.size else float("nan"),
+        "valid": int(vals.size),
+        "excluded": ref.excluded,
+        "pixels": int(np.count_nonzero(ref.hit)),
+        "error": err,
+    }
+
+
+def save_preview(path, rgb, scale=1.0):
+    """Write an 8-bit PNG preview of a render or a reference (values * scale clipped to [0, 1])."""
+    rgb = np.nan_to_num(np.asarray(rgb, dtype=np.float64), nan=0.0)
+    if rgb.ndim == 3 and rgb.shape[2] == 2:
+        rgb = np.concatenate([rgb, np.zeros(rgb.shape[:2] + (1,))], axis=2)
+    write_image(os.fspath(path), np.clip(rgb[..., :3] * scale, 0.0, 1.0), bits=8, overwrite=True)

@@ -1,0 +1,216 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The Blender-facing core on every supported Blender (4.2 LTS, 4.5 LTS, 5.0).
+
+Run by ``tools/compat.py`` (``make test-compat``) in ``.venv-compat/4.2``,
+``.venv-compat/4.5`` and the main ``.venv`` (5.0); also part of the main suite.
+Checks: every operator registers; every technique's node group builds on the
+unrolled path (all versions) and the repeat-zone path (5.0+), with the shared
+interface; one tiny Cycles render per technique that shows the surface and,
+for the parallax family, differs from the flat material; the Eevee engine id
+of this version; unregistering leaves no class behind.
+"""
+
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import addon
+from addon import images
+
+VERSION = bpy.app.version
+REPEAT_ZONES = VERSION >= (5, 0, 0)
+OPERATORS = ("bumpkit.bake_normal_map", "bumpkit.compute_tangents", "bumpkit.setup_material",
+             "bumpkit.bake_distance_map", "bumpkit.compare", "bumpkit.run_job", "bumpkit.add_node_group",
+             "bumpkit.load_height_image")
+PARALLAX_FAMILY = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
+TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM",
+              "DISPLACE_MODIFIER")
+OUTPUTS = {"UV", "Depth", "Normal", "Mask", "Shadow"}
+
+
+def _op_registered(idname):
+    mod, name = idname.split(".")
+    try:
+        getattr(getattr(bpy.ops, mod), name).get_rna_type()
+    except KeyError:
+        return False
+    return True
+
+
+def _eevee_id():
+    return "BLENDER_EEVEE_NEXT" if VERSION < (5, 0, 0) else "BLENDER_EEVEE"
+
+
+def test_every_operator_registers():
+    missing = [op for op in OPERATORS if not _op_registered(op)]
+    assert missing == []
+
+
+def test_eevee_engine_id_of_this_version(clean_blender):
+    items = bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()
+    assert _eevee_id() in items, items
+    bpy.context.scene.render.engine = _eevee_id()
+    assert bpy.context.scene.render.engine == _eevee_id()
+
+
+def test_unregister_leaves_nothing_and_registers_again():
+    addon.unregister()
+    try:
+        left = [n for n in dir(bpy.types) if n.startswith("BUMPKIT") or n.startswith("NODE_MT_bumpkit")]
+        assert left == [] and not hasattr(bpy.types.Scene, "bumpkit")
+    finally:
+        addon.register()
+    assert all(_op_registered(op) for op in ("bumpkit.run_job", "bumpkit.add_node_group"))
+
+
+def _height(tmp_path, name="h.png", size=32):
+    """A small relief: a raised square on a low floor, plus a ramp (float image, Non-Color).
+
+    Made through Blender, not OpenImageIO: the bpy 4.2 wheel does not bundle
+    the OpenImageIO Python module, and these tests must run there.
+    """
+    y, x = np.mgrid[0:size, 0:size] / size
+    h = 0.3 + 0.4 * x
+    h[(np.abs(x - 0.5) < 0.25) & (np.abs(y - 0.5) < 0.25)] = 1.0
+    return images.array_to_image(name, h.astype(np.float32), float_buffer=True, non_color=True)
+
+
+def _contains_repeat_zone(tree, seen=None):
+    seen = set() if seen is None else seen
+    if tree.name in seen:
+        return False
+    seen.add(tree.name)
+    for node in tree.nodes:
+        if node.bl_idname in ("GeometryNodeRepeatInput", "GeometryNodeRepeatOutput"):
+            return True
+        if node.bl_idname == "ShaderNodeGroup" and node.node_tree is not None:
+            if _contains_repeat_zone(node.node_tree, seen):
+                return True
+    return False
+
+
+def _sockets(group):
+    ins = {i.name for i in group.interface.items_tree if i.item_type == "SOCKET" and i.in_out == "INPUT"}
+    outs = {i.name for i in group.interface.items_tree if i.item_type == "SOCKET" and i.in_out == "OUTPUT"}
+    return ins, outs
+
+
+LOOPS = ("UNROLLED", "REPEAT") if REPEAT_ZONES else ("UNROLLED",)
+
+
+@pytest.mark.parametrize("loop", LOOPS)
+@pytest.mark.parametrize("technique", PARALLAX_FAMILY + ("PPDM",))
+def test_node_groups_build_on_this_version(clean_blender, tmp_path, technique, loop):
+    img = _height(tmp_path)
+    if technique == "PPDM":
+        from addon import distance_maps
+        from addon.nodes import ppdm
+        atlas, layout = distance_maps.ensure_distance_atlas(img, slices=4)
+        group = ppdm.ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=(loop == "UNROLLED"))
+    else:
+        from addon.nodes import parallax
+        group = parallax.ensure_parallax_group(technique, img, loop=loop, steps=4, min_steps=2, refine_steps=2)
+    ins, outs = _sockets(group)
+    assert {"UV", "Height Scale", "Midlevel"} <= ins
+    assert OUTPUTS <= outs
+    marching = technique in ("RELIEF", "POM", "PPDM")
+    assert _contains_repeat_zone(group) == (loop == "REPEAT" and marching)
+
+
+def test_repeat_zones_refused_before_5(clean_blender, tmp_path):
+    if REPEAT_ZONES:
+        pytest.skip("Blender 5.0+ has shader repeat zones")
+    from addon.nodes import parallax
+    with pytest.raises(ValueError, match="5.0"):
+        parallax.ensure_parallax_group("POM", _height(tmp_path), loop="REPEAT")
+
+
+def test_normal_map_groups_build(clean_blender):
+    from addon.nodes import normal_map
+    for space in ("TANGENT", "TEXTURE"):
+        group = normal_map.ensure_normal_map_group(space=space)
+        assert group is normal_map.ensure_normal_map_group(space=space)  # reused
+        assert len(group.nodes) > 2
+
+
+def _scene(resolution=24):
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = 1
+    scene.cycles.use_denoising = False
+    scene.cycles.seed = 0
+    scene.render.resolution_x = scene.render.resolution_y = resolution
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.image_settings.color_depth = "16"
+    scene.view_settings.view_transform = "Standard"
+    cam_data = bpy.data.cameras.new("cam")
+    cam_data.type = "ORTHO"
+    cam_data.ortho_scale = 2.2
+    cam = bpy.data.objects.new("cam", cam_data)
+    # 45 degrees above the plane, looking at its centre
+    cam.location = (0.0, -3.0, 3.0)
+    cam.rotation_euler = (np.radians(45.0), 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    scene.camera = cam
+    sun_data = bpy.data.lights.new("sun", "SUN")
+    sun_data.energy = 4.0
+    sun = bpy.data.objects.new("sun", sun_data)
+    sun.rotation_euler = (0.5, 0.3, 0.0)
+    scene.collection.objects.link(sun)
+    world = bpy.data.worlds.new("w")
+    scene.world = world
+    return scene
+
+
+def _render(scene, path):
+    """Render to a PNG and read it back through Blender: (H, W, 4) float in [0, 1]."""
+    scene.render.filepath = path
+    bpy.ops.render.render(write_still=True)
+    img = bpy.data.images.load(path)
+    w, h = img.size
+    buf = np.empty(w * h * 4, np.float32)
+    img.pixels.foreach_get(buf)
+    bpy.data.images.remove(img)
+    return buf.reshape(h, w, 4).astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def flat_render(tmp_path_factory):
+    return {}
+
+
+@pytest.mark.parametrize("technique", TECHNIQUES)
+def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_render):
+    from addon import materials
+
+    scene = _scene()
+    img = _height(tmp_path)
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    kwargs = dict(height_scale=0.15, midlevel=1.0, steps=8, min_steps=4, refine_steps=3)
+    if not REPEAT_ZONES and technique in PARALLAX_FAMILY + ("PPDM",):
+        kwargs["loop"] = "UNROLLED"
+    mat = materials.build_material(obj, technique, img, **kwargs)
+    assert mat.get("bumpkit_technique") == technique
+    if technique == "DISPLACE_MODIFIER":
+        copy = bpy.data.objects[mat["bumpkit_displace_object"]]
+        assert copy.active_material == mat and any(m.type == "DISPLACE" for m in copy.modifiers)
+        obj.hide_render = True  # the displaced copy stands in for it
+    else:
+        assert obj.active_material == mat
+    pixels = _render(scene, str(tmp_path / f"{technique}.png"))
+    rgb = pixels[:, :, :3]
+    assert np.isfinite(rgb).all()
+    assert rgb.mean() > 0.02, f"{technique}: render is black"
+    # the plane fills a good part of the frame: not a blank background
+    assert rgb.std() > 0.005 or technique == "FLAT"
+    if technique == "FLAT":
+        flat_render["FLAT"] = rgb
+    elif technique in PARALLAX_FAMILY + ("PPDM", "DISPLACE_MODIFIER") and "FLAT" in flat_render:
+        # a 0.15 deep relief seen at 45 degrees must move the texture visibly
+        diff = np.abs(rgb - flat_render["FLAT"]).mean()
+        assert diff > 0.01, f"{technique}: looks like FLAT (mean difference {diff:.4f})"

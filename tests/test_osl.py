@@ -1,0 +1,213 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The OSL parallax shader, rendered in Cycles (CPU), against the numpy reference per pixel.
+
+Also checks the render harness itself (tests/parallax_harness.py) on a plain
+UV Map node in both engines, since the node-group tests rely on it.
+"""
+
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+from addon import osl
+from addon.core import raymarch as rm
+from addon.core.errors import BumpKitError
+
+RES = (48, 40)
+# Bounds on valid (non-discontinuity) pixels, UV units. Measured: max ~1e-4 (float32
+# shader arithmetic and Cycles' ~0.05 px sample jitter with a 0.01 px box filter).
+UV_MAX = 1e-3
+UV_MEDIAN = 1e-4
+
+
+def _smooth_height(n=32):
+    yy, xx = np.mgrid[0:n, 0:n] / n
+    return (0.5 + 0.5 * np.sin(2 * np.pi * 2 * xx) * np.cos(2 * np.pi * yy)).astype(np.float32)
+
+
+def _step_height(n=64):
+    h = np.zeros((n, n), dtype=np.float32)
+    h[:, : n // 2] = 1.0
+    h[n // 4: 3 * n // 4, n // 2:] = 0.5
+    return h
+
+
+def _checker(uv, n=8):
+    """A checker at the shifted UV: what a colour texture driven by the UV output shows."""
+    c = (np.floor(np.nan_to_num(uv[..., 0]) * n) + np.floor(np.nan_to_num(uv[..., 1]) * n)) % 2
+    return np.repeat((0.2 + 0.6 * c)[..., None], 3, axis=2)
+
+
+def _preview(tmp_path, name, rendered, ref):
+    ph.save_preview(tmp_path / f"{name}_osl.png", _checker(rendered) * rendered[..., 3:4])
+    ph.save_preview(tmp_path / f"{name}_ref.png", _checker(ref.uv) * ref.hit[..., None])
+
+
+def _osl_material(name, technique, height_file, **kw):
+    mat = bpy.data.materials.new(name)
+    node = osl.add_parallax_script_node(mat.node_tree, technique, height_file=height_file, **kw)
+    return mat, node
+
+
+def test_harness_uv_map_matches_camera_rays_in_cycles(clean_blender, tmp_path):
+    for elev in (45.0, 20.0):
+        scene = ph.build_plane_scene(elev, resolution=RES)
+        mat = bpy.data.materials.new("uv")
+        uv_node = mat.node_tree.nodes.new("ShaderNodeUVMap")
+        out = ph.render_emission(scene, mat, uv_node.outputs["UV"], "CYCLES", tmp_path / f"uv{elev}.exr")
+        uv0, _, hit, _ = scene.rays()
+        assert np.array_equal(out[..., 3] > 0.5, hit)
+        err = np.abs(out[..., :2] - uv0)[hit]
+        assert err.max() < 5e-4, err.max()
+        for obj in list(bpy.data.objects):
+            bpy.data.objects.remove(obj)
+
+
+def test_harness_uv_map_matches_camera_rays_in_eevee(clean_blender, tmp_path):
+    scene = ph.build_plane_scene(45.0, resolution=(32, 32))
+    mat = bpy.data.materials.new("uv")
+    uv_node = mat.node_tree.nodes.new("ShaderNodeUVMap")
+    out = ph.render_emission(scene, mat, uv_node.outputs["UV"], ph.eevee_engine(), tmp_path / "uv.exr")
+    uv0, _, hit, _ = scene.rays()
+    assert np.array_equal(out[..., 3] > 0.5, hit)
+    # Eevee's film keeps half floats: 2^-11 relative.
+    assert np.abs(out[..., :2] - uv0)[hit].max() < 1e-3
+
+
+@pytest.mark.parametrize("elev", [45.0, 20.0])
+def test_osl_techniques_match_reference(clean_blender, tmp_path, elev):
+    height = _smooth_height()
+    H, m = 0.15, 1.0
+    scene = ph.build_plane_scene(elev, resolution=RES)
+    _, path = ph.height_image(height, tmp_path)
+    for tech in rm.TECHNIQUES:
+        mat, node = _osl_material(tech, tech, path, height_scale=H, midlevel=m, steps=24, min_steps=6,
+                                  refine_steps=5, scene=scene.scene)
+        out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / f"{tech}.exr",
+                                 shading_system=True)
+        ref = ph.reference(scene, tech, height, H, m, steps=24, min_steps=6, refine_steps=5)
+        stats = ph.compare_uv(out, ref)
+        _preview(tmp_path, f"{tech}_{int(elev)}", out, ref)
+        assert stats["valid"] > 0.7 * stats["pixels"], stats
+        assert stats["max"] < UV_MAX, (tech, elev, stats["max"])
+        assert stats["median"] < UV_MEDIAN, (tech, elev, stats["median"])
+        # The shift is real: far from the unshifted UV on most pixels.
+        shift = np.max(np.abs(ref.uv - ref.uv0), axis=-1)[ref.valid]
+        assert np.median(shift) > 20 * UV_MAX
+        depth = ph.render_emission(scene, mat, node.outputs["Depth"], "CYCLES", tmp_path / f"{tech}_d.exr",
+                                   shading_system=True)
+        d_err = np.abs(depth[..., 0] - ref.depth)[ref.valid]
+        assert d_err.max() < H * 5e-3, (tech, d_err.max())
+
+
+def test_osl_step_discontinuities_are_excluded_and_counted(clean_blender, tmp_path):
+    height = _step_height()
+    H, m = 0.2, 1.0
+    scene = ph.build_plane_scene(30.0, azimuth_deg=60.0, resolution=RES)
+    _, path = ph.height_image(height, tmp_path)
+    mat, node = _osl_material("relief", "RELIEF", path, height_scale=H, midlevel=m, steps=64, refine_steps=8,
+                              scene=scene.scene)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "step.exr", shading_system=True)
+    ref = ph.reference(scene, "RELIEF", height, H, m, steps=64, refine_steps=8)
+    stats = ph.compare_uv(out, ref)
+    _preview(tmp_path, "step", out, ref)
+    assert stats["excluded"] > 0  # the walls are there
+    assert stats["valid"] > 0.6 * stats["pixels"]
+    assert stats["p99"] < UV_MAX and stats["median"] < UV_MEDIAN, stats
+
+
+def test_osl_rotated_object_and_stretched_uvs(clean_blender, tmp_path):
+    height = _smooth_height()
+    H, m = 0.1, 0.7
+    rot = np.eye(4)
+    a = math.radians(35.0)
+    rot[:3, :3] = [[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]]
+    tilt = np.eye(4)
+    tilt[:3, :3] = [[1, 0, 0], [0, math.cos(0.4), -math.sin(0.4)], [0, math.sin(0.4), math.cos(0.4)]]
+    matrix = tilt @ rot
+    matrix[:3, 3] = (0.3, -0.2, 0.1)
+    scene = ph.build_plane_scene(50.0, resolution=RES, uv_repeat=(2.0, 1.0), obj_matrix=matrix)
+    _, path = ph.height_image(height, tmp_path)
+    for tech in ("PARALLAX", "POM"):
+        mat, node = _osl_material(tech, tech, path, height_scale=H, midlevel=m, steps=32, min_steps=8,
+                                  scene=scene.scene)
+        out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / f"rot_{tech}.exr",
+                                 shading_system=True)
+        ref = ph.reference(scene, tech, height, H, m, steps=32, min_steps=8)
+        stats = ph.compare_uv(out, ref)
+        assert stats["max"] < UV_MAX and stats["median"] < UV_MEDIAN, (tech, stats["max"], stats["median"])
+
+
+def test_osl_derivative_frame_matches_attribute_frame(clean_blender, tmp_path):
+    height = _smooth_height()
+    scene = ph.build_plane_scene(45.0, resolution=RES, uv_repeat=(1.5, 1.0))
+    _, path = ph.height_image(height, tmp_path)
+    mat, node = _osl_material("deriv", "POM", path, height_scale=0.1, tangent_source="DERIVATIVES",
+                              scene=scene.scene)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "deriv.exr", shading_system=True)
+    ref = ph.reference(scene, "POM", height, 0.1, 1.0)
+    stats = ph.compare_uv(out, ref)
+    # Screen-space derivatives of an affine UV are exact up to float rounding.
+    assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, (stats["median"], stats["p99"])
+
+
+def test_osl_shadow_normal_and_mask(clean_blender, tmp_path):
+    height = _step_height()
+    H, m = 0.2, 1.0
+    scene = ph.build_plane_scene(60.0, azimuth_deg=0.0, resolution=RES)
+    _, path = ph.height_image(height, tmp_path)
+    light = np.array([-math.cos(math.radians(40)), 0.0, math.sin(math.radians(40))])  # toward -s: the wall
+    mat, node = _osl_material("shadow", "RELIEF", path, height_scale=H, midlevel=m, steps=64, refine_steps=8,
+                              shadow="HARD", shadow_steps=32, light_direction=tuple(light), wrap="CLAMP",
+                              scene=scene.scene)
+    shadow = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "shadow.exr",
+                                shading_system=True)[..., 0]
+    ref = ph.reference(scene, "RELIEF", height, H, m, steps=64, refine_steps=8, wrap="clamp")
+    idx = ref.valid
+    L_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
+    ref_shadow = rm.shadow(height, H, m, ref.uv[idx], ref.depth[idx], np.tile(L_ts, (idx.sum(), 1)), steps=32,
+                           mode="HARD", wrap="clamp")
+    agree = np.abs(shadow[idx] - ref_shadow) < 0.5
+    ph.save_preview(tmp_path / "shadow.png", np.repeat(shadow[..., None], 3, axis=2))
+    assert 0.05 < ref_shadow.mean() < 0.95  # both lit and shadowed pixels
+    assert agree.mean() > 0.97, agree.mean()
+    normal = ph.render_emission(scene, mat, node.outputs["Normal"], "CYCLES", tmp_path / "normal.exr",
+                                shading_system=True)[..., :3]
+    ref_n = rm.surface_normal(height, H, ref.uv[idx], scene.S, scene.T, scene.N, wrap="clamp")
+    cos = np.sum(normal[idx] * ref_n, axis=1)
+    assert np.median(cos) > 0.9999
+    mask = ph.render_emission(scene, mat, node.outputs["Mask"], "CYCLES", tmp_path / "mask.exr",
+                              shading_system=True)[..., 0]
+    assert np.mean(np.abs(mask[idx] - ref.mask[idx]) < 0.5) > 0.99
+
+
+def test_image_file_for_osl_writes_generated_images_once(clean_blender, tmp_path):
+    from addon.images import array_to_image
+
+    image = array_to_image("gen height", np.linspace(0, 1, 12, dtype=np.float32).reshape(3, 4), float_buffer=True)
+    path = osl.image_file_for_osl(image, folder=os.fspath(tmp_path))
+    assert path.startswith(os.fspath(tmp_path)) and os.path.isfile(path)
+    from addon.imageio import read_image
+
+    data = read_image(path).pixels
+    np.testing.assert_allclose(data[..., 0], np.linspace(0, 1, 12).reshape(3, 4), atol=1e-6)
+    mtime = os.path.getmtime(path)
+    assert osl.image_file_for_osl(image, folder=os.fspath(tmp_path)) == path
+    assert os.path.getmtime(path) == mtime
+    # A clean file image is used where it is, never rewritten.
+    file_image, file_path = ph.height_image(np.zeros((2, 2)), tmp_path, name="user.exr")
+    assert osl.image_file_for_osl(file_image) == os.path.abspath(file_path)
+    with pytest.raises(BumpKitError):
+        osl.image_file_for_osl(None)
+
+
+def test_bad_options_are_refused(clean_blender):
+    mat = bpy.data.materials.new("bad")
+    with pytest.raises(BumpKitError):
+        osl.add_parallax_script_node(mat.node_tree, "CONE", height_file="x.exr")
+    with pytest.raises(BumpKitError):
+        osl.add_parallax_script_node(mat.node_tree, "POM", height_file="x.exr", shadow="FUZZY")

@@ -1,0 +1,520 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Packaging and the artist workflow (issue 7).
+
+Packaging: the manifest validates with Blender's own tooling, the zip holds
+only the add-on, and the zip installs into a temporary Blender user folder
+(in a subprocess, so this session's Blender is untouched), registers,
+runs an operator, and disables and uninstalls without leaving anything behind.
+
+Workflow: preferences, panels (disabled states say why), Add > BumpKit node
+groups (built once, reused, upgraded), the progress job (banded bake equals
+the operator's bake), the sample maps (as documented, deterministic,
+tileable) and the demo .blend script.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+import zipfile
+
+import bpy
+import numpy as np
+import pytest
+
+import addon
+from addon import imageio, jobs, menus, preferences, ui
+from addon.core import heightmap
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tools"))
+import build_zip  # noqa: E402
+import make_samples  # noqa: E402
+
+PY = sys.executable
+OPERATORS = ("bumpkit.bake_normal_map", "bumpkit.compute_tangents", "bumpkit.setup_material",
+             "bumpkit.bake_distance_map", "bumpkit.compare")
+EXT_PKG = "bl_ext.user_default.bumpkit"
+
+
+# ---------------------------------------------------------------- manifest and zip
+
+def test_manifest_validates_with_blender_tooling():
+    proc = subprocess.run([PY, build_zip.find_blender_ext(), "validate", ROOT], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_manifest_version_is_addon_version():
+    with open(os.path.join(ROOT, "blender_manifest.toml"), "rb") as fh:
+        manifest = tomllib.load(fh)
+    assert tuple(int(p) for p in manifest["version"].split(".")) == addon.VERSION
+    assert manifest["id"] == "bumpkit"
+    assert build_zip.code_version() == addon.VERSION
+
+
+def test_forbidden_entry_detector():
+    names = ["__init__.py", "addon/core/texture.py", "tests/test_x.py", "addon/__pycache__/a.cpython-311.pyc",
+             ".venv/lib/x.py", "bench/run.py", "samples/bricks.png", "tools/compat.py", "shaders/a.osl"]
+    assert build_zip.forbidden_entries(names) == names[2:8]
+
+
+@pytest.fixture(scope="module")
+def built_zip(tmp_path_factory):
+    return build_zip.build(str(tmp_path_factory.mktemp("dist")))
+
+
+def test_zip_holds_the_addon_and_nothing_else(built_zip):
+    with zipfile.ZipFile(built_zip) as zf:
+        names = set(zf.namelist())
+    assert os.path.basename(built_zip) == "bumpkit-%d.%d.%d.zip" % addon.VERSION
+    assert build_zip.forbidden_entries(sorted(names)) == []
+    # Every source file of the add-on ships (nothing lost to an exclude pattern).
+    expected = {"__init__.py", "blender_manifest.toml"}
+    for folder in ("addon", "shaders"):
+        for dirpath, dirnames, filenames in os.walk(os.path.join(ROOT, folder)):
+            dirnames[:] = [d for d in dirnames if d != "__pycache__"]
+            for f in filenames:
+                if f.endswith((".py", ".osl")):
+                    expected.add(os.path.relpath(os.path.join(dirpath, f), ROOT).replace(os.sep, "/"))
+    assert expected - names == set()
+    assert not any(n.startswith(("tests/", "bench/", "samples/", "docs/", "tools/")) for n in names)
+    assert not any(n.endswith(".pyc") or "__pycache__" in n for n in names)
+
+
+_INSTALL_SCRIPT = r'''
+import json, os, sys
+import bpy
+out = {}
+handlers_before = {n: len(getattr(bpy.app.handlers, n)) for n in dir(bpy.app.handlers)
+                   if isinstance(getattr(bpy.app.handlers, n), list)}
+bpy.ops.wm.read_factory_settings(use_empty=True)
+res = bpy.ops.extensions.package_install_files(filepath=sys.argv[-1], repo="user_default",
+                                               enable_on_install=True)
+out["install"] = sorted(res)
+PKG = "bl_ext.user_default.bumpkit"
+out["enabled"] = PKG in bpy.context.preferences.addons
+out["node_groups_after_enable"] = len(bpy.data.node_groups)
+ops = {}
+for idname in json.loads(os.environ["BK_OPERATORS"]):
+    mod, name = idname.split(".")
+    try:
+        getattr(getattr(bpy.ops, mod), name).get_rna_type()
+        ops[idname] = True
+    except KeyError:
+        ops[idname] = False
+out["operators"] = ops
+out["scene_prop"] = hasattr(bpy.types.Scene, "bumpkit")
+prefs = bpy.context.preferences.addons[PKG].preferences
+out["prefs"] = None if prefs is None else prefs.shader_path
+pkg = sys.modules[PKG + ".addon.preferences"]
+out["output_folder"] = pkg.default_output_folder()
+# run an operator: bake a tiny normal map of a flat height image
+img = bpy.data.images.new("flat", 4, 4)
+img.pixels.foreach_set([0.5] * 64)
+res = bpy.ops.bumpkit.bake_normal_map(height_image="flat")
+out["bake"] = sorted(res)
+baked = bpy.data.images.get("flat_normal")
+out["baked_pixel"] = list(baked.pixels[:4]) if baked else None
+# disable
+bpy.ops.preferences.addon_disable(module=PKG)
+out["enabled_after_disable"] = PKG in bpy.context.preferences.addons
+out["classes_left"] = [n for n in dir(bpy.types) if n.startswith("BUMPKIT") or n.startswith("NODE_MT_bumpkit")]
+out["scene_prop_after"] = hasattr(bpy.types.Scene, "bumpkit")
+stray = []
+for n, count in handlers_before.items():
+    lst = getattr(bpy.app.handlers, n)
+    stray += [f"{n}:{getattr(f, '__module__', '?')}" for f in lst
+              if str(getattr(f, "__module__", "")).startswith(PKG)]
+out["stray_handlers"] = stray
+draw_funcs = getattr(bpy.types.NODE_MT_add.draw, "_draw_funcs", [])
+out["stray_menu_draw"] = [f.__module__ for f in draw_funcs if str(getattr(f, "__module__", "")).startswith(PKG)]
+cli = sys.modules.get(PKG + ".addon.cli.blender")
+out["cli_handle_after"] = None if cli is None else repr(getattr(cli, "_handle", None))
+# uninstall
+repos = bpy.context.preferences.extensions.repos
+index = [i for i, r in enumerate(repos) if r.module == "user_default"][0]
+folder = os.path.join(repos[index].directory, "bumpkit")
+out["folder_before"] = os.path.isdir(folder)
+res = bpy.ops.extensions.package_uninstall(repo_index=index, pkg_id="bumpkit")
+out["uninstall"] = sorted(res)
+out["folder_after"] = os.path.isdir(folder)
+out["enabled_after_uninstall"] = PKG in bpy.context.preferences.addons
+print("BKJSON" + json.dumps(out))
+'''
+
+
+def test_install_enable_run_disable_remove(built_zip, tmp_path):
+    user = tmp_path / "user"
+    env = dict(os.environ)
+    env.update(BLENDER_USER_RESOURCES=str(user / "resources"), BLENDER_USER_CONFIG=str(user / "config"),
+               BLENDER_USER_EXTENSIONS=str(user / "extensions"), BLENDER_USER_SCRIPTS=str(user / "scripts"),
+               BK_OPERATORS=json.dumps(OPERATORS), PYTHONPATH="")
+    script = tmp_path / "install.py"
+    script.write_text(_INSTALL_SCRIPT)
+    # cwd outside the repository: the subprocess must use the installed copy, not ./addon
+    proc = subprocess.run([PY, str(script), built_zip], capture_output=True, text=True, cwd=str(tmp_path),
+                          env=env, timeout=300)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BKJSON")]
+    assert proc.returncode == 0 and lines, proc.stdout[-3000:] + proc.stderr[-3000:]
+    out = json.loads(lines[-1][len("BKJSON"):])
+    assert out["install"] == ["FINISHED"] and out["enabled"]
+    assert out["node_groups_after_enable"] == 0  # enabling never writes into the user's file
+    assert out["scene_prop"] and out["prefs"] == "AUTO"
+    # user data goes to the extension's user folder inside the temporary user folder
+    assert out["output_folder"].startswith(str(user / "extensions"))
+    assert out["bake"] == ["FINISHED"]
+    assert out["baked_pixel"] == pytest.approx([128 / 255, 128 / 255, 1.0, 1.0], abs=1e-6)
+    assert not out["enabled_after_disable"]
+    assert out["classes_left"] == [] and not out["scene_prop_after"]
+    assert out["stray_handlers"] == [] and out["stray_menu_draw"] == []
+    assert out["cli_handle_after"] in (None, "None")
+    assert out["folder_before"] and out["uninstall"] == ["FINISHED"]
+    assert not out["folder_after"] and not out["enabled_after_uninstall"]
+    # this session's Blender is untouched
+    assert EXT_PKG not in bpy.context.preferences.addons
+    # the team's five operators (last: the others' modules land in parallel)
+    assert all(out["operators"].values()), out["operators"]
+
+
+# ---------------------------------------------------------------- preferences and panels
+
+def test_preferences_defaults_and_output_folder(clean_blender):
+    prefs = preferences.get()
+    assert prefs.shader_path == "AUTO" and prefs.default_tangent_method == "LENGYEL"
+    assert prefs.default_normal_method in dict((i[0], i) for i in preferences.NORMAL_METHODS)
+    folder = preferences.output_folder()
+    assert os.path.isdir(folder)
+    # never the add-on's own folder
+    assert not os.path.abspath(folder).startswith(os.path.join(ROOT, "addon"))
+    bpy.context.scene.render.engine = "CYCLES"
+    bpy.context.scene.cycles.shading_system = False
+    assert preferences.use_osl() is False
+    bpy.context.scene.cycles.shading_system = True
+    assert preferences.use_osl() is (bpy.context.scene.cycles.device == "CPU")
+
+
+def test_panels_menu_and_settings_registered():
+    for name in ("BUMPKIT_PT_shader_editor", "BUMPKIT_PT_material", "NODE_MT_bumpkit_add",
+                 "BUMPKIT_OT_run_job", "BUMPKIT_OT_add_node_group", "BUMPKIT_OT_load_height_image"):
+        assert hasattr(bpy.types, name), name
+    assert bpy.types.BUMPKIT_PT_shader_editor.bl_category == "BumpKit"
+    assert isinstance(bpy.context.scene.bumpkit, ui.BumpKitSettings)
+    assert menus.draw_add_menu in bpy.types.NODE_MT_add.draw._draw_funcs
+    # every operator of ours has a tooltip
+    for cls in (jobs.BUMPKIT_OT_run_job, menus.BUMPKIT_OT_add_node_group, ui.BUMPKIT_OT_load_height_image):
+        assert cls.__doc__ and len(cls.__doc__.strip()) > 10
+        assert cls.bl_options >= {"REGISTER", "UNDO"}
+
+
+class _Props:
+    """Stands in for OperatorProperties: the real operator's RNA, recorded values."""
+
+    def __init__(self, idname):
+        mod, name = idname.split(".")
+        object.__setattr__(self, "bl_rna", getattr(getattr(bpy.ops, mod), name).get_rna_type())
+        object.__setattr__(self, "values", {})
+
+    def __setattr__(self, key, value):
+        self.values[key] = value
+
+
+class FakeLayout:
+    """Records what a panel draws (background Blender cannot draw a real panel)."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+        self.enabled = True
+        self.use_property_split = False
+        self.operator_context = "INVOKE_DEFAULT"
+
+    def _child(self, *a, **k):
+        child = FakeLayout(self.log)
+        child.parent = self
+        return child
+
+    row = column = box = split = _child
+
+    def label(self, text="", icon="NONE"):
+        self.log.append(("label", text))
+
+    def prop(self, data, attr, **k):
+        assert attr in data.bl_rna.properties, attr
+        self.log.append(("prop", attr))
+
+    def prop_search(self, *a, **k):
+        self.log.append(("prop_search", a[1]))
+
+    def separator(self, **k):
+        pass
+
+    def _enabled(self):
+        node = self
+        while node is not None:
+            if not node.enabled:
+                return False
+            node = getattr(node, "parent", None)
+        return True
+
+    def operator(self, idname, text="", icon="NONE"):
+        props = _Props(idname)
+        self.log.append(("operator", idname, text, self._enabled(), props.values))
+        return props
+
+
+def _draw():
+    layout = FakeLayout()
+    ui.draw_bumpkit(layout, bpy.context)
+    return layout.log
+
+
+def test_panel_says_why_buttons_are_disabled(clean_blender):
+    log = _draw()
+    labels = [e[1] for e in log if e[0] == "label"]
+    assert "Pick or load a height image" in labels
+    assert "Select a mesh with UVs" in labels
+    enabled_ops = {e[1] for e in log if e[0] == "operator" and e[3]}
+    # with nothing to work on, only loading a height map can run
+    assert enabled_ops <= {"bumpkit.load_height_image"}, enabled_ops
+
+    bpy.ops.mesh.primitive_plane_add()
+    bpy.context.active_object.data.uv_layers.remove(bpy.context.active_object.data.uv_layers[0])
+    labels = [e[1] for e in _draw() if e[0] == "label"]
+    assert any("has no UV map" in t for t in labels)
+
+
+def test_panel_buttons_carry_the_settings(clean_blender):
+    bpy.ops.mesh.primitive_plane_add()
+    img = bpy.data.images.new("h", 8, 8)
+    s = bpy.context.scene.bumpkit
+    s.height_image, s.technique, s.height_scale, s.hybrid, s.tangent_method = img, "RELIEF", 0.07, "alpha", "CHEAT"
+    log = _draw()
+    labels = [e[1] for e in log if e[0] == "label"]
+    assert "Pick or load a height image" not in labels and "Select a mesh with UVs" not in labels
+    ops = {e[1]: e for e in log if e[0] == "operator"}
+    job = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.run_job"][0]
+    assert job[3] and job[4]["job"] == "bake_normal_map"
+    assert json.loads(job[4]["options"])["image"] == "h" and json.loads(job[4]["options"])["hybrid"] == "alpha"
+    if "bumpkit.compute_tangents" in ops:
+        assert ops["bumpkit.compute_tangents"][3] and ops["bumpkit.compute_tangents"][4]["method"] == "CHEAT"
+    if "bumpkit.bake_normal_map" in ops:
+        assert ops["bumpkit.bake_normal_map"][4]["height_image"] == "h"
+    if "bumpkit.setup_material" in ops:
+        values = ops["bumpkit.setup_material"][4]
+        assert values.get("technique") == "RELIEF"
+        assert values.get("height_scale") == pytest.approx(0.07)
+    # RELIEF shows its refinement steps, not POM's minimum
+    props = {e[1] for e in log if e[0] == "prop"}
+    assert "refine_steps" in props and "min_steps" not in props
+
+
+def test_load_height_image_operator(clean_blender, tmp_path):
+    path = str(tmp_path / "ramp.png")
+    imageio.write_image(path, np.tile(np.linspace(0, 1, 8, dtype=np.float32), (4, 1)), bits=16)
+    assert bpy.ops.bumpkit.load_height_image(filepath=path) == {"FINISHED"}
+    img = bpy.context.scene.bumpkit.height_image
+    assert img is not None and tuple(img.size) == (8, 4)
+    assert img.colorspace_settings.is_data
+    with pytest.raises(RuntimeError, match="no such file"):
+        bpy.ops.bumpkit.load_height_image(filepath=str(tmp_path / "missing.png"))
+
+
+# ---------------------------------------------------------------- Add > BumpKit
+
+def _height_image(tmp_path, name="height.png", size=(16, 16), seed=1):
+    rng = np.random.default_rng(seed)
+    path = str(tmp_path / name)
+    imageio.write_image(path, rng.random(size).astype(np.float32), bits=16)
+    img = bpy.data.images.load(path)
+    return img
+
+
+def test_add_node_group_creates_reuses_and_upgrades(clean_blender, tmp_path):
+    pytest.importorskip("addon.nodes.parallax")
+    img = _height_image(tmp_path)
+    mat = bpy.data.materials.new("M")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    assert bpy.ops.bumpkit.add_node_group(kind="POM", height_image=img.name, material="M") == {"FINISHED"}
+    nodes = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    assert len(nodes) == 1 and nodes[0].node_tree.name.startswith("BumpKit POM v")
+    assert f"[{img.name}]" in nodes[0].node_tree.name
+    group = nodes[0].node_tree
+    count = len(bpy.data.node_groups)
+    assert bpy.ops.bumpkit.add_node_group(kind="POM", height_image=img.name, material="M") == {"FINISHED"}
+    nodes = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    assert len(nodes) == 2 and all(n.node_tree == group for n in nodes)
+    assert len(bpy.data.node_groups) == count  # reused, not duplicated
+    # an older revision is rebuilt in place (the materials that use it follow)
+    from addon.nodes import common
+    group[common.REVISION_KEY] = -1
+    group.nodes.clear()
+    bpy.ops.bumpkit.add_node_group(kind="POM", height_image=img.name, material="M")
+    assert group[common.REVISION_KEY] >= 0 and len(group.nodes) > 2
+    assert group in menus.bumpkit_groups()
+    assert bpy.ops.bumpkit.add_node_group(kind="EXISTING", group_name=group.name, material="M") == {"FINISHED"}
+
+
+def test_add_node_group_refuses_bad_input(clean_blender):
+    mat = bpy.data.materials.new("M")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    with pytest.raises(RuntimeError, match="choose the height image"):
+        bpy.ops.bumpkit.add_node_group(kind="RELIEF", material="M")
+    with pytest.raises(RuntimeError, match="no image named"):
+        bpy.ops.bumpkit.add_node_group(kind="RELIEF", height_image="nope", material="M")
+    with pytest.raises(RuntimeError, match="no shader node group"):
+        bpy.ops.bumpkit.add_node_group(kind="EXISTING", group_name="nope", material="M")
+    with pytest.raises(RuntimeError, match="Shader Editor"):
+        bpy.ops.bumpkit.add_node_group(kind="RELIEF", height_image="x")  # no editor, no material
+
+
+# ---------------------------------------------------------------- jobs (progress, cancel)
+
+@pytest.mark.parametrize("method,wrap,rows", [("central", "repeat", 5), ("sobel", "clamp", 3),
+                                              ("forward", "clamp", 7), ("scharr", "repeat", 1)])
+def test_banded_bake_equals_whole_bake(method, wrap, rows):
+    rng = np.random.default_rng(3)
+    h = rng.random((23, 17)).astype(np.float32)
+    whole = heightmap.bake_normal_map(h, strength=3.0, method=method, wrap=wrap, bits=32)
+    gen = jobs.bake_in_bands(h, rows_per_band=rows, strength=3.0, method=method, wrap=wrap, bits=32)
+    fractions = []
+    try:
+        while True:
+            f, _ = next(gen)
+            fractions.append(f)
+    except StopIteration as stop:
+        banded = stop.value
+    np.testing.assert_array_equal(banded, whole)
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0 and len(fractions) == -(-23 // rows)
+
+
+@pytest.mark.parametrize("hybrid,bits", [("none", "8"), ("alpha", "16"), ("blue", "32")])
+def test_bake_job_matches_bake_operator(clean_blender, tmp_path, hybrid, bits):
+    img = _height_image(tmp_path, size=(12, 20), seed=7)
+    reports = jobs.run_sync("bake_normal_map", bpy.context, image=img.name, name="by_job", strength=2.5,
+                            hybrid=hybrid, bits=int(bits), method="sobel")
+    assert reports and reports[0][0] == "INFO" and "by_job" in reports[0][1]
+    assert bpy.ops.bumpkit.bake_normal_map(height_image=img.name, output_name="by_op", strength=2.5,
+                                           hybrid=hybrid, bits=bits, method="sobel") == {"FINISHED"}
+    a, b = bpy.data.images["by_job"], bpy.data.images["by_op"]
+    pa = np.array(a.pixels[:], np.float32)
+    pb = np.array(b.pixels[:], np.float32)
+    np.testing.assert_array_equal(pa, pb)
+    assert a.alpha_mode == b.alpha_mode and a.colorspace_settings.is_data
+    # the operator through run_job (EXEC) reports the same and refuses to overwrite
+    with pytest.raises(RuntimeError, match="already exists"):
+        bpy.ops.bumpkit.run_job(job="bake_normal_map", options=json.dumps({"image": img.name, "name": "by_job"}))
+
+
+def test_job_cancel_runs_cleanup(clean_blender):
+    state = {"cleaned": False, "steps": 0}
+
+    @jobs.job("_test_cancel", "Test")
+    def _job(context, n=100):
+        try:
+            for i in range(n):
+                state["steps"] += 1
+                yield i / n, "step"
+            return [("INFO", "done")]
+        finally:
+            state["cleaned"] = True
+
+    try:
+        run = jobs.JobRun("_test_cancel", bpy.context, {"n": 100})
+        for _ in range(3):
+            assert not run.step()
+        assert run.fraction == pytest.approx(0.02)
+        run.cancel()
+        assert state == {"cleaned": True, "steps": 3} and run.done
+        assert jobs.run_sync("_test_cancel", bpy.context, n=2) == [("INFO", "done")]
+    finally:
+        jobs.JOBS.pop("_test_cancel", None)
+
+
+def test_run_job_refuses_bad_input(clean_blender):
+    with pytest.raises(RuntimeError, match="unknown job"):
+        bpy.ops.bumpkit.run_job(job="nope")
+    with pytest.raises(RuntimeError, match="JSON object"):
+        bpy.ops.bumpkit.run_job(job="bake_normal_map", options="[1, 2]")
+    with pytest.raises(RuntimeError, match="no height image"):
+        bpy.ops.bumpkit.run_job(job="bake_normal_map", options='{"image": "missing"}')
+    with pytest.raises(RuntimeError, match="select one or more mesh"):
+        bpy.ops.bumpkit.run_job(job="operator_per_object", options='{"operator": "bumpkit.compute_tangents"}')
+
+
+def test_per_object_job_runs_tangents(clean_blender):
+    if not ui.op_available("bumpkit.compute_tangents"):
+        pytest.skip("bumpkit.compute_tangents not built yet")
+    for x in (0, 3):
+        bpy.ops.mesh.primitive_plane_add(location=(x, 0, 0))
+    for o in bpy.context.scene.objects:
+        o.select_set(True)
+    reports = jobs.run_sync("operator_per_object", bpy.context, operator="bumpkit.compute_tangents",
+                            props={"method": "LENGYEL"})
+    assert len(reports) == 2 and all(level == "INFO" for level, _ in reports)
+    for o in bpy.context.scene.objects:
+        assert "bumpkit_tangent" in o.data.attributes
+
+
+# ---------------------------------------------------------------- samples and demo
+
+SAMPLE_NAMES = ("bricks", "cobblestones", "rivets", "text")
+
+
+@pytest.mark.parametrize("name", SAMPLE_NAMES)
+def test_sample_files_are_as_documented(name):
+    data = imageio.read_image(os.path.join(ROOT, "samples", name + ".png"))
+    assert data.pixels.shape == (512, 512, 1) and data.bits == 16 and data.pixels.dtype == np.uint16
+    h = data.pixels[:, :, 0].astype(np.float64) / 65535.0
+    assert h.min() < 0.35 and h.max() > 0.99  # a real relief, white = high
+    assert np.any(data.pixels % 257 != 0)  # real 16-bit codes, not 8-bit codes stored wide (c * 257)
+
+
+@pytest.mark.parametrize("name", ("bricks", "cobblestones", "rivets"))
+def test_tileable_samples_tile(name):
+    h = imageio.read_height(os.path.join(ROOT, "samples", name + ".png")).astype(np.float64)
+    # the step across the wrap seam is no larger than the typical step inside the image
+    inner_x = np.abs(np.diff(h, axis=1)).mean()
+    inner_y = np.abs(np.diff(h, axis=0)).mean()
+    assert np.abs(h[:, 0] - h[:, -1]).mean() < 2.0 * inner_x
+    assert np.abs(h[0, :] - h[-1, :]).mean() < 2.0 * inner_y
+
+
+def test_text_sample_has_letters():
+    h = imageio.read_height(os.path.join(ROOT, "samples", "text.png"))
+    # the first line, "BUMP": the raised fraction of its band is a real glyph coverage, not empty or full
+    band = h[90:170, 60:450] > 0.9
+    assert 0.1 < band.mean() < 0.6
+    assert make_samples.glyph_mask("I").sum() == 3 + 3 + 5  # top serif, bottom serif, the stem between
+
+
+def test_samples_regenerate_identically(tmp_path):
+    make_samples.make_all(str(tmp_path), size=512, names=["rivets", "bricks"])
+    for name in ("rivets", "bricks"):
+        a = imageio.read_image(str(tmp_path / (name + ".png"))).pixels
+        b = imageio.read_image(os.path.join(ROOT, "samples", name + ".png")).pixels
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(Exception, match="refusing to overwrite"):
+        make_samples.make_all(str(tmp_path), size=64, names=["rivets"])
+
+
+def test_demo_blend_script(tmp_path):
+    out = tmp_path / "demo.blend"
+    proc = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
+                           "--techniques", "FLAT,POM", "--height", os.path.join(ROOT, "samples", "rivets.png")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode in (0, 1), proc.stderr[-2000:]
+    assert out.is_file()
+    built = proc.stdout.strip().splitlines()[-1]
+    unavailable = [ln for ln in proc.stderr.splitlines() if ln.startswith("unavailable:")]
+    # every technique is either built or reported, never silently missing
+    for tech in ("FLAT", "POM"):
+        assert (tech in built) != any(ln.startswith(f"unavailable: {tech}:") for ln in unavailable)
+    assert (proc.returncode == 0) == (not unavailable)
+    bad = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
+                          "--techniques", "NOPE"], capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "unknown technique" in bad.stderr
+    again = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
+                            "--techniques", "FLAT"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1 and "refusing to overwrite" in again.stderr

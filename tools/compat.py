@@ -1,0 +1,123 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Run BumpKit's Blender-facing core on every supported Blender: 4.2 LTS, 4.5 LTS and 5.0.
+
+    .venv/bin/python tools/compat.py [--versions 4.2,4.5,5.0] [--setup-only] [--no-setup]
+                                     [-- PYTEST ARGS]
+
+For each 4.x version this makes (once) a virtual environment
+``.venv-compat/<version>`` with ``bpy==<version>.*``, a numpy the wheel works
+with, and pytest, and writes the same ``.pth`` for the wheel's bundled
+site-packages (OpenImageIO, oslquery) as ``tools/bundle_pth.py`` does for the
+main venv. Version 5.0 runs in the main ``.venv``. Each then runs
+``tests/test_compat.py`` (registration, node groups on the unrolled and, on
+5.0, repeat-zone paths, one tiny render per technique). Prints one summary
+line per version; exit status 0 when every version passed, 1 otherwise.
+``make test-compat`` runs this.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+COMPAT = os.path.join(ROOT, ".venv-compat")
+MAIN_PY = os.path.join(ROOT, ".venv", "bin", "python")
+
+# The pins each venv gets. bpy 4.2 / 4.5 are built against numpy 1.x (a numpy 2
+# in the same process fails to import Blender's compiled modules).
+REQUIREMENTS = {
+    "4.2": ["bpy==4.2.*", "numpy==1.26.4", "pytest"],
+    "4.5": ["bpy==4.5.*", "numpy==1.26.4", "pytest"],
+}
+STAMP = ".bumpkit-compat-installed"
+
+
+def _python_for_venvs():
+    """A Python 3.11 to base the venvs on (the bpy wheels are cp311)."""
+    base = getattr(sys, "_base_executable", None) or sys.executable
+    return base
+
+
+def venv_python(version):
+    return os.path.join(COMPAT, version, "bin", "python")
+
+
+def setup(version, log=print):
+    """Create ``.venv-compat/<version>`` if it is missing or incomplete; returns its python."""
+    if version == "5.0":
+        return MAIN_PY
+    folder = os.path.join(COMPAT, version)
+    py = venv_python(version)
+    stamp = os.path.join(folder, STAMP)
+    wanted = " ".join(REQUIREMENTS[version])
+    if os.path.isfile(stamp) and open(stamp, encoding="utf-8").read().strip() == wanted and os.path.isfile(py):
+        return py
+    log(f"[{version}] creating {folder} ({wanted})")
+    os.makedirs(COMPAT, exist_ok=True)
+    # Keeps the (large) venvs out of git without touching the project's .gitignore.
+    with open(os.path.join(COMPAT, ".gitignore"), "w", encoding="utf-8") as fh:
+        fh.write("*\n")
+    subprocess.run([_python_for_venvs(), "-m", "venv", folder], check=True)
+    subprocess.run([py, "-m", "pip", "install", "--quiet", "--upgrade", "pip"], check=True)
+    subprocess.run([py, "-m", "pip", "install", "--quiet"] + REQUIREMENTS[version], check=True)
+    # The same launcher as the main venv: the wheel's bundled site-packages on the path.
+    subprocess.run([py, os.path.join(ROOT, "tools", "bundle_pth.py")], check=True)
+    with open(stamp, "w", encoding="utf-8") as fh:
+        fh.write(wanted + "\n")
+    return py
+
+
+def run_tests(version, py, pytest_args=()):
+    """Run tests/test_compat.py with ``py``; returns (rc, seconds, last line of output)."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                           os.path.join("tests", "test_compat.py")] + list(pytest_args),
+                          cwd=ROOT, capture_output=True, text=True)
+    sys.stdout.write(proc.stdout)
+    sys.stderr.write(proc.stderr)
+    lines = [ln for ln in proc.stdout.strip().splitlines() if ln.strip()]
+    return proc.returncode, time.perf_counter() - t0, (lines[-1] if lines else "(no output)")
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = []
+    if "--" in argv:
+        i = argv.index("--")
+        argv, extra = argv[:i], argv[i + 1:]
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--versions", default="4.2,4.5,5.0")
+    parser.add_argument("--setup-only", action="store_true", help="create the venvs, run nothing")
+    parser.add_argument("--no-setup", action="store_true", help="use the venvs as they are")
+    args = parser.parse_args(argv)
+    versions = [v.strip() for v in args.versions.split(",") if v.strip()]
+    unknown = [v for v in versions if v != "5.0" and v not in REQUIREMENTS]
+    if unknown:
+        print(f"error: unknown version(s) {', '.join(unknown)}; known: 4.2, 4.5, 5.0", file=sys.stderr)
+        return 2
+    results = []
+    for version in versions:
+        try:
+            py = venv_python(version) if (args.no_setup and version != "5.0") else setup(version)
+        except (subprocess.CalledProcessError, OSError) as exc:
+            results.append((version, 1, 0.0, f"setup failed: {exc}"))
+            continue
+        if not os.path.isfile(py):
+            results.append((version, 1, 0.0, f"{py} missing (run without --no-setup)"))
+            continue
+        if args.setup_only:
+            results.append((version, 0, 0.0, "ready"))
+            continue
+        print(f"== Blender {version} ({py})", flush=True)
+        rc, seconds, last = run_tests(version, py, extra)
+        results.append((version, rc, seconds, last))
+    print("\ncompatibility summary:")
+    for version, rc, seconds, last in results:
+        print(f"  Blender {version}: {'ok' if rc == 0 else 'FAILED'} ({seconds:.0f} s) {last}")
+    return 0 if all(rc == 0 for _v, rc, _s, _l in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

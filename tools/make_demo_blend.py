@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Build a demo .blend with one plane per BumpKit technique, side by side.
+
+    .venv/bin/python tools/make_demo_blend.py [-o out/demo.blend] [--height samples/bricks.png]
+        [--height-scale 0.06] [--midlevel 1] [--techniques FLAT,BUMP,...] [--pack] [--overwrite]
+
+Each technique gets its own 2 x 2 plane (with a text label) and a material made by
+``addon.materials.build_material``. A technique the add-on cannot build yet
+(the module or the technique is missing, or building fails) is reported and
+skipped; the exit status is 0 when every technique was built, 1 when some
+were not, 2 for a usage error. The height image is packed with ``--pack`` so
+the file can travel; otherwise it references the sample by absolute path.
+"""
+
+import argparse
+import glob
+import os
+import sys
+import sysconfig
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+_found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", "*", "python", "lib",
+                                       "python3*", "site-packages")))
+if _found and _found[-1] not in sys.path:
+    sys.path.append(_found[-1])
+
+TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM",
+              "DISPLACE_MODIFIER")
+
+
+def _plane(bpy, name, x):
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(x, 0.0, 0.0))
+    obj = bpy.context.active_object
+    obj.name = name
+    obj.data.name = name
+    return obj
+
+
+def _label(bpy, text, x):
+    curve = bpy.data.curves.new("Label " + text, "FONT")
+    curve.body = text.replace("_", " ").title()
+    curve.size = 0.22
+    curve.align_x = "CENTER"
+    obj = bpy.data.objects.new("Label " + text, curve)
+    obj.location = (x, -1.35, 0.0)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQUES, pack=False,
+          overwrite=False):
+    """Build and save the demo; returns (built, skipped) where skipped is [(technique, reason)]."""
+    import bpy
+
+    import addon
+    from addon import images
+
+    out = os.path.abspath(out)
+    if os.path.exists(out) and not overwrite:
+        raise FileExistsError(f"{out}: exists; refusing to overwrite (ask with --overwrite)")
+    if not os.path.isdir(os.path.dirname(out)):
+        os.makedirs(os.path.dirname(out), exist_ok=True)
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    already = bool(getattr(addon, "_loaded", None))  # a caller that registered it keeps it
+    addon.register()
+    try:
+        try:
+            from addon import materials
+        except ImportError as exc:
+            materials = None
+            missing = f"addon.materials is not available ({exc})"
+        height = images.load_image(height_path, non_color=True)
+        if pack:
+            height.pack()
+
+        built, skipped = [], []
+        spacing = 2.6
+        for i, tech in enumerate(techniques):
+            x = (i - (len(techniques) - 1) / 2.0) * spacing
+            obj = _plane(bpy, "BumpKit " + tech, x)
+            _label(bpy, tech, x)
+            if materials is None:
+                skipped.append((tech, missing))
+                continue
+            try:
+                materials.build_material(obj, tech, height, height_scale=height_scale, midlevel=midlevel)
+            except Exception as exc:  # noqa: BLE001 - report and go on with the other techniques
+                skipped.append((tech, f"{type(exc).__name__}: {exc}"))
+                continue
+            built.append(tech)
+
+        scene = bpy.context.scene
+        width = len(techniques) * spacing
+        cam_data = bpy.data.cameras.new("Demo Camera")
+        cam_data.type = "ORTHO"
+        cam_data.ortho_scale = width + 1.0
+        cam = bpy.data.objects.new("Demo Camera", cam_data)
+        # Looking down at 45 degrees: where parallax differs visibly from flat shading.
+        cam.location = (0.0, -width * 0.8, width * 0.8)
+        cam.rotation_euler = (0.7854, 0.0, 0.0)
+        scene.collection.objects.link(cam)
+        scene.camera = cam
+        sun_data = bpy.data.lights.new("Demo Sun", "SUN")
+        sun_data.energy = 3.0
+        sun = bpy.data.objects.new("Demo Sun", sun_data)
+        sun.rotation_euler = (0.6, 0.2, 0.4)
+        scene.collection.objects.link(sun)
+        scene.render.resolution_x, scene.render.resolution_y = 1600, 400
+        bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, copy=False)
+        return built, skipped
+    finally:
+        if not already:
+            addon.unregister()
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("-o", "--output", default=os.path.join(ROOT, "out", "demo.blend"))
+    parser.add_argument("--height", default=os.path.join(ROOT, "samples", "bricks.png"))
+    parser.add_argument("--height-scale", type=float, default=0.06)
+    parser.add_argument("--midlevel", type=float, default=1.0)
+    parser.add_argument("--techniques", default=",".join(TECHNIQUES))
+    parser.add_argument("--pack", action="store_true", help="pack the height image into the .blend")
+    parser.add_argument("--overwrite", action="store_true")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    techniques = [t.strip().upper() for t in args.techniques.split(",") if t.strip()]
+    bad = [t for t in techniques if t not in TECHNIQUES]
+    if bad or not techniques:
+        print(f"error: unknown technique(s) {', '.join(bad) or '(none given)'}; "
+              f"choose from {', '.join(TECHNIQUES)}", file=sys.stderr)
+        return 2
+    try:
+        built, skipped = build(args.output, args.height, args.height_scale, args.midlevel, techniques,
+                               args.pack, args.overwrite)
+    except Exception as exc:  # noqa: BLE001
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    for tech, reason in skipped:
+        print(f"unavailable: {tech}: {reason}", file=sys.stderr)
+    print(f"wrote {os.path.abspath(args.output)}: {len(built)} of {len(techniques)} techniques built"
+          + (f" ({', '.join(built)})" if built else ""))
+    return 0 if not skipped else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
