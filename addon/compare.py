@@ -32,9 +32,11 @@ images is infinite; JSON has no infinity, so it is written as the string
 resident memory of the process during that render (Linux ``VmHWM`` after
 resetting it through ``/proc/self/clear_refs``), ``null`` where the system
 cannot measure it. ``vertices`` counts the evaluated mesh of the rendered
-object (modifiers applied). Shader build times (the Python build of the
-material, and for Eevee the shader compile of a warm-up render) are in
-``metrics.md``.
+object (modifiers applied). Shader build times (the Python build of each
+material) are in ``metrics.md``; shader compiles happen inside the first
+render of each technique and count in its ``render_seconds``. Eevee's
+process start-up (OpenGL, engine shaders) is kept out of the table by one
+untimed 8 px render.
 """
 
 import json
@@ -318,7 +320,12 @@ def configure_render(scene, engine, resolution, samples):
         c.time_limit = 0.0
     else:
         r.engine = eevee_engine_id()
-        scene.eevee.taa_render_samples = int(samples)
+        ee = scene.eevee
+        ee.taa_render_samples = int(samples)
+        # Screen-space ray tracing adds noise that differs per technique;
+        # the comparison is about the surface, not the reflections.
+        if hasattr(ee, "use_raytracing"):
+            ee.use_raytracing = False
 
 
 def _materials():
@@ -465,10 +472,8 @@ def build_scene(options):
     scene.collection.objects.link(sun)
     cs.sun = sun
     world = bpy.data.worlds.new("BumpKit Compare World")
-    try:
+    if world.node_tree is None:  # before 5.0 a new world has no node tree until asked
         world.use_nodes = True
-    except AttributeError:  # pragma: no cover - always node based in newer versions
-        pass
     bg = next((n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground"), None)
     if bg is not None:
         bg.inputs["Color"].default_value = (0.25, 0.25, 0.25, 1.0)
@@ -635,10 +640,13 @@ def run_renders(cs, options):
     for engine in options.engines:
         configure_render(cs.scene, engine, options.resolution, options.samples)
         todo = [t for t in cols[engine] if t in cs.objects]
-        if engine == "eevee":
-            for tech in todo:
-                _say(options, f"eevee: compiling {tech}")
-                compile_seconds[tech] = _warm_up(cs, engine, tech, options.angles[0])
+        if engine == "eevee" and todo:
+            # The first Eevee render of a process sets up OpenGL and the
+            # engine's own shaders (a minute on software GL); keep that out
+            # of the first technique's time. Each material's own shader
+            # compile stays in its first render's time.
+            _say(options, "eevee: warming up")
+            compile_seconds["(eevee start-up)"] = _warm_up(cs, engine, todo[0], options.angles[0])
         for angle in options.angles:
             for tech in todo:
                 path = os.path.join(options.out_dir, render_name(engine, angle, tech))
@@ -877,10 +885,13 @@ def metrics_markdown(options, rows, cs_info, command=None):
             f"| {r['engine']} | {_angle_label(r['angle'])} | {r['technique']} | {_fmt(r['psnr'], 2)} | "
             f"{_fmt(r['ssim'], 4)} | {_fmt(r['rmse'], 4)} | {_fmt(r['render_seconds'], 2)} | "
             f"{_fmt(r['peak_memory_mb'], 0)} | {r['vertices'] if r['vertices'] is not None else '-'} |")
-    lines += ["", "Shader build time (Python node build; Eevee: plus the shader compile of an 8 px warm-up render):",
-              "", "| technique | build s | eevee compile s |", "|---|---:|---:|"]
+    lines += ["", "Shader build time (the Python build of each material and its node groups; GPU/OSL "
+              "compiles happen inside the first render of each technique and count in its render time):",
+              "", "| technique | build s |", "|---|---:|"]
     for tech, secs in build.items():
-        lines.append(f"| {tech} | {secs:.3f} | {_fmt(compile_s.get(tech), 2)} |")
+        lines.append(f"| {tech} | {secs:.3f} |")
+    for what, secs in compile_s.items():
+        lines += ["", f"Eevee start-up (one 8 px render before the timed ones, not in the table): {secs:.1f} s"]
     if unavailable:
         lines += ["", "Not available (not rendered):", ""]
         for tech, why in unavailable.items():

@@ -102,7 +102,19 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
     check_writable(side, overwrite)
     height = read_height(in_path, channel=channel)
     atlas, layout = bake_atlas(height, slices, size, wrap)
-    layout = dict(layout, source=os.path.basename(in_path), bits=int(bits))
+    layout = dict(layout, source=os.path.basename(in_path))
+    return write_atlas_arrays(atlas, layout, out_path, bits=bits, overwrite=overwrite)
+
+
+def write_atlas_arrays(atlas, layout, out_path, bits=16, overwrite=False):
+    """Write an atlas array ``(h, w)`` and its layout (metadata + sidecar); returns the layout."""
+    out_path = os.fspath(out_path)
+    check_bits(out_path, bits)
+    side = sidecar_path(out_path)
+    check_writable(out_path, overwrite)
+    check_writable(side, overwrite)
+    core.unpack_atlas(atlas, layout)  # refuses an atlas that does not fit its layout
+    layout = dict(layout, bits=int(bits))
     text = core.layout_to_json(layout)
     write_image(out_path, atlas, bits=bits, overwrite=overwrite,
                 metadata={LAYOUT_KEY: text, "ImageDescription": text})
@@ -112,6 +124,15 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
         fh.write("\n")
     os.replace(tmp, side)
     return layout
+
+
+def write_atlas_file(atlas_image, layout, out_path, bits=16, overwrite=False):
+    """Write a Blender atlas image to ``out_path`` (+ sidecar); returns the path."""
+    from .images import image_to_array
+
+    pixels = image_to_array(atlas_image)[:, :, 0]
+    write_atlas_arrays(pixels, layout, out_path, bits=bits, overwrite=overwrite)
+    return os.fspath(out_path)
 
 
 def read_layout(path):

@@ -233,7 +233,15 @@ def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociat
             raise BumpKitError(f"{path}: cannot create a writer ({io.geterror().strip()})")
         if not out.open(tmp, spec):
             raise BumpKitError(f"{path}: cannot open for writing ({out.geterror().strip()})")
-        ok = out.write_image(np.ascontiguousarray(data))
+        # In blocks of rows: a whole-image write makes OpenImageIO hold a
+        # second copy of the image (about +70 MiB for a 4096^2 16-bit RGB PNG).
+        ok = True
+        step = max(1, (1 << 22) // max(1, w * c * data.itemsize))
+        for y0 in range(0, h, step):
+            y1 = min(h, y0 + step)
+            ok = out.write_scanlines(y0, y1, 0, np.ascontiguousarray(data[y0:y1]))
+            if not ok:
+                break
         ok = out.close() and ok
         if not ok:
             raise BumpKitError(f"{path}: write failed ({out.geterror().strip()})")

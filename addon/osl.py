@@ -124,11 +124,13 @@ def image_file_for_osl(image, folder=None):
 
 
 def _user_folder():
-    package = __package__ or ""
-    if package.startswith("bl_ext."):
+    from . import base_package
+
+    package = base_package()
+    if package.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):
         try:
-            return os.path.join(bpy.utils.extension_path_user(package, create=True), "osl_textures")
-        except (ValueError, RuntimeError):
+            return bpy.utils.extension_path_user(package, path="osl_textures", create=True)
+        except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
             pass
     return os.path.join(tempfile.gettempdir(), "bumpkit-osl")
 

@@ -17,8 +17,10 @@ through ``bumpkit.run_job`` (addon/jobs.py) for a progress bar and Esc.
 This module also registers ``jobs`` (not in the package's module list).
 """
 
+import os
+
 import bpy
-from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+from bpy.props import (EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
 from . import jobs, preferences
@@ -118,8 +120,12 @@ def mesh_problem(context):
     return None
 
 
-def _button(layout, idname, text, icon, reason=None, **props):
-    """An operator button, or a label saying why it cannot run."""
+def _button(layout, idname, text, icon, reason=None, exec_now=False, **props):
+    """An operator button, or a label saying why it cannot run.
+
+    ``exec_now``: run with the panel's settings at once (one click), without
+    the operator's own dialog.
+    """
     if not op_available(idname):
         layout.label(text=f"{text}: {idname} not available", icon="ERROR")
         return None
@@ -129,7 +135,24 @@ def _button(layout, idname, text, icon, reason=None, **props):
         row.operator(idname, text=text, icon=icon)
         layout.label(text=reason, icon="INFO")
         return None
-    return set_props(layout.operator(idname, text=text, icon=icon), **props)
+    row = layout.row()
+    if exec_now:
+        row.operator_context = "EXEC_DEFAULT"
+    return set_props(row.operator(idname, text=text, icon=icon), **props)
+
+
+def image_file(image):
+    """Absolute path of an image's file on disk, or "" (generated, packed or unsaved)."""
+    if image is None or image.source != "FILE" or image.packed_file is not None:
+        return ""
+    path = bpy.path.abspath(image.filepath_raw or image.filepath)
+    return path if path and os.path.isfile(path) else ""
+
+
+def compare_folder(context, image):
+    """Default output folder of a comparison for ``image``."""
+    stem = os.path.splitext(bpy.path.basename(image.name))[0] or "height"
+    return os.path.join(preferences.output_folder(context), "compare_" + bpy.path.clean_name(stem))
 
 
 class BUMPKIT_OT_load_height_image(bpy.types.Operator):
@@ -191,10 +214,10 @@ def draw_bumpkit(layout, context):
     if s.technique in {"POM", "RELIEF", "PPDM"}:
         box.prop(s, "shadow")
     height_name = s.height_image.name if s.height_image else ""
-    _button(box, "bumpkit.setup_material", "Build Material", "NODE_MATERIAL", mesh or no_height,
-            technique=s.technique, height_image=height_name, image=height_name, height_scale=s.height_scale,
+    _button(box, "bumpkit.setup_material", "Build Material", "NODE_MATERIAL", mesh or no_height, exec_now=True,
+            technique=s.technique, height_image=height_name, height_scale=s.height_scale,
             midlevel=s.midlevel, steps=s.steps, min_steps=s.min_steps, refine_steps=s.refine_steps,
-            shadow=s.shadow, use_osl=preferences.use_osl(context))
+            shadow=s.shadow, engine=preferences.get(context).shader_path)
 
     box = layout.box()
     box.label(text="Bake", icon="IMAGE_DATA")
@@ -214,16 +237,38 @@ def draw_bumpkit(layout, context):
                 height_image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
                 method=preferences.get(context).default_normal_method)
     box.prop(s, "slices")
-    _button(box, "bumpkit.bake_distance_map", "Bake Distance Map", "MOD_DISPLACE", no_height,
-            height_image=height_name, image=height_name, slices=s.slices)
+    _button(box, "bumpkit.bake_distance_map", "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
+            image=height_name, slices=s.slices)
 
     box = layout.box()
     box.label(text="Mesh", icon="MESH_DATA")
     box.prop(s, "tangent_method")
-    _button(box, "bumpkit.compute_tangents", "Compute Tangents", "ORIENTATION_NORMAL", mesh,
-            method=s.tangent_method)
-    _button(box, "bumpkit.compare", "Compare with Displace", "IMAGE_REFERENCE", no_height,
-            height_image=height_name, image=height_name, height_scale=s.height_scale, midlevel=s.midlevel)
+    n_meshes = sum(1 for o in context.selected_objects if o.type == "MESH")
+    if n_meshes > 1 and op_available("bumpkit.compute_tangents"):
+        # many (possibly big) meshes: one step per object, with progress and Esc
+        jobs.invoke_job(box, "operator_per_object", f"Compute Tangents ({n_meshes} objects)",
+                        "ORIENTATION_NORMAL", operator="bumpkit.compute_tangents",
+                        props={"method": s.tangent_method})
+    else:
+        _button(box, "bumpkit.compute_tangents", "Compute Tangents", "ORIENTATION_NORMAL", mesh, exec_now=True,
+                method=s.tangent_method)
+
+    box = layout.box()
+    box.label(text="Compare", icon="IMAGE_REFERENCE")
+    path = image_file(s.height_image)
+    why = no_height or (None if path else "Save the height image to a file first")
+    if why:
+        r = box.row()
+        r.enabled = False
+        r.operator(jobs.BUMPKIT_OT_run_job.bl_idname, text="Compare with Displace Modifier", icon="IMAGE_REFERENCE")
+        box.label(text=why, icon="INFO")
+    else:
+        out_dir = compare_folder(context, s.height_image)
+        jobs.invoke_job(box, "compare", "Compare with Displace Modifier", "IMAGE_REFERENCE",
+                        height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel,
+                        angles="90,60,45,30,15", resolution=64, samples=4, overwrite=True)
+        _button(box, "bumpkit.compare", "Compare with Options...", "PREFERENCES", None,
+                height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel)
 
 
 class BUMPKIT_PT_shader_editor(bpy.types.Panel):

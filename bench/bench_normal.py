@@ -64,25 +64,50 @@ def rss_bytes():
         return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def memory_child(src, dst):
-    """Run in a fresh process: peak memory of one whole bake (printed as two numbers)."""
+def memory_child(mode, src, dst):
+    """Run in a fresh process: peak memory of one whole bake (``mode`` bake) or
+    of the baseline OpenImageIO read + write (``mode`` baseline); prints the
+    tracemalloc peak and the growth of the resident high-water mark."""
     import tracemalloc
 
-    imageio.oiio()  # import cost is not the bake's
+    io = imageio.oiio()  # import cost is not the bake's
+    if mode == "baseline":
+        inp = io.ImageInput.open(dst)  # the output to write again, read before measuring
+        output = inp.read_image(0, 0, 0, 3, "uint16")
+        inp.close()
+        os.unlink(dst)
     base = rss_bytes()
     tracemalloc.start()
-    bake_normal_file(src, dst, bits=16, overwrite=True)
+    if mode == "bake":
+        bake_normal_file(src, dst, bits=16, overwrite=True)
+    else:
+        oiio_read_write(src, dst, output)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     high = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     print(peak, max(0, high - base))
 
 
+def interleaved(fns, repeat):
+    """Best wall and best CPU time of each function, calls alternating so that
+    the load of a shared machine drifts over all of them alike."""
+    wall = [float("inf")] * len(fns)
+    cpu = [float("inf")] * len(fns)
+    results = [None] * len(fns)
+    for _ in range(repeat):
+        for i, fn in enumerate(fns):
+            t0, c0 = time.perf_counter(), time.process_time()
+            results[i] = fn()
+            wall[i] = min(wall[i], time.perf_counter() - t0)
+            cpu[i] = min(cpu[i], time.process_time() - c0)
+    return wall, cpu, results
+
+
 def main(argv):
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--memory-child", nargs=2, metavar=("SRC", "DST"))
+    ap.add_argument("--memory-child", nargs=3, metavar=("MODE", "SRC", "DST"))
     args = ap.parse_args(argv)
     if args.memory_child:
         memory_child(*args.memory_child)
@@ -94,41 +119,49 @@ def main(argv):
         base_dst = os.path.join(tmp, "baseline.png")
         make_height(src, n)
         height = imageio.read_height(src)
-        t_compute, output = best_of(lambda: heightmap.bake_normal_map(height, bits=16), args.repeat)
-        t_copy, _ = best_of(lambda: output.copy(), args.repeat)
+        output = heightmap.bake_normal_map(height, bits=16)
+        (w_compute, w_copy), (c_compute, c_copy), _ = interleaved(
+            [lambda: heightmap.bake_normal_map(height, bits=16), lambda: output.copy()], args.repeat * 2)
         del height
-        t_bake, _ = best_of(lambda: bake_normal_file(src, dst, bits=16, overwrite=True), args.repeat)
 
         def baseline():
             if os.path.exists(base_dst):
                 os.unlink(base_dst)
             oiio_read_write(src, base_dst, output)
 
-        t_base, _ = best_of(baseline, args.repeat)
+        (w_bake, w_base), (c_bake, c_base), _ = interleaved(
+            [lambda: bake_normal_file(src, dst, bits=16, overwrite=True), baseline], args.repeat)
         same = np.array_equal(imageio.read_image(dst).pixels, output)
         size_ratio = os.path.getsize(dst) / os.path.getsize(base_dst)
-        t0 = time.perf_counter()
-        child = subprocess.run([sys.executable, os.path.abspath(__file__), "--memory-child", src, dst],
-                               capture_output=True, text=True, check=True)
-        t_child = time.perf_counter() - t0
-        traced, rss_growth = (int(v) for v in child.stdout.split()[-2:])
+        mem = {}
+        for mode, target in (("bake", dst), ("baseline", base_dst)):
+            child = subprocess.run([sys.executable, os.path.abspath(__file__), "--memory-child", mode, src, target],
+                                   capture_output=True, text=True, check=True)
+            mem[mode] = [int(v) for v in child.stdout.split()[-2:]]
     out_bytes = output.nbytes
     result = {
-        "size": n,
-        "compute_s": t_compute, "copy_s": t_copy, "compute_ratio": t_compute / t_copy,
-        "bake_s": t_bake, "oiio_read_write_s": t_base, "bake_ratio": t_bake / t_base,
+        "size": n, "repeat": args.repeat,
+        "compute_wall_s": w_compute, "copy_wall_s": w_copy, "compute_ratio_wall": w_compute / w_copy,
+        "compute_cpu_s": c_compute, "copy_cpu_s": c_copy, "compute_ratio_cpu": c_compute / c_copy,
+        "bake_wall_s": w_bake, "oiio_read_write_wall_s": w_base, "bake_ratio_wall": w_bake / w_base,
+        "bake_cpu_s": c_bake, "oiio_read_write_cpu_s": c_base, "bake_ratio_cpu": c_bake / c_base,
         "output_bytes": out_bytes,
-        "peak_traced_bytes": traced, "peak_traced_ratio": traced / out_bytes,
-        "peak_rss_growth_bytes": rss_growth, "peak_rss_ratio": rss_growth / out_bytes,
+        "bake_peak_traced_bytes": mem["bake"][0], "bake_peak_rss_growth_bytes": mem["bake"][1],
+        "baseline_peak_traced_bytes": mem["baseline"][0], "baseline_peak_rss_growth_bytes": mem["baseline"][1],
+        "peak_rss_ratio": mem["bake"][1] / out_bytes, "peak_traced_ratio": mem["bake"][0] / out_bytes,
         "output_identical_to_compute": bool(same), "file_size_ratio": size_ratio,
-        "memory_child_s": t_child,
     }
-    print(f"{n}x{n} 16-bit PNG -> 16-bit PNG normal map (central, repeat)")
-    print(f"compute   {t_compute:.3f} s vs numpy copy of output {t_copy:.3f} s: {result['compute_ratio']:.2f}x (goal <= 3)")
-    print(f"bake      {t_bake:.3f} s vs OIIO read + write {t_base:.3f} s: {result['bake_ratio']:.2f}x (goal <= 1.2)")
-    print(f"memory    traced peak {traced / 2**20:.0f} MiB = {result['peak_traced_ratio']:.2f}x, "
-          f"RSS growth {rss_growth / 2**20:.0f} MiB = {result['peak_rss_ratio']:.2f}x "
-          f"of the output ({out_bytes / 2**20:.0f} MiB) (goal <= 3)")
+    mib = 2.0 ** 20
+    print(f"{n}x{n} 16-bit PNG -> 16-bit PNG normal map (central, repeat); best of {args.repeat}, "
+          f"wall / CPU time of this process")
+    print(f"compute   {w_compute:.3f} / {c_compute:.3f} s vs numpy copy of the output "
+          f"{w_copy:.3f} / {c_copy:.3f} s: {w_compute / w_copy:.2f}x / {c_compute / c_copy:.2f}x (goal <= 3)")
+    print(f"bake      {w_bake:.2f} / {c_bake:.2f} s vs OIIO read + write {w_base:.2f} / {c_base:.2f} s: "
+          f"{w_bake / w_base:.3f}x / {c_bake / c_base:.3f}x (goal <= 1.2)")
+    print(f"memory    bake: RSS growth {mem['bake'][1] / mib:.0f} MiB = {result['peak_rss_ratio']:.2f}x, "
+          f"numpy (tracemalloc) {mem['bake'][0] / mib:.0f} MiB = {result['peak_traced_ratio']:.2f}x of the "
+          f"output ({out_bytes / mib:.0f} MiB) (goal <= 3); baseline RSS growth "
+          f"{mem['baseline'][1] / mib:.0f} MiB")
     print(f"output identical to the compute step: {same}; file size vs baseline {size_ratio:.3f}")
     save("normal", result)
     return 0

@@ -31,6 +31,15 @@ Definitions
 * Reference: the camera rays through pixel centres
   (:func:`addon.core.raymarch.camera_rays_to_plane`) marched with
   :func:`addon.core.raymarch.march` on the same height array.
+* Eevee caveats (measured with bpy 5.0.1, checked in tests/test_osl.py):
+  Eevee clamps negative emission to 0 and stores half floats (use
+  ``render_emission(..., offset=1.0)`` where values may be negative), and an
+  Image Texture node with *Linear* interpolation samples with mipmaps in
+  Eevee (whatever the anisotropic filter preference), so at oblique views or
+  at parallax-shifted UVs it is not the bilinear reference (height errors of
+  0.03 to 0.3 on a 32 px map at 20 degrees); *Closest* samples the finest
+  level exactly in both engines (exact bilinear in Eevee = four Closest reads
+  with the weights done in nodes). Cycles' Linear is the bilinear reference.
 * Excluded pixels (:func:`discontinuity_mask`): pixels whose ray misses the
   plane or whose 8 neighbours do not all hit it, and pixels on depth
   discontinuities, where the reference hit UV jumps between neighbours by
@@ -173,17 +182,29 @@ def assign_material(scene_info, material):
     mesh.materials.append(material)
 
 
-def render_emission(scene_info, material, socket, engine, path, shading_system=False):
+def render_emission(scene_info, material, socket, engine, path, shading_system=False, offset=0.0):
     """Render ``socket`` (any output socket of ``material``'s tree) as emission.
 
     An Emission node and an active Material Output are added to the material
     (the material is assigned to the plane). Returns float32 (h, w, 4) in file
     row order: RGB = the socket's value (a vector's x, y, z), A = coverage.
+
+    Eevee clamps negative emission to 0 and keeps half floats (ulp 2^-11
+    relative): pass ``offset`` (added to the value before the render and
+    subtracted after) where values can go negative, e.g. shifted UVs at the
+    plane's border; an offset of 1 costs precision (ulp 2^-10 in [1, 2)).
+    Cycles keeps negatives and 32-bit floats.
     """
     scene = scene_info.scene
     tree = material.node_tree
     emit = tree.nodes.new("ShaderNodeEmission")
     emit.inputs["Strength"].default_value = 1.0
+    if offset:
+        add = tree.nodes.new("ShaderNodeVectorMath")
+        add.operation = "ADD"
+        add.inputs[1].default_value = (offset, offset, offset)
+        tree.links.new(socket, add.inputs[0])
+        socket = add.outputs["Vector"]
     # Other outputs are removed: which of several outputs is active is not
     # reliably settable from Python (a second output does not win in 5.0).
     for node in [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]:
@@ -198,8 +219,9 @@ def render_emission(scene_info, material, socket, engine, path, shading_system=F
     scene.render.image_settings.color_depth = "32"
     scene.render.filepath = os.fspath(path)
     bpy.ops.render.render(write_still=True)
-    data = read_image(os.fspath(path))
-    return data.pixels.astype(np.float32)
+    pixels = read_image(os.fspath(path)).pixels.astype(np.float32)
+    pixels[..., :3] -= np.float32(offset)
+    return pixels
 
 
 def configure_engine(scene, engine, shading_system=False):
@@ -322,3 +344,106 @@ def save_preview(path, rgb, scale=1.0):
     if rgb.ndim == 3 and rgb.shape[2] == 2:
         rgb = np.concatenate([rgb, np.zeros(rgb.shape[:2] + (1,))], axis=2)
     write_image(os.fspath(path), np.clip(rgb[..., :3] * scale, 0.0, 1.0), bits=8, overwrite=True)
+
+
+# --- curved meshes: the reference from the rendered inputs ------------------------------------
+
+class MeshScene(PlaneScene):
+    """A scene of :func:`build_mesh_scene`; ``plane`` is the mesh object (any shape)."""
+
+
+def build_mesh_scene(kind="SPHERE", elevation_deg=30.0, azimuth_deg=20.0, resolution=(48, 48), distance=4.0,
+                     tangent_method="LENGYEL"):
+    """A UV sphere or cylinder (radius 1, smooth) with texture-space tangent attributes, and a camera.
+
+    The tangents are BumpKit's own (``addon.mesh.store_tangents`` with
+    ``space='TEXTURE'``), so the stored S, T carry their lengths. Returns a
+    :class:`MeshScene`; use :func:`rendered_frame` and :func:`reference_from_frame`
+    for its reference (the frame differs per pixel).
+    """
+    from addon import mesh as bk_mesh
+
+    scene = bpy.context.scene
+    if kind == "SPHERE":
+        bpy.ops.mesh.primitive_uv_sphere_add(segments=32, ring_count=16, radius=1.0, calc_uvs=True)
+    elif kind == "CYLINDER":
+        bpy.ops.mesh.primitive_cylinder_add(vertices=32, radius=1.0, depth=2.0, end_fill_type="NOTHING",
+                                            calc_uvs=True)
+    else:
+        raise ValueError(f"unknown mesh kind {kind!r}")
+    obj = bpy.context.active_object
+    for poly in obj.data.polygons:
+        poly.use_smooth = True
+    bk_mesh.store_tangents(obj.data, method=tangent_method, space="TEXTURE")
+    half = 1.3 if kind == "SPHERE" else 1.75
+    info = build_plane_scene(elevation_deg, azimuth_deg, resolution=resolution, distance=distance,
+                             angle=2.0 * math.atan(half / distance))
+    # build_plane_scene made a plane as well: drop it, keep its camera and settings.
+    plane = info.plane
+    bpy.data.objects.remove(plane)
+    return MeshScene(scene, obj, info.camera, (2.0, 2.0), (1.0, 1.0), tuple(resolution))
+
+
+def rendered_frame(scene_info, folder, engine="CYCLES"):
+    """Per-pixel inputs of a parallax shader, rendered as emission (exact in Cycles).
+
+    Renders, on ``scene_info.plane`` (any mesh with the tangent attributes):
+    the UV, ``bumpkit_tangent`` (S), ``bumpkit_bitangent`` (T), the shading
+    normal and the incoming vector (Geometry node, toward the eye), the last two
+    turned to object space by Vector Transform nodes. Returns a dict of
+    (h, w, 3) float64 arrays ``uv0`` (z = 0), ``S``, ``T``, ``N``, ``E`` and
+    ``hit`` (h, w) bool (coverage).
+    """
+    mat = bpy.data.materials.new("BumpKit frame probe")
+    tree = mat.node_tree
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    geo = tree.nodes.new("ShaderNodeNewGeometry")
+    sockets = {"uv0": uv.outputs["UV"]}
+    for key, name in (("S", "bumpkit_tangent"), ("T", "bumpkit_bitangent")):
+        attr = tree.nodes.new("ShaderNodeAttribute")
+        attr.attribute_name = name
+        sockets[key] = attr.outputs["Vector"]
+    for key, output, vtype in (("N", "Normal", "NORMAL"), ("E", "Incoming", "VECTOR")):
+        tr = tree.nodes.new("ShaderNodeVectorTransform")
+        tr.vector_type = vtype
+        tr.convert_from = "WORLD"
+        tr.convert_to = "OBJECT"
+        tree.links.new(geo.outputs[output], tr.inputs["Vector"])
+        sockets[key] = tr.outputs["Vector"]
+    out = {}
+    offset = 0.0 if engine == "CYCLES" else 2.0
+    for key, socket in sockets.items():
+        pixels = render_emission(scene_info, mat, socket, engine, os.path.join(os.fspath(folder), f"frame_{key}.exr"),
+                                 offset=offset)
+        out[key] = pixels[..., :3].astype(np.float64)
+        out["hit"] = pixels[..., 3] > 0.999
+        # render_emission added an Emission and an Output: drop them for the next pass.
+        for node in [n for n in tree.nodes if n.bl_idname in ("ShaderNodeEmission", "ShaderNodeOutputMaterial",
+                                                               "ShaderNodeVectorMath")]:
+            tree.nodes.remove(node)
+    return out
+
+
+def reference_from_frame(frame, technique, height, height_scale, midlevel, steps=32, min_steps=8, refine_steps=6,
+                         wrap="repeat", factor=3.0):
+    """:func:`reference` for per-pixel frames from :func:`rendered_frame` (any mesh)."""
+    hit = frame["hit"]
+    h, w = hit.shape
+    idx = hit.ravel()
+    uv0 = frame["uv0"][..., :2].copy()
+    uv = np.full((h, w, 2), np.nan)
+    depth = np.full((h, w), np.nan)
+    mask = np.zeros((h, w))
+    if idx.any():
+        E = frame["E"].reshape(-1, 3)[idx]
+        N = frame["N"].reshape(-1, 3)[idx]
+        view_ts = raymarch.view_to_texture(E, frame["S"].reshape(-1, 3)[idx], frame["T"].reshape(-1, 3)[idx], N)
+        cos = np.abs(np.sum(E * N, axis=1) / (np.linalg.norm(E, axis=1) * np.linalg.norm(N, axis=1)))
+        r_uv, r_depth, r_mask = raymarch.march(technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx],
+                                               view_ts, steps=steps, min_steps=min_steps,
+                                               refine_steps=refine_steps, cos_theta=cos, wrap=wrap)
+        uv.reshape(-1, 2)[idx] = r_uv
+        depth.reshape(-1)[idx] = r_depth
+        mask.reshape(-1)[idx] = r_mask
+    valid = ~discontinuity_mask(uv, uv0, hit, factor) & hit
+    return Reference(uv, depth, mask, uv0, hit, valid)

@@ -148,3 +148,15 @@ def test_bad_pixels_cancelled(clean_blender):
     float_height_image("nan", h)
     assert bpy.ops.bumpkit.bake_normal_map(height_image="nan") == {"CANCELLED"}
     assert "nan_normal" not in bpy.data.images
+
+
+def test_hybrid_alpha_8bit_zero_height_keeps_normal(clean_blender):
+    # Alpha is data: a texel with h = 0 keeps its RGB in the Blender image too.
+    h = np.zeros((6, 8), np.float32)
+    h[:, 4:] = 1.0
+    float_height_image("step", h)
+    assert bpy.ops.bumpkit.bake_normal_map(height_image="step", hybrid="alpha", strength=2) == {"FINISHED"}
+    px = np.rint(blender_pixels(bpy.data.images["step_hybrid"]) * 255)
+    expect = hm.bake_normal_map(h, strength=2, hybrid="alpha", bits=8)
+    assert np.array_equal(px, expect)
+    assert (px[:, 3, 3] == 0).all() and (px[:, 3, 0] < 128).all()

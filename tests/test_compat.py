@@ -11,6 +11,7 @@ of this version; unregistering leaves no class behind.
 """
 
 import os
+import sys
 
 import bpy
 import numpy as np
@@ -18,6 +19,8 @@ import pytest
 
 import addon
 from addon import images
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools"))
 
 VERSION = bpy.app.version
 REPEAT_ZONES = VERSION >= (5, 0, 0)
@@ -63,6 +66,22 @@ def test_unregister_leaves_nothing_and_registers_again():
     finally:
         addon.register()
     assert all(_op_registered(op) for op in ("bumpkit.run_job", "bumpkit.add_node_group"))
+
+
+def test_zip_builds_installs_and_uninstalls_on_this_version(tmp_path):
+    """This version's own extension tooling validates and builds the zip, and its
+    extension system installs, enables, runs, disables and removes it cleanly."""
+    import build_zip
+    from test_packaging import install_roundtrip
+
+    zip_path = build_zip.build(str(tmp_path / "dist"))
+    out, user = install_roundtrip(zip_path, tmp_path, operators=OPERATORS)
+    assert out["install"] == ["FINISHED"] and out["enabled"]
+    assert [op for op, ok in out["operators"].items() if not ok] == []
+    assert out["output_folder"].startswith(str(user / "extensions"))
+    assert out["bake"] == ["FINISHED"]
+    assert out["classes_left"] == [] and out["stray_handlers"] == [] and out["stray_menu_draw"] == []
+    assert out["uninstall"] == ["FINISHED"] and not out["folder_after"]
 
 
 def _height(tmp_path, name="h.png", size=32):

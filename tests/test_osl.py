@@ -78,6 +78,64 @@ def test_harness_uv_map_matches_camera_rays_in_eevee(clean_blender, tmp_path):
     assert np.abs(out[..., :2] - uv0)[hit].max() < 1e-3
 
 
+def test_eevee_facts_negative_emission_and_mipmapped_linear(clean_blender, tmp_path):
+    """Facts the node-group comparisons must respect (see the harness docstring)."""
+    from addon.core.texture import sample_bilinear, sample_nearest
+
+    scene = ph.build_plane_scene(20.0, resolution=(40, 32))
+    height = _smooth_height()
+    image, _ = ph.height_image(height, tmp_path)
+    mat = bpy.data.materials.new("facts")
+    tree = mat.node_tree
+    uv_node = tree.nodes.new("ShaderNodeUVMap")
+    tile = tree.nodes.new("ShaderNodeVectorMath")
+    tile.operation = "MULTIPLY"
+    tile.inputs[1].default_value = (4.0, 4.0, 4.0)
+    tree.links.new(uv_node.outputs["UV"], tile.inputs[0])
+    uv0, _, hit, _ = scene.rays()
+    hit &= ~ph.discontinuity_mask(uv0, uv0, hit)  # interior pixels: borders blend with the film
+    s, t = 4.0 * uv0[..., 0], 4.0 * uv0[..., 1]
+    errors = {}
+    for interp in ("Linear", "Closest"):
+        tex = tree.nodes.new("ShaderNodeTexImage")
+        tex.image = image
+        tex.interpolation = interp
+        tree.links.new(tile.outputs["Vector"], tex.inputs["Vector"])
+        out = ph.render_emission(scene, mat, tex.outputs["Color"], ph.eevee_engine(), tmp_path / f"{interp}.exr")
+        ref = (sample_bilinear if interp == "Linear" else sample_nearest)(height, s, t)
+        errors[interp] = np.abs(out[..., 0] - ref)[hit]
+    assert np.median(errors["Closest"]) < 1e-3  # finest level, exact
+    assert np.median(errors["Linear"]) > 0.02  # mipmapped: not the bilinear reference
+    neg = tree.nodes.new("ShaderNodeCombineXYZ")
+    neg.inputs[0].default_value = -0.25
+    plain = ph.render_emission(scene, mat, neg.outputs[0], ph.eevee_engine(), tmp_path / "neg.exr")
+    shifted = ph.render_emission(scene, mat, neg.outputs[0], ph.eevee_engine(), tmp_path / "neg1.exr", offset=1.0)
+    assert np.all(plain[..., 0][hit] == 0.0)  # clamped
+    np.testing.assert_allclose(shifted[..., 0][hit], -0.25, atol=1e-3)
+
+
+def test_osl_agrees_with_node_groups_in_cycles(clean_blender, tmp_path):
+    """materials.build_material with use_osl=True and False: the same shifted UV."""
+    from addon import materials
+
+    height = _smooth_height()
+    H = 0.12
+    scene = ph.build_plane_scene(35.0, resolution=RES)
+    image, _ = ph.height_image(height, tmp_path)
+    for tech in rm.TECHNIQUES:
+        outs = []
+        for use_osl in (False, True):
+            mat = materials.build_material(scene.plane, tech, image, height_scale=H, steps=20, min_steps=6,
+                                           refine_steps=5, use_osl=use_osl, tangent_source="ATTRIBUTE")
+            node = materials.parallax_node(mat)
+            outs.append(ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES",
+                                           tmp_path / f"{tech}{use_osl}.exr", shading_system=use_osl))
+        ref = ph.reference(scene, tech, height, H, 1.0, steps=20, min_steps=6, refine_steps=5)
+        diff = np.max(np.abs(outs[0][..., :2] - outs[1][..., :2]), axis=-1)[ref.valid]
+        assert np.max(diff) < UV_MAX, (tech, np.max(diff))
+        assert ph.compare_uv(outs[1], ref)["max"] < UV_MAX
+
+
 @pytest.mark.parametrize("elev", [45.0, 20.0])
 def test_osl_techniques_match_reference(clean_blender, tmp_path, elev):
     height = _smooth_height()
@@ -152,7 +210,7 @@ def test_osl_derivative_frame_matches_attribute_frame(clean_blender, tmp_path):
     ref = ph.reference(scene, "POM", height, 0.1, 1.0)
     stats = ph.compare_uv(out, ref)
     # Screen-space derivatives of an affine UV are exact up to float rounding.
-    assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, (stats["median"], stats["p99"])
+    assert stats["median"] < UV_MEDIAN and stats["max"] < UV_MAX, (stats["median"], stats["max"])
 
 
 def test_osl_shadow_normal_and_mask(clean_blender, tmp_path):
@@ -180,9 +238,59 @@ def test_osl_shadow_normal_and_mask(clean_blender, tmp_path):
     ref_n = rm.surface_normal(height, H, ref.uv[idx], scene.S, scene.T, scene.N, wrap="clamp")
     cos = np.sum(normal[idx] * ref_n, axis=1)
     assert np.median(cos) > 0.9999
+    # Soft shadows: the same penumbra values (float32 shader arithmetic).
+    node.inputs["Shadow Mode"].default_value = osl.SHADOW_CODES["SOFT"]
+    node.inputs["Shadow Softness"].default_value = 0.3
+    soft = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "soft.exr",
+                              shading_system=True)[..., 0]
+    ref_soft = rm.shadow(height, H, m, ref.uv[idx], ref.depth[idx], np.tile(L_ts, (idx.sum(), 1)), steps=32,
+                         mode="SOFT", softness=0.3, wrap="clamp")
+    assert np.any((ref_soft > 0.05) & (ref_soft < 0.95))
+    assert np.mean(np.abs(soft[idx] - ref_soft) < 0.02) > 0.97
     mask = ph.render_emission(scene, mat, node.outputs["Mask"], "CYCLES", tmp_path / "mask.exr",
                               shading_system=True)[..., 0]
     assert np.mean(np.abs(mask[idx] - ref.mask[idx]) < 0.5) > 0.99
+
+
+@pytest.mark.parametrize("kind", ["SPHERE", "CYLINDER"])
+def test_osl_on_curved_meshes_matches_reference_of_rendered_frames(clean_blender, tmp_path, kind):
+    """Per-pixel frames (UV, S, T, N, E) rendered exactly in Cycles feed the reference march."""
+    height = _smooth_height()
+    H = 0.12
+    scene = ph.build_mesh_scene(kind, resolution=(40, 40))
+    _, path = ph.height_image(height, tmp_path)
+    frame = ph.rendered_frame(scene, tmp_path)
+    for tech in ("PARALLAX_LIMITED", "RELIEF", "POM"):
+        mat, node = _osl_material(tech, tech, path, height_scale=H, steps=24, min_steps=6, refine_steps=5,
+                                  scene=scene.scene)
+        out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / f"{tech}.exr",
+                                 shading_system=True)
+        ref = ph.reference_from_frame(frame, tech, height, H, 1.0, steps=24, min_steps=6, refine_steps=5)
+        stats = ph.compare_uv(out, ref)
+        _preview(tmp_path, f"{kind}_{tech}", out, ref)
+        assert stats["valid"] > 0.7 * stats["pixels"], stats
+        assert stats["max"] < UV_MAX and stats["median"] < UV_MEDIAN, (tech, stats["max"], stats["median"])
+        shift = np.max(np.abs(ref.uv - ref.uv0), axis=-1)[ref.valid]
+        assert np.median(shift) > 5 * UV_MAX
+
+
+def test_osl_rgb_height_file_is_rec709_luminance(clean_blender, tmp_path):
+    from addon.imageio import read_image, write_image
+
+    rgb = np.stack([_smooth_height(), 1.0 - _smooth_height(), np.full((32, 32), 0.25, np.float32)], axis=2)
+    path = tmp_path / "rgb.png"
+    write_image(path, rgb, bits=8)
+    codes = read_image(path).pixels[..., :3] / 255.0
+    height = codes @ np.array([0.2126, 0.7152, 0.0722])
+    scene = ph.build_plane_scene(45.0, resolution=RES)
+    mat, node = _osl_material("rgb", "PARALLAX", os.fspath(path), height_scale=0.1, scene=scene.scene)
+    depth = ph.render_emission(scene, mat, node.outputs["Depth"], "CYCLES", tmp_path / "d.exr",
+                               shading_system=True)[..., 0]
+    ref = ph.reference(scene, "PARALLAX", height, 0.1, 1.0)
+    wrong = ph.reference(scene, "PARALLAX", codes[..., 0], 0.1, 1.0)  # red only
+    err = np.abs(depth - ref.depth)[ref.valid]
+    assert err.max() < 1e-4, err.max()
+    assert np.median(np.abs(depth - wrong.depth)[ref.valid]) > 1e-3
 
 
 def test_image_file_for_osl_writes_generated_images_once(clean_blender, tmp_path):

@@ -144,20 +144,26 @@ print("BKJSON" + json.dumps(out))
 '''
 
 
-def test_install_enable_run_disable_remove(built_zip, tmp_path):
+def install_roundtrip(zip_path, tmp_path, operators=OPERATORS, python=PY):
+    """Install, enable, use, disable and uninstall ``zip_path`` in a subprocess with a
+    temporary Blender user folder; returns (what the subprocess saw, the user folder)."""
     user = tmp_path / "user"
     env = dict(os.environ)
     env.update(BLENDER_USER_RESOURCES=str(user / "resources"), BLENDER_USER_CONFIG=str(user / "config"),
                BLENDER_USER_EXTENSIONS=str(user / "extensions"), BLENDER_USER_SCRIPTS=str(user / "scripts"),
-               BK_OPERATORS=json.dumps(OPERATORS), PYTHONPATH="")
+               BK_OPERATORS=json.dumps(list(operators)), PYTHONPATH="")
     script = tmp_path / "install.py"
     script.write_text(_INSTALL_SCRIPT)
     # cwd outside the repository: the subprocess must use the installed copy, not ./addon
-    proc = subprocess.run([PY, str(script), built_zip], capture_output=True, text=True, cwd=str(tmp_path),
+    proc = subprocess.run([python, str(script), zip_path], capture_output=True, text=True, cwd=str(tmp_path),
                           env=env, timeout=300)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("BKJSON")]
     assert proc.returncode == 0 and lines, proc.stdout[-3000:] + proc.stderr[-3000:]
-    out = json.loads(lines[-1][len("BKJSON"):])
+    return json.loads(lines[-1][len("BKJSON"):]), user
+
+
+def test_install_enable_run_disable_remove(built_zip, tmp_path):
+    out, user = install_roundtrip(built_zip, tmp_path)
     assert out["install"] == ["FINISHED"] and out["enabled"]
     assert out["node_groups_after_enable"] == 0  # enabling never writes into the user's file
     assert out["scene_prop"] and out["prefs"] == "AUTO"
@@ -303,9 +309,32 @@ def test_panel_buttons_carry_the_settings(clean_blender):
         values = ops["bumpkit.setup_material"][4]
         assert values.get("technique") == "RELIEF"
         assert values.get("height_scale") == pytest.approx(0.07)
+    # a generated height image has no file for the comparison to read
+    assert "Save the height image to a file first" in labels
+    # two selected meshes: tangents run as a job with progress, one step per object
+    bpy.ops.mesh.primitive_plane_add(location=(3, 0, 0))
+    for o in bpy.context.scene.objects:
+        o.select_set(True)
+    jobs_drawn = [json.loads(e[4].get("options", "{}")) for e in _draw()
+                  if e[0] == "operator" and e[1] == "bumpkit.run_job"]
+    if ui.op_available("bumpkit.compute_tangents"):
+        assert {"operator": "bumpkit.compute_tangents", "props": {"method": "CHEAT"}} in jobs_drawn
     # RELIEF shows its refinement steps, not POM's minimum
     props = {e[1] for e in log if e[0] == "prop"}
     assert "refine_steps" in props and "min_steps" not in props
+
+
+def test_panel_compare_button_uses_the_file(clean_blender, tmp_path):
+    img = _height_image(tmp_path, name="bricks_h.png")
+    bpy.context.scene.bumpkit.height_image = img
+    log = _draw()
+    runs = [json.loads(e[4].get("options", "{}")) for e in log if e[0] == "operator" and e[1] == "bumpkit.run_job"
+            and json.loads(e[4].get("options", "{}")).get("height_path")]
+    assert runs and runs[0]["height_path"] == str(tmp_path / "bricks_h.png")
+    assert runs[0]["out_dir"].endswith("compare_bricks_h")
+    if ui.op_available("bumpkit.compare"):
+        op = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.compare"][0]
+        assert op[3] and op[4]["height_path"] == runs[0]["height_path"]
 
 
 def test_load_height_image_operator(clean_blender, tmp_path):
@@ -457,6 +486,53 @@ def test_per_object_job_runs_tangents(clean_blender):
         assert "bumpkit_tangent" in o.data.attributes
 
 
+def _tiny_compare(tmp_path, out):
+    path = str(tmp_path / "h.png")
+    if not os.path.exists(path):
+        y, x = np.mgrid[0:16, 0:16] / 16.0
+        imageio.write_image(path, (0.5 + 0.5 * ((x > 0.5) ^ (y > 0.5))).astype(np.float32), bits=16)
+    return dict(height_path=path, out_dir=str(tmp_path / out), engine="cycles", angles="45",
+                techniques="flat,pom", resolution=16, samples=1, height_scale=0.1)
+
+
+def test_compare_job_matches_the_comparison(clean_blender, tmp_path):
+    from addon import compare
+
+    opts = _tiny_compare(tmp_path, "job")
+    scenes = len(bpy.data.scenes)
+    reports = jobs.run_sync("compare", bpy.context, **opts)
+    assert reports[-1][0] == "INFO" and "results in" in reports[-1][1]
+    assert len(bpy.data.scenes) == scenes  # the comparison scene is gone
+    ref = compare.run_comparison(compare.CompareOptions(
+        height_path=opts["height_path"], out_dir=str(tmp_path / "ref"), engines=("cycles",), angles=(45,),
+        techniques=("flat", "pom"), resolution=16, samples=1, height_scale=0.1))
+    with open(os.path.join(opts["out_dir"], "metrics.json"), encoding="utf-8") as fh:
+        mine = json.load(fh)
+    key = lambda r: (r["engine"], r["angle"], r["technique"])  # noqa: E731
+    a = {key(r): r for r in mine["results"]}
+    b = {key(r): r for r in ref.document["results"]}
+    assert a.keys() == b.keys() and len(a) >= 3
+    for k in a:
+        for m in ("psnr", "ssim", "rmse", "vertices"):
+            assert a[k][m] == b[k][m], (k, m)
+    for f in ("contact_sheet.png", "error_sheet.png", "metrics.md", "cycles_45_pom.png"):
+        assert os.path.isfile(os.path.join(opts["out_dir"], f))
+
+
+def test_compare_job_cancel_removes_the_scene(clean_blender, tmp_path):
+    opts = _tiny_compare(tmp_path, "cancel")
+    scenes, objects = len(bpy.data.scenes), len(bpy.data.objects)
+    run = jobs.JobRun("compare", bpy.context, opts)
+    run.step()
+    run.step()  # the scene is built, the first render is next
+    assert len(bpy.data.scenes) == scenes + 1
+    run.cancel()
+    assert len(bpy.data.scenes) == scenes and len(bpy.data.objects) == objects
+    assert not os.path.exists(os.path.join(opts["out_dir"], "metrics.json"))
+    with pytest.raises(RuntimeError, match="no height map"):
+        bpy.ops.bumpkit.run_job(job="compare", options="{}")
+
+
 # ---------------------------------------------------------------- samples and demo
 
 SAMPLE_NAMES = ("bricks", "cobblestones", "rivets", "text")
@@ -518,3 +594,35 @@ def test_demo_blend_script(tmp_path):
     again = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
                             "--techniques", "FLAT"], capture_output=True, text=True, timeout=300)
     assert again.returncode == 1 and "refusing to overwrite" in again.stderr
+
+
+# ---------------------------------------------------------------- docs
+
+def test_cli_reference_lists_every_option():
+    """docs/cli.md is generated from --help; every command and option of the parser must be in it."""
+    import argparse
+
+    from addon import cli
+
+    with open(os.path.join(ROOT, "docs", "cli.md"), encoding="utf-8") as fh:
+        doc = fh.read()
+    parser = cli.build_parser()
+    sub = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)][0]
+    assert len(sub.choices) >= 4
+    missing = []
+    for name, p in sub.choices.items():
+        if f"usage: bumpkit {name}" not in doc:
+            missing.append(name)
+        for action in p._actions:
+            missing += [f"{name} {opt}" for opt in action.option_strings if opt not in doc]
+    assert missing == [], "regenerate docs/cli.md: " + ", ".join(missing)
+
+
+def test_user_guide_covers_the_workflow():
+    with open(os.path.join(ROOT, "docs", "user_guide.md"), encoding="utf-8") as fh:
+        guide = fh.read()
+    for needed in ("Install", "Add > BumpKit", "Which technique when", "Esc", "cli.md", "Preferences"):
+        assert needed in guide, needed
+    # the measured table names every technique of the comparison
+    for tech in ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm"):
+        assert f"| {tech} |" in guide, tech

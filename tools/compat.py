@@ -63,7 +63,11 @@ def setup(version, log=print):
     subprocess.run([py, "-m", "pip", "install", "--quiet", "--upgrade", "pip"], check=True)
     subprocess.run([py, "-m", "pip", "install", "--quiet"] + REQUIREMENTS[version], check=True)
     # The same launcher as the main venv: the wheel's bundled site-packages on the path.
-    subprocess.run([py, os.path.join(ROOT, "tools", "bundle_pth.py")], check=True)
+    # The bpy 4.2 wheel has no bundled site-packages (no OpenImageIO / oslquery Python
+    # modules), so there is nothing to add; the compat tests do not need them.
+    proc = subprocess.run([py, os.path.join(ROOT, "tools", "bundle_pth.py")], capture_output=True, text=True)
+    if proc.returncode != 0:
+        log(f"[{version}] no bundled site-packages in this wheel: {(proc.stdout + proc.stderr).strip()}")
     with open(stamp, "w", encoding="utf-8") as fh:
         fh.write(wanted + "\n")
     return py

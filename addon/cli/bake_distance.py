@@ -85,6 +85,14 @@ def run(args):
         _error(str(exc))
         return 2
     from .. import distance_maps
+    from ..imageio import check_bits
+
+    try:
+        for _, dst in pairs:
+            check_bits(dst, args.bits)
+    except BumpKitError as exc:
+        _error(str(exc))
+        return 2
 
     status = 0
     for src, dst in pairs:

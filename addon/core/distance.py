@@ -69,65 +69,53 @@ LAYOUT_VERSION = 1
 # Danielsson's transform
 # --------------------------------------------------------------------------
 
-def _sweep(vec, dist, axis, forward):
-    """One sweep along ``axis``: each slice takes its predecessor's vectors.
+def _sweep(vmov, dmov, axis, forward):
+    """One sweep along the first axis of a slice stack: each slice takes its
+    predecessor's vectors.
 
-    vec : int32 (ndim, *shape), offset from each element to its feature
-    dist : int64 shape, squared length of ``vec`` (kept in step with it)
+    vmov : int32 (ndim, n, *rest), offset from each element to its feature,
+        the swept axis moved to position 1 (contiguous, for fast slices)
+    dmov : int32 (n, *rest), squared length of ``vmov`` (kept in step with it)
+    axis : the swept axis's index in the original array (vector component)
     """
-    ndim = dist.ndim
-    n = dist.shape[axis]
+    ndim = vmov.shape[0]
+    n = dmov.shape[0]
     order = range(1, n) if forward else range(n - 2, -1, -1)
     step = 1 if forward else -1
     others = [a for a in range(ndim) if a != axis]
     # Diagonal neighbours: the predecessor slice shifted by +-1 along each
     # other axis (one at a time; that gives the 90 degree cone per sweep).
-    shifts = [(a, s) for a in others for s in (1, -1)]
-    vmov = np.moveaxis(vec, axis + 1, 1)  # (ndim, n, *rest)
-    dmov = np.moveaxis(dist, axis, 0)      # (n, *rest)
-    # Axis index of each other axis inside a slice (vector component index
-    # stays the original axis number).
-    slice_axis = {a: i for i, a in enumerate(others)}
+    shifts = []
+    for ax, a in enumerate(others):
+        for sgn in (1, -1):
+            src = [slice(None)] * (ndim - 1)
+            dst = [slice(None)] * (ndim - 1)
+            src[ax], dst[ax] = (slice(0, -1), slice(1, None)) if sgn == 1 else (slice(1, None), slice(0, -1))
+            off = np.zeros((ndim,) + (1,) * (ndim - 1), dtype=np.int32)
+            off[axis] = step
+            off[a] = sgn
+            shifts.append((a, sgn, tuple(src), tuple(dst), off))
+    face = np.zeros((ndim,) + (1,) * (ndim - 1), dtype=np.int32)
+    face[axis] = step
     for i in order:
         prev_v = vmov[:, i - step]
         prev_d = dmov[i - step]
         cur_v = vmov[:, i]
         cur_d = dmov[i]
         # From the predecessor: feature - here = (feature - prev) - step.
-        comp = prev_v[axis]
-        cand = prev_d - (2 * step) * comp.astype(np.int64) + 1
+        cand = prev_d - (2 * step) * prev_v[axis] + 1
         better = cand < cur_d
-        if better.any():
-            cur_d[better] = cand[better]
-            for c in range(ndim):
-                cur_v[c][better] = prev_v[c][better]
-            cur_v[axis][better] -= step
-        for a, s in shifts:
-            # Neighbour at index j - s along axis a of the predecessor slice
-            # feeds element j: feature - here = v_nb - step*e_axis - s*e_a.
-            ax = slice_axis[a]
-            src = [slice(None)] * (ndim - 1)
-            dst = [slice(None)] * (ndim - 1)
-            if s == 1:
-                src[ax] = slice(0, -1)
-                dst[ax] = slice(1, None)
-            else:
-                src[ax] = slice(1, None)
-                dst[ax] = slice(0, -1)
-            src = tuple(src)
-            dst = tuple(dst)
-            pv_axis = prev_v[axis][src].astype(np.int64)
-            pv_a = prev_v[a][src].astype(np.int64)
-            cand = prev_d[src] - 2 * step * pv_axis - 2 * s * pv_a + 2
+        np.copyto(cur_d, cand, where=better)
+        np.copyto(cur_v, prev_v - face, where=better)
+        for a, sgn, src, dst, off in shifts:
+            # Neighbour at index j - sgn along axis a of the predecessor slice
+            # feeds element j: feature - here = v_nb - step*e_axis - sgn*e_a.
+            pv = prev_v[(slice(None),) + src]
+            cand = prev_d[src] - (2 * step) * pv[axis] - (2 * sgn) * pv[a] + 2
             target = cur_d[dst]
             better = cand < target
-            if better.any():
-                target[better] = cand[better]
-                for c in range(ndim):
-                    tv = cur_v[c][dst]
-                    tv[better] = prev_v[c][src][better]
-                cur_v[axis][dst][better] -= step
-                cur_v[a][dst][better] -= s
+            np.copyto(target, cand, where=better)
+            np.copyto(cur_v[(slice(None),) + dst], pv - off, where=better)
 
 
 def danielsson(mask, return_vectors=False, passes=1):
@@ -163,15 +151,22 @@ def danielsson(mask, return_vectors=False, passes=1):
     # Sentinel offset far outside the grid: any real candidate beats it, and
     # its square still fits int64 comfortably.
     big = 4 * max(mask.shape) + 16
+    if ndim * (big + 2) ** 2 >= 2 ** 31:
+        raise BumpKitError(f"danielsson: mask {mask.shape} too large for 32-bit offsets")
     vec = np.where(mask, 0, big).astype(np.int32)[None].repeat(ndim, axis=0)
-    vec = np.ascontiguousarray(vec)
-    dist = np.where(mask, 0, ndim * big * big).astype(np.int64)
+    dist = np.where(mask, 0, ndim * big * big).astype(np.int32)
     for _ in range(max(1, int(passes))):
         for axis in range(ndim):
             if mask.shape[axis] < 2:
                 continue
-            _sweep(vec, dist, axis, True)
-            _sweep(vec, dist, axis, False)
+            # The swept axis first and contiguous: each step is a whole slice.
+            vmov = np.ascontiguousarray(np.moveaxis(vec, axis + 1, 1))
+            dmov = np.ascontiguousarray(np.moveaxis(dist, axis, 0))
+            _sweep(vmov, dmov, axis, True)
+            _sweep(vmov, dmov, axis, False)
+            vec = np.moveaxis(vmov, 1, axis + 1)
+            dist = np.moveaxis(dmov, 0, axis)
+    vec = np.ascontiguousarray(vec)
     out = np.sqrt(dist.astype(np.float64))
     if return_vectors:
         return out, vec

@@ -227,6 +227,7 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
     gx_b = np.empty((rows, w), np.float32)
     gy_b = np.empty((rows, w), np.float32)
     q_b = np.empty((rows, w), np.float32)
+    t_b = np.empty((rows, w), np.float32)  # contiguous scratch: faster than a view of tmp
     f_b = np.empty((rows, w, nch), np.float32) if bits != 32 else None
     half32 = np.float32(half)
     for r0 in range(0, h, rows):
@@ -238,26 +239,29 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         _gradient(g, method, gx, gy, tmp)
         # q = half / |(gx, gy, 1)|: the encoding's scale folded into the normalisation.
         np.multiply(gx, gx, out=q)
-        np.multiply(gy, gy, out=tmp[:n, :w])
-        q += tmp[:n, :w]
+        np.multiply(gy, gy, out=t_b[:n])
+        q += t_b[:n]
         q += np.float32(1.0)
         np.sqrt(q, out=q)
         np.divide(half32, q, out=q)
         dst = out[r0:r1] if bits == 32 else f_b[:n]
-        np.multiply(gx, q, out=dst[:, :, 0])
-        np.multiply(gy, q, out=dst[:, :, 1])
+        off = np.float32(offset)
+        # Each channel: one contiguous multiply, then the offset added on the
+        # way into the interleaved buffer (one strided pass per channel).
+        np.multiply(gx, q, out=gx)
+        np.add(gx, off, out=dst[:, :, 0])
+        np.multiply(gy, q, out=gy)
         if convention == "directx":
-            np.negative(dst[:, :, 1], out=dst[:, :, 1])
+            np.subtract(off, gy, out=dst[:, :, 1])
+        else:
+            np.add(gy, off, out=dst[:, :, 1])
         hc = 2 if hybrid == "blue" else (3 if hybrid == "alpha" else None)
         if hybrid != "blue":
-            dst[:, :, 2] = q
+            np.add(q, off, out=dst[:, :, 2])
         if bits == 32:
             if hc is not None:
                 dst[:, :, hc] = height[r0:r1]
             continue
-        if hc is not None:
-            dst[:, :, hc] = 0.0
-        dst += np.float32(offset)
         np.copyto(out[r0:r1], dst, casting="unsafe")
         if hc is not None:
             # Height codes in float64: h = code / top from a file comes back as

@@ -117,11 +117,13 @@ def fan_triangles(poly_sizes):
 
 
 # ---------------------------------------------------------------------------
-# small vector helpers
+# small vector helpers: vectors are held as (3, n) arrays internally, so that
+# every component is contiguous (row-wise ops on (n, 3) arrays run strided and
+# were the largest cost on a million corners).
 
 
 def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def _norm(a):
@@ -129,30 +131,20 @@ def _norm(a):
 
 
 def _cross(a, b):
-    """Row-wise cross product of (L, 3) arrays (np.cross is several times slower)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
+    """Cross product of (3, n) arrays (a or b may be a constant (3, 1))."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-def _normalize(a, fallback=None):
-    """Rows of ``a`` scaled to unit length; zero rows become ``fallback`` rows (or stay zero)."""
-    n = _norm(a)
-    out = a * (1.0 / np.maximum(n, _TINY))[:, None]
-    if fallback is not None:
-        bad = n <= _TINY
-        if bad.any():
-            out[bad] = fallback[bad]
-    return out
+def _normalize(a):
+    """Columns of (3, n) ``a`` scaled to unit length; zero columns stay zero."""
+    return a * (1.0 / np.maximum(_norm(a), _TINY))
 
 
-def _bincount3(index, values, size):
-    """``(size, 3)`` sums of ``values`` rows per ``index`` (faster than np.add.at)."""
-    return np.stack([np.bincount(index, weights=values[:, k], minlength=size) for k in range(3)], axis=1)
+def _bincount3(index, values, size, weights=None):
+    """``(3, size)`` sums of the (3, n) ``values`` (times ``weights``) per ``index``."""
+    if weights is not None:
+        values = values * weights
+    return np.stack([np.bincount(index, weights=values[k], minlength=size) for k in range(3)])
 
 
 def _group_ids(columns):
@@ -188,6 +180,19 @@ def _group_ids(columns):
 # ---------------------------------------------------------------------------
 # frames
 
+_X = np.array([[1.0], [0.0], [0.0]])
+_Y = np.array([[0.0], [1.0], [0.0]])
+
+
+def _cheat(n):
+    """CHEAT frame of unit (3, n) normals: (s, t), each (3, n)."""
+    s = _cross(_X, n)
+    bad = _norm(s) < 1e-4
+    if bad.any():
+        s[:, bad] = _cross(_Y, n[:, bad])
+    s = _normalize(s)
+    return s, _cross(n, s)
+
 
 def cheat_frames(normals):
     """CHEAT frame: ``s = x X n / |x X n|``, ``t = n X s`` (y instead of x where n ~ x).
@@ -200,65 +205,75 @@ def cheat_frames(normals):
     -------
     s, t : ndarray (L, 3) float64, unit and orthogonal to n
     """
-    n = _normalize(np.asarray(normals, dtype=np.float64), fallback=np.tile([0.0, 0.0, 1.0], (len(normals), 1)))
-    s = _cross(np.array([1.0, 0.0, 0.0]), n)
-    bad = _norm(s) < 1e-4
+    n = _unit_normals(np.asarray(normals, dtype=np.float64).reshape(-1, 3).T)
+    s, t = _cheat(n)
+    return s.T.copy(), t.T.copy()
+
+
+def _unit_normals(nrm):
+    n = _normalize(nrm)
+    bad = _norm(n) < 0.5
     if bad.any():
-        s[bad] = _cross(np.array([0.0, 1.0, 0.0]), n[bad])
-    s = _normalize(s)
-    return s, _cross(n, s)
+        n[:, bad] = _Z
+    return n
+
+
+_Z = np.array([[0.0], [0.0], [1.0]])
 
 
 def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     """Angle-weighted sums of per-triangle S, T at each corner.
 
-    Returns ``(sum_w_S (L,3), sum_w_T (L,3), sum_w (L,))``.
+    pos (3, L) corner positions, uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
     """
     tri = fan_triangles(poly_sizes)
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    p0, p1, p2 = pos[a], pos[b], pos[c]
-    e1, e2 = p1 - p0, p2 - p0
-    d1, d2 = uv[b] - uv[a], uv[c] - uv[a]
-    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    scale = np.hypot(d1[:, 0], d1[:, 1]) * np.hypot(d2[:, 0], d2[:, 1])
+    p0 = pos[:, a]
+    e1 = pos[:, b] - p0
+    e2 = pos[:, c] - p0
+    u0 = uv[:, a]
+    d1 = uv[:, b] - u0
+    d2 = uv[:, c] - u0
+    det = d1[0] * d2[1] - d1[1] * d2[0]
+    scale = np.hypot(d1[0], d1[1]) * np.hypot(d2[0], d2[1])
     valid = (np.abs(det) > DET_EPS * scale) & (scale > 0.0)
     r = np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
-    S = (d2[:, 1:2] * e1 - d1[:, 1:2] * e2) * r[:, None]
-    T = (d1[:, 0:1] * e2 - d2[:, 0:1] * e1) * r[:, None]
+    S = (d2[1] * e1 - d1[1] * e2) * r
+    T = (d1[0] * e2 - d2[0] * e1) * r
 
-    # Interior angle of the triangle at each of its corners (3D).
-    e3 = p2 - p1
-
-    def angle(u, v):
-        return np.arctan2(_norm(_cross(u, v)), _dot(u, v))
-
-    w = np.stack([angle(e1, e2), angle(-e1, e3), angle(-e2, -e3)], axis=1)
-    w *= valid[:, None]
-    idx = tri.reshape(-1)
-    wf = w.reshape(-1)
-    Sr = np.repeat(S, 3, axis=0) * wf[:, None]
-    Tr = np.repeat(T, 3, axis=0) * wf[:, None]
-    return _bincount3(idx, Sr, n_corners), _bincount3(idx, Tr, n_corners), np.bincount(idx, weights=wf, minlength=n_corners)
+    # Interior angle of the triangle at each of its corners (3D); |u x v| is
+    # twice the area at every corner, so one cross product serves all three.
+    area2 = _norm(_cross(e1, e2))
+    d11, d12, d22 = _dot(e1, e1), _dot(e1, e2), _dot(e2, e2)
+    # e3 = e2 - e1: e1.e3 = d12 - d11, e2.e3 = d22 - d12
+    w = np.stack([np.arctan2(area2, d12), np.arctan2(area2, d11 - d12), np.arctan2(area2, d22 - d12)])
+    w *= valid
+    sum_S = np.zeros((3, n_corners))
+    sum_T = np.zeros((3, n_corners))
+    sum_w = np.zeros(n_corners)
+    for k, idx in enumerate((a, b, c)):  # three corners of every triangle, not a loop over data
+        wk = w[k]
+        sum_w += np.bincount(idx, weights=wk, minlength=n_corners)
+        sum_S += _bincount3(idx, S, n_corners, wk)
+        sum_T += _bincount3(idx, T, n_corners, wk)
+    return sum_S, sum_T, sum_w
 
 
 def _approximate_corners(pos, uv, poly_sizes):
     """Per-corner sums over the two polygon sides at the corner.
 
-    Returns ``(vec_S, vec_T (L,3), num_S, den_S, num_T, den_T (L,))``.
+    pos (3, L), uv (2, L). Returns ``(vec_S, vec_T (3, L), num_S, den_S, num_T, den_T (L,))``.
     """
     prev, nxt = corner_neighbours(poly_sizes)
     sides = []
-    for i0, i1 in ((prev, None), (None, nxt)):
-        a = np.arange(pos.shape[0]) if i0 is None else i0
-        b = np.arange(pos.shape[0]) if i1 is None else i1
-        e = pos[b] - pos[a]
-        sides.append((_normalize(e), _norm(e), uv[b] - uv[a]))
-    vec_S = sum(u * d[:, 0:1] for u, _, d in sides)
-    vec_T = sum(u * d[:, 1:2] for u, _, d in sides)
-    num_S = sum(l * np.abs(d[:, 0]) for _, l, d in sides)
-    num_T = sum(l * np.abs(d[:, 1]) for _, l, d in sides)
-    den_S = sum(d[:, 0] ** 2 for _, _, d in sides)
-    den_T = sum(d[:, 1] ** 2 for _, _, d in sides)
+    for e, d in ((pos - pos[:, prev], uv - uv[:, prev]), (pos[:, nxt] - pos, uv[:, nxt] - uv)):
+        sides.append((_normalize(e), _norm(e), d))
+    vec_S = sum(u * d[0] for u, _, d in sides)
+    vec_T = sum(u * d[1] for u, _, d in sides)
+    num_S = sum(l * np.abs(d[0]) for _, l, d in sides)
+    num_T = sum(l * np.abs(d[1]) for _, l, d in sides)
+    den_S = sum(d[0] ** 2 for _, _, d in sides)
+    den_T = sum(d[1] ** 2 for _, _, d in sides)
     return vec_S, vec_T, num_S, den_S, num_T, den_T
 
 
@@ -327,86 +342,83 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         raise ValueError(f"unknown tangent space {space!r}; expected one of {SPACES}")
     pos_v, cv, sizes, uv, nrm = _validate(positions, corner_verts, poly_sizes, uvs, normals)
     L = cv.size
-    up = np.tile([0.0, 0.0, 1.0], (L, 1))
-    n = _normalize(nrm, fallback=up)
-    cheat_s, cheat_t = cheat_frames(n)
+    n = _unit_normals(np.ascontiguousarray(nrm.T))
 
     if method == "CHEAT":
-        S, T = cheat_s, cheat_t
+        S, T = _cheat(n)
     else:
-        pos = pos_v[cv]
+        pos = np.ascontiguousarray(pos_v.T)[:, cv]
+        uvT = np.ascontiguousarray(uv.T)
         if method == "LENGYEL":
-            cS, cT, cw = _lengyel_corners(pos, uv, sizes, L)
+            cS, cT, cw = _lengyel_corners(pos, uvT, sizes, L)
             has = cw > 0.0
         else:
-            vS, vT, nS, dS, nT, dT = _approximate_corners(pos, uv, sizes)
+            vS, vT, nS, dS, nT, dT = _approximate_corners(pos, uvT, sizes)
             cS, cT = vS, vT
             has = (dS > 0.0) & (dT > 0.0) & (_norm(vS) > _TINY) & (_norm(vT) > _TINY)
         handed = np.sign(_dot(_cross(n, cS), cT)).astype(np.int64) * has
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
         pos_id = _group_ids(list(_quantize(pos_v, POSITION_QUANTUM).T))[cv]
-        keys = [pos_id, *_quantize(uv, UV_QUANTUM).T, *_quantize(n, NORMAL_QUANTUM).T, handed]
+        # Pack the small keys: handedness (3 values) with the position id, the three
+        # normal components (|q| <= 1 / NORMAL_QUANTUM < 2^15) into one integer.
+        nq = _quantize(n, NORMAL_QUANTUM) + (1 << 15)
+        keys = [pos_id * 4 + handed + 1, *_quantize(uvT, UV_QUANTUM), (nq[0] << 32) | (nq[1] << 16) | nq[2]]
         gid = _group_ids(keys)
         G = int(gid.max()) + 1
         if method == "LENGYEL":
             gw = np.bincount(gid, weights=cw, minlength=G)
-            gS = _bincount3(gid, cS, G)
-            gT = _bincount3(gid, cT, G)
             inv_w = np.where(gw > 0, 1.0 / np.where(gw > 0, gw, 1.0), 0.0)
-            S = (gS * inv_w[:, None])[gid]
-            T = (gT * inv_w[:, None])[gid]
+            S = (_bincount3(gid, cS, G) * inv_w)[:, gid]
+            T = (_bincount3(gid, cT, G) * inv_w)[:, gid]
             ok = (gw > 0)[gid]
         else:
             w = has.astype(np.float64)
-            gvS = _bincount3(gid, vS * w[:, None], G)
-            gvT = _bincount3(gid, vT * w[:, None], G)
+            gvS = _bincount3(gid, vS, G, w)
+            gvT = _bincount3(gid, vT, G, w)
             lenS = np.bincount(gid, weights=nS * w, minlength=G) / np.maximum(np.bincount(gid, weights=dS * w, minlength=G), _TINY)
             lenT = np.bincount(gid, weights=nT * w, minlength=G) / np.maximum(np.bincount(gid, weights=dT * w, minlength=G), _TINY)
-            S = (_normalize(gvS) * lenS[:, None])[gid]
-            T = (_normalize(gvT) * lenT[:, None])[gid]
+            S = (_normalize(gvS) * lenS)[:, gid]
+            T = (_normalize(gvT) * lenT)[:, gid]
             ok = (np.bincount(gid, weights=w, minlength=G) > 0)[gid] & (_norm(S) > _TINY) & (_norm(T) > _TINY)
 
         if not ok.all():
-            S, T = _fill_missing(S, T, ok, sizes, pos_id, cheat_s, cheat_t)
+            S, T = _fill_missing(S, T, ok, sizes, pos_id, n)
 
     sign = np.sign(_dot(_cross(n, S), T))
     sign[sign == 0] = 1.0
     if space == "TEXTURE":
-        return TangentFrames(S, T, sign)
+        return TangentFrames(S.T.copy(), T.T.copy(), sign)
 
     # Gram-Schmidt against the corner normal; where S is (nearly) along N,
     # rebuild the tangent from T (t' ~ sign * T x N), else the cheat frame.
-    Sp = S - n * _dot(n, S)[:, None]
+    Sp = S - n * _dot(n, S)
     ok = _norm(Sp) > 1e-9 * np.maximum(_norm(S), _TINY)
-    t = _normalize(np.where(ok[:, None], Sp, sign[:, None] * _cross(T, n)))
-    bad = _norm(t) < 0.5
-    if bad.any():
-        t[bad] = cheat_s[bad]
-    b = sign[:, None] * _cross(n, t)
-    return TangentFrames(t, b, sign)
+    t = _normalize(Sp)
+    if not ok.all():
+        t[:, ~ok] = _normalize(sign[~ok] * _cross(T[:, ~ok], n[:, ~ok]))
+        bad = _norm(t) < 0.5
+        if bad.any():
+            t[:, bad] = _cheat(n[:, bad])[0]
+    b = sign * _cross(n, t)
+    return TangentFrames(t.T.copy(), b.T.copy(), sign)
 
 
-def _fill_missing(S, T, ok, sizes, pos_id, cheat_s, cheat_t):
-    """Frames for corners without contribution: polygon mean, position mean, cheat."""
+def _fill_missing(S, T, ok, sizes, pos_id, n):
+    """Frames (3, L) for corners without contribution: polygon mean, position mean, cheat."""
     S = S.copy()
     T = T.copy()
-    w = ok.astype(np.float64)
     for group in (corner_polygons(sizes), pos_id):
         if ok.all():
             break
+        w = ok.astype(np.float64)
         G = int(group.max()) + 1
         cnt = np.bincount(group, weights=w, minlength=G)
-        mS = _bincount3(group, S * w[:, None], G)
-        mT = _bincount3(group, T * w[:, None], G)
         take = (~ok) & (cnt[group] > 0)
-        c = cnt[group][take][:, None]
-        S[take] = mS[group][take] / c
-        T[take] = mT[group][take] / c
-        good = (_norm(S) > _TINY) & (_norm(T) > _TINY)
-        ok = ok | (take & good)
-        w = ok.astype(np.float64)
+        c = cnt[group][take]
+        S[:, take] = _bincount3(group, S, G, w)[:, group[take]] / c
+        T[:, take] = _bincount3(group, T, G, w)[:, group[take]] / c
+        ok = ok | (take & (_norm(S) > _TINY) & (_norm(T) > _TINY))
     if not ok.all():
-        S[~ok] = cheat_s[~ok]
-        T[~ok] = cheat_t[~ok]
+        S[:, ~ok], T[:, ~ok] = _cheat(n[:, ~ok])
     return S, T

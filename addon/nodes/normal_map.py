@@ -75,13 +75,32 @@ def _attribute(b, name):
     return node.outputs["Vector"]
 
 
+def _object_to_world_normal(b, n_obj):
+    """``normalize(M^-T n_obj)`` for the object matrix M, the same in both engines.
+
+    Eevee's Vector Transform of type NORMAL applies M itself (measured: it
+    equals normalize(M n) on a non-uniformly scaled object), Cycles' applies
+    M^-T. Type VECTOR gives M's columns c1, c2, c3 in both, and
+    M^-T = sign(det M) * [c2 x c3, c3 x c1, c1 x c2] / |det M| (cofactors).
+    """
+    cols = []
+    for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+        xf = b.node("ShaderNodeVectorTransform", label="object -> world (vector)",
+                    vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
+        xf.inputs["Vector"].default_value = axis
+        cols.append(xf.outputs["Vector"])
+    c1, c2, c3 = cols
+    r1, r2, r3 = b.cross(c2, c3), b.cross(c3, c1), b.cross(c1, c2)
+    x, y, z = b.separate(n_obj)
+    n = b.vadd(b.vadd(b.vscale(r1, x), b.vscale(r2, y)), b.vscale(r3, z))
+    det_sign = b.math("SIGN", b.dot(c1, r1))
+    return b.normalize(b.vscale(n, det_sign))
+
+
 def _finish(b, group_in, group_out, n_obj, height):
     """Object-space normal -> world, Strength mix with the shading normal, outputs."""
     b.next_column()
-    xf = b.node("ShaderNodeVectorTransform", label="object -> world (normal)",
-                vector_type="NORMAL", convert_from="OBJECT", convert_to="WORLD")
-    b.link(n_obj, xf.inputs["Vector"])
-    n_world = b.normalize(xf.outputs["Vector"])
+    n_world = _object_to_world_normal(b, n_obj)
     geo = b.node("ShaderNodeNewGeometry")
     base = geo.outputs["Normal"]
     mixed = b.vadd(base, b.vscale(b.vsub(n_world, base), group_in.outputs["Strength"]))

@@ -35,16 +35,27 @@ The shadow march is the parallax family's (raymarch.shadow, on the height
 image), started from the sphere tracer's hit.
 """
 
+from ..core.errors import BumpKitError
 from . import common
-from .common import TreeBuilder, add_socket
 from . import parallax as px
+from .common import TreeBuilder, add_socket
 
 VERSION = 1
 REVISION = 1
+
+
+class PPDMOptionError(BumpKitError, ValueError):
+    """A bad option for the PPDM group (a BumpKitError for the operators, a ValueError for callers)."""
+
 STEP_STATE = ("Z",)
 #: MANUAL: bilinear from 4 Closest reads per slice (exact in Eevee and
 #: Cycles); LINEAR: 2 Linear reads per step (Cycles only: Eevee mipmaps them).
 FILTERINGS = ("MANUAL", "LINEAR")
+#: Cycles (bpy 5.0.1) renders the material black, without a message, when
+#: the repeat zone expands too far: PPDM MANUAL works at 64 steps and fails
+#: at 128 (LINEAR already fails at 50). The Steps input stops here.
+MAX_STEPS = 64
+MAX_STEPS_LINEAR = 40
 
 
 def _layout_consts(layout):
@@ -65,7 +76,7 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
     d, w, h, bd = _layout_consts(layout)
     repeat = layout.get("wrap", "repeat") == "repeat"
     if filtering not in FILTERINGS:
-        raise ValueError(f"{filtering!r} is not one of {FILTERINGS}")
+        raise PPDMOptionError(f"{filtering!r} is not one of {FILTERINGS}")
     # One group per filtering; the name says which.
     tag = " linear" if filtering == "LINEAR" else ""
     name = f"BumpKit PPDM Step v{VERSION}{tag} {{{atlas_image.name}}}"
@@ -203,17 +214,19 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     else:
         loop = "UNROLLED" if unrolled else "REPEAT"
     if loop == "REPEAT" and not common.REPEAT_ZONES:
-        raise ValueError("repeat zones in shader nodes need Blender 5.0 or later; use unrolled=True")
+        raise PPDMOptionError("repeat zones in shader nodes need Blender 5.0 or later; use unrolled=True")
     wrap = "CLAMP" if layout.get("wrap") == "clamp" else "REPEAT"
     for value, allowed in ((tangent_source, px.TANGENT_SOURCES), (normal_source, px.NORMAL_SOURCES),
                            (shadow, px.SHADOWS)):
         if value not in allowed:
-            raise ValueError(f"{value!r} is not one of {allowed}")
+            raise PPDMOptionError(f"{value!r} is not one of {allowed}")
     if normal_source != "HEIGHT" and normal_image is None:
-        raise ValueError(f"normal_source {normal_source!r} needs a normal_image")
+        raise PPDMOptionError(f"normal_source {normal_source!r} needs a normal_image")
     steps = int(steps)
-    if steps < 1:
-        raise ValueError("PPDM needs steps >= 1")
+    if not 1 <= steps <= MAX_STEPS:
+        raise PPDMOptionError(f"PPDM steps must be between 1 and {MAX_STEPS}, got {steps}")
+    if filtering == "LINEAR" and steps > MAX_STEPS_LINEAR:
+        raise PPDMOptionError(f"PPDM with LINEAR filtering renders black in Cycles past {MAX_STEPS_LINEAR} steps")
     name = group_name(height_image, atlas_image, loop=loop, steps=steps, tangent_source=tangent_source,
                       uv_map=uv_map, wrap=wrap, normal_source=normal_source, normal_image=normal_image,
                       shadow=shadow, shadow_steps=shadow_steps, filtering=filtering)
@@ -234,7 +247,7 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     g.interface.items_tree["UV"].hide_value = True
     add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
     add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
-    add_socket(g, "Steps", "INPUT", "INT", steps, 1, 1024, description="Sphere-tracing steps; keep unlinked for Cycles")
+    add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS, description="Sphere-tracing steps; keep unlinked for Cycles")
     add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
     if shadow != "NONE":
         add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light")
@@ -322,3 +335,72 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     b.set_input(go.inputs["Normal"], n_world)
     b.set_input(go.inputs["Mask"], inside)
     b.set_input(go.inputs["Shadow"], lit)
+
+
+# ---------------------------------------------------------------------------
+# OSL (Cycles): shaders/bumpkit_ppdm.osl
+# ---------------------------------------------------------------------------
+OSL_SHADER = "bumpkit_ppdm.osl"
+
+
+def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=None, height_scale=0.05,
+                         midlevel=1.0, steps=16, shadow="NONE", shadow_steps=16, shadow_softness=0.1,
+                         light_direction=(0.0, 0.0, 1.0), tangent_source="ATTRIBUTE", uv_map="", scene=None,
+                         atlas_file=None, height_file=None):
+    """Add a compiled ``bumpkit_ppdm`` Script node to ``tree`` and wire its inputs.
+
+    Same conventions as :func:`addon.osl.add_parallax_script_node`: the images
+    are read by path (a packed or generated atlas is written to BumpKit's
+    user folder as a float EXR first, never over a user's file);
+    ``tangent_source`` 'ATTRIBUTE' (texture-space attributes) or
+    'DERIVATIVES'. Returns the node, with outputs "UV", "Depth", "Normal",
+    "Mask", "Shadow".
+    """
+    from .. import osl
+    from ..core.distance import check_layout
+
+    check_layout(layout)
+    if shadow not in osl.SHADOW_CODES:
+        raise BumpKitError(f"unknown shadow mode {shadow!r}; expected one of {sorted(osl.SHADOW_CODES)}")
+    if tangent_source not in ("ATTRIBUTE", "DERIVATIVES"):
+        raise BumpKitError(f"unknown tangent source {tangent_source!r} for OSL; expected ATTRIBUTE or DERIVATIVES")
+    atlas_file = atlas_file or osl.image_file_for_osl(atlas_image)
+    height_file = height_file or osl.image_file_for_osl(height_image)
+    if scene is not None:
+        osl.enable_osl(scene)
+    node = tree.nodes.new("ShaderNodeScript")
+    node.name = node.label = "BumpKit OSL PPDM"
+    node.mode = "INTERNAL"
+    node.script = osl.ensure_text(OSL_SHADER)
+    osl.compile_script_node(node)
+    i = node.inputs
+    i["Atlas File"].default_value = str(atlas_file)
+    i["Height File"].default_value = str(height_file)
+    i["Height Scale"].default_value = float(height_scale)
+    i["Midlevel"].default_value = float(midlevel)
+    i["Steps"].default_value = int(steps)
+    i["Slices"].default_value = int(layout["slices"])
+    i["Tile Width"].default_value = int(layout["tile_width"])
+    i["Tile Height"].default_value = int(layout["tile_height"])
+    i["Border"].default_value = int(layout["border"])
+    i["Wrap"].default_value = 1 if layout.get("wrap") == "clamp" else 0
+    i["Light Direction"].default_value = tuple(light_direction)
+    i["Shadow Mode"].default_value = osl.SHADOW_CODES[shadow]
+    i["Shadow Steps"].default_value = int(shadow_steps)
+    i["Shadow Softness"].default_value = float(shadow_softness)
+    i["Use Derivatives"].default_value = 1 if tangent_source == "DERIVATIVES" else 0
+    x, y = node.location
+    if uv_socket is None:
+        uv = tree.nodes.new("ShaderNodeUVMap")
+        uv.uv_map = uv_map
+        uv.location = (x - 400, y)
+        uv_socket = uv.outputs["UV"]
+    tree.links.new(uv_socket, i["UV"])
+    if tangent_source == "ATTRIBUTE":
+        for k, (name, socket) in enumerate(((px.TANGENT_ATTR, "Tangent"), (px.BITANGENT_ATTR, "Bitangent"))):
+            attr = tree.nodes.new("ShaderNodeAttribute")
+            attr.attribute_type = "GEOMETRY"
+            attr.attribute_name = name
+            attr.location = (x - 400, y - 150 * (k + 1))
+            tree.links.new(attr.outputs["Vector"], i[socket])
+    return node

@@ -1,0 +1,145 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Tangent frames: speed of the LENGYEL operator against Mesh.calc_tangents, and angle errors.
+
+    .venv/bin/python bench/bench_tangents.py [--size 500] [--repeat 3]
+
+Speed: a grid of size x size quads (500: 1,000,000 corners) with bumps and
+smooth normals. Timed, best of N, in the same run:
+  * baseline: ``Mesh.calc_tangents()`` (Blender's C++ MikkTSpace, result left in Blender);
+  * ``bumpkit.compute_tangents(method='LENGYEL')``: mesh reading, numpy core and
+    attribute writing, through the operator;
+  * ``bumpkit.compute_tangents(method='MIKKTSPACE')``: calc_tangents plus reading
+    its result and writing the same attributes (what a user of MikkTSpace frames pays).
+Ratios are against the baseline of the same run.
+
+Angles (degrees, mean / 95th percentile / max of the angle between unit tangents t'):
+against the analytic frame of a UV sphere zone, a cylinder and a sheared plane, and
+against Blender's MikkTSpace on Suzanne (quads) and Suzanne subdivided twice.
+"""
+
+import argparse
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import common  # noqa: E402  (sets up paths)
+
+sys.path.insert(0, os.path.join(common.ROOT, "tests"))
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+import addon  # noqa: E402
+from addon import mesh as mesh_glue  # noqa: E402
+from tangent_meshes import angle_deg, cylinder, plane, sphere_zone, tangent_space_reference  # noqa: E402
+
+METHODS = ("LENGYEL", "APPROXIMATE", "CHEAT", "MIKKTSPACE")
+
+
+def _grid_object(size):
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=size, y_subdivisions=size, size=2.0)
+    obj = bpy.context.object
+    me = obj.data
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    co[:, 2] = 0.1 * np.sin(7 * co[:, 0]) * np.cos(5 * co[:, 1])
+    me.vertices.foreach_set("co", co.ravel())
+    me.update()
+    me.shade_smooth()
+    return obj
+
+
+def speed(size, repeat):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    obj = _grid_object(size)
+    me = obj.data
+
+    def baseline():
+        me.calc_tangents()
+
+    def ours(method):
+        def run():
+            assert bpy.ops.bumpkit.compute_tangents(method=method, space="TANGENT") == {"FINISHED"}
+        return run
+
+    t_base, _ = common.best_of(baseline, repeat)
+    me.free_tangents()
+    t_ours, _ = common.best_of(ours("LENGYEL"), repeat)
+    t_mikk, _ = common.best_of(ours("MIKKTSPACE"), repeat)
+    t_base2, _ = common.best_of(baseline, repeat)  # again: the machine is shared and noisy
+    me.free_tangents()
+    base = min(t_base, t_base2)
+    return {
+        "corners": len(me.loops),
+        "calc_tangents_s": base,
+        "lengyel_operator_s": t_ours,
+        "mikktspace_operator_s": t_mikk,
+        "ratio_lengyel_vs_calc_tangents": t_ours / base,
+        "ratio_lengyel_vs_mikktspace_operator": t_ours / t_mikk,
+    }
+
+
+def _stats(err):
+    return [float(err.mean()), float(np.percentile(err, 95)), float(err.max())]
+
+
+def analytic_errors():
+    rows = {m: {} for m in METHODS}
+    for label, m in (("sphere", sphere_zone(96, 48)), ("cylinder", cylinder(64, 8)),
+                     ("sheared plane", plane([[2.0, 0.5], [-0.3, 1.5]], n=(8, 6)))):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        me = mesh_glue.new_mesh(label, m["positions"], m["corner_verts"], m["poly_sizes"], m["uvs"])
+        t_ref, _, _ = tangent_space_reference(m["S"], m["T"], m["normals"])
+        for method in METHODS:
+            frames, _ = mesh_glue.compute_frames(me, method, "TANGENT")
+            rows[method][label] = _stats(angle_deg(frames.tangent, t_ref))
+    return rows
+
+
+def mikktspace_errors():
+    rows = {m: {} for m in METHODS if m != "MIKKTSPACE"}
+    for label, levels in (("Suzanne", 0), ("Suzanne subdiv 2", 2)):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.mesh.primitive_monkey_add()
+        obj = bpy.context.object
+        bpy.ops.object.shade_smooth()
+        if levels:
+            mod = obj.modifiers.new("sub", "SUBSURF")
+            mod.levels = levels
+            bpy.ops.object.modifier_apply(modifier="sub")
+        t_m, b_m, _ = mesh_glue.mikktspace_frames(obj.data)
+        valid = (np.linalg.norm(t_m, axis=1) > 0.5) & (np.linalg.norm(b_m, axis=1) > 0.5)
+        for method in rows:
+            frames, _ = mesh_glue.compute_frames(obj.data, method, "TANGENT")
+            rows[method][label] = _stats(angle_deg(frames.tangent[valid], t_m[valid]))
+    return rows
+
+
+def _table(rows):
+    cols = list(next(iter(rows.values())).keys())
+    lines = ["| method | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for method, vals in rows.items():
+        cells = [" / ".join(f"{v:.2f}" for v in vals[c]) for c in cols]
+        lines.append(f"| {method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=int, default=500, help="grid quads per side (500: 1M corners)")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+    addon.register()
+    result = {"speed": speed(args.size, args.repeat), "analytic": analytic_errors(), "mikktspace": mikktspace_errors()}
+    s = result["speed"]
+    print(f"{s['corners']} corners: calc_tangents {s['calc_tangents_s']:.3f} s, LENGYEL operator "
+          f"{s['lengyel_operator_s']:.3f} s (ratio {s['ratio_lengyel_vs_calc_tangents']:.2f}), MIKKTSPACE "
+          f"operator {s['mikktspace_operator_s']:.3f} s (LENGYEL / it {s['ratio_lengyel_vs_mikktspace_operator']:.2f})")
+    print("\nangle to the analytic t' (deg, mean / 95th / max)\n" + _table(result["analytic"]))
+    print("\nangle to Blender's MikkTSpace t' (deg, mean / 95th / max)\n" + _table(result["mikktspace"]))
+    common.save("tangents", result)
+
+
+if __name__ == "__main__":
+    main()

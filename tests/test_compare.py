@@ -1,0 +1,303 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Comparison renders: scene builder, a tiny end-to-end run, reruns, outputs, CLI, operator."""
+
+import json
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+from mathutils import Vector
+
+from addon import compare, imageio
+from addon.cli import main as cli_main
+from addon.core import metrics
+from addon.core.errors import BumpKitError, OutputExistsError
+
+H = 0.06
+M = 1.0
+ANGLES = (90, 30)
+TECHS = ("flat", "bump", "parallax", "pom")
+
+
+def _bricks(path, n=64):
+    """A 64 x 64 brick height map: mortar grooves at 0, bricks at 1 (16-bit PNG)."""
+    yy, xx = np.mgrid[0:n, 0:n]
+    off = ((yy // 8) % 2) * 8
+    mortar = ((yy % 8) < 2) | (((xx + off) % 16) < 2)
+    imageio.write_image(path, np.where(mortar, 0.0, 1.0), bits=16, overwrite=True)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def height_path(tmp_path_factory):
+    return _bricks(tmp_path_factory.mktemp("height") / "bricks64.png")
+
+
+def _options(height, out, **kw):
+    base = dict(height_path=height, out_dir=str(out), engines=("cycles",), angles=ANGLES,
+                techniques=TECHS, height_scale=H, midlevel=M, resolution=32, samples=1)
+    base.update(kw)
+    return compare.CompareOptions(**base)
+
+
+@pytest.fixture(scope="module")
+def runs(height_path, tmp_path_factory):
+    """The same tiny comparison twice: once through the API, once through the CLI."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "scenes", "images")}
+    out1 = tmp_path_factory.mktemp("cmp1")
+    first = compare.run_comparison(_options(height_path, out1))
+    after = {k: len(getattr(bpy.data, k)) for k in before}
+    out2 = tmp_path_factory.mktemp("cmp2")
+    code = cli_main(["compare", height_path, "--out", str(out2), "--engine", "cycles", "--angles", "90,30",
+                     "--techniques", ",".join(TECHS), "--height-scale", str(H), "--midlevel", str(M),
+                     "--resolution", "32", "--samples", "1"])
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return {"first": first, "out1": out1, "out2": out2, "cli_code": code, "before": before, "after": after}
+
+
+# ---------------------------------------------------------------------------
+# scene builder (no renders)
+# ---------------------------------------------------------------------------
+
+def test_scene_builder_cameras_and_height_scale(clean_blender, height_path, tmp_path):
+    opts = _options(height_path, tmp_path, angles=(90, 45, 15), techniques=("flat", "bump", "parallax", "pom"))
+    cs = compare.build_scene(opts)
+    assert set(cs.cameras) == {90, 45, 15}
+    target, normal, _toward, _dist = compare._VIEW["plane"]
+    for angle, cam in cs.cameras.items():
+        loc = cam.matrix_world.translation
+        to_cam = (loc - Vector(target)).normalized()
+        elevation = 90.0 - math.degrees(to_cam.angle(Vector(normal)))
+        assert elevation == pytest.approx(angle, abs=1e-4)
+        forward = -(cam.matrix_world.to_3x3() @ Vector((0, 0, 1)))
+        # The optical axis passes through the shared look-at point.
+        assert forward.cross(-to_cam).length < 1e-5
+        assert forward.dot(-to_cam) > 0.999
+    # Every rendered object sits exactly where the surface is.
+    for tech, obj in cs.objects.items():
+        assert obj.matrix_world == cs.surface.matrix_world, tech
+    assert set(cs.objects) == {"displace", "cycles_displacement", "flat", "bump", "parallax", "pom"}
+    # One H and m everywhere: materials, node inputs, the modifier, Cycles displacement.
+    for tech in ("flat", "bump", "parallax", "pom"):
+        mat = cs.objects[tech].active_material
+        assert mat["bumpkit_height_scale"] == pytest.approx(H)
+        assert mat["bumpkit_midlevel"] == pytest.approx(M)
+        for node in mat.node_tree.nodes:
+            sock = node.inputs.get("Height Scale") if node.bl_idname == "ShaderNodeGroup" else None
+            if sock is not None:
+                assert sock.default_value == pytest.approx(H)
+            if node.bl_idname == "ShaderNodeBump":
+                assert node.inputs["Distance"].default_value == pytest.approx(H)
+    groups = [n for n in cs.objects["pom"].active_material.node_tree.nodes
+              if n.bl_idname == "ShaderNodeGroup" and "Height Scale" in n.inputs]
+    assert groups, "the POM material has no node with a Height Scale input"
+    gt = cs.objects["displace"]
+    disp = [m for m in gt.modifiers if m.type == "DISPLACE"]
+    assert len(disp) == 1
+    assert disp[0].strength == pytest.approx(H) and disp[0].mid_level == pytest.approx(M)
+    assert disp[0].direction == "NORMAL" and disp[0].texture_coords == "UV"
+    # At least one quad per texel of the 64 px map on the 1-quad plane: 64 x 64 quads.
+    assert cs.vertices["displace"] >= 65 * 65
+    cd = cs.objects["cycles_displacement"].active_material
+    dnode = next(n for n in cd.node_tree.nodes if n.bl_idname == "ShaderNodeDisplacement")
+    assert dnode.inputs["Scale"].default_value == pytest.approx(H)
+    assert dnode.inputs["Midlevel"].default_value == pytest.approx(M)
+    assert cd.displacement_method == "DISPLACEMENT"
+    assert cs.vertices["cycles_displacement"] == cs.vertices["displace"]
+    assert cs.vertices["flat"] == 4
+
+
+def test_camera_matrix_straight_down_keeps_far_side_up():
+    mat = compare.camera_matrix((0, 0, 0), (0, 0, 1), (0, -1, 0), 90, 3.0)
+    assert tuple(mat.translation) == pytest.approx((0, 0, 3))
+    up = mat.to_3x3() @ Vector((0, 1, 0))
+    assert tuple(up) == pytest.approx((0, 1, 0), abs=1e-9)  # +y (away from the camera side) is up
+
+
+@pytest.mark.parametrize("kind", ["plane", "sphere", "cylinder"])
+def test_surfaces_have_scaled_uvs(clean_blender, kind):
+    mesh = compare._surface_mesh(kind, 3.0, f"t {kind}")
+    assert len(mesh.polygons) > 0 and mesh.uv_layers.active is not None
+    uv = np.empty(len(mesh.loops) * 2, np.float32)
+    mesh.uv_layers.active.data.foreach_get("uv", uv)
+    assert uv.max() == pytest.approx(3.0, abs=1e-5) and uv.min() == pytest.approx(0.0, abs=1e-5)
+
+
+def test_subdivision_levels_one_quad_per_texel(clean_blender):
+    mesh = compare._surface_mesh("plane", 1.0, "p")
+    assert compare.subdivision_levels(mesh, 64) == 6
+    assert compare.subdivision_levels(mesh, 100) == 7  # 128 >= 100
+    mesh2 = compare._surface_mesh("plane", 2.0, "p2")
+    assert compare.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
+
+
+def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path, tmp_path, monkeypatch):
+    from addon import materials
+
+    real = materials.build_material
+
+    def refuse_pom(obj, technique, *a, **kw):
+        if technique == "POM":
+            raise BumpKitError("POM is not built yet")
+        return real(obj, technique, *a, **kw)
+
+    monkeypatch.setattr(materials, "build_material", refuse_pom)
+    cs = compare.build_scene(_options(height_path, tmp_path, techniques=("flat", "pom")))
+    assert "pom" in cs.unavailable and "not built yet" in cs.unavailable["pom"]
+    assert "pom" not in cs.objects and "flat" in cs.objects
+
+
+def test_options_are_checked(height_path, tmp_path):
+    for bad in (dict(engines=("vray",)), dict(angles=(0,)), dict(angles=(95,)), dict(techniques=("magic",)),
+                dict(surface="torus"), dict(midlevel=1.5), dict(resolution=2), dict(height_scale=-1.0),
+                dict(angles=(30, 30))):
+        with pytest.raises(BumpKitError):
+            _options(height_path, tmp_path, **bad).check()
+
+
+# ---------------------------------------------------------------------------
+# end to end
+# ---------------------------------------------------------------------------
+
+def test_outputs_exist_and_json_schema(runs):
+    out = runs["out1"]
+    for name in compare.OUTPUT_FILES:
+        assert os.path.isfile(os.path.join(out, name)), name
+    cols = ["displace", "cycles_displacement", *TECHS]
+    for angle in ANGLES:
+        for tech in cols:
+            path = os.path.join(out, compare.render_name("cycles", angle, tech))
+            img = imageio.read_image(path)
+            assert img.pixels.shape == (32, 32, 4)
+    with open(os.path.join(out, "metrics.json"), encoding="utf-8") as fh:
+        doc = json.load(fh)
+    assert set(doc) == {"heightmap", "height_scale", "midlevel", "resolution", "samples", "results"}
+    assert doc["height_scale"] == pytest.approx(H) and doc["midlevel"] == M
+    assert doc["resolution"] == 32 and doc["samples"] == 1
+    assert len(doc["results"]) == len(ANGLES) * len(cols)
+    for row in doc["results"]:
+        assert tuple(row) == compare.RESULT_KEYS
+        assert row["engine"] == "cycles" and row["angle"] in ANGLES
+        assert row["render_seconds"] > 0 and row["vertices"] >= 4
+        assert row["peak_memory_mb"] is None or row["peak_memory_mb"] > 10
+    md = open(os.path.join(out, "metrics.md"), encoding="utf-8").read()
+    assert md.count("| cycles |") == len(doc["results"])
+    assert "python -m addon compare" in md
+
+
+def test_ground_truth_row_is_infinite(runs):
+    doc = runs["first"].document
+    gt = [r for r in doc["results"] if r["technique"] == "displace"]
+    assert len(gt) == len(ANGLES)
+    for r in gt:
+        assert r["psnr"] == "inf" and float(r["psnr"]) == math.inf
+        assert r["ssim"] == pytest.approx(1.0) and r["rmse"] == 0.0
+
+
+def test_ground_truth_rendered_twice_is_identical(runs):
+    # An independent second render (the CLI run) of the reference: infinite PSNR.
+    for angle in ANGLES:
+        name = compare.render_name("cycles", angle, "displace")
+        a = compare._read_rgba(os.path.join(runs["out1"], name))
+        b = compare._read_rgba(os.path.join(runs["out2"], name))
+        assert metrics.psnr(a, b) == math.inf
+        assert metrics.compare_images(a, b)["psnr"] == math.inf
+
+
+def test_rerun_gives_identical_metrics(runs):
+    assert runs["cli_code"] == 0
+    with open(os.path.join(runs["out2"], "metrics.json"), encoding="utf-8") as fh:
+        second = json.load(fh)
+    first = runs["first"].document
+    keys = ("technique", "engine", "angle", "psnr", "ssim", "rmse", "vertices")
+    assert [[r[k] for k in keys] for r in first["results"]] == [[r[k] for k in keys] for r in second["results"]]
+
+
+def test_same_camera_for_every_technique(runs):
+    # Coverage of the flat plane and the displaced one (carved inward, m = 1)
+    # agree at each angle, and differ between angles: one camera per angle.
+    cov = {}
+    for angle in ANGLES:
+        for tech in ("displace", "flat", "pom"):
+            rgba = compare._read_rgba(os.path.join(runs["out1"], compare.render_name("cycles", angle, tech)))
+            cov[angle, tech] = rgba[:, :, 3] > 0.5
+    for angle in ANGLES:
+        a, b = cov[angle, "displace"], cov[angle, "flat"]
+        # (not 1: at 32 px the carved mortar at the plane's edges moves its outline)
+        assert (a & b).sum() / (a | b).sum() > 0.8
+        assert (cov[angle, "pom"] == cov[angle, "flat"]).mean() > 0.95
+    a, b = cov[90, "flat"], cov[30, "flat"]
+    assert (a & b).sum() / (a | b).sum() < 0.7
+
+
+def test_parallax_family_beats_flat_at_an_angle(runs):
+    rows = {(r["technique"], r["angle"]): r for r in runs["first"].document["results"]}
+    # The second reference is close to the first; a carved surface seen at
+    # 30 degrees is closer with POM than with no relief at all.
+    assert rows["cycles_displacement", 30]["psnr"] == "inf" or rows["cycles_displacement", 30]["psnr"] > 30
+    assert rows["pom", 30]["psnr"] > rows["flat", 30]["psnr"] + 1.0
+    assert rows["pom", 30]["ssim"] > rows["flat", 30]["ssim"]
+
+
+def test_run_leaves_blender_data_as_it_was(runs):
+    assert runs["before"] == runs["after"]
+
+
+def test_sheets_have_a_tile_per_render(runs):
+    sheet = imageio.read_image(os.path.join(runs["out1"], "contact_sheet.png")).pixels
+    err = imageio.read_image(os.path.join(runs["out1"], "error_sheet.png")).pixels
+    assert sheet.shape[0] >= 16 + 2 * 32 and sheet.shape[1] >= 96 + 6 * 32
+    assert err.shape[1] == sheet.shape[1]
+    # One colour scale: zero error is black, the top of the scale is bright.
+    assert compare.error_colors(np.zeros((2, 2))).max() == 0.0
+    assert compare.error_colors(np.full((2, 2), compare.ERROR_SCALE)).min() > 0.5
+
+
+def test_existing_outputs_are_not_replaced(runs, height_path):
+    out = runs["out1"]
+    path = os.path.join(out, "metrics.json")
+    stamp = os.stat(path).st_mtime_ns
+    with pytest.raises(OutputExistsError):
+        compare.run_comparison(_options(height_path, out))
+    assert os.stat(path).st_mtime_ns == stamp
+    code = cli_main(["compare", height_path, "--out", str(out), "--angles", "90,30",
+                     "--techniques", ",".join(TECHS), "--resolution", "32", "--samples", "1"])
+    assert code == 1
+    assert os.stat(path).st_mtime_ns == stamp
+
+
+def test_cli_usage_errors(tmp_path, height_path):
+    assert cli_main(["compare", height_path, "--out", str(tmp_path), "--techniques", "flat,magic"]) == 2
+    assert cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "a,b"]) == 2
+    assert cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "100"]) == 2
+    assert cli_main(["compare", str(tmp_path / "missing.png"), "--out", str(tmp_path)]) == 1
+    assert not os.listdir(tmp_path)
+
+
+def test_operator_registered_and_refuses_bad_input(clean_blender, tmp_path):
+    assert hasattr(bpy.ops.bumpkit, "compare")
+    assert bpy.types.BUMPKIT_OT_compare.bl_options == {"REGISTER", "UNDO"}
+    with pytest.raises(RuntimeError):
+        # Reported as an error; the operator returns CANCELLED (bpy raises on reported errors).
+        bpy.ops.bumpkit.compare(height_path=str(tmp_path / "missing.png"), out_dir=str(tmp_path))
+    assert not os.listdir(tmp_path)
+    cls = bpy.types.BUMPKIT_OT_compare
+    op_result = cls.execute(type("Fake", (), {"height_path": "", "out_dir": str(tmp_path),
+                                              "report": lambda self, *a: None})(), bpy.context)
+    assert op_result == {"CANCELLED"}
+
+
+def test_eevee_end_to_end(clean_blender, height_path, tmp_path):
+    # Eevee runs on software OpenGL here (about 10 s a render): one angle, two techniques.
+    opts = _options(height_path, tmp_path, engines=("eevee",), angles=(40,), techniques=("flat", "pom"))
+    result = compare.run_comparison(opts)
+    rows = {r["technique"]: r for r in result.document["results"]}
+    assert set(rows) == {"displace", "flat", "pom"}  # no Cycles displacement row in Eevee
+    assert all(r["engine"] == "eevee" for r in rows.values())
+    assert rows["displace"]["psnr"] == "inf"
+    assert rows["pom"]["psnr"] > rows["flat"]["psnr"]
+    for tech in rows:
+        assert os.path.isfile(os.path.join(tmp_path, compare.render_name("eevee", 40, tech)))

@@ -1,0 +1,321 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Parallax-family node groups against the numpy reference (addon/core/raymarch.py).
+
+Renders the groups' outputs as emission to float EXR (tests/parallax_harness.py)
+and compares them per pixel with the reference marched along the same camera
+rays. Pixels off the rendered plane (alpha < 1; the reference plane is
+unbounded) and on depth discontinuities are excluded and counted.
+
+Bounds (measured with bpy 5.0.1 on this machine, then given headroom):
+* Cycles, 1 sample: the same float32 arithmetic as the reference; median UV
+  error ~2e-5, p99 ~2e-4; the max (4e-3 for POM at 20 degrees) comes from
+  Cycles' ~0.05 px sample offset flipping a step decision next to a crossing.
+  Bound: median 1e-4, p99 1e-3, max 0.01.
+* Eevee writes its render in half floats (spacing 1/2048 near 1, so about
+  5e-4 on the plain UV) and filters textures on the GPU: median 1e-3,
+  p99 6e-3, max 0.03. Eevee's anisotropic filtering (a user preference,
+  2x by default) blurs the height across discontinuities of the shifted UV
+  and is switched off for the exactness renders.
+"""
+
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+from addon.core import raymarch
+from addon.nodes import common, parallax as px
+
+H, M = 0.15, 1.0
+STEPS, MIN_STEPS, REFINE = 16, 4, 5
+OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "out", "test_parallax_nodes")
+
+
+def _height():
+    yy, xx = np.mgrid[0:32, 0:32] / 32.0
+    h = 0.5 + 0.5 * np.sin(2 * np.pi * xx * 2) * np.cos(2 * np.pi * yy * 2)
+    h[8:16, 8:16] = 0.0  # a carved square: depth discontinuities
+    return h.astype(np.float32)
+
+
+@pytest.fixture
+def no_aniso():
+    prefs = bpy.context.preferences.system
+    old = prefs.anisotropic_filter
+    prefs.anisotropic_filter = "FILTER_0"
+    yield
+    prefs.anisotropic_filter = old
+
+
+def _material(group, inputs=None, uv_map=""):
+    mat = bpy.data.materials.new("BumpKit test")
+    nt = mat.node_tree
+    nt.nodes.clear()
+    uvn = nt.nodes.new("ShaderNodeUVMap")
+    uvn.uv_map = uv_map
+    node = nt.nodes.new("ShaderNodeGroup")
+    node.node_tree = group
+    nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
+    values = {"Height Scale": H, "Midlevel": M}
+    values.update(inputs or {})
+    for k, v in values.items():
+        node.inputs[k].default_value = v
+    return mat, node
+
+
+def _render(sc, group, engine, tmp_path, tag, output="UV", inputs=None):
+    mat, node = _material(group, inputs)
+    return ph.render_emission(sc, mat, node.outputs[output], engine, tmp_path / f"{tag}.exr")
+
+
+def _compare(rendered, ref):
+    ref.valid &= rendered[..., 3] > 0.999
+    return ph.compare_uv(rendered, ref)
+
+
+def _preview(name, rgb):
+    os.makedirs(OUT, exist_ok=True)
+    ph.save_preview(os.path.join(OUT, name + ".png"), rgb)
+
+
+def _group(technique, img, **kw):
+    kw.setdefault("tangent_source", "ATTRIBUTE")
+    return px.ensure_parallax_group(technique, img, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE, **kw)
+
+
+# ---------------------------------------------------------------------------
+def test_group_names_and_interface(clean_blender, tmp_path):
+    img, _ = ph.height_image(_height(), tmp_path)
+    expected_in = {
+        "PARALLAX": ["UV", "Height Scale", "Midlevel", "UV Size"],
+        "PARALLAX_LIMITED": ["UV", "Height Scale", "Midlevel", "UV Size"],
+        "RELIEF": ["UV", "Height Scale", "Midlevel", "Steps", "Refine Steps", "UV Size"],
+        "POM": ["UV", "Height Scale", "Midlevel", "Steps", "Min Steps", "UV Size"],
+    }
+    outs = ["UV", "Depth", "Normal", "Mask", "Shadow"]
+    for tech in px.TECHNIQUES:
+        g = px.ensure_parallax_group(tech, img)
+        assert g.name == f"BumpKit {tech} v{px.VERSION} [{img.name}]"
+        ins, o = common.group_sockets(g)
+        assert ins == expected_in[tech]
+        assert o == outs
+        assert g[common.REVISION_KEY] == px.REVISION
+        # get_or_create returns the same group the second time
+        assert px.ensure_parallax_group(tech, img) == g
+        gs = px.ensure_parallax_group(tech, img, shadow="SOFT", loop="UNROLLED", steps=4, refine_steps=2)
+        ins, _ = common.group_sockets(gs)
+        assert ins[-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
+        assert "shadow-soft" in gs.name and gs.name.endswith(f"[{img.name}]")
+    midlevel = g.interface.items_tree["Midlevel"]
+    assert midlevel.default_value == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        px.ensure_parallax_group("CONE", img)
+    with pytest.raises(ValueError):
+        px.ensure_parallax_group("POM", img, normal_source="NORMAL_MAP")
+
+
+def test_repeat_zone_count_is_group_input(clean_blender, tmp_path):
+    """Cycles needs the repeat count straight from an (unlinked) group input."""
+    img, _ = ph.height_image(_height(), tmp_path)
+    g = px.ensure_parallax_group("RELIEF", img, loop="REPEAT")
+    zones = [n for n in g.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
+    assert len(zones) == 2
+    for z in zones:
+        link = z.inputs["Iterations"].links[0]
+        assert link.from_node.bl_idname == "NodeGroupInput"
+    gu = px.ensure_parallax_group("RELIEF", img, loop="UNROLLED", steps=8, refine_steps=3)
+    assert not [n for n in gu.nodes if n.bl_idname.startswith("GeometryNodeRepeat")]
+    steps = [n for n in gu.nodes if n.bl_idname == "ShaderNodeGroup" and "Linear Step" in n.node_tree.name]
+    assert len(steps) == 8 + 1  # sample 0 plus 8 steps
+    assert px.count_nodes(gu) > px.count_nodes(g)
+
+
+@pytest.mark.parametrize("elevation", [45.0, 20.0])
+@pytest.mark.parametrize("technique", px.TECHNIQUES)
+def test_cycles_matches_reference(clean_blender, tmp_path, technique, elevation):
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=elevation, resolution=(48, 48))
+    img, _ = ph.height_image(hgt, tmp_path)
+    out = _render(sc, _group(technique, img), "CYCLES", tmp_path, technique)
+    ref = ph.reference(sc, technique, hgt, H, M, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE)
+    st = _compare(out, ref)
+    _preview(f"cycles_{technique}_{int(elevation)}", out)
+    assert st["valid"] > 0.6 * np.count_nonzero(out[..., 3] > 0.999), st
+    assert st["median"] < 1e-4, st
+    assert st["p99"] < 1e-3, st
+    assert st["max"] < 0.01, st
+    # depth: the same hits give the same depth
+    depth = _render(sc, _group(technique, img), "CYCLES", tmp_path, technique + "_d", output="Depth")[..., 0]
+    d_err = np.abs(depth - ref.depth)[ref.valid]
+    assert np.median(d_err) < 1e-4 * 10 and np.percentile(d_err, 99) < 0.01 * H, (np.median(d_err), d_err.max())
+
+
+def test_eevee_matches_reference(clean_blender, tmp_path, no_aniso):
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=45.0, resolution=(48, 48))
+    img, _ = ph.height_image(hgt, tmp_path)
+    for technique in px.TECHNIQUES:
+        out = _render(sc, _group(technique, img), ph.eevee_engine(), tmp_path, technique)
+        ref = ph.reference(sc, technique, hgt, H, M, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE)
+        st = _compare(out, ref)
+        _preview(f"eevee_{technique}_45", out)
+        assert st["valid"] > 500, (technique, st)
+        assert st["median"] < 1e-3, (technique, st)
+        assert st["p99"] < 6e-3, (technique, st)
+        assert st["max"] < 0.03, (technique, st)
+
+
+@pytest.mark.parametrize("technique", ["RELIEF", "POM"])
+def test_unrolled_equals_repeat_zone(clean_blender, tmp_path, technique):
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=20.0, resolution=(40, 40))
+    img, _ = ph.height_image(hgt, tmp_path)
+    a = _render(sc, _group(technique, img, loop="REPEAT"), "CYCLES", tmp_path, "rep")
+    b = _render(sc, _group(technique, img, loop="UNROLLED"), "CYCLES", tmp_path, "unr")
+    cov = (a[..., 3] > 0.999) & (b[..., 3] > 0.999)
+    assert cov.sum() > 400
+    assert np.max(np.abs(a[..., :2] - b[..., :2])[cov]) < 1e-5
+    # The unrolled group clamps Steps to what it was built with; the repeat
+    # zone follows the input: fewer steps give a different (coarser) answer.
+    c = _render(sc, _group(technique, img, loop="REPEAT"), "CYCLES", tmp_path, "rep4", inputs={"Steps": 4})
+    assert np.max(np.abs(a[..., :2] - c[..., :2])[cov]) > 1e-3
+
+
+def test_mikktspace_frame_and_transformed_object(clean_blender, tmp_path):
+    """MikkTSpace tangent + signed bitangent (Normal Map trick) and UV Size equal the attributes;
+    a rotated, non-uniformly scaled object still matches (the reference works in object space)."""
+    from addon import materials
+    from mathutils import Matrix
+
+    hgt = _height()
+    mat_world = Matrix.Translation((0.3, -0.2, 0.1)) @ Matrix.Rotation(0.5, 4, "Z") @ Matrix.Rotation(0.3, 4, "X") \
+        @ Matrix.Diagonal((1.5, 0.8, 1.2, 1.0))
+    sc = ph.build_plane_scene(elevation_deg=40.0, resolution=(48, 48), uv_repeat=(2.0, 1.0),
+                              obj_matrix=np.array(mat_world))
+    img, _ = ph.height_image(hgt, tmp_path)
+    size = materials.uv_size(sc.plane.data)
+    assert size == pytest.approx((1.0, 2.0), rel=1e-6)  # 2 x 2 plane, UVs repeat 2 x 1
+    ref = ph.reference(sc, "POM", hgt, H, M, steps=STEPS, min_steps=MIN_STEPS)
+    g = _group("POM", img, tangent_source="MIKKTSPACE")
+    out = _render(sc, g, "CYCLES", tmp_path, "mikk", inputs={"UV Size": (size[0], size[1], 0.0)})
+    st = _compare(out, ref)
+    assert st["valid"] > 400 and st["median"] < 1e-4 and st["max"] < 2e-3, st
+    out_a = _render(sc, _group("POM", img), "CYCLES", tmp_path, "attr")
+    st_a = _compare(out_a, ph.reference(sc, "POM", hgt, H, M, steps=STEPS, min_steps=MIN_STEPS))
+    assert st_a["median"] < 1e-4 and st_a["max"] < 2e-3, st_a
+
+
+def test_clamp_mask(clean_blender, tmp_path):
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=25.0, resolution=(40, 40))
+    img, _ = ph.height_image(hgt, tmp_path)
+    g = _group("RELIEF", img, wrap="CLAMP")
+    ref = ph.reference(sc, "RELIEF", hgt, H, M, steps=STEPS, refine_steps=REFINE, wrap="clamp")
+    mask = _render(sc, g, "CYCLES", tmp_path, "mask", output="Mask")[..., 0]
+    uv = _render(sc, g, "CYCLES", tmp_path, "uvc")
+    st = _compare(uv, ref)
+    assert st["median"] < 1e-4, st
+    valid = ref.valid
+    assert np.count_nonzero(ref.mask[valid] < 0.5) > 10  # rays do leave the texture here
+    assert np.mean(np.abs(mask[valid] - ref.mask[valid]) > 0.5) < 0.01
+
+
+def test_shading_normal_of_a_ramp(clean_blender, tmp_path):
+    """h = s (a ramp): the relief's normal is (-H |T|, 0, |S||T|) normalised (analytic)."""
+    w = 32
+    ramp = np.tile((np.arange(w) + 0.5) / w, (w, 1)).astype(np.float32)
+    sc = ph.build_plane_scene(elevation_deg=60.0, resolution=(32, 32))
+    img, _ = ph.height_image(ramp, tmp_path)
+    out = _render(sc, _group("POM", img, wrap="CLAMP"), "CYCLES", tmp_path, "n", output="Normal")
+    uv = _render(sc, _group("POM", img, wrap="CLAMP"), "CYCLES", tmp_path, "nuv")
+    inside = (out[..., 3] > 0.999) & np.all((uv[..., :2] > 2.0 / w) & (uv[..., :2] < 1 - 2.0 / w), axis=-1)
+    assert inside.sum() > 100
+    n = np.array([-H * 2.0, 0.0, 4.0])
+    n /= np.linalg.norm(n)
+    assert np.max(np.abs(out[..., :3][inside] - n)) < 1e-4
+
+
+@pytest.mark.parametrize("mode", ["HARD", "SOFT"])
+def test_shadow_matches_reference(clean_blender, tmp_path, mode):
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=45.0, resolution=(48, 48))
+    img, _ = ph.height_image(hgt, tmp_path)
+    light = np.array([0.6, 0.3, 0.5])
+    light /= np.linalg.norm(light)
+    g = _group("POM", img, shadow=mode)
+    inputs = {"Light Direction": tuple(light), "Shadow Steps": 12, "Shadow Softness": 0.2}
+    out = _render(sc, g, "CYCLES", tmp_path, "shadow", output="Shadow", inputs=inputs)[..., 0]
+    ref = ph.reference(sc, "POM", hgt, H, M, steps=STEPS, min_steps=MIN_STEPS)
+    valid = ref.valid & np.isfinite(ref.depth)
+    # plane: object = world, S = (2, 0, 0), T = (0, 2, 0)
+    l_ts = raymarch.view_to_texture(light, sc.S, sc.T, sc.N)
+    lit = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0), steps=12,
+                          mode=mode, softness=0.2)
+    diff = np.abs(out[valid] - lit)
+    assert 0.1 < lit.mean() < 0.95  # the scene has both lit and shadowed pixels
+    if mode == "HARD":
+        assert np.mean(diff > 0.5) < 0.02, np.mean(diff > 0.5)
+    else:
+        assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.03, (np.median(diff), np.mean(diff > 0.05))
+    _preview(f"shadow_{mode}", np.repeat(out[..., None], 3, axis=2))
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_aniso):
+    """POM and RELIEF on curved surfaces (MikkTSpace frames): finite UVs everywhere,
+    no black holes in a shaded render."""
+    from addon import materials
+
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    scene = bpy.context.scene
+    yy, xx = np.mgrid[0:32, 0:32] / 32.0
+    hgt = (0.5 + 0.5 * np.sin(2 * np.pi * xx * 4) * np.cos(2 * np.pi * yy * 2)).astype(np.float32)
+    img, _ = ph.height_image(hgt, tmp_path)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=24, ring_count=12, radius=1.0, location=(-1.1, 0, 0))
+    sph = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    bpy.ops.mesh.primitive_cylinder_add(vertices=24, radius=0.8, depth=1.8, location=(1.1, 0, 0))
+    cyl = bpy.context.active_object
+    bpy.ops.object.shade_smooth()
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location = (0, -7, 2.0)
+    cam.rotation_euler = (math.radians(75), 0, 0)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 64, 40
+    scene.render.film_transparent = True
+    ph.configure_engine(scene, eng)
+    results = {}
+    for tech in ("POM", "RELIEF"):
+        mats = [materials.build_material(o, tech, img, height_scale=0.1, steps=12, min_steps=4, refine_steps=4)
+                for o in (sph, cyl)]
+        # UV output as emission: every covered pixel finite and inside the shifted range
+        for mat in mats:
+            node = materials.parallax_node(mat)
+            nt = mat.node_tree
+            emit = nt.nodes.new("ShaderNodeEmission")
+            out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+            nt.links.new(node.outputs["UV"], emit.inputs["Color"])
+            nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+        scene.render.image_settings.file_format = "OPEN_EXR"
+        scene.render.image_settings.color_depth = "32"
+        scene.render.filepath = os.fspath(tmp_path / f"{tech}.exr")
+        bpy.ops.render.render(write_still=True)
+        from addon.imageio import read_image
+
+        px_ = read_image(scene.render.filepath).pixels
+        cov = px_[..., 3] > 0.999
+        assert cov.sum() > 300
+        uvs = px_[..., :2][cov]
+        assert np.all(np.isfinite(uvs))
+        assert uvs.min() > -0.5 and uvs.max() < 1.5
+        # a UV of exactly (0, 0) inside the object would be a hole
+        assert np.mean(np.all(np.abs(uvs) < 1e-6, axis=-1)) < 0.01
+        results[tech] = px_
+        _preview(f"curved_{tech}_{engine}", px_[..., :3])
+        for o in (sph, cyl):
+            o.data.materials.clear()
+    assert np.mean(np.abs(results["POM"][..., :2] - results["RELIEF"][..., :2])[cov]) < 0.02

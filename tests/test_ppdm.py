@@ -1,0 +1,268 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""PPDM: the reference sphere tracer against relief brute force, and the shaders against it."""
+
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+from addon import distance_maps
+from addon.core import distance as dist
+from addon.core import raymarch as rm
+from addon.core.sphere_trace import sphere_trace, sphere_trace_volume
+from addon.images import image_to_array
+
+RNG = np.random.default_rng(11)
+SHOTS = os.environ.get("BUMPKIT_TEST_RENDERS")  # a folder: keep the previews there
+
+
+def _rays(n, elevation_deg, S=(2.0, 0.0, 0.0), T=(0.0, 2.0, 0.0), seed=0):
+    rng = np.random.default_rng(seed)
+    el = np.radians(elevation_deg)
+    az = rng.uniform(0, 2 * np.pi, n)
+    e = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full(n, np.sin(el))], 1)
+    return rng.random((n, 2)), rm.view_to_texture(e, S, T, (0, 0, 1))
+
+
+def _sine(n=64):
+    y, x = np.mgrid[0:n, 0:n]
+    return 0.5 + 0.4 * np.sin(2 * np.pi * x / n * 2) * np.cos(2 * np.pi * y / n)
+
+
+# -- reference ------------------------------------------------------------------
+
+@pytest.mark.parametrize("elevation", [70, 45, 20])
+def test_flat_plane_exact(elevation):
+    h = np.full((32, 32), 0.5)  # h * D = 8: the voxelised surface is the true one
+    uv0, v = _rays(400, elevation)
+    uv, depth, mask = sphere_trace_volume(dist.distance_volume(h, 16), 0.05, 1.0, uv0, v, steps=16)
+    assert np.abs(depth - 0.025).max() < 1e-9
+    assert np.abs(uv - rm.ray_uv(uv0, v, -depth)).max() < 1e-12
+    assert (mask == 1).all()
+
+
+@pytest.mark.parametrize("slices", [16, 32])
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_sine_field_against_relief_brute_force(slices, elevation):
+    h = _sine()
+    H = 0.05
+    uv0, v = _rays(600, elevation, seed=slices)
+    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=12)
+    steps = slices  # Donnelly: 16 steps for 16 slices
+    uv, depth, _ = sphere_trace_volume(dist.distance_volume(h, slices), H, 1.0, uv0, v, steps=steps)
+    # The voxelised surface lies within half a slice of the relief, plus the
+    # slack of interpolating distances between texels (64 here for both D).
+    derr = np.abs(depth - ref_depth)
+    assert np.median(derr) < 0.3 * H / slices
+    assert np.percentile(derr, 99) < 0.75 * H / 16
+    uerr = np.abs(uv - ref_uv).max(axis=1)
+    shift = np.hypot(v[:, 0], v[:, 1]) / v[:, 2]
+    assert np.percentile(uerr / (shift * H / 16), 99) < 1.0
+    # These steps have converged: 64 change nothing that matters.
+    uv64, _, _ = sphere_trace_volume(dist.distance_volume(h, slices), H, 1.0, uv0, v, steps=64)
+    assert np.percentile(np.abs(uv64 - uv).max(axis=1), 99) < 1e-3
+
+
+def test_thin_wall_is_never_tunnelled():
+    """A one-texel wall full height: rays from the left at grazing angles stop at it."""
+    n = 64
+    h = np.zeros((n, n))
+    h[:, 40] = 1.0
+    H = 0.1
+    m = 1.0
+    k = 300
+    uv0 = np.stack([np.full(k, 0.72), RNG.uniform(0.2, 0.8, k)], 1)  # right of the wall
+    el = np.radians(RNG.uniform(8, 40, k))
+    # Toward the eye points +s: the ray travels to smaller s, toward the wall.
+    e = np.stack([np.cos(el), np.zeros(k), np.sin(el)], 1)
+    v = rm.view_to_texture(e, (1.0, 0, 0), (0, 1.0, 0), (0, 0, 1))
+    uv, depth, _ = sphere_trace_volume(dist.distance_volume(h, 16, wrap="clamp"), H, m, uv0, v, steps=48,
+                                       wrap="clamp")
+    wall_right = 41.0 / n  # right face of the wall texel
+    reaches = (uv0[:, 0] - wall_right) * v[:, 2] / v[:, 0] < H  # the ray meets the wall above the floor
+    assert reaches.sum() > 50
+    # Stops within a texel of the wall's face, never beyond it.
+    assert (uv[reaches, 0] > wall_right - 1.0 / n).all()
+    assert (np.abs(uv[reaches, 0] - wall_right) < 1.0 / n).all()
+
+
+def test_mask_and_bad_input():
+    h = _sine(32)
+    vol = dist.distance_volume(h, 8, wrap="clamp")
+    uv0 = np.array([[0.01, 0.5], [0.5, 0.5]])
+    v = rm.view_to_texture(np.array([[1.0, 0, 0.2], [0, 0, 1]]), (1, 0, 0), (0, 1, 0), (0, 0, 1))
+    _, _, mask = sphere_trace_volume(vol, 0.05, 1.0, uv0, v, steps=16, wrap="clamp")
+    assert mask.tolist() == [0.0, 1.0]
+    atlas, layout = dist.pack_atlas(vol)
+    with pytest.raises(ValueError):
+        sphere_trace(atlas, layout, 0.0, 1.0, uv0, v)
+    with pytest.raises(ValueError):
+        sphere_trace(atlas, layout, 0.05, 1.0, uv0, v, steps=0)
+
+
+# -- shaders ------------------------------------------------------------------
+
+H_RENDER = 0.15
+
+
+def _scene(tmp_path, elevation, n=32, resolution=(48, 48)):
+    y, x = np.mgrid[0:n, 0:n]
+    h = (0.5 + 0.4 * np.sin(2 * np.pi * x / n * 2) * np.cos(2 * np.pi * y / n)).astype(np.float32)
+    sc = ph.build_plane_scene(elevation_deg=elevation, resolution=resolution)
+    img, _ = ph.height_image(h, tmp_path)
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16)
+    return sc, img, atlas, layout
+
+
+def _material(group, steps=None):
+    mat = bpy.data.materials.new("PPDM test")
+    if not bpy.app.version >= (5, 0, 0):
+        mat.use_nodes = True
+    nt = mat.node_tree
+    uvn = nt.nodes.new("ShaderNodeUVMap")
+    gn = nt.nodes.new("ShaderNodeGroup")
+    gn.node_tree = group
+    gn.inputs["Height Scale"].default_value = H_RENDER
+    if steps is not None:
+        gn.inputs["Steps"].default_value = steps
+    nt.links.new(uvn.outputs["UV"], gn.inputs["UV"])
+    return mat, gn
+
+
+def _reference(sc, atlas, layout, steps=16):
+    uv0, v, hit, _ = sc.rays()
+    a = image_to_array(atlas)[:, :, 0]
+    uv = np.full(uv0.shape, np.nan)
+    depth = np.full(hit.shape, np.nan)
+    idx = hit.ravel()
+    u, d, _ = sphere_trace(a, layout, H_RENDER, 1.0, uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx], steps)
+    uv.reshape(-1, 2)[idx] = u
+    depth.reshape(-1)[idx] = d
+    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
+    return ph.Reference(uv, depth, np.ones(hit.shape), uv0, hit, valid)
+
+
+def _render(sc, mat, socket, engine, tmp_path, tag, shading_system=False):
+    out = tmp_path / f"{tag}.exr"
+    r = ph.render_emission(sc, mat, socket, engine, out, shading_system=shading_system)
+    if SHOTS:
+        ph.save_preview(os.path.join(SHOTS, f"ppdm_{tag}.png"), r)
+    return r
+
+
+def test_group_interface(clean_blender, tmp_path):
+    from addon.nodes import common
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    _, img, atlas, layout = _scene(tmp_path, 45)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16)
+    ins, outs = common.group_sockets(g)
+    assert ins == ["UV", "Height Scale", "Midlevel", "Steps", "UV Size"]
+    assert outs == ["UV", "Depth", "Normal", "Mask", "Shadow"]
+    assert g.name.startswith("BumpKit PPDM v1") and f"[{img.name}]" in g.name
+    assert ensure_ppdm_group(img, atlas, layout, steps=16) == g  # reused, not rebuilt
+    gs = ensure_ppdm_group(img, atlas, layout, shadow="HARD")
+    assert common.group_sockets(gs)[0][-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
+    with pytest.raises(ValueError):
+        ensure_ppdm_group(img, atlas, layout, shadow="BOGUS")
+    with pytest.raises(ValueError, match="between 1 and 64"):
+        ensure_ppdm_group(img, atlas, layout, steps=128)  # Cycles would render it black
+
+
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation):
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    sc, img, atlas, layout = _scene(tmp_path, elevation)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    mat, gn = _material(g)
+    r = _render(sc, mat, gn.outputs["UV"], "CYCLES", tmp_path, f"cycles_{elevation}")
+    ref = _reference(sc, atlas, layout)
+    stats = ph.compare_uv(r, ref)
+    assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
+    # Cycles lands within ~0.05 px of pixel centres; the march itself agrees to float precision.
+    assert stats["median"] < 2e-4 and stats["max"] < 2e-3, stats
+    # The shift is real (not the unshifted UV).
+    assert np.nanmax(np.abs(ref.uv - ref.uv0)) > 0.03
+
+
+def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    sc, img, atlas, layout = _scene(tmp_path, 45, resolution=(32, 32))
+    ref = _reference(sc, atlas, layout)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    mat, gn = _material(g)
+    d = _render(sc, mat, gn.outputs["Depth"], "CYCLES", tmp_path, "cycles_depth")
+    err = np.abs(d[..., 0] - ref.depth)[ref.valid]
+    assert np.median(err) < 1e-4 and err.max() < 2e-3
+    gu = ensure_ppdm_group(img, atlas, layout, steps=16, unrolled=True, tangent_source="ATTRIBUTE")
+    assert gu != g and "unrolled16" in gu.name
+    mat2, gn2 = _material(gu)
+    r = _render(sc, mat2, gn2.outputs["UV"], "CYCLES", tmp_path, "cycles_unrolled")
+    stats = ph.compare_uv(r, ref)
+    assert stats["median"] < 2e-4 and stats["max"] < 2e-3, stats
+    # Steps below the unrolled count are honoured.
+    mat3, gn3 = _material(gu, steps=2)
+    r2 = _render(sc, mat3, gn3.outputs["UV"], "CYCLES", tmp_path, "cycles_unrolled2")
+    stats2 = ph.compare_uv(r2, _reference(sc, atlas, layout, steps=2))
+    assert stats2["median"] < 2e-4, stats2
+
+
+def test_eevee_matches_reference(clean_blender, tmp_path):
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    sc, img, atlas, layout = _scene(tmp_path, 45)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    mat, gn = _material(g)
+    r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, "eevee_45")
+    stats = ph.compare_uv(r, _reference(sc, atlas, layout))
+    assert stats["valid"] > 0.8 * stats["pixels"]
+    # Eevee samples the atlas in half float on the GPU: a little looser than Cycles.
+    assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
+
+
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_osl_matches_reference(clean_blender, tmp_path, elevation):
+    from addon.nodes.ppdm import add_ppdm_script_node
+
+    sc, img, atlas, layout = _scene(tmp_path, elevation)
+    mat = bpy.data.materials.new("PPDM OSL")
+    node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16, scene=sc.scene)
+    r = _render(sc, mat, node.outputs["UV"], "CYCLES", tmp_path, f"osl_{elevation}", shading_system=True)
+    stats = ph.compare_uv(r, _reference(sc, atlas, layout))
+    assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
+    assert stats["median"] < 2e-4 and stats["max"] < 2e-3, stats
+
+
+def _ppdm_node(mat):
+    for node in mat.node_tree.nodes:
+        if node.bl_idname == "ShaderNodeGroup" and node.node_tree and node.node_tree.name.startswith("BumpKit PPDM v"):
+            return node
+    raise AssertionError("no PPDM group node in the material")
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_setup_material_one_click(clean_blender, tmp_path, engine):
+    """bumpkit.setup_material with PPDM bakes the atlas and renders the reference's UVs (MikkTSpace frame)."""
+    sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
+    n = 32
+    y, x = np.mgrid[0:n, 0:n]
+    h = (0.5 + 0.4 * np.sin(2 * np.pi * x / n * 2) * np.cos(2 * np.pi * y / n)).astype(np.float32)
+    img, _ = ph.height_image(h, tmp_path)
+    bpy.context.view_layer.objects.active = sc.plane
+    sc.plane.select_set(True)
+    before = set(bpy.data.images)
+    result = bpy.ops.bumpkit.setup_material(height_image=img.name, technique="PPDM", height_scale=H_RENDER, steps=16)
+    assert result == {"FINISHED"}
+    atlases = [im for im in bpy.data.images if im not in before and distance_maps.image_layout(im)]
+    assert len(atlases) == 1  # baked because it was missing
+    mat = sc.plane.active_material
+    node = _ppdm_node(mat)
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    r = _render(sc, mat, node.outputs["UV"], eng, tmp_path, f"material_{engine.lower()}")
+    stats = ph.compare_uv(r, _reference(sc, atlases[0], distance_maps.image_layout(atlases[0])))
+    assert stats["valid"] > 0.7 * stats["pixels"]
+    assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
