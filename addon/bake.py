@@ -101,7 +101,7 @@ def bake_normal_file(in_path, out_path, *, channel=None, overwrite=False, streng
     opts.update(options)
     k = resolve_strength(strength, height_scale, texel_size)
     # Validate everything cheap first: nothing is read or written on a refusal.
-    heightmap._check_options(opts["method"], opts["wrap"], opts["convention"], opts["hybrid"], opts["bits"])
+    heightmap.check_options(opts["method"], opts["wrap"], opts["convention"], opts["hybrid"], opts["bits"])
     imageio.check_bits(out_path, opts["bits"])
     imageio.check_writable(out_path, overwrite)
     if os.path.abspath(in_path) == os.path.abspath(out_path):

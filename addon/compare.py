@@ -63,10 +63,15 @@ TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "rel
 GROUND_TRUTH = "displace"
 CYCLES_DISPLACEMENT = "cycles_displacement"
 SURFACES = ("plane", "sphere", "cylinder")
+# Self-shadowing of the parallax family and PPDM toward the scene's sun.
+SHADOWS = ("NONE", "HARD", "SOFT")
 DEFAULT_ANGLES = (90, 60, 45, 30, 15)
 # The error sheet maps |difference| (mean over RGB, display values) linearly
 # from 0 to this value, the same for every tile, so tiles compare by eye.
 ERROR_SCALE = 0.5
+# metrics.md also gives the PSNR inside both outlines, this many pixels in,
+# which separates silhouette errors from errors within the surface.
+INSIDE_RADIUS = 3
 # Toward-the-sun direction, world space: high and to the side, so that bumps
 # and carved grooves get visible light and shadow from every camera.
 SUN_DIRECTION = (-0.45, -0.35, 0.82)
@@ -106,6 +111,7 @@ class CompareOptions:
     min_steps: int = 8
     refine_steps: int = 6
     cycles_displacement: bool = True
+    shadow: str = "NONE"
     keep_scene: bool = False
     progress: object = None
 
@@ -126,6 +132,8 @@ class CompareOptions:
         for t in self.techniques:
             if t not in TECHNIQUES:
                 raise BumpKitError(f"unknown technique {t!r}; use some of {', '.join(TECHNIQUES)}")
+        if self.shadow not in SHADOWS:
+            raise BumpKitError(f"unknown shadow {self.shadow!r}; use one of {', '.join(SHADOWS)}")
         if self.surface not in SURFACES:
             raise BumpKitError(f"unknown surface {self.surface!r}; use one of {', '.join(SURFACES)}")
         if not (math.isfinite(self.height_scale) and self.height_scale >= 0.0):
@@ -533,7 +541,7 @@ def build_scene(options):
         try:
             mat_module.build_material(
                 obj, tech.upper(), height_image, steps=options.steps, min_steps=options.min_steps,
-                refine_steps=options.refine_steps, light_direction=tuple(light_dir),
+                refine_steps=options.refine_steps, light_direction=tuple(light_dir), shadow=options.shadow,
                 name=f"BumpKit Compare {tech}", **common)
         except (BumpKitError, ValueError, KeyError, NotImplementedError, RuntimeError, TypeError,
                 ImportError, AttributeError) as exc:
@@ -669,10 +677,11 @@ def score(rows, pixels):
         ref = pixels.get((row["engine"], row["angle"], GROUND_TRUTH))
         test = pixels[row["engine"], row["angle"], row["technique"]]
         if ref is None:
-            row.update(psnr=None, ssim=None, rmse=None)
+            row.update(psnr=None, ssim=None, rmse=None, psnr_inside=None)
             continue
         m = M.compare_images(test, ref)
-        row.update(psnr=m["psnr"], ssim=m["ssim"], rmse=m["rmse"])
+        row.update(psnr=m["psnr"], ssim=m["ssim"], rmse=m["rmse"],
+                   psnr_inside=M.interior_psnr(test, ref, INSIDE_RADIUS))
     return rows
 
 
@@ -853,7 +862,7 @@ def metrics_document(options, rows):
 
 
 def _fmt(v, digits):
-    if v is None:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
     if isinstance(v, str) or math.isinf(v):
         return "inf"
@@ -877,13 +886,17 @@ def metrics_markdown(options, rows, cs_info, command=None):
     if command:
         lines += ["Command:", "", "```", command, "```", ""]
     lines += [
-        "| engine | angle | technique | PSNR dB | SSIM | RMSE | render s | peak MB | vertices |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|",
+        f"PSNR inside: the same on the pixels that both renders cover, at least {INSIDE_RADIUS} px from "
+        "either outline (silhouette errors left out; not in metrics.json).",
+        "",
+        "| engine | angle | technique | PSNR dB | SSIM | RMSE | PSNR inside dB | render s | peak MB | vertices |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['engine']} | {_angle_label(r['angle'])} | {r['technique']} | {_fmt(r['psnr'], 2)} | "
-            f"{_fmt(r['ssim'], 4)} | {_fmt(r['rmse'], 4)} | {_fmt(r['render_seconds'], 2)} | "
+            f"{_fmt(r['ssim'], 4)} | {_fmt(r['rmse'], 4)} | {_fmt(r.get('psnr_inside'), 2)} | "
+            f"{_fmt(r['render_seconds'], 2)} | "
             f"{_fmt(r['peak_memory_mb'], 0)} | {r['vertices'] if r['vertices'] is not None else '-'} |")
     lines += ["", "Shader build time (the Python build of each material and its node groups; GPU/OSL "
               "compiles happen inside the first render of each technique and count in its render time):",
@@ -900,6 +913,13 @@ def metrics_markdown(options, rows, cs_info, command=None):
     return "\n".join(lines)
 
 
+def _readable(path):
+    """Temporary files are created 0600; give the results the user's usual mode."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
+
+
 def _write_text(path, text, overwrite):
     imageio.check_writable(path, overwrite)
     folder = os.path.dirname(os.path.abspath(path))
@@ -907,6 +927,7 @@ def _write_text(path, text, overwrite):
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(text)
     os.replace(tmp, path)
+    _readable(path)
 
 
 @dataclass
@@ -937,6 +958,8 @@ def command_line(options):
         parts += ["--color", q(options.color_path)]
     if not options.cycles_displacement:
         parts.append("--no-cycles-displacement")
+    if options.shadow != "NONE":
+        parts += ["--shadow", options.shadow.lower()]
     return " ".join(parts)
 
 
@@ -971,6 +994,8 @@ def run_comparison(options, command=None):
     err_path = os.path.join(out, "error_sheet.png")
     imageio.write_image(sheet_path, np.clip(contact_sheet(options, pixels), 0, 1), bits=8, overwrite=options.overwrite)
     imageio.write_image(err_path, np.clip(error_sheet(options, pixels), 0, 1), bits=8, overwrite=options.overwrite)
+    _readable(sheet_path)
+    _readable(err_path)
     doc = metrics_document(options, rows)
     json_path = os.path.join(out, "metrics.json")
     md_path = os.path.join(out, "metrics.md")

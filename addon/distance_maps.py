@@ -27,6 +27,7 @@ from .imageio import check_bits, check_writable, output_extension, read_height, 
 LAYOUT_KEY = "bumpkit:distance_layout"
 LAYOUT_PROP = "bumpkit_distance_layout"
 SOURCE_PROP = "bumpkit_height_source"
+GATHER_PROP = "bumpkit_atlas_gather"  # as nodes.ppdm.GATHER_PROP
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
 MAX_ATLAS_WIDTH = 16384
 
@@ -196,7 +197,9 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
 
     Returns
     -------
-    (atlas bpy.types.Image (float, Non-Color, Closest-safe layout), layout dict)
+    (atlas bpy.types.Image, layout dict). The image is float, Non-Color,
+    RGBA "gather" packed (core.distance.gather_quads; R is the atlas itself,
+    alpha mode Channel Packed) and packed into the .blend.
     """
     import bpy
 
@@ -223,17 +226,22 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     height = height_from_image(height_image, channel=channel)
     atlas, layout = bake_atlas(height, slices, tile, wrap)
     layout = dict(layout, source=height_image.name)
+    # RGBA gather packing: the shader reads a bilinear footprint in one
+    # Closest lookup (R stays the plain atlas; see core.distance.gather_quads).
+    quads = core.gather_quads(atlas)
     if matches:
-        image = array_to_image(name, atlas, float_buffer=True, non_color=True, overwrite=True)
+        image = array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
+                               alpha_mode="CHANNEL_PACKED")
     else:
         unique = name
         i = 1
         while unique in bpy.data.images:
             unique = f"{name}.{i:03d}"
             i += 1
-        image = array_to_image(unique, atlas, float_buffer=True, non_color=True)
+        image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
     image[LAYOUT_PROP] = core.layout_to_json(layout)
     image[SOURCE_PROP] = height_image.name
+    image[GATHER_PROP] = 1
     # Kept with the .blend: a generated image is lost on save otherwise.
     try:
         image.pack()

@@ -176,7 +176,7 @@ class _Mat:
 
     def __init__(self, name):
         self.mat = bpy.data.materials.new(name)
-        if hasattr(self.mat, "use_nodes") and not self.mat.use_nodes:
+        if self.mat.node_tree is None:  # Blender < 5.0 creates the tree on demand
             self.mat.use_nodes = True
         self.nt = self.mat.node_tree
         self.nt.nodes.clear()
@@ -288,116 +288,121 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
     mesh = obj.data
     uv_map = _uv_name(mesh)
     m = _Mat(name or f"BumpKit {technique} [{height_image.name}]")
-    mat = m.mat
-    ext = "REPEAT" if wrap == "REPEAT" else "EXTEND"
-    uvn = m.node("ShaderNodeUVMap", (-900, 0), uv_map=uv_map)
-    uv = uvn.outputs["UV"]
-    color = color_image if color_image is not None else uv_grid_image()
+    try:
+        mat = m.mat
+        ext = "REPEAT" if wrap == "REPEAT" else "EXTEND"
+        uvn = m.node("ShaderNodeUVMap", (-900, 0), uv_map=uv_map)
+        uv = uvn.outputs["UV"]
+        color = color_image if color_image is not None else uv_grid_image()
 
-    if technique in ("FLAT", "BUMP", "NORMAL_MAP"):
-        ctex = m.image(color, uv, (0, 200))
-        m.link(ctex.outputs["Color"], m.bsdf.inputs["Base Color"])
-        if technique == "BUMP":
-            htex = m.image(height_image, uv, (-400, -200), ext)
-            bump = m.node("ShaderNodeBump", (0, -200))
-            bump.inputs["Strength"].default_value = 1.0
-            bump.inputs["Distance"].default_value = float(height_scale)
-            m.link(htex.outputs["Color"], bump.inputs["Height"])
-            m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
-        elif technique == "NORMAL_MAP":
-            nimg = normal_image
-            if nimg is None:
-                k = float(height_scale) / texel_size(mesh, height_image, uv_map)
-                nimg = baked_normal_image(height_image, k, wrap)
-                mat["bumpkit_normal_strength"] = k
-            ntex = m.image(nimg, uv, (-400, -200), ext)
-            nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
-            m.link(ntex.outputs["Color"], nmap.inputs["Color"])
-            m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
-            mat["bumpkit_normal_image"] = nimg.name
+        if technique in ("FLAT", "BUMP", "NORMAL_MAP"):
+            ctex = m.image(color, uv, (0, 200))
+            m.link(ctex.outputs["Color"], m.bsdf.inputs["Base Color"])
+            if technique == "BUMP":
+                htex = m.image(height_image, uv, (-400, -200), ext)
+                bump = m.node("ShaderNodeBump", (0, -200))
+                bump.inputs["Strength"].default_value = 1.0
+                bump.inputs["Distance"].default_value = float(height_scale)
+                m.link(htex.outputs["Color"], bump.inputs["Height"])
+                m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
+            elif technique == "NORMAL_MAP":
+                nimg = normal_image
+                if nimg is None:
+                    k = float(height_scale) / texel_size(mesh, height_image, uv_map)
+                    nimg = baked_normal_image(height_image, k, wrap)
+                    mat["bumpkit_normal_strength"] = k
+                ntex = m.image(nimg, uv, (-400, -200), ext)
+                nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
+                m.link(ntex.outputs["Color"], nmap.inputs["Color"])
+                m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
+                mat["bumpkit_normal_image"] = nimg.name
+            _record(mat, technique, height_scale, midlevel)
+            _attach(obj, mat, assign)
+            return mat
+
+        if normal_image is not None:
+            normal_source, nimg = "NORMAL_MAP", normal_image
+        elif hybrid_image is not None:
+            normal_source, nimg = f"HYBRID_{hybrid_mode}", hybrid_image
+        else:
+            normal_source, nimg = "HEIGHT", None
+        if not use_osl:
+            size = _frame_uv_size(mesh, uv_map, tangent_source)
+        if use_osl:
+            if technique not in px.TECHNIQUES:
+                raise BumpKitError(f"OSL offers {', '.join(px.TECHNIQUES)}, not {technique}")
+            if normal_source != "HEIGHT":
+                raise BumpKitError("the OSL shader shades with the height's own normal; drop the normal/hybrid image")
+            try:
+                from . import osl
+            except ImportError as exc:  # pragma: no cover - depends on the other parts
+                raise BumpKitError(f"OSL shaders are not available in this build ({exc})") from exc
+            # MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead.
+            node = osl.add_parallax_script_node(
+                m.nt, technique, height_image, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
+                steps=int(steps), min_steps=int(min_steps), refine_steps=int(refine_steps), wrap=wrap, shadow=shadow,
+                shadow_steps=int(shadow_steps), shadow_softness=float(shadow_softness),
+                light_direction=tuple(light_direction),
+                tangent_source="ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES", uv_map=uv_map)
+            size = (1.0, 1.0)
+        elif technique == "PPDM":
+            try:
+                from .distance_maps import ensure_distance_atlas
+                from .nodes.ppdm import ensure_ppdm_group
+            except ImportError as exc:  # pragma: no cover - depends on the other parts
+                raise BumpKitError(f"PPDM is not available in this build ({exc})") from exc
+            atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
+            group = ensure_ppdm_group(height_image, atlas, layout, steps=steps, unrolled=None if loop is None else
+                                      (loop == "UNROLLED"), tangent_source=tangent_source,
+                                      normal_source=normal_source, normal_image=nimg, shadow=shadow,
+                                      shadow_steps=shadow_steps)
+            node = m.node("ShaderNodeGroup", (-500, 0))
+            node.node_tree = group
+        else:
+            group = px.ensure_parallax_group(technique, height_image, loop=loop, steps=int(steps),
+                                             min_steps=int(min_steps), refine_steps=int(refine_steps),
+                                             tangent_source=tangent_source, wrap=wrap, normal_source=normal_source,
+                                             normal_image=nimg, shadow=shadow, shadow_steps=int(shadow_steps))
+            node = m.node("ShaderNodeGroup", (-500, 0))
+            node.node_tree = group
+        node.label = f"BumpKit {technique}"
+        values = {"Height Scale": float(height_scale), "Midlevel": float(midlevel), "Steps": int(steps),
+                  "Min Steps": int(min_steps), "Refine Steps": int(refine_steps), "UV Size": (size[0], size[1], 0.0),
+                  "Shadow Steps": int(shadow_steps), "Light Direction": tuple(light_direction),
+                  "Shadow Softness": float(shadow_softness)}
+        for key, value in values.items():
+            sock = node.inputs.get(key)
+            if sock is not None:
+                sock.default_value = value
+        m.link(uv, node.inputs["UV"])
+        ctex = m.image(color, node.outputs["UV"], (0, 250))
+        base = ctex.outputs["Color"]
+        if shadow != "NONE":
+            mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
+            mul.inputs["Factor"].default_value = 1.0
+            m.link(base, mul.inputs[6])
+            m.link(node.outputs["Shadow"], mul.inputs[7])
+            base = mul.outputs[2]
+        m.link(base, m.bsdf.inputs["Base Color"])
+        m.link(node.outputs["Normal"], m.bsdf.inputs["Normal"])
+        if wrap == "CLAMP":
+            # Rays that leave a clamped texture see nothing: a silhouette.
+            transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
+            mix = m.node("ShaderNodeMixShader", (450, 0))
+            m.link(node.outputs["Mask"], mix.inputs["Fac"])
+            m.link(transp.outputs["BSDF"], mix.inputs[1])
+            m.link(m.bsdf.outputs["BSDF"], mix.inputs[2])
+            m.link(mix.outputs["Shader"], m.out.inputs["Surface"])
+            if hasattr(mat, "surface_render_method"):
+                mat.surface_render_method = "DITHERED"
+        mat["bumpkit_uv_size"] = size
         _record(mat, technique, height_scale, midlevel)
         _attach(obj, mat, assign)
         return mat
-
-    if normal_image is not None:
-        normal_source, nimg = "NORMAL_MAP", normal_image
-    elif hybrid_image is not None:
-        normal_source, nimg = f"HYBRID_{hybrid_mode}", hybrid_image
-    else:
-        normal_source, nimg = "HEIGHT", None
-    if not use_osl:
-        size = _frame_uv_size(mesh, uv_map, tangent_source)
-    if use_osl:
-        if technique not in px.TECHNIQUES:
-            raise BumpKitError(f"OSL offers {', '.join(px.TECHNIQUES)}, not {technique}")
-        if normal_source != "HEIGHT":
-            raise BumpKitError("the OSL shader shades with the height's own normal; drop the normal/hybrid image")
-        try:
-            from . import osl
-        except ImportError as exc:  # pragma: no cover - depends on the other parts
-            raise BumpKitError(f"OSL shaders are not available in this build ({exc})") from exc
-        # MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead.
-        node = osl.add_parallax_script_node(
-            m.nt, technique, height_image, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
-            steps=int(steps), min_steps=int(min_steps), refine_steps=int(refine_steps), wrap=wrap, shadow=shadow,
-            shadow_steps=int(shadow_steps), shadow_softness=float(shadow_softness),
-            light_direction=tuple(light_direction),
-            tangent_source="ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES", uv_map=uv_map)
-        size = (1.0, 1.0)
-    elif technique == "PPDM":
-        try:
-            from .distance_maps import ensure_distance_atlas
-            from .nodes.ppdm import ensure_ppdm_group
-        except ImportError as exc:  # pragma: no cover - depends on the other parts
-            raise BumpKitError(f"PPDM is not available in this build ({exc})") from exc
-        atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
-        group = ensure_ppdm_group(height_image, atlas, layout, steps=steps, unrolled=None if loop is None else
-                                  (loop == "UNROLLED"), tangent_source=tangent_source,
-                                  normal_source=normal_source, normal_image=nimg, shadow=shadow,
-                                  shadow_steps=shadow_steps)
-        node = m.node("ShaderNodeGroup", (-500, 0))
-        node.node_tree = group
-    else:
-        group = px.ensure_parallax_group(technique, height_image, loop=loop, steps=int(steps),
-                                         min_steps=int(min_steps), refine_steps=int(refine_steps),
-                                         tangent_source=tangent_source, wrap=wrap, normal_source=normal_source,
-                                         normal_image=nimg, shadow=shadow, shadow_steps=int(shadow_steps))
-        node = m.node("ShaderNodeGroup", (-500, 0))
-        node.node_tree = group
-    node.label = f"BumpKit {technique}"
-    values = {"Height Scale": float(height_scale), "Midlevel": float(midlevel), "Steps": int(steps),
-              "Min Steps": int(min_steps), "Refine Steps": int(refine_steps), "UV Size": (size[0], size[1], 0.0),
-              "Shadow Steps": int(shadow_steps), "Light Direction": tuple(light_direction),
-              "Shadow Softness": float(shadow_softness)}
-    for key, value in values.items():
-        sock = node.inputs.get(key)
-        if sock is not None:
-            sock.default_value = value
-    m.link(uv, node.inputs["UV"])
-    ctex = m.image(color, node.outputs["UV"], (0, 250))
-    base = ctex.outputs["Color"]
-    if shadow != "NONE":
-        mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
-        mul.inputs["Factor"].default_value = 1.0
-        m.link(base, mul.inputs[6])
-        m.link(node.outputs["Shadow"], mul.inputs[7])
-        base = mul.outputs[2]
-    m.link(base, m.bsdf.inputs["Base Color"])
-    m.link(node.outputs["Normal"], m.bsdf.inputs["Normal"])
-    if wrap == "CLAMP":
-        # Rays that leave a clamped texture see nothing: a silhouette.
-        transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
-        mix = m.node("ShaderNodeMixShader", (450, 0))
-        m.link(node.outputs["Mask"], mix.inputs["Fac"])
-        m.link(transp.outputs["BSDF"], mix.inputs[1])
-        m.link(m.bsdf.outputs["BSDF"], mix.inputs[2])
-        m.link(mix.outputs["Shader"], m.out.inputs["Surface"])
-        if hasattr(mat, "surface_render_method"):
-            mat.surface_render_method = "DITHERED"
-    mat["bumpkit_uv_size"] = size
-    _record(mat, technique, height_scale, midlevel)
-    _attach(obj, mat, assign)
-    return mat
+    except BaseException:
+        # Leave nothing half-built behind (a missing PPDM part, a refused bake...).
+        bpy.data.materials.remove(m.mat)
+        raise
 
 
 def parallax_node(material):

@@ -49,6 +49,9 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
     samples: IntProperty(name="Samples", default=4, min=1, max=4096)
     color_path: StringProperty(name="Color Image", subtype="FILE_PATH",
                                description="Base-colour texture (empty: a generated Color Grid)")
+    shadow: EnumProperty(name="Self-Shadowing", items=(("NONE", "None", ""), ("HARD", "Hard", ""),
+                                                        ("SOFT", "Soft", "")), default="NONE",
+                         description="Self-shadowing of the parallax family and PPDM toward the sun")
     overwrite: BoolProperty(name="Overwrite", default=False,
                             description="Replace existing results in the output folder")
 
@@ -74,7 +77,7 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
                 midlevel=self.midlevel, uv_scale=self.uv_scale, surface=self.surface,
                 resolution=self.resolution, samples=self.samples,
                 color_path=bpy.path.abspath(self.color_path) if self.color_path else None,
-                overwrite=self.overwrite, progress=compare.stderr_progress,
+                shadow=self.shadow, overwrite=self.overwrite, progress=compare.stderr_progress,
             )
             result = compare.run_comparison(options)
         except ValueError as exc:

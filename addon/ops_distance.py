@@ -52,6 +52,8 @@ class BUMPKIT_OT_bake_distance_map(bpy.types.Operator):
         try:
             atlas, layout = distance_maps.ensure_distance_atlas(height, slices=self.slices, size=size,
                                                                 wrap=self.wrap, overwrite=self.overwrite)
+            # Asked for by name: keep it in the .blend even before a material uses it.
+            atlas.use_fake_user = True
             if self.filepath:
                 path = bpy.path.abspath(self.filepath)
                 out = distance_maps.write_atlas_file(atlas, layout, path, bits=int(self.bits), overwrite=self.overwrite)

@@ -167,6 +167,10 @@ def add_parallax_script_node(tree, technique, height_image=None, *, height_file=
         raise BumpKitError(f"unknown tangent source {tangent_source!r} for OSL; expected ATTRIBUTE or DERIVATIVES")
     if height_file is None:
         height_file = image_file_for_osl(height_image)
+    height_file = os.path.abspath(bpy.path.abspath(os.fspath(height_file)))
+    if not os.path.isfile(height_file):
+        # OSL's texture() would silently read zeros from a missing file.
+        raise BumpKitError(f"{height_file}: no such height file for the OSL shader")
     if scene is not None:
         enable_osl(scene)
     node = tree.nodes.new("ShaderNodeScript")
@@ -175,7 +179,7 @@ def add_parallax_script_node(tree, technique, height_image=None, *, height_file=
     node.script = ensure_text()
     compile_script_node(node)
     inputs = node.inputs
-    inputs["Height File"].default_value = os.fspath(height_file)
+    inputs["Height File"].default_value = height_file
     inputs["Technique"].default_value = TECHNIQUE_CODES[technique]
     inputs["Height Scale"].default_value = float(height_scale)
     inputs["Midlevel"].default_value = float(midlevel)

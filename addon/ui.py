@@ -74,8 +74,10 @@ class BumpKitSettings(bpy.types.PropertyGroup):
                          description="Normal map or hybrid map with the height packed in")
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=20.0,
                             description="Slope multiplier k of the normal map")
-    tangent_method: EnumProperty(name="Tangents", items=preferences.TANGENT_METHODS, default="LENGYEL",
-                                 description="Method for Compute Tangents")
+    tangent_method: EnumProperty(
+        name="Tangents", default="PREFERENCES", description="Method for Compute Tangents",
+        items=(("PREFERENCES", "Preferences Default", "The tangent method chosen in BumpKit's preferences"),)
+        + preferences.TANGENT_METHODS)
     slices: IntProperty(name="Slices", default=16, min=2, max=64,
                         description="Depth slices of the distance map")
 
@@ -150,9 +152,14 @@ def image_file(image):
 
 
 def compare_folder(context, image):
-    """Default output folder of a comparison for ``image``."""
+    """Default output folder of a comparison for ``image``: a new one, so no result is replaced."""
     stem = os.path.splitext(bpy.path.basename(image.name))[0] or "height"
-    return os.path.join(preferences.output_folder(context), "compare_" + bpy.path.clean_name(stem))
+    base = os.path.join(preferences.output_folder(context), "compare_" + bpy.path.clean_name(stem))
+    path, n = base, 1
+    while os.path.exists(path):
+        n += 1
+        path = f"{base}_{n}"
+    return path
 
 
 class BUMPKIT_OT_load_height_image(bpy.types.Operator):
@@ -243,15 +250,18 @@ def draw_bumpkit(layout, context):
     box = layout.box()
     box.label(text="Mesh", icon="MESH_DATA")
     box.prop(s, "tangent_method")
+    method = s.tangent_method
+    if method == "PREFERENCES":
+        method = preferences.get(context).default_tangent_method
     n_meshes = sum(1 for o in context.selected_objects if o.type == "MESH")
     if n_meshes > 1 and op_available("bumpkit.compute_tangents"):
         # many (possibly big) meshes: one step per object, with progress and Esc
         jobs.invoke_job(box, "operator_per_object", f"Compute Tangents ({n_meshes} objects)",
                         "ORIENTATION_NORMAL", operator="bumpkit.compute_tangents",
-                        props={"method": s.tangent_method})
+                        props={"method": method})
     else:
         _button(box, "bumpkit.compute_tangents", "Compute Tangents", "ORIENTATION_NORMAL", mesh, exec_now=True,
-                method=s.tangent_method)
+                method=method)
 
     box = layout.box()
     box.label(text="Compare", icon="IMAGE_REFERENCE")
@@ -266,7 +276,7 @@ def draw_bumpkit(layout, context):
         out_dir = compare_folder(context, s.height_image)
         jobs.invoke_job(box, "compare", "Compare with Displace Modifier", "IMAGE_REFERENCE",
                         height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel,
-                        angles="90,60,45,30,15", resolution=64, samples=4, overwrite=True)
+                        angles="90,60,45,30,15", resolution=64, samples=4)
         _button(box, "bumpkit.compare", "Compare with Options...", "PREFERENCES", None,
                 height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel)
 

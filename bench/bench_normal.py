@@ -17,7 +17,6 @@ Usage: ``.venv/bin/python bench/bench_normal.py [--size N] [--repeat R]``
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -59,9 +58,31 @@ def oiio_read_write(src, dst, output):
     out.close()
 
 
-def rss_bytes():
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+def _status_kib(field):
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise KeyError(field)
+
+
+def reset_high_water():
+    """Current resident size in bytes, after resetting the high-water mark.
+
+    ru_maxrss is no use here: Linux carries the parent's high-water mark
+    into a child started by fork/exec. /proc/self/status VmHWM belongs to
+    this process's memory map and "5" in clear_refs resets it.
+    """
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:  # pragma: no cover - not Linux, or not allowed
+        pass
+    return _status_kib("VmRSS") * 1024
+
+
+def high_water():
+    return _status_kib("VmHWM") * 1024
 
 
 def memory_child(mode, src, dst):
@@ -76,7 +97,7 @@ def memory_child(mode, src, dst):
         output = inp.read_image(0, 0, 0, 3, "uint16")
         inp.close()
         os.unlink(dst)
-    base = rss_bytes()
+    base = reset_high_water()
     tracemalloc.start()
     if mode == "bake":
         bake_normal_file(src, dst, bits=16, overwrite=True)
@@ -84,8 +105,7 @@ def memory_child(mode, src, dst):
         oiio_read_write(src, dst, output)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    high = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(peak, max(0, high - base))
+    print(peak, max(0, high_water() - base))
 
 
 def interleaved(fns, repeat):

@@ -10,6 +10,12 @@ Used by tests/test_osl.py and by the node-group tests. The workflow::
     ref = reference(scene, "POM", height_array, H, m, steps=..)   # same camera rays
     stats = compare_uv(rendered, ref)                       # errors on valid pixels
 
+Curved meshes (sphere, cylinder), where the frame changes per pixel::
+
+    scene = build_mesh_scene("SPHERE")                      # texture-space tangent attributes
+    frame = rendered_frame(scene, tmp_path)                 # UV, S, T, N, E per pixel (Cycles: exact)
+    ref = reference_from_frame(frame, "POM", height_array, H, m, steps=..)
+
 Definitions
 -----------
 * The plane (object ``BumpKitPlane``) spans ``size = (sx, sy)`` object units
@@ -38,8 +44,11 @@ Definitions
   Eevee (whatever the anisotropic filter preference), so at oblique views or
   at parallax-shifted UVs it is not the bilinear reference (height errors of
   0.03 to 0.3 on a 32 px map at 20 degrees); *Closest* samples the finest
-  level exactly in both engines (exact bilinear in Eevee = four Closest reads
-  with the weights done in nodes). Cycles' Linear is the bilinear reference.
+  level exactly in both engines. Four Closest reads at the texel centres
+  around ``(s*W - 0.5, t*H - 0.5)`` with the bilinear weights done in Math
+  nodes reproduce the reference in Eevee (measured max 6e-4, the film's half
+  float, against 0.07 to 0.36 with Linear on a 4x tiled 32 px map at 20
+  degrees). Cycles' Linear is the bilinear reference.
 * Excluded pixels (:func:`discontinuity_mask`): pixels whose ray misses the
   plane or whose 8 neighbours do not all hit it, and pixels on depth
   discontinuities, where the reference hit UV jumps between neighbours by

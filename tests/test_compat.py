@@ -233,3 +233,27 @@ def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_
         # a 0.15 deep relief seen at 45 degrees must move the texture visibly
         diff = np.abs(rgb - flat_render["FLAT"]).mean()
         assert diff > 0.01, f"{technique}: looks like FLAT (mean difference {diff:.4f})"
+
+
+@pytest.mark.skipif(not os.environ.get("BUMPKIT_COMPAT_EEVEE"),
+                    reason="Eevee through software OpenGL compiles for about a minute per shader: "
+                           "set BUMPKIT_COMPAT_EEVEE=1 (tools/compat.py --eevee)")
+def test_eevee_renders_pom(clean_blender, tmp_path):
+    """One Eevee render of the POM group (unrolled on 4.x, repeat zone on 5.0)."""
+    from addon import materials
+
+    scene = _scene()
+    scene.render.engine = _eevee_id()
+    scene.eevee.taa_render_samples = 1
+    img = _height(tmp_path)
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    kwargs = dict(height_scale=0.15, steps=8, min_steps=4)
+    if not REPEAT_ZONES:
+        kwargs["loop"] = "UNROLLED"
+    materials.build_material(obj, "FLAT", img)
+    flat = _render(scene, str(tmp_path / "flat.png"))[:, :, :3]
+    materials.build_material(obj, "POM", img, **kwargs)
+    pom = _render(scene, str(tmp_path / "pom.png"))[:, :, :3]
+    assert np.isfinite(pom).all() and pom.mean() > 0.02
+    assert np.abs(pom - flat).mean() > 0.01

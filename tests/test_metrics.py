@@ -154,3 +154,28 @@ def test_error_image():
     b[..., :3] = (0.3, 0.6, 0.9)
     b[..., 3] = 1
     np.testing.assert_allclose(metrics.error_image(a, b), 0.6)
+
+
+def test_erode_against_brute_force():
+    rng = _rng()
+    mask = rng.random((12, 15)) > 0.25
+    for radius in (0, 1, 2):
+        out = metrics.erode(mask, radius)
+        for y in range(12):
+            for x in range(15):
+                y0, y1, x0, x1 = y - radius, y + radius, x - radius, x + radius
+                inside = y0 >= 0 and x0 >= 0 and y1 < 12 and x1 < 15
+                expect = inside and bool(mask[y0:y1 + 1, x0:x1 + 1].all())
+                assert out[y, x] == expect, (radius, y, x)
+
+
+def test_interior_psnr_ignores_the_outline():
+    ref = np.zeros((20, 20, 4))
+    ref[2:18, 2:18] = (0.5, 0.5, 0.5, 1)
+    test = ref.copy()
+    test[2, 2:18, :3] = 1.0            # an outline error
+    assert metrics.compare_images(test, ref)["psnr"] < 30
+    assert metrics.interior_psnr(test, ref, radius=2) == math.inf
+    test[10, 10, :3] = 0.6             # one inside pixel off by 0.1: 12 x 12 = 144 px inside
+    expect = 20 * math.log10(1 / math.sqrt(0.01 / 144))
+    assert metrics.interior_psnr(test, ref, radius=2) == pytest.approx(expect)

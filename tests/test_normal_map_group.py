@@ -349,3 +349,31 @@ def test_texture_space_group_gives_the_height_field_normal(clean_blender, tmp_pa
     # texture space with |S| = |T| = 2: slope halves, n ~ (0.6 / 2, 0, 0.8) before normalising
     n = np.array([0.3, 0.0, 0.8]) / np.linalg.norm([0.3, 0.0, 0.8])
     np.testing.assert_allclose(got, np.tile([n[0], n[2], 0.25], (mask.sum(), 1)), atol=0.01)
+
+
+def test_strength_matches_blenders_normal_map_node(clean_blender, tmp_path):
+    """Strength 0.5 and 2 (Cycles): the same mix rule as Blender's node."""
+    _scene("CYCLES")
+    obj = _wavy_grid()
+    assert bpy.ops.bumpkit.compute_tangents(method="MIKKTSPACE", space="TANGENT") == {"FINISHED"}
+    color = (0.8, 0.35, 0.85, 1.0)
+    for strength in (0.5, 2.0):
+        def blender(tree):
+            nm = tree.nodes.new("ShaderNodeNormalMap")
+            nm.uv_map = "UVMap"
+            nm.inputs["Color"].default_value = color
+            nm.inputs["Strength"].default_value = strength
+            return nm.outputs["Normal"], 0.5, 0.5
+
+        def ours(tree):
+            node = _group_node(tree, "TANGENT", color)
+            node.inputs["Strength"].default_value = strength
+            return node.outputs["Normal"], 0.5, 0.5
+
+        imgs = []
+        for f in (blender, ours):
+            _assign(obj, _emission_material(f.__name__, f))
+            imgs.append(_render(tmp_path / f"{f.__name__}{strength}.exr"))
+        mask = _opaque(imgs[0]) & _opaque(imgs[1])
+        assert mask.sum() > 0.6 * RES * RES
+        np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)

@@ -250,6 +250,9 @@ def test_osl_shadow_normal_and_mask(clean_blender, tmp_path):
     mask = ph.render_emission(scene, mat, node.outputs["Mask"], "CYCLES", tmp_path / "mask.exr",
                               shading_system=True)[..., 0]
     assert np.mean(np.abs(mask[idx] - ref.mask[idx]) < 0.5) > 0.99
+    leaving = idx & (ref.mask < 0.5)  # rays that leave the clamped texture
+    assert leaving.sum() > 5
+    assert np.mean(mask[leaving] < 0.5) > 0.9
 
 
 @pytest.mark.parametrize("kind", ["SPHERE", "CYLINDER"])
@@ -319,3 +322,5 @@ def test_bad_options_are_refused(clean_blender):
         osl.add_parallax_script_node(mat.node_tree, "CONE", height_file="x.exr")
     with pytest.raises(BumpKitError):
         osl.add_parallax_script_node(mat.node_tree, "POM", height_file="x.exr", shadow="FUZZY")
+    with pytest.raises(BumpKitError, match="no such height file"):
+        osl.add_parallax_script_node(mat.node_tree, "POM", height_file="/nonexistent/height.exr")

@@ -23,9 +23,11 @@ import bpy
 import numpy as np
 import pytest
 
-import addon
-from addon import imageio, jobs, menus, preferences, ui
-from addon.core import heightmap
+if __name__ == "__main__":  # run as a script (--write-cli-doc): the repository root is not on the path
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import addon  # noqa: E402
+from addon import imageio, jobs, menus, preferences, ui  # noqa: E402
+from addon.core import heightmap  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "tools"))
@@ -254,6 +256,9 @@ class FakeLayout:
     def separator(self, **k):
         pass
 
+    def menu(self, idname, **k):
+        self.log.append(("menu", idname))
+
     def _enabled(self):
         node = self
         while node is not None:
@@ -322,6 +327,14 @@ def test_panel_buttons_carry_the_settings(clean_blender):
     # RELIEF shows its refinement steps, not POM's minimum
     props = {e[1] for e in log if e[0] == "prop"}
     assert "refine_steps" in props and "min_steps" not in props
+
+
+def test_panel_tangent_method_defaults_to_preferences(clean_blender):
+    bpy.ops.mesh.primitive_plane_add()
+    assert bpy.context.scene.bumpkit.tangent_method == "PREFERENCES"
+    ops = {e[1]: e for e in _draw() if e[0] == "operator"}
+    if "bumpkit.compute_tangents" in ops:
+        assert ops["bumpkit.compute_tangents"][4]["method"] == preferences.get().default_tangent_method
 
 
 def test_panel_compare_button_uses_the_file(clean_blender, tmp_path):
@@ -575,19 +588,31 @@ def test_samples_regenerate_identically(tmp_path):
         make_samples.make_all(str(tmp_path), size=64, names=["rivets"])
 
 
-def test_demo_blend_script(tmp_path):
+def test_demo_blend_script(clean_blender, tmp_path):
     out = tmp_path / "demo.blend"
     proc = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
-                           "--techniques", "FLAT,POM", "--height", os.path.join(ROOT, "samples", "rivets.png")],
+                           "--techniques", "FLAT,NORMAL_MAP,POM", "--height",
+                           os.path.join(ROOT, "samples", "rivets.png")],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode in (0, 1), proc.stderr[-2000:]
     assert out.is_file()
     built = proc.stdout.strip().splitlines()[-1]
     unavailable = [ln for ln in proc.stderr.splitlines() if ln.startswith("unavailable:")]
     # every technique is either built or reported, never silently missing
-    for tech in ("FLAT", "POM"):
+    for tech in ("FLAT", "NORMAL_MAP", "POM"):
         assert (tech in built) != any(ln.startswith(f"unavailable: {tech}:") for ln in unavailable)
     assert (proc.returncode == 0) == (not unavailable)
+    # the file reopens with its baked maps: images made in memory were packed
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    assert {o.name for o in bpy.data.objects} >= {"BumpKit FLAT", "BumpKit POM", "Demo Camera", "Demo Sun"}
+    for img in bpy.data.images:
+        if img.source == "GENERATED":
+            assert img.generated_type != "BLANK", f"{img.name} was not packed"
+    if "NORMAL_MAP" in built:
+        baked = [i for i in bpy.data.images if i.packed_file is not None]
+        assert baked, "the baked normal map is missing"
+        px = np.array(baked[0].pixels[:], np.float32).reshape(-1, 4)
+        assert px[:, 2].mean() > 0.7  # mostly facing up (b = (n_z + 1) / 2), not an empty image
     bad = subprocess.run([PY, os.path.join(ROOT, "tools", "make_demo_blend.py"), "-o", str(out),
                           "--techniques", "NOPE"], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "unknown technique" in bad.stderr
@@ -626,3 +651,136 @@ def test_user_guide_covers_the_workflow():
     # the measured table names every technique of the comparison
     for tech in ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm"):
         assert f"| {tech} |" in guide, tech
+
+
+class _FakeOp:
+    """The modal operator's methods on a plain object (Blender cannot make an operator
+    instance outside a window), with report() recorded."""
+
+    modal = jobs.BUMPKIT_OT_run_job.modal
+    _finish = jobs.BUMPKIT_OT_run_job._finish
+    _status = jobs.BUMPKIT_OT_run_job._status
+
+    def __init__(self, run):
+        self._run, self._timer, self.reports = run, None, []
+
+    def report(self, level, message):
+        self.reports.append((set(level), message))
+
+
+def _event(kind, value="NOTHING"):
+    from types import SimpleNamespace
+    return SimpleNamespace(type=kind, value=value)
+
+
+def test_modal_runs_to_the_end_and_reports(clean_blender):
+    state = {"cleaned": False}
+
+    @jobs.job("_test_modal", "Test")
+    def _job(context, n=5):
+        try:
+            for i in range(n):
+                yield i / n, "step"
+            return [("INFO", "all done")]
+        finally:
+            state["cleaned"] = True
+
+    try:
+        op = _FakeOp(jobs.JobRun("_test_modal", bpy.context, {}))
+        assert op.modal(bpy.context, _event("MOUSEMOVE")) == {"PASS_THROUGH"}
+        result, ticks = {"RUNNING_MODAL"}, 0
+        while result == {"RUNNING_MODAL"} and ticks < 100:
+            result, ticks = op.modal(bpy.context, _event("TIMER")), ticks + 1
+        assert result == {"FINISHED"} and op.reports == [({"INFO"}, "all done")] and state["cleaned"]
+
+        state["cleaned"] = False
+        op = _FakeOp(jobs.JobRun("_test_modal", bpy.context, {"n": 10 ** 9}))
+        assert op.modal(bpy.context, _event("TIMER")) == {"RUNNING_MODAL"}
+        assert op.modal(bpy.context, _event("ESC", "PRESS")) == {"CANCELLED"}
+        assert state["cleaned"] and "cancelled" in op.reports[-1][1] and op.reports[-1][0] == {"WARNING"}
+    finally:
+        jobs.JOBS.pop("_test_modal", None)
+
+
+def test_add_menu_lists_builders_and_groups(clean_blender, tmp_path):
+    from types import SimpleNamespace
+
+    layout = FakeLayout()
+    menus.NODE_MT_bumpkit_add.draw(SimpleNamespace(layout=layout), bpy.context)
+    kinds = [e for e in layout.log if e[0] == "operator"]
+    assert [e[4]["kind"] for e in kinds] == [k for k, _l, _i, _d in menus.KINDS]
+    assert all(e[1] == "bumpkit.add_node_group" for e in kinds)
+    img = _height_image(tmp_path)
+    menus.build_group("RELIEF", img)
+    layout = FakeLayout()
+    menus.NODE_MT_bumpkit_add.draw(SimpleNamespace(layout=layout), bpy.context)
+    existing = [e[4]["group_name"] for e in layout.log if e[0] == "operator" and e[4].get("kind") == "EXISTING"]
+    assert len(existing) == 1 and existing[0].startswith("BumpKit RELIEF v")  # not its inner step groups
+    # only shader editors get the entry
+    outer = FakeLayout()
+    menus.draw_add_menu(SimpleNamespace(layout=outer), SimpleNamespace(space_data=SimpleNamespace(tree_type="GeometryNodeTree")))
+    assert outer.log == []
+
+
+
+CLI_INTRO = """# BumpKit command line reference
+
+Every command runs headless, without opening Blender's window, in two ways:
+
+- `python -m addon COMMAND ...` from the repository with the project's venv (`.venv/bin/python`,
+  made by `make venv`; the real Blender runs inside it as the `bpy` module);
+- `blender -b -c bumpkit COMMAND ...` with an installed BumpKit extension (the command is
+  registered with `bpy.utils.register_cli_command` while the add-on is enabled).
+
+Exit status, for every command: **0** everything succeeded, **1** any input failed (the others
+are still processed; a summary closes the run), **2** usage error. Progress goes to stderr.
+Outputs are never overwritten unless `--overwrite` is given. Conventions (height in [0, 1],
+white is high, `t` grows upward, OpenGL normals, one height scale H in object units for every
+technique) are those of the project's conventions page and [the user guide](user_guide.md).
+
+The blocks below are the commands' own `--help` output. After changing an option, regenerate
+this page with `.venv/bin/python tests/test_packaging.py --write-cli-doc`; a test checks that
+every option of every command is here.
+"""
+
+CLI_COMMANDS = (("bake-normal", "Bake normal or hybrid maps"), ("bake-distance", "Bake distance-map atlases"),
+                ("tangents", "Tangent frames in a .blend"),
+                ("compare", "Comparison renders against the Displace modifier"))
+
+CLI_EXAMPLES = """## Examples
+
+```sh
+# normal map matching the Displace modifier on a 2 x 2 plane (512 px texture: texel = 2/512)
+python -m addon bake-normal samples/bricks.png -o out/bricks_normal.png --height-scale 0.06 --texel-size 0.00390625 --bits 16
+# hybrid maps for every sample, 16-bit TIFF
+python -m addon bake-normal samples/*.png --out-dir out/maps --hybrid alpha --format tif --bits 16
+# distance atlas with 16 slices
+python -m addon bake-distance samples/rivets.png -o out/rivets_distance.png --slices 16
+# tangents written into a new .blend
+python -m addon tangents scene.blend --object Plane --method LENGYEL --space TEXTURE -o scene_tangents.blend
+# small comparison, Cycles, three view angles
+python -m addon compare samples/bricks.png --out out/compare --engine cycles --angles 70,45,25 --resolution 64 --samples 2
+# the same from an installed Blender
+blender -b -c bumpkit bake-normal height.png -o normal.png --strength 4
+```
+"""
+
+
+def cli_reference_text():
+    """docs/cli.md, made from the commands' own ``--help`` (fixed width: COLUMNS=100)."""
+    def helptext(args):
+        env = dict(os.environ, COLUMNS="100")
+        return subprocess.run([PY, "-m", "addon"] + args + ["--help"], capture_output=True, text=True,
+                              env=env, cwd=ROOT).stdout.rstrip()
+
+    parts = [CLI_INTRO, "## Commands\n\n```text\n" + helptext([]) + "\n```\n"]
+    for name, title in CLI_COMMANDS:
+        parts.append(f"## `{name}`: {title}\n\n```text\n" + helptext([name]) + "\n```\n")
+    parts.append(CLI_EXAMPLES)
+    return "\n".join(parts)
+
+
+if __name__ == "__main__" and "--write-cli-doc" in sys.argv:
+    with open(os.path.join(ROOT, "docs", "cli.md"), "w", encoding="utf-8") as fh:
+        fh.write(cli_reference_text())
+    print("wrote docs/cli.md")

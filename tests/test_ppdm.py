@@ -167,8 +167,10 @@ def test_group_interface(clean_blender, tmp_path):
     assert common.group_sockets(gs)[0][-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
     with pytest.raises(ValueError):
         ensure_ppdm_group(img, atlas, layout, shadow="BOGUS")
-    with pytest.raises(ValueError, match="between 1 and 64"):
-        ensure_ppdm_group(img, atlas, layout, steps=128)  # Cycles would render it black
+    with pytest.raises(ValueError, match="between 1 and 128"):
+        ensure_ppdm_group(img, atlas, layout, steps=256)  # Cycles would render it black
+    with pytest.raises(ValueError, match="gather-packed"):
+        ensure_ppdm_group(img, atlas, layout, filtering="MANUAL")
 
 
 @pytest.mark.parametrize("elevation", [45, 20])

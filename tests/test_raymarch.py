@@ -316,6 +316,13 @@ def test_bad_input_is_refused():
         rm.parallax(np.zeros(4), 0.1, 1.0, uv0, V)
     with pytest.raises(ValueError):
         rm.parallax(np.zeros((4, 4)), 0.1, 1.0, uv0, V, wrap="mirror")
+    with pytest.raises(ValueError, match="height_scale"):
+        rm.relief(np.zeros((4, 4)), -0.1, 1.0, uv0, V)
+    # H = 0: every technique returns the start UV at depth 0.
+    for tech in rm.TECHNIQUES:
+        uv, depth, _ = rm.march(tech, np.random.default_rng(0).random((4, 4)), 0.0, 1.0, uv0, V)
+        np.testing.assert_allclose(uv, uv0, atol=1e-12)
+        np.testing.assert_allclose(depth, 0.0, atol=1e-12)
 
 
 def test_reference_uses_blender_bilinear_sampling():

@@ -250,3 +250,24 @@ def test_cli(clean_blender, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=src)
     assert mesh_glue.TANGENT_ATTR in bpy.data.objects["Head"].data.attributes
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp.blend")]
+
+
+def test_cli_as_python_module(clean_blender, tmp_path, root):
+    """``python -m addon tangents ...`` in a fresh process (the documented entry point)."""
+    import subprocess
+    import sys
+
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    src = str(tmp_path / "plane.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=src, copy=True)
+    out = str(tmp_path / "plane_tangents.blend")
+    cmd = [sys.executable, "-m", "addon", "tangents", src, "--object", "Plane", "--space", "TEXTURE", "-o", out]
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "Plane: LENGYEL texture-space frames" in proc.stdout
+    bpy.ops.wm.open_mainfile(filepath=out)
+    t, b = mesh_glue.read_frames(bpy.data.objects["Plane"].data)
+    np.testing.assert_allclose(t, np.tile([2.0, 0, 0], (4, 1)), atol=1e-6)
+    np.testing.assert_allclose(b, np.tile([0, 2.0, 0], (4, 1)), atol=1e-6)
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1 and "--overwrite" in proc.stderr

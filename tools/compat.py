@@ -2,15 +2,19 @@
 """Run BumpKit's Blender-facing core on every supported Blender: 4.2 LTS, 4.5 LTS and 5.0.
 
     .venv/bin/python tools/compat.py [--versions 4.2,4.5,5.0] [--setup-only] [--no-setup]
-                                     [-- PYTEST ARGS]
+                                     [--eevee] [-- PYTEST ARGS]
 
 For each 4.x version this makes (once) a virtual environment
 ``.venv-compat/<version>`` with ``bpy==<version>.*``, a numpy the wheel works
 with, and pytest, and writes the same ``.pth`` for the wheel's bundled
 site-packages (OpenImageIO, oslquery) as ``tools/bundle_pth.py`` does for the
-main venv. Version 5.0 runs in the main ``.venv``. Each then runs
+main venv (the 4.2 wheel bundles neither module; the compat tests do not need
+them). Version 5.0 runs in the main ``.venv``. Each then runs
 ``tests/test_compat.py`` (registration, node groups on the unrolled and, on
-5.0, repeat-zone paths, one tiny render per technique). Prints one summary
+5.0, repeat-zone paths, one tiny Cycles render per technique, the zip built,
+installed and removed by that version's own extension system; ``--eevee`` adds
+an Eevee render of POM, about a minute per version through software OpenGL).
+Prints one summary
 line per version; exit status 0 when every version passed, 1 otherwise.
 ``make test-compat`` runs this.
 """
@@ -95,8 +99,12 @@ def main(argv=None):
     parser.add_argument("--versions", default="4.2,4.5,5.0")
     parser.add_argument("--setup-only", action="store_true", help="create the venvs, run nothing")
     parser.add_argument("--no-setup", action="store_true", help="use the venvs as they are")
+    parser.add_argument("--eevee", action="store_true",
+                        help="also render POM in Eevee (software OpenGL: about a minute per version)")
     args = parser.parse_args(argv)
     versions = [v.strip() for v in args.versions.split(",") if v.strip()]
+    if args.eevee:
+        os.environ["BUMPKIT_COMPAT_EEVEE"] = "1"
     unknown = [v for v in versions if v != "5.0" and v not in REQUIREMENTS]
     if unknown:
         print(f"error: unknown version(s) {', '.join(unknown)}; known: 4.2, 4.5, 5.0", file=sys.stderr)

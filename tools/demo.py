@@ -22,6 +22,8 @@ from addon.cli import main as cli  # noqa: E402
 
 SAMPLE = os.path.join(ROOT, "samples", "bricks.png")
 OUT = os.path.join(ROOT, "out")
+HEIGHT_SCALE = "0.08"
+PLANE_SIZE = 2.0
 
 
 def step(title, argv):
@@ -40,16 +42,21 @@ def main():
     compare_dir = os.path.join(OUT, "compare")
     if os.path.isdir(compare_dir):
         shutil.rmtree(compare_dir)
+    from addon.imageio import read_image
+
+    # The comparison plane is 2 x 2 object units: one texel spans 2 / width units, so
+    # k = H / texel_size makes the normal map match the Displace modifier.
+    texel = str(PLANE_SIZE / read_image(SAMPLE).width)
     step("normal map", ["bake-normal", SAMPLE, "--out-dir", OUT, "--bits", "16",
-                        "--height-scale", "0.08", "--texel-size", str(2.0 / 256), "--overwrite"])
+                        "--height-scale", HEIGHT_SCALE, "--texel-size", texel, "--overwrite"])
     step("hybrid map (height in alpha)", ["bake-normal", SAMPLE, "--out-dir", OUT, "--bits", "16",
-                                          "--hybrid", "alpha", "--height-scale", "0.08",
-                                          "--texel-size", str(2.0 / 256), "--overwrite"])
+                                          "--hybrid", "alpha", "--height-scale", HEIGHT_SCALE,
+                                          "--texel-size", texel, "--overwrite"])
     step("distance map", ["bake-distance", SAMPLE, "-o", os.path.join(OUT, "bricks_distance.png"),
                           "--slices", "16", "--overwrite"])
     step("comparison against the Displace modifier",
          ["compare", SAMPLE, "--out", compare_dir, "--engine", "both", "--angles", "60,30",
-          "--height-scale", "0.08", "--resolution", "160", "--samples", "4"])
+          "--height-scale", HEIGHT_SCALE, "--resolution", "160", "--samples", "4"])
     print("\nDone.")
     print("  maps:          ", OUT)
     print("  contact sheet: ", os.path.join(compare_dir, "contact_sheet.png"))

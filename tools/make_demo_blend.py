@@ -90,6 +90,10 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
             except Exception as exc:  # noqa: BLE001 - report and go on with the other techniques
                 skipped.append((tech, f"{type(exc).__name__}: {exc}"))
                 continue
+            if tech == "DISPLACE_MODIFIER":
+                # the displaced copy stands in for the plane (both would show at one place)
+                obj.hide_render = True
+                obj.hide_set(True)
             built.append(tech)
 
         scene = bpy.context.scene
@@ -109,6 +113,15 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
         sun.rotation_euler = (0.6, 0.2, 0.4)
         scene.collection.objects.link(sun)
         scene.render.resolution_x, scene.render.resolution_y = 1600, 400
+        world = bpy.data.worlds.new("Demo World")
+        world.color = (0.05, 0.05, 0.05)
+        scene.world = world
+        # Baked maps (normal maps, distance atlases) exist only in memory: pack them,
+        # or the saved file would reopen with empty images.
+        for image in bpy.data.images:
+            made_here = image.source == "GENERATED" and image.generated_type == "BLANK"
+            if image.packed_file is None and (made_here or image.is_dirty):
+                image.pack()  # Blender's own UV / colour grids regenerate on load: not packed
         bpy.ops.wm.save_as_mainfile(filepath=out, check_existing=False, copy=False)
         return built, skipped
     finally:

@@ -52,6 +52,8 @@ def add_parser(subparsers):
     p.add_argument("--refine-steps", type=int, default=6, help="relief bisection steps (default 6)")
     p.add_argument("--color", metavar="IMAGE", default=None,
                    help="base-colour texture (default: Blender's generated Color Grid)")
+    p.add_argument("--shadow", default="none", choices=("none", "hard", "soft"),
+                   help="self-shadowing of the parallax family and PPDM toward the sun (default none)")
     p.add_argument("--no-cycles-displacement", action="store_true",
                    help="skip the second reference (Cycles material displacement)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
@@ -83,7 +85,8 @@ def run(args):
         uv_scale=args.uv_scale, surface=args.surface, resolution=args.resolution,
         samples=args.samples, color_path=args.color, overwrite=args.overwrite,
         steps=args.steps, min_steps=args.min_steps, refine_steps=args.refine_steps,
-        cycles_displacement=not args.no_cycles_displacement, progress=compare.stderr_progress,
+        cycles_displacement=not args.no_cycles_displacement, shadow=args.shadow.upper(),
+        progress=compare.stderr_progress,
     )
     try:
         options.check()

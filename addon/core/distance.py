@@ -392,3 +392,64 @@ def sample_atlas(atlas, layout, s, t, level):
     u1, v1 = atlas_coordinates(s, t, k0 + 1, layout)
     b = sample_bilinear(atlas, u1, v1, wrap="clamp")
     return a * (1.0 - frac) + b * frac
+
+
+def gather_quads(atlas):
+    """RGBA "gather" packing of an atlas for exact bilinear lookups with one read.
+
+    Each texel holds its own value and those of its right, upper and
+    upper-right neighbours (Blender's bottom-up texel order): a single
+    Closest read at the texel below-left of a lookup point gives all four
+    corners of the bilinear footprint, which the shader mixes itself (a GPU
+    Linear read of the atlas would be mipmapped across slices in Eevee).
+    Edges repeat the last row / column (never read by the PPDM shader,
+    whose footprints stay inside a tile and its border).
+
+    atlas (h, w) file order -> float32 (h, w, 4) file order:
+    R = value, G = right, B = above, A = above-right.
+    """
+    a = np.asarray(atlas, dtype=np.float32)
+    right = np.concatenate([a[:, 1:], a[:, -1:]], axis=1)
+    # "Above" is the previous row of the file.
+    up = np.concatenate([a[:1], a[:-1]], axis=0)
+    up_right = np.concatenate([right[:1], right[:-1]], axis=0)
+    return np.stack([a, right, up, up_right], axis=2)
+
+
+def sample_gathered(quads, layout, s, t, level):
+    """:func:`sample_atlas` computed from a gathered atlas the way the shader reads it.
+
+    quads (h, w, 4) from :func:`gather_quads`; returns float64 like sample_atlas.
+    """
+    b = layout["border"]
+    w, h, d = layout["tile_width"], layout["tile_height"], layout["slices"]
+    s = np.asarray(s, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if layout.get("wrap", "repeat") == "repeat":
+        s = s - np.floor(s)
+        t = t - np.floor(t)
+    else:
+        s = np.clip(s, 0.0, 1.0)
+        t = np.clip(t, 0.0, 1.0)
+    f = np.clip(np.asarray(level, dtype=np.float64) - 0.5, 0.0, d - 1.0)
+    k0 = np.minimum(np.floor(f), max(d - 2, 0))
+    frac = f - k0
+    x = b + s * w - 0.5
+    y = b + t * h - 0.5  # bottom-up texel coordinate inside the tile
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = x - x0
+    fy = y - y0
+    rows = h + 2 * b - 1 - y0.astype(np.int64)  # file row of texel y0
+    tw = w + 2 * b
+
+    def read(k):
+        q = quads[rows, (k * tw + x0).astype(np.int64)].astype(np.float64)
+        bottom = q[..., 0] * (1 - fx) + q[..., 1] * fx
+        top = q[..., 2] * (1 - fx) + q[..., 3] * fx
+        return bottom * (1 - fy) + top * fy
+
+    a = read(k0)
+    if d == 1:
+        return a
+    return a * (1 - frac) + read(k0 + 1) * frac

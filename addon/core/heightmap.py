@@ -18,7 +18,11 @@ rounded to the nearest code; float files store ``n`` as it is.
 
 The bake runs in blocks of rows that fit a CPU cache, in float32, writing each
 block straight into the preallocated output, so that peak memory is the
-output plus the input plus a few small block buffers.
+output plus the input plus a few small block buffers. Because the normal is
+computed in float32, a 16-bit code can be one off the exactly rounded value
+where that value lies within ~0.005 code of a rounding boundary (about 0.3 %
+of random texels); 8-bit codes practically never. Height codes of hybrid maps
+are rounded in float64 and are exact.
 """
 
 import numpy as np
@@ -55,7 +59,8 @@ def strength_from_physical(height_scale, texel_size):
     return height_scale / texel_size
 
 
-def _check_options(method, wrap, convention, hybrid, bits):
+def check_options(method, wrap, convention, hybrid, bits):
+    """Raise BumpKitError naming the first unknown option value."""
     if method not in METHODS:
         raise BumpKitError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     if wrap not in WRAPS:
@@ -160,7 +165,7 @@ def normals_from_height(height, strength=1.0, method="central", wrap="repeat", i
 def slopes(height, method="central", wrap="repeat"):
     """Per-texel slopes ``(b_s, b_t)``, each float32 ``(H, W)``, as conventions.md defines them."""
     height = _check_height(height)
-    _check_options(method, wrap, "opengl", "none", 32)
+    check_options(method, wrap, "opengl", "none", 32)
     h, w = height.shape
     buf = np.empty((h + 2, w + 2), np.float32)
     g = _padded_rows(height, 0, h, wrap, np.float32(_method_scale(method)), buf)
@@ -198,7 +203,7 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
     -------
     ndarray (H, W, 3 or 4), uint8, uint16 or float32, file row order.
     """
-    _check_options(method, wrap, convention, hybrid, bits)
+    check_options(method, wrap, convention, hybrid, bits)
     height = _check_height(height)
     strength = float(strength)
     if not np.isfinite(strength):
@@ -228,7 +233,9 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
     gy_b = np.empty((rows, w), np.float32)
     q_b = np.empty((rows, w), np.float32)
     t_b = np.empty((rows, w), np.float32)  # contiguous scratch: faster than a view of tmp
-    f_b = np.empty((rows, w, nch), np.float32) if bits != 32 else None
+    # zeros: the height channel of a hybrid is filled after the cast, and must
+    # not hold garbage (NaN) when cast.
+    f_b = np.zeros((rows, w, nch), np.float32) if bits != 32 else None
     half32 = np.float32(half)
     for r0 in range(0, h, rows):
         r1 = min(h, r0 + rows)

@@ -59,6 +59,33 @@ def coverage_mask(alpha_a, alpha_b, threshold=0.5 / 255.0):
     return (alpha_a > threshold) | (alpha_b > threshold)
 
 
+def erode(mask, radius):
+    """Pixels whose whole ``(2 radius + 1)^2`` square lies inside ``mask``; outside counts as False.
+
+    Parameters
+    ----------
+    mask : ndarray (H, W) bool
+    radius : int >= 0
+
+    Returns
+    -------
+    ndarray (H, W) bool
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if radius <= 0:
+        return mask.copy()
+    h, w = mask.shape
+    padded = np.pad(mask, radius, mode="constant", constant_values=False)
+    # Separable: a square is the AND of a row window and a column window.
+    rows = np.ones((h + 2 * radius, w), dtype=bool)
+    for k in range(2 * radius + 1):
+        rows &= padded[:, k:k + w]
+    out = np.ones((h, w), dtype=bool)
+    for k in range(2 * radius + 1):
+        out &= rows[k:k + h, :]
+    return out
+
+
 def _prepare(a, b, mask):
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -214,6 +241,19 @@ def compare_images(test_rgba, ref_rgba):
         "ssim": ssim(a, b, mask),
         "pixels": int(mask.sum()),
     }
+
+
+def interior_psnr(test_rgba, ref_rgba, radius=3):
+    """PSNR on the pixels that both renders cover, ``radius`` pixels away from either outline.
+
+    Silhouettes (a displaced outline that a shading technique cannot move)
+    dominate :func:`compare_images`; this isolates the error inside the
+    surface. ``nan`` when nothing is left.
+    """
+    test_rgba = np.asarray(test_rgba, dtype=np.float64)
+    ref_rgba = np.asarray(ref_rgba, dtype=np.float64)
+    inside = erode((test_rgba[:, :, 3] > 0.5) & (ref_rgba[:, :, 3] > 0.5), radius)
+    return psnr(over_black(test_rgba), over_black(ref_rgba), inside)
 
 
 def error_image(test_rgba, ref_rgba):

@@ -18,7 +18,8 @@ The relief surface is ``z(s, t) = (h(s, t) - m) * H`` (object units; z = 0 is
 the polygon, negative is carved), with ``h`` the height map sampled bilinearly
 as Blender's Linear interpolation (:func:`addon.core.texture.sample_bilinear`,
 wrap ``'repeat'`` (Blender REPEAT) or ``'clamp'`` (Blender EXTEND)), ``H`` the
-height scale (object units) and ``m`` the midlevel. The relief lies between
+height scale (object units, ``H >= 0``; a depth map is inverted instead) and
+``m`` the midlevel. The relief lies between
 ``z_top = (1 - m) * H`` and ``z_bottom = -m * H``.
 
 The view vector ``V = (V.x, V.y, V.z)`` is the *toward-eye* direction in texture
@@ -95,6 +96,10 @@ def _check(height, height_scale, midlevel, wrap):
         raise ValueError(f"unknown wrap mode {wrap!r}; expected 'repeat' or 'clamp'")
     if not np.isfinite(height_scale) or not np.isfinite(midlevel):
         raise ValueError("height_scale and midlevel must be finite")
+    if height_scale < 0:
+        # The march runs from z_top down to z_bottom; a negative H would turn it
+        # upside down. Invert the height map instead.
+        raise ValueError(f"height_scale must be >= 0 (got {height_scale}); invert the height map for depth maps")
     return height
 
 

@@ -248,14 +248,23 @@ def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     # e3 = e2 - e1: e1.e3 = d12 - d11, e2.e3 = d22 - d12
     w = np.stack([np.arctan2(area2, d12), np.arctan2(area2, d11 - d12), np.arctan2(area2, d22 - d12)])
     w *= valid
+    # Fan structure: the second and third corners of the triangles are distinct
+    # within each slot, so a plain indexed add is exact there; the first corner
+    # repeats over a polygon's consecutive triangles and is summed with reduceat.
+    sizes = np.asarray(poly_sizes, dtype=np.int64)
+    ntri = sizes - 2
+    seg = np.cumsum(ntri) - ntri
+    first = polygon_starts(sizes)
     sum_S = np.zeros((3, n_corners))
     sum_T = np.zeros((3, n_corners))
     sum_w = np.zeros(n_corners)
-    for k, idx in enumerate((a, b, c)):  # three corners of every triangle, not a loop over data
-        wk = w[k]
-        sum_w += np.bincount(idx, weights=wk, minlength=n_corners)
-        sum_S += _bincount3(idx, S, n_corners, wk)
-        sum_T += _bincount3(idx, T, n_corners, wk)
+    for k, idx in ((1, b), (2, c)):
+        sum_w[idx] += w[k]
+        sum_S[:, idx] += S * w[k]
+        sum_T[:, idx] += T * w[k]
+    sum_w[first] += np.add.reduceat(w[0], seg)
+    sum_S[:, first] += np.add.reduceat(S * w[0], seg, axis=1)
+    sum_T[:, first] += np.add.reduceat(T * w[0], seg, axis=1)
     return sum_S, sum_T, sum_w
 
 

@@ -19,8 +19,10 @@ Groups
 
 Interface (both groups)
 -----------------------
-Inputs: ``Color`` (COLOR, the map sampled Non-Color), ``Strength`` (FLOAT,
-default 1: Blender's Normal Map node rule ``normalize(N + (n - N) * Strength)``),
+Inputs: ``Color`` (COLOR, the map sampled Non-Color), ``Strength`` (FLOAT k,
+default 1; Blender's Normal Map node rule, measured in both engines: the frame
+coordinates become ``(k x, k y, mix(1, z, min(k, 1)))`` before normalising, so
+k < 1 blends toward the mesh normal and k > 1 steepens the slopes),
 ``Hybrid Blue`` (FLOAT 0/1: 1 reads a 'blue' hybrid map, R and G hold n_x and
 n_y, B holds the height, and n_z = sqrt(1 - n_x^2 - n_y^2)).
 Outputs: ``Normal`` (VECTOR, world-space shading normal for a BSDF's Normal
@@ -42,7 +44,7 @@ from . import common
 
 TANGENT_GROUP = "BumpKit Normal Map v1"
 TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
-REVISION = 1
+REVISION = 2  # 2: Strength in the frame, as Blender's node
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
 
@@ -67,6 +69,12 @@ def _decode(b, group_in):
     rest = b.sub(b.sub(1.0, b.mul(x, x)), b.mul(y, y))
     z_blue = b.math("SQRT", b.math("MAXIMUM", rest, 0.0))
     z = b.mix_float(group_in.outputs["Hybrid Blue"], z_map, z_blue)
+    # Strength as Blender's Normal Map node applies it (measured in Cycles and
+    # Eevee, bpy 5.0.1): (k x, k y, mix(1, z, min(k, 1))) in the frame, unnormalised.
+    k = group_in.outputs["Strength"]
+    x = b.mul(x, k)
+    y = b.mul(y, k)
+    z = b.mix_float(b.math("MINIMUM", k, 1.0), 1.0, z)
     return x, y, z, bl
 
 
@@ -98,13 +106,9 @@ def _object_to_world_normal(b, n_obj):
 
 
 def _finish(b, group_in, group_out, n_obj, height):
-    """Object-space normal -> world, Strength mix with the shading normal, outputs."""
+    """Object-space normal -> world, outputs."""
     b.next_column()
-    n_world = _object_to_world_normal(b, n_obj)
-    geo = b.node("ShaderNodeNewGeometry")
-    base = geo.outputs["Normal"]
-    mixed = b.vadd(base, b.vscale(b.vsub(n_world, base), group_in.outputs["Strength"]))
-    b.link(b.normalize(mixed), group_out.inputs["Normal"])
+    b.link(_object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
     b.link(height, group_out.inputs["Height"])
 
 

@@ -50,6 +50,10 @@ chains one nested step group per step instead; its step counts are fixed
 when the group is built and the Steps inputs are clamped to them.
 
 Both variants use the same per-step groups, so they run the same arithmetic.
+
+Cycles compiles node groups to SVM with a fixed stack; POM beyond 44 steps
+and RELIEF beyond 64 overflow it (:data:`CYCLES_MAX_STEPS`); use Eevee or the
+OSL shader for more.
 """
 
 import bpy
@@ -72,6 +76,12 @@ BITANGENT_ATTR = "bumpkit_bitangent"
 REC709 = (0.2126, 0.7152, 0.0722)
 # Keeps 1 / Vz finite at grazing angles and behind the polygon.
 MIN_VZ = 1e-4
+#: Largest Steps that Cycles (SVM, bpy 5.0.1) compiles for these groups, for
+#: the repeat-zone and the unrolled variant alike (Cycles inlines both):
+#: beyond them Cycles logs "out of SVM stack space, shader too big" and the
+#: material renders wrong. Measured: POM 44 works, 48 fails; RELIEF (6 refine
+#: steps) 64 works, 96 fails. Eevee and OSL have no such limit.
+CYCLES_MAX_STEPS = {"POM": 44, "RELIEF": 64}
 
 
 def default_loop():

@@ -48,14 +48,18 @@ class PPDMOptionError(BumpKitError, ValueError):
     """A bad option for the PPDM group (a BumpKitError for the operators, a ValueError for callers)."""
 
 STEP_STATE = ("Z",)
-#: MANUAL: bilinear from 4 Closest reads per slice (exact in Eevee and
-#: Cycles); LINEAR: 2 Linear reads per step (Cycles only: Eevee mipmaps them).
-FILTERINGS = ("MANUAL", "LINEAR")
+#: GATHER: one Closest read per slice of the RGBA "gather" atlas that
+#: ensure_distance_atlas makes (2 reads per step, exact in Eevee and Cycles);
+#: MANUAL: 4 Closest reads per slice of a grey atlas (exact, slower);
+#: LINEAR: 2 Linear reads per step (exact in Cycles only: Eevee mipmaps them).
+FILTERINGS = ("GATHER", "MANUAL", "LINEAR")
+#: Custom property of an atlas image packed by core.distance.gather_quads.
+GATHER_PROP = "bumpkit_atlas_gather"
 #: Cycles (bpy 5.0.1) renders the material black, without a message, when
-#: the repeat zone expands too far: PPDM MANUAL works at 64 steps and fails
-#: at 128 (LINEAR already fails at 50). The Steps input stops here.
-MAX_STEPS = 64
-MAX_STEPS_LINEAR = 40
+#: the repeat zone expands too far (measured: GATHER works at 128 steps and
+#: fails at 256, MANUAL works at 64 and fails at 128, LINEAR works at 40 and
+#: fails at 50). Steps stop at these, per filtering.
+MAX_STEPS = {"GATHER": 128, "MANUAL": 64, "LINEAR": 40}
 
 
 def _layout_consts(layout):
@@ -66,7 +70,7 @@ def _layout_consts(layout):
     return d, w, h, b
 
 
-def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
+def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
     """One sphere-tracing step: state Z; constants T0, R (= V.xy / V.z),
     L (voxels per unit descent), Top, Bottom, H, m.
 
@@ -78,7 +82,7 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
     if filtering not in FILTERINGS:
         raise PPDMOptionError(f"{filtering!r} is not one of {FILTERINGS}")
     # One group per filtering; the name says which.
-    tag = " linear" if filtering == "LINEAR" else ""
+    tag = "" if filtering == "GATHER" else " " + filtering.lower()
     name = f"BumpKit PPDM Step v{VERSION}{tag} {{{atlas_image.name}}}"
     tw = w + 2 * bd
 
@@ -121,10 +125,10 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
             a = read(u0)
             c = read(b.add(u0, 1.0 / d)) if d > 1 else None
         else:
-            # Bilinear by hand from four Closest reads at texel centres: the
-            # atlas coordinate jumps between slices from pixel to pixel, which
-            # makes Eevee's Linear lookups pick a coarse mipmap (blurring
-            # slices together); Closest reads are exact in both engines.
+            # Bilinear by hand from Closest reads at texel centres: the atlas
+            # coordinate jumps between slices from pixel to pixel, which makes
+            # Eevee's Linear lookups pick a coarse mipmap (blurring slices
+            # together); Closest reads are exact in both engines.
             x = b.madd(s, float(w), float(bd) - 0.5)
             y = b.madd(t, float(h), float(bd) - 0.5)
             x0 = b.math("FLOOR", x)
@@ -140,20 +144,29 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
                 tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
                 tex.image = atlas_image
                 b.link(p, tex.inputs["Vector"])
-                # Grey Non-Color texel: every channel holds the stored value.
-                return tex.outputs["Color"]
+                return tex
 
-            def read(p):
-                bottom = b.mix_vector(fx, fetch(p), fetch(b.vadd(p, (du, 0.0, 0.0))))
-                top = b.mix_vector(fx, fetch(b.vadd(p, (0.0, dv, 0.0))), fetch(b.vadd(p, (du, dv, 0.0))))
-                return b.mix_vector(fy, bottom, top)
+            if filtering == "GATHER":
+                # One read: R, G, B, A hold the texel and its right, upper and
+                # upper-right neighbours (core.distance.gather_quads).
+                def read(p):
+                    tex = fetch(p)
+                    c00, c10, c01 = b.separate(tex.outputs["Color"])
+                    bottom = b.mix_float(fx, c00, c10)
+                    top = b.mix_float(fx, c01, tex.outputs["Alpha"])
+                    return b.mix_float(fy, bottom, top)
+            else:
+                def read(p):
+                    # Grey Non-Color texels: every channel holds the value.
+                    def at(q):
+                        return fetch(q).outputs["Color"]
+
+                    bottom = b.mix_vector(fx, at(p), at(b.vadd(p, (du, 0.0, 0.0))))
+                    top = b.mix_vector(fx, at(b.vadd(p, (0.0, dv, 0.0))), at(b.vadd(p, (du, dv, 0.0))))
+                    return b.separate(b.mix_vector(fy, bottom, top))[0]
 
             a = read(p00)
             c = read(b.vadd(p00, (1.0 / d, 0.0, 0.0))) if d > 1 else None
-            if c is not None:
-                a = b.mix_vector(frac, a, c)
-                c = None
-            a = b.separate(a)[0]
         dist = b.mix_float(frac, a, c) if c is not None else a
         r = b.sub(b.mul(dist, float(d)), 0.5)
         z_new = b.sub(z, b.div(r, o["L"]))
@@ -164,10 +177,10 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="MANUAL"):
 
 
 def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map, wrap, normal_source,
-               normal_image, shadow, shadow_steps, filtering="MANUAL"):
+               normal_image, shadow, shadow_steps, filtering="GATHER"):
     tags = []
-    if filtering == "LINEAR":
-        tags.append("linear")
+    if filtering != "GATHER":
+        tags.append(filtering.lower())
     if loop == "UNROLLED":
         tags.append(f"unrolled{steps}")
     if tangent_source == "ATTRIBUTE":
@@ -186,7 +199,7 @@ def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map
 
 def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None, *, tangent_source="MIKKTSPACE",
                       uv_map="", normal_source="HEIGHT", normal_image=None, shadow="NONE", shadow_steps=16,
-                      filtering="MANUAL", **_ignored):
+                      filtering=None, **_ignored):
     """Get or build the PPDM group.
 
     Parameters
@@ -199,9 +212,11 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     unrolled : None (repeat zone on 5.0+, unrolled on 4.x), True or False
     tangent_source, uv_map, normal_source, normal_image, shadow,
     shadow_steps : as :func:`addon.nodes.parallax.ensure_parallax_group`.
-    filtering : "MANUAL" (default; 8 Closest reads per step, exact in both
-        engines) or "LINEAR" (2 Linear reads; exact in Cycles only, Eevee
-        blurs them through mipmaps).
+    filtering : None (GATHER when the atlas image is gather-packed, as
+        ensure_distance_atlas makes it, else MANUAL), "GATHER" (2 Closest
+        reads per step), "MANUAL" (8 Closest reads per step of a grey atlas)
+        or "LINEAR" (2 Linear reads; exact in Cycles only, Eevee blurs them
+        through mipmaps). See :data:`FILTERINGS`.
     The wrap (REPEAT / CLAMP) is the atlas layout's. Unknown keyword
     options (e.g. min_steps from a caller that passes the parallax set) are
     ignored.
@@ -216,6 +231,15 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     if loop == "REPEAT" and not common.REPEAT_ZONES:
         raise PPDMOptionError("repeat zones in shader nodes need Blender 5.0 or later; use unrolled=True")
     wrap = "CLAMP" if layout.get("wrap") == "clamp" else "REPEAT"
+    gathered = bool(atlas_image.get(GATHER_PROP, 0))
+    if filtering is None:
+        filtering = "GATHER" if gathered else "MANUAL"
+    if filtering not in FILTERINGS:
+        raise PPDMOptionError(f"{filtering!r} is not one of {FILTERINGS}")
+    if filtering == "GATHER" and not gathered:
+        raise PPDMOptionError(f"atlas {atlas_image.name!r} is not gather-packed; use filtering='MANUAL'")
+    if filtering != "GATHER" and gathered:
+        raise PPDMOptionError(f"atlas {atlas_image.name!r} is gather-packed; only filtering='GATHER' reads it")
     for value, allowed in ((tangent_source, px.TANGENT_SOURCES), (normal_source, px.NORMAL_SOURCES),
                            (shadow, px.SHADOWS)):
         if value not in allowed:
@@ -223,10 +247,9 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     if normal_source != "HEIGHT" and normal_image is None:
         raise PPDMOptionError(f"normal_source {normal_source!r} needs a normal_image")
     steps = int(steps)
-    if not 1 <= steps <= MAX_STEPS:
-        raise PPDMOptionError(f"PPDM steps must be between 1 and {MAX_STEPS}, got {steps}")
-    if filtering == "LINEAR" and steps > MAX_STEPS_LINEAR:
-        raise PPDMOptionError(f"PPDM with LINEAR filtering renders black in Cycles past {MAX_STEPS_LINEAR} steps")
+    if not 1 <= steps <= MAX_STEPS[filtering]:
+        raise PPDMOptionError(f"PPDM steps must be between 1 and {MAX_STEPS[filtering]} with {filtering} "
+                              f"filtering (Cycles renders longer loops black), got {steps}")
     name = group_name(height_image, atlas_image, loop=loop, steps=steps, tangent_source=tangent_source,
                       uv_map=uv_map, wrap=wrap, normal_source=normal_source, normal_image=normal_image,
                       shadow=shadow, shadow_steps=shadow_steps, filtering=filtering)
@@ -247,7 +270,8 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     g.interface.items_tree["UV"].hide_value = True
     add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
     add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
-    add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS, description="Sphere-tracing steps; keep unlinked for Cycles")
+    add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS[filtering],
+               description="Sphere-tracing steps; keep unlinked for Cycles")
     add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
     if shadow != "NONE":
         add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light")

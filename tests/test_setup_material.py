@@ -1,0 +1,215 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""bumpkit.setup_material and addon/materials.py: every technique, refusals, one H and m."""
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+from addon import materials
+from addon.core import heightmap
+from addon.nodes import parallax as px
+
+H, M = 0.08, 0.7
+
+
+def _height():
+    yy, xx = np.mgrid[0:32, 0:32] / 32.0
+    return (0.5 + 0.4 * np.sin(2 * np.pi * xx) * np.cos(2 * np.pi * yy * 2)).astype(np.float32)
+
+
+def _plane_with_user_material():
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    user = bpy.data.materials.new("User Material")
+    obj.data.materials.append(user)
+    return obj, user
+
+
+def _op(**kw):
+    return bpy.ops.bumpkit.setup_material(**kw)
+
+
+def test_operator_registered_and_undoable():
+    cls = bpy.types.BUMPKIT_OT_setup_material
+    assert cls.bl_idname == "bumpkit.setup_material"
+    assert {"REGISTER", "UNDO"} <= set(cls.bl_options)
+
+
+def test_every_technique_in_one_call(clean_blender, tmp_path):
+    obj, user = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    user_nodes = len(user.node_tree.nodes)
+    for i, tech in enumerate(materials.TECHNIQUES):
+        before = set(bpy.data.materials)
+        assert _op(height_image=img.name, technique=tech, height_scale=H, midlevel=M, steps=8,
+                   min_steps=4, refine_steps=3) == {"FINISHED"}, tech
+        new = set(bpy.data.materials) - before
+        assert len(new) == 1, tech
+        mat = new.pop()
+        assert mat["bumpkit_technique"] == tech
+        assert mat["bumpkit_height_scale"] == pytest.approx(H)
+        assert mat["bumpkit_midlevel"] == pytest.approx(M)
+        if tech == "DISPLACE_MODIFIER":
+            copy = bpy.data.objects[mat["bumpkit_displace_object"]]
+            assert copy.active_material == mat
+        else:
+            assert obj.active_material == mat
+            idx = np.empty(len(obj.data.polygons), np.int32)
+            obj.data.polygons.foreach_get("material_index", idx)
+            assert np.all(idx == obj.active_material_index)
+    # the user's material is still in slot 0, unchanged
+    assert obj.data.materials[0] == user
+    assert len(user.node_tree.nodes) == user_nodes
+    assert len(obj.data.materials) == 1 + len(materials.TECHNIQUES) - 1  # the Displace one sits on the copy
+    assert img.colorspace_settings.is_data
+
+
+def test_refusals(clean_blender, tmp_path):
+    img, _ = ph.height_image(_height(), tmp_path)
+    # no active object
+    bpy.context.view_layer.objects.active = None
+    assert _op(height_image=img.name) == {"CANCELLED"}
+    # not a mesh
+    bpy.ops.object.camera_add()
+    assert _op(height_image=img.name) == {"CANCELLED"}
+    # a mesh without UVs
+    mesh = bpy.data.meshes.new("no uv")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0)], [], [(0, 1, 2)])
+    obj = bpy.data.objects.new("no uv", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    assert _op(height_image=img.name) == {"CANCELLED"}
+    assert len(obj.data.materials) == 0
+    # missing height image (name, file, nothing)
+    plane, _ = _plane_with_user_material()
+    n = len(bpy.data.materials)
+    assert _op(height_image="nope") == {"CANCELLED"}
+    assert _op(height_image=str(tmp_path / "missing.png")) == {"CANCELLED"}
+    assert _op(height_image="") == {"CANCELLED"}
+    assert _op(height_image=img.name, light="no such light", shadow="HARD") == {"CANCELLED"}
+    assert _op(height_image=img.name, technique="BUMP", engine="OSL") == {"CANCELLED"}
+    assert len(bpy.data.materials) == n and len(plane.data.materials) == 1
+
+
+def test_height_from_file_path_and_light_object(clean_blender, tmp_path):
+    _, path = ph.height_image(_height(), tmp_path, "fromfile.exr")
+    for im in list(bpy.data.images):
+        bpy.data.images.remove(im)
+    bpy.ops.object.light_add(type="SUN", rotation=(0.5, 0.0, 0.0))
+    sun = bpy.context.active_object
+    obj, _ = _plane_with_user_material()
+    assert _op(height_image=path, technique="POM", shadow="SOFT", light=sun.name) == {"FINISHED"}
+    mat = obj.active_material
+    node = materials.parallax_node(mat)
+    d = np.array(node.inputs["Light Direction"].default_value)
+    expect = np.array([0.0, -math.sin(0.5), math.cos(0.5)])
+    assert np.allclose(d, expect, atol=1e-6)
+    assert "shadow-soft" in node.node_tree.name
+    assert bpy.data.images["fromfile.exr"].colorspace_settings.is_data
+
+
+def test_same_height_everywhere(clean_blender, tmp_path):
+    """H and m reach every technique's own knob: group inputs, Bump Distance,
+    the normal map's k = H / texel_size, the Displace modifier."""
+    obj, _ = _plane_with_user_material()
+    hgt = _height()
+    img, _ = ph.height_image(hgt, tmp_path)
+    mats = {t: materials.build_material(obj, t, img, height_scale=H, midlevel=M, steps=8) for t in materials.TECHNIQUES}
+    for t in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM"):
+        node = materials.parallax_node(mats[t])
+        assert node.inputs["Height Scale"].default_value == pytest.approx(H), t
+        assert node.inputs["Midlevel"].default_value == pytest.approx(M), t
+        # 2 x 2 plane with 0..1 UVs: 2 object units per UV unit
+        assert tuple(node.inputs["UV Size"].default_value)[:2] == pytest.approx((2.0, 2.0)), t
+    bump = next(n for n in mats["BUMP"].node_tree.nodes if n.bl_idname == "ShaderNodeBump")
+    assert bump.inputs["Distance"].default_value == pytest.approx(H)
+    k = mats["NORMAL_MAP"]["bumpkit_normal_strength"]
+    assert k == pytest.approx(H / (2.0 / 32))
+    nimg = bpy.data.images[mats["NORMAL_MAP"]["bumpkit_normal_image"]]
+    baked = np.empty(32 * 32 * 4, np.float32)
+    nimg.pixels.foreach_get(baked)
+    baked = baked.reshape(32, 32, 4)[::-1, :, :3] * 2.0 - 1.0  # Blender rows are bottom-up
+    ref = heightmap.normals_from_height(hgt, strength=k)
+    assert np.max(np.abs(baked - ref)) < 1e-5
+    copy = bpy.data.objects[mats["DISPLACE_MODIFIER"]["bumpkit_displace_object"]]
+    disp = copy.modifiers["BumpKit Displace"]
+    assert disp.strength == pytest.approx(H) and disp.mid_level == pytest.approx(M)
+    assert disp.direction == "NORMAL" and disp.texture_coords == "UV"
+    assert disp.texture.image == img and disp.texture.extension == "REPEAT"
+    sub = copy.modifiers["BumpKit Subdivide"]
+    assert sub.subdivision_type == "SIMPLE" and 2 ** sub.levels >= 32
+    assert copy.data != obj.data and len(obj.modifiers) == 0
+
+
+def test_displace_copy_shows_the_relief(clean_blender, tmp_path):
+    """The evaluated copy's vertices sit at P + (h - m) H N (bilinear h at their UV)."""
+    from addon.core.texture import sample_bilinear
+
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    hgt = _height()
+    img, _ = ph.height_image(hgt, tmp_path)
+    copy = materials.add_displace_copy(obj, img, height_scale=H, midlevel=M, subdivisions=4)
+    ev = copy.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    me = ev.to_mesh()
+    co = np.empty(len(me.vertices) * 3, np.float32)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    s, t = co[:, 0] / 2 + 0.5, co[:, 1] / 2 + 0.5
+    expect = (sample_bilinear(hgt, s, t) - M) * H
+    inner = (s > 0.05) & (s < 0.95) & (t > 0.05) & (t < 0.95)
+    assert inner.sum() > 50
+    assert np.max(np.abs(co[inner, 2] - expect[inner])) < 0.02 * H
+    ev.to_mesh_clear()
+
+
+def test_uv_size_and_subdivision_levels(clean_blender, tmp_path):
+    bpy.ops.mesh.primitive_plane_add(size=3.0)
+    obj = bpy.context.active_object
+    obj.data.uv_layers[0].data.foreach_set("uv", (np.array([0, 0, 1, 0, 1, 1, 0, 1], np.float32) * 0.5))
+    assert materials.uv_size(obj.data) == pytest.approx((6.0, 6.0))
+    img = bpy.data.images.new("h", 64, 16)
+    assert materials.subdivision_levels(obj.data, img) == 5  # 0.5 UV * 64 px = 32 texels
+    bpy.ops.mesh.primitive_cylinder_add(vertices=16, radius=1.0, depth=2.0)
+    cyl = bpy.context.active_object
+    su, sv = materials.uv_size(cyl.data)
+    assert su > 0 and sv > 0 and math.isfinite(su)
+
+
+def test_engine_choice_osl_switches_scene(clean_blender, tmp_path):
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    scene = bpy.context.scene
+    assert _op(height_image=img.name, technique="RELIEF", engine="NODES") == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeGroup"
+    assert _op(height_image=img.name, technique="RELIEF", engine="OSL") == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeScript"
+    assert scene.render.engine == "CYCLES" and scene.cycles.shading_system
+    # AUTO follows the scene: OSL now
+    assert _op(height_image=img.name, technique="POM", engine="AUTO") == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeScript"
+
+
+def test_bad_arguments_raise_clear_errors(clean_blender, tmp_path):
+    from addon.core.errors import BumpKitError, MeshError
+
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    with pytest.raises(BumpKitError, match="unknown technique"):
+        materials.build_material(obj, "CONE", img)
+    with pytest.raises(BumpKitError, match="no height image"):
+        materials.build_material(obj, "POM", None)
+    with pytest.raises(BumpKitError, match="steps"):
+        materials.build_material(obj, "POM", img, steps=0)
+    cam = bpy.data.objects.new("c", bpy.data.cameras.new("c"))
+    with pytest.raises(MeshError):
+        materials.build_material(cam, "POM", img)
+    # a refusal in the middle of the build leaves no half-built material
+    n = len(bpy.data.materials)
+    with pytest.raises(MeshError, match="bumpkit_tangent"):
+        materials.build_material(obj, "POM", img, tangent_source="ATTRIBUTE")
+    assert len(bpy.data.materials) == n
+    assert len(obj.data.materials) == 1
