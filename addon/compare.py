@@ -216,6 +216,11 @@ def _surface_mesh(kind, uv_scale, name):
         elif kind == "cylinder":
             bmesh.ops.create_cone(bm, cap_ends=False, cap_tris=False, segments=48, radius1=1.0,
                                   radius2=1.0, depth=2.0, calc_uvs=True)
+            # One ring of tall quads would make the per-texel subdivision of the
+            # references subdivide around the axis just as finely as along it;
+            # 16 rings give nearly square quads (48 x 16 over 2 pi x 2 units).
+            along = [e for e in bm.edges if abs(e.verts[0].co.z - e.verts[1].co.z) > 1e-6]
+            bmesh.ops.subdivide_edges(bm, edges=along, cuts=15, use_grid_fill=False)
             # Axis along x, so the curved direction runs toward the camera.
             bmesh.ops.rotate(bm, verts=bm.verts, cent=(0, 0, 0), matrix=Matrix.Rotation(math.pi / 2, 3, "Y"))
         else:  # pragma: no cover - checked by CompareOptions.check
@@ -261,7 +266,8 @@ def subdivision_levels(mesh, texels):
     nxt = starts[poly_of] + (local + 1) % counts[poly_of]
     longest = float(np.max(np.linalg.norm(coords[nxt] - coords, axis=1)))
     spans = longest * texels
-    return max(0, int(math.ceil(math.log2(max(spans, 1.0)) - 1e-9)))
+    # float32 UVs: an edge of exactly 8 texels may read 8.0000005; no extra level for that.
+    return max(0, int(math.ceil(math.log2(max(spans, 1.0)) - 1e-4)))
 
 
 def camera_matrix(target, normal, toward, elevation, distance):

@@ -194,16 +194,33 @@ def store_tangents(mesh, method="LENGYEL", space="TANGENT", uv_map=None):
 
 @contextlib.contextmanager
 def object_mode(context=None):
-    """Leave Edit Mode (all objects in it) for the block and return to it afterwards."""
+    """Leave Edit Mode (all objects in it) for the block and return to it afterwards.
+
+    Only the objects that were in Edit Mode go back into it: entering Edit Mode
+    takes every selected mesh along, so the others are deselected for that
+    moment and their selection restored.
+    """
     context = context or bpy.context
     was_edit = context.mode == "EDIT_MESH"
+    in_mode = [o.name for o in context.objects_in_mode] if was_edit else []
     if was_edit:
         bpy.ops.object.mode_set(mode="OBJECT")
     try:
         yield was_edit
     finally:
         if was_edit:
+            layer = context.view_layer
+            selected = [o for o in layer.objects if o.select_get()]
+            for o in selected:
+                if o.name not in in_mode:
+                    o.select_set(False)
+            for name in in_mode:
+                obj = layer.objects.get(name)
+                if obj is not None:
+                    obj.select_set(True)
             bpy.ops.object.mode_set(mode="EDIT")
+            for o in selected:
+                o.select_set(True)
 
 
 def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True):

@@ -20,7 +20,7 @@ This module also registers ``jobs`` (not in the package's module list).
 import os
 
 import bpy
-from bpy.props import (EnumProperty, FloatProperty, IntProperty, PointerProperty,
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
 from . import jobs, preferences
@@ -80,6 +80,8 @@ class BumpKitSettings(bpy.types.PropertyGroup):
         + preferences.TANGENT_METHODS)
     slices: IntProperty(name="Slices", default=16, min=2, max=64,
                         description="Depth slices of the distance map")
+    overwrite: BoolProperty(name="Overwrite", default=False,
+                            description="Let the bake buttons replace a map baked before from this height image")
 
 
 def settings(context):
@@ -231,6 +233,7 @@ def draw_bumpkit(layout, context):
     row = box.row(align=True)
     row.prop(s, "hybrid", text="")
     row.prop(s, "strength")
+    box.prop(s, "overwrite")
     if no_height:
         r = box.row()
         r.enabled = False
@@ -239,13 +242,13 @@ def draw_bumpkit(layout, context):
     else:
         jobs.invoke_job(box, "bake_normal_map", "Bake Normal / Hybrid Map", "RENDER_STILL",
                         image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
-                        method=preferences.get(context).default_normal_method)
+                        method=preferences.get(context).default_normal_method, overwrite=s.overwrite)
         _button(box, "bumpkit.bake_normal_map", "Bake with Options...", "PREFERENCES", None,
                 height_image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
                 method=preferences.get(context).default_normal_method)
     box.prop(s, "slices")
     _button(box, "bumpkit.bake_distance_map", "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
-            image=height_name, slices=s.slices)
+            image=height_name, slices=s.slices, overwrite=s.overwrite)
 
     box = layout.box()
     box.label(text="Mesh", icon="MESH_DATA")

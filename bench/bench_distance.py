@@ -88,6 +88,47 @@ def bench_baker(h, t_transform, repeat):
     return {"bake_s": t_bake, "bake_vs_transform": t_bake / t_transform}
 
 
+def bench_convergence():
+    """Numpy references only: hit-UV error vs a brute-force relief march, by steps.
+
+    Bricks (128 x 128, H = 0.1 on a 2 x 2 plane), 2000 rays per elevation;
+    PPDM (16 slices) with 4..32 sphere-tracing steps, and RELIEF / POM with
+    the same numbers of linear steps (RELIEF + 6 bisection steps) for scale.
+    Errors in texels of the height map (median, 99th percentile).
+    """
+    from addon.core import raymarch as rm
+    from addon.core.sphere_trace import sphere_trace
+
+    h = brick_height(128)
+    H = 0.1
+    atlas, layout = dist.pack_atlas(dist.distance_volume(h, 16))
+    rng = np.random.default_rng(2)
+    out = {}
+    for elevation in (45, 20):
+        n = 2000
+        el = np.radians(elevation)
+        az = rng.uniform(0, 2 * np.pi, n)
+        e = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full(n, np.sin(el))], 1)
+        v = rm.view_to_texture(e, (2.0, 0, 0), (0, 2.0, 0), (0, 0, 1))
+        uv0 = rng.random((n, 2))
+        ref, _, _ = rm.relief(h, H, 1.0, uv0, v, steps=1024, refine_steps=12)
+
+        def texels(uv):
+            err = np.abs(uv - ref).max(axis=1) * 128
+            return [round(float(np.median(err)), 4), round(float(np.percentile(err, 99)), 3)]
+
+        for steps in (4, 8, 16, 32):
+            out[f"{elevation}deg_PPDM_{steps}"] = texels(sphere_trace(atlas, layout, H, 1.0, uv0, v, steps)[0])
+            out[f"{elevation}deg_PPDM_{steps}+6"] = texels(
+                sphere_trace(atlas, layout, H, 1.0, uv0, v, steps, height=h, refine_steps=6)[0])
+            out[f"{elevation}deg_RELIEF_{steps}+6"] = texels(rm.relief(h, H, 1.0, uv0, v, steps, 6)[0])
+            out[f"{elevation}deg_POM_{steps}"] = texels(rm.pom(h, H, 1.0, uv0, v, max(1, steps // 4), steps)[0])
+        for slices in (32, 64):
+            a, lay = dist.pack_atlas(dist.distance_volume(h, slices))
+            out[f"{elevation}deg_PPDM_D{slices}_{slices}"] = texels(sphere_trace(a, lay, H, 1.0, uv0, v, slices)[0])
+    return out
+
+
 def bench_render(repeat):
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
     import bpy
@@ -143,6 +184,8 @@ def main(argv):
     baker = bench_baker(h, t_ours, args.repeat)
     print("baker:", baker)
     data = {"transform": transform, "baker": baker}
+    data["convergence_texels_median_p99"] = bench_convergence()
+    print("convergence (texels, median / p99):", data["convergence_texels_median_p99"])
     if not args.no_render:
         data["render"] = bench_render(args.repeat)
         print("render:", data["render"])

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from common import best_of, save  # noqa: E402  (sets up paths)
+from common import save  # noqa: E402  (sets up paths)
 
 from addon import imageio  # noqa: E402
 from addon.bake import bake_normal_file  # noqa: E402

@@ -4,7 +4,7 @@
     .venv/bin/python bench/bench_tangents.py [--size 500] [--repeat 3]
 
 Speed: a grid of size x size quads (500: 1,000,000 corners) with bumps and
-smooth normals. Timed, best of N, in the same run:
+smooth normals. Timed in N interleaved rounds (best of each), in the same run:
   * baseline: ``Mesh.calc_tangents()`` (Blender's C++ MikkTSpace, result left in Blender);
   * ``bumpkit.compute_tangents(method='LENGYEL')``: mesh reading, numpy core and
     attribute writing, through the operator;
@@ -20,6 +20,7 @@ against Blender's MikkTSpace on Suzanne (quads) and Suzanne subdivided twice.
 import argparse
 import os
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402  (sets up paths)
@@ -63,20 +64,26 @@ def speed(size, repeat):
             assert bpy.ops.bumpkit.compute_tangents(method=method, space="TANGENT") == {"FINISHED"}
         return run
 
-    t_base, _ = common.best_of(baseline, repeat)
-    me.free_tangents()
-    t_ours, _ = common.best_of(ours("LENGYEL"), repeat)
-    t_mikk, _ = common.best_of(ours("MIKKTSPACE"), repeat)
-    t_base2, _ = common.best_of(baseline, repeat)  # again: the machine is shared and noisy
-    me.free_tangents()
-    base = min(t_base, t_base2)
+    # Interleaved rounds, best of each: the machine's load changes within seconds,
+    # so every round times all three back to back. CPU time (this process) is
+    # reported too: it is far less disturbed by the other processes on the machine.
+    wall = {"base": float("inf"), "ours": float("inf"), "mikk": float("inf")}
+    cpu = dict(wall)
+    for _ in range(repeat):
+        for key, fn in (("base", baseline), ("ours", ours("LENGYEL")), ("mikk", ours("MIKKTSPACE"))):
+            w0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[key] = min(wall[key], time.perf_counter() - w0)
+            cpu[key] = min(cpu[key], time.process_time() - c0)
+        me.free_tangents()
     return {
         "corners": len(me.loops),
-        "calc_tangents_s": base,
-        "lengyel_operator_s": t_ours,
-        "mikktspace_operator_s": t_mikk,
-        "ratio_lengyel_vs_calc_tangents": t_ours / base,
-        "ratio_lengyel_vs_mikktspace_operator": t_ours / t_mikk,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "ratio_lengyel_vs_calc_tangents_wall": wall["ours"] / wall["base"],
+        "ratio_lengyel_vs_calc_tangents_cpu": cpu["ours"] / cpu["base"],
+        "ratio_lengyel_vs_mikktspace_operator_wall": wall["ours"] / wall["mikk"],
+        "ratio_lengyel_vs_mikktspace_operator_cpu": cpu["ours"] / cpu["mikk"],
     }
 
 
@@ -128,14 +135,17 @@ def _table(rows):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", type=int, default=500, help="grid quads per side (500: 1M corners)")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
     addon.register()
     result = {"speed": speed(args.size, args.repeat), "analytic": analytic_errors(), "mikktspace": mikktspace_errors()}
     s = result["speed"]
-    print(f"{s['corners']} corners: calc_tangents {s['calc_tangents_s']:.3f} s, LENGYEL operator "
-          f"{s['lengyel_operator_s']:.3f} s (ratio {s['ratio_lengyel_vs_calc_tangents']:.2f}), MIKKTSPACE "
-          f"operator {s['mikktspace_operator_s']:.3f} s (LENGYEL / it {s['ratio_lengyel_vs_mikktspace_operator']:.2f})")
+    print(f"{s['corners']} corners, best of {args.repeat} (wall / cpu seconds):")
+    for key, label in (("base", "Mesh.calc_tangents()"), ("ours", "LENGYEL operator"), ("mikk", "MIKKTSPACE operator")):
+        print(f"  {label:22s} {s['wall_s'][key]:.3f} / {s['cpu_s'][key]:.3f}")
+    print(f"  ratio LENGYEL / calc_tangents: wall {s['ratio_lengyel_vs_calc_tangents_wall']:.2f}, "
+          f"cpu {s['ratio_lengyel_vs_calc_tangents_cpu']:.2f}; LENGYEL / MIKKTSPACE operator: wall "
+          f"{s['ratio_lengyel_vs_mikktspace_operator_wall']:.2f}, cpu {s['ratio_lengyel_vs_mikktspace_operator_cpu']:.2f}")
     print("\nangle to the analytic t' (deg, mean / 95th / max)\n" + _table(result["analytic"]))
     print("\nangle to Blender's MikkTSpace t' (deg, mean / 95th / max)\n" + _table(result["mikktspace"]))
     common.save("tangents", result)

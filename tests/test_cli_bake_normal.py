@@ -90,19 +90,20 @@ def test_out_dir_naming_hybrid_and_format(heights, tmp_path):
     assert data.is_float and data.bits == 32 and data.pixels.min() < 0  # n as is
 
 
-def test_hybrid_alpha_zero_height_keeps_normal(tmp_path):
+@pytest.mark.parametrize("ext,bits", [("png", 8), ("png", 16), ("tif", 16), ("tif", 32), ("exr", 32)])
+def test_hybrid_alpha_zero_height_keeps_normal(tmp_path, ext, bits):
     # Alpha is data: where h = 0 the RGB normal must survive the file (unassociated).
     h = np.zeros((8, 8), np.uint16)
     h[:, 4:] = 65535
     src = tmp_path / "step.png"
     imageio.write_image(src, h, bits=16)
-    out = tmp_path / "step_hybrid.png"
-    assert main(["bake-normal", str(src), "-o", str(out), "--hybrid", "alpha", "--bits", "16",
+    out = tmp_path / f"step_hybrid.{ext}"
+    assert main(["bake-normal", str(src), "-o", str(out), "--hybrid", "alpha", "--bits", str(bits),
                  "--strength", "2", "-q"]) == 0
     px = imageio.read_image(out, unassociated_alpha=True).pixels
-    expect = hm.bake_normal_map(h / np.float32(65535), strength=2, hybrid="alpha", bits=16)
+    expect = hm.bake_normal_map(h / np.float32(65535), strength=2, hybrid="alpha", bits=bits)
     assert np.array_equal(px, expect)
-    assert (px[:, 3, 3] == 0).all() and (px[:, 3, 0] < 32768).all()
+    assert (px[:, 3, 3] == 0).all() and (px[:, 3, 0] < expect[0, 1, 0]).all()  # column 1 is flat: mid code
 
 
 def test_blue_hybrid_and_options(heights, tmp_path):

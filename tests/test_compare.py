@@ -124,6 +124,9 @@ def test_surfaces_have_scaled_uvs(clean_blender, kind):
     uv = np.empty(len(mesh.loops) * 2, np.float32)
     mesh.uv_layers.active.data.foreach_get("uv", uv)
     assert uv.max() == pytest.approx(3.0, abs=1e-5) and uv.min() == pytest.approx(0.0, abs=1e-5)
+    if kind == "cylinder":
+        assert len(mesh.polygons) == 48 * 16  # rings keep the references' subdivision balanced
+        assert compare.subdivision_levels(mesh, 64) == 4  # UV edges: 3/48 and 3/16 of 64 texels
 
 
 def test_subdivision_levels_one_quad_per_texel(clean_blender):

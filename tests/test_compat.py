@@ -257,3 +257,48 @@ def test_eevee_renders_pom(clean_blender, tmp_path):
     pom = _render(scene, str(tmp_path / "pom.png"))[:, :, :3]
     assert np.isfinite(pom).all() and pom.mean() > 0.02
     assert np.abs(pom - flat).mean() > 0.01
+
+
+def _has_oiio():
+    import importlib.util
+    return importlib.util.find_spec("OpenImageIO") is not None
+
+
+@pytest.mark.xfail(not _has_oiio(), strict=True,
+                   reason="this bpy wheel (4.2) bundles no OpenImageIO Python module, and addon/imageio.py "
+                          "reads height files only through it")
+def test_file_backed_height_image_bakes(clean_blender):
+    """A height image loaded from a file (as an artist does) through the baking path."""
+    from addon import materials
+
+    img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                         "samples", "rivets.png"), non_color=True)
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    mat = materials.build_material(bpy.context.active_object, "NORMAL_MAP", img, height_scale=0.03)
+    assert mat.get("bumpkit_technique") == "NORMAL_MAP"
+    assert bpy.ops.bumpkit.bake_normal_map(height_image=img.name, strength=2.0) == {"FINISHED"}
+
+
+@pytest.mark.skipif(not _has_oiio(),
+                    reason="the bpy 4.2 wheel bundles neither OpenImageIO nor oslquery Python modules, and "
+                           "a Cycles render with an OSL script node crashes it (segmentation fault)")
+def test_osl_pom_renders_like_nodes(clean_blender, tmp_path):
+    """The OSL path (Cycles, CPU, OSL shading system) renders POM close to the node group."""
+    from addon import materials
+
+    scene = _scene(16)
+    scene.cycles.shading_system = True
+    img = _height(tmp_path)
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    kwargs = dict(height_scale=0.15, steps=8, min_steps=4)
+    materials.build_material(obj, "POM", img, use_osl=True, **kwargs)
+    osl = _render(scene, str(tmp_path / "osl.png"))[:, :, :3]
+    scene.cycles.shading_system = False
+    if not REPEAT_ZONES:
+        kwargs["loop"] = "UNROLLED"
+    materials.build_material(obj, "POM", img, **kwargs)
+    nodes = _render(scene, str(tmp_path / "nodes.png"))[:, :, :3]
+    assert osl.mean() > 0.02
+    # the same march: most pixels agree (edges of steps may land on either side)
+    assert np.median(np.abs(osl - nodes)) < 0.02

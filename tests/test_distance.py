@@ -237,7 +237,11 @@ def test_cli_exit_codes(tmp_path, height_file, capsys):
     assert cli_main(["bake-distance", src]) == 2  # no output
     assert cli_main(["bake-distance", src, "-o", out, "--slices", "0"]) == 2
     assert cli_main(["bake-distance", src, "-o", str(tmp_path / "x.png"), "--bits", "32"]) == 2
-    assert cli_main(["bake-distance", src, "--out-dir", str(tmp_path / "nope")]) == 2
+    assert cli_main(["bake-distance", src, "--out-dir", src]) == 2  # not a folder
+    assert cli_main(["bake-distance", src, "-o", out, "--format", "png"]) == 2
+    assert cli_main(["bake-distance", src, "--out-dir", str(tmp_path / "new"), "-q"]) == 0  # created
+    assert os.path.isfile(tmp_path / "new" / "height_distance.png")
+    assert json.loads((tmp_path / "new" / "height_distance.json").read_text())["slices"] == 16
     # Batch: one bad input fails (1) but the good one is still baked.
     folder = tmp_path / "out"
     folder.mkdir()
@@ -247,6 +251,14 @@ def test_cli_exit_codes(tmp_path, height_file, capsys):
     assert os.path.isfile(folder / "height_distance.png")
     assert os.path.isfile(folder / "height_distance.json")
     assert not os.path.exists(folder / "bad_distance.png")
+    # Two inputs with one stem: the second is refused, the first is baked.
+    other = tmp_path / "sub"
+    other.mkdir()
+    twin = other / "height.png"
+    twin.write_bytes(open(src, "rb").read())
+    folder2 = tmp_path / "out2"
+    assert cli_main(["bake-distance", src, str(twin), "--out-dir", str(folder2), "--format", "exr"]) == 1
+    assert distance_maps.read_layout(str(folder2 / "height_distance.exr"))["bits"] == 32
 
 
 # -- Blender glue -------------------------------------------------------------

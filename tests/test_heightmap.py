@@ -155,9 +155,14 @@ def test_integer_codes_rounded_to_nearest_and_round_trip(bits, top):
     ref = brute_force(h, "sobel", "repeat", 4)
     expect = np.floor((ref + 1) / 2 * top + 0.5)
     diff = np.abs(codes.astype(np.float64) - expect)
-    # The bake runs in float32 (memory goal): a 16-bit code can land one off where the
-    # exact value is within ~0.005 code of a rounding boundary; 8-bit codes almost never.
-    assert diff.max() <= 1 and np.mean(diff > 0) < (1e-2 if bits == 16 else 1e-3)
+    # 16-bit bakes compute in float64 blocks (exact=True): every code is the nearest.
+    # 8-bit stays float32, where a code could only be off at a near-tie.
+    assert diff.max() <= 1 and np.mean(diff > 0) < 1e-3
+    if bits == 16:
+        assert diff.max() == 0
+        fast = hm.bake_normal_map(h, strength=4, method="sobel", bits=bits, exact=False)
+        diff32 = np.abs(fast.astype(np.float64) - expect)
+        assert diff32.max() <= 1 and np.mean(diff32 > 0) < 1e-2
     decoded = hm.decode_normal_map(codes)
     # Quantisation: each component within half a code (2/top per unit) before renormalising.
     assert np.abs(decoded - ref).max() < 2.5 / top

@@ -377,3 +377,32 @@ def test_strength_matches_blenders_normal_map_node(clean_blender, tmp_path):
         mask = _opaque(imgs[0]) & _opaque(imgs[1])
         assert mask.sum() > 0.6 * RES * RES
         np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)
+
+
+@pytest.mark.parametrize("scale", [(-1.0, 0.8, 1.2), (0.6, 1.4, 1.0)])
+def test_negative_and_non_uniform_object_scale_match_blender(clean_blender, tmp_path, scale):
+    """A mirrored (negative scale) and a non-uniformly scaled object (Cycles), tilted map."""
+    _scene("CYCLES")
+    obj = _wavy_grid()
+    obj.scale = scale
+    obj.rotation_euler = (0.3, -0.2, 0.5)
+    bpy.context.view_layer.update()
+    assert bpy.ops.bumpkit.compute_tangents(method="MIKKTSPACE", space="TANGENT") == {"FINISHED"}
+    color = (0.8, 0.35, 0.85, 1.0)
+
+    def blender(tree):
+        nm = tree.nodes.new("ShaderNodeNormalMap")
+        nm.uv_map = "UVMap"
+        nm.inputs["Color"].default_value = color
+        return nm.outputs["Normal"], 0.5, 0.5
+
+    def ours(tree):
+        return _group_node(tree, "TANGENT", color).outputs["Normal"], 0.5, 0.5
+
+    imgs = []
+    for f in (blender, ours):
+        _assign(obj, _emission_material(f.__name__, f))
+        imgs.append(_render(tmp_path / f"{f.__name__}.exr"))
+    mask = _opaque(imgs[0]) & _opaque(imgs[1])
+    assert mask.sum() > 0.4 * RES * RES
+    np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)

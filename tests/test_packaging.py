@@ -449,6 +449,20 @@ def test_bake_job_matches_bake_operator(clean_blender, tmp_path, hybrid, bits):
         bpy.ops.bumpkit.run_job(job="bake_normal_map", options=json.dumps({"image": img.name, "name": "by_job"}))
 
 
+def test_bake_job_overwrite_only_when_asked(clean_blender, tmp_path):
+    img = _height_image(tmp_path, size=(8, 8), seed=2)
+    jobs.run_sync("bake_normal_map", bpy.context, image=img.name, strength=1.0)
+    first = bpy.data.images[img.name.rsplit(".", 1)[0] + "_normal"]
+    before = np.array(first.pixels[:], np.float32)
+    with pytest.raises(Exception, match="already exists"):
+        jobs.run_sync("bake_normal_map", bpy.context, image=img.name, strength=5.0)
+    jobs.run_sync("bake_normal_map", bpy.context, image=img.name, strength=5.0, overwrite=True)
+    after = bpy.data.images[first.name]
+    assert after == first  # refilled in place: materials using it follow
+    assert np.abs(np.array(after.pixels[:], np.float32) - before).max() > 0.05
+    assert len([i for i in bpy.data.images if i.name.startswith(first.name)]) == 1
+
+
 def test_job_cancel_runs_cleanup(clean_blender):
     state = {"cleaned": False, "steps": 0}
 

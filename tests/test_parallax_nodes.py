@@ -339,3 +339,33 @@ def test_cycles_step_limit_still_exact(clean_blender, tmp_path, technique):
     ref = ph.reference(sc, technique, hgt, H, M, steps=n, min_steps=MIN_STEPS, refine_steps=REFINE)
     st = _compare(out, ref)
     assert st["valid"] > 100 and st["median"] < 1e-4 and st["p99"] < 1e-3, st
+
+
+@pytest.mark.parametrize("source", ["NORMAL_MAP", "HYBRID_BLUE", "HYBRID_ALPHA"])
+def test_shading_normal_from_maps(clean_blender, tmp_path, source):
+    """A normal / hybrid map baked from the ramp with k = H / texel_size gives the
+    same world normal as the analytic relief (conventions: that k matches Displace)."""
+    from addon.core import heightmap
+    from addon.images import array_to_image
+
+    w = 32
+    ramp = np.tile((np.arange(w) + 0.5) / w, (w, 1)).astype(np.float32)
+    sc = ph.build_plane_scene(elevation_deg=60.0, resolution=(32, 32))
+    img, _ = ph.height_image(ramp, tmp_path)
+    k = heightmap.strength_from_physical(H, 2.0 / w)
+    n = heightmap.normals_from_height(ramp, strength=k, wrap="clamp")
+    enc = (n + 1.0) * 0.5
+    if source == "HYBRID_BLUE":
+        enc[..., 2] = ramp
+    elif source == "HYBRID_ALPHA":
+        enc = np.concatenate([enc, ramp[..., None]], axis=2)
+    nimg = array_to_image("map", enc.astype(np.float32), float_buffer=True,
+                          alpha_mode="CHANNEL_PACKED" if source == "HYBRID_ALPHA" else None)
+    g = _group("POM", img, wrap="CLAMP", normal_source=source, normal_image=nimg)
+    out = _render(sc, g, "CYCLES", tmp_path, "n", output="Normal")
+    uv = _render(sc, g, "CYCLES", tmp_path, "nuv")
+    inside = (out[..., 3] > 0.999) & np.all((uv[..., :2] > 2.0 / w) & (uv[..., :2] < 1 - 2.0 / w), axis=-1)
+    assert inside.sum() > 100
+    expect = np.array([-H * 2.0, 0.0, 4.0])
+    expect /= np.linalg.norm(expect)
+    assert np.max(np.abs(out[..., :3][inside] - expect)) < 1e-4

@@ -65,6 +65,26 @@ def test_sine_field_against_relief_brute_force(slices, elevation):
     assert np.percentile(np.abs(uv64 - uv).max(axis=1), 99) < 1e-3
 
 
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_refinement_reaches_the_relief(elevation):
+    """Bisection on the height map after the trace removes the voxelisation error."""
+    h = _sine()
+    H = 0.05
+    uv0, v = _rays(600, elevation, seed=7)
+    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=14)
+    vol = dist.distance_volume(h, 16)
+    _, plain, _ = sphere_trace_volume(vol, H, 1.0, uv0, v, steps=16)
+    uv, depth, _ = sphere_trace_volume(vol, H, 1.0, uv0, v, steps=16, height=h, refine_steps=8)
+    e_plain = np.abs(plain - ref_depth)
+    e_ref = np.abs(depth - ref_depth)
+    # 8 bisections of a 2-slice bracket: 2 H/D / 2^9 at worst where the bracket holds the hit.
+    assert np.median(e_ref) < 2 * H / 16 / 2 ** 9 + 1e-12
+    assert np.median(e_ref) < 0.05 * np.median(e_plain)
+    assert np.percentile(e_ref, 95) <= np.percentile(e_plain, 95)
+    with pytest.raises(ValueError):
+        sphere_trace_volume(vol, H, 1.0, uv0, v, refine_steps=2)  # no height map
+
+
 def test_thin_wall_is_never_tunnelled():
     """A one-texel wall full height: rays from the left at grazing angles stop at it."""
     n = 64
@@ -113,7 +133,7 @@ def _scene(tmp_path, elevation, n=32, resolution=(48, 48)):
     sc = ph.build_plane_scene(elevation_deg=elevation, resolution=resolution)
     img, _ = ph.height_image(h, tmp_path)
     atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16)
-    return sc, img, atlas, layout
+    return sc, img, atlas, layout, h
 
 
 def _material(group, steps=None):
@@ -131,13 +151,14 @@ def _material(group, steps=None):
     return mat, gn
 
 
-def _reference(sc, atlas, layout, steps=16):
+def _reference(sc, atlas, layout, steps=16, height=None, refine_steps=0):
     uv0, v, hit, _ = sc.rays()
     a = image_to_array(atlas)[:, :, 0]
     uv = np.full(uv0.shape, np.nan)
     depth = np.full(hit.shape, np.nan)
     idx = hit.ravel()
-    u, d, _ = sphere_trace(a, layout, H_RENDER, 1.0, uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx], steps)
+    u, d, _ = sphere_trace(a, layout, H_RENDER, 1.0, uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx], steps,
+                           height=height, refine_steps=refine_steps)
     uv.reshape(-1, 2)[idx] = u
     depth.reshape(-1)[idx] = d
     valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
@@ -156,10 +177,10 @@ def test_group_interface(clean_blender, tmp_path):
     from addon.nodes import common
     from addon.nodes.ppdm import ensure_ppdm_group
 
-    _, img, atlas, layout = _scene(tmp_path, 45)
+    _, img, atlas, layout, _ = _scene(tmp_path, 45)
     g = ensure_ppdm_group(img, atlas, layout, steps=16)
     ins, outs = common.group_sockets(g)
-    assert ins == ["UV", "Height Scale", "Midlevel", "Steps", "UV Size"]
+    assert ins == ["UV", "Height Scale", "Midlevel", "Steps", "Refine Steps", "UV Size"]
     assert outs == ["UV", "Depth", "Normal", "Mask", "Shadow"]
     assert g.name.startswith("BumpKit PPDM v1") and f"[{img.name}]" in g.name
     assert ensure_ppdm_group(img, atlas, layout, steps=16) == g  # reused, not rebuilt
@@ -173,15 +194,15 @@ def test_group_interface(clean_blender, tmp_path):
         ensure_ppdm_group(img, atlas, layout, filtering="MANUAL")
 
 
-@pytest.mark.parametrize("elevation", [45, 20])
-def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation):
+@pytest.mark.parametrize("elevation,refine", [(45, 0), (45, 6), (20, 6)])
+def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation, refine):
     from addon.nodes.ppdm import ensure_ppdm_group
 
-    sc, img, atlas, layout = _scene(tmp_path, elevation)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    sc, img, atlas, layout, h = _scene(tmp_path, elevation)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", refine_steps=refine)
     mat, gn = _material(g)
-    r = _render(sc, mat, gn.outputs["UV"], "CYCLES", tmp_path, f"cycles_{elevation}")
-    ref = _reference(sc, atlas, layout)
+    r = _render(sc, mat, gn.outputs["UV"], "CYCLES", tmp_path, f"cycles_{elevation}_{refine}")
+    ref = _reference(sc, atlas, layout, height=h, refine_steps=refine)
     stats = ph.compare_uv(r, ref)
     assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
     # Cycles lands within ~0.05 px of pixel centres; the march itself agrees to float precision.
@@ -193,15 +214,15 @@ def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation
 def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
     from addon.nodes.ppdm import ensure_ppdm_group
 
-    sc, img, atlas, layout = _scene(tmp_path, 45, resolution=(32, 32))
-    ref = _reference(sc, atlas, layout)
+    sc, img, atlas, layout, h = _scene(tmp_path, 45, resolution=(32, 32))
+    ref = _reference(sc, atlas, layout, height=h, refine_steps=6)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
     mat, gn = _material(g)
     d = _render(sc, mat, gn.outputs["Depth"], "CYCLES", tmp_path, "cycles_depth")
     err = np.abs(d[..., 0] - ref.depth)[ref.valid]
     assert np.median(err) < 1e-4 and err.max() < 2e-3
     gu = ensure_ppdm_group(img, atlas, layout, steps=16, unrolled=True, tangent_source="ATTRIBUTE")
-    assert gu != g and "unrolled16" in gu.name
+    assert gu != g and "unrolled16+6" in gu.name
     mat2, gn2 = _material(gu)
     r = _render(sc, mat2, gn2.outputs["UV"], "CYCLES", tmp_path, "cycles_unrolled")
     stats = ph.compare_uv(r, ref)
@@ -209,18 +230,18 @@ def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
     # Steps below the unrolled count are honoured.
     mat3, gn3 = _material(gu, steps=2)
     r2 = _render(sc, mat3, gn3.outputs["UV"], "CYCLES", tmp_path, "cycles_unrolled2")
-    stats2 = ph.compare_uv(r2, _reference(sc, atlas, layout, steps=2))
+    stats2 = ph.compare_uv(r2, _reference(sc, atlas, layout, steps=2, height=h, refine_steps=6))
     assert stats2["median"] < 2e-4, stats2
 
 
 def test_eevee_matches_reference(clean_blender, tmp_path):
     from addon.nodes.ppdm import ensure_ppdm_group
 
-    sc, img, atlas, layout = _scene(tmp_path, 45)
+    sc, img, atlas, layout, h = _scene(tmp_path, 45)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
     mat, gn = _material(g)
     r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, "eevee_45")
-    stats = ph.compare_uv(r, _reference(sc, atlas, layout))
+    stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
     assert stats["valid"] > 0.8 * stats["pixels"]
     # Eevee samples the atlas in half float on the GPU: a little looser than Cycles.
     assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
@@ -230,11 +251,11 @@ def test_eevee_matches_reference(clean_blender, tmp_path):
 def test_osl_matches_reference(clean_blender, tmp_path, elevation):
     from addon.nodes.ppdm import add_ppdm_script_node
 
-    sc, img, atlas, layout = _scene(tmp_path, elevation)
+    sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     mat = bpy.data.materials.new("PPDM OSL")
     node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16, scene=sc.scene)
     r = _render(sc, mat, node.outputs["UV"], "CYCLES", tmp_path, f"osl_{elevation}", shading_system=True)
-    stats = ph.compare_uv(r, _reference(sc, atlas, layout))
+    stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
     assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
     assert stats["median"] < 2e-4 and stats["max"] < 2e-3, stats
 
@@ -265,6 +286,52 @@ def test_setup_material_one_click(clean_blender, tmp_path, engine):
     node = _ppdm_node(mat)
     eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
     r = _render(sc, mat, node.outputs["UV"], eng, tmp_path, f"material_{engine.lower()}")
-    stats = ph.compare_uv(r, _reference(sc, atlases[0], distance_maps.image_layout(atlases[0])))
+    stats = ph.compare_uv(r, _reference(sc, atlases[0], distance_maps.image_layout(atlases[0]), height=h,
+                                        refine_steps=6))
     assert stats["valid"] > 0.7 * stats["pixels"]
     assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
+
+
+def test_cycles_clamp_mask(clean_blender, tmp_path):
+    """Clamped edges: the Mask output is 0 where the hit leaves [0, 1]^2, as the reference says."""
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    n = 32
+    y, x = np.mgrid[0:n, 0:n]
+    h = (0.5 + 0.4 * np.sin(2 * np.pi * x / n * 2) * np.cos(2 * np.pi * y / n)).astype(np.float32)
+    sc = ph.build_plane_scene(elevation_deg=25, resolution=(40, 40))
+    img, _ = ph.height_image(h, tmp_path)
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16, wrap="clamp")
+    assert layout["wrap"] == "clamp"
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    assert "clamp" in g.name
+    mat, gn = _material(g)
+    r = _render(sc, mat, gn.outputs["Mask"], "CYCLES", tmp_path, "cycles_clamp_mask")
+    uv0, v, hit, _ = sc.rays()
+    idx = hit.ravel()
+    a = image_to_array(atlas)[:, :, 0]
+    _, _, mask = sphere_trace(a, layout, H_RENDER, 1.0, uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx], 16,
+                              height=h, refine_steps=6)
+    got = r[..., 0].reshape(-1)[idx] > 0.5
+    assert (mask == 0).sum() > 20  # the far edge really is cut
+    assert np.mean(got == (mask > 0.5)) > 0.97
+
+
+def test_cycles_hard_shadow(clean_blender, tmp_path):
+    """The shadow variant's Shadow output against raymarch.shadow from the reference hits."""
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    sc, img, atlas, layout, h = _scene(tmp_path, 45)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD")
+    mat, gn = _material(g)
+    light = np.array([0.6, 0.2, 0.35])
+    light /= np.linalg.norm(light)
+    gn.inputs["Light Direction"].default_value = tuple(light)
+    r = _render(sc, mat, gn.outputs["Shadow"], "CYCLES", tmp_path, "cycles_shadow")
+    ref = _reference(sc, atlas, layout, height=h, refine_steps=6)
+    valid = ref.valid
+    lt = rm.view_to_texture(light, sc.S, sc.T, sc.N)
+    lit = rm.shadow(h, H_RENDER, 1.0, ref.uv[valid], ref.depth[valid], np.repeat(lt, valid.sum(), axis=0),
+                    steps=16, mode="HARD")
+    assert 0.1 < lit.mean() < 0.9  # both lit and shadowed pixels
+    assert np.mean((r[..., 0][valid] > 0.5) == (lit > 0.5)) > 0.97

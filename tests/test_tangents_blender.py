@@ -111,8 +111,11 @@ def test_operator_writes_corner_attributes(clean_blender, method, space):
         if space == "TANGENT":
             np.testing.assert_allclose(t, t_m, atol=1e-6)
             np.testing.assert_allclose(b, b_m, atol=1e-6)
-        else:
+        else:  # MikkTSpace directions with LENGYEL's lengths of S and T
             assert angle_deg(t, t_m).max() < 1e-3
+            ref, _ = mesh_glue.compute_frames(me, "LENGYEL", "TEXTURE")
+            np.testing.assert_allclose(np.linalg.norm(t, axis=1), np.linalg.norm(ref.tangent, axis=1), rtol=1e-5)
+            np.testing.assert_allclose(np.linalg.norm(b, axis=1), np.linalg.norm(ref.bitangent, axis=1), rtol=1e-5)
     else:
         frames, _ = mesh_glue.compute_frames(me, method, space)
         np.testing.assert_allclose(t, frames.tangent, rtol=1e-6, atol=1e-6)
@@ -271,3 +274,19 @@ def test_cli_as_python_module(clean_blender, tmp_path, root):
     np.testing.assert_allclose(b, np.tile([0, 2.0, 0], (4, 1)), atol=1e-6)
     proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1 and "--overwrite" in proc.stderr
+
+
+def test_edit_mode_does_not_drag_other_selected_objects_into_it(clean_blender):
+    bpy.ops.mesh.primitive_plane_add(location=(3, 0, 0))
+    other = bpy.context.object
+    bpy.ops.mesh.primitive_plane_add()
+    editing = bpy.context.object
+    other.select_set(False)
+    bpy.ops.object.mode_set(mode="EDIT")
+    other.select_set(True)
+    assert bpy.ops.bumpkit.compute_tangents() == {"FINISHED"}
+    assert (editing.mode, other.mode) == ("EDIT", "OBJECT")
+    assert other.select_get() and editing.select_get()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for obj in (editing, other):
+        assert mesh_glue.TANGENT_ATTR in obj.data.attributes

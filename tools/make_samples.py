@@ -6,7 +6,8 @@
 Writes 16-bit single-channel PNGs (white = high, conventions.md) through
 ``addon.imageio.write_image``: bricks.png, cobblestones.png, rivets.png (all
 tileable: every feature is laid out on a periodic lattice and every blur wraps)
-and text.png (embossed "BUMPKIT", drawn with the small bitmap font below).
+and text.png (embossed "BUMP" and "KIT" on two lines, drawn with the small bitmap
+font below).
 The random parts use a fixed seed, so reruns give identical files.
 """
 

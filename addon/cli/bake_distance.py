@@ -1,111 +1,145 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command ``bake-distance``: height maps to distance-map atlases (PPDM).
+"""Command ``bake-distance``: height maps to distance-map atlases (PPDM), many at a time.
 
-``bake-distance HEIGHT [HEIGHT...] (-o OUT | --out-dir DIR) [--slices D]
-[--size W] [--bits 8|16|32] [--wrap repeat|clamp] [--overwrite] [--channel R|G|B|A]``
-
-Exit status: 0 every input baked, 1 any input failed (the others are still
-baked; each failure is one line on stderr), 2 usage error (nothing baked).
-``-o`` takes exactly one input; ``--out-dir`` names each output
-``<stem>_distance.png`` (or the extension of ``--ext``). An existing output
-or sidecar is refused (counted as a failure) unless ``--overwrite``; the
-input itself is never replaced. Each output gets a sidecar
-``<output stem>.json`` with the atlas layout.
+Same rules as ``bake-normal`` (addon/cli/bake_normal.py, whose argument
+helpers this reuses): each input is baked on its own, a bad one is reported
+and the rest go on; exit status 0 when every input succeeded, 1 when any
+failed, 2 for a usage error (nothing is read or written then). ``-o`` takes
+one input; ``--out-dir`` (created if missing) names each output
+``<stem>_distance.<format>``. An existing output or sidecar is refused (a
+failure) unless ``--overwrite``; the input itself is never replaced.
+Progress goes to stderr, the summary to stdout. Each output gets a sidecar
+``<output stem>.json`` with the atlas layout, also stored in the file's
+metadata.
 """
 
+import argparse
 import os
 import sys
 
 from ..core.errors import BumpKitError
+from .bake_normal import FORMAT_BITS, UsageError, _format_of
+
+EPILOG = """\
+examples:
+  bake-distance height.png -o height_distance.png
+  bake-distance height.png -o dist.exr --slices 32 --size 256
+  bake-distance *.png --out-dir maps --bits 8
+exit status: 0 all inputs baked, 1 any input failed, 2 usage error
+"""
 
 
 def add_parser(subparsers):
     p = subparsers.add_parser(
         "bake-distance",
         help="bake distance-map atlases (per-pixel displacement) from height maps",
-        description="Bake the distance volume of each height map (Danielsson's transform) into a "
-                    "2D atlas of slices, with the layout in the file's metadata and a sidecar JSON.",
+        description="Bake the distance volume of each height map (Danielsson's Euclidean distance "
+                    "transform; W x H x D voxels, solid below the relief) into a 2D atlas of D slices "
+                    "side by side, distance / D in [0, 1], with the layout in the file's metadata and "
+                    "a sidecar JSON (shared/conventions.md).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
-    out = p.add_mutually_exclusive_group()
-    out.add_argument("-o", "--output", metavar="OUT", help="output file (one input only)")
-    out.add_argument("--out-dir", metavar="DIR", help="output folder: <stem>_distance<ext> per input")
-    p.add_argument("--ext", default=".png", choices=(".png", ".tif", ".exr"),
-                   help="output format with --out-dir (default .png)")
-    p.add_argument("--slices", type=int, default=16, metavar="D", help="depth slices (default 16)")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("-o", "--output", metavar="OUT",
+                     help="output file for a single input; the format follows the extension")
+    out.add_argument("--out-dir", metavar="DIR", help="write <stem>_distance.<ext> into DIR")
+    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
+                   help="file format with --out-dir (default png)")
+    p.add_argument("--slices", type=int, default=16, metavar="D", help="depth slices D (default 16)")
     p.add_argument("--size", type=int, default=None, metavar="W",
-                   help="resample the height map to W x W texels first (default: its own size)")
-    p.add_argument("--bits", type=int, default=16, choices=(8, 16, 32),
-                   help="bit depth: 8 or 16 for PNG/TIFF, 16 (half) or 32 for EXR (default 16)")
+                   help="resample the height map to W x W texels first (default: its own size, "
+                        "shrunk only if the atlas would pass 16384 texels)")
+    p.add_argument("--bits", type=int, choices=(8, 16, 32), default=None,
+                   help="8 or 16-bit integer, or 32 float (default 16; 32 for EXR; 16 in EXR = half)")
     p.add_argument("--wrap", default="repeat", choices=("repeat", "clamp"),
-                   help="edges: repeat (tiling, default) or clamp")
-    p.add_argument("--channel", default=None, type=str.upper, choices=("R", "G", "B", "A"),
-                   help="height from one channel instead of the luminance")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    p.set_defaults(func=run)
+                   help="edges: repeat (tiling, default: distances see across the edges) or clamp")
+    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
+                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs and sidecars")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run, _parser=p)
     return p
 
 
-def _error(msg):
-    print(f"bake-distance: {msg}", file=sys.stderr)
+def plan(args):
+    """Check the arguments and list ``(input, output)`` pairs; raises UsageError.
 
-
-def plan_outputs(args):
-    """``[(input, output)]`` or raise ValueError for a usage error."""
-    if args.output is None and args.out_dir is None:
-        raise ValueError("give -o OUT (one input) or --out-dir DIR")
-    if args.output is not None:
-        if len(args.inputs) != 1:
-            raise ValueError(f"-o takes exactly one input, got {len(args.inputs)}; use --out-dir for a batch")
-        return [(args.inputs[0], args.output)]
-    if not os.path.isdir(args.out_dir):
-        raise ValueError(f"--out-dir {args.out_dir}: no such folder")
-    pairs = []
-    seen = {}
-    for path in args.inputs:
-        stem = os.path.splitext(os.path.basename(path))[0]
-        out = os.path.join(args.out_dir, stem + "_distance" + args.ext)
-        if out in seen:
-            raise ValueError(f"{path} and {seen[out]} would both write {out}")
-        seen[out] = path
-        pairs.append((path, out))
-    return pairs
+    Returns ``(pairs, options)``: options are the keyword arguments of
+    :func:`addon.distance_maps.bake_distance_file`.
+    """
+    if args.output and len(args.inputs) != 1:
+        raise UsageError(f"-o takes exactly one input ({len(args.inputs)} given); use --out-dir for many")
+    if args.output and args.format:
+        raise UsageError("--format is for --out-dir; with -o the format follows the extension")
+    if not 1 <= args.slices <= 256:
+        raise UsageError(f"--slices must be between 1 and 256 (got {args.slices})")
+    if args.size is not None and args.size < 1:
+        raise UsageError(f"--size must be positive (got {args.size})")
+    fmt = _format_of(args.output) if args.output else (args.format or "png")
+    bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 16)
+    if bits not in FORMAT_BITS[fmt]:
+        allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
+        raise UsageError(f"{fmt} cannot store --bits {bits} (allowed: {allowed})")
+    if args.output:
+        pairs = [(args.inputs[0], args.output)]
+    else:
+        pairs = []
+        for path in args.inputs:
+            stem = os.path.splitext(os.path.basename(path))[0]
+            pairs.append((path, os.path.join(args.out_dir, f"{stem}_distance.{fmt}")))
+    options = dict(slices=args.slices, size=args.size, bits=bits, overwrite=args.overwrite,
+                   channel=args.channel, wrap=args.wrap)
+    return pairs, options
 
 
 def run(args):
-    if args.slices < 1 or args.slices > 256:
-        _error(f"--slices must be between 1 and 256, got {args.slices}")
-        return 2
-    if args.size is not None and args.size < 1:
-        _error(f"--size must be positive, got {args.size}")
-        return 2
-    try:
-        pairs = plan_outputs(args)
-    except ValueError as exc:
-        _error(str(exc))
-        return 2
+    """Bake every input; returns the exit status (0, 1 or 2)."""
     from .. import distance_maps
-    from ..imageio import check_bits
+
+    def progress(msg):
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
 
     try:
-        for _, dst in pairs:
-            check_bits(dst, args.bits)
-    except BumpKitError as exc:
-        _error(str(exc))
+        pairs, options = plan(args)
+    except UsageError as exc:
+        print(f"bumpkit bake-distance: error: {exc}", file=sys.stderr)
         return 2
-
-    status = 0
-    for src, dst in pairs:
-        try:
-            layout = distance_maps.bake_distance_file(
-                src, dst, slices=args.slices, size=args.size, bits=args.bits,
-                overwrite=args.overwrite, channel=args.channel, wrap=args.wrap,
-            )
-        except BumpKitError as exc:
-            _error(str(exc))
-            status = 1
+    if args.out_dir and not os.path.isdir(args.out_dir):
+        if os.path.exists(args.out_dir):
+            print(f"bumpkit bake-distance: error: {args.out_dir}: exists and is not a folder", file=sys.stderr)
+            return 2
+        os.makedirs(args.out_dir, exist_ok=True)
+    ok, failed = [], []
+    seen = {}
+    total = len(pairs)
+    for i, (src, dst) in enumerate(pairs, 1):
+        progress(f"[{i}/{total}] {src} -> {dst}")
+        key = os.path.normcase(os.path.abspath(dst))
+        if key in seen:
+            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
+            progress(f"[{i}/{total}] FAILED: {msg}")
+            failed.append((src, msg))
             continue
-        print(f"{dst}: {layout['slices']} slices of {layout['tile_width']} x {layout['tile_height']} "
-              f"({layout['atlas_width']} x {layout['atlas_height']} atlas), layout in "
-              f"{distance_maps.sidecar_path(dst)}")
-    return status
+        seen[key] = src
+        try:
+            layout = distance_maps.bake_distance_file(src, dst, **options)
+        except BumpKitError as exc:
+            progress(f"[{i}/{total}] FAILED: {exc}")
+            failed.append((src, str(exc)))
+            continue
+        except MemoryError:
+            msg = f"{src}: not enough memory for this image"
+            progress(f"[{i}/{total}] FAILED: {msg}")
+            failed.append((src, msg))
+            continue
+        progress(f"[{i}/{total}] ok: {layout['slices']} slices of {layout['tile_width']} x "
+                 f"{layout['tile_height']} ({layout['atlas_width']} x {layout['atlas_height']} atlas), "
+                 f"layout in {distance_maps.sidecar_path(dst)}")
+        ok.append(dst)
+    print(f"bake-distance: {len(ok)} of {total} baked, {len(failed)} failed")
+    for src, msg in failed:
+        print(f"  failed: {msg}")
+    return 1 if failed else 0

@@ -18,10 +18,12 @@ shorten a vector, never lengthen it.
 
 Error against the exact transform (scipy's ``distance_transform_edt``,
 measured by tests/test_distance.py and bench/bench_distance.py): the result
-is never below the exact distance (every vector points at a real feature);
-it is exact on the random 2D / 3D masks of the tests, and on a 256 x 256 x 16
-relief volume the largest error is about 0.1 voxel with a mean near 1e-6
-voxel (see BENCHMARKS.md for the measured numbers).
+is never below the exact distance (every vector points at a real feature).
+Measured: exact (error 0) on the random 2D / 3D masks of the tests and on
+the 256 x 256 x 16 brick volume of the benchmark; on a smooth "waves"
+relief volume of the same size the largest error is 0.101 voxel and the
+mean 3e-6 voxel (Danielsson's own bound for 4SED is 0.29 pixel). The tests
+hold it to largest < 0.3 and mean < 0.01 voxel.
 
 Distance-map volume (shared/conventions.md)
 -------------------------------------------

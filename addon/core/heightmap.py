@@ -18,11 +18,12 @@ rounded to the nearest code; float files store ``n`` as it is.
 
 The bake runs in blocks of rows that fit a CPU cache, in float32, writing each
 block straight into the preallocated output, so that peak memory is the
-output plus the input plus a few small block buffers. Because the normal is
+output plus the input plus a few small block buffers. If the normal is
 computed in float32, a 16-bit code can be one off the exactly rounded value
 where that value lies within ~0.005 code of a rounding boundary (about 0.3 %
-of random texels); 8-bit codes practically never. Height codes of hybrid maps
-are rounded in float64 and are exact.
+of random texels), so 16-bit bakes compute their blocks in float64 by default
+(``exact``); 8-bit codes are practically never affected. Height codes of
+hybrid maps are rounded in float64 and are exact.
 """
 
 import numpy as np
@@ -79,9 +80,12 @@ def _check_height(height):
         raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
     if not np.issubdtype(height.dtype, np.floating):
         height = height.astype(np.float32)
-    bad = int(np.count_nonzero(~np.isfinite(height)))
-    if bad:
-        raise InvalidImageError(f"height has {bad} texel(s) that are not finite")
+    # One pass without a temporary: the sum is finite when every texel is
+    # (a huge but finite map may overflow it; then the exact count decides).
+    if not np.isfinite(np.sum(height, dtype=np.float32)):
+        bad = int(np.count_nonzero(~np.isfinite(height)))
+        if bad:
+            raise InvalidImageError(f"height has {bad} texel(s) that are not finite")
     return height
 
 
@@ -182,7 +186,8 @@ def output_channels(hybrid):
 
 
 def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", invert=False,
-                    convention="opengl", hybrid="none", bits=8, out=None, block_rows=None):
+                    convention="opengl", hybrid="none", bits=8, out=None, block_rows=None,
+                    exact=True):
     """Normal map or hybrid map of a height map, encoded for storage.
 
     Parameters
@@ -198,6 +203,8 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         [0, 1]) rounded to the nearest code; 32: float32 with ``n`` as is.
     out : optional preallocated output of the right shape and dtype.
     block_rows : rows per block (default: about 64 Ki texels per block).
+    exact : for 16-bit codes, compute the blocks in float64 so that every code
+        is the nearest one (float32 leaves ~0.3 % of them one off).
 
     Returns
     -------
@@ -222,21 +229,26 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         # code = floor((n + 1) / 2 * top + 0.5) = floor(n * top/2 + top/2 + 0.5); the
         # values are never negative, so truncation in the cast is the floor.
         half, offset = top / 2.0, top / 2.0 + 0.5
+    # Block arithmetic: float32 (fast, cache-friendly), except for 16-bit codes,
+    # where float32 rounding would put about 0.3 % of the codes one off the
+    # nearest; float64 blocks make them exact at a small cost in time (the
+    # whole-image arrays stay float32 either way).
+    ft = np.float64 if (bits == 16 and exact) else np.float32
     sign = 1.0 if invert else -1.0
-    g_scale = np.float32(sign * strength * _method_scale(method))
+    g_scale = ft(sign * strength * _method_scale(method))
 
-    rows = block_rows or max(1, _BLOCK_TEXELS // max(w, 1))
+    rows = block_rows or max(1, (_BLOCK_TEXELS * 4 // np.dtype(ft).itemsize) // max(w, 1))
     rows = int(min(rows, h))
-    buf = np.empty((rows + 2, w + 2), np.float32)
-    tmp = np.empty((rows + 2, w + 2), np.float32)
-    gx_b = np.empty((rows, w), np.float32)
-    gy_b = np.empty((rows, w), np.float32)
-    q_b = np.empty((rows, w), np.float32)
-    t_b = np.empty((rows, w), np.float32)  # contiguous scratch: faster than a view of tmp
+    buf = np.empty((rows + 2, w + 2), ft)
+    tmp = np.empty((rows + 2, w + 2), ft)
+    gx_b = np.empty((rows, w), ft)
+    gy_b = np.empty((rows, w), ft)
+    q_b = np.empty((rows, w), ft)
+    t_b = np.empty((rows, w), ft)  # contiguous scratch: faster than a view of tmp
     # zeros: the height channel of a hybrid is filled after the cast, and must
     # not hold garbage (NaN) when cast.
-    f_b = np.zeros((rows, w, nch), np.float32) if bits != 32 else None
-    half32 = np.float32(half)
+    f_b = np.zeros((rows, w, nch), ft) if bits != 32 else None
+    half32 = ft(half)
     for r0 in range(0, h, rows):
         r1 = min(h, r0 + rows)
         n = r1 - r0
@@ -248,11 +260,11 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         np.multiply(gx, gx, out=q)
         np.multiply(gy, gy, out=t_b[:n])
         q += t_b[:n]
-        q += np.float32(1.0)
+        q += ft(1.0)
         np.sqrt(q, out=q)
         np.divide(half32, q, out=q)
         dst = out[r0:r1] if bits == 32 else f_b[:n]
-        off = np.float32(offset)
+        off = ft(offset)
         # Each channel: one contiguous multiply, then the offset added on the
         # way into the interleaved buffer (one strided pass per channel).
         np.multiply(gx, q, out=gx)

@@ -37,6 +37,12 @@ step is negative and the ray backs out towards the surface. The voxelised
 surface lies at ``round(h * D)`` slices, within half a slice (``H / (2 D)``)
 of the true relief.
 
+Refinement (BumpKit's addition, ``refine_steps`` > 0): the voxelised
+surface is up to half a slice off the relief, which no number of steps
+removes. :func:`refine` bisects against the height map itself within one
+slice of the sphere-traced hit, as RELIEF's binary search does, and keeps the
+sphere-traced hit where that slab holds no crossing.
+
 Outputs per ray: hit UV, ``depth = -z`` (object units), ``mask`` as in
 raymarch (1 for repeat, else 1 where the hit UV is in [0, 1]^2).
 """
@@ -61,7 +67,37 @@ def voxel_ray_length(view_ts, layout, height_scale):
     return np.sqrt((view_ts[:, 0] / vz * w) ** 2 + (view_ts[:, 1] / vz * h) ** 2 + (d / height_scale) ** 2)
 
 
-def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, wrap=None):
+def refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps, wrap):
+    """Bisection against the height map itself around a sphere-traced hit.
+
+    The bracket is one slice either side, ``[z - H/D, z + H/D]`` clipped to
+    the relief; where its top end is above the surface and its bottom end
+    at or below it (``d = z_ray - z_surface``: ``d_top > 0``, ``d_bottom <= 0``),
+    ``refine_steps`` bisection steps as RELIEF's (``c <= z_surface(c)``: below)
+    give the midpoint of the final interval; elsewhere ``z`` is kept.
+
+    height (H, W) file order; uv0 (n, 2); view_ts (n, 3); z (n,) -> (n,).
+    """
+    from .raymarch import _surface
+
+    z_top = (1.0 - midlevel) * height_scale
+    z_bottom = -midlevel * height_scale
+    slab = height_scale / slices
+    za = np.minimum(z + slab, z_top)
+    zb = np.maximum(z - slab, z_bottom)
+    d_top = za - _surface(height, ray_uv(uv0, view_ts, za), height_scale, midlevel, wrap)
+    d_bottom = zb - _surface(height, ray_uv(uv0, view_ts, zb), height_scale, midlevel, wrap)
+    ok = (d_top > 0.0) & (d_bottom <= 0.0)
+    for _ in range(int(refine_steps)):
+        c = 0.5 * (za + zb)
+        below = c <= _surface(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
+        zb = np.where(below, c, zb)
+        za = np.where(below, za, c)
+    return np.where(ok, 0.5 * (za + zb), z)
+
+
+def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, wrap=None, height=None,
+                 refine_steps=0):
     """Sphere-trace the eye rays through a packed distance atlas.
 
     Parameters
@@ -73,6 +109,9 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
     uv0 : (n, 2) start UV on the polygon; view_ts : (n, 3) toward-eye in texture space
     steps : int >= 1, fixed iteration count
     wrap : None (the atlas layout's wrap), 'repeat' or 'clamp' (for the mask)
+    height : (H, W) file order, the height map; needed for ``refine_steps``
+    refine_steps : int >= 0, bisection steps on the height map after the
+        sphere trace (:func:`refine`); 0 is Donnelly's method as published
 
     Returns
     -------
@@ -97,11 +136,17 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
         w = (z / height_scale + midlevel) * d
         r = d * sample_atlas(atlas, layout, uv[:, 0], uv[:, 1], w) - SURFACE_OFFSET
         z = np.clip(z - r / length, z_bottom, z_top)
+    if int(refine_steps) > 0:
+        if height is None:
+            raise ValueError("refine_steps needs the height map")
+        z = refine(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z, d,
+                   refine_steps, wrap)
     uv = ray_uv(uv0, view_ts, z)
     return uv, -z, _mask(uv, wrap)
 
 
-def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat"):
+def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", height=None,
+                        refine_steps=0):
     """:func:`sphere_trace` on an unpacked volume ``(D, rows, cols)`` (packs it first)."""
     atlas, layout = pack_atlas(volume, wrap=wrap)
-    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap)
+    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps)

@@ -163,8 +163,15 @@ def _group_ids(columns):
         for i, col in enumerate(columns):
             h = (h ^ col.astype(np.uint64)) * mult[i % mult.size]
             h ^= h >> np.uint64(29)
-    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
-    inv = inv.reshape(-1)
+    # np.unique(return_index=True) sorts stably (mergesort); any order will do here.
+    order = np.argsort(h)
+    hs = h[order]
+    new_group = np.empty(hs.size, dtype=bool)
+    new_group[:1] = True
+    np.not_equal(hs[1:], hs[:-1], out=new_group[1:])
+    inv = np.empty(hs.size, dtype=np.int64)
+    inv[order] = np.cumsum(new_group) - 1
+    first = order[new_group]
     if all(np.array_equal(col[first][inv], col) for col in columns):
         return inv
     order = np.lexsort(columns[::-1])
@@ -258,10 +265,13 @@ def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     sum_S = np.zeros((3, n_corners))
     sum_T = np.zeros((3, n_corners))
     sum_w = np.zeros(n_corners)
-    for k, idx in ((1, b), (2, c)):
-        sum_w[idx] += w[k]
-        sum_S[:, idx] += S * w[k]
-        sum_T[:, idx] += T * w[k]
+    sum_w[b] = w[1]
+    sum_w[c] += w[2]
+    for j in range(3):  # the three components (1-D indexing is faster than [:, idx])
+        sum_S[j][b] = S[j] * w[1]
+        sum_S[j][c] += S[j] * w[2]
+        sum_T[j][b] = T[j] * w[1]
+        sum_T[j][c] += T[j] * w[2]
     sum_w[first] += np.add.reduceat(w[0], seg)
     sum_S[:, first] += np.add.reduceat(S * w[0], seg, axis=1)
     sum_T[:, first] += np.add.reduceat(T * w[0], seg, axis=1)

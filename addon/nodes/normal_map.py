@@ -34,10 +34,14 @@ The Attribute node delivers the CORNER FLOAT_VECTOR attributes in *object
 space* in both Cycles and Eevee: a rotated and non-uniformly scaled object
 renders exactly the stored numbers. The Texture Coordinate node's Normal is
 the object-space shading normal. The frame algebra therefore runs in object
-space, and the result goes to world space with a Vector Transform node
-(type NORMAL, object -> world: the inverse transpose of the object matrix),
-which is also what Cycles' own Normal Map node does; so a non-uniformly scaled
-object gets the normal of the scaled surface, not a skewed one.
+space, and the result goes to world space by the inverse transpose of the
+object matrix M (what Cycles' own Normal Map node does), so a non-uniformly
+scaled or mirrored object gets the normal of its scaled surface (tested
+against Blender's Normal Map node with negative and non-uniform scale).
+The Vector Transform node of type NORMAL cannot do this portably: measured,
+Eevee's applies M itself (normalize(M n)), Cycles' applies M^-T. The groups
+build M^-T from three type-VECTOR transforms of the axes (M's columns, the
+same in both engines) by cofactors.
 """
 
 from . import common
@@ -53,7 +57,7 @@ def _interface(group):
     common.add_socket(group, "Color", "INPUT", "COLOR", default=(0.5, 0.5, 1.0, 1.0),
                       description="Normal map colour, sampled as Non-Color data")
     common.add_socket(group, "Strength", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=10.0,
-                      description="0: the mesh's normal, 1: the map's normal")
+                      description="0: the mesh's normal, 1: the map's normal, above 1: steeper")
     common.add_socket(group, "Hybrid Blue", "INPUT", "FLOAT", default=0.0, min_value=0.0, max_value=1.0,
                       description="1: blue hybrid map (B holds height, n_z rebuilt from R and G)")
     common.add_socket(group, "Normal", "OUTPUT", "VECTOR", description="World-space shading normal")

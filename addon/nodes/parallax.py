@@ -15,13 +15,13 @@ with cross products), and the ray through the shading point ``T0`` reaches
 height ``z`` at ``uv(z) = T0 + z * (Vs, Vt) / Vz``.
 
 Interface (inputs):
-    UV (VECTOR)           texture coordinates of the shading point (unlinked:
-                          the UV map the group was built for)
+    UV (VECTOR)           texture coordinates of the shading point; link a
+                          UV Map node (materials.py does)
     Height Scale (FLOAT)  H, object units
     Midlevel (FLOAT)      m, default 1 (everything carved inward)
-    Steps (INT)           linear steps (RELIEF), the maximum (POM); also the
-                          shadow march's steps. Leave it unlinked: Cycles
-                          needs a constant repeat count (anchors.md).
+    Steps (INT)           linear steps (RELIEF), the maximum (POM). Leave it
+                          unlinked: Cycles needs a constant repeat count
+                          (anchors.md).
     Min Steps (INT)       POM only: steps at normal incidence
     Refine Steps (INT)    RELIEF only: bisection steps
     UV Size (VECTOR)      object units per UV unit along s (x) and t (y):
@@ -50,6 +50,26 @@ chains one nested step group per step instead; its step counts are fixed
 when the group is built and the Steps inputs are clamped to them.
 
 Both variants use the same per-step groups, so they run the same arithmetic.
+Eevee could run a per-pixel count, but one material serves both engines, so
+both loop the constant maximum (POM costs Steps samples per pixel, not n).
+
+Tangent frame: ``ATTRIBUTE`` reads S and T from the corner attributes (object
+space; texture-space mode carries their lengths, exact per corner).
+``MIKKTSPACE`` takes the Tangent node's unit tangent t' and the signed
+bitangent from a Normal Map node fed the colour (0.5, 1, 0.5) (the Tangent
+node has no sign), both brought to object space, then S = UV Size.x * t',
+T = UV Size.y * b' (exact for UV maps of uniform scale, an average elsewhere).
+N is Geometry > Normal in object space.
+
+Shading normal (``normal_source``): ``HEIGHT`` uses central differences of
+the height at the hit, one texel apart: the normal of the surface
+``P + s S + t T + (h - m) H N``, i.e. of the Displace modifier's geometry;
+``NORMAL_MAP`` / ``HYBRID_*`` decode a tangent-space map sampled at the hit in
+the frame t' = normalize(S - N (N.S)), b' = sign (N x t').
+
+Eevee: its default anisotropic filtering (a user preference) blurs the height
+where the shifted UV jumps (occlusion edges); renders compared with the
+reference turn it off.
 
 Cycles compiles node groups to SVM with a fixed stack; POM beyond 44 steps
 and RELIEF beyond 64 overflow it (:data:`CYCLES_MAX_STEPS`); use Eevee or the

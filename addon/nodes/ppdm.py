@@ -11,6 +11,8 @@ runs the same iteration with the same constants::
         w  = (z / H + m) * D                  level in slices
         r  = D * trilinear(atlas, uv, w) - 0.5   safe distance, voxels
         z  = clamp(z - r / L, z_bottom, z_top)
+    Refine Steps bisection steps on the height map within one slice of z
+    (core.sphere_trace.refine), where that slab holds a crossing
 
 ``L`` is the ray's length in voxel space per unit of descent (texel across,
 slice high; see core/sphere_trace.py), so the step is safe at any UV and
@@ -25,6 +27,7 @@ options as the parallax groups (``unrolled16``, ``attr``, ``clamp``...).
 Interface (the parallax family's, addon/nodes/parallax.py):
     inputs  UV (VECTOR), Height Scale (FLOAT, object units), Midlevel (FLOAT,
             default 1), Steps (INT, default 16; leave unlinked for Cycles),
+            Refine Steps (INT, default 6; 0 = Donnelly's method as published),
             UV Size (VECTOR, object units per UV unit along s, t; (1, 1) with
             texture-space attributes), and with a shadow variant Shadow Steps,
             Light Direction (world, toward the light), Shadow Softness
@@ -177,12 +180,12 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
 
 
 def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map, wrap, normal_source,
-               normal_image, shadow, shadow_steps, filtering="GATHER"):
+               normal_image, shadow, shadow_steps, filtering="GATHER", refine_steps=6):
     tags = []
     if filtering != "GATHER":
         tags.append(filtering.lower())
     if loop == "UNROLLED":
-        tags.append(f"unrolled{steps}")
+        tags.append(f"unrolled{steps}+{refine_steps}")
     if tangent_source == "ATTRIBUTE":
         tags.append("attr")
     if uv_map:
@@ -199,7 +202,7 @@ def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map
 
 def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None, *, tangent_source="MIKKTSPACE",
                       uv_map="", normal_source="HEIGHT", normal_image=None, shadow="NONE", shadow_steps=16,
-                      filtering=None, **_ignored):
+                      filtering=None, refine_steps=6, **_ignored):
     """Get or build the PPDM group.
 
     Parameters
@@ -212,6 +215,10 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     unrolled : None (repeat zone on 5.0+, unrolled on 4.x), True or False
     tangent_source, uv_map, normal_source, normal_image, shadow,
     shadow_steps : as :func:`addon.nodes.parallax.ensure_parallax_group`.
+    refine_steps : default of the Refine Steps input: bisection steps on the
+        height map within one slice of the sphere-traced hit
+        (core.sphere_trace.refine; 0 = Donnelly's method as published).
+        UNROLLED: the steps built (the input is clamped to them).
     filtering : None (GATHER when the atlas image is gather-packed, as
         ensure_distance_atlas makes it, else MANUAL), "GATHER" (2 Closest
         reads per step), "MANUAL" (8 Closest reads per step of a grey atlas)
@@ -247,16 +254,19 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     if normal_source != "HEIGHT" and normal_image is None:
         raise PPDMOptionError(f"normal_source {normal_source!r} needs a normal_image")
     steps = int(steps)
+    refine_steps = int(refine_steps)
+    if not 0 <= refine_steps <= 64:
+        raise PPDMOptionError(f"PPDM refine steps must be between 0 and 64, got {refine_steps}")
     if not 1 <= steps <= MAX_STEPS[filtering]:
         raise PPDMOptionError(f"PPDM steps must be between 1 and {MAX_STEPS[filtering]} with {filtering} "
                               f"filtering (Cycles renders longer loops black), got {steps}")
     name = group_name(height_image, atlas_image, loop=loop, steps=steps, tangent_source=tangent_source,
                       uv_map=uv_map, wrap=wrap, normal_source=normal_source, normal_image=normal_image,
-                      shadow=shadow, shadow_steps=shadow_steps, filtering=filtering)
+                      shadow=shadow, shadow_steps=shadow_steps, filtering=filtering, refine_steps=refine_steps)
 
     def build(g):
         _build(g, height_image, atlas_image, layout, loop, steps, tangent_source, uv_map, wrap, normal_source,
-               normal_image, shadow, shadow_steps, filtering)
+               normal_image, shadow, shadow_steps, filtering, refine_steps)
 
     g = common.get_or_create(name, REVISION, build)
     g["bumpkit_technique"] = "PPDM"
@@ -265,13 +275,15 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
 
 
 def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, wrap, normal_source, normal_image,
-           shadow, shadow_steps, filtering):
+           shadow, shadow_steps, filtering, refine_steps):
     add_socket(g, "UV", "INPUT", "VECTOR", description="Texture coordinates of the shading point")
     g.interface.items_tree["UV"].hide_value = True
     add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
     add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
     add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS[filtering],
                description="Sphere-tracing steps; keep unlinked for Cycles")
+    add_socket(g, "Refine Steps", "INPUT", "INT", refine_steps, 0, 64,
+               description="Bisection steps on the height map within one slice of the hit (0: plain PPDM)")
     add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
     if shadow != "NONE":
         add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light")
@@ -317,6 +329,26 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     else:
         state = px._run_loop(b, step, STEP_STATE, {"Z": z_top}, consts, o["Steps"], "REPEAT", steps)
     z_hit = state["Z"]
+    b.next_column()
+
+    # Refinement on the height map within one slice (core.sphere_trace.refine).
+    hgroup = px.ensure_height_group(image, wrap)
+    slab = b.div(H, float(d))
+    za = b.math("MINIMUM", b.add(z_hit, slab), z_top)
+    zb = b.math("MAXIMUM", b.sub(z_hit, slab), z_bottom)
+    d_top = b.sub(za, px._surface_z(b, hgroup, px._uv_at(b, t0, r, za), H, m))
+    d_bottom = b.sub(zb, px._surface_z(b, hgroup, px._uv_at(b, t0, r, zb), H, m))
+    # ok = d_top > 0 and d_bottom <= 0 (not 0 < d_bottom), and at least one step.
+    ok = b.mul(b.math("GREATER_THAN", d_top, 0.0), px._not(b, b.math("LESS_THAN", 0.0, d_bottom)))
+    ok = b.mul(ok, b.math("GREATER_THAN", o["Refine Steps"], 0.5))
+    bis = px.ensure_bisect_step_group(image, wrap)
+    n_refine = o["Refine Steps"]
+    if loop == "UNROLLED":
+        n_refine = b.math("MINIMUM", n_refine, float(refine_steps))
+    bconsts = {"T0": t0, "R": r, "N": n_refine, "H": H, "m": m}
+    bs = px._run_loop(b, bis, px.BISECT_STATE, {"I": 0.0, "zA": za, "zB": zb}, bconsts, o["Refine Steps"], loop,
+                      refine_steps)
+    z_hit = px._lerp(b, ok, z_hit, b.mul(b.add(bs["zA"], bs["zB"]), 0.5))
     uv_hit = px._uv_at(b, t0, r, z_hit)
     b.next_column()
 
@@ -328,7 +360,6 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     else:
         inside = 1.0
 
-    hgroup = px.ensure_height_group(image, wrap)
     iw, ih = image.size
     if normal_source == "HEIGHT":
         n_obj = px._height_normal(b, hgroup, uv_hit, S, T, N, H, max(iw, 1), max(ih, 1))
@@ -368,7 +399,7 @@ OSL_SHADER = "bumpkit_ppdm.osl"
 
 
 def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=None, height_scale=0.05,
-                         midlevel=1.0, steps=16, shadow="NONE", shadow_steps=16, shadow_softness=0.1,
+                         midlevel=1.0, steps=16, refine_steps=6, shadow="NONE", shadow_steps=16, shadow_softness=0.1,
                          light_direction=(0.0, 0.0, 1.0), tangent_source="ATTRIBUTE", uv_map="", scene=None,
                          atlas_file=None, height_file=None):
     """Add a compiled ``bumpkit_ppdm`` Script node to ``tree`` and wire its inputs.
@@ -403,6 +434,7 @@ def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=N
     i["Height Scale"].default_value = float(height_scale)
     i["Midlevel"].default_value = float(midlevel)
     i["Steps"].default_value = int(steps)
+    i["Refine Steps"].default_value = int(refine_steps)
     i["Slices"].default_value = int(layout["slices"])
     i["Tile Width"].default_value = int(layout["tile_width"])
     i["Tile Height"].default_value = int(layout["tile_height"])
