@@ -65,6 +65,10 @@ CYCLES_DISPLACEMENT = "cycles_displacement"
 SURFACES = ("plane", "sphere", "cylinder")
 # Self-shadowing of the parallax family and PPDM toward the scene's sun.
 SHADOWS = ("NONE", "HARD", "SOFT")
+# LIT: the materials as built (Principled BSDF under the sun and world).
+# EMISSION: each material's base colour as emission, so a render shows only
+# where each pixel's UV lands (the UV accuracy of the technique, no shading).
+SHADINGS = ("LIT", "EMISSION")
 DEFAULT_ANGLES = (90, 60, 45, 30, 15)
 # The error sheet maps |difference| (mean over RGB, display values) linearly
 # from 0 to this value, the same for every tile, so tiles compare by eye.
@@ -112,6 +116,7 @@ class CompareOptions:
     refine_steps: int = 6
     cycles_displacement: bool = True
     shadow: str = "NONE"
+    shading: str = "LIT"
     keep_scene: bool = False
     progress: object = None
 
@@ -134,6 +139,8 @@ class CompareOptions:
                 raise BumpKitError(f"unknown technique {t!r}; use some of {', '.join(TECHNIQUES)}")
         if self.shadow not in SHADOWS:
             raise BumpKitError(f"unknown shadow {self.shadow!r}; use one of {', '.join(SHADOWS)}")
+        if self.shading not in SHADINGS:
+            raise BumpKitError(f"unknown shading {self.shading!r}; use one of {', '.join(SHADINGS)}")
         if self.surface not in SURFACES:
             raise BumpKitError(f"unknown surface {self.surface!r}; use one of {', '.join(SURFACES)}")
         if not (math.isfinite(self.height_scale) and self.height_scale >= 0.0):
@@ -557,8 +564,37 @@ def build_scene(options):
         cs.build_seconds[tech] = time.perf_counter() - t0
         cs.objects[tech] = obj
 
+    if options.shading == "EMISSION":
+        for obj in cs.objects.values():
+            for mat in obj.data.materials:
+                if mat is not None:
+                    emission_only(mat)
     cs.vertices = evaluated_vertices(scene, cs.objects)
     return cs
+
+
+def emission_only(mat):
+    """Rewire ``mat`` so that its surface is an Emission of the Principled BSDF's base colour.
+
+    The base colour keeps whatever drives it (the technique's shifted UV);
+    the normal, the shadow factor multiplied into it stays, lighting goes.
+    Displacement stays connected.
+    """
+    tree = mat.node_tree
+    outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    bsdf = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
+    if not outs or bsdf is None:
+        raise BumpKitError(f"material {mat.name!r} has no Principled BSDF to turn into emission")
+    emit = tree.nodes.new("ShaderNodeEmission")
+    emit.inputs["Strength"].default_value = 1.0
+    base = bsdf.inputs["Base Color"]
+    if base.is_linked:
+        tree.links.new(base.links[0].from_socket, emit.inputs["Color"])
+    else:
+        emit.inputs["Color"].default_value = base.default_value
+    for out in outs:
+        tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    return emit
 
 
 def evaluated_vertices(scene, objects):
@@ -644,32 +680,40 @@ def _warm_up(cs, engine, tech, angle):
             os.unlink(tmp)
 
 
-def run_renders(cs, options):
-    """Render every (engine, angle, technique); returns the rows and the pixels."""
+def iter_renders(cs, options):
+    """Generator: render every (engine, angle, technique), yielding ``(fraction, message)``.
+
+    Returns (through ``StopIteration.value`` / ``yield from``) the rows, the
+    pixels ``{(engine, angle, technique): (H, W, 4) float}`` and the
+    untimed start-up seconds.
+    """
     os.makedirs(options.out_dir, exist_ok=True)
     rows = []
     pixels = {}
     compile_seconds = {}
     cols = columns(options)
+    todo = {e: [t for t in cols[e] if t in cs.objects] for e in options.engines}
+    total = max(1, sum(len(t) * len(options.angles) for t in todo.values()))
+    done = 0
     for engine in options.engines:
         configure_render(cs.scene, engine, options.resolution, options.samples)
-        todo = [t for t in cols[engine] if t in cs.objects]
-        if engine == "eevee" and todo:
+        if engine == "eevee" and todo[engine]:
             # The first Eevee render of a process sets up OpenGL and the
             # engine's own shaders (a minute on software GL); keep that out
             # of the first technique's time. Each material's own shader
             # compile stays in its first render's time.
-            _say(options, "eevee: warming up")
-            compile_seconds["(eevee start-up)"] = _warm_up(cs, engine, todo[0], options.angles[0])
+            yield 0.05 + 0.85 * done / total, "eevee: warming up"
+            compile_seconds["(eevee start-up)"] = _warm_up(cs, engine, todo[engine][0], options.angles[0])
         for angle in options.angles:
-            for tech in todo:
+            for tech in todo[engine]:
                 path = os.path.join(options.out_dir, render_name(engine, angle, tech))
                 if os.path.exists(path) and not options.overwrite:
                     raise OutputExistsError(f"{path}: exists; refusing to overwrite (ask with --overwrite)")
                 if os.path.exists(path):
                     os.unlink(path)
                 seconds, peak = render_one(cs, engine, angle, tech, path)
-                _say(options, f"{engine} {_angle_label(angle)} deg {tech}: {seconds:.2f} s")
+                done += 1
+                yield 0.05 + 0.85 * done / total, f"{engine} {_angle_label(angle)} deg {tech}: {seconds:.2f} s"
                 pixels[engine, angle, tech] = _read_rgba(path)
                 rows.append({"technique": tech, "engine": engine, "angle": angle,
                              "render_seconds": seconds, "peak_memory_mb": peak,
@@ -966,15 +1010,18 @@ def command_line(options):
         parts.append("--no-cycles-displacement")
     if options.shadow != "NONE":
         parts += ["--shadow", options.shadow.lower()]
+    if options.shading != "LIT":
+        parts += ["--shading", options.shading.lower()]
     return " ".join(parts)
 
 
-def run_comparison(options, command=None):
-    """Build, render, score and write everything; returns a CompareResult.
+def iter_comparison(options, command=None):
+    """Generator: the whole comparison in steps of one render, yielding ``(fraction, message)``.
 
-    The comparison happens in a new scene; everything it creates in
-    ``bpy.data`` is removed at the end (unless ``keep_scene``), so the
-    user's file is left as it was.
+    Its return value (``StopIteration.value``, or the value of
+    ``yield from``) is the :class:`CompareResult`. Closing the generator
+    early (a UI's Esc) removes the comparison scene and everything it
+    created, as finishing does; files already rendered stay in the folder.
     """
     options.check()
     if not os.path.isfile(options.height_path):
@@ -984,16 +1031,17 @@ def run_comparison(options, command=None):
     check_outputs(options)
     before = _snapshot()
     try:
-        _say(options, "building the scene")
+        yield 0.0, "building the scene"
         cs = build_scene(options)
         for tech, why in cs.unavailable.items():
-            _say(options, f"technique {tech} unavailable: {why}")
-        rows, pixels, compile_s = run_renders(cs, options)
+            yield 0.05, f"technique {tech} unavailable: {why}"
+        rows, pixels, compile_s = yield from iter_renders(cs, options)
         unavailable = dict(cs.unavailable)
         build_seconds = dict(cs.build_seconds)
     finally:
         if not options.keep_scene:
             remove_created(before)
+    yield 0.92, "scoring and writing the sheets"
     score(rows, pixels)
     out = options.out_dir
     sheet_path = os.path.join(out, "contact_sheet.png")
@@ -1012,6 +1060,23 @@ def run_comparison(options, command=None):
     return CompareResult(document=doc, rows=rows, unavailable=unavailable, out_dir=out,
                          contact_sheet=sheet_path, error_sheet=err_path, metrics_json=json_path,
                          metrics_md=md_path)
+
+
+def run_comparison(options, command=None):
+    """Build, render, score and write everything; returns a CompareResult.
+
+    The comparison happens in a new scene; everything it creates in
+    ``bpy.data`` is removed at the end (unless ``keep_scene``), so the
+    user's file is left as it was. Progress messages go to
+    ``options.progress``.
+    """
+    steps = iter_comparison(options, command)
+    while True:
+        try:
+            _fraction, message = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        _say(options, message)
 
 
 def stderr_progress(message):

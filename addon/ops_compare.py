@@ -52,6 +52,9 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
     shadow: EnumProperty(name="Self-Shadowing", items=(("NONE", "None", ""), ("HARD", "Hard", ""),
                                                         ("SOFT", "Soft", "")), default="NONE",
                          description="Self-shadowing of the parallax family and PPDM toward the sun")
+    shading: EnumProperty(name="Shading", items=(("LIT", "Lit", "The materials under a sun and world"),
+                                                 ("EMISSION", "Emission", "Base colour only: where the UV lands")),
+                          default="LIT")
     overwrite: BoolProperty(name="Overwrite", default=False,
                             description="Replace existing results in the output folder")
 
@@ -77,7 +80,7 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
                 midlevel=self.midlevel, uv_scale=self.uv_scale, surface=self.surface,
                 resolution=self.resolution, samples=self.samples,
                 color_path=bpy.path.abspath(self.color_path) if self.color_path else None,
-                shadow=self.shadow, overwrite=self.overwrite, progress=compare.stderr_progress,
+                shadow=self.shadow, shading=self.shading, overwrite=self.overwrite, progress=compare.stderr_progress,
             )
             result = compare.run_comparison(options)
         except ValueError as exc:

@@ -10,9 +10,13 @@ Ratios, each against a baseline measured in the same run (goals from issue 5):
   (goal < 0.01 voxel).
 - baker end to end: ``distance_maps.bake_distance_file`` (16-bit PNG in, 16-bit
   PNG atlas + sidecar out) vs the transform alone.
-- shader: render time of a 96 x 96 plane with the PPDM group (16 steps) vs
-  the RELIEF group with 16 linear + 6 bisection steps, Cycles (4 samples)
-  and Eevee (1 sample), same scene, same run.
+- convergence (numpy references, no timing): hit-UV error against a
+  brute-force relief march, per step count, for PPDM with and without the
+  6 refinement steps, RELIEF and POM.
+- shader: render time of a 96 x 96 plane with the PPDM group (16 steps + 6
+  refinement) vs the RELIEF group with 16 linear + 6 bisection steps, Cycles
+  (first render 1 sample for the compile, then 4 samples) and Eevee (1
+  sample), same scene, interleaved, shaders compiled before timing, same run.
 
 Usage: ``.venv/bin/python bench/bench_distance.py [--repeat R] [--no-render]``
 """
@@ -52,8 +56,13 @@ def bench_transform(repeat):
 
     h = brick_height(256)
     solid = dist.height_to_solid(h, 16)
-    t_ours, ours = best_of(lambda: dist.danielsson(solid), repeat)
-    t_edt, exact = best_of(lambda: ndimage.distance_transform_edt(~solid), repeat)
+    # Interleaved (the machine is shared and its load drifts): best of each.
+    t_ours = t_edt = float("inf")
+    for _ in range(repeat):
+        t, ours = best_of(lambda: dist.danielsson(solid), 1)
+        t_ours = min(t_ours, t)
+        t, exact = best_of(lambda: ndimage.distance_transform_edt(~solid), 1)
+        t_edt = min(t_edt, t)
     err = ours - exact
     # A smooth field too: there vector propagation does make small errors.
     y, x = np.mgrid[0:256, 0:256]
@@ -150,6 +159,7 @@ def bench_render(repeat):
         }
         results["nodes"] = {k: px.count_nodes(g) for k, g in groups.items()}
         for engine in ("CYCLES", ph.eevee_engine()):
+            mats = {}
             for name, group in groups.items():
                 mat = bpy.data.materials.new(f"bench {name}")
                 nt = mat.node_tree
@@ -158,16 +168,25 @@ def bench_render(repeat):
                 gn.node_tree = group
                 gn.inputs["Height Scale"].default_value = 0.1
                 nt.links.new(uvn.outputs["UV"], gn.inputs["UV"])
-                path = os.path.join(tmp, f"{engine}_{name}.exr")
-                # The first render compiles the shader; time the ones after it.
-                ph.render_emission(sc, mat, gn.outputs["UV"], engine, path)
-                if engine == "CYCLES":
-                    sc.scene.cycles.samples = 4
-
-                def render():
+                mats[name] = (mat, gn)
+            times = {name: float("inf") for name in groups}
+            # The first render of each builds its emission set-up and compiles
+            # its shader (not timed); then interleaved renders of the unchanged
+            # materials, best of ``repeat``.
+            for name, (mat, gn) in mats.items():
+                ph.render_emission(sc, mat, gn.outputs["UV"], engine, os.path.join(tmp, f"{engine}_{name}.exr"))
+            if engine == "CYCLES":
+                sc.scene.cycles.samples = 4
+            for name, (mat, gn) in mats.items():  # compile again with 4 samples / warm the caches
+                ph.assign_material(sc, mat)
+                bpy.ops.render.render(write_still=False)
+            for _ in range(repeat):
+                for name, (mat, gn) in mats.items():
+                    ph.assign_material(sc, mat)
+                    t0 = time.perf_counter()
                     bpy.ops.render.render(write_still=False)
-
-                t, _ = best_of(render, repeat)
+                    times[name] = min(times[name], time.perf_counter() - t0)
+            for name, t in times.items():
                 results[f"{engine}_{name}_s"] = t
             results[f"{engine}_PPDM_vs_RELIEF"] = results[f"{engine}_PPDM_s"] / results[f"{engine}_RELIEF_s"]
     return results

@@ -4,7 +4,9 @@
 Ratios, each against a baseline measured in the same run (goals from issue 2):
 
 - compute: ``heightmap.bake_normal_map`` (float32 height in memory to uint16
-  codes) vs a plain numpy copy of the output array (the memory floor); goal <= 3x.
+  codes; float64 blocks by default for exact rounding, and float32 blocks with
+  ``exact=False``) vs a plain numpy copy of the output array (the memory
+  floor); goal <= 3x.
 - whole bake: ``bake.bake_normal_file`` (read, compute, write) vs an
   OpenImageIO read of the input plus a write of the same output with the same
   writer settings; goal <= 1.2x.
@@ -140,8 +142,10 @@ def main(argv):
         make_height(src, n)
         height = imageio.read_height(src)
         output = heightmap.bake_normal_map(height, bits=16)
-        (w_compute, w_copy), (c_compute, c_copy), _ = interleaved(
-            [lambda: heightmap.bake_normal_map(height, bits=16), lambda: output.copy()], args.repeat * 2)
+        (w_compute, w_fast, w_copy), (c_compute, c_fast, c_copy), _ = interleaved(
+            [lambda: heightmap.bake_normal_map(height, bits=16),
+             lambda: heightmap.bake_normal_map(height, bits=16, exact=False),
+             lambda: output.copy()], args.repeat * 2)
         del height
 
         def baseline():
@@ -163,6 +167,8 @@ def main(argv):
         "size": n, "repeat": args.repeat,
         "compute_wall_s": w_compute, "copy_wall_s": w_copy, "compute_ratio_wall": w_compute / w_copy,
         "compute_cpu_s": c_compute, "copy_cpu_s": c_copy, "compute_ratio_cpu": c_compute / c_copy,
+        "compute_float32_wall_s": w_fast, "compute_float32_cpu_s": c_fast,
+        "compute_float32_ratio_wall": w_fast / w_copy, "compute_float32_ratio_cpu": c_fast / c_copy,
         "bake_wall_s": w_bake, "oiio_read_write_wall_s": w_base, "bake_ratio_wall": w_bake / w_base,
         "bake_cpu_s": c_bake, "oiio_read_write_cpu_s": c_base, "bake_ratio_cpu": c_bake / c_base,
         "output_bytes": out_bytes,
@@ -176,6 +182,8 @@ def main(argv):
           f"wall / CPU time of this process")
     print(f"compute   {w_compute:.3f} / {c_compute:.3f} s vs numpy copy of the output "
           f"{w_copy:.3f} / {c_copy:.3f} s: {w_compute / w_copy:.2f}x / {c_compute / c_copy:.2f}x (goal <= 3)")
+    print(f"  float32 blocks (exact=False; 16-bit codes within 1 of the nearest) {w_fast:.3f} / {c_fast:.3f} s: "
+          f"{w_fast / w_copy:.2f}x / {c_fast / c_copy:.2f}x")
     print(f"bake      {w_bake:.2f} / {c_bake:.2f} s vs OIIO read + write {w_base:.2f} / {c_base:.2f} s: "
           f"{w_bake / w_base:.3f}x / {c_bake / c_base:.3f}x (goal <= 1.2)")
     print(f"memory    bake: RSS growth {mem['bake'][1] / mib:.0f} MiB = {result['peak_rss_ratio']:.2f}x, "

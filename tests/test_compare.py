@@ -320,3 +320,38 @@ def test_shadow_option_uses_the_scene_sun(clean_blender, height_path, tmp_path):
     assert any(n.bl_idname == "ShaderNodeMix" and n.blend_type == "MULTIPLY" for n in mat.node_tree.nodes)
     with pytest.raises(BumpKitError):
         _options(height_path, tmp_path, shadow="FUZZY").check()
+
+
+def test_emission_shading_keeps_the_shifted_uv(clean_blender, height_path, tmp_path):
+    cs = compare.build_scene(_options(height_path, tmp_path, techniques=("flat", "pom"), shading="EMISSION"))
+    for tech, obj in cs.objects.items():
+        tree = obj.active_material.node_tree
+        out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+        src = out.inputs["Surface"].links[0].from_node
+        assert src.bl_idname == "ShaderNodeEmission", tech
+        # The emission colour comes from the colour texture the technique drives.
+        col = src.inputs["Color"].links[0].from_node
+        assert col.bl_idname == "ShaderNodeTexImage" and col.image == cs.color_image, tech
+    tree = cs.objects["pom"].active_material.node_tree
+    col = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeEmission").inputs["Color"].links[0].from_node
+    assert col.inputs["Vector"].links[0].from_node.bl_idname == "ShaderNodeGroup"
+    cd = cs.objects["cycles_displacement"].active_material.node_tree
+    out = next(n for n in cd.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    assert out.inputs["Displacement"].is_linked
+
+
+def test_iter_comparison_steps_and_early_close(clean_blender, height_path, tmp_path):
+    before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "scenes", "images", "node_groups")}
+    steps = compare.iter_comparison(_options(height_path, tmp_path, angles=(45,), techniques=("flat",)))
+    fractions = []
+    for fraction, message in steps:
+        fractions.append(fraction)
+        assert isinstance(message, str) and message
+        if "deg" in message:
+            break  # the first render is done: stop as a UI's Esc would
+    steps.close()
+    assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] < 1.0
+    after = {k: len(getattr(bpy.data, k)) for k in before}
+    assert after == before
+    assert os.path.isfile(os.path.join(tmp_path, compare.render_name("cycles", 45, "displace")))
+    assert not os.path.exists(os.path.join(tmp_path, "metrics.json"))

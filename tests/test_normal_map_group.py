@@ -379,13 +379,17 @@ def test_strength_matches_blenders_normal_map_node(clean_blender, tmp_path):
         np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)
 
 
-@pytest.mark.parametrize("scale", [(-1.0, 0.8, 1.2), (0.6, 1.4, 1.0)])
-def test_negative_and_non_uniform_object_scale_match_blender(clean_blender, tmp_path, scale):
-    """A mirrored (negative scale) and a non-uniformly scaled object (Cycles), tilted map."""
+@pytest.mark.parametrize(
+    "scale, rotation",
+    [((-1.0, 0.8, 1.2), (0.3, -0.2, 0.5)), ((0.6, 1.4, 1.0), (0.3, -0.2, 0.5)), ((1.0, 1.0, 1.0), (math.pi, 0.2, 0.0))],
+    ids=["negative-scale", "non-uniform-scale", "back-faces"],
+)
+def test_object_scale_and_back_faces_match_blender(clean_blender, tmp_path, scale, rotation):
+    """Mirrored, non-uniformly scaled, and seen from behind (Cycles), tilted map."""
     _scene("CYCLES")
     obj = _wavy_grid()
     obj.scale = scale
-    obj.rotation_euler = (0.3, -0.2, 0.5)
+    obj.rotation_euler = rotation
     bpy.context.view_layer.update()
     assert bpy.ops.bumpkit.compute_tangents(method="MIKKTSPACE", space="TANGENT") == {"FINISHED"}
     color = (0.8, 0.35, 0.85, 1.0)

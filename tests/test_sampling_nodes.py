@@ -126,6 +126,9 @@ def test_bad_options_are_refused(clean_blender, tmp_path):
         sampling.sample_bilinear(tree, missing, (0.5, 0.5, 0.0))
     with pytest.raises(TypeError):
         sampling.sample_bilinear(object(), image, (0.5, 0.5, 0.0))
+    udim = bpy.data.images.new("udim", 4, 4, tiled=True)
+    with pytest.raises(InvalidImageError, match="UDIM"):
+        sampling.ensure_bilinear_group(udim)
 
 
 def test_long_image_name_keeps_groups_apart(clean_blender):
@@ -298,3 +301,74 @@ def test_eevee_channels_and_colour(clean_blender, tmp_path):
     print(f"Eevee channel max |error|: RGB {worst_rgb}, G {e_g}, A {e_a}, luminance {e_l}")
     # Plain read-back through the half-float film (ulp 2^-11 below 1).
     assert max(worst_rgb, e_g, e_a, e_l) < 1e-3
+
+
+# --- inside a shader repeat zone (how the parallax groups read heights) --------------------
+
+LOOP_STEPS = 5
+LOOP_DELTA = (0.043, -0.029)  # UV step per iteration (texels: ~1.0, ~0.6)
+
+
+def _loop_material(image, name):
+    """Emission R, G = split mean of h(uv + k * delta), k < 5, summed in a repeat zone; B = s.
+
+    One group node per read inside the zone, as the ray marchers use it.
+    """
+    mat = _new_material(name)
+    b = TreeBuilder(mat.node_tree)
+    uv = _map(b, b.node("ShaderNodeUVMap").outputs["UV"], 1.0, REPEAT_SHIFT)
+    rin = b.node("GeometryNodeRepeatInput")
+    rout = b.node("GeometryNodeRepeatOutput")
+    rin.pair_with_output(rout)
+    rout.repeat_items.clear()
+    rout.repeat_items.new("FLOAT", "Acc")
+    rout.repeat_items.new("VECTOR", "UV")
+    rin.inputs["Iterations"].default_value = LOOP_STEPS
+    rin.inputs["Acc"].default_value = 0.0
+    b.link(uv, rin.inputs["UV"])
+    h = sampling.add_bilinear_node(b, image, rin.outputs["UV"])
+    b.link(b.add(rin.outputs["Acc"], h), rout.inputs["Acc"])
+    b.link(b.vadd(rin.outputs["UV"], (LOOP_DELTA[0], LOOP_DELTA[1], 0.0)), rout.inputs["UV"])
+    mean = b.div(rout.outputs["Acc"], float(LOOP_STEPS))
+    s, t, _ = b.separate(b.node("ShaderNodeUVMap").outputs["UV"])
+    return mat, b, mean, s, t
+
+
+def _loop_reference(heights, uv):
+    s, t = _map_np(uv, 1.0, REPEAT_SHIFT)
+    return np.mean([texture.sample_bilinear(heights, s + k * LOOP_DELTA[0], t + k * LOOP_DELTA[1])
+                    for k in range(LOOP_STEPS)], axis=0)
+
+
+@pytest.mark.skipif(not hasattr(bpy.types, "GeometryNodeRepeatInput"), reason="no repeat zones before 5.0")
+def test_group_in_repeat_zone_both_engines(clean_blender, tmp_path):
+    heights = _heights(12)
+    image, _ = ph.height_image(heights, tmp_path)
+    image.use_half_precision = False
+    info = _scene()
+    uv0, _, hit, _ = info.rays()
+
+    mat, b, mean, s, t = _loop_material(image, "loop eevee")
+    px = ph.render_emission(info, mat, b.combine(*_split(b, mean), s), "EEVEE", tmp_path / "loop_eevee.exr")
+    valid = _interior(hit & (px[..., 3] > 0.999))
+    e_eevee = _errors(_unsplit(px[..., 0], px[..., 1]), _loop_reference(heights, uv0), valid)
+
+    mat, b, mean, s, t = _loop_material(image, "loop cycles")
+    px = ph.render_emission(info, mat, b.combine(mean, s, t), "CYCLES", tmp_path / "loop_cycles.exr")
+    valid = _interior(hit & (px[..., 3] > 0.999))
+    e_cycles = _errors(px[..., 0], _loop_reference(heights, px[..., 1:3].astype(np.float64)), valid)
+    print(f"repeat zone max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
+    assert e_eevee[0] < 1e-4
+    assert e_cycles[0] < 1e-4
+
+
+def test_renamed_images_never_repoint_a_group(clean_blender):
+    first = bpy.data.images.new("height", 4, 4)
+    g1 = sampling.ensure_bilinear_group(first)
+    first.name = "old height"
+    second = bpy.data.images.new("height", 4, 4)  # takes the old name
+    g2 = sampling.ensure_bilinear_group(second)
+    assert g2 is not g1
+    assert {n.image for n in g1.nodes if n.bl_idname == "ShaderNodeTexImage"} == {first}
+    assert {n.image for n in g2.nodes if n.bl_idname == "ShaderNodeTexImage"} == {second}
+    assert sampling.ensure_bilinear_group(second) is g2

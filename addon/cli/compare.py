@@ -54,6 +54,9 @@ def add_parser(subparsers):
                    help="base-colour texture (default: Blender's generated Color Grid)")
     p.add_argument("--shadow", default="none", choices=("none", "hard", "soft"),
                    help="self-shadowing of the parallax family and PPDM toward the sun (default none)")
+    p.add_argument("--shading", default="lit", choices=("lit", "emission"),
+                   help="lit: the materials under a sun and world (default); emission: base colour only, "
+                        "which measures where each technique's UV lands")
     p.add_argument("--no-cycles-displacement", action="store_true",
                    help="skip the second reference (Cycles material displacement)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
@@ -86,6 +89,7 @@ def run(args):
         samples=args.samples, color_path=args.color, overwrite=args.overwrite,
         steps=args.steps, min_steps=args.min_steps, refine_steps=args.refine_steps,
         cycles_displacement=not args.no_cycles_displacement, shadow=args.shadow.upper(),
+        shading=args.shading.upper(),
         progress=compare.stderr_progress,
     )
     try:

@@ -42,13 +42,16 @@ The Vector Transform node of type NORMAL cannot do this portably: measured,
 Eevee's applies M itself (normalize(M n)), Cycles' applies M^-T. The groups
 build M^-T from three type-VECTOR transforms of the axes (M's columns, the
 same in both engines) by cofactors.
+Back faces: the Texture Coordinate normal is flipped there; like Blender's
+Normal Map node (measured in both engines) the groups build the front-face
+normal and negate it.
 """
 
 from . import common
 
 TANGENT_GROUP = "BumpKit Normal Map v1"
 TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
-REVISION = 2  # 2: Strength in the frame, as Blender's node
+REVISION = 3  # 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
 
@@ -80,6 +83,18 @@ def _decode(b, group_in):
     y = b.mul(y, k)
     z = b.mix_float(b.math("MINIMUM", k, 1.0), 1.0, z)
     return x, y, z, bl
+
+
+def _front_normal(b):
+    """Object-space shading normal of the front face, and f = +1 front / -1 back.
+
+    The Texture Coordinate normal is flipped on back faces; Blender's Normal Map
+    node (both engines, measured) builds the front-face result and negates it
+    there, and so do these groups (multiply by f before and after).
+    """
+    f = b.madd(b.node("ShaderNodeNewGeometry").outputs["Backfacing"], -2.0, 1.0)
+    n = b.node("ShaderNodeTexCoord").outputs["Normal"]
+    return b.vscale(n, f), f
 
 
 def _attribute(b, name):
@@ -125,8 +140,9 @@ def _build_tangent(group):
     b.next_column()
     t = _attribute(b, TANGENT_ATTR)
     bt = _attribute(b, BITANGENT_ATTR)
-    n = b.node("ShaderNodeTexCoord").outputs["Normal"]  # object space
+    n, facing = _front_normal(b)  # object space
     n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
+    n_obj = b.vscale(n_obj, facing)
     b.next_column()
     gout = b.node("NodeGroupOutput")
     _finish(b, gin, gout, n_obj, height)
@@ -141,13 +157,14 @@ def _build_texture(group):
     b.next_column()
     S = _attribute(b, TANGENT_ATTR)
     T = _attribute(b, BITANGENT_ATTR)
-    N = b.normalize(b.node("ShaderNodeTexCoord").outputs["Normal"])
+    n, facing = _front_normal(b)
+    N = b.normalize(n)
     TxN = b.cross(T, N)
     NxS = b.cross(N, S)
     SxT = b.cross(S, T)
     handed = b.math("SIGN", b.dot(S, TxN))
     n_obj = b.vadd(b.vadd(b.vscale(TxN, x), b.vscale(NxS, y)), b.vscale(SxT, z))
-    n_obj = b.vscale(n_obj, handed)
+    n_obj = b.vscale(n_obj, b.mul(handed, facing))
     b.next_column()
     gout = b.node("NodeGroupOutput")
     _finish(b, gin, gout, n_obj, height)

@@ -173,20 +173,33 @@ def _surface_z(b, hgroup, uv, H, m):
 # ---------------------------------------------------------------------------
 # per-step groups (shared by the repeat-zone and unrolled variants)
 # ---------------------------------------------------------------------------
-LINEAR_STATE = ("I", "Found", "zA", "dA", "zB", "dB")
+# Cycles' SVM compiler (bpy 5.0.1) unrolls loops and nested groups and then
+# compiles, sweep after sweep, every node whose inputs are ready, in node
+# order; copies of one body node seem to sit together. A chain inside a step
+# that does not wait for the previous step's end (a node fed only from
+# outside the loop, or a self-contained chain such as uv -= duv) is thus
+# computed for all steps in one sweep, each value holding a stack slot until
+# its step runs: the SVM stack overflows after ~40 POM steps (measured).
+# So every step starts from the previous step's result: sample positions
+# advance as state (Z, UV, Left) through a factor taken from Found / Occ,
+# and per-step increments (DUV) are computed once outside the loop.
+LINEAR_STATE = ("I", "Left", "Z", "UV", "Found", "zA", "dA", "zB", "dB")
 
 
 def ensure_linear_step_group(image, wrap="REPEAT"):
     """One step of the linear search.
 
-    State in/out: I (index of the previous sample; start with -1), Found,
-    zA / dA (z and z - z_surface of the last sample above), zB / dB (of the
-    first sample at or below). Constants in: T0, R (= V.xy / Vz), Top
-    (z_top), Bottom (z_bottom), Step (dz per step), N (step count of this pixel), H, m.
+    State in/out: I (index of the previous sample; start with -1), Left
+    (N - I), Z and UV (z and uv of the previous sample; start with
+    Top + Step and uv(Top + Step)), Found, zA / dA (z and z - z_surface of
+    the last sample above), zB / dB (of the first sample at or below).
+    Constants: Step (dz per step), DUV (R * Step, the uv change per step),
+    Bottom (z_bottom), UVBottom (uv(z_bottom)), H, m.
 
-    Sample ``i = I + 1`` sits at ``z_i = Top - i * Step``; it counts as below
-    where ``z_i <= z_surface`` or ``i >= N`` (step N is z_bottom, below by
-    construction; forcing it keeps rounding from missing the floor).
+    Sample ``i = I + 1`` sits at ``z_i = Z - Step`` (= Top - i * Step up to
+    float rounding), ``uv_i = UV - DUV``; it counts as below where
+    ``z_i <= z_surface`` or ``i >= N`` (step N is z_bottom, below by
+    construction, taken exactly as raymarch does).
     """
     tag = "" if wrap == "REPEAT" else " clamp"
     name = f"BumpKit Linear Step v{VERSION}{tag} {_tag_image(image)}"
@@ -194,21 +207,25 @@ def ensure_linear_step_group(image, wrap="REPEAT"):
 
     def build(g):
         for s in LINEAR_STATE:
-            add_socket(g, s, "INPUT", "FLOAT")
-        for s in ("T0", "R"):
-            add_socket(g, s, "INPUT", "VECTOR")
-        for s in ("Top", "Bottom", "Step", "N", "H", "m"):
-            add_socket(g, s, "INPUT", "FLOAT")
+            add_socket(g, s, "INPUT", "VECTOR" if s == "UV" else "FLOAT")
+        for s, kind in (("Step", "FLOAT"), ("DUV", "VECTOR"), ("Bottom", "FLOAT"), ("UVBottom", "VECTOR"),
+                        ("H", "FLOAT"), ("m", "FLOAT")):
+            add_socket(g, s, "INPUT", kind)
         for s in LINEAR_STATE:
-            add_socket(g, s, "OUTPUT", "FLOAT")
+            add_socket(g, s, "OUTPUT", "VECTOR" if s == "UV" else "FLOAT")
         b = TreeBuilder(g)
         gi, go = _io(b)
         o = gi.outputs
         i = b.add(o["I"], 1.0)
-        last = b.math("GREATER_THAN", i, b.sub(o["N"], 0.5))
-        # Step N lands on Bottom exactly, whatever the rounding (as raymarch).
-        z = _lerp(b, last, b.sub(o["Top"], b.mul(i, o["Step"])), o["Bottom"])
-        zs = _surface_z(b, hgroup, _uv_at(b, o["T0"], o["R"], z), o["H"], o["m"])
+        # The march stops once Found (go = 0): the samples after the hit are
+        # ignored anyway, and advancing through Found ties each step to the
+        # end of the previous one, which keeps Cycles compiling step by step.
+        go_on = _not(b, o["Found"])
+        left = b.sub(o["Left"], go_on)
+        last = b.math("LESS_THAN", left, 0.5)
+        z = _lerp(b, last, b.sub(o["Z"], b.mul(o["Step"], go_on)), o["Bottom"])
+        uv = b.mix_vector(last, b.vsub(o["UV"], b.vscale(o["DUV"], go_on)), o["UVBottom"])
+        zs = _surface_z(b, hgroup, uv, o["H"], o["m"])
         d = b.sub(z, zs)
         # z <= zs  <=>  not (zs < z)
         below = _not(b, b.math("LESS_THAN", zs, z))
@@ -216,6 +233,9 @@ def ensure_linear_step_group(image, wrap="REPEAT"):
         first = b.mul(_not(b, o["Found"]), below)
         above = b.mul(_not(b, o["Found"]), _not(b, below))
         b.link(i, go.inputs["I"])
+        b.link(left, go.inputs["Left"])
+        b.link(z, go.inputs["Z"])
+        b.link(uv, go.inputs["UV"])
         b.link(b.math("MAXIMUM", o["Found"], below), go.inputs["Found"])
         b.link(_lerp(b, above, o["zA"], z), go.inputs["zA"])
         b.link(_lerp(b, above, o["dA"], d), go.inputs["dA"])
@@ -232,7 +252,8 @@ def ensure_bisect_step_group(image, wrap="REPEAT"):
     """One bisection step between zA (above) and zB (at or below).
 
     Constants: T0, R, N (steps to run: with I >= N the step changes nothing,
-    which clamps the unrolled variant), H, m.
+    which clamps the unrolled variant), H, m. (Every node depends on zA / zB,
+    so Cycles compiles it step by step.)
     """
     tag = "" if wrap == "REPEAT" else " clamp"
     name = f"BumpKit Bisect Step v{VERSION}{tag} {_tag_image(image)}"
@@ -263,6 +284,8 @@ def ensure_bisect_step_group(image, wrap="REPEAT"):
 
 
 SHADOW_STATE = ("I", "Occ")
+#: State the shadow step also carries; _run_loop starts it from Z0 / UV0.
+SHADOW_MARCH = ("Z", "UV")
 #: As addon/core/raymarch.SHADOW_BIAS: a blocker must rise this fraction of H above the light ray.
 SHADOW_BIAS = 1e-4
 
@@ -270,11 +293,14 @@ SHADOW_BIAS = 1e-4
 def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
     """One step of the march from the hit toward the light (raymarch.shadow).
 
-    Sample ``j = I + 1`` (1..N) at ``z_j = Z0 + j * Step`` and
-    ``uv_j = UV0 + (z_j - Z0) * L`` with ``L = L.xy / L.z``;
+    State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
+    Sample ``j = I + 1`` (1..N) at ``z_j = Z + Step`` (= Z0 + j * Step up to
+    rounding) and ``uv_j = UV + DUV`` with ``DUV = Step * L`` (L = L.xy / L.z);
     ``e_j = (z_surface - z_j) / H``. HARD: Occ = max(Occ, e_j > bias).
     SOFT: Occ = max(Occ, (e_j - bias) * (1 - (j - 1) / N) / Softness).
-    Samples past N change nothing (the unrolled variant's clamp).
+    Samples past N change nothing (the unrolled variant's clamp). Inputs UV0,
+    Z0 and L are the march's start and direction (_run_loop derives the
+    state's start and DUV from them when not given).
     """
     tag = "" if wrap == "REPEAT" else " clamp"
     kind = "Soft" if soft else "Hard"
@@ -284,20 +310,28 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
     def build(g):
         for s in SHADOW_STATE:
             add_socket(g, s, "INPUT", "FLOAT")
-        for s in ("UV0", "L"):
+        add_socket(g, "Z", "INPUT", "FLOAT")
+        add_socket(g, "UV", "INPUT", "VECTOR")
+        for s in ("UV0", "L", "DUV"):
             add_socket(g, s, "INPUT", "VECTOR")
         for s in ("Z0", "Step", "N", "H", "m", "Softness"):
             add_socket(g, s, "INPUT", "FLOAT")
         for s in SHADOW_STATE:
             add_socket(g, s, "OUTPUT", "FLOAT")
+        add_socket(g, "Z", "OUTPUT", "FLOAT")
+        add_socket(g, "UV", "OUTPUT", "VECTOR")
         b = TreeBuilder(g)
         gi, go = _io(b)
         o = gi.outputs
         j = b.add(o["I"], 1.0)
         active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
-        rise = b.mul(j, o["Step"])
-        z = b.add(o["Z0"], rise)
-        zs = _surface_z(b, hgroup, _uv_at(b, o["UV0"], o["L"], rise), o["H"], o["m"])
+        # Stops once fully shadowed (Occ >= 1 clips to 0 light whatever
+        # follows); advancing through Occ ties each step to the previous
+        # one, which keeps Cycles compiling step by step.
+        go_on = b.math("LESS_THAN", o["Occ"], 1.0)
+        z = b.add(o["Z"], b.mul(o["Step"], go_on))
+        uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
+        zs = _surface_z(b, hgroup, uv, o["H"], o["m"])
         # H = 0 would divide by zero; raymarch uses 1 then (e is 0 anyway).
         scale = b.add(o["H"], b.math("COMPARE", o["H"], 0.0, 0.0))
         e = b.div(b.sub(zs, z), scale)
@@ -309,6 +343,8 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
         occ = b.mul(occ, active)
         b.link(j, go.inputs["I"])
         b.link(b.math("MAXIMUM", o["Occ"], occ), go.inputs["Occ"])
+        b.link(z, go.inputs["Z"])
+        b.link(uv, go.inputs["UV"])
 
     return common.get_or_create(name, REVISION, build)
 
@@ -316,13 +352,32 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
 # ---------------------------------------------------------------------------
 # loops
 # ---------------------------------------------------------------------------
+def _state_kind(step_group, name):
+    item = step_group.interface.items_tree.get(name)
+    return "VECTOR" if item is not None and item.socket_type == "NodeSocketVector" else "FLOAT"
+
+
 def _run_loop(b, step_group, state_names, init, consts, count_socket, loop, unrolled):
     """Runs ``step_group`` over the state, ``count_socket`` times (REPEAT) or
     ``unrolled`` times (UNROLLED). Returns {name: final socket}.
 
     ``init``: {state name: socket or constant}; ``consts``: {input name:
-    socket or constant} wired into every step.
+    socket or constant} wired into every step. Steps that march (outputs Z
+    and UV beside ``state_names``) get them as state too, started from the
+    constants Z0 / UV0, and DUV = L * Step is computed once here when not
+    given (see the note above LINEAR_STATE).
     """
+    state_names = list(state_names)
+    init = dict(init)
+    consts = dict(consts)
+    outs = {s.name for s in step_group.interface.items_tree if getattr(s, "in_out", "") == "OUTPUT"}
+    for k in SHADOW_MARCH:
+        if k in outs and k not in state_names:
+            state_names.append(k)
+            init.setdefault(k, consts.get(k + "0"))
+    ins = {s.name for s in step_group.interface.items_tree if getattr(s, "in_out", "") == "INPUT"}
+    if "DUV" in ins and "DUV" not in consts and "L" in consts:
+        consts["DUV"] = b.vscale(consts["L"], consts["Step"])
     if loop == "UNROLLED":
         state = dict(init)
         for _ in range(unrolled):
@@ -336,7 +391,7 @@ def _run_loop(b, step_group, state_names, init, consts, count_socket, loop, unro
     rin.pair_with_output(rout)
     rout.repeat_items.clear()
     for k in state_names:
-        rout.repeat_items.new("FLOAT", k)
+        rout.repeat_items.new(_state_kind(step_group, k), k)
     b.set_input(rin.inputs["Iterations"], count_socket)
     for k in state_names:
         b.set_input(rin.inputs[k], init[k])
@@ -567,8 +622,11 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
             n_steps = b.math("MINIMUM", n_steps, float(steps))
         step = b.div(b.sub(z_top, z_bottom), n_steps)
         lstep = ensure_linear_step_group(image, wrap)
-        consts = {"T0": t0, "R": r, "Top": z_top, "Bottom": z_bottom, "Step": step, "N": n_steps, "H": H, "m": m}
-        init = {"I": -1.0, "Found": 0.0, "zA": z_top, "dA": 0.0, "zB": z_bottom, "dB": 0.0}
+        consts = {"Step": step, "DUV": b.vscale(r, step), "Bottom": z_bottom, "UVBottom": _uv_at(b, t0, r, z_bottom),
+                  "H": H, "m": m}
+        z_start = b.add(z_top, step)
+        init = {"I": -1.0, "Left": b.add(n_steps, 1.0), "Z": z_start, "UV": _uv_at(b, t0, r, z_start),
+                "Found": 0.0, "zA": z_top, "dA": 0.0, "zB": z_bottom, "dB": 0.0}
         # Sample 0 (at z_top) outside the loop, steps 1..Steps inside it.
         first = _run_loop(b, lstep, LINEAR_STATE, init, consts, None, "UNROLLED", 1)
         state = _run_loop(b, lstep, LINEAR_STATE, first, consts, o["Steps"], loop, steps)

@@ -92,6 +92,9 @@ def _check(image, wrap, mode, channel):
         raise InvalidImageError("no image to sample (None)")
     if not isinstance(image, bpy.types.Image):
         raise InvalidImageError(f"expected a bpy.types.Image, got {type(image).__name__}")
+    if image.source == "TILED":
+        # The texel-centre arithmetic assumes one tile in [0, 1]^2.
+        raise InvalidImageError(f"image {image.name!r} is a UDIM tiled image; exact sampling needs a single tile")
     w, h = image.size
     if w == 0 or h == 0:
         source = image.filepath_raw or image.name
@@ -237,8 +240,22 @@ def ensure_bilinear_group(image, *, wrap="REPEAT", mode="EXACT", channel="LUMINA
         g["bumpkit_image"] = image.name
         g["bumpkit_sampling"] = f"{mode} {wrap} {channel}"
 
-    group = common.get_or_create(name, REVISION, build)
-    return group
+    # A group of this name may reference another image (the images were
+    # renamed since it was built): never re-point it, since other materials
+    # use it; take the next free or matching suffixed name instead.
+    base, k = name, 1
+    while not _serves(bpy.data.node_groups.get(name), image):
+        k += 1
+        name = f"{base} #{k}"
+    return common.get_or_create(name, REVISION, build)
+
+
+def _serves(group, image):
+    """True if ``group`` is missing (free name) or samples ``image`` only."""
+    if group is None:
+        return True
+    texs = [n for n in group.nodes if n.bl_idname == "ShaderNodeTexImage"]
+    return bool(texs) and all(n.image == image for n in texs)
 
 
 def add_bilinear_node(tree, image, uv, *, wrap="REPEAT", mode="EXACT", channel="LUMINANCE"):
