@@ -32,8 +32,8 @@ MAIN_PY = os.path.join(ROOT, ".venv", "bin", "python")
 # The pins each venv gets. bpy 4.2 / 4.5 are built against numpy 1.x (a numpy 2
 # in the same process fails to import Blender's compiled modules).
 REQUIREMENTS = {
-    "4.2": ["bpy==4.2.*", "numpy==1.26.4", "pytest"],
-    "4.5": ["bpy==4.5.*", "numpy==1.26.4", "pytest"],
+    "4.2": ["bpy==4.2.23", "numpy==1.26.4", "pytest"],
+    "4.5": ["bpy==4.5.15", "numpy==1.26.4", "pytest"],
 }
 STAMP = ".bumpkit-compat-installed"
 
