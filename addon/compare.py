@@ -19,6 +19,14 @@ technique's shifted UV. Renders are deterministic: fixed seed, no animated
 seed, no adaptive sampling, no denoiser, Standard view transform, fixed
 resolution, film transparent (alpha gives the coverage mask of the metrics).
 
+Entry points: :func:`run_comparison` (the command line and the operator)
+and :func:`iter_comparison`, the same work as a generator of
+``(fraction, message)`` steps, one render each, for a progress bar
+(``jobs.py``); closing it early cleans up like finishing does.
+``--shading emission`` (``CompareOptions.shading``) swaps each material's
+lighting for an Emission of its base colour, measuring only where each
+technique's UV lands.
+
 Outputs in the folder (never replaced without ``overwrite``):
 ``{engine}_{angle}_{technique}.png`` per render, ``contact_sheet.png``,
 ``error_sheet.png``, ``metrics.json``, ``metrics.md``.
@@ -711,9 +719,10 @@ def iter_renders(cs, options):
                     raise OutputExistsError(f"{path}: exists; refusing to overwrite (ask with --overwrite)")
                 if os.path.exists(path):
                     os.unlink(path)
+                # Announce before rendering, so a progress display names the render under way.
+                yield 0.05 + 0.85 * done / total, f"rendering {engine} {_angle_label(angle)} deg {tech}"
                 seconds, peak = render_one(cs, engine, angle, tech, path)
                 done += 1
-                yield 0.05 + 0.85 * done / total, f"{engine} {_angle_label(angle)} deg {tech}: {seconds:.2f} s"
                 pixels[engine, angle, tech] = _read_rgba(path)
                 rows.append({"technique": tech, "engine": engine, "angle": angle,
                              "render_seconds": seconds, "peak_memory_mb": peak,

@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from . import imageio, images
-from .bake import bake_arrays, default_suffix
+from .bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from .core.errors import BumpKitError
 from .core.image import height_from_pixels
 
@@ -139,8 +139,8 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         if source is None:
             raise BumpKitError(f"no height image named {self.height_image!r} in this file")
         bits = int(self.bits)
-        name = self.output_name or (source.name.rsplit(".", 1)[0] if "." in source.name else source.name) \
-            + default_suffix(self.hybrid)
+        stem = source.name.rsplit(".", 1)[0] if "." in source.name else source.name
+        name = self.output_name or stem + default_suffix(self.hybrid)
         if name == source.name:
             raise BumpKitError(f"the output image {name!r} would replace the height image")
         if name in bpy.data.images and not self.overwrite:
@@ -158,7 +158,6 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,
                               convention=self.convention, hybrid=self.hybrid, bits=bits, **kwargs)
         if path:
-            from .bake import file_metadata, resolve_strength
             opts = dict(method=self.method, wrap=self.wrap, invert=self.invert,
                         convention=self.convention, hybrid=self.hybrid)
             imageio.write_image(path, encoded, bits=bits, overwrite=self.overwrite,

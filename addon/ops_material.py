@@ -19,7 +19,6 @@ import bpy
 from mathutils import Vector
 
 from . import materials
-from .nodes import parallax as px
 from .core.errors import BumpKitError
 
 _TECHNIQUES = [
@@ -116,11 +115,6 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             return {"CANCELLED"}
         self.report({"INFO"}, f"added material {mat.name!r} ({self.technique}, H = {self.height_scale:g}, "
                               f"m = {self.midlevel:g})")
-        limit = px.CYCLES_MAX_STEPS.get(self.technique)
-        node = materials.parallax_node(mat)
-        if limit and self.steps > limit and node is not None and node.bl_idname == "ShaderNodeGroup":
-            self.report({"WARNING"}, f"{self.steps} steps exceed what Cycles compiles for {self.technique} node "
-                                     f"groups ({limit}): it renders in Eevee; for Cycles use fewer steps or OSL")
         return {"FINISHED"}
 
     def _run(self, context):

@@ -13,8 +13,8 @@ Usage: ``.venv/bin/python bench/bench_parallax.py [--quick]``
 * Error against the numpy reference as the step count grows (Cycles, UV
   emission, 48 px, 20 degrees): median / p99 UV error of the steps-N render
   against a 256-step reference (what more steps buy), and against the
-  reference at the same N (exactness); one step count above
-  parallax.CYCLES_MAX_STEPS shows Cycles' SVM stack overflow.
+  reference at the same N (exactness), up to 128 steps (the render time
+  includes Cycles' compile, which grows with the square of the steps).
 """
 
 import os
@@ -118,7 +118,7 @@ def steps_sweep(folder):
     fine = {t: ph.reference(sc, t, hgt, H, M, steps=256, min_steps=256, refine_steps=8) for t in ("RELIEF", "POM")}
     for tech in ("RELIEF", "POM"):
         g = px.ensure_parallax_group(tech, img, tangent_source="ATTRIBUTE")
-        for n in (4, 8, 16, 32, px.CYCLES_MAX_STEPS[tech], 2 * px.CYCLES_MAX_STEPS[tech]):
+        for n in (4, 8, 16, 32, 64, 128):
             mat = bpy.data.materials.new("sweep")
             nt = mat.node_tree
             nt.nodes.clear()
@@ -141,13 +141,11 @@ def steps_sweep(folder):
             ref = fine[tech]
             ref.valid = ref.hit & cover
             st_fine = ph.compare_uv(rendered, ref)
-            over = n > px.CYCLES_MAX_STEPS[tech]
-            out[f"{tech}_{n}"] = {"over_cycles_limit": over,"vs_fine_median": st_fine["median"], "vs_fine_p99": st_fine["p99"],
+            out[f"{tech}_{n}"] = {"vs_fine_median": st_fine["median"], "vs_fine_p99": st_fine["p99"],
                                   "vs_same_median": st_same["median"], "vs_same_max": st_same["max"],
                                   "render_s": dt}
             print(f"steps {tech:6s} {n:3d}: vs 256-step ref median {st_fine['median']:.2e} p99 {st_fine['p99']:.2e}"
-                  f" | vs same-N ref median {st_same['median']:.1e} max {st_same['max']:.1e} | {dt:.2f} s"
-                  + ("  (over the Cycles SVM limit: expected to fail)" if over else ""),
+                  f" | vs same-N ref median {st_same['median']:.1e} max {st_same['max']:.1e} | {dt:.2f} s",
                   flush=True)
             bpy.data.materials.remove(mat)
     return out

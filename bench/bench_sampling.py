@@ -9,7 +9,8 @@ inside a shader repeat zone (the way the ray marchers read heights). Per
 engine: render time of the EXACT material as a ratio to the LINEAR one
 measured in the same run on the same scene (first render, which includes the
 shader compile, at 1 sample; and warm: best of the next renders), plus a
-baseline without reads. Cycles 96 x 96 px, warm renders 16 samples; Eevee
+baseline without reads. The largest read count per mode that Cycles' SVM compiles in this
+loop (a shader that overflows the SVM stack renders black). Cycles 96 x 96 px, warm renders 16 samples; Eevee
 64 x 64 px, 1 sample. Node counts of the two group kinds.
 """
 
@@ -30,7 +31,9 @@ from addon.nodes import sampling  # noqa: E402
 from addon.nodes.common import TreeBuilder  # noqa: E402
 
 QUICK = "--quick" in sys.argv
-READS = 8 if QUICK else 32
+# 16: the most EXACT reads Cycles compiles in this loop (see svm_limits).
+READS = 8 if QUICK else 16
+PROBE = (8, 12, 16, 20, 24, 32, 48, 64, 96, 128)
 REPEAT = 1 if QUICK else 3
 
 
@@ -91,6 +94,26 @@ def cost(folder, engine):
     return rows
 
 
+def svm_limits(folder):
+    """Largest read count per mode that Cycles' SVM compiles here (a failed shader renders 0)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = ph.build_plane_scene(elevation_deg=45.0, resolution=(16, 16), uv_repeat=(2.0, 2.0))
+    image, _ = ph.height_image(np.full((64, 64), 0.5, np.float32), folder)
+    global READS
+    keep, limits = READS, {}
+    for mode in sampling.MODES:
+        limits[mode] = 0
+        for n in PROBE:
+            READS = n
+            mat, socket = _material(image, mode)
+            px = ph.render_emission(sc, mat, socket, "CYCLES", os.path.join(folder, "probe.exr"))
+            if abs(float(np.median(px[..., 0][px[..., 3] > 0.999])) - 0.5) > 1e-3:
+                break
+            limits[mode] = n
+    READS = keep
+    return limits
+
+
 def node_counts(folder):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     image, _ = ph.height_image(np.zeros((8, 8), np.float32), folder)
@@ -101,6 +124,9 @@ def main():
     out = {"reads": READS, "repeat": REPEAT}
     with tempfile.TemporaryDirectory() as folder:
         out["nodes_per_group"] = node_counts(folder)
+        if not QUICK:
+            out["cycles_svm_max_reads"] = svm_limits(folder)
+            print("Cycles SVM: most reads that compile:", out["cycles_svm_max_reads"], flush=True)
         for engine in ("CYCLES", ph.eevee_engine()):
             out[engine] = cost(folder, engine)
             print(engine, {k: {kk: round(vv, 3) for kk, vv in v.items()} for k, v in out[engine].items()},

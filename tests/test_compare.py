@@ -344,14 +344,61 @@ def test_iter_comparison_steps_and_early_close(clean_blender, height_path, tmp_p
     before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "scenes", "images", "node_groups")}
     steps = compare.iter_comparison(_options(height_path, tmp_path, angles=(45,), techniques=("flat",)))
     fractions = []
+    renders = 0
     for fraction, message in steps:
         fractions.append(fraction)
         assert isinstance(message, str) and message
-        if "deg" in message:
-            break  # the first render is done: stop as a UI's Esc would
+        renders += "deg" in message
+        if renders == 2:
+            break  # the first render is done, the second announced: stop as a UI's Esc would
     steps.close()
     assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] < 1.0
     after = {k: len(getattr(bpy.data, k)) for k in before}
     assert after == before
     assert os.path.isfile(os.path.join(tmp_path, compare.render_name("cycles", 45, "displace")))
     assert not os.path.exists(os.path.join(tmp_path, "metrics.json"))
+
+
+def test_command_line_round_trip(height_path, tmp_path):
+    from addon.cli import build_parser
+
+    opts = _options(height_path, tmp_path, angles=(75, 22.5), techniques=("relief", "ppdm"), uv_scale=2.0,
+                    surface="cylinder", shadow="SOFT", shading="EMISSION", steps=12, engines=("cycles", "eevee"))
+    line = compare.command_line(opts)
+    import shlex
+    args = build_parser().parse_args(shlex.split(line)[3:])
+    assert args.height == height_path and args.out == str(tmp_path) and args.engine == "both"
+    assert [float(a) for a in args.angles.split(",")] == [75.0, 22.5]
+    assert args.techniques == "relief,ppdm" and args.uv_scale == 2.0 and args.surface == "cylinder"
+    assert args.shadow == "soft" and args.shading == "emission" and args.steps == 12
+    assert args.height_scale == pytest.approx(H)
+
+
+def test_color_image_option(clean_blender, height_path, tmp_path):
+    cs = compare.build_scene(_options(height_path, tmp_path, techniques=("flat",), color_path=height_path))
+    assert os.path.samefile(bpy.path.abspath(cs.color_image.filepath), height_path)
+    assert not cs.color_image.colorspace_settings.is_data
+    tree = cs.objects["flat"].active_material.node_tree
+    assert any(n.bl_idname == "ShaderNodeTexImage" and n.image == cs.color_image for n in tree.nodes)
+
+
+def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, tmp_path, monkeypatch, capsys):
+    from addon import materials
+
+    real = materials.build_material
+
+    def refuse_relief(obj, technique, *a, **kw):
+        if technique == "RELIEF":
+            raise BumpKitError("RELIEF is switched off for this test")
+        return real(obj, technique, *a, **kw)
+
+    monkeypatch.setattr(materials, "build_material", refuse_relief)
+    code = cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "45", "--techniques",
+                     "flat,relief", "--resolution", "16", "--samples", "1", "--no-cycles-displacement"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "relief" in err and "switched off" in err
+    with open(os.path.join(tmp_path, "metrics.json"), encoding="utf-8") as fh:
+        techs = [r["technique"] for r in json.load(fh)["results"]]
+    assert techs == ["displace", "flat"]
+    assert "switched off" in open(os.path.join(tmp_path, "metrics.md"), encoding="utf-8").read()

@@ -265,3 +265,14 @@ def test_tiny_images():
         assert n.shape == shape + (3,) and np.isfinite(n).all()
         ref = brute_force(np.random.default_rng(1).random(shape).astype(np.float32), "central", "repeat", 2)
         assert np.abs(n - ref).max() < 1e-6
+
+
+@pytest.mark.parametrize("method", hm.METHODS)
+def test_repeat_equals_the_middle_of_a_tiled_bake(method):
+    # Independent check of 'repeat': the map of one tile equals the middle tile
+    # of the map of a 3 x 3 tiling baked with clamped edges.
+    h = np.random.default_rng(11).random((9, 13)).astype(np.float32)
+    tiled = np.tile(h, (3, 3))
+    one = hm.bake_normal_map(h, strength=3, method=method, wrap="repeat", bits=32)
+    big = hm.bake_normal_map(tiled, strength=3, method=method, wrap="clamp", bits=32)
+    assert np.allclose(one, big[9:18, 13:26], atol=1e-6)

@@ -327,18 +327,26 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
     assert np.median(np.abs(results["POM"][..., :2] - results["RELIEF"][..., :2])[near]) < 0.01
 
 
-@pytest.mark.parametrize("technique", ["RELIEF", "POM"])
-def test_cycles_step_limit_still_exact(clean_blender, tmp_path, technique):
-    """At parallax.CYCLES_MAX_STEPS the group still compiles in Cycles (SVM) and
-    matches the reference (one step count above it overflows Cycles' stack)."""
+@pytest.mark.parametrize("technique,steps", [("RELIEF", 256), ("POM", 128)])
+def test_cycles_compiles_many_steps(clean_blender, tmp_path, technique, steps):
+    """Many steps still compile in Cycles (SVM) and match the reference. A first
+    version overflowed Cycles' SVM stack at POM 48 / RELIEF 96 steps (every
+    step's sample chain was compiled up front; see parallax.LINEAR_STATE)."""
     hgt = _height()
-    n = px.CYCLES_MAX_STEPS[technique]
     sc = ph.build_plane_scene(elevation_deg=30.0, resolution=(24, 24))
     img, _ = ph.height_image(hgt, tmp_path)
-    out = _render(sc, _group(technique, img), "CYCLES", tmp_path, "limit", inputs={"Steps": n})
-    ref = ph.reference(sc, technique, hgt, H, M, steps=n, min_steps=MIN_STEPS, refine_steps=REFINE)
+    g = _group(technique, img, shadow="SOFT")
+    inputs = {"Steps": steps, "Shadow Steps": 64, "Light Direction": (0.6, 0.2, 0.3)}
+    out = _render(sc, g, "CYCLES", tmp_path, "many", inputs=inputs)
+    ref = ph.reference(sc, technique, hgt, H, M, steps=steps, min_steps=MIN_STEPS, refine_steps=REFINE)
     st = _compare(out, ref)
     assert st["valid"] > 100 and st["median"] < 1e-4 and st["p99"] < 1e-3, st
+    lit = _render(sc, g, "CYCLES", tmp_path, "many_shadow", output="Shadow", inputs=inputs)[..., 0]
+    valid = ref.valid
+    l_ts = raymarch.view_to_texture(np.array([0.6, 0.2, 0.3]), sc.S, sc.T, sc.N)
+    expect = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0),
+                             steps=64, mode="SOFT", softness=0.1)
+    assert np.median(np.abs(lit[valid] - expect)) < 1e-3
 
 
 @pytest.mark.parametrize("source", ["NORMAL_MAP", "HYBRID_BLUE", "HYBRID_ALPHA"])

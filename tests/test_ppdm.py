@@ -324,7 +324,7 @@ def test_cycles_hard_shadow(clean_blender, tmp_path):
     sc, img, atlas, layout, h = _scene(tmp_path, 45)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD")
     mat, gn = _material(g)
-    light = np.array([0.6, 0.2, 0.35])
+    light = np.array([0.8, 0.2, 0.15])
     light /= np.linalg.norm(light)
     gn.inputs["Light Direction"].default_value = tuple(light)
     r = _render(sc, mat, gn.outputs["Shadow"], "CYCLES", tmp_path, "cycles_shadow")

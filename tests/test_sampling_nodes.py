@@ -26,6 +26,8 @@ import pytest
 
 from addon.core import texture
 from addon.core.errors import ImageReadError, InvalidImageError
+from addon.imageio import read_image, write_image
+from addon.images import load_image
 from addon.nodes import sampling
 from addon.nodes.common import TreeBuilder, group_sockets
 
@@ -270,8 +272,6 @@ def test_eevee_channels_and_colour(clean_blender, tmp_path):
     rng = np.random.default_rng(11)
     rgba = rng.random((H, W, 4)).astype(np.float32)
     path = tmp_path / "rgba.exr"
-    from addon.imageio import write_image
-    from addon.images import load_image
     write_image(os.fspath(path), rgba, bits=32, overwrite=True)
     image = load_image(path, non_color=True, check_existing=False, alpha_mode="CHANNEL_PACKED")
     image.use_half_precision = False
@@ -309,13 +309,8 @@ LOOP_STEPS = 5
 LOOP_DELTA = (0.043, -0.029)  # UV step per iteration (texels: ~1.0, ~0.6)
 
 
-def _loop_material(image, name):
-    """Emission R, G = split mean of h(uv + k * delta), k < 5, summed in a repeat zone; B = s.
-
-    One group node per read inside the zone, as the ray marchers use it.
-    """
-    mat = _new_material(name)
-    b = TreeBuilder(mat.node_tree)
+def _loop_mean(b, image, mode="EXACT", steps=LOOP_STEPS):
+    """Mean of h(uv + k * delta), k < steps, summed in a repeat zone: one group node per read."""
     uv = _map(b, b.node("ShaderNodeUVMap").outputs["UV"], 1.0, REPEAT_SHIFT)
     rin = b.node("GeometryNodeRepeatInput")
     rout = b.node("GeometryNodeRepeatOutput")
@@ -323,21 +318,28 @@ def _loop_material(image, name):
     rout.repeat_items.clear()
     rout.repeat_items.new("FLOAT", "Acc")
     rout.repeat_items.new("VECTOR", "UV")
-    rin.inputs["Iterations"].default_value = LOOP_STEPS
+    rin.inputs["Iterations"].default_value = steps
     rin.inputs["Acc"].default_value = 0.0
     b.link(uv, rin.inputs["UV"])
-    h = sampling.add_bilinear_node(b, image, rin.outputs["UV"])
+    h = sampling.add_bilinear_node(b, image, rin.outputs["UV"], mode=mode)
     b.link(b.add(rin.outputs["Acc"], h), rout.inputs["Acc"])
     b.link(b.vadd(rin.outputs["UV"], (LOOP_DELTA[0], LOOP_DELTA[1], 0.0)), rout.inputs["UV"])
-    mean = b.div(rout.outputs["Acc"], float(LOOP_STEPS))
+    return b.div(rout.outputs["Acc"], float(steps))
+
+
+def _loop_material(image, name):
+    """Emission-ready: the loop mean, s and t of the unmapped UV."""
+    mat = _new_material(name)
+    b = TreeBuilder(mat.node_tree)
+    mean = _loop_mean(b, image)
     s, t, _ = b.separate(b.node("ShaderNodeUVMap").outputs["UV"])
     return mat, b, mean, s, t
 
 
-def _loop_reference(heights, uv):
+def _loop_reference(heights, uv, steps=LOOP_STEPS):
     s, t = _map_np(uv, 1.0, REPEAT_SHIFT)
     return np.mean([texture.sample_bilinear(heights, s + k * LOOP_DELTA[0], t + k * LOOP_DELTA[1])
-                    for k in range(LOOP_STEPS)], axis=0)
+                    for k in range(steps)], axis=0)
 
 
 @pytest.mark.skipif(not hasattr(bpy.types, "GeometryNodeRepeatInput"), reason="no repeat zones before 5.0")
@@ -372,3 +374,51 @@ def test_renamed_images_never_repoint_a_group(clean_blender):
     assert {n.image for n in g1.nodes if n.bl_idname == "ShaderNodeTexImage"} == {first}
     assert {n.image for n in g2.nodes if n.bl_idname == "ShaderNodeTexImage"} == {second}
     assert sampling.ensure_bilinear_group(second) is g2
+
+
+def _render_as_is(info, engine, path):
+    """Render the plane's material without touching its outputs; (h, w, 4) file order."""
+    scene = info.scene
+    ph.configure_engine(scene, engine)
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = os.fspath(path)
+    bpy.ops.render.render(write_still=True)
+    return read_image(os.fspath(path)).pixels.astype(np.float32)
+
+
+@pytest.mark.skipif(not hasattr(bpy.types, "GeometryNodeRepeatInput"), reason="no repeat zones before 5.0")
+def test_one_material_per_engine_outputs(clean_blender, tmp_path):
+    """EXACT under an EEVEE-target output, LINEAR under a CYCLES-target one, 32 reads each.
+
+    Cycles compiles only its own output's nodes: 32 EXACT reads in a repeat
+    zone overflow Cycles' SVM stack (bpy 5.0.1: EXACT compiles up to 16 reads
+    in such a loop, LINEAR up to 64), yet this material renders right in both.
+    """
+    steps = 32
+    heights = _heights(13)
+    image, _ = ph.height_image(heights, tmp_path)
+    image.use_half_precision = False
+    info = _scene()
+    mat = _new_material("per engine")
+    b = TreeBuilder(mat.node_tree)
+    for target, mode in (("EEVEE", "EXACT"), ("CYCLES", "LINEAR")):
+        mean = _loop_mean(b, image, mode=mode, steps=steps)
+        s, t, _ = b.separate(b.node("ShaderNodeUVMap").outputs["UV"])
+        rgb = b.combine(*_split(b, mean), s) if target == "EEVEE" else b.combine(mean, s, t)
+        emit = b.node("ShaderNodeEmission")
+        b.link(rgb, emit.inputs["Color"])
+        out = b.node("ShaderNodeOutputMaterial", target=target)
+        b.link(emit.outputs["Emission"], out.inputs["Surface"])
+    ph.assign_material(info, mat)
+    uv0, _, hit, _ = info.rays()
+
+    px = _render_as_is(info, "EEVEE", tmp_path / "eevee.exr")
+    valid = _interior(hit & (px[..., 3] > 0.999))
+    e_eevee = _errors(_unsplit(px[..., 0], px[..., 1]), _loop_reference(heights, uv0, steps), valid)
+    px = _render_as_is(info, "CYCLES", tmp_path / "cycles.exr")
+    valid = _interior(hit & (px[..., 3] > 0.999))
+    e_cycles = _errors(px[..., 0], _loop_reference(heights, px[..., 1:3].astype(np.float64), steps), valid)
+    print(f"per-engine outputs, {steps} reads, max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
+    assert e_eevee[0] < 1e-4
+    assert e_cycles[0] < 1e-4

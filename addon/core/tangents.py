@@ -228,26 +228,22 @@ def _unit_normals(nrm):
 _Z = np.array([[0.0], [0.0], [1.0]])
 
 
-def _lengyel_corners(pos, uv, poly_sizes, n_corners):
-    """Angle-weighted sums of per-triangle S, T at each corner.
+def _triangle_terms(p0, p1, p2, u0, u1, u2):
+    """Lengyel's S, T of triangles and their angle weights at the three corners.
 
-    pos (3, L) corner positions, uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
+    p* (3, F) corner positions, u* (2, F) corner UVs (views are fine).
+    Returns ``S, T (3, F)`` and ``w (3, F)`` (zero for degenerate UV triangles).
     """
-    tri = fan_triangles(poly_sizes)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    p0 = pos[:, a]
-    e1 = pos[:, b] - p0
-    e2 = pos[:, c] - p0
-    u0 = uv[:, a]
-    d1 = uv[:, b] - u0
-    d2 = uv[:, c] - u0
+    e1 = p1 - p0
+    e2 = p2 - p0
+    d1 = u1 - u0
+    d2 = u2 - u0
     det = d1[0] * d2[1] - d1[1] * d2[0]
     scale = np.hypot(d1[0], d1[1]) * np.hypot(d2[0], d2[1])
     valid = (np.abs(det) > DET_EPS * scale) & (scale > 0.0)
     r = np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
     S = (d2[1] * e1 - d1[1] * e2) * r
     T = (d1[0] * e2 - d2[0] * e1) * r
-
     # Interior angle of the triangle at each of its corners (3D); |u x v| is
     # twice the area at every corner, so one cross product serves all three.
     area2 = _norm(_cross(e1, e2))
@@ -255,10 +251,60 @@ def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     # e3 = e2 - e1: e1.e3 = d12 - d11, e2.e3 = d22 - d12
     w = np.stack([np.arctan2(area2, d12), np.arctan2(area2, d11 - d12), np.arctan2(area2, d22 - d12)])
     w *= valid
+    return S, T, w
+
+
+def _lengyel_uniform(pos, uv, n):
+    """:func:`_lengyel_corners` for a mesh whose polygons all have ``n`` (3 or 4) corners.
+
+    The fan triangles are strided views of the corner arrays (no index
+    gathers, no reduceat); the sums are added in the same order as the
+    general path, so the results are bitwise the same.
+    """
+    L = pos.shape[1]
+    P = L // n
+    pc = pos.reshape(3, P, n)
+    uc = uv.reshape(2, P, n)
+    sum_S = np.empty((3, P, n))
+    sum_T = np.empty((3, P, n))
+    sum_w = np.empty((P, n))
+    if n == 3:
+        S, T, w = _triangle_terms(pc[:, :, 0], pc[:, :, 1], pc[:, :, 2], uc[:, :, 0], uc[:, :, 1], uc[:, :, 2])
+        sum_w[:] = w.T
+        for acc, V in ((sum_S, S), (sum_T, T)):
+            for k in range(3):
+                np.multiply(V, w[k], out=acc[:, :, k])
+    else:
+        S0, T0, w0 = _triangle_terms(pc[:, :, 0], pc[:, :, 1], pc[:, :, 2], uc[:, :, 0], uc[:, :, 1], uc[:, :, 2])
+        S1, T1, w1 = _triangle_terms(pc[:, :, 0], pc[:, :, 2], pc[:, :, 3], uc[:, :, 0], uc[:, :, 2], uc[:, :, 3])
+        # corner 0: both triangles' first corner; 1: tri 0's second; 2: tri 1's
+        # second plus tri 0's third; 3: tri 1's third.
+        sum_w[:, 0] = w0[0] + w1[0]
+        sum_w[:, 1] = w0[1]
+        sum_w[:, 2] = w1[1] + w0[2]
+        sum_w[:, 3] = w1[2]
+        for acc, V0, V1 in ((sum_S, S0, S1), (sum_T, T0, T1)):
+            acc[:, :, 0] = V0 * w0[0] + V1 * w1[0]
+            np.multiply(V0, w0[1], out=acc[:, :, 1])
+            acc[:, :, 2] = V1 * w1[1] + V0 * w0[2]
+            np.multiply(V1, w1[2], out=acc[:, :, 3])
+    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+
+
+def _lengyel_corners(pos, uv, poly_sizes, n_corners):
+    """Angle-weighted sums of per-triangle S, T at each corner.
+
+    pos (3, L) corner positions, uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
+    """
+    sizes = np.asarray(poly_sizes, dtype=np.int64)
+    if sizes.size and sizes[0] in (3, 4) and (sizes == sizes[0]).all():
+        return _lengyel_uniform(pos, uv, int(sizes[0]))
+    tri = fan_triangles(sizes)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    S, T, w = _triangle_terms(pos[:, a], pos[:, b], pos[:, c], uv[:, a], uv[:, b], uv[:, c])
     # Fan structure: the second and third corners of the triangles are distinct
     # within each slot, so a plain indexed add is exact there; the first corner
     # repeats over a polygon's consecutive triangles and is summed with reduceat.
-    sizes = np.asarray(poly_sizes, dtype=np.int64)
     ntri = sizes - 2
     seg = np.cumsum(ntri) - ntri
     first = polygon_starts(sizes)

@@ -71,9 +71,13 @@ Eevee: its default anisotropic filtering (a user preference) blurs the height
 where the shifted UV jumps (occlusion edges); renders compared with the
 reference turn it off.
 
-Cycles compiles node groups to SVM with a fixed stack; POM beyond 44 steps
-and RELIEF beyond 64 overflow it (:data:`CYCLES_MAX_STEPS`); use Eevee or the
-OSL shader for more.
+Cycles compiles node groups to SVM with a fixed stack. A loop body whose
+nodes do not all wait for the previous step overflows it ("out of SVM stack
+space, shader too big": POM at 48 steps, RELIEF at 96 in a first version);
+the steps here are built so that every node depends on the previous step
+(see the note above LINEAR_STATE), and POM and RELIEF compile and match the
+reference up to 1024 steps (the inputs' maximum; compile time grows with
+the square of the steps: about a minute at 1024).
 """
 
 import bpy
@@ -96,12 +100,6 @@ BITANGENT_ATTR = "bumpkit_bitangent"
 REC709 = (0.2126, 0.7152, 0.0722)
 # Keeps 1 / Vz finite at grazing angles and behind the polygon.
 MIN_VZ = 1e-4
-#: Largest Steps that Cycles (SVM, bpy 5.0.1) compiles for these groups, for
-#: the repeat-zone and the unrolled variant alike (Cycles inlines both):
-#: beyond them Cycles logs "out of SVM stack space, shader too big" and the
-#: material renders wrong. Measured: POM 44 works, 48 fails; RELIEF (6 refine
-#: steps) 64 works, 96 fails. Eevee and OSL have no such limit.
-CYCLES_MAX_STEPS = {"POM": 44, "RELIEF": 64}
 
 
 def default_loop():
