@@ -30,6 +30,9 @@ SOURCE_PROP = "bumpkit_height_source"
 GATHER_PROP = "bumpkit_atlas_gather"  # as nodes.ppdm.GATHER_PROP
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
 MAX_ATLAS_WIDTH = 16384
+#: Largest tile side chosen by itself (size=None): 16 x 512 x 512 voxels bake
+#: in seconds and the RGBA atlas stays near 70 MB; Donnelly used 256.
+DEFAULT_MAX_TILE = 512
 
 
 def sidecar_path(path):
@@ -40,7 +43,8 @@ def sidecar_path(path):
 def fit_size(rows, cols, slices, size=None):
     """Tile size ``(rows, cols)`` for a height map: ``size`` if given (int
     for square or a pair), else the map's own, shrunk (keeping the aspect)
-    so that the strip atlas is at most :data:`MAX_ATLAS_WIDTH` wide."""
+    so that no side passes :data:`DEFAULT_MAX_TILE` and the strip atlas is
+    at most :data:`MAX_ATLAS_WIDTH` wide."""
     if size is not None:
         if np.isscalar(size):
             size = (int(size), int(size))
@@ -56,9 +60,10 @@ def fit_size(rows, cols, slices, size=None):
     limit = MAX_ATLAS_WIDTH // slices - 2
     if limit < 1:
         raise BumpKitError(f"{slices} slices do not fit in an atlas {MAX_ATLAS_WIDTH} texels wide")
-    if cols <= limit:
+    scale = min(1.0, limit / cols, DEFAULT_MAX_TILE / max(rows, cols))
+    if scale >= 1.0:
         return rows, cols
-    return max(1, int(round(rows * limit / cols))), limit
+    return max(1, int(round(rows * scale))), max(1, min(limit, int(round(cols * scale))))
 
 
 def bake_atlas(height, slices=16, size=None, wrap="repeat"):

@@ -271,6 +271,15 @@ def _height_image(name="h", size=(16, 12)):
     return array_to_image(name, h, float_buffer=True), h
 
 
+def test_fit_size():
+    assert distance_maps.fit_size(300, 200, 16) == (300, 200)
+    assert distance_maps.fit_size(2048, 1024, 16) == (512, 256)  # the default cap, aspect kept
+    assert distance_maps.fit_size(100, 1000, 64) == (25, 254)  # 64 * (254 + 2) = 16384
+    assert distance_maps.fit_size(64, 64, 16, size=(32, 48)) == (32, 48)
+    with pytest.raises(BumpKitError):
+        distance_maps.fit_size(64, 64, 16, size=2000)
+
+
 def test_ensure_distance_atlas(clean_blender):
     from addon.images import image_to_array
 

@@ -234,15 +234,16 @@ def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
     assert stats2["median"] < 2e-4, stats2
 
 
-def test_eevee_matches_reference(clean_blender, tmp_path):
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
     from addon.nodes.ppdm import ensure_ppdm_group
 
-    sc, img, atlas, layout, h = _scene(tmp_path, 45)
+    sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
     mat, gn = _material(g)
-    r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, "eevee_45")
+    r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, f"eevee_{elevation}")
     stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
-    assert stats["valid"] > 0.8 * stats["pixels"]
+    assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
     # Eevee samples the atlas in half float on the GPU: a little looser than Cycles.
     assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
 

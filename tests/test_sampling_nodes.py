@@ -33,7 +33,7 @@ from addon.nodes.common import TreeBuilder, group_sockets
 
 W, H = 24, 20
 ELEVATION = 20.0
-REPEAT_SHIFT = (0.37, 0.21)  # added to the tiled UV (3 x 3 tiles)
+REPEAT_SHIFT = (-0.37, -0.21)  # added to the tiled UV (3 x 3 tiles): negative UVs and tile seams
 CLAMP_SCALE, CLAMP_SHIFT = 1.4 / 3.0, (-0.2, -0.2)  # UV in [-0.2, 1.2]
 EXACT_BOUND = 2e-3
 

@@ -50,7 +50,7 @@ def add_parser(subparsers):
     p.add_argument("--slices", type=int, default=16, metavar="D", help="depth slices D (default 16)")
     p.add_argument("--size", type=int, default=None, metavar="W",
                    help="resample the height map to W x W texels first (default: its own size, "
-                        "shrunk only if the atlas would pass 16384 texels)")
+                        "shrunk to at most 512 a side; finer volumes follow narrow grooves better)")
     p.add_argument("--bits", type=int, choices=(8, 16, 32), default=None,
                    help="8 or 16-bit integer, or 32 float (default 16; 32 for EXR; 16 in EXR = half)")
     p.add_argument("--wrap", default="repeat", choices=("repeat", "clamp"),
