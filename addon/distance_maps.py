@@ -9,10 +9,15 @@ the file's metadata, under ``bumpkit:distance_layout`` and
 replaces an existing file unless ``overwrite``.
 
 Blender: :func:`ensure_distance_atlas` builds a float Non-Color image named
-``"<height> distance D<slices>"`` (plus the size when resampled), stores the
-layout in the image's custom property ``bumpkit_distance_layout`` and reuses
-a matching image instead of rebuilding; an image of that name that is not a
-matching atlas is never touched (the new one gets a free name).
+``"<height> distance D<slices>"`` (plus the size when resampled), RGBA
+"gather" packed for the PPDM shader (R is the atlas itself, G, B, A the
+right, upper and upper-right neighbours; alpha mode Channel Packed; see
+core.distance.gather_quads), packed into the .blend. It stores the layout in
+the image's custom property ``bumpkit_distance_layout`` and reuses a
+matching image instead of rebuilding; an image of that name that is not a
+matching atlas is never touched (the new one gets a free name). Saving such
+an image to a file (:func:`write_atlas_file`) writes the plain one-channel
+atlas.
 """
 
 import json
@@ -248,6 +253,63 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     image[SOURCE_PROP] = height_image.name
     image[GATHER_PROP] = 1
     # Kept with the .blend: a generated image is lost on save otherwise.
+    try:
+        image.pack()
+    except RuntimeError:
+        pass
+    return image, layout
+
+
+CONE_PROP = "bumpkit_cone_layout"
+
+
+def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, channel=None):
+    """Height and cone ratios of a Blender height image for CONE, baked when missing.
+
+    One float image ``"<height> cone R<radius>"``: a two-tile atlas in the
+    PPDM layout (core.distance.pack_atlas with slices = 2): tile 0 holds the
+    height, tile 1 the cone ratio (texels per unit height,
+    core.distance.cone_ratios), RGBA gather packed like the distance atlas.
+    A matching image is reused; a foreign image of that name is never
+    touched. Returns ``(image, layout)``.
+    """
+    import bpy
+
+    from .images import array_to_image, height_from_image
+
+    if height_image is None:
+        raise BumpKitError("no height image given")
+    name = f"{height_image.name} cone R{int(radius)}"
+    existing = bpy.data.images.get(name)
+    layout = None
+    if existing is not None and existing.get(CONE_PROP):
+        try:
+            layout = json.loads(existing[CONE_PROP])
+        except ValueError:
+            layout = None
+    matches = (layout is not None and layout.get("wrap") == wrap and existing.get(SOURCE_PROP) == height_image.name
+               and (layout["tile_height"], layout["tile_width"]) == tuple(height_image.size)[::-1])
+    if matches and not overwrite:
+        return existing, layout
+    height = height_from_image(height_image, channel=channel)
+    cones = core.cone_ratios(height, radius=radius, wrap=wrap)
+    atlas, layout = core.pack_atlas(np.stack([height, cones]), wrap=wrap)
+    layout = dict(layout, content="tile 0: height h, tile 1: cone ratio (texels per unit h)", radius=int(radius),
+                  normalisation="none (float)", source=height_image.name)
+    quads = core.gather_quads(atlas)
+    if matches:
+        image = array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
+                               alpha_mode="CHANNEL_PACKED")
+    else:
+        unique = name
+        i = 1
+        while unique in bpy.data.images:
+            unique = f"{name}.{i:03d}"
+            i += 1
+        image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
+    image[CONE_PROP] = json.dumps(layout, sort_keys=True)
+    image[SOURCE_PROP] = height_image.name
+    image[GATHER_PROP] = 1
     try:
         image.pack()
     except RuntimeError:

@@ -232,7 +232,8 @@ def _record(mat, technique, height_scale, midlevel):
 def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=1.0, color_image=None,
                    normal_image=None, hybrid_image=None, steps=32, min_steps=8, refine_steps=6, shadow="NONE",
                    light_direction=(0.0, 0.0, 1.0), use_osl=False, tangent_source="MIKKTSPACE", wrap="REPEAT",
-                   name=None, shadow_steps=16, shadow_softness=0.1, hybrid_mode=None, loop=None, assign=True):
+                   name=None, shadow_steps=16, shadow_softness=0.1, hybrid_mode=None, loop=None, assign=True,
+                   sampling="EXACT"):
     """A new material of ``technique`` on ``obj`` (see the module docstring).
 
     Parameters
@@ -256,6 +257,10 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
         a suffix when taken, never replacing an existing material)
     loop : None (default of the Blender version), 'REPEAT' or 'UNROLLED'
     assign : put every face of the mesh on the new material slot
+    sampling : height reads of the parallax groups: 'EXACT' (bilinear from
+        four Closest reads: exact in Eevee too, about 1.5x the Cycles cost) or
+        'LINEAR' (one Linear read: exact in Cycles, blurred by Eevee's texture
+        filtering at grazing angles); see nodes.parallax.ensure_height_group
 
     Returns
     -------
@@ -362,7 +367,8 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             group = px.ensure_parallax_group(technique, height_image, loop=loop, steps=int(steps),
                                              min_steps=int(min_steps), refine_steps=int(refine_steps),
                                              tangent_source=tangent_source, wrap=wrap, normal_source=normal_source,
-                                             normal_image=nimg, shadow=shadow, shadow_steps=int(shadow_steps))
+                                             normal_image=nimg, shadow=shadow, shadow_steps=int(shadow_steps),
+                                         sampling=sampling)
             node = m.node("ShaderNodeGroup", (-500, 0))
             node.node_tree = group
         node.label = f"BumpKit {technique}"

@@ -101,6 +101,10 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     engine: bpy.props.EnumProperty(name="Engine", items=_ENGINES, default="AUTO")
     tangent_source: bpy.props.EnumProperty(name="Tangents", items=_TANGENTS, default="MIKKTSPACE")
     wrap: bpy.props.EnumProperty(name="Edges", items=_WRAPS, default="REPEAT")
+    sampling: bpy.props.EnumProperty(
+        name="Height Reads", default="EXACT",
+        items=[("EXACT", "Exact", "Bilinear from four unfiltered reads: matches the reference in Eevee and Cycles"),
+               ("LINEAR", "Linear", "One filtered read: faster in Cycles, blurred by Eevee at grazing angles")])
 
     @classmethod
     def poll(cls, context):
@@ -146,7 +150,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             color_image=color, normal_image=normal, hybrid_image=hybrid, steps=self.steps,
             min_steps=self.min_steps, refine_steps=self.refine_steps, shadow=self.shadow,
             light_direction=direction, use_osl=use_osl, tangent_source=self.tangent_source, wrap=self.wrap,
-            shadow_steps=self.shadow_steps, shadow_softness=self.shadow_softness)
+            shadow_steps=self.shadow_steps, shadow_softness=self.shadow_softness, sampling=self.sampling)
         if use_osl:
             from . import osl
 
@@ -181,6 +185,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             layout.prop(self, "engine")
             layout.prop(self, "tangent_source")
             layout.prop(self, "wrap")
+            layout.prop(self, "sampling")
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)

@@ -175,6 +175,22 @@ def test_sample_atlas_is_trilinear_volume_lookup(wrap):
     assert np.allclose(got, expected, atol=1e-12)
 
 
+@pytest.mark.parametrize("wrap", ["repeat", "clamp"])
+def test_gathered_atlas_reads_the_same(wrap):
+    """The RGBA gather packing (one Closest read per slice in the shader) gives sample_atlas's values."""
+    rng = np.random.default_rng(8)
+    vol = rng.random((5, 7, 9))
+    atlas, layout = dist.pack_atlas(vol, wrap=wrap)
+    quads = dist.gather_quads(atlas)
+    assert quads.shape == atlas.shape + (4,) and np.array_equal(quads[..., 0], atlas)
+    # G is the right neighbour, B the one above (previous file row).
+    assert quads[3, 4, 1] == atlas[3, 5] and quads[3, 4, 2] == atlas[2, 4] and quads[3, 4, 3] == atlas[2, 5]
+    s, t, level = rng.uniform(-0.5, 1.5, (3, 500))
+    level = level * 3 + 1
+    assert np.allclose(dist.sample_gathered(quads, layout, s, t, level), dist.sample_atlas(atlas, layout, s, t, level),
+                       atol=1e-6)
+
+
 # -- files and the command line ---------------------------------------------
 
 @pytest.fixture

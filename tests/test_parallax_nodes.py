@@ -12,10 +12,14 @@ Bounds (measured with bpy 5.0.1 on this machine, then given headroom):
   Cycles' ~0.05 px sample offset flipping a step decision next to a crossing.
   Bound: median 1e-4, p99 1e-3, max 0.01.
 * Eevee writes its render in half floats (spacing 1/2048 near 1, so about
-  5e-4 on the plain UV) and filters textures on the GPU: median 1e-3,
-  p99 6e-3, max 0.03. Eevee's anisotropic filtering (a user preference,
-  2x by default) blurs the height across discontinuities of the shifted UV
-  and is switched off for the exactness renders.
+  5e-4 on the plain UV). With Linear height reads (sampling LINEAR) its
+  texture filtering blurs the height where the shifted UV's derivatives are
+  large: anisotropic filtering (a user preference, 2x by default, switched
+  off here) across occlusion edges, mipmaps at grazing angles (p99 0.02 at
+  20 degrees). LINEAR at 45 degrees: median 2.4e-4, p99 3.2e-3, max 9e-3;
+  bound median 1e-3, p99 6e-3, max 0.03. EXACT reads (four Closest taps,
+  unfiltered, immune to both) at 20 degrees: median 2.3e-4, p99 <= 8e-4,
+  max 0.022 (PARALLAX, one pixel at an edge); bound p99 2e-3, max 0.03.
 """
 
 import math
@@ -153,18 +157,20 @@ def test_cycles_matches_reference(clean_blender, tmp_path, technique, elevation)
     assert np.median(d_err) < 1e-4 * 10 and np.percentile(d_err, 99) < 0.01 * H, (np.median(d_err), d_err.max())
 
 
-def test_eevee_matches_reference(clean_blender, tmp_path, no_aniso):
+@pytest.mark.parametrize("elevation,sampling", [(45.0, "LINEAR"), (20.0, "EXACT")])
+def test_eevee_matches_reference(clean_blender, tmp_path, no_aniso, elevation, sampling):
     hgt = _height()
-    sc = ph.build_plane_scene(elevation_deg=45.0, resolution=(48, 48))
+    sc = ph.build_plane_scene(elevation_deg=elevation, resolution=(48, 48))
     img, _ = ph.height_image(hgt, tmp_path)
     for technique in px.TECHNIQUES:
-        out = _render(sc, _group(technique, img), ph.eevee_engine(), tmp_path, technique)
+        out = _render(sc, _group(technique, img, sampling=sampling), ph.eevee_engine(), tmp_path, technique)
         ref = ph.reference(sc, technique, hgt, H, M, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE)
         st = _compare(out, ref)
-        _preview(f"eevee_{technique}_45", out)
-        assert st["valid"] > 500, (technique, st)
+        _preview(f"eevee_{technique}_{int(elevation)}_{sampling}", out)
+        print(technique, elevation, {k: v for k, v in st.items() if k != "error"})
+        assert st["valid"] > 300, (technique, st)
         assert st["median"] < 1e-3, (technique, st)
-        assert st["p99"] < 6e-3, (technique, st)
+        assert st["p99"] < (6e-3 if sampling == "LINEAR" else 2e-3), (technique, st)
         assert st["max"] < 0.03, (technique, st)
 
 
@@ -377,3 +383,18 @@ def test_shading_normal_from_maps(clean_blender, tmp_path, source):
     expect = np.array([-H * 2.0, 0.0, 4.0])
     expect /= np.linalg.norm(expect)
     assert np.max(np.abs(out[..., :3][inside] - expect)) < 1e-4
+
+
+@pytest.mark.parametrize("wrap", ["REPEAT", "CLAMP"])
+def test_exact_sampling_matches_in_cycles(clean_blender, tmp_path, wrap):
+    """The four-tap bilinear (sampling EXACT) is Blender's Linear read rebuilt from
+    Closest reads: it matches the reference in Cycles, at the edges too."""
+    hgt = _height()
+    sc = ph.build_plane_scene(elevation_deg=20.0, resolution=(40, 40))
+    img, _ = ph.height_image(hgt, tmp_path)
+    g = _group("RELIEF", img, sampling="EXACT", wrap=wrap)
+    assert "exact" in g.name
+    out = _render(sc, g, "CYCLES", tmp_path, "exact", inputs={"Height Scale": 0.4})
+    ref = ph.reference(sc, "RELIEF", hgt, 0.4, M, steps=STEPS, refine_steps=REFINE, wrap=wrap.lower())
+    st = _compare(out, ref)
+    assert st["valid"] > 150 and st["median"] < 1e-4 and st["p99"] < 1e-3, st

@@ -244,8 +244,8 @@ def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
     r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, f"eevee_{elevation}")
     stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
     assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
-    # Eevee samples the atlas in half float on the GPU: a little looser than Cycles.
-    assert stats["median"] < 1e-3 and stats["p99"] < 1e-2, stats
+    # Eevee lands on pixel centres but computes in GPU float (atlas in half float): ~1e-4.
+    assert stats["median"] < 5e-4 and stats["p99"] < 2e-3, stats
 
 
 @pytest.mark.parametrize("elevation", [45, 20])
@@ -336,3 +336,60 @@ def test_cycles_hard_shadow(clean_blender, tmp_path):
                     steps=16, mode="HARD")
     assert 0.1 < lit.mean() < 0.9  # both lit and shadowed pixels
     assert np.mean((r[..., 0][valid] > 0.5) == (lit > 0.5)) > 0.97
+
+
+# -- CONE (cone step mapping, Dummer 2006) ------------------------------------
+
+def test_cone_ratios_are_conservative():
+    rng = np.random.default_rng(4)
+    h = rng.random((12, 14)) ** 3
+    cones = dist.cone_ratios(h, radius=20, wrap="clamp")
+    # Brute force over every pair: no texel pokes into any cone.
+    r, c = np.indices(h.shape)
+    for i in range(h.shape[0]):
+        for j in range(h.shape[1]):
+            d = np.hypot(r - i, c - j)
+            higher = h > h[i, j]
+            if higher.any():
+                exact = (d[higher] / (h[higher] - h[i, j])).min()
+                assert cones[i, j] == pytest.approx(min(exact, 20.0), rel=1e-6)
+
+
+@pytest.mark.parametrize("elevation", [45, 20])
+def test_cone_step_against_relief(elevation):
+    from addon.core.sphere_trace import cone_step
+
+    h = _sine()
+    H = 0.05
+    uv0, v = _rays(600, elevation, seed=3)
+    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=14)
+    uv, depth, _ = cone_step(h, dist.cone_ratios(h, 32), H, 1.0, uv0, v, steps=32)
+    err = np.abs(uv - ref_uv).max(axis=1) * 64
+    assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.5
+    flat = np.full((16, 16), 0.25)
+    _, d, _ = cone_step(flat, dist.cone_ratios(flat, 8), H, 1.0, uv0, v, steps=4)
+    assert np.abs(d - 0.75 * H).max() < 1e-9
+
+
+def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
+    from addon.core.sphere_trace import cone_step
+    from addon.nodes.ppdm import ensure_cone_group
+
+    sc, img, _, _, h = _scene(tmp_path, 45)
+    cone_img, layout = distance_maps.ensure_cone_map(img, radius=16)
+    assert distance_maps.ensure_cone_map(img, radius=16)[0] == cone_img  # reused
+    tiles = dist.unpack_atlas(image_to_array(cone_img)[:, :, 0], layout)
+    g = ensure_cone_group(img, cone_img, layout, steps=16, tangent_source="ATTRIBUTE")
+    uv0, v, hit, _ = sc.rays()
+    idx = hit.ravel()
+    uv = np.full(uv0.shape, np.nan)
+    uv.reshape(-1, 2)[idx] = cone_step(tiles[0], tiles[1], H_RENDER, 1.0, uv0.reshape(-1, 2)[idx],
+                                       v.reshape(-1, 3)[idx], steps=16)[0]
+    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
+    ref = ph.Reference(uv, np.zeros(hit.shape), np.ones(hit.shape), uv0, hit, valid)
+    for engine, tol in (("CYCLES", 2e-4), (ph.eevee_engine(), 5e-4)):
+        mat, gn = _material(g)
+        r = _render(sc, mat, gn.outputs["UV"], engine, tmp_path, f"cone_{engine.lower()}")
+        stats = ph.compare_uv(r, ref)
+        assert stats["valid"] > 0.8 * stats["pixels"]
+        assert stats["median"] < tol and stats["p99"] < 10 * tol, (engine, stats)

@@ -7,8 +7,11 @@ minification, wrapping and edge clamping all occur, and compares every
 interior pixel with :func:`addon.core.texture.sample_bilinear` at the same UV.
 
 * Eevee (1 TAA sample) lands on pixel centres, so its UVs are the analytic
-  camera rays (tests/parallax_harness.py); its film is half float (ulp 2^-11
-  in [0.5, 1)).
+  camera rays (tests/parallax_harness.py). Its film is half float (ulp 2^-11
+  in [0.5, 1)), so values are read back split as (floor(16 v), fract(16 v)),
+  good to ~1.5e-5. A float image's ``use_half_precision`` (Blender's default,
+  also for a 32-bit EXR) makes Eevee's texture half float (2.4e-4); the tests
+  switch it off except where that default is measured.
 * Cycles (1 sample, 0.01 box filter) lands within ~0.05 px of the centres, so
   every Cycles render carries the unmapped UV in G and B (32-bit float) and the
   reference is taken at that UV.
@@ -102,6 +105,7 @@ def test_exact_nodes_and_group_interface(clean_blender, tmp_path):
     assert g.name == f"BumpKit Bilinear v1 [{image.name}]"
     assert group_sockets(g) == (["UV"], ["Height"])
     assert sampling.ensure_bilinear_group(image) is g  # reused, not rebuilt
+    assert sampling.ensure_bilinear_group(image, wrap="repeat", channel=None) is g
     gc = sampling.ensure_bilinear_group(image, wrap="CLAMP", mode="LINEAR", channel="COLOR")
     assert gc.name == f"BumpKit Bilinear v1 clamp linear COLOR [{image.name}]"
     assert group_sockets(gc) == (["UV"], ["Color", "Alpha"])
@@ -422,3 +426,17 @@ def test_one_material_per_engine_outputs(clean_blender, tmp_path):
     print(f"per-engine outputs, {steps} reads, max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
     assert e_eevee[0] < 1e-4
     assert e_cycles[0] < 1e-4
+
+
+def test_resized_image_rebuilds_its_group(clean_blender):
+    image = bpy.data.images.new("height", 4, 4)
+    g = sampling.ensure_bilinear_group(image)
+
+    def scale_constants(group):
+        return {tuple(n.inputs[1].default_value)[:2] for n in group.nodes
+                if n.bl_idname == "ShaderNodeVectorMath" and n.operation == "MULTIPLY_ADD"}
+
+    assert (4.0, 4.0) in scale_constants(g)
+    image.scale(8, 6)
+    assert sampling.ensure_bilinear_group(image) is g
+    assert (8.0, 6.0) in scale_constants(g) and (4.0, 4.0) not in scale_constants(g)

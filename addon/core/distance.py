@@ -455,3 +455,46 @@ def sample_gathered(quads, layout, s, t, level):
     if d == 1:
         return a
     return a * (1 - frac) + read(k0 + 1) * frac
+
+
+# --------------------------------------------------------------------------
+# Cone step mapping (Dummer 2006): cone ratios of a height map
+# --------------------------------------------------------------------------
+
+def cone_ratios(height, radius=32, wrap="repeat"):
+    """Conservative cone ratio of every texel (J. Dummer, "Cone Step Mapping", 2006).
+
+    The cone with its apex on the relief at texel ``p``, opening upward with
+    ratio ``c`` (texels of horizontal distance per unit of height h), holds no
+    texel of the map: ``c(p) = min |q - p| / (h(q) - h(p))`` over the texels
+    ``q`` higher than ``p``. Texels farther than ``radius`` are not visited;
+    the ratio is capped at ``radius`` instead, which keeps the cone
+    conservative (a farther texel is more than ``radius`` away and at most
+    1 higher). Vectorised over texels, one pass per offset of the window.
+
+    height (rows, cols) in [0, 1], file order; wrap 'repeat' or 'clamp'.
+    Returns float32 (rows, cols), in [1 / sqrt(2) ... radius] where a higher
+    texel exists nearby.
+    """
+    h = np.asarray(height, dtype=np.float64)
+    if h.ndim != 2 or h.size == 0:
+        raise InvalidImageError(f"height map must be 2D and non-empty, got shape {h.shape}")
+    rows, cols = h.shape
+    r = int(radius)
+    if r < 1:
+        raise BumpKitError(f"cone radius must be at least 1 texel, got {radius}")
+    mode = {"repeat": "wrap", "clamp": "edge"}.get(wrap)
+    if mode is None:
+        raise BumpKitError(f"unknown wrap mode {wrap!r}; use 'repeat' or 'clamp'")
+    padded = np.pad(h, r, mode=mode)
+    best = np.full(h.shape, float(r))
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            dist2 = dx * dx + dy * dy
+            if dist2 == 0 or dist2 > r * r:
+                continue
+            dh = padded[r + dy:r + dy + rows, r + dx:r + dx + cols] - h
+            with np.errstate(divide="ignore"):
+                ratio = np.where(dh > 0.0, np.sqrt(dist2) / np.where(dh > 0.0, dh, 1.0), np.inf)
+            np.minimum(best, ratio, out=best)
+    return best.astype(np.float32)

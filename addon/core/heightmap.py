@@ -185,6 +185,54 @@ def output_channels(hybrid):
     return 4 if hybrid == "alpha" else 3
 
 
+def _neighbour_rows(src, r0, r1, wrap):
+    """Rows ``r0 - 1 .. r1`` of ``src`` ``(H, W)``, wrapped or clamped at the edges.
+
+    Returns ``(above, middle, below)``, each ``(r1 - r0, W)``: views of ``src``
+    inside the image, small gathered copies for a block at the top or bottom
+    edge. "Above" (``t + 1``) is the previous row of the file.
+    """
+    h = src.shape[0]
+    mid = src[r0:r1]
+    if r0 >= 1 and r1 < h:
+        return src[r0 - 1:r1 - 1], mid, src[r0 + 1:r1 + 1]
+    up = np.arange(r0 - 1, r1 - 1)
+    down = np.arange(r0 + 1, r1 + 1)
+    if wrap == "repeat":
+        up, down = np.mod(up, h), np.mod(down, h)
+    else:
+        up, down = np.clip(up, 0, h - 1), np.clip(down, 0, h - 1)
+    return src[up], mid, src[down]
+
+
+def _direct_slopes(src, r0, r1, method, wrap, gx, gy):
+    """Unscaled differences of rows ``r0 .. r1`` of ``src`` ``(H, W)``, W >= 3, into
+    ``gx``, ``gy`` ``(r1 - r0, W)`` (contiguous): ``h[s+1] - h[s-1]`` and
+    ``h[t+1] - h[t-1]`` for central, ``h[s+1] - h[s]`` and ``h[t+1] - h[t]`` for
+    forward, read straight from ``src`` without a padded copy.
+    """
+    up, mid, down = _neighbour_rows(src, r0, r1, wrap)
+    w = src.shape[1]
+    # Across: one pass over the block flattened (rows are adjacent in memory),
+    # which is wrong only in the first and last column; those are redone below.
+    flat = mid.reshape(-1)
+    gxf = gx.reshape(-1)
+    if method == "central":
+        np.subtract(up, down, out=gy)
+        np.subtract(flat[2:], flat[:-2], out=gxf[1:-1])
+        left = mid[:, -1] if wrap == "repeat" else mid[:, 0]
+        right = mid[:, 0] if wrap == "repeat" else mid[:, -1]
+        np.subtract(mid[:, 1], left, out=gx[:, 0])
+        np.subtract(right, mid[:, -2], out=gx[:, -1])
+    else:
+        np.subtract(up, mid, out=gy)
+        np.subtract(flat[1:], flat[:-1], out=gxf[:-1])
+        if wrap == "repeat":
+            np.subtract(mid[:, 0], mid[:, -1], out=gx[:, -1])
+        else:
+            gx[:, -1] = 0.0
+
+
 def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", invert=False,
                     convention="opengl", hybrid="none", bits=8, out=None, block_rows=None,
                     exact=True):
@@ -202,7 +250,7 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         8 / 16: uint8 / uint16 codes of ``(n + 1) / 2`` (and of h, clipped to
         [0, 1]) rounded to the nearest code; 32: float32 with ``n`` as is.
     out : optional preallocated output of the right shape and dtype.
-    block_rows : rows per block (default: about 64 Ki texels per block).
+    block_rows : rows per block (default: about 16 Ki texels per block).
     exact : for 16-bit codes, compute the blocks in float64 so that every code
         is the nearest one (float32 leaves ~0.3 % of them one off).
 
@@ -229,66 +277,88 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         # code = floor((n + 1) / 2 * top + 0.5) = floor(n * top/2 + top/2 + 0.5); the
         # values are never negative, so truncation in the cast is the floor.
         half, offset = top / 2.0, top / 2.0 + 0.5
-    # Block arithmetic: float32 (fast, cache-friendly), except for 16-bit codes,
-    # where float32 rounding would put about 0.3 % of the codes one off the
-    # nearest; float64 blocks make them exact at a small cost in time (the
-    # whole-image arrays stay float32 either way).
+    # float32 blocks are fast, but would put about 0.3 % of 16-bit codes one
+    # off the nearest; float64 blocks make them exact.
     ft = np.float64 if (bits == 16 and exact) else np.float32
-    sign = 1.0 if invert else -1.0
-    g_scale = ft(sign * strength * _method_scale(method))
+    a = (1.0 if invert else -1.0) * strength * _method_scale(method)
+    # a * (unscaled difference) is the unnormalised normal's x and y. The fast
+    # path reads the float32 height directly and never scales it:
+    # normalize(a dx, a dy, 1) = sign(a) (dx, dy, u) / |(dx, dy, u)| with u = 1 / a.
+    # float64 blocks need a converted copy anyway, and the scale rides on it.
+    u = 1.0 / a if a != 0.0 else np.inf
+    direct = (ft is np.float32 and method in ("forward", "central") and w >= 3
+              and 1e-30 < np.float32(u) ** 2 < 1e30 and height.dtype == np.float32)
+    if direct:
+        height = np.ascontiguousarray(height)
+        qnum = np.copysign(half, a)
+    else:
+        u, qnum = 1.0, half
 
-    rows = block_rows or max(1, (_BLOCK_TEXELS * 4 // np.dtype(ft).itemsize) // max(w, 1))
+    rows = block_rows or max(1, _BLOCK_TEXELS // max(w, 1))
     rows = int(min(rows, h))
-    buf = np.empty((rows + 2, w + 2), ft)
-    tmp = np.empty((rows + 2, w + 2), ft)
     gx_b = np.empty((rows, w), ft)
     gy_b = np.empty((rows, w), ft)
     q_b = np.empty((rows, w), ft)
-    t_b = np.empty((rows, w), ft)  # contiguous scratch: faster than a view of tmp
-    # zeros: the height channel of a hybrid is filled after the cast, and must
-    # not hold garbage (NaN) when cast.
-    f_b = np.zeros((rows, w, nch), ft) if bits != 32 else None
-    half32 = ft(half)
+    t_b = np.empty((rows, w), ft)
+    if not direct:
+        buf = np.empty((rows + 2, w + 2), ft)
+        tmp = np.empty((rows + 2, w + 2), ft)
+    c_b = np.empty((rows, w), dtype) if bits != 32 else None
+    u2 = ft(u * u)
+    qnum = ft(qnum)
+    uf = ft(u)
+    off = ft(offset)
+    hc = 2 if hybrid == "blue" else (3 if hybrid == "alpha" else None)
     for r0 in range(0, h, rows):
         r1 = min(h, r0 + rows)
         n = r1 - r0
-        gx, gy, q = gx_b[:n], gy_b[:n], q_b[:n]
-        g = _padded_rows(height, r0, r1, wrap, g_scale, buf)
-        # gx, gy are now -k b_s, -k b_t: the unnormalised normal's x and y.
-        _gradient(g, method, gx, gy, tmp)
-        # q = half / |(gx, gy, 1)|: the encoding's scale folded into the normalisation.
-        np.multiply(gx, gx, out=q)
-        np.multiply(gy, gy, out=t_b[:n])
-        q += t_b[:n]
-        q += ft(1.0)
-        np.sqrt(q, out=q)
-        np.divide(half32, q, out=q)
-        dst = out[r0:r1] if bits == 32 else f_b[:n]
-        off = ft(offset)
-        # Each channel: one contiguous multiply, then the offset added on the
-        # way into the interleaved buffer (one strided pass per channel).
-        np.multiply(gx, q, out=gx)
-        np.add(gx, off, out=dst[:, :, 0])
-        np.multiply(gy, q, out=gy)
-        if convention == "directx":
-            np.subtract(off, gy, out=dst[:, :, 1])
+        gx, gy, q, t = gx_b[:n], gy_b[:n], q_b[:n], t_b[:n]
+        if direct:
+            _direct_slopes(height, r0, r1, method, wrap, gx, gy)
         else:
-            np.add(gy, off, out=dst[:, :, 1])
-        hc = 2 if hybrid == "blue" else (3 if hybrid == "alpha" else None)
+            g = _padded_rows(height, r0, r1, wrap, ft(a), buf)
+            _gradient(g, method, gx, gy, tmp)
+        # q = +-half / |(gx, gy, u)|: the encoding's scale and the sign folded
+        # into the normalisation.
+        np.multiply(gx, gx, out=q)
+        np.multiply(gy, gy, out=t)
+        q += t
+        q += u2
+        np.sqrt(q, out=q)
+        np.divide(qnum, q, out=q)
+        dst = out[r0:r1]
+        np.multiply(gx, q, out=gx)
+        np.multiply(gy, q, out=gy)
+        chans = [(gx, False), (gy, convention == "directx")]
         if hybrid != "blue":
-            np.add(q, off, out=dst[:, :, 2])
-        if bits == 32:
-            if hc is not None:
-                dst[:, :, hc] = height[r0:r1]
+            np.multiply(q, uf, out=q)
+            chans.append((q, False))
+        for c, (values, negate) in enumerate(chans):
+            if bits == 32:
+                if negate:
+                    np.negative(values, out=dst[:, :, c])
+                else:
+                    dst[:, :, c] = values
+                continue
+            # Offset and cast into one contiguous buffer, then one strided
+            # copy into the interleaved output: the cheapest pair measured
+            # (a ufunc casting straight into the strided channel is slower).
+            if negate:
+                np.subtract(off, values, out=c_b[:n], casting="unsafe")
+            else:
+                np.add(values, off, out=c_b[:n], casting="unsafe")
+            dst[:, :, c] = c_b[:n]
+        if hc is None:
             continue
-        np.copyto(out[r0:r1], dst, casting="unsafe")
-        if hc is not None:
+        if bits == 32:
+            dst[:, :, hc] = height[r0:r1]
+        else:
             # Height codes in float64: h = code / top from a file comes back as
             # exactly that code, and rounding is to the nearest code.
             hcodes = np.clip(height[r0:r1], 0.0, 1.0).astype(np.float64)
             hcodes *= 2.0 * half
             hcodes += 0.5
-            np.copyto(out[r0:r1, :, hc], hcodes, casting="unsafe")
+            np.copyto(dst[:, :, hc], hcodes, casting="unsafe")
     return out
 
 

@@ -150,3 +150,43 @@ def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, 
     """:func:`sphere_trace` on an unpacked volume ``(D, rows, cols)`` (packs it first)."""
     atlas, layout = pack_atlas(volume, wrap=wrap)
     return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps)
+
+
+def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", refine_steps=0,
+              slices=16):
+    """Reference cone stepping (Dummer 2006) with the same ray geometry.
+
+    In level units ``u = z / H + m`` (0 deepest, 1 top) the ray moves
+    ``g = H * |(V.x / V.z * W, V.y / V.z * Ht)|`` texels per unit of descent.
+    At the current point the height ``h`` and cone ratio ``c``
+    (:func:`addon.core.distance.cone_ratios`) are read bilinearly, and the
+    ray descends ``du = c * (u - h) / (g + c)``: the farthest point along the
+    ray that stays inside the empty cone (negative below the surface, which
+    backs the ray out). ``steps`` iterations, then ``refine_steps``
+    bisection steps within ``H / slices`` as PPDM's :func:`refine`.
+
+    height, cones (rows, cols) file order; uv0 (n, 2); view_ts (n, 3).
+    Returns uv (n, 2), depth (n,), mask (n,).
+    """
+    from .texture import sample_bilinear
+
+    height = np.asarray(height, dtype=np.float64)
+    cones = np.asarray(cones, dtype=np.float64)
+    uv0, view_ts = _as_rays(uv0, view_ts)
+    rows, cols = height.shape
+    vz = np.maximum(view_ts[:, 2], MIN_VZ)
+    g = height_scale * np.hypot(view_ts[:, 0] / vz * cols, view_ts[:, 1] / vz * rows)
+    z_top = (1.0 - midlevel) * height_scale
+    z_bottom = -midlevel * height_scale
+    u = np.ones(uv0.shape[0])
+    for _ in range(int(steps)):
+        z = (u - midlevel) * height_scale
+        uv = ray_uv(uv0, view_ts, z)
+        hp = sample_bilinear(height, uv[:, 0], uv[:, 1], wrap)
+        c = sample_bilinear(cones, uv[:, 0], uv[:, 1], wrap)
+        u = np.clip(u - c * (u - hp) / (g + c), 0.0, 1.0)
+    z = np.clip((u - midlevel) * height_scale, z_bottom, z_top)
+    if int(refine_steps) > 0:
+        z = refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps, wrap)
+    uv = ray_uv(uv0, view_ts, z)
+    return uv, -z, _mask(uv, wrap)

@@ -122,6 +122,11 @@ def fan_triangles(poly_sizes):
 # were the largest cost on a million corners).
 
 
+def _triple(a, b, c):
+    """``(a x b) . c`` of (3, n) arrays, without the cross product's temporary."""
+    return (a[1] * b[2] - a[2] * b[1]) * c[0] + (a[2] * b[0] - a[0] * b[2]) * c[1] + (a[0] * b[1] - a[1] * b[0]) * c[2]
+
+
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
@@ -165,14 +170,14 @@ def _group_ids(columns):
             h ^= h >> np.uint64(29)
     # np.unique(return_index=True) sorts stably (mergesort); any order will do here.
     order = np.argsort(h)
-    hs = h[order]
+    hs = np.take(h, order)
     new_group = np.empty(hs.size, dtype=bool)
     new_group[:1] = True
     np.not_equal(hs[1:], hs[:-1], out=new_group[1:])
     inv = np.empty(hs.size, dtype=np.int64)
     inv[order] = np.cumsum(new_group) - 1
     first = order[new_group]
-    if all(np.array_equal(col[first][inv], col) for col in columns):
+    if all(np.array_equal(np.take(np.take(col, first), inv), col) for col in columns):
         return inv
     order = np.lexsort(columns[::-1])
     diff = np.zeros(order.size, dtype=bool)
@@ -182,6 +187,34 @@ def _group_ids(columns):
     ids = np.empty(order.size, dtype=np.int64)
     ids[order] = np.cumsum(diff)
     return ids
+
+
+def _corner_groups(pos_id, keys):
+    """Group id per corner: corners with the same ``pos_id`` and equal ``keys`` share one.
+
+    pos_id : (L,) int64, ids of quantised positions (need not be dense)
+    keys : list of (L,) int64
+
+    Returns (L,) int64 ids, not necessarily dense (unused ids are empty groups).
+    Away from seams all corners at a position agree, so each is compared with
+    one representative corner of its position and, if equal, keeps the
+    position's id; only the others (seams, mirror lines, hard edges) are hashed
+    and sorted. The partition is the one a full sort over all keys gives.
+    """
+    L = pos_id.size
+    G = int(pos_id.max()) + 1
+    rep = np.empty(G, dtype=np.int64)
+    rep[pos_id] = np.arange(L, dtype=np.int64)  # any corner of the position will do
+    r = np.take(rep, pos_id)
+    same = keys[0] == np.take(keys[0], r)
+    for key in keys[1:]:
+        same &= key == np.take(key, r)
+    if same.all():
+        return pos_id
+    odd = np.flatnonzero(~same)
+    gid = pos_id.copy()
+    gid[odd] = G + _group_ids([pos_id[odd]] + [key[odd] for key in keys])
+    return gid
 
 
 # ---------------------------------------------------------------------------
@@ -291,6 +324,76 @@ def _lengyel_uniform(pos, uv, n):
     return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
+def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
+    """Lengyel's S, T and the corner angle weights of triangles from their edges.
+
+    e1, e2 (3, F) edges from the first corner, d1, d2 (2, F) their UV changes,
+    h1, h2 (F,) = |d1|, |d2|, d11, d22 (F,) = e1.e1, e2.e2 (shared between the
+    two triangles of a quad). Returns ``S, T (3, F)``, ``w (3, F)``.
+    """
+    det = d1[0] * d2[1] - d1[1] * d2[0]
+    scale = h1 * h2
+    valid = (np.abs(det) > DET_EPS * scale) & (scale > 0.0)
+    r = np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
+    S = d2[1] * e1
+    S -= d1[1] * e2
+    S *= r
+    T = d1[0] * e2
+    T -= d2[0] * e1
+    T *= r
+    cx = e1[1] * e2[2] - e1[2] * e2[1]
+    cy = e1[2] * e2[0] - e1[0] * e2[2]
+    cz = e1[0] * e2[1] - e1[1] * e2[0]
+    area2 = np.sqrt(cx * cx + cy * cy + cz * cz)
+    d12 = _dot(e1, e2)
+    w = np.empty((3, det.size))
+    np.arctan2(area2, d12, out=w[0])
+    np.arctan2(area2, d11 - d12, out=w[1])
+    np.arctan2(area2, d22 - d12, out=w[2])
+    w *= valid
+    return S, T, w
+
+
+def _lengyel_quads(pos_v, cv, uv):
+    """:func:`_lengyel_corners` for an all-quad mesh, from vertex positions.
+
+    pos_v (3, V), cv (L,), uv (2, L). The two fan triangles (0, 1, 2) and
+    (0, 2, 3) share the diagonal p2 - p0, so its UV change, length and
+    UV length are computed once. Sums are added in the order the general
+    path adds them: the results are bitwise the same.
+    """
+    L = cv.size
+    P = L // 4
+    # np.take is about 3x faster than fancy indexing along axis 1 (numpy 1.26).
+    cq = cv.reshape(P, 4).T.copy()
+    p0 = np.take(pos_v, cq[0], axis=1)
+    e = [np.take(pos_v, cq[k], axis=1) - p0 for k in (1, 2, 3)]  # p1 - p0, p2 - p0, p3 - p0
+    del p0
+    uq = uv.reshape(2, P, 4)
+    u0 = uq[:, :, 0]
+    d = [uq[:, :, k] - u0 for k in (1, 2, 3)]
+    h = [np.hypot(x[0], x[1]) for x in d]
+    dd = [_dot(x, x) for x in e]
+    S0, T0, w0 = _solve(e[0], e[1], d[0], d[1], h[0], h[1], dd[0], dd[1])
+    S1, T1, w1 = _solve(e[1], e[2], d[1], d[2], h[1], h[2], dd[1], dd[2])
+    del e, d, h, dd
+    sum_S = np.empty((3, P, 4))
+    sum_T = np.empty((3, P, 4))
+    sum_w = np.empty((P, 4))
+    # corner 0: both triangles' first corner; 1: tri 0's second; 2: tri 1's
+    # second plus tri 0's third; 3: tri 1's third.
+    np.add(w0[0], w1[0], out=sum_w[:, 0])
+    sum_w[:, 1] = w0[1]
+    np.add(w1[1], w0[2], out=sum_w[:, 2])
+    sum_w[:, 3] = w1[2]
+    for acc, V0, V1 in ((sum_S, S0, S1), (sum_T, T0, T1)):
+        np.add(V0 * w0[0], V1 * w1[0], out=acc[:, :, 0])
+        np.multiply(V0, w0[1], out=acc[:, :, 1])
+        np.add(V1 * w1[1], V0 * w0[2], out=acc[:, :, 2])
+        np.multiply(V1, w1[2], out=acc[:, :, 3])
+    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+
+
 def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     """Angle-weighted sums of per-triangle S, T at each corner.
 
@@ -342,7 +445,18 @@ def _approximate_corners(pos, uv, poly_sizes):
     return vec_S, vec_T, num_S, den_S, num_T, den_T
 
 
+def _all_finite(a):
+    # min and max propagate NaN, and both are finite only if every element is:
+    # two reductions without the boolean temporary of isfinite(a).all().
+    return a.size == 0 or bool(np.isfinite(a.min()) & np.isfinite(a.max()))
+
+
 def _validate(positions, corner_verts, poly_sizes, uvs, normals):
+    """Checked arrays: ``pos (V, 3), cv (L,), sizes (P,), uvT (2, L), nT (3, L)``.
+
+    uvT and nT are float64 and component-major (see the vector helpers); the
+    cast and the transpose are one copy of the caller's (float32) arrays.
+    """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     cv = np.asarray(corner_verts, dtype=np.int64).reshape(-1)
     sizes = np.asarray(poly_sizes, dtype=np.int64).reshape(-1)
@@ -355,16 +469,18 @@ def _validate(positions, corner_verts, poly_sizes, uvs, normals):
         raise MeshError(f"polygon sizes add up to {int(sizes.sum())} corners, the mesh has {n_corners}")
     if cv.min() < 0 or cv.max() >= pos.shape[0]:
         raise MeshError("corner vertex index out of range")
-    uv = np.asarray(uvs, dtype=np.float64).reshape(-1, 2)
-    nrm = np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    uv = np.asarray(uvs).reshape(-1, 2)
+    nrm = np.asarray(normals).reshape(-1, 3)
     if uv.shape[0] != n_corners:
         raise MeshError(f"{uv.shape[0]} UVs for {n_corners} corners")
     if nrm.shape[0] != n_corners:
         raise MeshError(f"{nrm.shape[0]} normals for {n_corners} corners")
     for name, arr in (("positions", pos), ("UVs", uv), ("normals", nrm)):
-        if not np.isfinite(arr).all():
+        if not _all_finite(arr):
             raise MeshError(f"mesh {name} contain NaN or infinite values")
-    return pos, cv, sizes, uv, nrm
+    uvT = np.ascontiguousarray(uv.T, dtype=np.float64)
+    nT = np.ascontiguousarray(nrm.T, dtype=np.float64)
+    return pos, cv, sizes, uvT, nT
 
 
 def _quantize(a, q):
@@ -405,38 +521,44 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         raise ValueError(f"unknown tangent method {method!r}; expected one of {METHODS}")
     if space not in SPACES:
         raise ValueError(f"unknown tangent space {space!r}; expected one of {SPACES}")
-    pos_v, cv, sizes, uv, nrm = _validate(positions, corner_verts, poly_sizes, uvs, normals)
+    pos_v, cv, sizes, uvT, nT = _validate(positions, corner_verts, poly_sizes, uvs, normals)
     L = cv.size
-    n = _unit_normals(np.ascontiguousarray(nrm.T))
+    n = _unit_normals(nT)
 
     if method == "CHEAT":
         S, T = _cheat(n)
     else:
-        pos = np.ascontiguousarray(pos_v.T)[:, cv]
-        uvT = np.ascontiguousarray(uv.T)
-        if method == "LENGYEL":
-            cS, cT, cw = _lengyel_corners(pos, uvT, sizes, L)
+        posT = np.ascontiguousarray(pos_v.T)
+        if method == "LENGYEL" and (sizes == 4).all():
+            cS, cT, cw = _lengyel_quads(posT, cv, uvT)
+            has = cw > 0.0
+        elif method == "LENGYEL":
+            cS, cT, cw = _lengyel_corners(np.take(posT, cv, axis=1), uvT, sizes, L)
             has = cw > 0.0
         else:
-            vS, vT, nS, dS, nT, dT = _approximate_corners(pos, uvT, sizes)
+            vS, vT, nS, dS, nT, dT = _approximate_corners(np.take(posT, cv, axis=1), uvT, sizes)
             cS, cT = vS, vT
             has = (dS > 0.0) & (dT > 0.0) & (_norm(vS) > _TINY) & (_norm(vT) > _TINY)
-        handed = np.sign(_dot(_cross(n, cS), cT)).astype(np.int64) * has
+        handed = np.sign(_triple(n, cS, cT)).astype(np.int64) * has
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
-        pos_id = _group_ids(list(_quantize(pos_v, POSITION_QUANTUM).T))[cv]
-        # Pack the small keys: handedness (3 values) with the position id, the three
-        # normal components (|q| <= 1 / NORMAL_QUANTUM < 2^15) into one integer.
+        pos_id = np.take(_group_ids(list(_quantize(pos_v, POSITION_QUANTUM).T)), cv)
+        # Pack the small keys into one integer: the three normal components
+        # (|q| <= 1 / NORMAL_QUANTUM < 2^15, 16 bits each) and handedness (3 values).
         nq = _quantize(n, NORMAL_QUANTUM) + (1 << 15)
-        keys = [pos_id * 4 + handed + 1, *_quantize(uvT, UV_QUANTUM), (nq[0] << 32) | (nq[1] << 16) | nq[2]]
-        gid = _group_ids(keys)
+        nkey = (((handed + 1) << 48) | (nq[0] << 32)) | ((nq[1] << 16) | nq[2])
+        gid = _corner_groups(pos_id, [*_quantize(uvT, UV_QUANTUM), nkey])
         G = int(gid.max()) + 1
         if method == "LENGYEL":
             gw = np.bincount(gid, weights=cw, minlength=G)
             inv_w = np.where(gw > 0, 1.0 / np.where(gw > 0, gw, 1.0), 0.0)
-            S = (_bincount3(gid, cS, G) * inv_w)[:, gid]
-            T = (_bincount3(gid, cT, G) * inv_w)[:, gid]
+            gS = _bincount3(gid, cS, G) * inv_w
+            gT = _bincount3(gid, cT, G) * inv_w
             ok = (gw > 0)[gid]
+            if ok.all():
+                return _grouped_frames(gS, gT, gid, n, space)
+            S = gS[:, gid]
+            T = gT[:, gid]
         else:
             w = has.astype(np.float64)
             gvS = _bincount3(gid, vS, G, w)
@@ -450,10 +572,24 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         if not ok.all():
             S, T = _fill_missing(S, T, ok, sizes, pos_id, n)
 
-    sign = np.sign(_dot(_cross(n, S), T))
+    return _as_frames(*_finish(S, T, n, space))
+
+
+def _as_frames(t, b, sign):
+    return TangentFrames(t.T.copy(), b.T.copy(), sign)
+
+
+def _finish(S, T, n, space):
+    """Output frame from texture-space S, T and unit normals n, all (3, k).
+
+    Returns ``(t, b (3, k), sign (k,))``: S, T themselves in TEXTURE space,
+    unit t', b' in TANGENT space. Purely column-wise: a column's result depends
+    on that column alone (the per-group path relies on it).
+    """
+    sign = np.sign(_triple(n, S, T))
     sign[sign == 0] = 1.0
     if space == "TEXTURE":
-        return TangentFrames(S.T.copy(), T.T.copy(), sign)
+        return S, T, sign
 
     # Gram-Schmidt against the corner normal; where S is (nearly) along N,
     # rebuild the tangent from T (t' ~ sign * T x N), else the cheat frame.
@@ -466,7 +602,37 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         if bad.any():
             t[:, bad] = _cheat(n[:, bad])[0]
     b = sign * _cross(n, t)
-    return TangentFrames(t.T.copy(), b.T.copy(), sign)
+    return t, b, sign
+
+
+def _grouped_frames(gS, gT, gid, n, space):
+    """Frames of corners whose S, T are the group values ``gS[:, gid]``, ``gT[:, gid]``.
+
+    gS, gT (3, G), gid (L,), n (3, L). Away from hard edges every corner of a
+    group has exactly the same normal, so the frame is finished once per group
+    and copied to its corners; corners whose normal differs from their group's
+    representative are finished on their own. As :func:`_finish` is column-wise,
+    the result is bitwise the one of finishing every corner.
+    """
+    L = gid.size
+    G = gS.shape[1]
+    rep = np.zeros(G, dtype=np.int64)
+    rep[gid] = np.arange(L, dtype=np.int64)
+    ng = np.take(n, rep, axis=1)
+    exact = (n[0] == np.take(ng[0], gid)) & (n[1] == np.take(ng[1], gid)) & (n[2] == np.take(ng[2], gid))
+    t, b, sign = _finish(gS, gT, ng, space)
+    # row gathers with np.take: about 3x faster than fancy indexing
+    t = np.take(np.ascontiguousarray(t.T), gid, axis=0)
+    b = np.take(np.ascontiguousarray(b.T), gid, axis=0)
+    sign = np.take(sign, gid)
+    if not exact.all():
+        odd = np.flatnonzero(~exact)
+        go = gid[odd]
+        to, bo, so = _finish(gS[:, go], gT[:, go], n[:, odd], space)
+        t[odd] = to.T
+        b[odd] = bo.T
+        sign[odd] = so
+    return TangentFrames(t, b, sign)
 
 
 def _fill_missing(S, T, ok, sizes, pos_id, n):

@@ -77,7 +77,7 @@ space, shader too big": POM at 48 steps, RELIEF at 96 in a first version);
 the steps here are built so that every node depends on the previous step
 (see the note above LINEAR_STATE), and POM and RELIEF compile and match the
 reference up to 1024 steps (the inputs' maximum; compile time grows with
-the square of the steps: about a minute at 1024).
+the square of the steps: over a minute at 1024 on this machine).
 """
 
 import bpy
@@ -93,6 +93,7 @@ TANGENT_SOURCES = ("MIKKTSPACE", "ATTRIBUTE")
 NORMAL_SOURCES = ("HEIGHT", "NORMAL_MAP", "HYBRID_ALPHA", "HYBRID_BLUE")
 SHADOWS = ("NONE", "HARD", "SOFT")
 WRAPS = ("REPEAT", "CLAMP")
+SAMPLINGS = ("LINEAR", "EXACT")
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
 # Rec.709 luminance (conventions: RGB heights are the luminance; a grey image
@@ -142,21 +143,57 @@ def _tag_image(image):
 # ---------------------------------------------------------------------------
 # height sampler: UV -> h in [0, 1] (Linear, Non-Color image)
 # ---------------------------------------------------------------------------
-def ensure_height_group(image, wrap="REPEAT"):
-    """Group "BumpKit Height v1 [img]": input UV (VECTOR), output Height (FLOAT)."""
-    tag = "" if wrap == "REPEAT" else " clamp"
-    name = f"BumpKit Height v{VERSION}{tag} {_tag_image(image)}"
+def _wrap_tag(wrap, exact):
+    return ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+
+
+def ensure_height_group(image, wrap="REPEAT", exact=False):
+    """Group "BumpKit Height v1 [img]": input UV (VECTOR), output Height (FLOAT).
+
+    ``exact=False``: one Image Texture node, Linear. ``exact=True``: the four
+    texel centres around uv read with Closest and mixed bilinearly in nodes,
+    as core.texture.sample_bilinear. Eevee filters Linear reads with mipmaps
+    chosen from the screen-space derivatives of the shifted UV, which are large
+    at grazing angles and across occlusion edges: the relief blurs there
+    (UV error 0.02 at 20 degrees measured); Closest reads are not filtered.
+    Cycles reads Linear exactly; exact costs it four reads instead of one.
+    """
+    name = f"BumpKit Height v{VERSION}{_wrap_tag(wrap, exact)} {_tag_image(image)}"
+    ext = "REPEAT" if wrap == "REPEAT" else "EXTEND"
 
     def build(g):
         add_socket(g, "UV", "INPUT", "VECTOR")
         add_socket(g, "Height", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = _io(b)
-        tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension="REPEAT" if wrap == "REPEAT" else "EXTEND")
-        tex.image = image
-        b.link(gi.outputs["UV"], tex.inputs["Vector"])
-        h = b.dot(tex.outputs["Color"], REC709)
-        b.link(h, go.inputs["Height"])
+        if not exact:
+            tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension=ext)
+            tex.image = image
+            b.link(gi.outputs["UV"], tex.inputs["Vector"])
+            b.link(b.dot(tex.outputs["Color"], REC709), go.inputs["Height"])
+            return
+        w, h = (max(int(v), 1) for v in image.size)
+        u, v, _ = b.separate(gi.outputs["UV"])
+        # Continuous texel coordinates with integers at texel centres (Blender
+        # rows count from the bottom, so t maps to y directly).
+        x = b.madd(u, float(w), -0.5)
+        y = b.madd(v, float(h), -0.5)
+        x0, y0 = b.math("FLOOR", x), b.math("FLOOR", y)
+        fx, fy = b.sub(x, x0), b.sub(y, y0)
+        sa = b.div(b.add(x0, 0.5), float(w))
+        sb = b.add(sa, 1.0 / w)
+        ta = b.div(b.add(y0, 0.5), float(h))
+        tb = b.add(ta, 1.0 / h)
+
+        def tap(s_, t_):
+            tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension=ext)
+            tex.image = image
+            b.link(b.combine(s_, t_, 0.0), tex.inputs["Vector"])
+            return b.dot(tex.outputs["Color"], REC709)
+
+        low = _lerp(b, fx, tap(sa, ta), tap(sb, ta))
+        high = _lerp(b, fx, tap(sa, tb), tap(sb, tb))
+        b.link(_lerp(b, fy, low, high), go.inputs["Height"])
 
     return common.get_or_create(name, REVISION, build)
 
@@ -184,7 +221,7 @@ def _surface_z(b, hgroup, uv, H, m):
 LINEAR_STATE = ("I", "Left", "Z", "UV", "Found", "zA", "dA", "zB", "dB")
 
 
-def ensure_linear_step_group(image, wrap="REPEAT"):
+def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
     """One step of the linear search.
 
     State in/out: I (index of the previous sample; start with -1), Left
@@ -199,9 +236,9 @@ def ensure_linear_step_group(image, wrap="REPEAT"):
     ``z_i <= z_surface`` or ``i >= N`` (step N is z_bottom, below by
     construction, taken exactly as raymarch does).
     """
-    tag = "" if wrap == "REPEAT" else " clamp"
+    tag = _wrap_tag(wrap, exact)
     name = f"BumpKit Linear Step v{VERSION}{tag} {_tag_image(image)}"
-    hgroup = ensure_height_group(image, wrap)
+    hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
         for s in LINEAR_STATE:
@@ -246,16 +283,16 @@ def ensure_linear_step_group(image, wrap="REPEAT"):
 BISECT_STATE = ("I", "zA", "zB")
 
 
-def ensure_bisect_step_group(image, wrap="REPEAT"):
+def ensure_bisect_step_group(image, wrap="REPEAT", exact=False):
     """One bisection step between zA (above) and zB (at or below).
 
     Constants: T0, R, N (steps to run: with I >= N the step changes nothing,
     which clamps the unrolled variant), H, m. (Every node depends on zA / zB,
     so Cycles compiles it step by step.)
     """
-    tag = "" if wrap == "REPEAT" else " clamp"
+    tag = _wrap_tag(wrap, exact)
     name = f"BumpKit Bisect Step v{VERSION}{tag} {_tag_image(image)}"
-    hgroup = ensure_height_group(image, wrap)
+    hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
         for s in BISECT_STATE:
@@ -288,7 +325,7 @@ SHADOW_MARCH = ("Z", "UV")
 SHADOW_BIAS = 1e-4
 
 
-def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
+def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
     """One step of the march from the hit toward the light (raymarch.shadow).
 
     State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
@@ -300,10 +337,10 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False):
     Z0 and L are the march's start and direction (_run_loop derives the
     state's start and DUV from them when not given).
     """
-    tag = "" if wrap == "REPEAT" else " clamp"
+    tag = _wrap_tag(wrap, exact)
     kind = "Soft" if soft else "Hard"
     name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {_tag_image(image)}"
-    hgroup = ensure_height_group(image, wrap)
+    hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
         for s in SHADOW_STATE:
@@ -495,7 +532,7 @@ def _map_normal(b, image, uv, S, T, N, source, wrap):
 # ---------------------------------------------------------------------------
 def group_name(technique, image, *, loop=None, steps=32, refine_steps=6, tangent_source="MIKKTSPACE",
                uv_map="", wrap="REPEAT", normal_source="HEIGHT", normal_image=None, shadow="NONE",
-               shadow_steps=16):
+               shadow_steps=16, sampling="LINEAR"):
     loop = loop or default_loop()
     tags = []
     if loop == "UNROLLED" and technique in ("RELIEF", "POM"):
@@ -506,6 +543,8 @@ def group_name(technique, image, *, loop=None, steps=32, refine_steps=6, tangent
         tags.append(f"uv={uv_map}")
     if wrap == "CLAMP":
         tags.append("clamp")
+    if sampling == "EXACT":
+        tags.append("exact")
     if normal_source != "HEIGHT":
         tags.append(f"{normal_source.lower()}={normal_image.name if normal_image else '?'}")
     if shadow != "NONE":
@@ -516,7 +555,7 @@ def group_name(technique, image, *, loop=None, steps=32, refine_steps=6, tangent
 
 def ensure_parallax_group(technique, height_image, *, loop=None, steps=32, min_steps=8, refine_steps=6,
                           tangent_source="MIKKTSPACE", uv_map="", wrap="REPEAT", normal_source="HEIGHT",
-                          normal_image=None, shadow="NONE", shadow_steps=16):
+                          normal_image=None, shadow="NONE", shadow_steps=16, sampling="LINEAR"):
     """Get or build the group of ``technique`` for ``height_image``.
 
     Parameters
@@ -533,6 +572,9 @@ def ensure_parallax_group(technique, height_image, *, loop=None, steps=32, min_s
         "HYBRID_ALPHA" or "HYBRID_BLUE" (``normal_image`` sampled at the hit)
     shadow : "NONE", "HARD" or "SOFT"
     shadow_steps : default of "Shadow Steps" (UNROLLED: the steps built)
+    sampling : "LINEAR" (one Linear read per sample, exact in Cycles) or
+        "EXACT" (bilinear from four Closest reads: exact in Eevee too, see
+        :func:`ensure_height_group`)
     """
     if technique not in TECHNIQUES:
         raise ValueError(f"unknown technique {technique!r}; expected one of {TECHNIQUES}")
@@ -541,17 +583,17 @@ def ensure_parallax_group(technique, height_image, *, loop=None, steps=32, min_s
         raise ValueError("repeat zones in shader nodes need Blender 5.0 or later; use loop='UNROLLED'")
     if normal_source != "HEIGHT" and normal_image is None:
         raise ValueError(f"normal_source {normal_source!r} needs a normal_image")
-    for value, allowed in ((loop, LOOPS), (tangent_source, TANGENT_SOURCES), (wrap, WRAPS),
+    for value, allowed in ((loop, LOOPS), (tangent_source, TANGENT_SOURCES), (wrap, WRAPS), (sampling, SAMPLINGS),
                            (normal_source, NORMAL_SOURCES), (shadow, SHADOWS)):
         if value not in allowed:
             raise ValueError(f"{value!r} is not one of {allowed}")
     name = group_name(technique, height_image, loop=loop, steps=steps, refine_steps=refine_steps,
                       tangent_source=tangent_source, uv_map=uv_map, wrap=wrap, normal_source=normal_source,
-                      normal_image=normal_image, shadow=shadow, shadow_steps=shadow_steps)
+                      normal_image=normal_image, shadow=shadow, shadow_steps=shadow_steps, sampling=sampling)
 
     def build(g):
         _build_technique(g, technique, height_image, loop, steps, min_steps, refine_steps, tangent_source,
-                         uv_map, wrap, normal_source, normal_image, shadow, shadow_steps)
+                         uv_map, wrap, normal_source, normal_image, shadow, shadow_steps, sampling == "EXACT")
 
     g = common.get_or_create(name, REVISION, build)
     g["bumpkit_technique"] = technique
@@ -580,12 +622,12 @@ def _interface(g, technique, steps, min_steps, refine_steps, shadow, shadow_step
 
 
 def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, tangent_source, uv_map,
-                     wrap, normal_source, normal_image, shadow, shadow_steps):
+                     wrap, normal_source, normal_image, shadow, shadow_steps, exact=False):
     _interface(g, technique, steps, min_steps, refine_steps, shadow, shadow_steps)
     b = TreeBuilder(g)
     gi, go = _io(b)
     o = gi.outputs
-    hgroup = ensure_height_group(image, wrap)
+    hgroup = ensure_height_group(image, wrap, exact)
     H, m = o["Height Scale"], o["Midlevel"]
 
     # The material links a UV Map node here (shader group inputs cannot fall
@@ -619,7 +661,7 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
         if loop == "UNROLLED":
             n_steps = b.math("MINIMUM", n_steps, float(steps))
         step = b.div(b.sub(z_top, z_bottom), n_steps)
-        lstep = ensure_linear_step_group(image, wrap)
+        lstep = ensure_linear_step_group(image, wrap, exact)
         consts = {"Step": step, "DUV": b.vscale(r, step), "Bottom": z_bottom, "UVBottom": _uv_at(b, t0, r, z_bottom),
                   "H": H, "m": m}
         z_start = b.add(z_top, step)
@@ -630,7 +672,7 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
         state = _run_loop(b, lstep, LINEAR_STATE, first, consts, o["Steps"], loop, steps)
         b.next_column()
         if technique == "RELIEF":
-            bis = ensure_bisect_step_group(image, wrap)
+            bis = ensure_bisect_step_group(image, wrap, exact)
             # A hit at sample 0 leaves zA = zB = z_top: the interval is that point.
             za = state["zA"]
             bconsts = {"T0": t0, "R": r, "N": o["Refine Steps"], "H": H, "m": m}
@@ -669,7 +711,7 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
         if loop == "UNROLLED":
             sn = b.math("MINIMUM", sn, float(shadow_steps))
         sstep = b.div(b.sub(z_top, z_hit), sn)
-        sgroup = ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"))
+        sgroup = ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"), exact=exact)
         sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_hit, "Step": sstep, "N": sn, "H": H, "m": m,
                    "Softness": o["Shadow Softness"]}
         ss = _run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop,

@@ -16,10 +16,20 @@ runs the same iteration with the same constants::
 
 ``L`` is the ray's length in voxel space per unit of descent (texel across,
 slice high; see core/sphere_trace.py), so the step is safe at any UV and
-height scale. The trilinear lookup is two Linear (EXTEND) reads of the atlas
-in the two slices around ``w - 0.5``, mixed by the fractional slice; the
-atlas tiles carry a one-texel border so a read never mixes two slices
-(core/distance.py).
+height scale. The trilinear lookup reads the two slices around ``w - 0.5``
+and mixes them by the fractional slice; the atlas tiles carry a one-texel
+border so a bilinear footprint never straddles two slices (core/distance.py).
+
+Texture reads (measured with bpy 5.0.1): Eevee mipmaps every Linear image
+lookup, and inside a march the lookup coordinates jump between neighbouring
+pixels (here: between slices), so Linear reads come back blurred. Every
+read in this group is therefore a Closest read at a texel centre with the
+bilinear weights computed by hand: the atlas made by
+``ensure_distance_atlas`` is RGBA "gather" packed (each texel holds its 2 x 2
+footprint, core.distance.gather_quads) so one read per slice suffices
+(``filtering="GATHER"``); the refinement reads the height image through
+four Closest reads (:func:`ensure_exact_height_group`). Both engines then
+match the numpy reference to ~1e-4 UV.
 
 Name: ``"BumpKit PPDM v1 [height] {atlas}"`` plus tags for non-default
 options as the parallax groups (``unrolled16``, ``attr``, ``clamp``...).
@@ -179,6 +189,83 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
     return common.get_or_create(name, REVISION, build)
 
 
+def ensure_exact_height_group(image, wrap="REPEAT"):
+    """Group "BumpKit Exact Height v1 [img]": UV -> Height, bilinear by hand.
+
+    Four Closest reads at texel centres mixed as Blender's Linear (and
+    core.texture.sample_bilinear): inside a march Eevee's Linear reads are
+    mipmapped, which blurs the height at grazing angles; Closest reads are
+    never filtered. The image's extension (REPEAT / EXTEND) does the wrap.
+    """
+    tag = "" if wrap == "REPEAT" else " clamp"
+    name = f"BumpKit Exact Height v{VERSION}{tag} [{image.name}]"
+    w, h = (max(int(v), 1) for v in image.size)
+
+    def build(g):
+        add_socket(g, "UV", "INPUT", "VECTOR")
+        add_socket(g, "Height", "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi = b.node("NodeGroupInput")
+        go = b.node("NodeGroupOutput")
+        s, t, _ = b.separate(gi.outputs["UV"])
+        x = b.madd(s, float(w), -0.5)
+        y = b.madd(t, float(h), -0.5)
+        x0 = b.math("FLOOR", x)
+        y0 = b.math("FLOOR", y)
+        fx = b.sub(x, x0)
+        fy = b.sub(y, y0)
+        p00 = b.combine(b.div(b.add(x0, 0.5), float(w)), b.div(b.add(y0, 0.5), float(h)), 0.0)
+
+        def at(p):
+            tex = b.node("ShaderNodeTexImage", interpolation="Closest",
+                         extension="REPEAT" if wrap == "REPEAT" else "EXTEND")
+            tex.image = image
+            b.link(p, tex.inputs["Vector"])
+            return tex.outputs["Color"]
+
+        bottom = b.mix_vector(fx, at(p00), at(b.vadd(p00, (1.0 / w, 0.0, 0.0))))
+        top = b.mix_vector(fx, at(b.vadd(p00, (0.0, 1.0 / h, 0.0))), at(b.vadd(p00, (1.0 / w, 1.0 / h, 0.0))))
+        # Luminance is linear, so the luminance of the mix is the mix of the luminances.
+        b.link(b.dot(b.mix_vector(fy, bottom, top), px.REC709), go.inputs["Height"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+REFINE_STATE = ("zA", "zB")
+
+
+def ensure_refine_step_group(image, wrap="REPEAT"):
+    """One bisection step of the refinement (core.sphere_trace.refine).
+
+    State zA (above), zB (at or below); constants T0, R, H, m. ``c`` is the
+    midpoint; ``c <= z_surface(c)`` moves zB to c, else zA.
+    """
+    tag = "" if wrap == "REPEAT" else " clamp"
+    name = f"BumpKit PPDM Refine Step v{VERSION}{tag} [{image.name}]"
+    hgroup = ensure_exact_height_group(image, wrap)
+
+    def build(g):
+        for k in REFINE_STATE:
+            add_socket(g, k, "INPUT", "FLOAT")
+        for k in ("T0", "R"):
+            add_socket(g, k, "INPUT", "VECTOR")
+        for k in ("H", "m"):
+            add_socket(g, k, "INPUT", "FLOAT")
+        for k in REFINE_STATE:
+            add_socket(g, k, "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi = b.node("NodeGroupInput")
+        go = b.node("NodeGroupOutput")
+        o = gi.outputs
+        c = b.mul(b.add(o["zA"], o["zB"]), 0.5)
+        zs = px._surface_z(b, hgroup, px._uv_at(b, o["T0"], o["R"], c), o["H"], o["m"])
+        below = px._not(b, b.math("LESS_THAN", zs, c))
+        b.link(px._lerp(b, below, c, o["zA"]), go.inputs["zA"])
+        b.link(px._lerp(b, below, o["zB"], c), go.inputs["zB"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
 def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map, wrap, normal_source,
                normal_image, shadow, shadow_steps, filtering="GATHER", refine_steps=6):
     tags = []
@@ -332,7 +419,7 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     b.next_column()
 
     # Refinement on the height map within one slice (core.sphere_trace.refine).
-    hgroup = px.ensure_height_group(image, wrap)
+    hgroup = ensure_exact_height_group(image, wrap)
     slab = b.div(H, float(d))
     za = b.math("MINIMUM", b.add(z_hit, slab), z_top)
     zb = b.math("MAXIMUM", b.sub(z_hit, slab), z_bottom)
@@ -341,13 +428,19 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     # ok = d_top > 0 and d_bottom <= 0 (not 0 < d_bottom), and at least one step.
     ok = b.mul(b.math("GREATER_THAN", d_top, 0.0), px._not(b, b.math("LESS_THAN", 0.0, d_bottom)))
     ok = b.mul(ok, b.math("GREATER_THAN", o["Refine Steps"], 0.5))
-    bis = px.ensure_bisect_step_group(image, wrap)
-    n_refine = o["Refine Steps"]
+    bis = ensure_refine_step_group(image, wrap)
+    bconsts = {"T0": t0, "R": r, "H": H, "m": m}
     if loop == "UNROLLED":
-        n_refine = b.math("MINIMUM", n_refine, float(refine_steps))
-    bconsts = {"T0": t0, "R": r, "N": n_refine, "H": H, "m": m}
-    bs = px._run_loop(b, bis, px.BISECT_STATE, {"I": 0.0, "zA": za, "zB": zb}, bconsts, o["Refine Steps"], loop,
-                      refine_steps)
+        bs = {"zA": za, "zB": zb}
+        for i in range(refine_steps):
+            n = px._group_node(b, bis)
+            for k, v in list(bs.items()) + list(bconsts.items()):
+                b.set_input(n.inputs[k], v)
+            active = b.math("LESS_THAN", float(i), b.sub(o["Refine Steps"], 0.5))
+            bs = {k: px._lerp(b, active, bs[k], n.outputs[k]) for k in REFINE_STATE}
+    else:
+        bs = px._run_loop(b, bis, REFINE_STATE, {"zA": za, "zB": zb}, bconsts, o["Refine Steps"], "REPEAT",
+                          refine_steps)
     z_hit = px._lerp(b, ok, z_hit, b.mul(b.add(bs["zA"], bs["zB"]), 0.5))
     uv_hit = px._uv_at(b, t0, r, z_hit)
     b.next_column()
@@ -460,3 +553,150 @@ def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=N
             attr.location = (x - 400, y - 150 * (k + 1))
             tree.links.new(attr.outputs["Vector"], i[socket])
     return node
+
+
+# ---------------------------------------------------------------------------
+# CONE: cone step mapping (Dummer 2006), core.sphere_trace.cone_step
+# ---------------------------------------------------------------------------
+CONE_STATE = ("U",)
+
+
+def _gather_bilinear(b, image, layout, s, t):
+    """``read(tile)``: exact bilinear value of ``tile`` at (s, t) from a gather-packed atlas.
+
+    s, t already wrapped (fract) or clamped to [0, 1]; one Closest read.
+    """
+    d, w, h, bd = _layout_consts(layout)
+    tw = w + 2 * bd
+    x = b.madd(s, float(w), float(bd) - 0.5)
+    y = b.madd(t, float(h), float(bd) - 0.5)
+    x0 = b.math("FLOOR", x)
+    y0 = b.math("FLOOR", y)
+    fx = b.sub(x, x0)
+    fy = b.sub(y, y0)
+    u0 = b.div(b.add(x0, 0.5), float(d * tw))
+    v0 = b.div(b.add(y0, 0.5), float(h + 2 * bd))
+
+    def read(tile):
+        tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
+        tex.image = image
+        b.link(b.combine(b.add(u0, float(tile) / d), v0, 0.0), tex.inputs["Vector"])
+        c00, c10, c01 = b.separate(tex.outputs["Color"])
+        bottom = b.mix_float(fx, c00, c10)
+        top = b.mix_float(fx, c01, tex.outputs["Alpha"])
+        return b.mix_float(fy, bottom, top)
+
+    return read
+
+
+def ensure_cone_step_group(cone_image, layout):
+    """One cone step: state U (level, 1 = top); constants T0, R (= V.xy / V.z),
+    G (texels per unit of descent in h), H, m. ``U -= c (U - h) / (G + c)``."""
+    repeat = layout.get("wrap", "repeat") == "repeat"
+    name = f"BumpKit CONE Step v{VERSION} {{{cone_image.name}}}"
+
+    def build(g):
+        add_socket(g, "U", "INPUT", "FLOAT")
+        for k in ("T0", "R"):
+            add_socket(g, k, "INPUT", "VECTOR")
+        for k in ("G", "H", "m"):
+            add_socket(g, k, "INPUT", "FLOAT")
+        add_socket(g, "U", "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi = b.node("NodeGroupInput")
+        go = b.node("NodeGroupOutput")
+        o = gi.outputs
+        z = b.mul(b.sub(o["U"], o["m"]), o["H"])
+        s, t, _ = b.separate(b.vadd(o["T0"], b.vscale(o["R"], z)))
+        if repeat:
+            s, t = b.math("FRACT", s), b.math("FRACT", t)
+        else:
+            s = b.math("MINIMUM", b.math("MAXIMUM", s, 0.0), 1.0)
+            t = b.math("MINIMUM", b.math("MAXIMUM", t, 0.0), 1.0)
+        read = _gather_bilinear(b, cone_image, layout, s, t)
+        hp = read(0)
+        c = read(1)
+        du = b.div(b.mul(c, b.sub(o["U"], hp)), b.add(o["G"], c))
+        u = b.math("MINIMUM", b.math("MAXIMUM", b.sub(o["U"], du), 0.0), 1.0)
+        b.link(u, go.inputs["U"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_source="MIKKTSPACE", uv_map="",
+                      **_ignored):
+    """Get or build "BumpKit CONE v1 [height] {cone}" (repeat zone; Blender 5.0+).
+
+    ``cone_image, layout`` from :func:`addon.distance_maps.ensure_cone_map`.
+    Interface as PPDM's without Refine Steps (cone stepping lands on the
+    relief itself): inputs UV, Height Scale, Midlevel, Steps, UV Size;
+    outputs UV, Depth, Normal, Mask, Shadow (always 1). The numpy authority
+    is :func:`addon.core.sphere_trace.cone_step`.
+    """
+    if not common.REPEAT_ZONES:
+        raise PPDMOptionError("CONE needs shader repeat zones (Blender 5.0 or later)")
+    if not cone_image.get(GATHER_PROP, 0):
+        raise PPDMOptionError(f"image {cone_image.name!r} is not a gather-packed cone map")
+    if tangent_source not in px.TANGENT_SOURCES:
+        raise PPDMOptionError(f"{tangent_source!r} is not one of {px.TANGENT_SOURCES}")
+    steps = int(steps)
+    if not 1 <= steps <= MAX_STEPS["GATHER"]:
+        raise PPDMOptionError(f"CONE steps must be between 1 and {MAX_STEPS['GATHER']}, got {steps}")
+    wrap = "CLAMP" if layout.get("wrap") == "clamp" else "REPEAT"
+    tags = [t for t, on in (("attr", tangent_source == "ATTRIBUTE"), (f"uv={uv_map}", bool(uv_map)),
+                            ("clamp", wrap == "CLAMP")) if on]
+    tag = (" " + " ".join(tags)) if tags else ""
+    name = f"BumpKit CONE v{VERSION}{tag} [{height_image.name}] {{{cone_image.name}}}"
+    w, h = layout["tile_width"], layout["tile_height"]
+
+    def build(g):
+        add_socket(g, "UV", "INPUT", "VECTOR", description="Texture coordinates of the shading point")
+        g.interface.items_tree["UV"].hide_value = True
+        add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
+        add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
+        add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS["GATHER"],
+                   description="Cone steps; keep unlinked for Cycles")
+        add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
+        for nm, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"),
+                         ("Shadow", "FLOAT")):
+            add_socket(g, nm, "OUTPUT", kind)
+        b = TreeBuilder(g)
+        gi = b.node("NodeGroupInput")
+        go = b.node("NodeGroupOutput")
+        o = gi.outputs
+        H, m = o["Height Scale"], o["Midlevel"]
+        t0 = b.vmath("MULTIPLY", o["UV"], (1.0, 1.0, 0.0))
+        S, T, N, geo = px._frame(b, gi, tangent_source, uv_map)
+        e_obj = b.normalize(px._transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
+        vs, vt, vz = px._to_texture(b, e_obj, S, T, N)
+        vz_safe = b.math("MAXIMUM", vz, px.MIN_VZ)
+        rs, rt = b.div(vs, vz_safe), b.div(vt, vz_safe)
+        r = b.combine(rs, rt, 0.0)
+        gx, gy = b.mul(rs, float(w)), b.mul(rt, float(h))
+        gg = b.mul(H, b.math("SQRT", b.add(b.mul(gx, gx), b.mul(gy, gy))))
+        b.next_column()
+        step = ensure_cone_step_group(cone_image, layout)
+        state = px._run_loop(b, step, CONE_STATE, {"U": 1.0}, {"T0": t0, "R": r, "G": gg, "H": H, "m": m},
+                             o["Steps"], "REPEAT", steps)
+        z_hit = b.mul(b.sub(state["U"], m), H)
+        uv_hit = px._uv_at(b, t0, r, z_hit)
+        b.next_column()
+        if wrap == "CLAMP":
+            sx, sy, _ = b.separate(uv_hit)
+            inside = b.mul(b.mul(b.math("GREATER_THAN", sx, -1e-7), b.math("LESS_THAN", sx, 1.0 + 1e-7)),
+                           b.mul(b.math("GREATER_THAN", sy, -1e-7), b.math("LESS_THAN", sy, 1.0 + 1e-7)))
+        else:
+            inside = 1.0
+        hgroup = px.ensure_height_group(height_image, wrap)
+        iw, ih = height_image.size
+        n_obj = px._height_normal(b, hgroup, uv_hit, S, T, N, H, max(iw, 1), max(ih, 1))
+        n_world = b.normalize(px._transform(b, n_obj, "NORMAL", "OBJECT", "WORLD"))
+        b.set_input(go.inputs["UV"], uv_hit)
+        b.set_input(go.inputs["Depth"], b.mul(z_hit, -1.0))
+        b.set_input(go.inputs["Normal"], n_world)
+        b.set_input(go.inputs["Mask"], inside)
+        b.set_input(go.inputs["Shadow"], 1.0)
+
+    g = common.get_or_create(name, REVISION, build)
+    g["bumpkit_technique"] = "CONE"
+    return g

@@ -44,6 +44,21 @@ value itself for a single-channel file since Blender spreads it to RGB),
 both bilinear). The image must be Non-Color when it holds data (heights,
 normals): this module does not change the user's image.
 
+Measured with bpy 5.0.1 (tests/test_sampling_nodes.py, bench/bench_sampling.py)
+---------------------------------------------------------------------------------
+* EXACT in Eevee: within 4e-5 of ``sample_bilinear`` (float32 image), LINEAR
+  up to 0.5 off (random 24 x 20 map, 3 x 3 tiles, 20 degrees). Cycles: both
+  within 5e-6.
+* A float image's ``use_half_precision`` is True by default, also for a
+  32-bit EXR; Eevee then samples a half-float texture (errors up to 2.4e-4),
+  Cycles does not. Set it to False on float height images for exactness.
+* Cycles' SVM stack: a repeat zone of group reads compiles up to 16 EXACT or
+  64 LINEAR reads (a shader too big renders black), and EXACT costs ~4x the
+  render time of LINEAR there. Eevee's cost was the same within the noise.
+* A material may carry two Material Output nodes with targets EEVEE and
+  CYCLES: each engine compiles only its own, so EXACT groups under the EEVEE
+  output never reach Cycles' SVM.
+
 Public interface
 ----------------
 :func:`sample_bilinear` emits the nodes into a tree (inline);
@@ -81,7 +96,8 @@ def _check(image, wrap, mode, channel):
     """Normalise and validate the options; returns ``(wrap, mode, channel)`` upper-cased."""
     wrap = str(wrap).upper()
     mode = str(mode).upper()
-    channel = str(channel).upper()
+    # None is the conventions' default height (the --channel option unset).
+    channel = "LUMINANCE" if channel is None else str(channel).upper()
     if wrap not in WRAPS:
         raise ValueError(f"unknown wrap {wrap!r}; expected one of {WRAPS}")
     if mode not in MODES:
@@ -159,7 +175,7 @@ def sample_bilinear(tree, image, uv, *, wrap="REPEAT", mode="EXACT", channel="LU
     mode : {"EXACT", "LINEAR"}
         EXACT: four Closest reads weighted in Math nodes (exact in Eevee and
         Cycles); LINEAR: one Linear read (exact in Cycles only).
-    channel : {"LUMINANCE", "R", "G", "B", "A", "COLOR"}
+    channel : {"LUMINANCE", "R", "G", "B", "A", "COLOR"} or None (= LUMINANCE)
 
     Returns
     -------
@@ -238,6 +254,7 @@ def ensure_bilinear_group(image, *, wrap="REPEAT", mode="EXACT", channel="LUMINA
         else:
             b.link(out, go.inputs["Height"])
         g["bumpkit_image"] = image.name
+        g["bumpkit_size"] = tuple(image.size)
         g["bumpkit_sampling"] = f"{mode} {wrap} {channel}"
 
     # A group of this name may reference another image (the images were
@@ -247,6 +264,11 @@ def ensure_bilinear_group(image, *, wrap="REPEAT", mode="EXACT", channel="LUMINA
     while not _serves(bpy.data.node_groups.get(name), image):
         k += 1
         name = f"{base} #{k}"
+    group = bpy.data.node_groups.get(name)
+    if group is not None and tuple(group.get("bumpkit_size", ())) != tuple(image.size):
+        # The image was resized or reloaded: the texel constants are stale.
+        # Rebuilt in place, so every material using the group follows.
+        group[common.REVISION_KEY] = -1
     return common.get_or_create(name, REVISION, build)
 
 
@@ -270,6 +292,6 @@ def add_bilinear_node(tree, image, uv, *, wrap="REPEAT", mode="EXACT", channel="
     node = b.node("ShaderNodeGroup")
     node.node_tree = group
     b.set_input(node.inputs["UV"], uv)
-    if str(channel).upper() == "COLOR":
+    if channel is not None and str(channel).upper() == "COLOR":
         return node.outputs["Color"], node.outputs["Alpha"]
     return node.outputs["Height"]
