@@ -33,6 +33,8 @@ LAYOUT_KEY = "bumpkit:distance_layout"
 LAYOUT_PROP = "bumpkit_distance_layout"
 SOURCE_PROP = "bumpkit_height_source"
 GATHER_PROP = "bumpkit_atlas_gather"  # as nodes.ppdm.GATHER_PROP
+#: Room for a ".001" suffix inside Blender 4.x's 63-byte names.
+MAX_NAME_FREE = 59
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
 MAX_ATLAS_WIDTH = 16384
 #: Largest tile side chosen by itself (size=None): 16 x 512 x 512 voxels bake
@@ -59,7 +61,8 @@ def fit_size(rows, cols, slices, size=None):
         if slices * (size[1] + 2) > MAX_ATLAS_WIDTH:
             raise BumpKitError(
                 f"an atlas of {slices} slices {size[1]} texels wide would be "
-                f"{slices * (size[1] + 2)} texels wide (at most {MAX_ATLAS_WIDTH}); use a smaller --size or fewer --slices"
+                f"{slices * (size[1] + 2)} texels wide (at most {MAX_ATLAS_WIDTH}); "
+                "use a smaller --size or fewer --slices"
             )
         return size
     limit = MAX_ATLAS_WIDTH // slices - 2
@@ -177,10 +180,13 @@ def read_atlas(path):
 # --------------------------------------------------------------------------
 
 def atlas_name(height_image, slices, size=None):
+    """``"<height> distance D<slices>[ WxH]"``, shortened stably past Blender 4.x's 63-byte names."""
+    from .nodes.ppdm import fit_name
+
     base = f"{height_image.name} distance D{int(slices)}"
     if size is not None:
         base += f" {int(size[1])}x{int(size[0])}"
-    return base
+    return fit_name(base)
 
 
 def image_layout(image):
@@ -246,7 +252,7 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
         unique = name
         i = 1
         while unique in bpy.data.images:
-            unique = f"{name}.{i:03d}"
+            unique = f"{name[:MAX_NAME_FREE]}.{i:03d}"
             i += 1
         image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
     image[LAYOUT_PROP] = core.layout_to_json(layout)
@@ -279,7 +285,9 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
 
     if height_image is None:
         raise BumpKitError("no height image given")
-    name = f"{height_image.name} cone R{int(radius)}"
+    from .nodes.ppdm import fit_name
+
+    name = fit_name(f"{height_image.name} cone R{int(radius)}")
     existing = bpy.data.images.get(name)
     layout = None
     if existing is not None and existing.get(CONE_PROP):
@@ -304,7 +312,7 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
         unique = name
         i = 1
         while unique in bpy.data.images:
-            unique = f"{name}.{i:03d}"
+            unique = f"{name[:MAX_NAME_FREE]}.{i:03d}"
             i += 1
         image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
     image[CONE_PROP] = json.dumps(layout, sort_keys=True)

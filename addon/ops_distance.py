@@ -29,15 +29,20 @@ class BUMPKIT_OT_bake_distance_map(bpy.types.Operator):
     bl_label = "Bake Distance Map"
     bl_options = {"REGISTER", "UNDO"}
 
-    image: bpy.props.StringProperty(name="Height Image", description="Name of the height image; empty: the image editor's image")
-    slices: bpy.props.IntProperty(name="Slices", default=16, min=1, max=256, description="Depth slices D of the volume")
+    image: bpy.props.StringProperty(name="Height Image",
+                                    description="Name of the height image; empty: the image editor's image")
+    slices: bpy.props.IntProperty(name="Slices", default=16, min=1, max=256,
+                                  description="Depth slices D of the volume")
     size: bpy.props.IntProperty(name="Size", default=0, min=0, max=8192,
                                 description="Resample to Size x Size texels first; 0 keeps the image's size")
-    wrap: bpy.props.EnumProperty(name="Edges", items=(("repeat", "Repeat", "The relief tiles"),
-                                                      ("clamp", "Clamp", "Nothing outside the image")), default="repeat")
-    filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="",
-                                       description="Also write the atlas to this file (PNG, TIFF or EXR); empty: do not save")
-    bits: bpy.props.EnumProperty(name="Bits", items=(("8", "8", ""), ("16", "16", ""), ("32", "32 (float)", "")), default="16")
+    wrap: bpy.props.EnumProperty(name="Edges", default="repeat",
+                                 items=(("repeat", "Repeat", "The relief tiles"),
+                                        ("clamp", "Clamp", "Nothing outside the image")))
+    filepath: bpy.props.StringProperty(
+        name="Save To", subtype="FILE_PATH", default="",
+        description="Also write the atlas to this file (PNG, TIFF or EXR); empty: do not save")
+    bits: bpy.props.EnumProperty(name="Bits", default="16",
+                                 items=(("8", "8", ""), ("16", "16", ""), ("32", "32 (float)", "")))
     overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
                                       description="Rebake an existing atlas image and replace an existing file")
 

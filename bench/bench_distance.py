@@ -12,9 +12,9 @@ Ratios, each against a baseline measured in the same run (goals from issue 5):
   PNG atlas + sidecar out) vs the transform alone.
 - convergence (numpy references, no timing): hit-UV error against a
   brute-force relief march, per step count, for PPDM with and without the
-  6 refinement steps, RELIEF and POM.
+  6 refinement steps, CONE (cone step mapping, cone radius 32), RELIEF and POM.
 - shader: render time of a 96 x 96 plane with the PPDM group (16 steps + 6
-  refinement) vs the RELIEF group with 16 linear + 6 bisection steps, Cycles
+  refinement) and the CONE group (16 steps) vs the RELIEF group with 16 linear + 6 bisection steps, Cycles
   (first render 1 sample for the compile, then 4 samples) and Eevee (1
   sample), same scene, interleaved, shaders compiled before timing, same run.
 
@@ -106,11 +106,12 @@ def bench_convergence():
     Errors in texels of the height map (median, 99th percentile).
     """
     from addon.core import raymarch as rm
-    from addon.core.sphere_trace import sphere_trace
+    from addon.core.sphere_trace import cone_step, sphere_trace
 
     h = brick_height(128)
     H = 0.1
     atlas, layout = dist.pack_atlas(dist.distance_volume(h, 16))
+    cones = dist.cone_ratios(h, 32)
     rng = np.random.default_rng(2)
     out = {}
     for elevation in (45, 20):
@@ -130,6 +131,7 @@ def bench_convergence():
             out[f"{elevation}deg_PPDM_{steps}"] = texels(sphere_trace(atlas, layout, H, 1.0, uv0, v, steps)[0])
             out[f"{elevation}deg_PPDM_{steps}+6"] = texels(
                 sphere_trace(atlas, layout, H, 1.0, uv0, v, steps, height=h, refine_steps=6)[0])
+            out[f"{elevation}deg_CONE_{steps}"] = texels(cone_step(h, cones, H, 1.0, uv0, v, steps)[0])
             out[f"{elevation}deg_RELIEF_{steps}+6"] = texels(rm.relief(h, H, 1.0, uv0, v, steps, 6)[0])
             out[f"{elevation}deg_POM_{steps}"] = texels(rm.pom(h, H, 1.0, uv0, v, max(1, steps // 4), steps)[0])
         for slices in (32, 64):
@@ -144,7 +146,7 @@ def bench_render(repeat):
 
     import parallax_harness as ph
     from addon.nodes import parallax as px
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.nodes.ppdm import ensure_cone_group, ensure_ppdm_group
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     results = {}
@@ -153,7 +155,11 @@ def bench_render(repeat):
         sc = ph.build_plane_scene(elevation_deg=35, resolution=(96, 96))
         img, _ = ph.height_image(h, tmp)
         atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16)
+        t0 = time.perf_counter()
+        cone_img, cone_layout = distance_maps.ensure_cone_map(img, radius=32)
+        results["cone_map_bake_s"] = time.perf_counter() - t0
         groups = {
+            "CONE": ensure_cone_group(img, cone_img, cone_layout, steps=16, tangent_source="ATTRIBUTE"),
             "PPDM": ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE"),
             "RELIEF": px.ensure_parallax_group("RELIEF", img, steps=16, refine_steps=6, tangent_source="ATTRIBUTE"),
         }
@@ -189,6 +195,7 @@ def bench_render(repeat):
             for name, t in times.items():
                 results[f"{engine}_{name}_s"] = t
             results[f"{engine}_PPDM_vs_RELIEF"] = results[f"{engine}_PPDM_s"] / results[f"{engine}_RELIEF_s"]
+            results[f"{engine}_CONE_vs_RELIEF"] = results[f"{engine}_CONE_s"] / results[f"{engine}_RELIEF_s"]
     return results
 
 

@@ -6,7 +6,10 @@ Ratios, each against a baseline measured in the same run (goals from issue 2):
 - compute: ``heightmap.bake_normal_map`` (float32 height in memory to uint16
   codes; float64 blocks by default for exact rounding, and float32 blocks with
   ``exact=False``) vs a plain numpy copy of the output array (the memory
-  floor); goal <= 3x.
+  floor: ``output.copy()``, which allocates and fills 96 MiB just as the bake
+  allocates and fills its output); goal <= 3x. Each is timed with the bake's
+  thread stripes (one per core, the default) and on one thread, so that the
+  CPU-time ratio of one thread shows the work itself.
 - whole bake: ``bake.bake_normal_file`` (read, compute, write) vs an
   OpenImageIO read of the input plus a write of the same output with the same
   writer settings; goal <= 1.2x.
@@ -142,10 +145,24 @@ def main(argv):
         make_height(src, n)
         height = imageio.read_height(src)
         output = heightmap.bake_normal_map(height, bits=16)
-        (w_compute, w_fast, w_copy), (c_compute, c_fast, c_copy), _ = interleaved(
-            [lambda: heightmap.bake_normal_map(height, bits=16),
-             lambda: heightmap.bake_normal_map(height, bits=16, exact=False),
-             lambda: output.copy()], args.repeat * 2)
+        def one_thread(**kw):
+            saved = heightmap._MAX_THREADS
+            heightmap._MAX_THREADS = 1
+            try:
+                return heightmap.bake_normal_map(height, bits=16, **kw)
+            finally:
+                heightmap._MAX_THREADS = saved
+
+        stripes = len(heightmap._stripes(n, max(1, heightmap._BLOCK_TEXELS // n), n))
+        (w_compute, w_fast, w_copy, w_one, w_fast_one), (c_compute, c_fast, c_copy, c_one, c_fast_one), res = \
+            interleaved([lambda: heightmap.bake_normal_map(height, bits=16),
+                         lambda: heightmap.bake_normal_map(height, bits=16, exact=False),
+                         lambda: output.copy(),
+                         lambda: one_thread(),
+                         lambda: one_thread(exact=False)], args.repeat * 2)
+        assert np.array_equal(res[0], output) and np.array_equal(res[3], output)
+        assert np.array_equal(res[1], res[4])
+        del res
         del height
 
         def baseline():
@@ -169,6 +186,11 @@ def main(argv):
         "compute_cpu_s": c_compute, "copy_cpu_s": c_copy, "compute_ratio_cpu": c_compute / c_copy,
         "compute_float32_wall_s": w_fast, "compute_float32_cpu_s": c_fast,
         "compute_float32_ratio_wall": w_fast / w_copy, "compute_float32_ratio_cpu": c_fast / c_copy,
+        "threads": stripes, "cpu_count": os.cpu_count(),
+        "compute_one_thread_wall_s": w_one, "compute_one_thread_cpu_s": c_one,
+        "compute_one_thread_ratio_wall": w_one / w_copy, "compute_one_thread_ratio_cpu": c_one / c_copy,
+        "compute_float32_one_thread_ratio_wall": w_fast_one / w_copy,
+        "compute_float32_one_thread_ratio_cpu": c_fast_one / c_copy,
         "bake_wall_s": w_bake, "oiio_read_write_wall_s": w_base, "bake_ratio_wall": w_bake / w_base,
         "bake_cpu_s": c_bake, "oiio_read_write_cpu_s": c_base, "bake_ratio_cpu": c_bake / c_base,
         "output_bytes": out_bytes,
@@ -184,6 +206,9 @@ def main(argv):
           f"{w_copy:.3f} / {c_copy:.3f} s: {w_compute / w_copy:.2f}x / {c_compute / c_copy:.2f}x (goal <= 3)")
     print(f"  float32 blocks (exact=False; 16-bit codes within 1 of the nearest) {w_fast:.3f} / {c_fast:.3f} s: "
           f"{w_fast / w_copy:.2f}x / {c_fast / c_copy:.2f}x")
+    print(f"  the above used {stripes} thread stripe(s) ({os.cpu_count()} cores); on one thread: exact "
+          f"{w_one:.3f} / {c_one:.3f} s: {w_one / w_copy:.2f}x / {c_one / c_copy:.2f}x, float32 "
+          f"{w_fast_one:.3f} / {c_fast_one:.3f} s: {w_fast_one / w_copy:.2f}x / {c_fast_one / c_copy:.2f}x")
     print(f"bake      {w_bake:.2f} / {c_bake:.2f} s vs OIIO read + write {w_base:.2f} / {c_base:.2f} s: "
           f"{w_bake / w_base:.3f}x / {c_bake / c_base:.3f}x (goal <= 1.2)")
     print(f"memory    bake: RSS growth {mem['bake'][1] / mib:.0f} MiB = {result['peak_rss_ratio']:.2f}x, "

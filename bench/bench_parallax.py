@@ -75,11 +75,13 @@ def cost(folder, engine, repeat):
         # Software GL: shadow maps would dominate the frame time.
         bpy.data.objects["Sun"].data.use_shadow = False
     rows = {}
-    for tech in TECHS:
+    for tech in TECHS + ("POM_LINEAR",):
         sc.plane.data.materials.clear()
         t0 = time.perf_counter()
-        materials.build_material(sc.plane, tech, img, height_scale=H, midlevel=M, steps=32, min_steps=8,
-                                 refine_steps=6)
+        # Materials read the height EXACT by default; POM_LINEAR shows one Linear read instead.
+        materials.build_material(sc.plane, tech.replace("_LINEAR", ""), img, height_scale=H, midlevel=M, steps=32,
+                                 min_steps=8, refine_steps=6,
+                                 sampling="LINEAR" if tech.endswith("_LINEAR") else "EXACT")
         build = time.perf_counter() - t0
         first = _render(scene, os.path.join(folder, f"{tech}_{engine}_first.png"))
         warm = min(_render(scene, os.path.join(folder, f"{tech}_{engine}.png")) for _ in range(repeat))

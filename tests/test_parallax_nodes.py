@@ -72,7 +72,17 @@ def _material(group, inputs=None, uv_map=""):
 
 def _render(sc, group, engine, tmp_path, tag, output="UV", inputs=None):
     mat, node = _material(group, inputs)
-    return ph.render_emission(sc, mat, node.outputs[output], engine, tmp_path / f"{tag}.exr")
+    if output != "Normal":
+        return ph.render_emission(sc, mat, node.outputs[output], engine, tmp_path / f"{tag}.exr")
+    # Eevee clamps negative emission to 0: render (n + 1) / 2 and decode.
+    enc = mat.node_tree.nodes.new("ShaderNodeVectorMath")
+    enc.operation = "MULTIPLY_ADD"
+    enc.inputs[1].default_value = (0.5, 0.5, 0.5)
+    enc.inputs[2].default_value = (0.5, 0.5, 0.5)
+    mat.node_tree.links.new(node.outputs["Normal"], enc.inputs[0])
+    out = ph.render_emission(sc, mat, enc.outputs["Vector"], engine, tmp_path / f"{tag}.exr")
+    out[..., :3] = out[..., :3] * 2.0 - 1.0
+    return out
 
 
 def _compare(rendered, ref):
@@ -231,19 +241,23 @@ def test_clamp_mask(clean_blender, tmp_path):
     assert np.mean(np.abs(mask[valid] - ref.mask[valid]) > 0.5) < 0.01
 
 
-def test_shading_normal_of_a_ramp(clean_blender, tmp_path):
-    """h = s (a ramp): the relief's normal is (-H |T|, 0, |S||T|) normalised (analytic)."""
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_shading_normal_of_a_ramp(clean_blender, tmp_path, engine):
+    """h = s (a ramp): the relief's normal is (-H |T|, 0, |S||T|) normalised (analytic).
+    Eevee with EXACT height reads (its half-float output rounds to ~5e-4)."""
     w = 32
     ramp = np.tile((np.arange(w) + 0.5) / w, (w, 1)).astype(np.float32)
     sc = ph.build_plane_scene(elevation_deg=60.0, resolution=(32, 32))
     img, _ = ph.height_image(ramp, tmp_path)
-    out = _render(sc, _group("POM", img, wrap="CLAMP"), "CYCLES", tmp_path, "n", output="Normal")
-    uv = _render(sc, _group("POM", img, wrap="CLAMP"), "CYCLES", tmp_path, "nuv")
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    g = _group("POM", img, wrap="CLAMP", sampling="LINEAR" if engine == "CYCLES" else "EXACT")
+    out = _render(sc, g, eng, tmp_path, "n", output="Normal")
+    uv = _render(sc, g, eng, tmp_path, "nuv")
     inside = (out[..., 3] > 0.999) & np.all((uv[..., :2] > 2.0 / w) & (uv[..., :2] < 1 - 2.0 / w), axis=-1)
     assert inside.sum() > 100
     n = np.array([-H * 2.0, 0.0, 4.0])
     n /= np.linalg.norm(n)
-    assert np.max(np.abs(out[..., :3][inside] - n)) < 1e-4
+    assert np.max(np.abs(out[..., :3][inside] - n)) < (1e-4 if engine == "CYCLES" else 2e-3)
 
 
 @pytest.mark.parametrize("mode", ["HARD", "SOFT"])

@@ -222,7 +222,8 @@ def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
     err = np.abs(d[..., 0] - ref.depth)[ref.valid]
     assert np.median(err) < 1e-4 and err.max() < 2e-3
     gu = ensure_ppdm_group(img, atlas, layout, steps=16, unrolled=True, tangent_source="ATTRIBUTE")
-    assert gu != g and "unrolled16+6" in gu.name
+    assert "unrolled16+6" in gu.name
+    assert (gu != g) == (bpy.app.version >= (5, 0, 0))  # 4.x builds unrolled groups by default
     mat2, gn2 = _material(gu)
     r = _render(sc, mat2, gn2.outputs["UV"], "CYCLES", tmp_path, "cycles_unrolled")
     stats = ph.compare_uv(r, ref)
@@ -254,6 +255,8 @@ def test_osl_matches_reference(clean_blender, tmp_path, elevation):
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     mat = bpy.data.materials.new("PPDM OSL")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
     node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16, scene=sc.scene)
     r = _render(sc, mat, node.outputs["UV"], "CYCLES", tmp_path, f"osl_{elevation}", shading_system=True)
     stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
@@ -367,8 +370,10 @@ def test_cone_step_against_relief(elevation):
     err = np.abs(uv - ref_uv).max(axis=1) * 64
     assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.5
     flat = np.full((16, 16), 0.25)
-    _, d, _ = cone_step(flat, dist.cone_ratios(flat, 8), H, 1.0, uv0, v, steps=4)
-    assert np.abs(d - 0.75 * H).max() < 1e-9
+    # Flat: every cone is the widest (ratio = radius); the gap shrinks by g / (g + c) per step.
+    _, d, _ = cone_step(flat, dist.cone_ratios(flat, 8), H, 1.0, uv0, v, steps=32)
+    assert np.abs(d - 0.75 * H).max() < 1e-4 * H
+    assert (d <= 0.75 * H + 1e-12).all()  # from above, never through
 
 
 def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
@@ -392,4 +397,20 @@ def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
         r = _render(sc, mat, gn.outputs["UV"], engine, tmp_path, f"cone_{engine.lower()}")
         stats = ph.compare_uv(r, ref)
         assert stats["valid"] > 0.8 * stats["pixels"]
+        print(engine, {k: v for k, v in stats.items() if k != "error"})
         assert stats["median"] < tol and stats["p99"] < 10 * tol, (engine, stats)
+
+
+def test_long_names_are_found_again(clean_blender):
+    """Blender 4.x keeps 63 bytes of a name: long group and atlas names are shortened stably."""
+    from addon.images import array_to_image
+    from addon.nodes.ppdm import MAX_NAME, ensure_ppdm_group, fit_name
+
+    img = array_to_image("a very long height map name for a brick wall texture v2", np.full((8, 8), 0.5),
+                         float_buffer=True)
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=4)
+    assert distance_maps.ensure_distance_atlas(img, slices=4)[0] == atlas
+    g = ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=True)
+    assert ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=True) == g
+    assert len(g.name.encode()) <= MAX_NAME and len(atlas.name.encode()) <= MAX_NAME
+    assert fit_name("short") == "short" and fit_name("x" * 80) != fit_name("x" * 79 + "y")

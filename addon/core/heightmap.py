@@ -16,15 +16,29 @@ The normal is ``n = normalize(-k * b_s, -k * b_t, 1)`` (``invert`` flips both
 slopes); ``directx`` stores ``-n_y``. Integer files store ``(n + 1) / 2``
 rounded to the nearest code; float files store ``n`` as it is.
 
-The bake runs in blocks of rows that fit a CPU cache, in float32, writing each
-block straight into the preallocated output, so that peak memory is the
-output plus the input plus a few small block buffers. If the normal is
-computed in float32, a 16-bit code can be one off the exactly rounded value
-where that value lies within ~0.005 code of a rounding boundary (about 0.3 %
-of random texels), so 16-bit bakes compute their blocks in float64 by default
-(``exact``); 8-bit codes are practically never affected. Height codes of
-hybrid maps are rounded in float64 and are exact.
+The bake runs in blocks of rows (64 Ki texels), writing each block straight
+into the preallocated output, so that peak memory is the output plus the
+input plus a few small block buffers per thread. Large maps are split into
+stripes of whole blocks, one thread per core (numpy releases the GIL in its
+loops; the result does not depend on it). Per block, forward and central
+differences are read straight from the height (no padded copy); the
+strength, the sign and the encoding's scale are folded into the
+normalisation, ``q = +-half / |(d_s, d_t, 1/a)|``; the last multiply of each
+channel writes into its slot of an interleaved block, and one offset-and-cast
+pass turns the block into codes. Measured in bench/bench_normal.py: the
+passes left are about as few as numpy allows, and the compute step stays
+several times a plain copy of the output (see BENCHMARKS.md).
+
+If the normal is computed in float32, a 16-bit code can be one off the
+exactly rounded value where that value lies within ~0.005 code of a rounding
+boundary (about 0.3 % of random texels), so 16-bit bakes compute their blocks
+in float64 by default (``exact``; differences of float32 heights are exact
+there); 8-bit codes are practically never affected. Height codes of hybrid
+maps are rounded in float64 and are exact.
 """
+
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -36,8 +50,24 @@ CONVENTIONS = ("opengl", "directx")
 HYBRIDS = ("none", "alpha", "blue")
 BITS = (8, 16, 32)
 
-# Texels per block: about 64 Ki float32 values (256 KiB) per block buffer.
+# Texels per block: 16 rows of a 4096 map; measured best of 2 to 64 rows (fewer
+# rows pay numpy's per-call overhead more often than they gain from the cache).
 _BLOCK_TEXELS = 1 << 16
+# Threads for large maps (one per core, capped), and the size from which they pay.
+_MAX_THREADS = 8
+_THREAD_TEXELS = 1 << 20
+
+
+def _stripes(h, rows, w):
+    """Row ranges ``[(start, end), ...]`` for the worker threads: whole blocks,
+    one stripe per core (at most ``_MAX_THREADS``), one stripe for small maps."""
+    workers = min(_MAX_THREADS, os.cpu_count() or 1)
+    if h * w < _THREAD_TEXELS or workers < 2:
+        return [(0, h)]
+    nblocks = -(-h // rows)
+    workers = min(workers, nblocks)
+    cuts = [(nblocks * i // workers) * rows for i in range(workers)] + [h]
+    return [(cuts[i], min(h, cuts[i + 1])) for i in range(workers) if cuts[i] < min(h, cuts[i + 1])]
 
 
 def strength_from_physical(height_scale, texel_size):
@@ -99,12 +129,14 @@ def _padded_rows(height, r0, r1, wrap, scale, buf):
     n = r1 - r0 + 2
     block = buf[:n]
     inner = block[:, 1:w + 1]
+    # dtype: a float32 height times a scalar would multiply in float32 (and
+    # only then widen), which broke the exact rounding of float64 blocks.
     if r0 >= 1 and r1 < h:
-        np.multiply(height[r0 - 1:r1 + 1], scale, out=inner)
+        np.multiply(height[r0 - 1:r1 + 1], scale, out=inner, dtype=buf.dtype)
     else:
         rows = np.arange(r0 - 1, r1 + 1)
         rows = np.mod(rows, h) if wrap == "repeat" else np.clip(rows, 0, h - 1)
-        np.multiply(height[rows], scale, out=inner)
+        np.multiply(height[rows], scale, out=inner, dtype=buf.dtype)
     if wrap == "repeat":
         block[:, 0] = block[:, w]
         block[:, w + 1] = block[:, 1]
@@ -205,27 +237,29 @@ def _neighbour_rows(src, r0, r1, wrap):
     return src[up], mid, src[down]
 
 
-def _direct_slopes(src, r0, r1, method, wrap, gx, gy):
-    """Unscaled differences of rows ``r0 .. r1`` of ``src`` ``(H, W)``, W >= 3, into
-    ``gx``, ``gy`` ``(r1 - r0, W)`` (contiguous): ``h[s+1] - h[s-1]`` and
-    ``h[t+1] - h[t-1]`` for central, ``h[s+1] - h[s]`` and ``h[t+1] - h[t]`` for
-    forward, read straight from ``src`` without a padded copy.
+def _direct_slopes(up, mid, down, method, wrap, gx, gy, flip_t=False):
+    """Unscaled differences of a block of rows, W >= 3, into ``gx``, ``gy``.
+
+    ``up``, ``mid``, ``down`` are the rows above, at and below the block,
+    each ``(n, W)`` with C-contiguous rows (``mid`` wholly contiguous);
+    ``gx``, ``gy`` are contiguous ``(n, W)``. Central: ``h[s+1] - h[s-1]`` and
+    ``h[t+1] - h[t-1]``; forward: ``h[s+1] - h[s]`` and ``h[t+1] - h[t]``,
+    read straight from the rows without a padded copy. ``flip_t`` negates
+    ``gy`` (DirectX's green) at no cost.
     """
-    up, mid, down = _neighbour_rows(src, r0, r1, wrap)
-    w = src.shape[1]
     # Across: one pass over the block flattened (rows are adjacent in memory),
     # which is wrong only in the first and last column; those are redone below.
     flat = mid.reshape(-1)
     gxf = gx.reshape(-1)
     if method == "central":
-        np.subtract(up, down, out=gy)
+        np.subtract(*((down, up) if flip_t else (up, down)), out=gy)
         np.subtract(flat[2:], flat[:-2], out=gxf[1:-1])
         left = mid[:, -1] if wrap == "repeat" else mid[:, 0]
         right = mid[:, 0] if wrap == "repeat" else mid[:, -1]
         np.subtract(mid[:, 1], left, out=gx[:, 0])
         np.subtract(right, mid[:, -2], out=gx[:, -1])
     else:
-        np.subtract(up, mid, out=gy)
+        np.subtract(*((mid, up) if flip_t else (up, mid)), out=gy)
         np.subtract(flat[1:], flat[:-1], out=gxf[:-1])
         if wrap == "repeat":
             np.subtract(mid[:, 0], mid[:, -1], out=gx[:, -1])
@@ -250,7 +284,7 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         8 / 16: uint8 / uint16 codes of ``(n + 1) / 2`` (and of h, clipped to
         [0, 1]) rounded to the nearest code; 32: float32 with ``n`` as is.
     out : optional preallocated output of the right shape and dtype.
-    block_rows : rows per block (default: about 16 Ki texels per block).
+    block_rows : rows per block (default: about 64 Ki texels per block).
     exact : for 16-bit codes, compute the blocks in float64 so that every code
         is the nearest one (float32 leaves ~0.3 % of them one off).
 
@@ -281,84 +315,107 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
     # off the nearest; float64 blocks make them exact.
     ft = np.float64 if (bits == 16 and exact) else np.float32
     a = (1.0 if invert else -1.0) * strength * _method_scale(method)
-    # a * (unscaled difference) is the unnormalised normal's x and y. The fast
-    # path reads the float32 height directly and never scales it:
+    # a * (unscaled difference) is the unnormalised normal's x and y. The
+    # direct path (forward, central) reads the height itself and never scales it:
     # normalize(a dx, a dy, 1) = sign(a) (dx, dy, u) / |(dx, dy, u)| with u = 1 / a.
-    # float64 blocks need a converted copy anyway, and the scale rides on it.
+    # Otherwise (Sobel, Scharr, maps under 3 texels wide, extreme strengths)
+    # the rows are copied scaled by a into a padded block and u = 1.
     u = 1.0 / a if a != 0.0 else np.inf
-    direct = (ft is np.float32 and method in ("forward", "central") and w >= 3
-              and 1e-30 < np.float32(u) ** 2 < 1e30 and height.dtype == np.float32)
+    direct = (method in ("forward", "central") and w >= 3 and 1e-30 < np.float32(u) ** 2 < 1e30)
     if direct:
         height = np.ascontiguousarray(height)
         qnum = np.copysign(half, a)
     else:
         u, qnum = 1.0, half
+        if abs(a) > 1e15:
+            # Scaled slopes this steep would overflow float32 when squared.
+            ft = np.float64
 
     rows = block_rows or max(1, _BLOCK_TEXELS // max(w, 1))
     rows = int(min(rows, h))
-    gx_b = np.empty((rows, w), ft)
-    gy_b = np.empty((rows, w), ft)
-    q_b = np.empty((rows, w), ft)
-    t_b = np.empty((rows, w), ft)
-    if not direct:
-        buf = np.empty((rows + 2, w + 2), ft)
-        tmp = np.empty((rows + 2, w + 2), ft)
-    c_b = np.empty((rows, w), dtype) if bits != 32 else None
     u2 = ft(u * u)
     qnum = ft(qnum)
     uf = ft(u)
     off = ft(offset)
     hc = 2 if hybrid == "blue" else (3 if hybrid == "alpha" else None)
-    for r0 in range(0, h, rows):
-        r1 = min(h, r0 + rows)
-        n = r1 - r0
-        gx, gy, q, t = gx_b[:n], gy_b[:n], q_b[:n], t_b[:n]
-        if direct:
-            _direct_slopes(height, r0, r1, method, wrap, gx, gy)
-        else:
-            g = _padded_rows(height, r0, r1, wrap, ft(a), buf)
-            _gradient(g, method, gx, gy, tmp)
-        # q = +-half / |(gx, gy, u)|: the encoding's scale and the sign folded
-        # into the normalisation.
-        np.multiply(gx, gx, out=q)
-        np.multiply(gy, gy, out=t)
-        q += t
-        q += u2
-        np.sqrt(q, out=q)
-        np.divide(qnum, q, out=q)
-        dst = out[r0:r1]
-        np.multiply(gx, q, out=gx)
-        np.multiply(gy, q, out=gy)
-        chans = [(gx, False), (gy, convention == "directx")]
-        if hybrid != "blue":
-            np.multiply(q, uf, out=q)
-            chans.append((q, False))
-        for c, (values, negate) in enumerate(chans):
-            if bits == 32:
-                if negate:
-                    np.negative(values, out=dst[:, :, c])
+    flip_t = convention == "directx"
+
+    def stripe(s0, s1):
+        # Each worker has its own block buffers and writes only rows s0 .. s1.
+        gx_b = np.empty((rows, w), ft)
+        gy_b = np.empty((rows, w), ft)
+        q_b = np.empty((rows, w), ft)
+        t_b = np.empty((rows, w), ft)
+        cvt = np.empty((rows + 2, w), ft) if direct and height.dtype != ft else None
+        if not direct:
+            buf = np.empty((rows + 2, w + 2), ft)
+            tmp = np.empty((rows + 2, w + 2), ft)
+        # zeros: the height channel of a hybrid is written after the cast and
+        # must not hold garbage (NaN) when cast.
+        f_b = np.zeros((rows, w, nch), ft) if bits != 32 else None
+        for r0 in range(s0, s1, rows):
+            r1 = min(s1, r0 + rows)
+            n = r1 - r0
+            gx, gy, q, t = gx_b[:n], gy_b[:n], q_b[:n], t_b[:n]
+            if direct and cvt is None:
+                _direct_slopes(*_neighbour_rows(height, r0, r1, wrap), method, wrap, gx, gy, flip_t)
+            elif direct:
+                # float64 blocks: one converting copy of the rows r0 - 1 .. r1
+                # (differences of float32 heights are then exact), cheaper than
+                # ufuncs that cast their float32 inputs on the fly.
+                blk = cvt[:n + 2]
+                if r0 >= 1 and r1 < h:
+                    np.copyto(blk, height[r0 - 1:r1 + 1])
                 else:
-                    dst[:, :, c] = values
-                continue
-            # Offset and cast into one contiguous buffer, then one strided
-            # copy into the interleaved output: the cheapest pair measured
-            # (a ufunc casting straight into the strided channel is slower).
-            if negate:
-                np.subtract(off, values, out=c_b[:n], casting="unsafe")
+                    idx = np.arange(r0 - 1, r1 + 1)
+                    idx = np.mod(idx, h) if wrap == "repeat" else np.clip(idx, 0, h - 1)
+                    np.copyto(blk, height[idx])
+                _direct_slopes(blk[:-2], blk[1:-1], blk[2:], method, wrap, gx, gy, flip_t)
             else:
-                np.add(values, off, out=c_b[:n], casting="unsafe")
-            dst[:, :, c] = c_b[:n]
-        if hc is None:
-            continue
-        if bits == 32:
-            dst[:, :, hc] = height[r0:r1]
-        else:
-            # Height codes in float64: h = code / top from a file comes back as
-            # exactly that code, and rounding is to the nearest code.
-            hcodes = np.clip(height[r0:r1], 0.0, 1.0).astype(np.float64)
-            hcodes *= 2.0 * half
-            hcodes += 0.5
-            np.copyto(dst[:, :, hc], hcodes, casting="unsafe")
+                g = _padded_rows(height, r0, r1, wrap, ft(a), buf)
+                _gradient(g, method, gx, gy, tmp)
+                if flip_t:
+                    np.negative(gy, out=gy)
+            # q = +-half / |(gx, gy, u)|: the encoding's scale and the sign
+            # folded into the normalisation.
+            np.multiply(gx, gx, out=q)
+            np.multiply(gy, gy, out=t)
+            q += t
+            q += u2
+            np.sqrt(q, out=q)
+            np.divide(qnum, q, out=q)
+            # The last multiply of each channel writes straight into its
+            # strided slot of an interleaved block (the interleave costs about
+            # as much as a pass, and this way it rides on one); then a single
+            # contiguous offset-and-cast pass writes the block of codes.
+            dst = out[r0:r1] if bits == 32 else f_b[:n]
+            np.multiply(gx, q, out=dst[:, :, 0])
+            np.multiply(gy, q, out=dst[:, :, 1])
+            if hybrid != "blue":
+                np.multiply(q, uf, out=dst[:, :, 2])
+            if bits != 32:
+                np.add(dst, off, out=out[r0:r1], casting="unsafe")
+            if hc is None:
+                continue
+            if bits == 32:
+                out[r0:r1, :, hc] = height[r0:r1]
+            else:
+                # Height codes in float64: h = code / top from a file comes back
+                # as exactly that code, and rounding is to the nearest code.
+                hcodes = np.clip(height[r0:r1], 0.0, 1.0).astype(np.float64)
+                hcodes *= 2.0 * half
+                hcodes += 0.5
+                np.copyto(out[r0:r1, :, hc], hcodes, casting="unsafe")
+
+    # numpy releases the GIL inside its loops, so stripes of rows run in
+    # parallel threads on a multi-core machine (no effect on the result).
+    stripes = _stripes(h, rows, w)
+    if len(stripes) == 1:
+        stripe(*stripes[0])
+    else:
+        with ThreadPoolExecutor(len(stripes)) as pool:
+            for done in [pool.submit(stripe, *s) for s in stripes]:
+                done.result()
     return out
 
 

@@ -58,6 +58,12 @@ NORMAL_QUANTUM = 1e-4  # unit-vector components
 DET_EPS = 1e-9
 _TINY = 1e-30
 
+# Columns per block in the elementwise stages (_lengyel_quads, _finish_rows):
+# their dozens of (3, block) float64 temporaries then stay in cache. Measured
+# best near 16384 (1.8x faster than one block for 250k quads on a 1 MiB L2 /
+# 8 MiB L3 machine); the per-block numpy call overhead is small beside that.
+BLOCK = 16384
+
 
 class TangentFrames(NamedTuple):
     """Per-corner frame.
@@ -149,25 +155,38 @@ def _bincount3(index, values, size, weights=None):
     """``(3, size)`` sums of the (3, n) ``values`` (times ``weights``) per ``index``."""
     if weights is not None:
         values = values * weights
-    return np.stack([np.bincount(index, weights=values[k], minlength=size) for k in range(3)])
+    out = np.empty((3, size))
+    for k in range(3):
+        out[k] = np.bincount(index, weights=values[k], minlength=size)
+    return out
 
 
-def _group_ids(columns):
+_HASH_MULT = np.array(
+    [0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93,
+     0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53, 0x94D049BB133111EB, 0xBF58476D1CE4E5B9],
+    dtype=np.uint64,
+)
+
+
+def _hash(columns):
+    """64-bit hash (L,) uint64 of rows of integer ``columns`` (list of (L,) int64 arrays)."""
+    h = np.zeros(columns[0].size, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for i, col in enumerate(columns):
+            h ^= col.astype(np.uint64)
+            h *= _HASH_MULT[i % _HASH_MULT.size]
+            h ^= h >> np.uint64(29)
+    return h
+
+
+def _group_ids(columns, h=None):
     """Dense group id per row of integer ``columns`` (list of (L,) int64 arrays).
 
     A 64-bit hash is sorted (fast); the groups are verified against the full
     keys and recomputed exactly with lexsort in the unlikely case of a collision.
     """
-    mult = np.array(
-        [0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9, 0xD6E8FEB86659FD93,
-         0xFF51AFD7ED558CCD, 0xC4CEB9FE1A85EC53, 0x94D049BB133111EB, 0xBF58476D1CE4E5B9],
-        dtype=np.uint64,
-    )
-    h = np.zeros(columns[0].size, dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        for i, col in enumerate(columns):
-            h = (h ^ col.astype(np.uint64)) * mult[i % mult.size]
-            h ^= h >> np.uint64(29)
+    if h is None:
+        h = _hash(columns)
     # np.unique(return_index=True) sorts stably (mergesort); any order will do here.
     order = np.argsort(h)
     hs = np.take(h, order)
@@ -189,32 +208,89 @@ def _group_ids(columns):
     return ids
 
 
-def _corner_groups(pos_id, keys):
-    """Group id per corner: corners with the same ``pos_id`` and equal ``keys`` share one.
+def _position_ids(pos):
+    """Id per vertex of its quantised position (V,) int64: equal ids for coincident vertices.
 
-    pos_id : (L,) int64, ids of quantised positions (need not be dense)
-    keys : list of (L,) int64
+    Usually no two vertices coincide; then the sorted hashes (np.sort, several
+    times faster than argsort) are all distinct, which proves the positions
+    distinct, and each vertex is its own id. Otherwise :func:`_group_ids`.
+    """
+    columns = list(_quantize(pos, POSITION_QUANTUM).T)
+    h = _hash(columns)
+    # Equal hashes can only be in one bucket of the top bits, so only the
+    # vertices that share a bucket (a few percent) need sorting.
+    bits = max(10, min(26, int(h.size).bit_length() + 3))
+    bucket = (h >> np.uint64(64 - bits)).astype(np.int64)
+    shared = np.take(np.bincount(bucket, minlength=1 << bits), bucket) > 1
+    hs = np.sort(h[shared])
+    if hs.size < 2 or (hs[1:] != hs[:-1]).all():
+        return np.arange(h.size, dtype=np.int64)
+    return _group_ids(columns, h)
 
-    Returns (L,) int64 ids, not necessarily dense (unused ids are empty groups).
+
+def _quantized_keys(uvT, n, handed):
+    """Integer grouping keys of corners: quantised u, v and a packed normal + handedness.
+
+    uvT (2, k), n (3, k), handed (k,) float in {-1, 0, 1}. The normal components
+    (|q| <= 1 / NORMAL_QUANTUM < 2^15) take 16 bits each, handedness 2 bits.
+    """
+    nq = _quantize(n, NORMAL_QUANTUM) + (1 << 15)
+    nkey = (((handed.astype(np.int64) + 1) << 48) | (nq[0] << 32)) | ((nq[1] << 16) | nq[2])
+    return [*_quantize(uvT, UV_QUANTUM), nkey]
+
+
+def _corner_groups(pos_id, uvT, n, handed):
+    """Group of every corner: corners at one position with equal quantised UV, normal and handedness.
+
+    pos_id (L,) int64 position ids (need not be dense), uvT (2, L), n (3, L),
+    handed (L,) float64 in {-1, 0, 1}.
+
+    Returns
+    -------
+    gid : (L,) int64
+        Group ids, not necessarily dense (unused ids are empty groups). Ids
+        below ``pos_id.max() + 1`` are positions' main groups.
+    rep : (pos_id.max() + 1,) int64
+        A corner of every position's main group (arbitrary for unused ids).
+    exact : (L,) bool
+        The corner is in its position's main group and its normal is bitwise
+        the one of ``rep`` there.
+
     Away from seams all corners at a position agree, so each is compared with
-    one representative corner of its position and, if equal, keeps the
-    position's id; only the others (seams, mirror lines, hard edges) are hashed
-    and sorted. The partition is the one a full sort over all keys gives.
+    one representative corner of its position, first by its raw values (equal
+    raw values are equal keys, no quantisation needed), then by its quantised
+    keys where the raw values differ. Equal corners keep the position's id;
+    only the others (seams, mirror lines, hard edges) are hashed and sorted.
+    The partition is the one a full sort over all keys gives.
     """
     L = pos_id.size
     G = int(pos_id.max()) + 1
-    rep = np.empty(G, dtype=np.int64)
+    rep = np.zeros(G, dtype=np.int64)
     rep[pos_id] = np.arange(L, dtype=np.int64)  # any corner of the position will do
     r = np.take(rep, pos_id)
-    same = keys[0] == np.take(keys[0], r)
-    for key in keys[1:]:
-        same &= key == np.take(key, r)
+    exact = n[0] == np.take(n[0], r)
+    for a in (n[1], n[2]):
+        exact &= a == np.take(a, r)
+    same = exact & (handed == np.take(handed, r))
+    for a in uvT:
+        same &= a == np.take(a, r)
     if same.all():
-        return pos_id
-    odd = np.flatnonzero(~same)
-    gid = pos_id.copy()
-    gid[odd] = G + _group_ids([pos_id[odd]] + [key[odd] for key in keys])
-    return gid
+        return pos_id, rep, exact
+    check = np.flatnonzero(~same)
+    rc = np.take(r, check)
+    kc = _quantized_keys(np.take(uvT, check, axis=1), np.take(n, check, axis=1), np.take(handed, check))
+    kr = _quantized_keys(np.take(uvT, rc, axis=1), np.take(n, rc, axis=1), np.take(handed, rc))
+    agree = kc[0] == kr[0]
+    for x, y in zip(kc[1:], kr[1:]):
+        agree &= x == y
+    gid = pos_id
+    if not agree.all():
+        sel = np.flatnonzero(~agree)
+        odd = np.take(check, sel)
+        gid = pos_id.copy()
+        gid[odd] = G + _group_ids([np.take(pos_id, odd)] + [np.take(k, sel) for k in kc])
+        exact[odd] = False
+    return gid, rep, exact
 
 
 # ---------------------------------------------------------------------------
@@ -250,9 +326,26 @@ def cheat_frames(normals):
     return s.T.copy(), t.T.copy()
 
 
+def _unit_normals_from_rows(rows, block=BLOCK):
+    """:func:`_unit_normals` of (L, 3) ``rows`` (any float dtype), as (3, L) float64.
+
+    Cast, transpose and normalisation in one blocked pass.
+    """
+    L = rows.shape[0]
+    n = np.empty((3, L))
+    for lo in range(0, L, block):
+        hi = min(L, lo + block)
+        n[:, lo:hi] = _unit_normals(rows[lo:hi].T.astype(np.float64))
+    return n
+
+
 def _unit_normals(nrm):
-    n = _normalize(nrm)
-    bad = _norm(n) < 0.5
+    """Unit (3, L) normals; zero, tiny or overflowing ones become +z."""
+    length = _norm(nrm)
+    n = nrm * (1.0 / np.maximum(length, _TINY))
+    # |n| < 0.5 exactly where length < TINY / 2, or where length overflowed
+    # (then n = 0): decided on the lengths, without normalising twice.
+    bad = ~((length >= 0.5 * _TINY) & (length < np.inf))
     if bad.any():
         n[:, bad] = _Z
     return n
@@ -334,7 +427,9 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     det = d1[0] * d2[1] - d1[1] * d2[0]
     scale = h1 * h2
     valid = (np.abs(det) > DET_EPS * scale) & (scale > 0.0)
-    r = np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
+    all_valid = bool(valid.all())
+    # (with every triangle valid, the masked forms reduce to exactly these values)
+    r = 1.0 / det if all_valid else np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
     S = d2[1] * e1
     S -= d1[1] * e2
     S *= r
@@ -349,48 +444,60 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     w = np.empty((3, det.size))
     np.arctan2(area2, d12, out=w[0])
     np.arctan2(area2, d11 - d12, out=w[1])
-    np.arctan2(area2, d22 - d12, out=w[2])
-    w *= valid
+    # The angles of a triangle add up to pi: the third costs no arctan2, except
+    # where the triangle has no area (coincident corners give angles 0, 0, 0).
+    np.subtract(np.pi - w[0], w[1], out=w[2])
+    flat = np.flatnonzero(area2 == 0.0)
+    if flat.size:
+        w[2, flat] = np.arctan2(0.0, np.take(d22, flat) - np.take(d12, flat))
+    if not all_valid:
+        w *= valid
     return S, T, w
 
 
-def _lengyel_quads(pos_v, cv, uv):
+def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     """:func:`_lengyel_corners` for an all-quad mesh, from vertex positions.
 
     pos_v (3, V), cv (L,), uv (2, L). The two fan triangles (0, 1, 2) and
     (0, 2, 3) share the diagonal p2 - p0, so its UV change, length and
     UV length are computed once. Sums are added in the order the general
-    path adds them: the results are bitwise the same.
+    path adds them. Works through the polygons in blocks (elementwise, so
+    the result does not depend on the block size).
     """
     L = cv.size
     P = L // 4
     # np.take is about 3x faster than fancy indexing along axis 1 (numpy 1.26).
     cq = cv.reshape(P, 4).T.copy()
-    p0 = np.take(pos_v, cq[0], axis=1)
-    e = [np.take(pos_v, cq[k], axis=1) - p0 for k in (1, 2, 3)]  # p1 - p0, p2 - p0, p3 - p0
-    del p0
     uq = uv.reshape(2, P, 4)
-    u0 = uq[:, :, 0]
-    d = [uq[:, :, k] - u0 for k in (1, 2, 3)]
-    h = [np.hypot(x[0], x[1]) for x in d]
-    dd = [_dot(x, x) for x in e]
-    S0, T0, w0 = _solve(e[0], e[1], d[0], d[1], h[0], h[1], dd[0], dd[1])
-    S1, T1, w1 = _solve(e[1], e[2], d[1], d[2], h[1], h[2], dd[1], dd[2])
-    del e, d, h, dd
     sum_S = np.empty((3, P, 4))
     sum_T = np.empty((3, P, 4))
     sum_w = np.empty((P, 4))
-    # corner 0: both triangles' first corner; 1: tri 0's second; 2: tri 1's
-    # second plus tri 0's third; 3: tri 1's third.
-    np.add(w0[0], w1[0], out=sum_w[:, 0])
-    sum_w[:, 1] = w0[1]
-    np.add(w1[1], w0[2], out=sum_w[:, 2])
-    sum_w[:, 3] = w1[2]
-    for acc, V0, V1 in ((sum_S, S0, S1), (sum_T, T0, T1)):
-        np.add(V0 * w0[0], V1 * w1[0], out=acc[:, :, 0])
-        np.multiply(V0, w0[1], out=acc[:, :, 1])
-        np.add(V1 * w1[1], V0 * w0[2], out=acc[:, :, 2])
-        np.multiply(V1, w1[2], out=acc[:, :, 3])
+    for lo in range(0, P, block):
+        hi = min(P, lo + block)
+        c = cq[:, lo:hi]
+        p0 = np.take(pos_v, c[0], axis=1)
+        e = [np.take(pos_v, c[k], axis=1) - p0 for k in (1, 2, 3)]  # p1 - p0, p2 - p0, p3 - p0
+        u = uq[:, lo:hi]
+        u0 = u[:, :, 0]
+        d = [u[:, :, k] - u0 for k in (1, 2, 3)]
+        # |d| only enters the degeneracy threshold: sqrt(x^2 + y^2) is about 3x
+        # faster than hypot and differs from it by an ulp at most.
+        h = [np.sqrt(x[0] * x[0] + x[1] * x[1]) for x in d]
+        dd = [_dot(x, x) for x in e]
+        S0, T0, w0 = _solve(e[0], e[1], d[0], d[1], h[0], h[1], dd[0], dd[1])
+        S1, T1, w1 = _solve(e[1], e[2], d[1], d[2], h[1], h[2], dd[1], dd[2])
+        # corner 0: both triangles' first corner; 1: tri 0's second; 2: tri 1's
+        # second plus tri 0's third; 3: tri 1's third.
+        sw = sum_w[lo:hi]
+        np.add(w0[0], w1[0], out=sw[:, 0])
+        sw[:, 1] = w0[1]
+        np.add(w1[1], w0[2], out=sw[:, 2])
+        sw[:, 3] = w1[2]
+        for acc, V0, V1 in ((sum_S[:, lo:hi], S0, S1), (sum_T[:, lo:hi], T0, T1)):
+            np.add(V0 * w0[0], V1 * w1[0], out=acc[:, :, 0])
+            np.multiply(V0, w0[1], out=acc[:, :, 1])
+            np.add(V1 * w1[1], V0 * w0[2], out=acc[:, :, 2])
+            np.multiply(V1, w1[2], out=acc[:, :, 3])
     return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
@@ -445,17 +552,27 @@ def _approximate_corners(pos, uv, poly_sizes):
     return vec_S, vec_T, num_S, den_S, num_T, den_T
 
 
+def _handedness(n, S, T, has, block=BLOCK):
+    """``sign((n x S) . T)`` where ``has``, else 0: (L,) float64 in {-1, 0, 1}, in blocks."""
+    L = has.size
+    out = np.empty(L)
+    for lo in range(0, L, block):
+        hi = min(L, lo + block)
+        np.multiply(np.sign(_triple(n[:, lo:hi], S[:, lo:hi], T[:, lo:hi])), has[lo:hi], out=out[lo:hi])
+    return out
+
+
 def _all_finite(a):
-    # min and max propagate NaN, and both are finite only if every element is:
-    # two reductions without the boolean temporary of isfinite(a).all().
-    return a.size == 0 or bool(np.isfinite(a.min()) & np.isfinite(a.max()))
+    # checked in the caller's dtype (float32 from Blender), before the cast
+    return bool(np.isfinite(a).all())
 
 
 def _validate(positions, corner_verts, poly_sizes, uvs, normals):
-    """Checked arrays: ``pos (V, 3), cv (L,), sizes (P,), uvT (2, L), nT (3, L)``.
+    """Checked arrays: ``pos (V, 3), cv (L,), sizes (P,), uvT (2, L), n (3, L)``.
 
-    uvT and nT are float64 and component-major (see the vector helpers); the
-    cast and the transpose are one copy of the caller's (float32) arrays.
+    uvT and n are float64 and component-major (see the vector helpers); the
+    cast and the transpose are one copy of the caller's (float32) arrays, and
+    the normals are made unit length in the same pass.
     """
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     cv = np.asarray(corner_verts, dtype=np.int64).reshape(-1)
@@ -479,8 +596,7 @@ def _validate(positions, corner_verts, poly_sizes, uvs, normals):
         if not _all_finite(arr):
             raise MeshError(f"mesh {name} contain NaN or infinite values")
     uvT = np.ascontiguousarray(uv.T, dtype=np.float64)
-    nT = np.ascontiguousarray(nrm.T, dtype=np.float64)
-    return pos, cv, sizes, uvT, nT
+    return pos, cv, sizes, uvT, _unit_normals_from_rows(nrm)
 
 
 def _quantize(a, q):
@@ -521,9 +637,8 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         raise ValueError(f"unknown tangent method {method!r}; expected one of {METHODS}")
     if space not in SPACES:
         raise ValueError(f"unknown tangent space {space!r}; expected one of {SPACES}")
-    pos_v, cv, sizes, uvT, nT = _validate(positions, corner_verts, poly_sizes, uvs, normals)
+    pos_v, cv, sizes, uvT, n = _validate(positions, corner_verts, poly_sizes, uvs, normals)
     L = cv.size
-    n = _unit_normals(nT)
 
     if method == "CHEAT":
         S, T = _cheat(n)
@@ -539,24 +654,20 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
             vS, vT, nS, dS, nT, dT = _approximate_corners(np.take(posT, cv, axis=1), uvT, sizes)
             cS, cT = vS, vT
             has = (dS > 0.0) & (dT > 0.0) & (_norm(vS) > _TINY) & (_norm(vT) > _TINY)
-        handed = np.sign(_triple(n, cS, cT)).astype(np.int64) * has
+        handed = _handedness(n, cS, cT, has)
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
-        pos_id = np.take(_group_ids(list(_quantize(pos_v, POSITION_QUANTUM).T)), cv)
-        # Pack the small keys into one integer: the three normal components
-        # (|q| <= 1 / NORMAL_QUANTUM < 2^15, 16 bits each) and handedness (3 values).
-        nq = _quantize(n, NORMAL_QUANTUM) + (1 << 15)
-        nkey = (((handed + 1) << 48) | (nq[0] << 32)) | ((nq[1] << 16) | nq[2])
-        gid = _corner_groups(pos_id, [*_quantize(uvT, UV_QUANTUM), nkey])
+        pos_id = np.take(_position_ids(pos_v), cv)
+        gid, rep, exact = _corner_groups(pos_id, uvT, n, handed)
         G = int(gid.max()) + 1
         if method == "LENGYEL":
             gw = np.bincount(gid, weights=cw, minlength=G)
             inv_w = np.where(gw > 0, 1.0 / np.where(gw > 0, gw, 1.0), 0.0)
             gS = _bincount3(gid, cS, G) * inv_w
             gT = _bincount3(gid, cT, G) * inv_w
-            ok = (gw > 0)[gid]
+            ok = np.take(gw > 0, gid)
             if ok.all():
-                return _grouped_frames(gS, gT, gid, n, space)
+                return _grouped_frames(gS, gT, gid, rep, exact, n, space)
             S = gS[:, gid]
             T = gT[:, gid]
         else:
@@ -572,11 +683,7 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         if not ok.all():
             S, T = _fill_missing(S, T, ok, sizes, pos_id, n)
 
-    return _as_frames(*_finish(S, T, n, space))
-
-
-def _as_frames(t, b, sign):
-    return TangentFrames(t.T.copy(), b.T.copy(), sign)
+    return TangentFrames(*_finish_rows(S, T, n, space))
 
 
 def _finish(S, T, n, space):
@@ -594,8 +701,9 @@ def _finish(S, T, n, space):
     # Gram-Schmidt against the corner normal; where S is (nearly) along N,
     # rebuild the tangent from T (t' ~ sign * T x N), else the cheat frame.
     Sp = S - n * _dot(n, S)
-    ok = _norm(Sp) > 1e-9 * np.maximum(_norm(S), _TINY)
-    t = _normalize(Sp)
+    lp = _norm(Sp)
+    ok = lp > 1e-9 * np.maximum(_norm(S), _TINY)
+    t = Sp * (1.0 / np.maximum(lp, _TINY))  # _normalize(Sp), reusing |Sp|
     if not ok.all():
         t[:, ~ok] = _normalize(sign[~ok] * _cross(T[:, ~ok], n[:, ~ok]))
         bad = _norm(t) < 0.5
@@ -605,30 +713,42 @@ def _finish(S, T, n, space):
     return t, b, sign
 
 
-def _grouped_frames(gS, gT, gid, n, space):
+def _finish_rows(S, T, n, space, block=BLOCK):
+    """:func:`_finish` in column blocks, returned as rows: ``t, b (k, 3), sign (k,)``."""
+    k = S.shape[1]
+    t = np.empty((k, 3))
+    b = np.empty((k, 3))
+    sign = np.empty(k)
+    for lo in range(0, k, block):
+        hi = min(k, lo + block)
+        tb, bb, sb = _finish(S[:, lo:hi], T[:, lo:hi], n[:, lo:hi], space)
+        t[lo:hi] = tb.T
+        b[lo:hi] = bb.T
+        sign[lo:hi] = sb
+    return t, b, sign
+
+
+def _grouped_frames(gS, gT, gid, rep, exact, n, space):
     """Frames of corners whose S, T are the group values ``gS[:, gid]``, ``gT[:, gid]``.
 
-    gS, gT (3, G), gid (L,), n (3, L). Away from hard edges every corner of a
-    group has exactly the same normal, so the frame is finished once per group
-    and copied to its corners; corners whose normal differs from their group's
-    representative are finished on their own. As :func:`_finish` is column-wise,
-    the result is bitwise the one of finishing every corner.
+    gS, gT (3, G), gid (L,), rep and exact from :func:`_corner_groups`, n (3, L).
+    Away from hard edges every corner of a group has exactly the same normal,
+    so the frame is finished once per position group (at its representative's
+    normal) and copied to the corners whose normal is bitwise that one; the
+    others are finished on their own. As :func:`_finish` is column-wise, the
+    result is bitwise the one of finishing every corner.
     """
-    L = gid.size
-    G = gS.shape[1]
-    rep = np.zeros(G, dtype=np.int64)
-    rep[gid] = np.arange(L, dtype=np.int64)
-    ng = np.take(n, rep, axis=1)
-    exact = (n[0] == np.take(ng[0], gid)) & (n[1] == np.take(ng[1], gid)) & (n[2] == np.take(ng[2], gid))
-    t, b, sign = _finish(gS, gT, ng, space)
-    # row gathers with np.take: about 3x faster than fancy indexing
-    t = np.take(np.ascontiguousarray(t.T), gid, axis=0)
-    b = np.take(np.ascontiguousarray(b.T), gid, axis=0)
-    sign = np.take(sign, gid)
+    Gp = rep.size
+    t, b, sign = _finish_rows(gS[:, :Gp], gT[:, :Gp], np.take(n, rep, axis=1), space)
+    # Row gathers with np.take: about 3x faster than fancy indexing. Ids of
+    # corners outside the main groups are clipped; those corners are redone.
+    t = np.take(t, gid, axis=0, mode="clip")
+    b = np.take(b, gid, axis=0, mode="clip")
+    sign = np.take(sign, gid, mode="clip")
     if not exact.all():
         odd = np.flatnonzero(~exact)
-        go = gid[odd]
-        to, bo, so = _finish(gS[:, go], gT[:, go], n[:, odd], space)
+        go = np.take(gid, odd)
+        to, bo, so = _finish(np.take(gS, go, axis=1), np.take(gT, go, axis=1), np.take(n, odd, axis=1), space)
         t[odd] = to.T
         b[odd] = bo.T
         sign[odd] = so

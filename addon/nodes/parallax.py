@@ -82,11 +82,12 @@ the square of the steps: over a minute at 1024 on this machine).
 
 import bpy
 
-from . import common
+from . import common, sampling
 from .common import TreeBuilder, add_socket
 
 VERSION = 1
-REVISION = 1
+# 2: steps advance as state (Cycles SVM stack), exact sampling option.
+REVISION = 2
 TECHNIQUES = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
 LOOPS = ("REPEAT", "UNROLLED")
 TANGENT_SOURCES = ("MIKKTSPACE", "ATTRIBUTE")
@@ -152,48 +153,22 @@ def ensure_height_group(image, wrap="REPEAT", exact=False):
 
     ``exact=False``: one Image Texture node, Linear. ``exact=True``: the four
     texel centres around uv read with Closest and mixed bilinearly in nodes,
-    as core.texture.sample_bilinear. Eevee filters Linear reads with mipmaps
-    chosen from the screen-space derivatives of the shifted UV, which are large
+    as core.texture.sample_bilinear (addon/nodes/sampling.py, mode EXACT).
+    Eevee filters Linear reads with mipmaps chosen from the screen-space
+    derivatives of the shifted UV, which are large
     at grazing angles and across occlusion edges: the relief blurs there
     (UV error 0.02 at 20 degrees measured); Closest reads are not filtered.
     Cycles reads Linear exactly; exact costs it four reads instead of one.
     """
     name = f"BumpKit Height v{VERSION}{_wrap_tag(wrap, exact)} {_tag_image(image)}"
-    ext = "REPEAT" if wrap == "REPEAT" else "EXTEND"
 
     def build(g):
         add_socket(g, "UV", "INPUT", "VECTOR")
         add_socket(g, "Height", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = _io(b)
-        if not exact:
-            tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension=ext)
-            tex.image = image
-            b.link(gi.outputs["UV"], tex.inputs["Vector"])
-            b.link(b.dot(tex.outputs["Color"], REC709), go.inputs["Height"])
-            return
-        w, h = (max(int(v), 1) for v in image.size)
-        u, v, _ = b.separate(gi.outputs["UV"])
-        # Continuous texel coordinates with integers at texel centres (Blender
-        # rows count from the bottom, so t maps to y directly).
-        x = b.madd(u, float(w), -0.5)
-        y = b.madd(v, float(h), -0.5)
-        x0, y0 = b.math("FLOOR", x), b.math("FLOOR", y)
-        fx, fy = b.sub(x, x0), b.sub(y, y0)
-        sa = b.div(b.add(x0, 0.5), float(w))
-        sb = b.add(sa, 1.0 / w)
-        ta = b.div(b.add(y0, 0.5), float(h))
-        tb = b.add(ta, 1.0 / h)
-
-        def tap(s_, t_):
-            tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension=ext)
-            tex.image = image
-            b.link(b.combine(s_, t_, 0.0), tex.inputs["Vector"])
-            return b.dot(tex.outputs["Color"], REC709)
-
-        low = _lerp(b, fx, tap(sa, ta), tap(sb, ta))
-        high = _lerp(b, fx, tap(sa, tb), tap(sb, tb))
-        b.link(_lerp(b, fy, low, high), go.inputs["Height"])
+        h = sampling.sample_bilinear(b, image, gi.outputs["UV"], wrap=wrap, mode="EXACT" if exact else "LINEAR")
+        b.link(h, go.inputs["Height"])
 
     return common.get_or_create(name, REVISION, build)
 

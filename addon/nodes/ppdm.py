@@ -75,6 +75,22 @@ GATHER_PROP = "bumpkit_atlas_gather"
 MAX_STEPS = {"GATHER": 128, "MANUAL": 64, "LINEAR": 40}
 
 
+#: Blender 4.x keeps at most 63 bytes of a datablock name (5.0: 255).
+MAX_NAME = 63
+
+
+def fit_name(name):
+    """``name``, or for one longer than :data:`MAX_NAME` bytes a stable
+    shortened form (start + hash), so get-or-create lookups find it again."""
+    if len(name.encode("utf-8")) <= MAX_NAME:
+        return name
+    import hashlib
+
+    digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
+    head = name.encode("utf-8")[:MAX_NAME - 9].decode("utf-8", "ignore")
+    return f"{head}~{digest}"
+
+
 def _layout_consts(layout):
     d = int(layout["slices"])
     w = int(layout["tile_width"])
@@ -186,7 +202,7 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
         z_new = b.math("MINIMUM", b.math("MAXIMUM", z_new, o["Bottom"]), o["Top"])
         b.link(z_new, go.inputs["Z"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(fit_name(name), REVISION, build)
 
 
 def ensure_exact_height_group(image, wrap="REPEAT"):
@@ -228,7 +244,7 @@ def ensure_exact_height_group(image, wrap="REPEAT"):
         # Luminance is linear, so the luminance of the mix is the mix of the luminances.
         b.link(b.dot(b.mix_vector(fy, bottom, top), px.REC709), go.inputs["Height"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(fit_name(name), REVISION, build)
 
 
 REFINE_STATE = ("zA", "zB")
@@ -263,7 +279,7 @@ def ensure_refine_step_group(image, wrap="REPEAT"):
         b.link(px._lerp(b, below, c, o["zA"]), go.inputs["zA"])
         b.link(px._lerp(b, below, o["zB"], c), go.inputs["zB"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(fit_name(name), REVISION, build)
 
 
 def group_name(height_image, atlas_image, *, loop, steps, tangent_source, uv_map, wrap, normal_source,
@@ -355,7 +371,7 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
         _build(g, height_image, atlas_image, layout, loop, steps, tangent_source, uv_map, wrap, normal_source,
                normal_image, shadow, shadow_steps, filtering, refine_steps)
 
-    g = common.get_or_create(name, REVISION, build)
+    g = common.get_or_create(fit_name(name), REVISION, build)
     g["bumpkit_technique"] = "PPDM"
     g["bumpkit_loop"] = loop
     return g
@@ -371,12 +387,17 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
                description="Sphere-tracing steps; keep unlinked for Cycles")
     add_socket(g, "Refine Steps", "INPUT", "INT", refine_steps, 0, 64,
                description="Bisection steps on the height map within one slice of the hit (0: plain PPDM)")
-    add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
+    add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0),
+               description="Object units per UV unit along s and t")
     if shadow != "NONE":
-        add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light")
-        add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0), description="World space, toward the light")
-        add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6, description="SOFT: blocker height (fraction of H) for a full shadow")
-    for name, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT")):
+        add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024,
+                   description="Steps of the march toward the light")
+        add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0),
+                   description="World space, toward the light")
+        add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6,
+                   description="SOFT: blocker height (fraction of H) for a full shadow")
+    for name, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"),
+                       ("Shadow", "FLOAT")):
         add_socket(g, name, "OUTPUT", kind)
 
     d, w, h, _ = _layout_consts(layout)
@@ -620,12 +641,13 @@ def ensure_cone_step_group(cone_image, layout):
         u = b.math("MINIMUM", b.math("MAXIMUM", b.sub(o["U"], du), 0.0), 1.0)
         b.link(u, go.inputs["U"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(fit_name(name), REVISION, build)
 
 
-def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_source="MIKKTSPACE", uv_map="",
-                      **_ignored):
-    """Get or build "BumpKit CONE v1 [height] {cone}" (repeat zone; Blender 5.0+).
+def ensure_cone_group(height_image, cone_image, layout, steps=16, unrolled=None, *, tangent_source="MIKKTSPACE",
+                      uv_map="", **_ignored):
+    """Get or build "BumpKit CONE v1 [height] {cone}" (repeat zone on 5.0+, unrolled on 4.x or with
+    ``unrolled=True``: ``steps`` step groups, the Steps input clamped to them).
 
     ``cone_image, layout`` from :func:`addon.distance_maps.ensure_cone_map`.
     Interface as PPDM's without Refine Steps (cone stepping lands on the
@@ -633,8 +655,9 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_sou
     outputs UV, Depth, Normal, Mask, Shadow (always 1). The numpy authority
     is :func:`addon.core.sphere_trace.cone_step`.
     """
-    if not common.REPEAT_ZONES:
-        raise PPDMOptionError("CONE needs shader repeat zones (Blender 5.0 or later)")
+    loop = px.default_loop() if unrolled is None else ("UNROLLED" if unrolled else "REPEAT")
+    if loop == "REPEAT" and not common.REPEAT_ZONES:
+        raise PPDMOptionError("repeat zones in shader nodes need Blender 5.0 or later; use unrolled=True")
     if not cone_image.get(GATHER_PROP, 0):
         raise PPDMOptionError(f"image {cone_image.name!r} is not a gather-packed cone map")
     if tangent_source not in px.TANGENT_SOURCES:
@@ -643,8 +666,8 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_sou
     if not 1 <= steps <= MAX_STEPS["GATHER"]:
         raise PPDMOptionError(f"CONE steps must be between 1 and {MAX_STEPS['GATHER']}, got {steps}")
     wrap = "CLAMP" if layout.get("wrap") == "clamp" else "REPEAT"
-    tags = [t for t, on in (("attr", tangent_source == "ATTRIBUTE"), (f"uv={uv_map}", bool(uv_map)),
-                            ("clamp", wrap == "CLAMP")) if on]
+    tags = [t for t, on in ((f"unrolled{steps}", loop == "UNROLLED"), ("attr", tangent_source == "ATTRIBUTE"),
+                            (f"uv={uv_map}", bool(uv_map)), ("clamp", wrap == "CLAMP")) if on]
     tag = (" " + " ".join(tags)) if tags else ""
     name = f"BumpKit CONE v{VERSION}{tag} [{height_image.name}] {{{cone_image.name}}}"
     w, h = layout["tile_width"], layout["tile_height"]
@@ -656,7 +679,8 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_sou
         add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
         add_socket(g, "Steps", "INPUT", "INT", steps, 1, MAX_STEPS["GATHER"],
                    description="Cone steps; keep unlinked for Cycles")
-        add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
+        add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0),
+                   description="Object units per UV unit along s and t")
         for nm, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"),
                          ("Shadow", "FLOAT")):
             add_socket(g, nm, "OUTPUT", kind)
@@ -676,8 +700,17 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_sou
         gg = b.mul(H, b.math("SQRT", b.add(b.mul(gx, gx), b.mul(gy, gy))))
         b.next_column()
         step = ensure_cone_step_group(cone_image, layout)
-        state = px._run_loop(b, step, CONE_STATE, {"U": 1.0}, {"T0": t0, "R": r, "G": gg, "H": H, "m": m},
-                             o["Steps"], "REPEAT", steps)
+        consts = {"T0": t0, "R": r, "G": gg, "H": H, "m": m}
+        if loop == "UNROLLED":
+            state = {"U": 1.0}
+            for i in range(steps):
+                n = px._group_node(b, step)
+                for k, v in list(state.items()) + list(consts.items()):
+                    b.set_input(n.inputs[k], v)
+                active = b.math("LESS_THAN", float(i), b.sub(o["Steps"], 0.5))
+                state = {"U": px._lerp(b, active, state["U"], n.outputs["U"])}
+        else:
+            state = px._run_loop(b, step, CONE_STATE, {"U": 1.0}, consts, o["Steps"], "REPEAT", steps)
         z_hit = b.mul(b.sub(state["U"], m), H)
         uv_hit = px._uv_at(b, t0, r, z_hit)
         b.next_column()
@@ -697,6 +730,7 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, *, tangent_sou
         b.set_input(go.inputs["Mask"], inside)
         b.set_input(go.inputs["Shadow"], 1.0)
 
-    g = common.get_or_create(name, REVISION, build)
+    g = common.get_or_create(fit_name(name), REVISION, build)
     g["bumpkit_technique"] = "CONE"
+    g["bumpkit_loop"] = loop
     return g
