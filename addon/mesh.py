@@ -44,6 +44,27 @@ def uv_map_name(mesh, uv_map=None):
     return layers.active.name if layers.active else layers[0].name
 
 
+def _polygon_sizes(mesh, L, P):
+    """Corners per polygon, ``(P,) int32``.
+
+    ``polygons.foreach_get("loop_total")`` goes through RNA per polygon (24 ms
+    for 250,000 quads, measured on 5.0.1, most of the mesh reading). Blender's
+    cached triangulation is read in bulk instead (0.1 ms): a polygon of n
+    corners has n - 2 triangles. Should the counts not add up (a polygon with
+    fewer than 3 corners), the slow path gives the true sizes.
+    """
+    tri_polys = getattr(mesh, "loop_triangle_polygons", None)
+    if tri_polys is not None:
+        tp = np.empty(len(tri_polys), dtype=np.int32)
+        tri_polys.foreach_get("value", tp)
+        sizes = np.bincount(tp, minlength=P).astype(np.int32) + 2
+        if sizes.size == P and int(sizes.sum()) == L:
+            return sizes
+    sizes = np.empty(P, dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    return sizes
+
+
 def read_arrays(mesh, uv_map=None):
     """Arrays for :func:`core.tangents.compute_tangents`.
 
@@ -73,8 +94,7 @@ def read_arrays(mesh, uv_map=None):
         attr.data.foreach_get("value", corner_verts)
     else:  # pragma: no cover - older Blender
         mesh.loops.foreach_get("vertex_index", corner_verts)
-    poly_sizes = np.empty(P, dtype=np.int32)
-    mesh.polygons.foreach_get("loop_total", poly_sizes)
+    poly_sizes = _polygon_sizes(mesh, L, P)
     uvs = np.empty(L * 2, dtype=np.float32)
     mesh.uv_layers[name].uv.foreach_get("vector", uvs)
     normals = np.empty(L * 3, dtype=np.float32)
@@ -114,7 +134,11 @@ def write_frames(mesh, tangent, bitangent):
         # can reallocate the collection and invalidate earlier references.
         _corner_vector_attribute(mesh, name)
         mesh.attributes[name].data.foreach_set("vector", data)
-    mesh.update()
+    # Tag for the depsgraph only: Mesh.update() would also throw away the cached
+    # normals and triangulation, which new attributes leave valid, and the next
+    # read (ours, or Blender's calc_tangents) would pay ~40 ms per 1M corners
+    # to rebuild them (measured, 5.0.1).
+    mesh.update_tag()
 
 
 def read_frames(mesh):

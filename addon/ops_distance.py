@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Operator ``bumpkit.bake_distance_map``: a height image to a distance-map atlas.
+"""Operator ``bumpkit.bake_distance_map``: a height image to a distance-map atlas (or a cone map).
 
 Builds (or reuses) the float Non-Color atlas image of
 :func:`addon.distance_maps.ensure_distance_atlas` and can also write it to a
@@ -29,6 +29,12 @@ class BUMPKIT_OT_bake_distance_map(bpy.types.Operator):
     bl_label = "Bake Distance Map"
     bl_options = {"REGISTER", "UNDO"}
 
+    kind: bpy.props.EnumProperty(
+        name="Map", default="DISTANCE",
+        items=(("DISTANCE", "Distance Atlas", "Distance volume in slices, for PPDM (Danielsson's transform)"),
+               ("CONE", "Cone Map", "Height and cone ratios, for CONE (cone step mapping)")))
+    cone_radius: bpy.props.IntProperty(name="Cone Radius", default=32, min=1, max=256,
+                                       description="Texels searched around each texel for the cone map")
     image: bpy.props.StringProperty(name="Height Image",
                                     description="Name of the height image; empty: the image editor's image")
     slices: bpy.props.IntProperty(name="Slices", default=16, min=1, max=256,
@@ -54,6 +60,21 @@ class BUMPKIT_OT_bake_distance_map(bpy.types.Operator):
             return {"CANCELLED"}
         size = self.size or None
         before = {im.name for im in bpy.data.images}
+        if self.kind == "CONE":
+            if self.filepath:
+                self.report({"ERROR"}, "Cone maps are kept in the .blend only; clear Save To")
+                return {"CANCELLED"}
+            try:
+                cone, layout = distance_maps.ensure_cone_map(height, radius=self.cone_radius, wrap=self.wrap,
+                                                             overwrite=self.overwrite)
+            except BumpKitError as exc:
+                self.report({"ERROR"}, str(exc))
+                return {"CANCELLED"}
+            cone.use_fake_user = True
+            verb = "Baked" if cone.name not in before or self.overwrite else "Reused"
+            self.report({"INFO"}, f"{verb} cone map '{cone.name}': {layout['tile_width']} x "
+                                  f"{layout['tile_height']}, radius {layout['radius']}")
+            return {"FINISHED"}
         try:
             atlas, layout = distance_maps.ensure_distance_atlas(height, slices=self.slices, size=size,
                                                                 wrap=self.wrap, overwrite=self.overwrite)

@@ -76,10 +76,26 @@ def speed(size, repeat):
             wall[key] = min(wall[key], time.perf_counter() - w0)
             cpu[key] = min(cpu[key], time.process_time() - c0)
         me.free_tangents()
+    # Where the operator's time goes (best of the same number of rounds, CPU s).
+    from addon.core import tangents as core_tangents
+
+    stages = {"read": float("inf"), "core": float("inf"), "write": float("inf")}
+    for _ in range(repeat):
+        c0 = time.process_time()
+        arrays = mesh_glue.read_arrays(me)
+        arrays.pop("uv_map")
+        c1 = time.process_time()
+        frames = core_tangents.compute_tangents(method="LENGYEL", space="TANGENT", **arrays)
+        c2 = time.process_time()
+        mesh_glue.write_frames(me, frames.tangent, frames.bitangent)
+        c3 = time.process_time()
+        for key, dt in (("read", c1 - c0), ("core", c2 - c1), ("write", c3 - c2)):
+            stages[key] = min(stages[key], dt)
     return {
         "corners": len(me.loops),
         "wall_s": wall,
         "cpu_s": cpu,
+        "lengyel_stages_cpu_s": stages,
         "ratio_lengyel_vs_calc_tangents_wall": wall["ours"] / wall["base"],
         "ratio_lengyel_vs_calc_tangents_cpu": cpu["ours"] / cpu["base"],
         "ratio_lengyel_vs_mikktspace_operator_wall": wall["ours"] / wall["mikk"],
@@ -143,6 +159,8 @@ def main():
     print(f"{s['corners']} corners, best of {args.repeat} (wall / cpu seconds):")
     for key, label in (("base", "Mesh.calc_tangents()"), ("ours", "LENGYEL operator"), ("mikk", "MIKKTSPACE operator")):
         print(f"  {label:22s} {s['wall_s'][key]:.3f} / {s['cpu_s'][key]:.3f}")
+    st = s["lengyel_stages_cpu_s"]
+    print(f"  LENGYEL stages (cpu s): read {st['read']:.3f}, numpy core {st['core']:.3f}, write {st['write']:.3f}")
     print(f"  ratio LENGYEL / calc_tangents: wall {s['ratio_lengyel_vs_calc_tangents_wall']:.2f}, "
           f"cpu {s['ratio_lengyel_vs_calc_tangents_cpu']:.2f}; LENGYEL / MIKKTSPACE operator: wall "
           f"{s['ratio_lengyel_vs_mikktspace_operator_wall']:.2f}, cpu {s['ratio_lengyel_vs_mikktspace_operator_cpu']:.2f}")

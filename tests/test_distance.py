@@ -331,3 +331,13 @@ def test_operator(clean_blender, tmp_path):
         bpy.ops.bumpkit.bake_distance_map(image="height", slices=4, filepath=path)
     assert open(path, "rb").read() == before
     assert bpy.ops.bumpkit.bake_distance_map(image="height", slices=4, filepath=path, overwrite=True) == {"FINISHED"}
+
+
+def test_operator_cone_map(clean_blender):
+    _height_image("height")
+    assert bpy.ops.bumpkit.bake_distance_map(image="height", kind="CONE", cone_radius=8) == {"FINISHED"}
+    cones = [im for im in bpy.data.images if im.get(distance_maps.CONE_PROP)]
+    assert len(cones) == 1 and cones[0].use_fake_user
+    assert json.loads(cones[0][distance_maps.CONE_PROP])["radius"] == 8
+    with pytest.raises(RuntimeError, match="Save To"):
+        bpy.ops.bumpkit.bake_distance_map(image="height", kind="CONE", filepath="/tmp/x.png")

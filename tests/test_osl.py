@@ -255,6 +255,48 @@ def test_osl_shadow_normal_and_mask(clean_blender, tmp_path):
     assert np.mean(mask[leaving] < 0.5) > 0.9
 
 
+def _terraces(n=32, top=0.7, floor=0.1, period=16, groove=5):
+    """Flat-topped blocks (h = top) between grooves (h = floor), tiling: (n, n) file order."""
+    g = (np.arange(n) % period) < groove
+    return np.where(g[:, None] | g[None, :], floor, top).astype(np.float32)
+
+
+@pytest.mark.parametrize("technique", rm.TECHNIQUES)
+def test_osl_flat_tops_lit(clean_blender, tmp_path, technique):
+    """The shader's light march starts on the surface at the hit UV (raymarch.shadow):
+    every pixel whose hit lies on a flat top is lit, floors behind walls are dark,
+    and the rest agrees with the reference."""
+    from addon.core.texture import sample_bilinear
+
+    height = _terraces()
+    H, m = 0.15, 1.0
+    scene = ph.build_plane_scene(40.0, resolution=(40, 40))
+    _, path = ph.height_image(height, tmp_path)
+    light = np.array([-0.6, 0.5, 0.45])
+    light /= np.linalg.norm(light)
+    mat, node = _osl_material("tops", technique, path, height_scale=H, midlevel=m, steps=32, min_steps=8,
+                              refine_steps=6, shadow="HARD", shadow_steps=24, light_direction=tuple(light),
+                              scene=scene.scene)
+    out = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "tops.exr",
+                             shading_system=True)
+    ref = ph.reference(scene, technique, height, H, m, steps=32, min_steps=8, refine_steps=6)
+    idx = ref.valid & (out[..., 3] > 0.999)
+    L_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
+    lit = rm.shadow(height, H, m, ref.uv[idx], ref.depth[idx], np.tile(L_ts, (idx.sum(), 1)), steps=24)
+    r = out[..., 0][idx]
+    uvs, d = ref.uv[idx], 1.5 / height.shape[1]
+    on_top = np.ones(len(uvs), bool)
+    for ds in (-d, 0.0, d):
+        for dt in (-d, 0.0, d):
+            on_top &= sample_bilinear(height, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    ph.save_preview(tmp_path / "tops.png", np.repeat(out[..., :1], 3, axis=2))
+    assert on_top.sum() > 100 and (~on_top).sum() > 50
+    assert np.all(lit[on_top] == 1.0)
+    assert np.all(r[on_top] > 0.999), np.mean(r[on_top] <= 0.999)
+    assert np.mean(r[~on_top] < 0.5) > 0.1
+    assert np.mean(np.abs(r - lit) > 0.5) < 0.03, np.mean(np.abs(r - lit) > 0.5)
+
+
 @pytest.mark.parametrize("kind", ["SPHERE", "CYLINDER"])
 def test_osl_on_curved_meshes_matches_reference_of_rendered_frames(clean_blender, tmp_path, kind):
     """Per-pixel frames (UV, S, T, N, E) rendered exactly in Cycles feed the reference march."""

@@ -285,6 +285,80 @@ def test_shadow_matches_reference(clean_blender, tmp_path, mode):
     _preview(f"shadow_{mode}", np.repeat(out[..., None], 3, axis=2))
 
 
+def _terraces(width=32, top=0.7, floor=0.1, period=16, groove=5):
+    """Flat-topped blocks (h = top) between grooves (h = floor), tiling: (W, W) file order."""
+    i = np.arange(width)
+    g = (i % period) < groove
+    return np.where(g[:, None] | g[None, :], floor, top).astype(np.float32)
+
+
+@pytest.mark.parametrize("technique,engine", [(t, "CYCLES") for t in px.TECHNIQUES]
+                         + [("PARALLAX", "EEVEE"), ("RELIEF", "EEVEE")])
+def test_flat_tops_lit(clean_blender, tmp_path, technique, engine, no_aniso):
+    """Render of the Shadow output on flat-topped blocks: every pixel whose
+    hit lies on a top is lit (the light march starts on the surface at the hit
+    UV), the grooves' floors behind the walls are dark, and the rest agrees with
+    raymarch.shadow from the reference hits."""
+    hgt = _terraces()
+    sc = ph.build_plane_scene(elevation_deg=40.0, resolution=(40, 40))
+    img, _ = ph.height_image(hgt, tmp_path)
+    light = np.array([-0.6, 0.5, 0.45])
+    light /= np.linalg.norm(light)
+    # Eevee's Linear reads are filtered (mipmaps, see the module docstring): EXACT there.
+    g = _group(technique, img, shadow="HARD", sampling="LINEAR" if engine == "CYCLES" else "EXACT")
+    names = {item.name for item in g.interface.items_tree if getattr(item, "in_out", "") == "INPUT"}
+    inputs = {k: v for k, v in {"Light Direction": tuple(light), "Shadow Steps": 24, "Steps": 32,
+                                "Refine Steps": 6}.items() if k in names}
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    out = _render(sc, g, eng, tmp_path, f"tops_{technique}", output="Shadow", inputs=inputs)
+    ref = ph.reference(sc, technique, hgt, H, M, steps=32, min_steps=MIN_STEPS, refine_steps=6)
+    valid = ref.valid & (out[..., 3] > 0.999)
+    l_ts = raymarch.view_to_texture(light, sc.S, sc.T, sc.N)
+    lit = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0), steps=24)
+    r = out[..., 0][valid]
+    # On a top: all bilinear taps within 1.5 texels of the reference hit are top texels.
+    from addon.core.texture import sample_bilinear
+
+    uvs, d = ref.uv[valid], 1.5 / hgt.shape[1]
+    on_top = np.ones(len(uvs), bool)
+    for ds in (-d, 0.0, d):
+        for dt in (-d, 0.0, d):
+            on_top &= sample_bilinear(hgt, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    _preview(f"flat_tops_{technique}_{engine}", np.repeat(out[..., :1], 3, axis=2))
+    assert on_top.sum() > 100 and (~on_top).sum() > 50
+    assert np.all(lit[on_top] == 1.0)
+    assert np.all(r[on_top] > 0.999), np.mean(r[on_top] <= 0.999)
+    assert np.mean(r[~on_top] < 0.5) > 0.1  # the march does shadow the floors behind the walls
+    assert np.mean(np.abs(r - lit) > 0.5) < 0.03, np.mean(np.abs(r - lit) > 0.5)
+
+
+def test_shadow_light_is_world_space_on_a_rotated_plane(clean_blender, tmp_path):
+    """Light Direction is world space toward the light: on a plane turned 70 degrees
+    about z the group brings it into object space (a group that used it as
+    object space would shadow the other side of every groove)."""
+    hgt = _terraces()
+    rot = np.eye(4)
+    c, s_ = math.cos(math.radians(70.0)), math.sin(math.radians(70.0))
+    rot[:2, :2] = [[c, -s_], [s_, c]]
+    sc = ph.build_plane_scene(elevation_deg=40.0, resolution=(40, 40), obj_matrix=rot)
+    img, _ = ph.height_image(hgt, tmp_path)
+    light = np.array([-0.6, 0.5, 0.45])
+    light /= np.linalg.norm(light)
+    g = _group("RELIEF", img, shadow="HARD")
+    inputs = {"Light Direction": tuple(light), "Shadow Steps": 24, "Steps": 32, "Refine Steps": 6}
+    out = _render(sc, g, "CYCLES", tmp_path, "rotated", output="Shadow", inputs=inputs)
+    ref = ph.reference(sc, "RELIEF", hgt, H, M, steps=32, refine_steps=6)
+    valid = ref.valid & (out[..., 3] > 0.999)
+    r = out[..., 0][valid]
+    results = {}
+    for name, l_obj in (("object", rot[:3, :3].T @ light), ("world-as-object", light)):
+        l_ts = raymarch.view_to_texture(l_obj, sc.S, sc.T, sc.N)
+        lit = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0),
+                              steps=24)
+        results[name] = np.mean(np.abs(r - lit) > 0.5)
+    assert results["object"] < 0.03 and results["world-as-object"] > 0.05, results
+
+
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
 def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_aniso):
     """POM and RELIEF on curved surfaces (MikkTSpace frames): finite UVs on every

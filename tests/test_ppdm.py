@@ -376,6 +376,25 @@ def test_cone_step_against_relief(elevation):
     assert (d <= 0.75 * H + 1e-12).all()  # from above, never through
 
 
+def test_cone_thin_wall_is_never_tunnelled():
+    from addon.core.sphere_trace import cone_step
+
+    n = 64
+    h = np.zeros((n, n))
+    h[:, 40] = 1.0
+    k = 300
+    uv0 = np.stack([np.full(k, 0.72), RNG.uniform(0.2, 0.8, k)], 1)
+    el = np.radians(RNG.uniform(8, 40, k))
+    e = np.stack([np.cos(el), np.zeros(k), np.sin(el)], 1)
+    v = rm.view_to_texture(e, (1.0, 0, 0), (0, 1.0, 0), (0, 0, 1))
+    uv, _, _ = cone_step(h, dist.cone_ratios(h, 32, wrap="clamp"), 0.1, 1.0, uv0, v, steps=64, wrap="clamp")
+    wall_right = 41.0 / n
+    reaches = (uv0[:, 0] - wall_right) * v[:, 2] / v[:, 0] < 0.1
+    assert reaches.sum() > 50
+    # The bilinear wall's right flank starts at the wall texel's centre; never beyond it.
+    assert (uv[reaches, 0] >= 40.5 / n - 1e-9).all()
+
+
 def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
     from addon.core.sphere_trace import cone_step
     from addon.nodes.ppdm import ensure_cone_group

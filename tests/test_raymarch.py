@@ -276,6 +276,57 @@ def test_soft_shadow_penumbra():
         rm.shadow(height, H, m, uv, depth, L, mode="SOFT", softness=0.0)
 
 
+def _terraces(width=64, top=0.7, floor=0.1, period=16, groove=5):
+    """Flat-topped blocks (h = top) between grooves (h = floor), tiling: (W, W) file order."""
+    i = np.arange(width)
+    g = (i % period) < groove
+    return np.where(g[:, None] | g[None, :], floor, top).astype(np.float64)
+
+
+@pytest.mark.parametrize("technique", rm.TECHNIQUES)
+def test_flat_tops_are_fully_lit(technique):
+    """Every ray that lands on a flat top is lit: the light march starts ON the
+    surface at the hit UV. The former start at the march's depth put
+    parallax's start (the depth of the unshifted UV) below the surface
+    wherever the shift crosses from a groove onto a top: lit tops went dark."""
+    H, m, W = 0.1, 1.0, 64
+    height = _terraces(W)
+    uv0, V = _rays(4000, 35.0, 30.0, lo=0.0, hi=1.0, seed=3)
+    uv, depth, _ = rm.march(technique, height, H, m, uv0, V, steps=64, min_steps=16, refine_steps=8)
+    L = np.tile(_view(30.0, 200.0), (len(uv), 1))
+    lit = rm.shadow(height, H, m, uv, depth, L, steps=32, mode="HARD")
+    # on a top: every bilinear tap within 1.5 texels of the hit is a top texel
+    d = 1.5 / W
+    on_top = np.ones(len(uv), bool)
+    for ds in (-d, 0.0, d):
+        for dt in (-d, 0.0, d):
+            on_top &= sample_bilinear(height, uv[:, 0] + ds, uv[:, 1] + dt, "repeat") >= 0.7 - 1e-12
+    assert on_top.sum() > 300
+    assert np.all(lit[on_top] == 1.0)
+    # Non-trivial: floors next to the walls facing away from the light are dark.
+    assert np.mean(lit[~on_top] == 0.0) > 0.1
+    soft = rm.shadow(height, H, m, uv, depth, L, steps=32, mode="SOFT", softness=0.2)
+    assert np.all(soft[on_top] == 1.0)
+    if technique.startswith("PARALLAX"):
+        # The former rule fails here (this test would catch its return).
+        old = rm.shadow(height, H, m, uv, depth, L, steps=32, mode="HARD", start="HIT")
+        assert np.mean(old[on_top] == 0.0) > 0.05
+
+
+def test_shadow_start_surface_ignores_depth_and_checks_start():
+    height = _step(256)
+    uv = np.array([[0.25, 0.5], [0.55, 0.5]])
+    L = np.tile(_view(40.0, 180.0), (2, 1))
+    a = rm.shadow(height, 0.1, 1.0, uv, [0.0, 0.1], L, steps=16)
+    b = rm.shadow(height, 0.1, 1.0, uv, None, L, steps=16)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, [1.0, 0.0])  # top lit, floor next to the wall shadowed
+    with pytest.raises(ValueError):
+        rm.shadow(height, 0.1, 1.0, uv, None, L, start="HIT")
+    with pytest.raises(ValueError):
+        rm.shadow(height, 0.1, 1.0, uv, None, L, start="BELOW")
+
+
 # --- normals, camera rays, input checks ---------------------------------------------------------
 
 def test_surface_normal_of_slope():

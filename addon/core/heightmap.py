@@ -54,7 +54,7 @@ BITS = (8, 16, 32)
 # rows pay numpy's per-call overhead more often than they gain from the cache).
 _BLOCK_TEXELS = 1 << 16
 # Threads for large maps (one per core, capped), and the size from which they pay.
-_MAX_THREADS = 8
+_MAX_THREADS = 4
 _THREAD_TEXELS = 1 << 20
 
 
@@ -321,7 +321,8 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
     # Otherwise (Sobel, Scharr, maps under 3 texels wide, extreme strengths)
     # the rows are copied scaled by a into a padded block and u = 1.
     u = 1.0 / a if a != 0.0 else np.inf
-    direct = (method in ("forward", "central") and w >= 3 and 1e-30 < np.float32(u) ** 2 < 1e30)
+    # u^2 must stay well inside float32's range (Python floats: no overflow warning).
+    direct = method in ("forward", "central") and w >= 3 and 1e-30 < u * u < 1e30
     if direct:
         height = np.ascontiguousarray(height)
         qnum = np.copysign(half, a)
@@ -378,8 +379,8 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
                     np.negative(gy, out=gy)
             # q = +-half / |(gx, gy, u)|: the encoding's scale and the sign
             # folded into the normalisation.
-            np.multiply(gx, gx, out=q)
-            np.multiply(gy, gy, out=t)
+            np.square(gx, out=q)
+            np.square(gy, out=t)
             q += t
             q += u2
             np.sqrt(q, out=q)

@@ -62,8 +62,8 @@ POM (Tatarchuk 2006)
     ``f = d_A / (d_A - d_B)`` and ``z_hit = z_A + f * (z_B - z_A)``. If i = 0 the
     hit is ``z_0``.
 
-Self-shadowing (:func:`shadow`) is a second march from the hit toward the light,
-documented there.
+Self-shadowing (:func:`shadow`) is a second march toward the light that starts
+on the relief surface at the hit UV (for every technique), documented there.
 """
 
 import numpy as np
@@ -72,6 +72,8 @@ from .texture import sample_bilinear
 
 TECHNIQUES = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
 SHADOW_MODES = ("NONE", "HARD", "SOFT")
+#: Where the shadow march starts: on the surface at the hit UV, or at the hit depth.
+SHADOW_STARTS = ("SURFACE", "HIT")
 
 #: Smallest V.z (and L.z) used in a division: keeps grazing rays finite.
 MIN_VZ = 1e-4
@@ -309,16 +311,31 @@ def march(technique, height, height_scale, midlevel, uv0, view_ts, steps=32, min
 
 
 def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16, mode="HARD", softness=0.1,
-           wrap="repeat"):
+           wrap="repeat", start="SURFACE"):
     """Self-shadowing: a second march from the hit toward the light.
 
-    The light ray leaves the hit point ``(uv_hit, z_hit = -depth_hit)`` along
-    ``L = light_ts`` (toward the light, texture space, from the normalised
-    object-space light vector through :func:`view_to_texture`) and is sampled
-    at ``z_j = z_hit + j * (z_top - z_hit) / steps`` for j = 1..steps, at
-    ``uv_j = uv_hit + (z_j - z_hit) * L.xy / max(L.z, MIN_VZ)``. The height of
+    The light ray starts ON the relief surface at the hit UV,
+    ``z_0 = z_surface(uv_hit) = (h(uv_hit) - m) * H``, for every technique
+    (``start='SURFACE'``, the default and what the node groups and the OSL
+    shader do). Why the surface and not the march's depth: PARALLAX and
+    PARALLAX_LIMITED report the depth of the *unshifted* UV,
+    ``(m - h(uv0)) * H``, while the point they shade is ``uv_hit``; starting
+    there puts the start below the surface wherever h(uv_hit) > h(uv0) and the
+    point shadows itself (most of every lit brick top went dark). RELIEF's
+    bisection and POM's interpolation land on the surface only up to their
+    precision (POM's chord can end below a convex surface), so the same rule
+    removes their self-shadowing too; on a flat top it makes the start exact.
+    ``start='HIT'`` starts at ``z_0 = -depth_hit`` instead (the former rule,
+    kept for callers that march from their own hit, e.g. distance maps).
+
+    The ray runs along ``L = light_ts`` (toward the light, texture space, from
+    the normalised object-space light vector through :func:`view_to_texture`;
+    the light vector is world space toward the light, as a sun's
+    ``-Z`` axis reversed, brought to object space) and is sampled at
+    ``z_j = z_0 + j * (z_top - z_0) / steps`` for j = 1..steps, at
+    ``uv_j = uv_hit + (z_j - z_0) * L.xy / max(L.z, MIN_VZ)``. The height of
     the surface above the ray there, in units of H, is
-    ``e_j = (z(uv_j) - z_j) / H``.
+    ``e_j = (z_surface(uv_j) - z_j) / H``.
 
     * ``'NONE'``: 1 everywhere.
     * ``'HARD'``: 0 if any ``e_j > SHADOW_BIAS``, else 1.
@@ -334,8 +351,11 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
 
     Parameters
     ----------
-    height : (H, W) file order; uv_hit (n, 2); depth_hit (n,); light_ts (n, 3)
+    height : (H, W) file order; uv_hit (n, 2); light_ts (n, 3)
+    depth_hit : (n,) the march's hit depth; used only with ``start='HIT'``
+        (may be None otherwise)
     steps : int >= 1; mode : 'NONE' | 'HARD' | 'SOFT'; softness : float > 0
+    start : 'SURFACE' | 'HIT'
 
     Returns
     -------
@@ -343,10 +363,11 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     """
     height = _check(height, height_scale, midlevel, wrap)
     uv_hit, light_ts = _as_rays(uv_hit, light_ts)
-    depth_hit = np.asarray(depth_hit, dtype=np.float64).reshape(-1)
     n = uv_hit.shape[0]
     if mode not in SHADOW_MODES:
         raise ValueError(f"unknown shadow mode {mode!r}; expected one of {SHADOW_MODES}")
+    if start not in SHADOW_STARTS:
+        raise ValueError(f"unknown shadow start {start!r}; expected one of {SHADOW_STARTS}")
     if mode == "NONE":
         return np.ones(n)
     if int(steps) < 1:
@@ -356,7 +377,12 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     steps = int(steps)
     scale = height_scale if height_scale != 0.0 else 1.0
     z_top = (1.0 - midlevel) * height_scale
-    z_hit = -depth_hit
+    if start == "SURFACE":
+        z_hit = _surface(height, uv_hit, height_scale, midlevel, wrap)
+    else:
+        if depth_hit is None:
+            raise ValueError("start='HIT' needs depth_hit")
+        z_hit = -np.asarray(depth_hit, dtype=np.float64).reshape(-1)
     dz = (z_top - z_hit) / steps
     lz = np.maximum(light_ts[:, 2], MIN_VZ)
     occlusion = np.zeros(n)

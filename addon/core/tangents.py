@@ -211,9 +211,10 @@ def _group_ids(columns, h=None):
 def _position_ids(pos):
     """Id per vertex of its quantised position (V,) int64: equal ids for coincident vertices.
 
-    Usually no two vertices coincide; then the sorted hashes (np.sort, several
-    times faster than argsort) are all distinct, which proves the positions
-    distinct, and each vertex is its own id. Otherwise :func:`_group_ids`.
+    Usually no two vertices coincide; then the hashes are all distinct, which
+    proves the positions distinct, and each vertex is its own id: None is
+    returned for that case (the caller uses the vertex indices as they are).
+    Otherwise :func:`_group_ids`.
     """
     columns = list(_quantize(pos, POSITION_QUANTUM).T)
     h = _hash(columns)
@@ -224,14 +225,14 @@ def _position_ids(pos):
     shared = np.take(np.bincount(bucket, minlength=1 << bits), bucket) > 1
     hs = np.sort(h[shared])
     if hs.size < 2 or (hs[1:] != hs[:-1]).all():
-        return np.arange(h.size, dtype=np.int64)
+        return None
     return _group_ids(columns, h)
 
 
 def _quantized_keys(uvT, n, handed):
     """Integer grouping keys of corners: quantised u, v and a packed normal + handedness.
 
-    uvT (2, k), n (3, k), handed (k,) float in {-1, 0, 1}. The normal components
+    uvT (2, k), n (3, k), handed (k,) int8 in {-1, 0, 1}. The normal components
     (|q| <= 1 / NORMAL_QUANTUM < 2^15) take 16 bits each, handedness 2 bits.
     """
     nq = _quantize(n, NORMAL_QUANTUM) + (1 << 15)
@@ -243,7 +244,7 @@ def _corner_groups(pos_id, uvT, n, handed):
     """Group of every corner: corners at one position with equal quantised UV, normal and handedness.
 
     pos_id (L,) int64 position ids (need not be dense), uvT (2, L), n (3, L),
-    handed (L,) float64 in {-1, 0, 1}.
+    handed (L,) int8 in {-1, 0, 1}.
 
     Returns
     -------
@@ -335,7 +336,7 @@ def _unit_normals_from_rows(rows, block=BLOCK):
     n = np.empty((3, L))
     for lo in range(0, L, block):
         hi = min(L, lo + block)
-        n[:, lo:hi] = _unit_normals(rows[lo:hi].T.astype(np.float64))
+        n[:, lo:hi] = _unit_normals(np.ascontiguousarray(rows[lo:hi].T, dtype=np.float64))
     return n
 
 
@@ -352,69 +353,6 @@ def _unit_normals(nrm):
 
 
 _Z = np.array([[0.0], [0.0], [1.0]])
-
-
-def _triangle_terms(p0, p1, p2, u0, u1, u2):
-    """Lengyel's S, T of triangles and their angle weights at the three corners.
-
-    p* (3, F) corner positions, u* (2, F) corner UVs (views are fine).
-    Returns ``S, T (3, F)`` and ``w (3, F)`` (zero for degenerate UV triangles).
-    """
-    e1 = p1 - p0
-    e2 = p2 - p0
-    d1 = u1 - u0
-    d2 = u2 - u0
-    det = d1[0] * d2[1] - d1[1] * d2[0]
-    scale = np.hypot(d1[0], d1[1]) * np.hypot(d2[0], d2[1])
-    valid = (np.abs(det) > DET_EPS * scale) & (scale > 0.0)
-    r = np.where(valid, 1.0 / np.where(valid, det, 1.0), 0.0)
-    S = (d2[1] * e1 - d1[1] * e2) * r
-    T = (d1[0] * e2 - d2[0] * e1) * r
-    # Interior angle of the triangle at each of its corners (3D); |u x v| is
-    # twice the area at every corner, so one cross product serves all three.
-    area2 = _norm(_cross(e1, e2))
-    d11, d12, d22 = _dot(e1, e1), _dot(e1, e2), _dot(e2, e2)
-    # e3 = e2 - e1: e1.e3 = d12 - d11, e2.e3 = d22 - d12
-    w = np.stack([np.arctan2(area2, d12), np.arctan2(area2, d11 - d12), np.arctan2(area2, d22 - d12)])
-    w *= valid
-    return S, T, w
-
-
-def _lengyel_uniform(pos, uv, n):
-    """:func:`_lengyel_corners` for a mesh whose polygons all have ``n`` (3 or 4) corners.
-
-    The fan triangles are strided views of the corner arrays (no index
-    gathers, no reduceat); the sums are added in the same order as the
-    general path, so the results are bitwise the same.
-    """
-    L = pos.shape[1]
-    P = L // n
-    pc = pos.reshape(3, P, n)
-    uc = uv.reshape(2, P, n)
-    sum_S = np.empty((3, P, n))
-    sum_T = np.empty((3, P, n))
-    sum_w = np.empty((P, n))
-    if n == 3:
-        S, T, w = _triangle_terms(pc[:, :, 0], pc[:, :, 1], pc[:, :, 2], uc[:, :, 0], uc[:, :, 1], uc[:, :, 2])
-        sum_w[:] = w.T
-        for acc, V in ((sum_S, S), (sum_T, T)):
-            for k in range(3):
-                np.multiply(V, w[k], out=acc[:, :, k])
-    else:
-        S0, T0, w0 = _triangle_terms(pc[:, :, 0], pc[:, :, 1], pc[:, :, 2], uc[:, :, 0], uc[:, :, 1], uc[:, :, 2])
-        S1, T1, w1 = _triangle_terms(pc[:, :, 0], pc[:, :, 2], pc[:, :, 3], uc[:, :, 0], uc[:, :, 2], uc[:, :, 3])
-        # corner 0: both triangles' first corner; 1: tri 0's second; 2: tri 1's
-        # second plus tri 0's third; 3: tri 1's third.
-        sum_w[:, 0] = w0[0] + w1[0]
-        sum_w[:, 1] = w0[1]
-        sum_w[:, 2] = w1[1] + w0[2]
-        sum_w[:, 3] = w1[2]
-        for acc, V0, V1 in ((sum_S, S0, S1), (sum_T, T0, T1)):
-            acc[:, :, 0] = V0 * w0[0] + V1 * w1[0]
-            np.multiply(V0, w0[1], out=acc[:, :, 1])
-            acc[:, :, 2] = V1 * w1[1] + V0 * w0[2]
-            np.multiply(V1, w1[2], out=acc[:, :, 3])
-    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
 def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
@@ -441,15 +379,23 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     cz = e1[0] * e2[1] - e1[1] * e2[0]
     area2 = np.sqrt(cx * cx + cy * cy + cz * cz)
     d12 = _dot(e1, e2)
+    # Angle at a corner: atan2(|e1 x e2|, cos part). With |e1 x e2| > 0 that is
+    # pi/2 - atan(cos part / |e1 x e2|), and one-argument arctan is 2.4x faster
+    # than arctan2 here (absolute error ~2e-16 either way). The angles add up
+    # to pi, so the third needs none. Triangles without (or with denormal) area
+    # use arctan2.
     w = np.empty((3, det.size))
-    np.arctan2(area2, d12, out=w[0])
-    np.arctan2(area2, d11 - d12, out=w[1])
-    # The angles of a triangle add up to pi: the third costs no arctan2, except
-    # where the triangle has no area (coincident corners give angles 0, 0, 0).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_a = 1.0 / area2
+        np.subtract(np.pi / 2, np.arctan(d12 * inv_a), out=w[0])
+        np.subtract(np.pi / 2, np.arctan((d11 - d12) * inv_a), out=w[1])
     np.subtract(np.pi - w[0], w[1], out=w[2])
-    flat = np.flatnonzero(area2 == 0.0)
+    flat = np.flatnonzero(~(inv_a < np.inf))  # no area, or so little that 1 / area overflows
     if flat.size:
-        w[2, flat] = np.arctan2(0.0, np.take(d22, flat) - np.take(d12, flat))
+        a0, c12 = np.take(d11, flat), np.take(d12, flat)
+        w[0, flat] = np.arctan2(0.0, c12)
+        w[1, flat] = np.arctan2(0.0, a0 - c12)
+        w[2, flat] = np.arctan2(0.0, np.take(d22, flat) - c12)
     if not all_valid:
         w *= valid
     return S, T, w
@@ -501,17 +447,51 @@ def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
+def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
+    """:func:`_lengyel_corners` for an all-triangle mesh, from vertex positions, in blocks.
+
+    pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
+    """
+    L = cv.size
+    F = L // 3
+    ct = cv.reshape(F, 3).T.copy()
+    ut = uv.reshape(2, F, 3)
+    sum_S = np.empty((3, F, 3))
+    sum_T = np.empty((3, F, 3))
+    sum_w = np.empty((F, 3))
+    for lo in range(0, F, block):
+        hi = min(F, lo + block)
+        c = ct[:, lo:hi]
+        p0 = np.take(pos_v, c[0], axis=1)
+        e = [np.take(pos_v, c[k], axis=1) - p0 for k in (1, 2)]
+        u = ut[:, lo:hi]
+        d = [u[:, :, k] - u[:, :, 0] for k in (1, 2)]
+        h = [np.sqrt(x[0] * x[0] + x[1] * x[1]) for x in d]
+        S, T, w = _solve(e[0], e[1], d[0], d[1], h[0], h[1], _dot(e[0], e[0]), _dot(e[1], e[1]))
+        sum_w[lo:hi] = w.T
+        for acc, V in ((sum_S[:, lo:hi], S), (sum_T[:, lo:hi], T)):
+            for k in range(3):
+                np.multiply(V, w[k], out=acc[:, :, k])
+    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+
+
 def _lengyel_corners(pos, uv, poly_sizes, n_corners):
     """Angle-weighted sums of per-triangle S, T at each corner.
 
     pos (3, L) corner positions, uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
     """
     sizes = np.asarray(poly_sizes, dtype=np.int64)
-    if sizes.size and sizes[0] in (3, 4) and (sizes == sizes[0]).all():
-        return _lengyel_uniform(pos, uv, int(sizes[0]))
     tri = fan_triangles(sizes)
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    S, T, w = _triangle_terms(pos[:, a], pos[:, b], pos[:, c], uv[:, a], uv[:, b], uv[:, c])
+    p0 = np.take(pos, a, axis=1)
+    e1 = np.take(pos, b, axis=1) - p0
+    e2 = np.take(pos, c, axis=1) - p0
+    u0 = np.take(uv, a, axis=1)
+    d1 = np.take(uv, b, axis=1) - u0
+    d2 = np.take(uv, c, axis=1) - u0
+    h1 = np.sqrt(d1[0] * d1[0] + d1[1] * d1[1])
+    h2 = np.sqrt(d2[0] * d2[0] + d2[1] * d2[1])
+    S, T, w = _solve(e1, e2, d1, d2, h1, h2, _dot(e1, e1), _dot(e2, e2))
     # Fan structure: the second and third corners of the triangles are distinct
     # within each slot, so a plain indexed add is exact there; the first corner
     # repeats over a polygon's consecutive triangles and is summed with reduceat.
@@ -553,12 +533,12 @@ def _approximate_corners(pos, uv, poly_sizes):
 
 
 def _handedness(n, S, T, has, block=BLOCK):
-    """``sign((n x S) . T)`` where ``has``, else 0: (L,) float64 in {-1, 0, 1}, in blocks."""
+    """``sign((n x S) . T)`` where ``has``, else 0: (L,) int8 in {-1, 0, 1}, in blocks."""
     L = has.size
-    out = np.empty(L)
+    out = np.empty(L, dtype=np.int8)
     for lo in range(0, L, block):
         hi = min(L, lo + block)
-        np.multiply(np.sign(_triple(n[:, lo:hi], S[:, lo:hi], T[:, lo:hi])), has[lo:hi], out=out[lo:hi])
+        out[lo:hi] = np.sign(_triple(n[:, lo:hi], S[:, lo:hi], T[:, lo:hi])) * has[lo:hi]
     return out
 
 
@@ -644,8 +624,9 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         S, T = _cheat(n)
     else:
         posT = np.ascontiguousarray(pos_v.T)
-        if method == "LENGYEL" and (sizes == 4).all():
-            cS, cT, cw = _lengyel_quads(posT, cv, uvT)
+        if method == "LENGYEL" and sizes[0] in (3, 4) and (sizes == sizes[0]).all():
+            # fast paths for all-quad and all-triangle meshes
+            cS, cT, cw = (_lengyel_quads if sizes[0] == 4 else _lengyel_tris)(posT, cv, uvT)
             has = cw > 0.0
         elif method == "LENGYEL":
             cS, cT, cw = _lengyel_corners(np.take(posT, cv, axis=1), uvT, sizes, L)
@@ -657,7 +638,8 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
         handed = _handedness(n, cS, cT, has)
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
-        pos_id = np.take(_position_ids(pos_v), cv)
+        vid = _position_ids(pos_v)
+        pos_id = cv if vid is None else np.take(vid, cv)
         gid, rep, exact = _corner_groups(pos_id, uvT, n, handed)
         G = int(gid.max()) + 1
         if method == "LENGYEL":

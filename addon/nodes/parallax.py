@@ -38,7 +38,11 @@ Outputs:
     Depth (FLOAT)   -z at the hit, object units below the polygon
     Normal (VECTOR) world-space shading normal at the hit
     Mask (FLOAT)    1 inside [0, 1]^2 (always 1 with wrap REPEAT)
-    Shadow (FLOAT)  1 = lit (always 1 without a shadow variant)
+    Shadow (FLOAT)  1 = lit (always 1 without a shadow variant). The march
+                    toward the light starts ON the surface at the output
+                    UV, z = (h(UV) - m) * H, for every technique
+                    (raymarch.shadow, start='SURFACE'); the Light Direction
+                    goes world -> object -> texture space like the eye vector.
 
 Loops: on Blender 5.0+ the default uses shader repeat zones. Cycles runs
 zero iterations when the count is per-pixel, so every loop repeats a count
@@ -87,7 +91,8 @@ from .common import TreeBuilder, add_socket
 
 VERSION = 1
 # 2: steps advance as state (Cycles SVM stack), exact sampling option.
-REVISION = 2
+# 3: the shadow march starts on the surface at the hit UV.
+REVISION = 3
 TECHNIQUES = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
 LOOPS = ("REPEAT", "UNROLLED")
 TANGENT_SOURCES = ("MIKKTSPACE", "ATTRIBUTE")
@@ -685,9 +690,13 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
         sn = o["Shadow Steps"]
         if loop == "UNROLLED":
             sn = b.math("MINIMUM", sn, float(shadow_steps))
-        sstep = b.div(b.sub(z_top, z_hit), sn)
+        # The light march starts ON the surface at the hit UV (raymarch.shadow,
+        # start='SURFACE'): parallax's z_hit belongs to the unshifted UV and
+        # lies below the surface at uv_hit, which made lit tops shadow themselves.
+        z_light = _surface_z(b, hgroup, uv_hit, H, m)
+        sstep = b.div(b.sub(z_top, z_light), sn)
         sgroup = ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"), exact=exact)
-        sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_hit, "Step": sstep, "N": sn, "H": H, "m": m,
+        sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
                    "Softness": o["Shadow Softness"]}
         ss = _run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop,
                        shadow_steps)

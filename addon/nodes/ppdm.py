@@ -46,6 +46,12 @@ Interface (the parallax family's, addon/nodes/parallax.py):
 
 The shadow march is the parallax family's (raymarch.shadow, on the height
 image), started from the sphere tracer's hit.
+
+Also here: :func:`ensure_cone_group`, technique CONE (cone step mapping,
+Dummer 2006) on a cone map from :func:`addon.distance_maps.ensure_cone_map`,
+reference :func:`addon.core.sphere_trace.cone_step`; and
+:func:`add_ppdm_script_node`, the OSL version of PPDM (shaders/bumpkit_ppdm.osl).
+Names longer than Blender 4.x's 63 bytes are shortened stably (:func:`fit_name`).
 """
 
 from ..core.errors import BumpKitError
@@ -54,7 +60,7 @@ from . import parallax as px
 from .common import TreeBuilder, add_socket
 
 VERSION = 1
-REVISION = 1
+REVISION = 2
 
 
 class PPDMOptionError(BumpKitError, ValueError):
@@ -68,7 +74,7 @@ STEP_STATE = ("Z",)
 FILTERINGS = ("GATHER", "MANUAL", "LINEAR")
 #: Custom property of an atlas image packed by core.distance.gather_quads.
 GATHER_PROP = "bumpkit_atlas_gather"
-#: Cycles (bpy 5.0.1) renders the material black, without a message, when
+#: Cycles (bpy 5.0.1) renders the material black (its SVM stack overflows) when
 #: the repeat zone expands too far (measured: GATHER works at 128 steps and
 #: fails at 256, MANUAL works at 64 and fails at 128, LINEAR works at 40 and
 #: fails at 50). Steps stop at these, per filtering.
@@ -206,45 +212,10 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
 
 
 def ensure_exact_height_group(image, wrap="REPEAT"):
-    """Group "BumpKit Exact Height v1 [img]": UV -> Height, bilinear by hand.
-
-    Four Closest reads at texel centres mixed as Blender's Linear (and
-    core.texture.sample_bilinear): inside a march Eevee's Linear reads are
-    mipmapped, which blurs the height at grazing angles; Closest reads are
-    never filtered. The image's extension (REPEAT / EXTEND) does the wrap.
-    """
-    tag = "" if wrap == "REPEAT" else " clamp"
-    name = f"BumpKit Exact Height v{VERSION}{tag} [{image.name}]"
-    w, h = (max(int(v), 1) for v in image.size)
-
-    def build(g):
-        add_socket(g, "UV", "INPUT", "VECTOR")
-        add_socket(g, "Height", "OUTPUT", "FLOAT")
-        b = TreeBuilder(g)
-        gi = b.node("NodeGroupInput")
-        go = b.node("NodeGroupOutput")
-        s, t, _ = b.separate(gi.outputs["UV"])
-        x = b.madd(s, float(w), -0.5)
-        y = b.madd(t, float(h), -0.5)
-        x0 = b.math("FLOOR", x)
-        y0 = b.math("FLOOR", y)
-        fx = b.sub(x, x0)
-        fy = b.sub(y, y0)
-        p00 = b.combine(b.div(b.add(x0, 0.5), float(w)), b.div(b.add(y0, 0.5), float(h)), 0.0)
-
-        def at(p):
-            tex = b.node("ShaderNodeTexImage", interpolation="Closest",
-                         extension="REPEAT" if wrap == "REPEAT" else "EXTEND")
-            tex.image = image
-            b.link(p, tex.inputs["Vector"])
-            return tex.outputs["Color"]
-
-        bottom = b.mix_vector(fx, at(p00), at(b.vadd(p00, (1.0 / w, 0.0, 0.0))))
-        top = b.mix_vector(fx, at(b.vadd(p00, (0.0, 1.0 / h, 0.0))), at(b.vadd(p00, (1.0 / w, 1.0 / h, 0.0))))
-        # Luminance is linear, so the luminance of the mix is the mix of the luminances.
-        b.link(b.dot(b.mix_vector(fy, bottom, top), px.REC709), go.inputs["Height"])
-
-    return common.get_or_create(fit_name(name), REVISION, build)
+    """The parallax family's exact height sampler (four Closest reads mixed
+    bilinearly, addon/nodes/sampling.py mode EXACT): inside a march Eevee's
+    Linear reads are mipmapped, which blurs the height at grazing angles."""
+    return px.ensure_height_group(image, wrap, exact=True)
 
 
 REFINE_STATE = ("zA", "zB")
@@ -583,7 +554,8 @@ CONE_STATE = ("U",)
 
 
 def _gather_bilinear(b, image, layout, s, t):
-    """``read(tile)``: exact bilinear value of ``tile`` at (s, t) from a gather-packed atlas.
+    """``read(tile, smallest=False)``: exact bilinear value of ``tile`` at (s, t) from a
+    gather-packed atlas, or with ``smallest`` the least of its four footprint texels.
 
     s, t already wrapped (fract) or clamped to [0, 1]; one Closest read.
     """
@@ -598,11 +570,13 @@ def _gather_bilinear(b, image, layout, s, t):
     u0 = b.div(b.add(x0, 0.5), float(d * tw))
     v0 = b.div(b.add(y0, 0.5), float(h + 2 * bd))
 
-    def read(tile):
+    def read(tile, smallest=False):
         tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
         tex.image = image
         b.link(b.combine(b.add(u0, float(tile) / d), v0, 0.0), tex.inputs["Vector"])
         c00, c10, c01 = b.separate(tex.outputs["Color"])
+        if smallest:  # the footprint's minimum (cone ratios, sphere_trace.min_corners)
+            return b.math("MINIMUM", b.math("MINIMUM", c00, c10), b.math("MINIMUM", c01, tex.outputs["Alpha"]))
         bottom = b.mix_float(fx, c00, c10)
         top = b.mix_float(fx, c01, tex.outputs["Alpha"])
         return b.mix_float(fy, bottom, top)
@@ -612,7 +586,8 @@ def _gather_bilinear(b, image, layout, s, t):
 
 def ensure_cone_step_group(cone_image, layout):
     """One cone step: state U (level, 1 = top); constants T0, R (= V.xy / V.z),
-    G (texels per unit of descent in h), H, m. ``U -= c (U - h) / (G + c)``."""
+    G (texels per unit of descent in h), H, m. ``U -= c (U - h) / (G + c)`` with
+    ``h`` bilinear and ``c`` the smallest cone of the footprint."""
     repeat = layout.get("wrap", "repeat") == "repeat"
     name = f"BumpKit CONE Step v{VERSION} {{{cone_image.name}}}"
 
@@ -636,7 +611,7 @@ def ensure_cone_step_group(cone_image, layout):
             t = b.math("MINIMUM", b.math("MAXIMUM", t, 0.0), 1.0)
         read = _gather_bilinear(b, cone_image, layout, s, t)
         hp = read(0)
-        c = read(1)
+        c = read(1, smallest=True)
         du = b.div(b.mul(c, b.sub(o["U"], hp)), b.add(o["G"], c))
         u = b.math("MINIMUM", b.math("MAXIMUM", b.sub(o["U"], du), 0.0), 1.0)
         b.link(u, go.inputs["U"])
