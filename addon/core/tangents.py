@@ -240,7 +240,7 @@ def _quantized_keys(uvT, n, handed):
     return [*_quantize(uvT, UV_QUANTUM), nkey]
 
 
-def _corner_groups(pos_id, uvT, n, handed):
+def _corner_groups(pos_id, uvT, n, handed, rounds=6):
     """Group of every corner: corners at one position with equal quantised UV, normal and handedness.
 
     pos_id (L,) int64 position ids (need not be dense), uvT (2, L), n (3, L),
@@ -250,48 +250,78 @@ def _corner_groups(pos_id, uvT, n, handed):
     -------
     gid : (L,) int64
         Group ids, not necessarily dense (unused ids are empty groups). Ids
-        below ``pos_id.max() + 1`` are positions' main groups.
-    rep : (pos_id.max() + 1,) int64
-        A corner of every position's main group (arbitrary for unused ids).
+        below ``rep.size`` are groups with a representative corner.
+    rep : (R,) int64
+        A corner of each such group (arbitrary for empty ones).
     exact : (L,) bool
-        The corner is in its position's main group and its normal is bitwise
-        the one of ``rep`` there.
+        The corner's group has a representative and the corner's normal is
+        bitwise the representative's.
 
-    Away from seams all corners at a position agree, so each is compared with
-    one representative corner of its position, first by its raw values (equal
-    raw values are equal keys, no quantisation needed), then by its quantised
-    keys where the raw values differ. Equal corners keep the position's id;
-    only the others (seams, mirror lines, hard edges) are hashed and sorted.
-    The partition is the one a full sort over all keys gives.
+    Each round compares every corner still without a group with one
+    representative corner of its position, first by raw values (equal raw
+    values are equal keys, no quantisation needed), then by quantised keys
+    where the raw values differ; the corners that agree form the position's
+    group of that round. Smooth meshes finish in one round; a flat-shaded
+    quad grid (four normals per vertex) in four. Corners left after ``rounds``
+    rounds are hashed and sorted. The partition is the one a full sort over
+    all keys gives: a group of a round holds every remaining corner with its
+    representative's keys.
     """
     L = pos_id.size
     G = int(pos_id.max()) + 1
-    rep = np.zeros(G, dtype=np.int64)
-    rep[pos_id] = np.arange(L, dtype=np.int64)  # any corner of the position will do
-    r = np.take(rep, pos_id)
-    exact = n[0] == np.take(n[0], r)
-    for a in (n[1], n[2]):
-        exact &= a == np.take(a, r)
-    same = exact & (handed == np.take(handed, r))
-    for a in uvT:
-        same &= a == np.take(a, r)
-    if same.all():
-        return pos_id, rep, exact
-    check = np.flatnonzero(~same)
-    rc = np.take(r, check)
-    kc = _quantized_keys(np.take(uvT, check, axis=1), np.take(n, check, axis=1), np.take(handed, check))
-    kr = _quantized_keys(np.take(uvT, rc, axis=1), np.take(n, rc, axis=1), np.take(handed, rc))
-    agree = kc[0] == kr[0]
-    for x, y in zip(kc[1:], kr[1:]):
-        agree &= x == y
-    gid = pos_id
-    if not agree.all():
-        sel = np.flatnonzero(~agree)
-        odd = np.take(check, sel)
-        gid = pos_id.copy()
-        gid[odd] = G + _group_ids([np.take(pos_id, odd)] + [np.take(k, sel) for k in kc])
-        exact[odd] = False
-    return gid, rep, exact
+    gid = np.empty(L, dtype=np.int64)
+    exact = np.zeros(L, dtype=bool)
+    reps = []
+    base = 0
+    rem = None  # corners still without a group (None: all of them)
+    for it in range(rounds):
+        pid, un, uu, hh = (pos_id, n, uvT, handed) if rem is None else (
+            np.take(pos_id, rem), np.take(n, rem, axis=1), np.take(uvT, rem, axis=1), np.take(handed, rem))
+        k = pid.size
+        rep = np.zeros(G, dtype=np.int64)
+        rep[pid] = np.arange(k, dtype=np.int64)  # any corner of the position will do
+        r = np.take(rep, pid)
+        ex = un[0] == np.take(un[0], r)
+        for a in (un[1], un[2]):
+            ex &= a == np.take(a, r)
+        same = ex & (hh == np.take(hh, r))
+        for a in uu:
+            same &= a == np.take(a, r)
+        if it == 0 and same.all():
+            return pos_id, rep, ex
+        check = np.flatnonzero(~same)
+        if check.size:
+            rc = np.take(r, check)
+            kc = _quantized_keys(np.take(uu, check, axis=1), np.take(un, check, axis=1), np.take(hh, check))
+            kr = _quantized_keys(np.take(uu, rc, axis=1), np.take(un, rc, axis=1), np.take(hh, rc))
+            agree = kc[0] == kr[0]
+            for x, y in zip(kc[1:], kr[1:]):
+                agree &= x == y
+            same[check[agree]] = True
+        members = np.flatnonzero(same)
+        glob = members if rem is None else np.take(rem, members)
+        if it == 0:  # ids are the position ids themselves
+            gid[glob] = np.take(pid, members)
+            reps.append(rep)
+            base = G
+        else:  # dense ids for the positions of this round
+            present = np.zeros(G, dtype=bool)
+            present[pid] = True
+            dense = np.cumsum(present) - 1
+            gid[glob] = base + np.take(dense, np.take(pid, members))
+            local = rep[present]
+            reps.append(local if rem is None else np.take(rem, local))
+            base += local.size
+        exact[glob] = np.take(ex, members)
+        rest = np.flatnonzero(~same)
+        if rest.size == 0:
+            rem = None
+            break
+        rem = rest if rem is None else np.take(rem, rest)
+    if rem is not None:
+        kc = _quantized_keys(np.take(uvT, rem, axis=1), np.take(n, rem, axis=1), np.take(handed, rem))
+        gid[rem] = base + _group_ids([np.take(pos_id, rem)] + kc)
+    return gid, np.concatenate(reps), exact
 
 
 # ---------------------------------------------------------------------------
