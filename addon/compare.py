@@ -67,7 +67,7 @@ from . import images as bk_images
 from . import imageio
 
 ENGINES = ("cycles", "eevee")
-TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm")
+TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
 GROUND_TRUTH = "displace"
 CYCLES_DISPLACEMENT = "cycles_displacement"
 SURFACES = ("plane", "sphere", "cylinder")
@@ -562,7 +562,9 @@ def build_scene(options):
         try:
             mat_module.build_material(
                 obj, tech.upper(), height_image, steps=options.steps, min_steps=options.min_steps,
-                refine_steps=options.refine_steps, light_direction=tuple(light_dir), shadow=options.shadow,
+                refine_steps=options.refine_steps, light_direction=tuple(light_dir),
+                # CONE has no self-shadowing: it runs unshadowed rather than not at all.
+                shadow=options.shadow if tech != "cone" else "NONE",
                 name=f"BumpKit Compare {tech}", **common)
         except (BumpKitError, ValueError, KeyError, NotImplementedError, RuntimeError, TypeError,
                 ImportError, AttributeError) as exc:

@@ -13,10 +13,21 @@ NORMAL_MAP        Normal Map node (tangent space) on a normal map baked from
 PARALLAX, PARALLAX_LIMITED, RELIEF, POM
                   the node groups of addon/nodes/parallax.py (or the OSL
                   shader with ``use_osl``)
-PPDM              addon/nodes/ppdm.py on a distance atlas of the height
+PPDM              addon/nodes/ppdm.py on a distance atlas of the height (baked
+                  when missing); with ``use_osl`` shaders/bumpkit_ppdm.osl
+CONE              relaxed cone step mapping (Dummer 2006; Policarpo and
+                  Oliveira 2007), addon/nodes/ppdm.ensure_cone_group on a cone
+                  map of the height (baked when missing); nodes only
 DISPLACE_MODIFIER :func:`add_displace_copy` (a subdivided copy of the object
                   with Blender's Displace modifier) carrying a FLAT material;
                   the copy's name is in ``material["bumpkit_displace_object"]``
+
+Float images that BumpKit samples as data (height, normal, hybrid) get
+``use_half_precision = False``: Blender sets it True by default, also for a
+32-bit EXR, and Eevee then samples a half-float texture (errors up to 2.4e-4
+measured, nodes/sampling.py). It is a GPU upload setting only (the pixels and
+the file stay as they are) and Cycles ignores it, so it is set on the user's
+image rather than on a copy, which would break the image's links.
 
 Every material records ``bumpkit_technique``, ``bumpkit_height_scale`` and
 ``bumpkit_midlevel`` as custom properties.
@@ -39,8 +50,12 @@ from .core.errors import BumpKitError, MeshError
 from .images import set_non_color, array_to_image
 from .nodes import parallax as px
 
-TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM",
+TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM", "CONE",
               "DISPLACE_MODIFIER")
+#: Techniques with an OSL shader (shaders/): the parallax family and PPDM.
+OSL_TECHNIQUES = px.TECHNIQUES + ("PPDM",)
+#: Cone-map radius (texels) searched for each texel's widest empty cone.
+CONE_RADIUS = 32
 GRID_NAME = "BumpKit UV Grid"
 BAKED_PROP = "bumpkit_baked_from"
 MAX_SUBDIV_LEVELS = 8
@@ -213,6 +228,12 @@ def _check_inputs(obj, technique, height_image):
     _uv_name(obj.data)
 
 
+def full_precision(image):
+    """Make Eevee upload a float ``image`` as 32-bit float (see the module docstring)."""
+    if getattr(image, "is_float", False) and getattr(image, "use_half_precision", False):
+        image.use_half_precision = False
+
+
 def _attach(obj, mat, assign):
     mesh = obj.data
     mesh.materials.append(mat)
@@ -278,6 +299,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
     for img in (height_image, normal_image, hybrid_image):
         if img is not None:
             set_non_color(img)
+            full_precision(img)
     if hybrid_image is not None and hybrid_mode is None:
         hybrid_mode = "ALPHA" if hybrid_image.alpha_mode == "CHANNEL_PACKED" else "BLUE"
 
@@ -333,9 +355,12 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             normal_source, nimg = "HEIGHT", None
         if not use_osl:
             size = _frame_uv_size(mesh, uv_map, tangent_source)
+        if technique == "CONE" and (normal_source != "HEIGHT" or shadow != "NONE"):
+            raise BumpKitError("CONE shades with the height's own normal and has no self-shadowing; "
+                               "drop the normal/hybrid image and set shadow to NONE")
         if use_osl:
-            if technique not in px.TECHNIQUES:
-                raise BumpKitError(f"OSL offers {', '.join(px.TECHNIQUES)}, not {technique}")
+            if technique not in OSL_TECHNIQUES:
+                raise BumpKitError(f"OSL offers {', '.join(OSL_TECHNIQUES)}, not {technique}; use the node groups")
             if normal_source != "HEIGHT":
                 raise BumpKitError("the OSL shader shades with the height's own normal; drop the normal/hybrid image")
             try:
@@ -343,12 +368,26 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             except ImportError as exc:  # pragma: no cover - depends on the other parts
                 raise BumpKitError(f"OSL shaders are not available in this build ({exc})") from exc
             # MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead.
+            osl_tangents = "ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES"
+        if use_osl and technique == "PPDM":
+            from .distance_maps import ensure_distance_atlas
+            from .nodes.ppdm import add_ppdm_script_node
+
+            atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
+            node = add_ppdm_script_node(
+                m.nt, height_image, atlas, layout, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
+                steps=int(steps), refine_steps=int(refine_steps), shadow=shadow, shadow_steps=int(shadow_steps),
+                shadow_softness=float(shadow_softness), light_direction=tuple(light_direction),
+                tangent_source=osl_tangents, uv_map=uv_map)
+            mat["bumpkit_atlas"] = atlas.name
+            size = (1.0, 1.0)
+        elif use_osl:
             node = osl.add_parallax_script_node(
                 m.nt, technique, height_image, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
                 steps=int(steps), min_steps=int(min_steps), refine_steps=int(refine_steps), wrap=wrap, shadow=shadow,
                 shadow_steps=int(shadow_steps), shadow_softness=float(shadow_softness),
                 light_direction=tuple(light_direction),
-                tangent_source="ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES", uv_map=uv_map)
+                tangent_source=osl_tangents, uv_map=uv_map)
             size = (1.0, 1.0)
         elif technique == "PPDM":
             try:
@@ -363,6 +402,18 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
                                       shadow_steps=shadow_steps)
             node = m.node("ShaderNodeGroup", (-500, 0))
             node.node_tree = group
+            mat["bumpkit_atlas"] = atlas.name
+        elif technique == "CONE":
+            from .distance_maps import ensure_cone_map
+            from .nodes.ppdm import ensure_cone_group
+
+            cone, layout = ensure_cone_map(height_image, radius=CONE_RADIUS, wrap=wrap.lower())
+            group = ensure_cone_group(height_image, cone, layout, steps=int(steps),
+                                      unrolled=None if loop is None else (loop == "UNROLLED"),
+                                      tangent_source=tangent_source)
+            node = m.node("ShaderNodeGroup", (-500, 0))
+            node.node_tree = group
+            mat["bumpkit_cone_map"] = cone.name
         else:
             group = px.ensure_parallax_group(technique, height_image, loop=loop, steps=int(steps),
                                              min_steps=int(min_steps), refine_steps=int(refine_steps),

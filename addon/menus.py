@@ -24,6 +24,7 @@ KINDS = (
     ("PARALLAX", "Parallax", True, "Kaneko's parallax mapping group"),
     ("PARALLAX_LIMITED", "Parallax (Offset Limited)", True, "Welsh's offset-limited parallax group"),
     ("PPDM", "Distance Map (PPDM)", True, "Sphere tracing through a distance map (baked when missing)"),
+    ("CONE", "Relaxed Cone Stepping", True, "Cone step mapping on a cone map (baked when missing)"),
     ("NORMAL_MAP", "Normal Map (BumpKit Tangents)", False,
      "Decodes a tangent-space normal map with BumpKit's stored tangent attributes"),
     ("NORMAL_MAP_TEXTURE", "Normal Map (Texture Space)", False,
@@ -48,6 +49,11 @@ def build_group(kind, height_image=None):
             from .nodes import ppdm
             atlas, layout = distance_maps.ensure_distance_atlas(height_image)
             return ppdm.ensure_ppdm_group(height_image, atlas, layout)
+        if kind == "CONE":
+            from . import distance_maps
+            from .nodes import ppdm
+            cone, layout = distance_maps.ensure_cone_map(height_image)
+            return ppdm.ensure_cone_group(height_image, cone, layout)
         if kind in ("NORMAL_MAP", "NORMAL_MAP_TEXTURE"):
             from .nodes import normal_map
             return normal_map.ensure_normal_map_group(space="TEXTURE" if kind == "NORMAL_MAP_TEXTURE" else "TANGENT")

@@ -12,7 +12,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from .core.errors import BumpKitError
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm")
+_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
 
 
 def _parse_list(text, what):

@@ -30,6 +30,7 @@ _TECHNIQUES = [
     ("RELIEF", "Relief Mapping", "Linear then binary search (Policarpo et al. 2005)"),
     ("POM", "Parallax Occlusion", "POM with view-dependent steps (Tatarchuk 2006)"),
     ("PPDM", "Distance-Map Displacement", "Sphere tracing a distance map (Donnelly 2005)"),
+    ("CONE", "Relaxed Cone Stepping", "Cone step mapping on a baked cone map (Dummer 2006); nodes only"),
     ("DISPLACE_MODIFIER", "Displace Modifier", "Ground truth: a subdivided copy with Blender's Displace modifier"),
 ]
 _SHADOWS = [("NONE", "None", "No self-shadowing"), ("HARD", "Hard", "Hard self-shadowing"),
@@ -139,12 +140,12 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             if light_obj is None:
                 raise BumpKitError(f"no object named {self.light!r} for the light direction")
             direction = light_direction_of(light_obj, obj)
-        parallax = self.technique in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
+        has_osl = self.technique in materials.OSL_TECHNIQUES
         scene = context.scene
-        use_osl = parallax and (self.engine == "OSL" or (
+        use_osl = has_osl and (self.engine == "OSL" or (
             self.engine == "AUTO" and scene.render.engine == "CYCLES" and scene.cycles.shading_system))
-        if self.engine == "OSL" and not parallax:
-            raise BumpKitError(f"OSL offers the parallax family only, not {self.technique}")
+        if self.engine == "OSL" and not has_osl:
+            raise BumpKitError(f"OSL offers {', '.join(materials.OSL_TECHNIQUES)}, not {self.technique}")
         mat = materials.build_material(
             obj, self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel,
             color_image=color, normal_image=normal, hybrid_image=hybrid, steps=self.steps,
@@ -167,12 +168,15 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         layout.prop_search(self, "color_image", bpy.data, "images")
         layout.prop_search(self, "normal_image", bpy.data, "images")
         layout.prop_search(self, "hybrid_image", bpy.data, "images")
-        if self.technique in ("RELIEF", "POM", "PPDM"):
+        if self.technique in ("RELIEF", "POM", "PPDM", "CONE"):
             layout.prop(self, "steps")
         if self.technique == "POM":
             layout.prop(self, "min_steps")
-        if self.technique == "RELIEF":
+        if self.technique in ("RELIEF", "PPDM"):
             layout.prop(self, "refine_steps")
+        if self.technique == "CONE":
+            layout.prop(self, "tangent_source")
+            layout.prop(self, "wrap")
         if self.technique in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM"):
             layout.prop(self, "shadow")
             if self.shadow != "NONE":

@@ -32,12 +32,13 @@ TECHNIQUES = (
     ("PARALLAX", "Parallax", "Kaneko 2001: one offset by the height; cheap, swims at grazing angles"),
     ("PARALLAX_LIMITED", "Parallax (Offset Limited)", "Welsh 2004: offset not divided by V.z; never blows up"),
     ("PPDM", "Distance Map", "Donnelly 2005: sphere tracing through a baked distance volume"),
+    ("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map; nodes only"),
     ("NORMAL_MAP", "Normal Map", "A baked normal map; no UV shift"),
     ("BUMP", "Bump", "Blender's Bump node on the height; no UV shift"),
     ("FLAT", "Flat", "No relief at all (the baseline)"),
     ("DISPLACE_MODIFIER", "Displace Modifier", "A subdivided copy with Blender's Displace modifier (true geometry)"),
 )
-MARCHING = {"POM", "RELIEF", "PPDM"}
+MARCHING = {"POM", "RELIEF", "PPDM", "CONE"}
 HYBRIDS = (
     ("none", "Normal Map", "RGB normal map"),
     ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
@@ -226,7 +227,9 @@ def draw_bumpkit(layout, context):
     _button(box, "bumpkit.setup_material", "Build Material", "NODE_MATERIAL", mesh or no_height, exec_now=True,
             technique=s.technique, height_image=height_name, height_scale=s.height_scale,
             midlevel=s.midlevel, steps=s.steps, min_steps=s.min_steps, refine_steps=s.refine_steps,
-            shadow=s.shadow, engine=preferences.get(context).shader_path)
+            shadow=s.shadow if s.technique != "CONE" else "NONE",
+            # CONE has no OSL shader: always its node group.
+            engine=preferences.get(context).shader_path if s.technique != "CONE" else "NODES")
 
     box = layout.box()
     box.label(text="Bake", icon="IMAGE_DATA")

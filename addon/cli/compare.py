@@ -11,7 +11,7 @@ import sys
 
 from ..core.errors import BumpKitError
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm")
+_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
 
 
 def _list(text, kind, allowed=None):

@@ -274,6 +274,7 @@ def _corner_groups(pos_id, uvT, n, handed, rounds=6):
     reps = []
     base = 0
     rem = None  # corners still without a group (None: all of them)
+    keys = None  # quantised keys of all corners, once needed widely
     for it in range(rounds):
         pid, un, uu, hh = (pos_id, n, uvT, handed) if rem is None else (
             np.take(pos_id, rem), np.take(n, rem, axis=1), np.take(uvT, rem, axis=1), np.take(handed, rem))
@@ -284,20 +285,30 @@ def _corner_groups(pos_id, uvT, n, handed, rounds=6):
         ex = un[0] == np.take(un[0], r)
         for a in (un[1], un[2]):
             ex &= a == np.take(a, r)
-        same = ex & (hh == np.take(hh, r))
-        for a in uu:
-            same &= a == np.take(a, r)
-        if it == 0 and same.all():
-            return pos_id, rep, ex
-        check = np.flatnonzero(~same)
-        if check.size:
-            rc = np.take(r, check)
-            kc = _quantized_keys(np.take(uu, check, axis=1), np.take(un, check, axis=1), np.take(hh, check))
-            kr = _quantized_keys(np.take(uu, rc, axis=1), np.take(un, rc, axis=1), np.take(hh, rc))
-            agree = kc[0] == kr[0]
-            for x, y in zip(kc[1:], kr[1:]):
-                agree &= x == y
-            same[check[agree]] = True
+        if keys is None:
+            same = ex & (hh == np.take(hh, r))
+            for a in uu:
+                same &= a == np.take(a, r)
+            if it == 0 and same.all():
+                return pos_id, rep, ex
+            check = np.flatnonzero(~same)
+            if check.size > k // 8:
+                # Many differ (hard edges everywhere): quantise every key once
+                # and compare only the integer keys from here on.
+                keys = _quantized_keys(uvT, n, handed)
+            elif check.size:
+                rc = np.take(r, check)
+                kc = _quantized_keys(np.take(uu, check, axis=1), np.take(un, check, axis=1), np.take(hh, check))
+                kr = _quantized_keys(np.take(uu, rc, axis=1), np.take(un, rc, axis=1), np.take(hh, rc))
+                agree = kc[0] == kr[0]
+                for x, y in zip(kc[1:], kr[1:]):
+                    agree &= x == y
+                same[check[agree]] = True
+        if keys is not None:  # equal raw values have equal keys: one comparison decides
+            kk = keys if rem is None else [np.take(key, rem) for key in keys]
+            same = kk[0] == np.take(kk[0], r)
+            for key in kk[1:]:
+                same &= key == np.take(key, r)
         members = np.flatnonzero(same)
         glob = members if rem is None else np.take(rem, members)
         if it == 0:  # ids are the position ids themselves
@@ -319,7 +330,8 @@ def _corner_groups(pos_id, uvT, n, handed, rounds=6):
             break
         rem = rest if rem is None else np.take(rem, rest)
     if rem is not None:
-        kc = _quantized_keys(np.take(uvT, rem, axis=1), np.take(n, rem, axis=1), np.take(handed, rem))
+        kc = (_quantized_keys(np.take(uvT, rem, axis=1), np.take(n, rem, axis=1), np.take(handed, rem))
+              if keys is None else [np.take(key, rem) for key in keys])
         gid[rem] = base + _group_ids([np.take(pos_id, rem)] + kc)
     return gid, np.concatenate(reps), exact
 

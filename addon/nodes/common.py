@@ -188,3 +188,25 @@ class TreeBuilder:
         self.set_input(n.inputs[4], a)
         self.set_input(n.inputs[5], b)
         return n.outputs[1]
+
+
+#: Blender 4.x keeps at most 63 bytes of a datablock name (5.0: 255); names
+#: are fitted to the smaller limit so one .blend finds its groups in both.
+MAX_NAME_BYTES = 63
+
+
+def fit_name(name, limit=MAX_NAME_BYTES):
+    """``name``, or for one longer than ``limit`` UTF-8 bytes a stable short form.
+
+    The short form keeps the start (cut on a character boundary) and appends
+    ``~`` and 8 hex digits of the full name's SHA-1, so distinct long names
+    stay distinct and a get-or-create lookup finds the same group again.
+    """
+    raw = name.encode("utf-8")
+    if len(raw) <= limit:
+        return name
+    import hashlib
+
+    digest = hashlib.sha1(raw).hexdigest()[:8]
+    head = raw[:limit - 9].decode("utf-8", "ignore")
+    return f"{head}~{digest}"

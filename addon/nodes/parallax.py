@@ -154,7 +154,7 @@ def _wrap_tag(wrap, exact):
 
 
 def ensure_height_group(image, wrap="REPEAT", exact=False):
-    """Group "BumpKit Height v1 [img]": input UV (VECTOR), output Height (FLOAT).
+    """Height sampler group: input UV (VECTOR), output Height (FLOAT).
 
     ``exact=False``: one Image Texture node, Linear. ``exact=True``: the four
     texel centres around uv read with Closest and mixed bilinearly in nodes,
@@ -165,17 +165,9 @@ def ensure_height_group(image, wrap="REPEAT", exact=False):
     (UV error 0.02 at 20 degrees measured); Closest reads are not filtered.
     Cycles reads Linear exactly; exact costs it four reads instead of one.
     """
-    name = f"BumpKit Height v{VERSION}{_wrap_tag(wrap, exact)} {_tag_image(image)}"
-
-    def build(g):
-        add_socket(g, "UV", "INPUT", "VECTOR")
-        add_socket(g, "Height", "OUTPUT", "FLOAT")
-        b = TreeBuilder(g)
-        gi, go = _io(b)
-        h = sampling.sample_bilinear(b, image, gi.outputs["UV"], wrap=wrap, mode="EXACT" if exact else "LINEAR")
-        b.link(h, go.inputs["Height"])
-
-    return common.get_or_create(name, REVISION, build)
+    # One implementation of the sampler for the whole add-on: the group is
+    # sampling.py's "BumpKit Bilinear v1 ..." (same "UV" -> "Height" interface).
+    return sampling.ensure_bilinear_group(image, wrap=wrap, mode="EXACT" if exact else "LINEAR")
 
 
 def _surface_z(b, hgroup, uv, H, m):
@@ -257,7 +249,7 @@ def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
         b.link(_lerp(b, first, o["zB"], z), go.inputs["zB"])
         b.link(_lerp(b, first, o["dB"], d), go.inputs["dB"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(common.fit_name(name), REVISION, build)
 
 
 BISECT_STATE = ("I", "zA", "zB")
@@ -295,7 +287,7 @@ def ensure_bisect_step_group(image, wrap="REPEAT", exact=False):
         b.link(_lerp(b, above, o["zA"], c), go.inputs["zA"])
         b.link(_lerp(b, below, o["zB"], c), go.inputs["zB"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(common.fit_name(name), REVISION, build)
 
 
 SHADOW_STATE = ("I", "Occ")
@@ -361,7 +353,7 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
         b.link(z, go.inputs["Z"])
         b.link(uv, go.inputs["UV"])
 
-    return common.get_or_create(name, REVISION, build)
+    return common.get_or_create(common.fit_name(name), REVISION, build)
 
 
 # ---------------------------------------------------------------------------
@@ -530,7 +522,8 @@ def group_name(technique, image, *, loop=None, steps=32, refine_steps=6, tangent
     if shadow != "NONE":
         tags.append(f"shadow-{shadow.lower()}" + (f"{shadow_steps}" if loop == "UNROLLED" else ""))
     tag = (" " + " ".join(tags)) if tags else ""
-    return f"BumpKit {technique} v{VERSION}{tag} {_tag_image(image)}"
+    # Fitted to 63 bytes (Blender 4.x) stably: get-or-create finds it again.
+    return common.fit_name(f"BumpKit {technique} v{VERSION}{tag} {_tag_image(image)}")
 
 
 def ensure_parallax_group(technique, height_image, *, loop=None, steps=32, min_steps=8, refine_steps=6,
