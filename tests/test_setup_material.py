@@ -199,7 +199,7 @@ def test_bad_arguments_raise_clear_errors(clean_blender, tmp_path):
     obj, _ = _plane_with_user_material()
     img, _ = ph.height_image(_height(), tmp_path)
     with pytest.raises(BumpKitError, match="unknown technique"):
-        materials.build_material(obj, "CONE", img)
+        materials.build_material(obj, "CONE_STEP", img)
     with pytest.raises(BumpKitError, match="no height image"):
         materials.build_material(obj, "POM", None)
     with pytest.raises(BumpKitError, match="steps"):
@@ -213,3 +213,121 @@ def test_bad_arguments_raise_clear_errors(clean_blender, tmp_path):
         materials.build_material(obj, "POM", img, tangent_source="ATTRIBUTE")
     assert len(bpy.data.materials) == n
     assert len(obj.data.materials) == 1
+
+
+# -- integration: CONE, PPDM in OSL, long names, float precision --------------
+
+def _group_node(mat, prefix):
+    for node in mat.node_tree.nodes:
+        if node.bl_idname == "ShaderNodeGroup" and node.node_tree and node.node_tree.name.startswith(prefix):
+            return node
+    raise AssertionError(f"no {prefix!r} group node in {mat.name!r}")
+
+
+def test_cone_material(clean_blender, tmp_path):
+    from addon.core.errors import BumpKitError
+
+    obj, user = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    before = set(bpy.data.images)
+    mat = materials.build_material(obj, "CONE", img, height_scale=H, midlevel=M, steps=12)
+    node = _group_node(mat, "BumpKit CONE v1")
+    assert node.node_tree["bumpkit_technique"] == "CONE"
+    assert node.inputs["Height Scale"].default_value == pytest.approx(H)
+    assert node.inputs["Midlevel"].default_value == pytest.approx(M)
+    assert node.inputs["Steps"].default_value == 12
+    # UV Size is the plane's (size 2, UVs 0..1): 2 object units per UV unit.
+    assert tuple(node.inputs["UV Size"].default_value)[:2] == pytest.approx((2.0, 2.0))
+    baked = {im for im in set(bpy.data.images) - before if im.name != materials.GRID_NAME}
+    cone = bpy.data.images[mat["bumpkit_cone_map"]]
+    assert cone in baked and len(baked) == 1  # the cone map, baked because it was missing
+    # The shifted UV drives the colour texture.
+    tex = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeTexImage")
+    assert tex.inputs["Vector"].links[0].from_node == node
+    # A second build reuses the group and the cone map.
+    mat2 = materials.build_material(obj, "CONE", img, height_scale=H, midlevel=M, steps=12)
+    assert _group_node(mat2, "BumpKit CONE v1").node_tree == node.node_tree
+    assert {im for im in set(bpy.data.images) - before if im.name != materials.GRID_NAME} == baked
+    assert obj.data.materials[0] == user
+    # No OSL shader, no self-shadowing: refused, nothing half-built left.
+    n = len(bpy.data.materials)
+    with pytest.raises(BumpKitError, match="OSL offers"):
+        materials.build_material(obj, "CONE", img, use_osl=True)
+    with pytest.raises(BumpKitError, match="no self-shadowing"):
+        materials.build_material(obj, "CONE", img, shadow="HARD")
+    assert len(bpy.data.materials) == n
+    bpy.context.view_layer.objects.active = obj
+    assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
+    assert _op(height_image=img.name, technique="CONE", height_scale=H, midlevel=M, steps=8) == {"FINISHED"}
+    assert obj.active_material["bumpkit_technique"] == "CONE"
+
+
+def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path):
+    """PPDM with use_osl: the Script node's UVs in Cycles equal the node group's, and the reference's."""
+    from addon import distance_maps
+    from addon.core.sphere_trace import sphere_trace
+    from addon.images import image_to_array
+
+    hr = 0.15
+    sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
+    img, _ = ph.height_image(_height(), tmp_path)
+    kw = dict(height_scale=hr, midlevel=1.0, steps=16, refine_steps=6, tangent_source="ATTRIBUTE")
+    mat_osl = materials.build_material(sc.plane, "PPDM", img, use_osl=True, **kw)
+    node = materials.parallax_node(mat_osl)
+    assert node.bl_idname == "ShaderNodeScript"
+    mat_nodes = materials.build_material(sc.plane, "PPDM", img, **kw)
+    assert mat_nodes["bumpkit_atlas"] == mat_osl["bumpkit_atlas"]  # one bake serves both
+    r_osl = ph.render_emission(sc, mat_osl, node.outputs["UV"], "CYCLES", tmp_path / "osl.exr",
+                               shading_system=True)
+    r_nodes = ph.render_emission(sc, mat_nodes, _group_node(mat_nodes, "BumpKit PPDM v1").outputs["UV"],
+                                 "CYCLES", tmp_path / "nodes.exr")
+    atlas = bpy.data.images[mat_osl["bumpkit_atlas"]]
+    layout = distance_maps.image_layout(atlas)
+    uv0, v, hit, _ = sc.rays()
+    idx = hit.ravel()
+    uv = np.full(uv0.shape, np.nan)
+    uv.reshape(-1, 2)[idx] = sphere_trace(image_to_array(atlas)[:, :, 0], layout, hr, 1.0,
+                                          uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx], 16,
+                                          height=_height(), refine_steps=6)[0]
+    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
+    ref = ph.Reference(uv, np.zeros(hit.shape), np.ones(hit.shape), uv0, hit, valid)
+    for r in (r_osl, r_nodes):
+        stats = ph.compare_uv(r, ref)
+        assert stats["valid"] > 0.8 * stats["pixels"]
+        assert stats["median"] < 2e-4 and stats["max"] < 2e-3, stats
+    both = valid & (r_osl[..., 3] > 0.99) & (r_nodes[..., 3] > 0.99)
+    diff = np.abs(r_osl[..., :2] - r_nodes[..., :2])[both]
+    assert both.sum() > 0.8 * hit.sum() and np.median(diff) < 2e-4 and diff.max() < 2e-3
+    assert np.nanmax(np.abs(ref.uv - ref.uv0)) > 0.03  # a real shift
+
+
+def test_long_image_names_reuse_groups(clean_blender, tmp_path):
+    """Blender 4.x keeps 63 bytes of a name: long group names are fitted, and found again on rebuild."""
+    from addon.nodes import common
+
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path, name="a_rather_long_height_map_name_for_a_brick_wall_v2.exr")
+    assert len(f"BumpKit POM v1 exact [{img.name}]".encode()) > common.MAX_NAME_BYTES
+    for tech, kw in (("POM", {}), ("RELIEF", dict(loop="UNROLLED", shadow="SOFT", wrap="CLAMP")), ("CONE", {})):
+        first = materials.build_material(obj, tech, img, steps=8, **kw)
+        n_groups = len(bpy.data.node_groups)
+        second = materials.build_material(obj, tech, img, steps=8, **kw)
+        g1 = materials.parallax_node(first).node_tree
+        assert materials.parallax_node(second).node_tree == g1, tech
+        assert len(bpy.data.node_groups) == n_groups, tech  # nothing rebuilt under a new name
+        for g in bpy.data.node_groups:
+            assert len(g.name.encode()) <= common.MAX_NAME_BYTES, g.name
+    assert common.fit_name("x" * 80) != common.fit_name("x" * 79 + "y")
+    assert common.fit_name("\u00e9" * 40).encode()  # cut on a character boundary
+    assert len(common.fit_name("\u00e9" * 40).encode()) <= common.MAX_NAME_BYTES
+
+
+def test_float_height_images_sampled_in_full_precision(clean_blender, tmp_path):
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    img.use_half_precision = True  # Blender's default for float images
+    pixels = np.array(img.pixels[:])
+    materials.build_material(obj, "POM", img, steps=8)
+    assert img.is_float and img.use_half_precision is False
+    assert np.array_equal(np.array(img.pixels[:]), pixels)  # the data itself is untouched
+    assert not img.is_dirty
