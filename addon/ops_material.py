@@ -10,7 +10,8 @@ world-space direction.
 
 Engine: AUTO uses the node groups (they run in Eevee and Cycles) unless the
 scene already renders with Cycles' OSL shading system; OSL switches the
-scene to Cycles with OSL; NODES forces the node groups.
+scene to Cycles with OSL; NODES forces the node groups. OSL covers the
+parallax family and PPDM; CONE always uses its node group.
 """
 
 import os
@@ -75,7 +76,7 @@ def light_direction_of(light_obj, target_obj):
 
 
 class BUMPKIT_OT_setup_material(bpy.types.Operator):
-    """Add a new BumpKit material (bump, normal map, parallax family, PPDM or Displace ground truth) to the active object"""
+    """Add a new BumpKit material (bump, normal map, parallax family, PPDM, CONE or Displace) to the active object"""
 
     bl_idname = "bumpkit.setup_material"
     bl_label = "Set Up BumpKit Material"

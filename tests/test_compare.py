@@ -402,3 +402,22 @@ def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, 
         techs = [r["technique"] for r in json.load(fh)["results"]]
     assert techs == ["displace", "flat"]
     assert "switched off" in open(os.path.join(tmp_path, "metrics.md"), encoding="utf-8").read()
+
+
+def test_cone_in_the_comparison(clean_blender, height_path, tmp_path):
+    """CONE is a full technique: in the default lists, and rendered closer to the modifier than FLAT."""
+    from addon.cli import compare as cli_compare
+    from addon import ops_compare
+
+    assert "cone" in compare.TECHNIQUES and "cone" in cli_compare._TECHNIQUES
+    assert "cone" in ops_compare._TECHNIQUES
+    code = cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "30", "--techniques",
+                     "flat,cone", "--height-scale", str(H), "--resolution", "32", "--samples", "1",
+                     "--no-cycles-displacement", "--shadow", "hard"])
+    assert code == 0  # a shadow request does not make CONE unavailable (it runs unshadowed)
+    with open(os.path.join(tmp_path, "metrics.json"), encoding="utf-8") as fh:
+        rows = {r["technique"]: r for r in json.load(fh)["results"]}
+    assert list(rows) == ["displace", "flat", "cone"]
+    assert os.path.isfile(os.path.join(tmp_path, compare.render_name("cycles", 30, "cone")))
+    assert rows["cone"]["psnr"] > rows["flat"]["psnr"] + 1.0, rows
+    assert rows["cone"]["ssim"] > rows["flat"]["ssim"]

@@ -433,3 +433,78 @@ def test_long_names_are_found_again(clean_blender):
     assert ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=True) == g
     assert len(g.name.encode()) <= MAX_NAME and len(atlas.name.encode()) <= MAX_NAME
     assert fit_name("short") == "short" and fit_name("x" * 80) != fit_name("x" * 79 + "y")
+
+
+# -- self-shadowing on flat tops (the parallax family's start rule) ----------
+
+def _terraces(width=32, top=0.7, floor=0.1, period=16, groove=5):
+    """Flat-topped blocks (h = top) between grooves (h = floor), tiling: (W, W) file order."""
+    i = np.arange(width)
+    g = (i % period) < groove
+    return np.where(g[:, None] | g[None, :], floor, top).astype(np.float32)
+
+
+TOPS_LIGHT = np.array([-0.6, 0.5, 0.45]) / np.linalg.norm([-0.6, 0.5, 0.45])
+
+
+def _check_flat_tops(out, sc, atlas, layout, h, refine):
+    """Every pixel whose reference hit lies on a top is lit; the floors behind
+    the walls are dark; the rest agrees with raymarch.shadow (start on the
+    surface) from the reference hits."""
+    from addon.core.texture import sample_bilinear
+
+    ref = _reference(sc, atlas, layout, height=h, refine_steps=refine)
+    valid = ref.valid & (out[..., 3] > 0.999)
+    lt = rm.view_to_texture(TOPS_LIGHT, sc.S, sc.T, sc.N)
+    lit = rm.shadow(h, H_RENDER, 1.0, ref.uv[valid], None, np.repeat(lt, valid.sum(), axis=0), steps=24)
+    r = out[..., 0][valid]
+    uvs, d = ref.uv[valid], 1.5 / h.shape[1]
+    on_top = np.ones(len(uvs), bool)
+    for ds in (-d, 0.0, d):
+        for dt in (-d, 0.0, d):
+            on_top &= sample_bilinear(h, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    assert on_top.sum() > 100 and (~on_top).sum() > 50
+    assert np.all(lit[on_top] == 1.0)
+    assert np.all(r[on_top] > 0.999), np.mean(r[on_top] <= 0.999)
+    assert np.mean(r[~on_top] < 0.5) > 0.1  # the march does shadow the floors behind the walls
+    assert np.mean(np.abs(r - lit) > 0.5) < 0.03, np.mean(np.abs(r - lit) > 0.5)
+
+
+def _tops_scene(tmp_path):
+    h = _terraces()
+    sc = ph.build_plane_scene(elevation_deg=40.0, resolution=(40, 40))
+    img, _ = ph.height_image(h, tmp_path)
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16)
+    return sc, img, atlas, layout, h
+
+
+@pytest.mark.parametrize("engine,refine", [("CYCLES", 0), ("CYCLES", 6), ("EEVEE", 6)])
+def test_flat_tops_lit(clean_blender, tmp_path, engine, refine):
+    """The light march starts on the surface at the hit UV, not at the trace's
+    depth (up to half a slice off the surface unrefined): no self-shadowing."""
+    from addon.nodes.ppdm import ensure_ppdm_group
+
+    sc, img, atlas, layout, h = _tops_scene(tmp_path)
+    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD",
+                          refine_steps=refine)
+    mat, gn = _material(g)
+    gn.inputs["Light Direction"].default_value = tuple(TOPS_LIGHT)
+    gn.inputs["Shadow Steps"].default_value = 24
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    out = _render(sc, mat, gn.outputs["Shadow"], eng, tmp_path, f"{engine.lower()}_tops_{refine}")
+    _check_flat_tops(out, sc, atlas, layout, h, refine)
+
+
+@pytest.mark.parametrize("refine", [0, 6])
+def test_osl_flat_tops_lit(clean_blender, tmp_path, refine):
+    from addon.nodes.ppdm import add_ppdm_script_node
+
+    sc, img, atlas, layout, h = _tops_scene(tmp_path)
+    mat = bpy.data.materials.new("PPDM OSL tops")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16,
+                                refine_steps=refine, shadow="HARD", shadow_steps=24,
+                                light_direction=tuple(TOPS_LIGHT), scene=sc.scene)
+    out = _render(sc, mat, node.outputs["Shadow"], "CYCLES", tmp_path, f"osl_tops_{refine}", shading_system=True)
+    _check_flat_tops(out, sc, atlas, layout, h, refine)

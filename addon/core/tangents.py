@@ -37,6 +37,27 @@ of its polygon, else of the corners at the same position, else the cheat frame.
 The result never holds NaN, and in tangent space never a zero vector.
 
 All arrays are float64 on output; no Python loop runs per corner or per polygon.
+
+Speed (LENGYEL, bench/bench_tangents.py: faster than Blender's C++ MikkTSpace on
+1M corners, operator included). What matters, measured with numpy 1.26:
+
+* Grouping without a full sort: each corner is compared with one representative
+  corner of its position (raw values first, quantised keys only where those
+  differ); only corners that agree with no representative after a few rounds
+  are hashed and sorted (:func:`_corner_groups`). Whether any two vertices
+  coincide is decided by hashing, sorting only the vertices whose hashes share
+  a bucket (:func:`_position_ids`).
+* The output frame is finished once per group at the representative's normal
+  and copied to the corners whose normal is bitwise the same; the others are
+  finished on their own (:func:`_grouped_frames`).
+* Elementwise stages run in column blocks of :data:`BLOCK`, so that their
+  temporaries stay in cache (1.8x on the per-triangle solve).
+* ``np.take`` instead of fancy indexing (about 3x faster along axis 1); all-quad
+  and all-triangle meshes gather straight from the vertex positions.
+* Angle weights: ``pi/2 - arctan(cos / sin)`` and the angle sum (one-argument
+  arctan is 2.4x faster than arctan2). With the changes above the results agree
+  with the straightforward implementation to ~2e-14 relative (same groups, same
+  signs); the tests' 1e-12 bounds hold.
 """
 
 from typing import NamedTuple
@@ -443,14 +464,16 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     return S, T, w
 
 
-def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
+def _lengyel_quads(pos_v, cv, uv, n=None, block=BLOCK):
     """:func:`_lengyel_corners` for an all-quad mesh, from vertex positions.
 
     pos_v (3, V), cv (L,), uv (2, L). The two fan triangles (0, 1, 2) and
     (0, 2, 3) share the diagonal p2 - p0, so its UV change, length and
     UV length are computed once. Sums are added in the order the general
     path adds them. Works through the polygons in blocks (elementwise, so
-    the result does not depend on the block size).
+    the result does not depend on the block size). Given the unit corner
+    normals ``n`` (3, L), also returns the corners' :func:`_handedness`,
+    computed while the block's sums are still in cache.
     """
     L = cv.size
     P = L // 4
@@ -460,6 +483,7 @@ def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     sum_S = np.empty((3, P, 4))
     sum_T = np.empty((3, P, 4))
     sum_w = np.empty((P, 4))
+    handed = None if n is None else np.empty(L, dtype=np.int8)
     for lo in range(0, P, block):
         hi = min(P, lo + block)
         c = cq[:, lo:hi]
@@ -486,13 +510,17 @@ def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
             np.multiply(V0, w0[1], out=acc[:, :, 1])
             np.add(V1 * w1[1], V0 * w0[2], out=acc[:, :, 2])
             np.multiply(V1, w1[2], out=acc[:, :, 3])
-    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+        if n is not None:
+            _handedness_block(n, sum_S, sum_T, sum_w, handed, 4 * lo, 4 * hi)
+    out = sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+    return out if n is None else out + (handed,)
 
 
-def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
+def _lengyel_tris(pos_v, cv, uv, n=None, block=BLOCK):
     """:func:`_lengyel_corners` for an all-triangle mesh, from vertex positions, in blocks.
 
-    pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
+    pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``,
+    and with normals ``n`` (3, L) also the handedness, as :func:`_lengyel_quads`.
     """
     L = cv.size
     F = L // 3
@@ -501,6 +529,7 @@ def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
     sum_S = np.empty((3, F, 3))
     sum_T = np.empty((3, F, 3))
     sum_w = np.empty((F, 3))
+    handed = None if n is None else np.empty(L, dtype=np.int8)
     for lo in range(0, F, block):
         hi = min(F, lo + block)
         c = ct[:, lo:hi]
@@ -514,7 +543,20 @@ def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
         for acc, V in ((sum_S[:, lo:hi], S), (sum_T[:, lo:hi], T)):
             for k in range(3):
                 np.multiply(V, w[k], out=acc[:, :, k])
-    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+        if n is not None:
+            _handedness_block(n, sum_S, sum_T, sum_w, handed, 3 * lo, 3 * hi)
+    out = sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
+    return out if n is None else out + (handed,)
+
+
+def _handedness_block(n, sum_S, sum_T, sum_w, handed, c0, c1):
+    """Fill ``handed[c0:c1]`` from the (3, P, k) corner sums of the polygon block c0 // k .. c1 // k."""
+    k = sum_w.shape[1]
+    lo, hi = c0 // k, c1 // k
+    S = sum_S[:, lo:hi].reshape(3, -1)
+    T = sum_T[:, lo:hi].reshape(3, -1)
+    has = sum_w[lo:hi].reshape(-1) > 0.0
+    handed[c0:c1] = np.sign(_triple(n[:, c0:c1], S, T)) * has
 
 
 def _lengyel_corners(pos, uv, poly_sizes, n_corners):
@@ -662,13 +704,14 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
     pos_v, cv, sizes, uvT, n = _validate(positions, corner_verts, poly_sizes, uvs, normals)
     L = cv.size
 
+    handed = None
     if method == "CHEAT":
         S, T = _cheat(n)
     else:
         posT = np.ascontiguousarray(pos_v.T)
         if method == "LENGYEL" and sizes[0] in (3, 4) and (sizes == sizes[0]).all():
             # fast paths for all-quad and all-triangle meshes
-            cS, cT, cw = (_lengyel_quads if sizes[0] == 4 else _lengyel_tris)(posT, cv, uvT)
+            cS, cT, cw, handed = (_lengyel_quads if sizes[0] == 4 else _lengyel_tris)(posT, cv, uvT, n)
             has = cw > 0.0
         elif method == "LENGYEL":
             cS, cT, cw = _lengyel_corners(np.take(posT, cv, axis=1), uvT, sizes, L)
@@ -677,7 +720,8 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
             vS, vT, nS, dS, nT, dT = _approximate_corners(np.take(posT, cv, axis=1), uvT, sizes)
             cS, cT = vS, vT
             has = (dS > 0.0) & (dT > 0.0) & (_norm(vS) > _TINY) & (_norm(vT) > _TINY)
-        handed = _handedness(n, cS, cT, has)
+        if method != "LENGYEL" or handed is None:
+            handed = _handedness(n, cS, cT, has)
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
         vid = _position_ids(pos_v)
@@ -689,7 +733,8 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
             inv_w = np.where(gw > 0, 1.0 / np.where(gw > 0, gw, 1.0), 0.0)
             gS = _bincount3(gid, cS, G) * inv_w
             gT = _bincount3(gid, cT, G) * inv_w
-            ok = np.take(gw > 0, gid)
+            # every corner with a contribution makes its group's weight positive
+            ok = has if has.all() else np.take(gw > 0, gid)
             if ok.all():
                 return _grouped_frames(gS, gT, gid, rep, exact, n, space)
             S = gS[:, gid]

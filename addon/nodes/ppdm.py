@@ -45,7 +45,8 @@ Interface (the parallax family's, addon/nodes/parallax.py):
             Mask (FLOAT), Shadow (FLOAT, 1 = lit)
 
 The shadow march is the parallax family's (raymarch.shadow, on the height
-image), started from the sphere tracer's hit.
+image, ``start='SURFACE'``): it starts ON the relief surface at the sphere
+tracer's hit UV, ``z_0 = (h(uv_hit) - m) * H``, not at the trace's depth.
 
 Also here: :func:`ensure_cone_group`, technique CONE (cone step mapping,
 Dummer 2006) on a cone map from :func:`addon.distance_maps.ensure_cone_map`,
@@ -60,7 +61,7 @@ from . import parallax as px
 from .common import TreeBuilder, add_socket
 
 VERSION = 1
-REVISION = 2
+REVISION = 3
 
 
 class PPDMOptionError(BumpKitError, ValueError):
@@ -82,19 +83,14 @@ MAX_STEPS = {"GATHER": 128, "MANUAL": 64, "LINEAR": 40}
 
 
 #: Blender 4.x keeps at most 63 bytes of a datablock name (5.0: 255).
-MAX_NAME = 63
+MAX_NAME = common.MAX_NAME_BYTES
 
 
 def fit_name(name):
     """``name``, or for one longer than :data:`MAX_NAME` bytes a stable
-    shortened form (start + hash), so get-or-create lookups find it again."""
-    if len(name.encode("utf-8")) <= MAX_NAME:
-        return name
-    import hashlib
-
-    digest = hashlib.sha1(name.encode("utf-8")).hexdigest()[:8]
-    head = name.encode("utf-8")[:MAX_NAME - 9].decode("utf-8", "ignore")
-    return f"{head}~{digest}"
+    shortened form (start + hash), so get-or-create lookups find it again
+    (the add-on's one implementation: :func:`addon.nodes.common.fit_name`)."""
+    return common.fit_name(name, MAX_NAME)
 
 
 def _layout_consts(layout):
@@ -461,9 +457,16 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
         sn = o["Shadow Steps"]
         if loop == "UNROLLED":
             sn = b.math("MINIMUM", sn, float(shadow_steps))
-        sstep = b.div(b.sub(z_top, z_hit), sn)
-        sgroup = px.ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"))
-        sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_hit, "Step": sstep, "N": sn, "H": H, "m": m,
+        # Start ON the surface at the hit UV (raymarch.shadow, start='SURFACE'),
+        # as the parallax family: the trace's z_hit lies up to half a slice off
+        # the surface without refinement (within the bisection's precision with
+        # it); a start below the surface shadows the point itself, one above
+        # it misses the walls next to it (measured: floors lit by mistake).
+        # Exact reads as every other read here (Eevee mipmaps Linear ones).
+        z_light = px._surface_z(b, hgroup, uv_hit, H, m)
+        sstep = b.div(b.sub(z_top, z_light), sn)
+        sgroup = px.ensure_shadow_step_group(image, wrap, soft=(shadow == "SOFT"), exact=True)
+        sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
                    "Softness": o["Shadow Softness"]}
         ss = px._run_loop(b, sgroup, px.SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop,
                           shadow_steps)

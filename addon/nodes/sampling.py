@@ -87,9 +87,10 @@ CHANNELS = ("LUMINANCE", "R", "G", "B", "A", "COLOR")
 #: Rec.709 luma weights (conventions.md; the same as addon.core.image.REC709).
 REC709 = (0.2126, 0.7152, 0.0722)
 _EXTENSION = {"REPEAT": "REPEAT", "CLAMP": "EXTEND"}
-# Blender's datablock names hold at most 255 bytes (bpy 5.0.1); a longer group
-# name would be cut and could then collide with another image's group.
-_MAX_NAME_BYTES = 255
+# Blender's datablock names hold at most 255 bytes (bpy 5.0.1), 63 on 4.x; a
+# longer group name would be cut and could then collide with another image's
+# group, so names fit the smaller limit (common.MAX_NAME_BYTES).
+_MAX_NAME_BYTES = common.MAX_NAME_BYTES
 
 
 def _check(image, wrap, mode, channel):
@@ -263,7 +264,7 @@ def ensure_bilinear_group(image, *, wrap="REPEAT", mode="EXACT", channel="LUMINA
     base, k = name, 1
     while not _serves(bpy.data.node_groups.get(name), image):
         k += 1
-        name = f"{base} #{k}"
+        name = common.fit_name(f"{base} #{k}")
     group = bpy.data.node_groups.get(name)
     if group is not None and tuple(group.get("bumpkit_size", ())) != tuple(image.size):
         # The image was resized or reloaded: the texel constants are stale.
