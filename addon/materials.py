@@ -22,7 +22,8 @@ DISPLACE_MODIFIER :func:`add_displace_copy` (a subdivided copy of the object
                   with Blender's Displace modifier) carrying a FLAT material;
                   the copy's name is in ``material["bumpkit_displace_object"]``
 
-Float images that BumpKit samples as data (height, normal, hybrid) get
+Float images that BumpKit samples as data (height, normal, hybrid, and the
+distance atlas, cone map and normal map it bakes) get
 ``use_half_precision = False``: Blender sets it True by default, also for a
 32-bit EXR, and Eevee then samples a half-float texture (errors up to 2.4e-4
 measured, nodes/sampling.py). It is a GPU upload setting only (the pixels and
@@ -337,6 +338,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
                 if nimg is None:
                     k = float(height_scale) / texel_size(mesh, height_image, uv_map)
                     nimg = baked_normal_image(height_image, k, wrap)
+                    full_precision(nimg)
                     mat["bumpkit_normal_strength"] = k
                 ntex = m.image(nimg, uv, (-400, -200), ext)
                 nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
@@ -374,6 +376,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             from .nodes.ppdm import add_ppdm_script_node
 
             atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
+            full_precision(atlas)
             node = add_ppdm_script_node(
                 m.nt, height_image, atlas, layout, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
                 steps=int(steps), refine_steps=int(refine_steps), shadow=shadow, shadow_steps=int(shadow_steps),
@@ -396,6 +399,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             except ImportError as exc:  # pragma: no cover - depends on the other parts
                 raise BumpKitError(f"PPDM is not available in this build ({exc})") from exc
             atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
+            full_precision(atlas)
             group = ensure_ppdm_group(height_image, atlas, layout, steps=steps, unrolled=None if loop is None else
                                       (loop == "UNROLLED"), tangent_source=tangent_source,
                                       normal_source=normal_source, normal_image=nimg, shadow=shadow,
@@ -408,6 +412,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             from .nodes.ppdm import ensure_cone_group
 
             cone, layout = ensure_cone_map(height_image, radius=CONE_RADIUS, wrap=wrap.lower())
+            full_precision(cone)
             group = ensure_cone_group(height_image, cone, layout, steps=int(steps),
                                       unrolled=None if loop is None else (loop == "UNROLLED"),
                                       tangent_source=tangent_source)

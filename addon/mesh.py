@@ -177,7 +177,9 @@ def mikktspace_frames(mesh, uv_map=None):
     n = np.empty(L * 3, dtype=np.float32)
     mesh.loops.foreach_get("tangent", t)
     mesh.loops.foreach_get("bitangent_sign", s)
-    if hasattr(mesh, "corner_normals"):  # bulk read: 1.7 ms vs 75 ms for loops "normal" (1M corners, 5.0.1), same values
+    # corner_normals: the same values as loops "normal", read in bulk
+    # (1.7 ms vs 75 ms for 1M corners, measured on 5.0.1)
+    if hasattr(mesh, "corner_normals"):
         mesh.corner_normals.foreach_get("vector", n)
     else:  # pragma: no cover - Blender 4.0 and older
         mesh.loops.foreach_get("normal", n)

@@ -10,7 +10,10 @@ smooth normals. Timed in N interleaved rounds (best of each), in the same run:
     attribute writing, through the operator;
   * ``bumpkit.compute_tangents(method='MIKKTSPACE')``: calc_tangents plus reading
     its result and writing the same attributes (what a user of MikkTSpace frames pays).
-Ratios are against the baseline of the same run.
+Ratios are against the baseline of the same run. Also reported: the LENGYEL
+stages (read, numpy core, write; CPU s), and two checks that the fast paths give
+the plain paths' results on this mesh (all-quad solve vs general fan solve;
+representative grouping vs a full sort over all grouping keys).
 
 Angles (degrees, mean / 95th percentile / max of the angle between unit tangents t'):
 against the analytic frame of a UV sphere zone, a cylinder and a sheared plane, and
@@ -91,11 +94,29 @@ def speed(size, repeat):
         c3 = time.process_time()
         for key, dt in (("read", c1 - c0), ("core", c2 - c1), ("write", c3 - c2)):
             stages[key] = min(stages[key], dt)
+    # The fast paths against the plain ones on this mesh: the all-quad solve
+    # against the general fan path, and the representative grouping against a
+    # full sort over all keys (both must give the same numbers / partition).
+    posT = np.ascontiguousarray(np.asarray(arrays["positions"], np.float64).T)
+    cv = np.asarray(arrays["corner_verts"], np.int64)
+    uvT = np.ascontiguousarray(np.asarray(arrays["uvs"], np.float64).T)
+    fast = core_tangents._lengyel_quads(posT, cv, uvT)
+    plain = core_tangents._lengyel_corners(np.take(posT, cv, axis=1), uvT, arrays["poly_sizes"], cv.size)
+    dev = max(float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)) for a, b in zip(fast, plain))
+    n = core_tangents._unit_normals_from_rows(arrays["normals"])
+    handed = core_tangents._handedness(n, fast[0], fast[1], fast[2] > 0)
+    gid, _, _ = core_tangents._corner_groups(cv, uvT, n, handed)
+    full = core_tangents._group_ids([cv] + core_tangents._quantized_keys(uvT, n, handed))
+    _, a_first = np.unique(gid, return_inverse=True)
+    pairs = np.unique(np.stack([a_first, full]), axis=1).shape[1]
+    same_partition = pairs == np.unique(full).size == np.unique(gid).size
     return {
         "corners": len(me.loops),
         "wall_s": wall,
         "cpu_s": cpu,
         "lengyel_stages_cpu_s": stages,
+        "quad_path_vs_fan_path_max_rel_dev": dev,
+        "grouping_equals_full_sort": bool(same_partition),
         "ratio_lengyel_vs_calc_tangents_wall": wall["ours"] / wall["base"],
         "ratio_lengyel_vs_calc_tangents_cpu": cpu["ours"] / cpu["base"],
         "ratio_lengyel_vs_mikktspace_operator_wall": wall["ours"] / wall["mikk"],
@@ -159,6 +180,9 @@ def main():
     print(f"{s['corners']} corners, best of {args.repeat} (wall / cpu seconds):")
     for key, label in (("base", "Mesh.calc_tangents()"), ("ours", "LENGYEL operator"), ("mikk", "MIKKTSPACE operator")):
         print(f"  {label:22s} {s['wall_s'][key]:.3f} / {s['cpu_s'][key]:.3f}")
+    print(f"  check: quad fast path vs general fan path, max rel. deviation "
+          f"{s['quad_path_vs_fan_path_max_rel_dev']:.1e}; representative grouping == full sort: "
+          f"{s['grouping_equals_full_sort']}")
     st = s["lengyel_stages_cpu_s"]
     print(f"  LENGYEL stages (cpu s): read {st['read']:.3f}, numpy core {st['core']:.3f}, write {st['write']:.3f}")
     print(f"  ratio LENGYEL / calc_tangents: wall {s['ratio_lengyel_vs_calc_tangents_wall']:.2f}, "

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """bumpkit.setup_material and addon/materials.py: every technique, refusals, one H and m."""
 
+import json
 import math
 
 import bpy
@@ -334,3 +335,39 @@ def test_float_height_images_sampled_in_full_precision(clean_blender, tmp_path):
     assert img.is_float and img.use_half_precision is False
     assert np.array_equal(np.array(img.pixels[:]), pixels)  # the data itself is untouched
     assert not img.is_dirty
+
+
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+def test_cone_one_click_renders_the_reference(clean_blender, tmp_path, engine):
+    """bumpkit.setup_material CONE (MikkTSpace frame, UV Size measured) lands where core.sphere_trace.cone_step does."""
+    from addon import distance_maps
+    from addon.core import distance as dist
+    from addon.core.sphere_trace import cone_step
+    from addon.images import image_to_array
+
+    hr = 0.15
+    sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
+    img, _ = ph.height_image(_height(), tmp_path)
+    bpy.context.view_layer.objects.active = sc.plane
+    sc.plane.select_set(True)
+    assert _op(height_image=img.name, technique="CONE", height_scale=hr, midlevel=1.0, steps=16) == {"FINISHED"}
+    mat = sc.plane.active_material
+    cone = bpy.data.images[mat["bumpkit_cone_map"]]
+    assert cone.use_half_precision is False and img.use_half_precision is False
+    layout = json.loads(cone[distance_maps.CONE_PROP])
+    tiles = dist.unpack_atlas(image_to_array(cone)[:, :, 0], layout)
+    uv0, v, hit, _ = sc.rays()
+    idx = hit.ravel()
+    uv = np.full(uv0.shape, np.nan)
+    uv.reshape(-1, 2)[idx] = cone_step(tiles[0], tiles[1], hr, 1.0, uv0.reshape(-1, 2)[idx], v.reshape(-1, 3)[idx],
+                                       steps=16)[0]
+    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
+    ref = ph.Reference(uv, np.zeros(hit.shape), np.ones(hit.shape), uv0, hit, valid)
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
+    r = ph.render_emission(sc, mat, materials.parallax_node(mat).outputs["UV"], eng, tmp_path / "cone.exr")
+    stats = ph.compare_uv(r, ref)
+    print(engine, {k: v for k, v in stats.items() if k != "error"})
+    assert stats["valid"] > 0.7 * stats["pixels"]
+    tol = 2e-4 if engine == "CYCLES" else 5e-4
+    assert stats["median"] < tol and stats["p99"] < 10 * tol, stats
+    assert np.nanmax(np.abs(ref.uv - ref.uv0)) > 0.03

@@ -464,16 +464,14 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     return S, T, w
 
 
-def _lengyel_quads(pos_v, cv, uv, n=None, block=BLOCK):
+def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     """:func:`_lengyel_corners` for an all-quad mesh, from vertex positions.
 
     pos_v (3, V), cv (L,), uv (2, L). The two fan triangles (0, 1, 2) and
     (0, 2, 3) share the diagonal p2 - p0, so its UV change, length and
     UV length are computed once. Sums are added in the order the general
     path adds them. Works through the polygons in blocks (elementwise, so
-    the result does not depend on the block size). Given the unit corner
-    normals ``n`` (3, L), also returns the corners' :func:`_handedness`,
-    computed while the block's sums are still in cache.
+    the result does not depend on the block size).
     """
     L = cv.size
     P = L // 4
@@ -483,7 +481,6 @@ def _lengyel_quads(pos_v, cv, uv, n=None, block=BLOCK):
     sum_S = np.empty((3, P, 4))
     sum_T = np.empty((3, P, 4))
     sum_w = np.empty((P, 4))
-    handed = None if n is None else np.empty(L, dtype=np.int8)
     for lo in range(0, P, block):
         hi = min(P, lo + block)
         c = cq[:, lo:hi]
@@ -510,17 +507,13 @@ def _lengyel_quads(pos_v, cv, uv, n=None, block=BLOCK):
             np.multiply(V0, w0[1], out=acc[:, :, 1])
             np.add(V1 * w1[1], V0 * w0[2], out=acc[:, :, 2])
             np.multiply(V1, w1[2], out=acc[:, :, 3])
-        if n is not None:
-            _handedness_block(n, sum_S, sum_T, sum_w, handed, 4 * lo, 4 * hi)
-    out = sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
-    return out if n is None else out + (handed,)
+    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
-def _lengyel_tris(pos_v, cv, uv, n=None, block=BLOCK):
+def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
     """:func:`_lengyel_corners` for an all-triangle mesh, from vertex positions, in blocks.
 
-    pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``,
-    and with normals ``n`` (3, L) also the handedness, as :func:`_lengyel_quads`.
+    pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
     """
     L = cv.size
     F = L // 3
@@ -529,7 +522,6 @@ def _lengyel_tris(pos_v, cv, uv, n=None, block=BLOCK):
     sum_S = np.empty((3, F, 3))
     sum_T = np.empty((3, F, 3))
     sum_w = np.empty((F, 3))
-    handed = None if n is None else np.empty(L, dtype=np.int8)
     for lo in range(0, F, block):
         hi = min(F, lo + block)
         c = ct[:, lo:hi]
@@ -543,20 +535,7 @@ def _lengyel_tris(pos_v, cv, uv, n=None, block=BLOCK):
         for acc, V in ((sum_S[:, lo:hi], S), (sum_T[:, lo:hi], T)):
             for k in range(3):
                 np.multiply(V, w[k], out=acc[:, :, k])
-        if n is not None:
-            _handedness_block(n, sum_S, sum_T, sum_w, handed, 3 * lo, 3 * hi)
-    out = sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
-    return out if n is None else out + (handed,)
-
-
-def _handedness_block(n, sum_S, sum_T, sum_w, handed, c0, c1):
-    """Fill ``handed[c0:c1]`` from the (3, P, k) corner sums of the polygon block c0 // k .. c1 // k."""
-    k = sum_w.shape[1]
-    lo, hi = c0 // k, c1 // k
-    S = sum_S[:, lo:hi].reshape(3, -1)
-    T = sum_T[:, lo:hi].reshape(3, -1)
-    has = sum_w[lo:hi].reshape(-1) > 0.0
-    handed[c0:c1] = np.sign(_triple(n[:, c0:c1], S, T)) * has
+    return sum_S.reshape(3, L), sum_T.reshape(3, L), sum_w.reshape(L)
 
 
 def _lengyel_corners(pos, uv, poly_sizes, n_corners):
@@ -704,14 +683,13 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
     pos_v, cv, sizes, uvT, n = _validate(positions, corner_verts, poly_sizes, uvs, normals)
     L = cv.size
 
-    handed = None
     if method == "CHEAT":
         S, T = _cheat(n)
     else:
         posT = np.ascontiguousarray(pos_v.T)
         if method == "LENGYEL" and sizes[0] in (3, 4) and (sizes == sizes[0]).all():
             # fast paths for all-quad and all-triangle meshes
-            cS, cT, cw, handed = (_lengyel_quads if sizes[0] == 4 else _lengyel_tris)(posT, cv, uvT, n)
+            cS, cT, cw = (_lengyel_quads if sizes[0] == 4 else _lengyel_tris)(posT, cv, uvT)
             has = cw > 0.0
         elif method == "LENGYEL":
             cS, cT, cw = _lengyel_corners(np.take(posT, cv, axis=1), uvT, sizes, L)
@@ -720,8 +698,7 @@ def compute_tangents(positions, corner_verts, poly_sizes, uvs, normals, method="
             vS, vT, nS, dS, nT, dT = _approximate_corners(np.take(posT, cv, axis=1), uvT, sizes)
             cS, cT = vS, vT
             has = (dS > 0.0) & (dT > 0.0) & (_norm(vS) > _TINY) & (_norm(vT) > _TINY)
-        if method != "LENGYEL" or handed is None:
-            handed = _handedness(n, cS, cT, has)
+        handed = _handedness(n, cS, cT, has)
 
         # Position identity: quantised coordinates, so split vertices at one place merge.
         vid = _position_ids(pos_v)
