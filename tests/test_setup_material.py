@@ -263,7 +263,8 @@ def test_cone_material(clean_blender, tmp_path):
     assert obj.active_material["bumpkit_technique"] == "CONE"
 
 
-def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path):
+@pytest.mark.parametrize("tangents", ["ATTRIBUTE", "MIKKTSPACE"])
+def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path, tangents):
     """PPDM with use_osl: the Script node's UVs in Cycles equal the node group's, and the reference's."""
     from addon import distance_maps
     from addon.core.sphere_trace import sphere_trace
@@ -272,7 +273,7 @@ def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path):
     hr = 0.15
     sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
     img, _ = ph.height_image(_height(), tmp_path)
-    kw = dict(height_scale=hr, midlevel=1.0, steps=16, refine_steps=6, tangent_source="ATTRIBUTE")
+    kw = dict(height_scale=hr, midlevel=1.0, steps=16, refine_steps=6, tangent_source=tangents)
     mat_osl = materials.build_material(sc.plane, "PPDM", img, use_osl=True, **kw)
     node = materials.parallax_node(mat_osl)
     assert node.bl_idname == "ShaderNodeScript"
@@ -371,3 +372,41 @@ def test_cone_one_click_renders_the_reference(clean_blender, tmp_path, engine):
     tol = 2e-4 if engine == "CYCLES" else 5e-4
     assert stats["median"] < tol and stats["p99"] < 10 * tol, stats
     assert np.nanmax(np.abs(ref.uv - ref.uv0)) > 0.03
+
+
+def test_one_height_sampler_for_every_group(clean_blender, tmp_path):
+    """parallax.ensure_height_group is sampling.py's bilinear group (one implementation)."""
+    from addon.nodes import sampling
+
+    img, _ = ph.height_image(_height(), tmp_path)
+    for wrap in ("REPEAT", "CLAMP"):
+        for exact, mode in ((True, "EXACT"), (False, "LINEAR")):
+            g = px.ensure_height_group(img, wrap, exact)
+            assert g == sampling.ensure_bilinear_group(img, wrap=wrap, mode=mode)
+            assert sorted((s.in_out, s.name) for s in g.interface.items_tree) == [("INPUT", "UV"), ("OUTPUT", "Height")]
+    groups = {g.name for g in bpy.data.node_groups}
+    materials.build_material(bpy.data.objects.new("o", _plane_mesh()), "RELIEF", img, steps=4, sampling="EXACT")
+    used = [g.name for g in bpy.data.node_groups if g.name.startswith("BumpKit Bilinear v1")]
+    assert used and not any(g.startswith("BumpKit Height v") for g in {g.name for g in bpy.data.node_groups})
+    assert {sampling.group_name(img)} <= groups
+
+
+def _plane_mesh():
+    mesh = bpy.data.meshes.new("plane")
+    mesh.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
+    mesh.uv_layers.new(name="UVMap").data.foreach_set("uv", np.array([0, 0, 1, 0, 1, 1, 0, 1], np.float32))
+    return mesh
+
+
+def test_operator_auto_uses_osl_for_ppdm_in_an_osl_scene(clean_blender, tmp_path):
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.shading_system = True
+    assert _op(height_image=img.name, technique="PPDM", engine="AUTO", steps=8) == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeScript"
+    # CONE has no OSL shader: AUTO keeps its node group, OSL is refused
+    assert _op(height_image=img.name, technique="CONE", engine="AUTO", steps=8) == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeGroup"
+    assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
