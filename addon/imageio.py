@@ -28,14 +28,77 @@ FORMAT_BITS = {".png": (8, 16), ".tif": (8, 16, 32), ".tiff": (8, 16, 32), ".exr
 
 def oiio():
     """The OpenImageIO module, with a clear message when it is not importable."""
+    module = _import_oiio()
+    if module is None:
+        raise BumpKitError(
+            "OpenImageIO is not importable: run inside Blender 4.5 or later, or through the "
+            "project's .venv (make venv adds Blender's bundled site-packages); the bpy 4.2 "
+            "wheel ships no OpenImageIO module, so writing files needs a newer Blender there"
+        )
+    return module
+
+
+def _import_oiio():
     try:
         import OpenImageIO
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise BumpKitError(
-            "OpenImageIO is not importable: run inside Blender, or through the "
-            "project's .venv (make venv adds Blender's bundled site-packages)"
-        ) from exc
+    except ImportError:  # the bpy 4.2 wheel bundles no OpenImageIO Python module
+        return None
     return OpenImageIO
+
+
+def _blender_available():
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _read_with_blender(path):
+    """Fallback reader through Blender's own loader, for a Blender without OpenImageIO.
+
+    Blender hands every image over as RGBA floats, so the file's channel count
+    is not known here: a grey file arrives as R = G = B (its luminance is the
+    grey value) and the result always has four channels, except 8-bit grey
+    files. Integer files are turned back into their codes (Blender divides by
+    255 or 65535 for data images); the metadata says which reader was used.
+    """
+    import bpy
+
+    from .core.texture import from_blender_rows
+
+    ext = os.path.splitext(path)[1].lower()
+    try:
+        image = bpy.data.images.load(path, check_existing=False)
+    except RuntimeError as exc:
+        raise ImageReadError(f"{path}: cannot open image ({exc})") from exc
+    try:
+        image.colorspace_settings.is_data = True
+        w, h = image.size
+        if w == 0 or h == 0:
+            raise ImageReadError(f"{path}: truncated or corrupt image (Blender read no pixels)")
+        buf = np.empty(w * h * image.channels, dtype=np.float32)
+        image.pixels.foreach_get(buf)
+        pixels = np.ascontiguousarray(from_blender_rows(buf.reshape(h, w, image.channels)))
+        is_float = bool(image.is_float)
+        depth = image.depth
+    finally:
+        bpy.data.images.remove(image)
+    if ext == ".exr":
+        bits, out = 32, pixels
+    elif is_float:
+        # 16-bit PNG / TIFF (a 32-bit float TIFF cannot be told apart: kept as float).
+        codes = np.rint(pixels * 65535.0)
+        if np.all((codes >= 0) & (codes <= 65535)) and np.allclose(codes / 65535.0, pixels, atol=1e-6):
+            bits, out, is_float = 16, codes.astype(np.uint16), False
+        else:
+            bits, out = 32, pixels
+    else:
+        bits, out = 8, np.rint(pixels * 255.0).astype(np.uint8)
+        if depth == 8:
+            out = out[:, :, :1]
+    return ImageData(path=path, pixels=np.ascontiguousarray(out), bits=bits, is_float=is_float,
+                     metadata={"bumpkit:reader": "blender"})
 
 
 @dataclass
@@ -106,6 +169,9 @@ def read_image(path, unassociated_alpha=False):
             f"{path}: unsupported format {ext or '(no extension)'}; "
             f"use one of {', '.join(READ_EXTENSIONS)}"
         )
+    io = _import_oiio()
+    if io is None and _blender_available():
+        return _read_with_blender(path)
     io = oiio()
     config = io.ImageSpec()
     if unassociated_alpha:

@@ -264,11 +264,11 @@ def _has_oiio():
     return importlib.util.find_spec("OpenImageIO") is not None
 
 
-@pytest.mark.xfail(not _has_oiio(), strict=True,
-                   reason="this bpy wheel (4.2) bundles no OpenImageIO Python module, and addon/imageio.py "
-                          "reads height files only through it")
 def test_file_backed_height_image_bakes(clean_blender):
-    """A height image loaded from a file (as an artist does) through the baking path."""
+    """A height image loaded from a file (as an artist does) through the baking path.
+
+    On the bpy 4.2 wheel, which bundles no OpenImageIO module, the file is read
+    through Blender's own loader (addon/imageio.py's fallback reader)."""
     from addon import materials
 
     img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
