@@ -50,6 +50,7 @@ import numpy as np
 from .core.errors import BumpKitError, MeshError
 from .images import set_non_color, array_to_image
 from .nodes import parallax as px
+from .nodes import sampling as sampler
 
 TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM", "CONE",
               "DISPLACE_MODIFIER")
@@ -437,8 +438,14 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             if sock is not None:
                 sock.default_value = value
         m.link(uv, node.inputs["UV"])
-        ctex = m.image(color, node.outputs["UV"], (0, 250))
-        base = ctex.outputs["Color"]
+        if sampling == "EXACT":
+            # The marched UV jumps between neighbouring pixels, so Eevee's mipmapped Linear
+            # read picks a coarse level there (grey speckles along every step edge); the
+            # exact bilinear read has no mipmaps, like Cycles' Linear.
+            base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
+                                                     mode="EXACT", channel="COLOR")
+        else:
+            base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
         if shadow != "NONE":
             mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
             mul.inputs["Factor"].default_value = 1.0

@@ -331,10 +331,16 @@ def test_emission_shading_keeps_the_shifted_uv(clean_blender, height_path, tmp_p
         assert src.bl_idname == "ShaderNodeEmission", tech
         # The emission colour comes from the colour texture the technique drives.
         col = src.inputs["Color"].links[0].from_node
-        assert col.bl_idname == "ShaderNodeTexImage" and col.image == cs.color_image, tech
+        if col.bl_idname == "ShaderNodeGroup":  # the exact bilinear read of the marchers
+            images = {n.image for n in col.node_tree.nodes if n.bl_idname == "ShaderNodeTexImage"}
+        else:
+            assert col.bl_idname == "ShaderNodeTexImage", tech
+            images = {col.image}
+        assert images == {cs.color_image}, tech
     tree = cs.objects["pom"].active_material.node_tree
     col = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeEmission").inputs["Color"].links[0].from_node
-    assert col.inputs["Vector"].links[0].from_node.bl_idname == "ShaderNodeGroup"
+    assert col.inputs["UV"].links[0].from_node.bl_idname == "ShaderNodeGroup"
+    assert "POM" in col.inputs["UV"].links[0].from_node.node_tree.name
     cd = cs.objects["cycles_displacement"].active_material.node_tree
     out = next(n for n in cd.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
     assert out.inputs["Displacement"].is_linked

@@ -243,8 +243,11 @@ def test_cone_material(clean_blender, tmp_path):
     cone = bpy.data.images[mat["bumpkit_cone_map"]]
     assert cone in baked and len(baked) == 1  # the cone map, baked because it was missing
     # The shifted UV drives the colour texture.
-    tex = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeTexImage")
-    assert tex.inputs["Vector"].links[0].from_node == node
+    # (an exact bilinear group, as Eevee's mipmapped Linear read speckles at marched UVs)
+    tex = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeTexImage"
+               or (n.bl_idname == "ShaderNodeGroup" and n.node_tree.name.startswith("BumpKit Bilinear")))
+    uv_in = tex.inputs.get("Vector") or tex.inputs.get("UV")
+    assert uv_in.links[0].from_node == node
     # A second build reuses the group and the cone map.
     mat2 = materials.build_material(obj, "CONE", img, height_scale=H, midlevel=M, steps=12)
     assert _group_node(mat2, "BumpKit CONE v1").node_tree == node.node_tree
