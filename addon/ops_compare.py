@@ -98,11 +98,4 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
 _CLASSES = (BUMPKIT_OT_compare,)
 
 
-def register():
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(_CLASSES)

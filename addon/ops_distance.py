@@ -97,11 +97,4 @@ class BUMPKIT_OT_bake_distance_map(bpy.types.Operator):
 _CLASSES = (BUMPKIT_OT_bake_distance_map,)
 
 
-def register():
-    for cls in _CLASSES:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(_CLASSES):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(_CLASSES)

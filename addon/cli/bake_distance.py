@@ -15,10 +15,9 @@ metadata.
 
 import argparse
 import os
-import sys
 
-from ..core.errors import BumpKitError
-from .bake_normal import FORMAT_BITS, UsageError, _format_of
+from .bake_normal import FORMAT_BITS, _format_of
+from .batch import UsageError, run_batch
 
 EPILOG = """\
 examples:
@@ -98,48 +97,10 @@ def run(args):
     """Bake every input; returns the exit status (0, 1 or 2)."""
     from .. import distance_maps
 
-    def progress(msg):
-        if not args.quiet:
-            print(msg, file=sys.stderr, flush=True)
+    def bake(src, dst, options):
+        layout = distance_maps.bake_distance_file(src, dst, **options)
+        return (f"{layout['slices']} slices of {layout['tile_width']} x {layout['tile_height']} "
+                f"({layout['atlas_width']} x {layout['atlas_height']} atlas), "
+                f"layout in {distance_maps.sidecar_path(dst)}")
 
-    try:
-        pairs, options = plan(args)
-    except UsageError as exc:
-        print(f"bumpkit bake-distance: error: {exc}", file=sys.stderr)
-        return 2
-    if args.out_dir and not os.path.isdir(args.out_dir):
-        if os.path.exists(args.out_dir):
-            print(f"bumpkit bake-distance: error: {args.out_dir}: exists and is not a folder", file=sys.stderr)
-            return 2
-        os.makedirs(args.out_dir, exist_ok=True)
-    ok, failed = [], []
-    seen = {}
-    total = len(pairs)
-    for i, (src, dst) in enumerate(pairs, 1):
-        progress(f"[{i}/{total}] {src} -> {dst}")
-        key = os.path.normcase(os.path.abspath(dst))
-        if key in seen:
-            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
-        seen[key] = src
-        try:
-            layout = distance_maps.bake_distance_file(src, dst, **options)
-        except BumpKitError as exc:
-            progress(f"[{i}/{total}] FAILED: {exc}")
-            failed.append((src, str(exc)))
-            continue
-        except MemoryError:
-            msg = f"{src}: not enough memory for this image"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
-        progress(f"[{i}/{total}] ok: {layout['slices']} slices of {layout['tile_width']} x "
-                 f"{layout['tile_height']} ({layout['atlas_width']} x {layout['atlas_height']} atlas), "
-                 f"layout in {distance_maps.sidecar_path(dst)}")
-        ok.append(dst)
-    print(f"bake-distance: {len(ok)} of {total} baked, {len(failed)} failed")
-    for src, msg in failed:
-        print(f"  failed: {msg}")
-    return 1 if failed else 0
+    return run_batch("bake-distance", args, plan, bake)

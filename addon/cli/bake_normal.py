@@ -10,10 +10,9 @@ Progress goes to stderr, the summary to stdout.
 import argparse
 import math
 import os
-import sys
 
-from ..core.errors import BumpKitError
 from ..core import heightmap
+from .batch import UsageError, run_batch
 
 # Bit depths each output format can store (32 = float; 16 in EXR = half).
 FORMAT_BITS = {"png": (8, 16), "tif": (8, 16, 32), "exr": (16, 32)}
@@ -71,10 +70,6 @@ def add_parser(subparsers):
     return p
 
 
-class UsageError(BumpKitError):
-    """A bad combination of arguments (exit status 2)."""
-
-
 def _format_of(path):
     ext = os.path.splitext(path)[1].lower()
     fmt = EXTENSIONS.get(ext)
@@ -129,47 +124,9 @@ def run(args):
     """Bake every input; returns the exit status (0, 1 or 2)."""
     from ..bake import bake_normal_file
 
-    def progress(msg):
-        if not args.quiet:
-            print(msg, file=sys.stderr, flush=True)
-
-    try:
-        pairs, options = plan(args)
-    except UsageError as exc:
-        print(f"bumpkit bake-normal: error: {exc}", file=sys.stderr)
-        return 2
-    if args.out_dir and not os.path.isdir(args.out_dir):
-        if os.path.exists(args.out_dir):
-            print(f"bumpkit bake-normal: error: {args.out_dir}: exists and is not a folder", file=sys.stderr)
-            return 2
-        os.makedirs(args.out_dir, exist_ok=True)
-    ok, failed = [], []
-    seen = {}
-    total = len(pairs)
-    for i, (src, dst) in enumerate(pairs, 1):
-        progress(f"[{i}/{total}] {src} -> {dst}")
-        key = os.path.normcase(os.path.abspath(dst))
-        if key in seen:
-            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
-        seen[key] = src
-        try:
-            info = bake_normal_file(src, dst, **options)
-        except BumpKitError as exc:
-            progress(f"[{i}/{total}] FAILED: {exc}")
-            failed.append((src, str(exc)))
-            continue
-        except MemoryError:
-            msg = f"{src}: not enough memory for this image"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
+    def bake(src, dst, options):
+        info = bake_normal_file(src, dst, **options)
         w, h = info["size"]
-        progress(f"[{i}/{total}] ok: {w}x{h}, k = {info['strength']:g}, {info['seconds']:.2f} s")
-        ok.append(dst)
-    print(f"bake-normal: {len(ok)} of {total} baked, {len(failed)} failed")
-    for src, msg in failed:
-        print(f"  failed: {msg}")
-    return 1 if failed else 0
+        return f"{w}x{h}, k = {info['strength']:g}, {info['seconds']:.2f} s"
+
+    return run_batch("bake-normal", args, plan, bake)
