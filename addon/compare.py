@@ -592,19 +592,34 @@ def emission_only(mat):
     """
     tree = mat.node_tree
     outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
-    bsdf = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
-    if not outs or bsdf is None:
+    fallback = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
+    if not outs or fallback is None:
         raise BumpKitError(f"material {mat.name!r} has no Principled BSDF to turn into emission")
-    emit = tree.nodes.new("ShaderNodeEmission")
-    emit.inputs["Strength"].default_value = 1.0
-    base = bsdf.inputs["Base Color"]
-    if base.is_linked:
-        tree.links.new(base.links[0].from_socket, emit.inputs["Color"])
-    else:
-        emit.inputs["Color"].default_value = base.default_value
+    emit = None
     for out in outs:
+        # Each output (one per engine in the marched materials) keeps its own base colour.
+        bsdf = _upstream_principled(out) or fallback
+        emit = tree.nodes.new("ShaderNodeEmission")
+        emit.inputs["Strength"].default_value = 1.0
+        base = bsdf.inputs["Base Color"]
+        if base.is_linked:
+            tree.links.new(base.links[0].from_socket, emit.inputs["Color"])
+        else:
+            emit.inputs["Color"].default_value = base.default_value
         tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
     return emit
+
+
+def _upstream_principled(out):
+    """The Principled BSDF that feeds ``out``'s Surface, through mix shaders; None if none."""
+    todo = [link.from_node for link in out.inputs["Surface"].links]
+    while todo:
+        node = todo.pop()
+        if node.bl_idname == "ShaderNodeBsdfPrincipled":
+            return node
+        todo.extend(link.from_node for sock in node.inputs for link in sock.links
+                    if sock.type == "SHADER")
+    return None
 
 
 def evaluated_vertices(scene, objects):

@@ -438,32 +438,43 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             if sock is not None:
                 sock.default_value = value
         m.link(uv, node.inputs["UV"])
+        # One surface chain per engine where they need different colour reads: the marched UV
+        # jumps between neighbouring pixels, so Eevee's mipmapped Linear read picks a coarse
+        # level there (grey speckles along every step edge) and needs the exact bilinear read;
+        # Cycles' Linear read has no mipmaps, and for an sRGB image it differs from a mix of
+        # decoded Closest reads, so Cycles keeps it. Each engine compiles only its own output.
+        chains = [("ALL" if sampling != "EXACT" else "CYCLES", m.bsdf, m.out)]
         if sampling == "EXACT":
-            # The marched UV jumps between neighbouring pixels, so Eevee's mipmapped Linear
-            # read picks a coarse level there (grey speckles along every step edge); the
-            # exact bilinear read has no mipmaps, like Cycles' Linear.
-            base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
-                                                     mode="EXACT", channel="COLOR")
-        else:
-            base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
-        if shadow != "NONE":
-            mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
-            mul.inputs["Factor"].default_value = 1.0
-            m.link(base, mul.inputs[6])
-            m.link(node.outputs["Shadow"], mul.inputs[7])
-            base = mul.outputs[2]
-        m.link(base, m.bsdf.inputs["Base Color"])
-        m.link(node.outputs["Normal"], m.bsdf.inputs["Normal"])
-        if wrap == "CLAMP":
-            # Rays that leave a clamped texture see nothing: a silhouette.
-            transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
-            mix = m.node("ShaderNodeMixShader", (450, 0))
-            m.link(node.outputs["Mask"], mix.inputs["Fac"])
-            m.link(transp.outputs["BSDF"], mix.inputs[1])
-            m.link(m.bsdf.outputs["BSDF"], mix.inputs[2])
-            m.link(mix.outputs["Shader"], m.out.inputs["Surface"])
-            if hasattr(mat, "surface_render_method"):
-                mat.surface_render_method = "DITHERED"
+            m.out.target = "CYCLES"
+            bsdf_e = m.node("ShaderNodeBsdfPrincipled", (300, -500))
+            out_e = m.node("ShaderNodeOutputMaterial", (600, -500))
+            out_e.target = "EEVEE"
+            m.link(bsdf_e.outputs["BSDF"], out_e.inputs["Surface"])
+            chains.append(("EEVEE", bsdf_e, out_e))
+        for target, bsdf, out in chains:
+            if target == "EEVEE":
+                base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
+                                                         mode="EXACT", channel="COLOR")
+            else:
+                base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
+            if shadow != "NONE":
+                mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
+                mul.inputs["Factor"].default_value = 1.0
+                m.link(base, mul.inputs[6])
+                m.link(node.outputs["Shadow"], mul.inputs[7])
+                base = mul.outputs[2]
+            m.link(base, bsdf.inputs["Base Color"])
+            m.link(node.outputs["Normal"], bsdf.inputs["Normal"])
+            if wrap == "CLAMP":
+                # Rays that leave a clamped texture see nothing: a silhouette.
+                transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
+                mix = m.node("ShaderNodeMixShader", (450, 0))
+                m.link(node.outputs["Mask"], mix.inputs["Fac"])
+                m.link(transp.outputs["BSDF"], mix.inputs[1])
+                m.link(bsdf.outputs["BSDF"], mix.inputs[2])
+                m.link(mix.outputs["Shader"], out.inputs["Surface"])
+        if wrap == "CLAMP" and hasattr(mat, "surface_render_method"):
+            mat.surface_render_method = "DITHERED"
         mat["bumpkit_uv_size"] = size
         _record(mat, technique, height_scale, midlevel)
         _attach(obj, mat, assign)

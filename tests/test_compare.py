@@ -338,9 +338,15 @@ def test_emission_shading_keeps_the_shifted_uv(clean_blender, height_path, tmp_p
             images = {col.image}
         assert images == {cs.color_image}, tech
     tree = cs.objects["pom"].active_material.node_tree
-    col = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeEmission").inputs["Color"].links[0].from_node
-    assert col.inputs["UV"].links[0].from_node.bl_idname == "ShaderNodeGroup"
-    assert "POM" in col.inputs["UV"].links[0].from_node.node_tree.name
+    emits = [n for n in tree.nodes if n.bl_idname == "ShaderNodeEmission"]
+    assert len(emits) == 2  # one per engine's output
+    for emit in emits:
+        col = emit.inputs["Color"].links[0].from_node
+        uv_in = col.inputs.get("Vector") or col.inputs.get("UV")
+        assert uv_in.links[0].from_node.bl_idname == "ShaderNodeGroup"
+        assert "POM" in uv_in.links[0].from_node.node_tree.name
+    kinds = {e.inputs["Color"].links[0].from_node.bl_idname for e in emits}
+    assert kinds == {"ShaderNodeTexImage", "ShaderNodeGroup"}  # Linear for Cycles, exact for Eevee
     cd = cs.objects["cycles_displacement"].active_material.node_tree
     out = next(n for n in cd.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
     assert out.inputs["Displacement"].is_linked

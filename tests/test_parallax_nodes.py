@@ -393,9 +393,9 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
             node = materials.parallax_node(mat)
             nt = mat.node_tree
             emit = nt.nodes.new("ShaderNodeEmission")
-            out = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
             nt.links.new(node.outputs["UV"], emit.inputs["Color"])
-            nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+            for out in (n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial"):
+                nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])  # one per engine
         scene.render.image_settings.file_format = "OPEN_EXR"
         scene.render.image_settings.color_depth = "32"
         scene.render.filepath = os.fspath(tmp_path / f"{tech}.exr")
