@@ -84,7 +84,7 @@ reference up to 1024 steps (the inputs' maximum; compile time grows with
 the square of the steps: over a minute at 1024 on this machine).
 """
 
-import bpy
+from typing import NamedTuple
 
 from . import common, sampling
 from .common import TreeBuilder, add_socket
@@ -499,6 +499,44 @@ def _map_normal(b, image, uv, S, T, N, source, wrap):
     return b.normalize(n)
 
 
+#: Outputs of every marching group (parallax family, PPDM, CONE), in order.
+OUTPUTS = (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT"))
+
+
+def add_outputs(g):
+    """The shared output sockets of a marching group."""
+    for name, kind in OUTPUTS:
+        add_socket(g, name, "OUTPUT", kind)
+
+
+class ViewRay(NamedTuple):
+    """The eye ray in texture space at the shaded point (sockets); see core/raymarch.py."""
+
+    t0: object      # start UV (z dropped)
+    S: object
+    T: object
+    N: object
+    geo: object     # the Geometry node
+    e_obj: object   # unit toward-eye vector, object space
+    vs: object      # V = [S T N]^-1 e_obj
+    vt: object
+    vz: object
+    rs: object      # V.xy / max(V.z, MIN_VZ): UV shift per unit of z
+    rt: object
+
+
+def view_ray(b, gi, tangent_source, uv_map):
+    """Build the texture-space eye ray that every marching group starts from."""
+    # The material links a UV Map node here (shader group inputs cannot fall
+    # back to a UV map by themselves); z is dropped so uv(z) stays 2D.
+    t0 = b.vmath("MULTIPLY", gi.outputs["UV"], (1.0, 1.0, 0.0))
+    S, T, N, geo = _frame(b, gi, tangent_source, uv_map)
+    e_obj = b.normalize(_transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
+    vs, vt, vz = _to_texture(b, e_obj, S, T, N)
+    vz_safe = b.math("MAXIMUM", vz, MIN_VZ)
+    return ViewRay(t0, S, T, N, geo, e_obj, vs, vt, vz, b.div(vs, vz_safe), b.div(vt, vz_safe))
+
+
 # ---------------------------------------------------------------------------
 # the technique groups
 # ---------------------------------------------------------------------------
@@ -590,8 +628,7 @@ def _interface(g, technique, steps, min_steps, refine_steps, shadow, shadow_step
         add_socket(g, "Shadow Steps", "INPUT", "INT", shadow_steps, 1, 1024, description="Steps of the march toward the light; keep unlinked for Cycles")
         add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0), description="World space, toward the light")
         add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6, description="SOFT: blocker height (fraction of H) that gives a full shadow")
-    for name, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT")):
-        add_socket(g, name, "OUTPUT", kind)
+    add_outputs(g)
 
 
 def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, tangent_source, uv_map,
@@ -603,15 +640,9 @@ def _build_technique(g, technique, image, loop, steps, min_steps, refine_steps, 
     hgroup = ensure_height_group(image, wrap, exact)
     H, m = o["Height Scale"], o["Midlevel"]
 
-    # The material links a UV Map node here (shader group inputs cannot fall
-    # back to a UV map by themselves); z is dropped so uv(z) stays 2D.
-    t0 = b.vmath("MULTIPLY", o["UV"], (1.0, 1.0, 0.0))
-
-    S, T, N, geo = _frame(b, gi, tangent_source, uv_map)
-    e_obj = b.normalize(_transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
-    vs, vt, vz = _to_texture(b, e_obj, S, T, N)
-    vz_safe = b.math("MAXIMUM", vz, MIN_VZ)
-    r = b.combine(b.div(vs, vz_safe), b.div(vt, vz_safe), 0.0)
+    ray = view_ray(b, gi, tangent_source, uv_map)
+    t0, S, T, N, geo, e_obj, vs, vt = ray[:8]
+    r = b.combine(ray.rs, ray.rt, 0.0)
     z_top = b.mul(b.sub(1.0, m), H)
     z_bottom = b.mul(b.mul(m, -1.0), H)
     b.next_column()

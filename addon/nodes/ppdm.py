@@ -363,9 +363,7 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
                    description="World space, toward the light")
         add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6,
                    description="SOFT: blocker height (fraction of H) for a full shadow")
-    for name, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"),
-                       ("Shadow", "FLOAT")):
-        add_socket(g, name, "OUTPUT", kind)
+    px.add_outputs(g)
 
     d, w, h, _ = _layout_consts(layout)
     b = TreeBuilder(g)
@@ -373,13 +371,9 @@ def _build(g, image, atlas_image, layout, loop, steps, tangent_source, uv_map, w
     go = b.node("NodeGroupOutput")
     o = gi.outputs
     H, m = o["Height Scale"], o["Midlevel"]
-    t0 = b.vmath("MULTIPLY", o["UV"], (1.0, 1.0, 0.0))
-    S, T, N, geo = px._frame(b, gi, tangent_source, uv_map)
-    e_obj = b.normalize(px._transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
-    vs, vt, vz = px._to_texture(b, e_obj, S, T, N)
-    vz_safe = b.math("MAXIMUM", vz, px.MIN_VZ)
-    rs = b.div(vs, vz_safe)
-    rt = b.div(vt, vz_safe)
+    ray = px.view_ray(b, gi, tangent_source, uv_map)
+    t0, S, T, N = ray.t0, ray.S, ray.T, ray.N
+    rs, rt = ray.rs, ray.rt
     r = b.combine(rs, rt, 0.0)
     z_top = b.mul(b.sub(1.0, m), H)
     z_bottom = b.mul(b.mul(m, -1.0), H)
@@ -659,20 +653,15 @@ def ensure_cone_group(height_image, cone_image, layout, steps=16, unrolled=None,
                    description="Cone steps; keep unlinked for Cycles")
         add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0),
                    description="Object units per UV unit along s and t")
-        for nm, kind in (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"),
-                         ("Shadow", "FLOAT")):
-            add_socket(g, nm, "OUTPUT", kind)
+        px.add_outputs(g)
         b = TreeBuilder(g)
         gi = b.node("NodeGroupInput")
         go = b.node("NodeGroupOutput")
         o = gi.outputs
         H, m = o["Height Scale"], o["Midlevel"]
-        t0 = b.vmath("MULTIPLY", o["UV"], (1.0, 1.0, 0.0))
-        S, T, N, geo = px._frame(b, gi, tangent_source, uv_map)
-        e_obj = b.normalize(px._transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
-        vs, vt, vz = px._to_texture(b, e_obj, S, T, N)
-        vz_safe = b.math("MAXIMUM", vz, px.MIN_VZ)
-        rs, rt = b.div(vs, vz_safe), b.div(vt, vz_safe)
+        ray = px.view_ray(b, gi, tangent_source, uv_map)
+        t0, S, T, N = ray.t0, ray.S, ray.T, ray.N
+        rs, rt = ray.rs, ray.rt
         r = b.combine(rs, rt, 0.0)
         gx, gy = b.mul(rs, float(w)), b.mul(rt, float(h))
         gg = b.mul(H, b.math("SQRT", b.add(b.mul(gx, gx), b.mul(gy, gy))))
