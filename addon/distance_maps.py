@@ -200,6 +200,24 @@ def image_layout(image):
         return None
 
 
+def _gather_image(name, quads, refill):
+    """A Channel Packed float image of gathered RGBA quads: ``name`` refilled in place
+    (``refill``), else a new image under the first free name derived from it."""
+    import bpy
+
+    from .images import array_to_image
+
+    if refill:
+        return array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
+                              alpha_mode="CHANNEL_PACKED")
+    unique = name
+    i = 1
+    while unique in bpy.data.images:
+        unique = f"{name[:MAX_NAME_FREE]}.{i:03d}"
+        i += 1
+    return array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
+
+
 def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", overwrite=False, channel=None):
     """The distance atlas of a Blender height image, baked when missing.
 
@@ -219,7 +237,7 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     """
     import bpy
 
-    from .images import array_to_image, height_from_image
+    from .images import height_from_image
 
     if height_image is None:
         raise BumpKitError("no height image given")
@@ -245,16 +263,7 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     # RGBA gather packing: the shader reads a bilinear footprint in one
     # Closest lookup (R stays the plain atlas; see core.distance.gather_quads).
     quads = core.gather_quads(atlas)
-    if matches:
-        image = array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
-                               alpha_mode="CHANNEL_PACKED")
-    else:
-        unique = name
-        i = 1
-        while unique in bpy.data.images:
-            unique = f"{name[:MAX_NAME_FREE]}.{i:03d}"
-            i += 1
-        image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
+    image = _gather_image(name, quads, refill=matches)
     image[LAYOUT_PROP] = core.layout_to_json(layout)
     image[SOURCE_PROP] = height_image.name
     image[GATHER_PROP] = 1
@@ -281,7 +290,7 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     """
     import bpy
 
-    from .images import array_to_image, height_from_image
+    from .images import height_from_image
 
     if height_image is None:
         raise BumpKitError("no height image given")
@@ -305,16 +314,7 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     layout = dict(layout, content="tile 0: height h, tile 1: cone ratio (texels per unit h)", radius=int(radius),
                   normalisation="none (float)", source=height_image.name)
     quads = core.gather_quads(atlas)
-    if matches:
-        image = array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
-                               alpha_mode="CHANNEL_PACKED")
-    else:
-        unique = name
-        i = 1
-        while unique in bpy.data.images:
-            unique = f"{name[:MAX_NAME_FREE]}.{i:03d}"
-            i += 1
-        image = array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
+    image = _gather_image(name, quads, refill=matches)
     image[CONE_PROP] = json.dumps(layout, sort_keys=True)
     image[SOURCE_PROP] = height_image.name
     image[GATHER_PROP] = 1

@@ -192,6 +192,14 @@ def add_parallax_script_node(tree, technique, height_image=None, *, height_file=
     inputs["Shadow Steps"].default_value = int(shadow_steps)
     inputs["Shadow Softness"].default_value = float(shadow_softness)
     inputs["Use Derivatives"].default_value = 1 if tangent_source == "DERIVATIVES" else 0
+    link_frame_inputs(tree, node, uv_socket, uv_map, tangent_source)
+    return node
+
+
+def link_frame_inputs(tree, node, uv_socket, uv_map, tangent_source):
+    """Feed a script node's UV (a UV Map node when ``uv_socket`` is None) and, for
+    stored frames, its Tangent / Bitangent from BumpKit's corner attributes."""
+    inputs = node.inputs
     x, y = node.location
     if uv_socket is None:
         uv = tree.nodes.new("ShaderNodeUVMap")
@@ -206,4 +214,3 @@ def add_parallax_script_node(tree, technique, height_image=None, *, height_file=
             attr.attribute_name = name
             attr.location = (x - 400, y - 150 * (i + 1))
             tree.links.new(attr.outputs["Vector"], inputs[socket])
-    return node

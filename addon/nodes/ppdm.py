@@ -527,20 +527,7 @@ def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=N
     i["Shadow Steps"].default_value = int(shadow_steps)
     i["Shadow Softness"].default_value = float(shadow_softness)
     i["Use Derivatives"].default_value = 1 if tangent_source == "DERIVATIVES" else 0
-    x, y = node.location
-    if uv_socket is None:
-        uv = tree.nodes.new("ShaderNodeUVMap")
-        uv.uv_map = uv_map
-        uv.location = (x - 400, y)
-        uv_socket = uv.outputs["UV"]
-    tree.links.new(uv_socket, i["UV"])
-    if tangent_source == "ATTRIBUTE":
-        for k, (name, socket) in enumerate(((px.TANGENT_ATTR, "Tangent"), (px.BITANGENT_ATTR, "Bitangent"))):
-            attr = tree.nodes.new("ShaderNodeAttribute")
-            attr.attribute_type = "GEOMETRY"
-            attr.attribute_name = name
-            attr.location = (x - 400, y - 150 * (k + 1))
-            tree.links.new(attr.outputs["Vector"], i[socket])
+    osl.link_frame_inputs(tree, node, uv_socket, uv_map, tangent_source)
     return node
 
 
