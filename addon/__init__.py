@@ -14,14 +14,14 @@ VERSION = (0, 1, 0)
 # Blender-facing modules, in registration order. Each defines register() and
 # unregister(). A module that fails to import is an error, never skipped.
 _MODULES = (
-    "preferences",
-    "ops_bake",
-    "ops_tangents",
-    "ops_material",
-    "ops_distance",
-    "ops_compare",
-    "ui",
-    "menus",
+    "ui.preferences",
+    "ops.bake",
+    "ops.tangents",
+    "ops.material",
+    "ops.distance",
+    "ops.compare",
+    "ui.panels",
+    "ui.menus",
     "cli.blender",
 )
 

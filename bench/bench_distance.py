@@ -31,7 +31,7 @@ import numpy as np
 
 from common import best_of, save  # noqa: E402  (sets up paths)
 
-from addon import distance_maps, imageio  # noqa: E402
+from addon.io import distance_maps, imageio  # noqa: E402
 from addon.core import distance as dist  # noqa: E402
 
 
@@ -145,8 +145,8 @@ def bench_render(repeat):
     import bpy
 
     import parallax_harness as ph
-    from addon.nodes import parallax as px
-    from addon.nodes.ppdm import ensure_cone_group, ensure_ppdm_group
+    from addon.blender.nodes import parallax as px
+    from addon.blender.nodes.ppdm import ensure_cone_group, ensure_ppdm_group
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     results = {}

@@ -31,8 +31,8 @@ import numpy as np
 
 from common import save  # noqa: E402  (sets up paths)
 
-from addon import imageio  # noqa: E402
-from addon.bake import bake_normal_file  # noqa: E402
+from addon.io import imageio  # noqa: E402
+from addon.io.bake import bake_normal_file  # noqa: E402
 from addon.core import heightmap  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -19,7 +19,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import parallax_harness as ph  # noqa: E402
-from addon import materials  # noqa: E402
+from addon.blender import materials  # noqa: E402
 
 
 def _bricks(n=64):

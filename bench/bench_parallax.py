@@ -31,8 +31,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 import parallax_harness as ph  # noqa: E402
 
 import addon  # noqa: E402
-from addon import materials  # noqa: E402
-from addon.nodes import parallax as px  # noqa: E402
+from addon.blender import materials  # noqa: E402
+from addon.blender.nodes import parallax as px  # noqa: E402
 
 QUICK = "--quick" in sys.argv
 TECHS = ("BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")

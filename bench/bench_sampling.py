@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Cost of exact bilinear sampling (addon/nodes/sampling.py): EXACT against LINEAR.
+"""Cost of exact bilinear sampling (addon/blender/nodes/sampling.py): EXACT against LINEAR.
 
 Usage: ``.venv/bin/python bench/bench_sampling.py [--quick]``
 
@@ -27,8 +27,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
 import parallax_harness as ph  # noqa: E402
 
-from addon.nodes import sampling  # noqa: E402
-from addon.nodes.common import TreeBuilder  # noqa: E402
+from addon.blender.nodes import sampling  # noqa: E402
+from addon.blender.nodes.common import TreeBuilder  # noqa: E402
 
 QUICK = "--quick" in sys.argv
 # 16: the most EXACT reads Cycles compiles in this loop (see svm_limits).

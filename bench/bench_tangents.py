@@ -34,7 +34,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import addon  # noqa: E402
-from addon import mesh as mesh_glue  # noqa: E402
+from addon.blender import mesh as mesh_glue  # noqa: E402
 from tangent_meshes import angle_deg, cylinder, plane, sphere_zone, tangent_space_reference  # noqa: E402
 
 METHODS = ("LENGYEL", "APPROXIMATE", "CHEAT", "MIKKTSPACE")

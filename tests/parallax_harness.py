@@ -64,8 +64,8 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from addon.core import raymarch
-from addon.imageio import read_image, write_image
-from addon.images import load_image
+from addon.io.imageio import read_image, write_image
+from addon.blender.images import load_image
 
 PLANE_NAME = "BumpKitPlane"
 
@@ -365,12 +365,12 @@ def build_mesh_scene(kind="SPHERE", elevation_deg=30.0, azimuth_deg=20.0, resolu
                      tangent_method="LENGYEL"):
     """A UV sphere or cylinder (radius 1, smooth) with texture-space tangent attributes, and a camera.
 
-    The tangents are BumpKit's own (``addon.mesh.store_tangents`` with
+    The tangents are BumpKit's own (``addon.blender.mesh.store_tangents`` with
     ``space='TEXTURE'``), so the stored S, T carry their lengths. Returns a
     :class:`MeshScene`; use :func:`rendered_frame` and :func:`reference_from_frame`
     for its reference (the frame differs per pixel).
     """
-    from addon import mesh as bk_mesh
+    from addon.blender import mesh as bk_mesh
 
     scene = bpy.context.scene
     if kind == "SPHERE":

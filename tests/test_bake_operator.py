@@ -7,9 +7,9 @@ import bpy
 import numpy as np
 import pytest
 
-from addon import imageio
+from addon.io import imageio
 from addon.core import heightmap as hm
-from addon.ops_bake import BUMPKIT_OT_bake_normal_map
+from addon.ops.bake import BUMPKIT_OT_bake_normal_map
 
 
 def blender_pixels(image):

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from addon import imageio
+from addon.io import imageio
 from addon.cli import main
 from addon.core import heightmap as hm
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from mathutils import Vector
 
-from addon import compare, imageio
+from addon import compare
+from addon.io import imageio
 from addon.cli import main as cli_main
 from addon.core import metrics
 from addon.core.errors import BumpKitError, OutputExistsError
@@ -138,7 +139,7 @@ def test_subdivision_levels_one_quad_per_texel(clean_blender):
 
 
 def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path, tmp_path, monkeypatch):
-    from addon import materials
+    from addon.blender import materials
 
     real = materials.build_material
 
@@ -395,7 +396,7 @@ def test_color_image_option(clean_blender, height_path, tmp_path):
 
 
 def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, tmp_path, monkeypatch, capsys):
-    from addon import materials
+    from addon.blender import materials
 
     real = materials.build_material
 
@@ -419,7 +420,7 @@ def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, 
 def test_cone_in_the_comparison(clean_blender, height_path, tmp_path):
     """CONE is a full technique: in the default lists, and rendered closer to the modifier than FLAT."""
     from addon.cli import compare as cli_compare
-    from addon import ops_compare
+    from addon.ops import compare as ops_compare
 
     assert "cone" in compare.TECHNIQUES and "cone" in cli_compare._TECHNIQUES
     assert "cone" in ops_compare._TECHNIQUES

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import addon
-from addon import images
+from addon.blender import images
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools"))
 
@@ -124,12 +124,12 @@ LOOPS = ("UNROLLED", "REPEAT") if REPEAT_ZONES else ("UNROLLED",)
 def test_node_groups_build_on_this_version(clean_blender, tmp_path, technique, loop):
     img = _height(tmp_path)
     if technique == "PPDM":
-        from addon import distance_maps
-        from addon.nodes import ppdm
+        from addon.io import distance_maps
+        from addon.blender.nodes import ppdm
         atlas, layout = distance_maps.ensure_distance_atlas(img, slices=4)
         group = ppdm.ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=(loop == "UNROLLED"))
     else:
-        from addon.nodes import parallax
+        from addon.blender.nodes import parallax
         group = parallax.ensure_parallax_group(technique, img, loop=loop, steps=4, min_steps=2, refine_steps=2)
     ins, outs = _sockets(group)
     assert {"UV", "Height Scale", "Midlevel"} <= ins
@@ -141,13 +141,13 @@ def test_node_groups_build_on_this_version(clean_blender, tmp_path, technique, l
 def test_repeat_zones_refused_before_5(clean_blender, tmp_path):
     if REPEAT_ZONES:
         pytest.skip("Blender 5.0+ has shader repeat zones")
-    from addon.nodes import parallax
+    from addon.blender.nodes import parallax
     with pytest.raises(ValueError, match="5.0"):
         parallax.ensure_parallax_group("POM", _height(tmp_path), loop="REPEAT")
 
 
 def test_normal_map_groups_build(clean_blender):
-    from addon.nodes import normal_map
+    from addon.blender.nodes import normal_map
     for space in ("TANGENT", "TEXTURE"):
         group = normal_map.ensure_normal_map_group(space=space)
         assert group is normal_map.ensure_normal_map_group(space=space)  # reused
@@ -204,7 +204,7 @@ def flat_render(tmp_path_factory):
 
 @pytest.mark.parametrize("technique", TECHNIQUES)
 def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_render):
-    from addon import materials
+    from addon.blender import materials
 
     scene = _scene()
     img = _height(tmp_path)
@@ -240,7 +240,7 @@ def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_
                            "set BUMPKIT_COMPAT_EEVEE=1 (tools/compat.py --eevee)")
 def test_eevee_renders_pom(clean_blender, tmp_path):
     """One Eevee render of the POM group (unrolled on 4.x, repeat zone on 5.0)."""
-    from addon import materials
+    from addon.blender import materials
 
     scene = _scene()
     scene.render.engine = _eevee_id()
@@ -268,8 +268,8 @@ def test_file_backed_height_image_bakes(clean_blender):
     """A height image loaded from a file (as an artist does) through the baking path.
 
     On the bpy 4.2 wheel, which bundles no OpenImageIO module, the file is read
-    through Blender's own loader (addon/imageio.py's fallback reader)."""
-    from addon import materials
+    through Blender's own loader (addon/io/imageio.py's fallback reader)."""
+    from addon.blender import materials
 
     img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                          "samples", "rivets.png"), non_color=True)
@@ -284,7 +284,7 @@ def test_file_backed_height_image_bakes(clean_blender):
                            "a Cycles render with an OSL script node crashes it (segmentation fault)")
 def test_osl_pom_renders_like_nodes(clean_blender, tmp_path):
     """The OSL path (Cycles, CPU, OSL shading system) renders POM close to the node group."""
-    from addon import materials
+    from addon.blender import materials
 
     scene = _scene(16)
     scene.cycles.shading_system = True

@@ -8,12 +8,12 @@ import bpy
 import numpy as np
 import pytest
 
-from addon import distance_maps
+from addon.io import distance_maps
 from addon.cli import main as cli_main
 from addon.core import distance as dist
 from addon.core.errors import BumpKitError, OutputExistsError
 from addon.core.texture import sample_bilinear
-from addon.imageio import read_image, write_image
+from addon.io.imageio import read_image, write_image
 
 # Bounds of the documented error against the exact transform (core/distance.py).
 MAX_ERR = 0.3
@@ -280,7 +280,7 @@ def test_cli_exit_codes(tmp_path, height_file, capsys):
 # -- Blender glue -------------------------------------------------------------
 
 def _height_image(name="h", size=(16, 12)):
-    from addon.images import array_to_image
+    from addon.blender.images import array_to_image
 
     y, x = np.mgrid[0:size[1], 0:size[0]]
     h = 0.5 + 0.4 * np.sin(x / 3.0) * np.cos(y / 2.0)
@@ -297,7 +297,7 @@ def test_fit_size():
 
 
 def test_ensure_distance_atlas(clean_blender):
-    from addon.images import image_to_array
+    from addon.blender.images import image_to_array
 
     img, h = _height_image()
     atlas, layout = distance_maps.ensure_distance_atlas(img, slices=8)

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Image files through OpenImageIO (addon/imageio.py): formats, rows, atomic writes, refusals."""
+"""Image files through OpenImageIO (addon/io/imageio.py): formats, rows, atomic writes, refusals."""
 
 import os
 
@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from addon import imageio
+from addon.io import imageio
 from addon.core.errors import BumpKitError, ImageReadError, InvalidImageError, OutputExistsError
 from addon.core.image import height_from_pixels
 

@@ -9,7 +9,7 @@ code for code.
 import numpy as np
 import pytest
 
-from addon import imageio
+from addon.io import imageio
 from addon.core.errors import ImageReadError
 
 CASES = [(".png", 8), (".png", 16), (".tif", 8), (".tif", 16), (".exr", 32), (".exr", 16)]

@@ -13,8 +13,8 @@ import bpy
 import numpy as np
 import pytest
 
-from addon import mesh as mesh_glue
-from addon.nodes.normal_map import TANGENT_GROUP, TEXTURE_GROUP, ensure_normal_map_group
+from addon.blender import mesh as mesh_glue
+from addon.blender.nodes.normal_map import TANGENT_GROUP, TEXTURE_GROUP, ensure_normal_map_group
 
 RES = 32
 
@@ -148,7 +148,7 @@ def _wavy_grid():
 
 
 def test_group_interfaces(clean_blender):
-    from addon.nodes.common import group_sockets
+    from addon.blender.nodes.common import group_sockets
 
     for space, name in (("TANGENT", TANGENT_GROUP), ("TEXTURE", TEXTURE_GROUP)):
         group = ensure_normal_map_group(space)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
-from addon import osl
+from addon.blender import osl
 from addon.core import raymarch as rm
 from addon.core.errors import BumpKitError
 
@@ -116,7 +116,7 @@ def test_eevee_facts_negative_emission_and_mipmapped_linear(clean_blender, tmp_p
 
 def test_osl_agrees_with_node_groups_in_cycles(clean_blender, tmp_path):
     """materials.build_material with use_osl=True and False: the same shifted UV."""
-    from addon import materials
+    from addon.blender import materials
 
     height = _smooth_height()
     H = 0.12
@@ -320,7 +320,7 @@ def test_osl_on_curved_meshes_matches_reference_of_rendered_frames(clean_blender
 
 
 def test_osl_rgb_height_file_is_rec709_luminance(clean_blender, tmp_path):
-    from addon.imageio import read_image, write_image
+    from addon.io.imageio import read_image, write_image
 
     rgb = np.stack([_smooth_height(), 1.0 - _smooth_height(), np.full((32, 32), 0.25, np.float32)], axis=2)
     path = tmp_path / "rgb.png"
@@ -339,12 +339,12 @@ def test_osl_rgb_height_file_is_rec709_luminance(clean_blender, tmp_path):
 
 
 def test_image_file_for_osl_writes_generated_images_once(clean_blender, tmp_path):
-    from addon.images import array_to_image
+    from addon.blender.images import array_to_image
 
     image = array_to_image("gen height", np.linspace(0, 1, 12, dtype=np.float32).reshape(3, 4), float_buffer=True)
     path = osl.image_file_for_osl(image, folder=os.fspath(tmp_path))
     assert path.startswith(os.fspath(tmp_path)) and os.path.isfile(path)
-    from addon.imageio import read_image
+    from addon.io.imageio import read_image
 
     data = read_image(path).pixels
     np.testing.assert_allclose(data[..., 0], np.linspace(0, 1, 12).reshape(3, 4), atol=1e-6)

@@ -26,7 +26,10 @@ import pytest
 if __name__ == "__main__":  # run as a script (--write-cli-doc): the repository root is not on the path
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import addon  # noqa: E402
-from addon import imageio, jobs, menus, preferences, ui  # noqa: E402
+from addon.io import imageio  # noqa: E402
+from addon.ops import jobs  # noqa: E402
+from addon.ui import menus, preferences  # noqa: E402
+from addon.ui import panels as ui  # noqa: E402
 from addon.core import heightmap  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -109,7 +112,7 @@ out["operators"] = ops
 out["scene_prop"] = hasattr(bpy.types.Scene, "bumpkit")
 prefs = bpy.context.preferences.addons[PKG].preferences
 out["prefs"] = None if prefs is None else prefs.shader_path
-pkg = sys.modules[PKG + ".addon.preferences"]
+pkg = sys.modules[PKG + ".addon.ui.preferences"]
 out["output_folder"] = pkg.default_output_folder()
 # run an operator: bake a tiny normal map of a flat height image
 img = bpy.data.images.new("flat", 4, 4)
@@ -372,7 +375,7 @@ def _height_image(tmp_path, name="height.png", size=(16, 16), seed=1):
 
 
 def test_add_node_group_creates_reuses_and_upgrades(clean_blender, tmp_path):
-    pytest.importorskip("addon.nodes.parallax")
+    pytest.importorskip("addon.blender.nodes.parallax")
     img = _height_image(tmp_path)
     mat = bpy.data.materials.new("M")
     if mat.node_tree is None:
@@ -388,7 +391,7 @@ def test_add_node_group_creates_reuses_and_upgrades(clean_blender, tmp_path):
     assert len(nodes) == 2 and all(n.node_tree == group for n in nodes)
     assert len(bpy.data.node_groups) == count  # reused, not duplicated
     # an older revision is rebuilt in place (the materials that use it follow)
-    from addon.nodes import common
+    from addon.blender.nodes import common
     group[common.REVISION_KEY] = -1
     group.nodes.clear()
     bpy.ops.bumpkit.add_node_group(kind="POM", height_image=img.name, material="M")

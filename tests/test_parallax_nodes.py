@@ -31,7 +31,7 @@ import pytest
 
 import parallax_harness as ph
 from addon.core import raymarch
-from addon.nodes import common, parallax as px
+from addon.blender.nodes import common, parallax as px
 
 H, M = 0.15, 1.0
 STEPS, MIN_STEPS, REFINE = 16, 4, 5
@@ -204,7 +204,7 @@ def test_unrolled_equals_repeat_zone(clean_blender, tmp_path, technique):
 def test_mikktspace_frame_and_transformed_object(clean_blender, tmp_path):
     """MikkTSpace tangent + signed bitangent (Normal Map trick) and UV Size equal the attributes;
     a rotated, non-uniformly scaled object still matches (the reference works in object space)."""
-    from addon import materials
+    from addon.blender import materials
     from mathutils import Matrix
 
     hgt = _height()
@@ -363,7 +363,7 @@ def test_shadow_light_is_world_space_on_a_rotated_plane(clean_blender, tmp_path)
 def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_aniso):
     """POM and RELIEF on curved surfaces (MikkTSpace frames): finite UVs on every
     covered pixel, no holes (UV 0), few silhouette outliers; previews in out/."""
-    from addon import materials
+    from addon.blender import materials
 
     eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
     scene = bpy.context.scene
@@ -400,7 +400,7 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
         scene.render.image_settings.color_depth = "32"
         scene.render.filepath = os.fspath(tmp_path / f"{tech}.exr")
         bpy.ops.render.render(write_still=True)
-        from addon.imageio import read_image
+        from addon.io.imageio import read_image
 
         px_ = read_image(scene.render.filepath).pixels
         cov = px_[..., 3] > 0.999
@@ -448,7 +448,7 @@ def test_shading_normal_from_maps(clean_blender, tmp_path, source):
     """A normal / hybrid map baked from the ramp with k = H / texel_size gives the
     same world normal as the analytic relief (conventions: that k matches Displace)."""
     from addon.core import heightmap
-    from addon.images import array_to_image
+    from addon.blender.images import array_to_image
 
     w = 32
     ramp = np.tile((np.arange(w) + 0.5) / w, (w, 1)).astype(np.float32)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
-from addon import distance_maps
+from addon.io import distance_maps
 from addon.core import distance as dist
 from addon.core import raymarch as rm
 from addon.core.sphere_trace import sphere_trace, sphere_trace_volume
-from addon.images import image_to_array
+from addon.blender.images import image_to_array
 
 RNG = np.random.default_rng(11)
 SHOTS = os.environ.get("BUMPKIT_TEST_RENDERS")  # a folder: keep the previews there
@@ -174,8 +174,8 @@ def _render(sc, mat, socket, engine, tmp_path, tag, shading_system=False):
 
 
 def test_group_interface(clean_blender, tmp_path):
-    from addon.nodes import common
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes import common
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     _, img, atlas, layout, _ = _scene(tmp_path, 45)
     g = ensure_ppdm_group(img, atlas, layout, steps=16)
@@ -196,7 +196,7 @@ def test_group_interface(clean_blender, tmp_path):
 
 @pytest.mark.parametrize("elevation,refine", [(45, 0), (45, 6), (20, 6)])
 def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation, refine):
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", refine_steps=refine)
@@ -212,7 +212,7 @@ def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation
 
 
 def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, 45, resolution=(32, 32))
     ref = _reference(sc, atlas, layout, height=h, refine_steps=6)
@@ -237,7 +237,7 @@ def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
 
 @pytest.mark.parametrize("elevation", [45, 20])
 def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
@@ -251,7 +251,7 @@ def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
 
 @pytest.mark.parametrize("elevation", [45, 20])
 def test_osl_matches_reference(clean_blender, tmp_path, elevation):
-    from addon.nodes.ppdm import add_ppdm_script_node
+    from addon.blender.nodes.ppdm import add_ppdm_script_node
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     mat = bpy.data.materials.new("PPDM OSL")
@@ -298,7 +298,7 @@ def test_setup_material_one_click(clean_blender, tmp_path, engine):
 
 def test_cycles_clamp_mask(clean_blender, tmp_path):
     """Clamped edges: the Mask output is 0 where the hit leaves [0, 1]^2, as the reference says."""
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     n = 32
     y, x = np.mgrid[0:n, 0:n]
@@ -323,7 +323,7 @@ def test_cycles_clamp_mask(clean_blender, tmp_path):
 
 def test_cycles_hard_shadow(clean_blender, tmp_path):
     """The shadow variant's Shadow output against raymarch.shadow from the reference hits."""
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, 45)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD")
@@ -397,7 +397,7 @@ def test_cone_thin_wall_is_never_tunnelled():
 
 def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
     from addon.core.sphere_trace import cone_step
-    from addon.nodes.ppdm import ensure_cone_group
+    from addon.blender.nodes.ppdm import ensure_cone_group
 
     sc, img, _, _, h = _scene(tmp_path, 45)
     cone_img, layout = distance_maps.ensure_cone_map(img, radius=16)
@@ -422,8 +422,8 @@ def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
 
 def test_long_names_are_found_again(clean_blender):
     """Blender 4.x keeps 63 bytes of a name: long group and atlas names are shortened stably."""
-    from addon.images import array_to_image
-    from addon.nodes.ppdm import MAX_NAME, ensure_ppdm_group, fit_name
+    from addon.blender.images import array_to_image
+    from addon.blender.nodes.ppdm import MAX_NAME, ensure_ppdm_group, fit_name
 
     img = array_to_image("a very long height map name for a brick wall texture v2", np.full((8, 8), 0.5),
                          float_buffer=True)
@@ -482,7 +482,7 @@ def _tops_scene(tmp_path):
 def test_flat_tops_lit(clean_blender, tmp_path, engine, refine):
     """The light march starts on the surface at the hit UV, not at the trace's
     depth (up to half a slice off the surface unrefined): no self-shadowing."""
-    from addon.nodes.ppdm import ensure_ppdm_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _tops_scene(tmp_path)
     g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD",
@@ -497,7 +497,7 @@ def test_flat_tops_lit(clean_blender, tmp_path, engine, refine):
 
 @pytest.mark.parametrize("refine", [0, 6])
 def test_osl_flat_tops_lit(clean_blender, tmp_path, refine):
-    from addon.nodes.ppdm import add_ppdm_script_node
+    from addon.blender.nodes.ppdm import add_ppdm_script_node
 
     sc, img, atlas, layout, h = _tops_scene(tmp_path)
     mat = bpy.data.materials.new("PPDM OSL tops")

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Exact bilinear sampling in shader nodes (addon/nodes/sampling.py) against numpy.
+"""Exact bilinear sampling in shader nodes (addon/blender/nodes/sampling.py) against numpy.
 
 Renders an emission of the sampled height on a plane seen at 20 degrees, with
 UVs tiled, shifted and (for CLAMP) reaching outside [0, 1], so that
@@ -29,10 +29,10 @@ import pytest
 
 from addon.core import texture
 from addon.core.errors import ImageReadError, InvalidImageError
-from addon.imageio import read_image, write_image
-from addon.images import load_image
-from addon.nodes import sampling
-from addon.nodes.common import TreeBuilder, group_sockets
+from addon.io.imageio import read_image, write_image
+from addon.blender.images import load_image
+from addon.blender.nodes import sampling
+from addon.blender.nodes.common import TreeBuilder, group_sockets
 
 W, H = 24, 20
 ELEVATION = 20.0

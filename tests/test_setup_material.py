@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""bumpkit.setup_material and addon/materials.py: every technique, refusals, one H and m."""
+"""bumpkit.setup_material and addon/blender/materials.py: every technique, refusals, one H and m."""
 
 import json
 import math
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
-from addon import materials
+from addon.blender import materials
 from addon.core import heightmap
-from addon.nodes import parallax as px
+from addon.blender.nodes import parallax as px
 
 H, M = 0.08, 0.7
 
@@ -269,9 +269,9 @@ def test_cone_material(clean_blender, tmp_path):
 @pytest.mark.parametrize("tangents", ["ATTRIBUTE", "MIKKTSPACE"])
 def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path, tangents):
     """PPDM with use_osl: the Script node's UVs in Cycles equal the node group's, and the reference's."""
-    from addon import distance_maps
+    from addon.io import distance_maps
     from addon.core.sphere_trace import sphere_trace
-    from addon.images import image_to_array
+    from addon.blender.images import image_to_array
 
     hr = 0.15
     sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
@@ -311,7 +311,7 @@ def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path, tange
 
 def test_long_image_names_reuse_groups(clean_blender, tmp_path):
     """Blender 4.x keeps 63 bytes of a name: long group names are fitted, and found again on rebuild."""
-    from addon.nodes import common
+    from addon.blender.nodes import common
 
     obj, _ = _plane_with_user_material()
     img, _ = ph.height_image(_height(), tmp_path, name="a_rather_long_height_map_name_for_a_brick_wall_v2.exr")
@@ -344,10 +344,10 @@ def test_float_height_images_sampled_in_full_precision(clean_blender, tmp_path):
 @pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
 def test_cone_one_click_renders_the_reference(clean_blender, tmp_path, engine):
     """bumpkit.setup_material CONE (MikkTSpace frame, UV Size measured) lands where core.sphere_trace.cone_step does."""
-    from addon import distance_maps
+    from addon.io import distance_maps
     from addon.core import distance as dist
     from addon.core.sphere_trace import cone_step
-    from addon.images import image_to_array
+    from addon.blender.images import image_to_array
 
     hr = 0.15
     sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
@@ -379,7 +379,7 @@ def test_cone_one_click_renders_the_reference(clean_blender, tmp_path, engine):
 
 def test_one_height_sampler_for_every_group(clean_blender, tmp_path):
     """parallax.ensure_height_group is sampling.py's bilinear group (one implementation)."""
-    from addon.nodes import sampling
+    from addon.blender.nodes import sampling
 
     img, _ = ph.height_image(_height(), tmp_path)
     for wrap in ("REPEAT", "CLAMP"):

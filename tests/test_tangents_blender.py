@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from addon import mesh as mesh_glue
+from addon.blender import mesh as mesh_glue
 from addon.cli import main as cli_main
 from tangent_meshes import angle_deg
 

@@ -42,7 +42,7 @@ def main():
     compare_dir = os.path.join(OUT, "compare")
     if os.path.isdir(compare_dir):
         shutil.rmtree(compare_dir)
-    from addon.imageio import read_image
+    from addon.io.imageio import read_image
 
     # The comparison plane is 2 x 2 object units: one texel spans 2 / width units, so
     # k = H / texel_size makes the normal map match the Displace modifier.

@@ -5,7 +5,7 @@
         [--height-scale 0.06] [--midlevel 1] [--techniques FLAT,BUMP,...] [--pack] [--overwrite]
 
 Each technique gets its own 2 x 2 plane (with a text label) and a material made by
-``addon.materials.build_material``. A technique the add-on cannot build yet
+``addon.blender.materials.build_material``. A technique the add-on cannot build yet
 (the module or the technique is missing, or building fails) is reported and
 skipped; the exit status is 0 when every technique was built, 1 when some
 were not, 2 for a usage error. The height image is packed with ``--pack`` so
@@ -55,7 +55,7 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
     import bpy
 
     import addon
-    from addon import images
+    from addon.blender import images
 
     out = os.path.abspath(out)
     if os.path.exists(out) and not overwrite:
@@ -68,10 +68,10 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
     addon.register()
     try:
         try:
-            from addon import materials
+            from addon.blender import materials
         except ImportError as exc:
             materials = None
-            missing = f"addon.materials is not available ({exc})"
+            missing = f"addon.blender.materials is not available ({exc})"
         height = images.load_image(height_path, non_color=True)
         if pack:
             height.pack()

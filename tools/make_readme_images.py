@@ -5,7 +5,7 @@
         [--height samples/bricks.png] [--height-scale 0.06] [--width 320] [--samples 16] [--overwrite]
 
 Panels (left to right): FLAT, NORMAL_MAP, POM (with hard self-shadowing) and Blender's Displace
-modifier (the ground truth), each built with ``addon.materials.build_material`` /
+modifier (the ground truth), each built with ``addon.blender.materials.build_material`` /
 ``add_displace_copy`` from the same height and the same H and m, rendered with Cycles on the CPU
 from one camera and one sun, then labelled with Blender's own font (blf, as the comparison sheets
 are). Deterministic: fixed seed, no adaptive sampling, no denoiser, the base colour computed
@@ -148,7 +148,8 @@ def build(out, height_path, height_scale=0.06, width=320, samples=16, overwrite=
     import bpy
 
     import addon
-    from addon import imageio, images, materials
+    from addon.io import imageio
+    from addon.blender import images, materials
 
     out = os.path.abspath(out)
     imageio.check_writable(out, overwrite=overwrite)

@@ -4,7 +4,7 @@
     .venv/bin/python tools/make_samples.py [--out-dir samples] [--size 512] [--overwrite]
 
 Writes 16-bit single-channel PNGs (white = high, conventions.md) through
-``addon.imageio.write_image``: bricks.png, cobblestones.png, rivets.png (all
+``addon.io.imageio.write_image``: bricks.png, cobblestones.png, rivets.png (all
 tileable: every feature is laid out on a periodic lattice and every blur wraps)
 and text.png (embossed "BUMP" and "KIT" on two lines, drawn with the small bitmap
 font below).
@@ -29,7 +29,7 @@ _found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", 
 if _found and _found[-1] not in sys.path:
     sys.path.append(_found[-1])
 
-from addon.imageio import write_image  # noqa: E402
+from addon.io.imageio import write_image  # noqa: E402
 
 SEED = 20261213
 

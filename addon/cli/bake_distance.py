@@ -95,7 +95,7 @@ def plan(args):
 
 def run(args):
     """Bake every input; returns the exit status (0, 1 or 2)."""
-    from .. import distance_maps
+    from ..io import distance_maps
 
     def bake(src, dst, options):
         layout = distance_maps.bake_distance_file(src, dst, **options)

@@ -122,7 +122,7 @@ def plan(args):
 
 def run(args):
     """Bake every input; returns the exit status (0, 1 or 2)."""
-    from ..bake import bake_normal_file
+    from ..io.bake import bake_normal_file
 
     def bake(src, dst, options):
         info = bake_normal_file(src, dst, **options)

@@ -60,7 +60,7 @@ def run(args):
 
     import bpy
 
-    from .. import mesh as mesh_glue
+    from ..blender import mesh as mesh_glue
 
     try:
         bpy.ops.wm.open_mainfile(filepath=src, load_ui=False)

@@ -17,10 +17,11 @@ import os
 import bpy
 import numpy as np
 
-from . import imageio, images
-from .bake import bake_arrays, default_suffix, file_metadata, resolve_strength
-from .core.errors import BumpKitError
-from .core.image import height_from_pixels
+from ..io import imageio
+from ..blender import images
+from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
+from ..core.errors import BumpKitError
+from ..core.image import height_from_pixels
 
 _METHODS = [
     ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),

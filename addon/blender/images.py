@@ -13,9 +13,9 @@ import os
 import bpy
 import numpy as np
 
-from .core.errors import ImageReadError, OutputExistsError
-from .core.image import height_from_pixels
-from .core.texture import from_blender_rows, to_blender_rows
+from ..core.errors import ImageReadError, OutputExistsError
+from ..core.image import height_from_pixels
+from ..core.texture import from_blender_rows, to_blender_rows
 
 NON_COLOR = "Non-Color"
 

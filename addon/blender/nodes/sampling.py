@@ -75,7 +75,7 @@ import hashlib
 
 import bpy
 
-from ..core.errors import ImageReadError, InvalidImageError
+from ...core.errors import ImageReadError, InvalidImageError
 from . import common
 from .common import TreeBuilder, add_socket
 

@@ -15,7 +15,7 @@ BumpKit groups already in the file, to add another node of one of them.
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
-from .core.errors import BumpKitError
+from ..core.errors import BumpKitError
 
 # (kind, label, needs a height image, description)
 KINDS = (
@@ -42,20 +42,20 @@ def build_group(kind, height_image=None):
         raise BumpKitError(f"{kind} groups are built per height image: choose one")
     try:
         if kind in ("POM", "RELIEF", "PARALLAX", "PARALLAX_LIMITED"):
-            from .nodes import parallax
+            from ..blender.nodes import parallax
             return parallax.ensure_parallax_group(kind, height_image)
         if kind == "PPDM":
-            from . import distance_maps
-            from .nodes import ppdm
+            from ..io import distance_maps
+            from ..blender.nodes import ppdm
             atlas, layout = distance_maps.ensure_distance_atlas(height_image)
             return ppdm.ensure_ppdm_group(height_image, atlas, layout)
         if kind == "CONE":
-            from . import distance_maps
-            from .nodes import ppdm
+            from ..io import distance_maps
+            from ..blender.nodes import ppdm
             cone, layout = distance_maps.ensure_cone_map(height_image)
             return ppdm.ensure_cone_group(height_image, cone, layout)
         if kind in ("NORMAL_MAP", "NORMAL_MAP_TEXTURE"):
-            from .nodes import normal_map
+            from ..blender.nodes import normal_map
             return normal_map.ensure_normal_map_group(space="TEXTURE" if kind == "NORMAL_MAP_TEXTURE" else "TANGENT")
     except ImportError as exc:
         raise BumpKitError(f"{kind} node groups are not available in this build ({exc})") from exc
@@ -122,7 +122,7 @@ class BUMPKIT_OT_add_node_group(bpy.types.Operator):
                     if image is None:
                         raise BumpKitError(f"no image named {self.height_image!r}: choose the height image"
                                            if self.height_image else "choose the height image")
-                    from .images import set_non_color
+                    from ..blender.images import set_non_color
                     set_non_color(image)
                 group = build_group(self.kind, image)
         except BumpKitError as exc:

@@ -55,7 +55,7 @@ reference :func:`addon.core.sphere_trace.cone_step`; and
 Names longer than Blender 4.x's 63 bytes are shortened stably (:func:`fit_name`).
 """
 
-from ..core.errors import BumpKitError
+from ...core.errors import BumpKitError
 from . import common
 from . import parallax as px
 from .common import TreeBuilder, add_socket
@@ -298,7 +298,7 @@ def ensure_ppdm_group(height_image, atlas_image, layout, steps=16, unrolled=None
     options (e.g. min_steps from a caller that passes the parallax set) are
     ignored.
     """
-    from ..core.distance import check_layout
+    from ...core.distance import check_layout
 
     check_layout(layout)
     if unrolled is None:
@@ -494,7 +494,7 @@ def add_ppdm_script_node(tree, height_image, atlas_image, layout, *, uv_socket=N
     "Mask", "Shadow".
     """
     from .. import osl
-    from ..core.distance import check_layout
+    from ...core.distance import check_layout
 
     check_layout(layout)
     if shadow not in osl.SHADOW_CODES:

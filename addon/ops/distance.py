@@ -12,8 +12,8 @@ import os
 
 import bpy
 
-from . import distance_maps
-from .core.errors import BumpKitError
+from ..io import distance_maps
+from ..core.errors import BumpKitError
 
 
 def _default_image(context):

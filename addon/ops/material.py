@@ -19,8 +19,8 @@ import os
 import bpy
 from mathutils import Vector
 
-from . import materials
-from .core.errors import BumpKitError
+from ..blender import materials
+from ..core.errors import BumpKitError
 
 _TECHNIQUES = [
     ("FLAT", "Flat", "Colour only, no relief"),
@@ -46,7 +46,7 @@ _WRAPS = [("REPEAT", "Repeat", "The textures tile"), ("CLAMP", "Clamp", "Edges c
 
 def _image(name_or_path, what, required):
     """An image by datablock name or by file path (loaded Non-Color), or None."""
-    from .images import load_image
+    from ..blender.images import load_image
 
     value = (name_or_path or "").strip()
     if not value:
@@ -154,7 +154,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             light_direction=direction, use_osl=use_osl, tangent_source=self.tangent_source, wrap=self.wrap,
             shadow_steps=self.shadow_steps, shadow_softness=self.shadow_softness, sampling=self.sampling)
         if use_osl:
-            from . import osl
+            from ..blender import osl
 
             osl.enable_osl(scene)
         return mat

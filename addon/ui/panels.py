@@ -23,8 +23,9 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
-from . import jobs, preferences
-from .core.errors import BumpKitError
+from ..ops import jobs
+from . import preferences
+from ..core.errors import BumpKitError
 
 TECHNIQUES = (
     ("POM", "Parallax Occlusion", "Tatarchuk 2006: linear search with view-dependent steps, then interpolation"),
@@ -180,7 +181,7 @@ class BUMPKIT_OT_load_height_image(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
     def execute(self, context):
-        from . import images
+        from ..blender import images
 
         if not self.filepath:
             self.report({"ERROR"}, "no file chosen")

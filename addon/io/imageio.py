@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .core.errors import ImageReadError, OutputExistsError, BumpKitError
-from .core.image import height_from_pixels
+from ..core.errors import ImageReadError, OutputExistsError, BumpKitError
+from ..core.image import height_from_pixels
 
 READ_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
 WRITE_FORMATS = {"png": ".png", "tif": ".tif", "tiff": ".tif", "exr": ".exr"}
@@ -65,7 +65,7 @@ def _read_with_blender(path):
     """
     import bpy
 
-    from .core.texture import from_blender_rows
+    from ..core.texture import from_blender_rows
 
     ext = os.path.splitext(path)[1].lower()
     try:

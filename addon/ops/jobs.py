@@ -37,7 +37,7 @@ import bpy
 import numpy as np
 from bpy.props import StringProperty
 
-from .core.errors import BumpKitError
+from ..core.errors import BumpKitError
 
 SLICE_SECONDS = 0.05
 TIMER_SECONDS = 0.01
@@ -218,7 +218,7 @@ def bake_in_bands(height, rows_per_band=64, **bake_options):
     above and below and those rows are dropped, so the 3x3 stencils see the
     same texels (wrapped or clamped at the true edges only).
     """
-    from .core import heightmap
+    from ..core import heightmap
 
     wrap = bake_options.get("wrap", "repeat")
     h = height.shape[0]
@@ -242,9 +242,10 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
     The same numbers as ``bumpkit.bake_normal_map`` with the same options (the
     height is read the same way, from the file when unchanged), in bands.
     """
-    from . import images, preferences
-    from .core import heightmap
-    from .ops_bake import height_of_image
+    from ..blender import images
+    from ..ui import preferences
+    from ..core import heightmap
+    from .bake import height_of_image
 
     src = bpy.data.images.get(image)
     if src is None:
@@ -345,8 +346,8 @@ def _compare_steps(options):
     """
     import os
 
-    from . import compare
-    from .core.errors import ImageReadError
+    from .. import compare
+    from ..core.errors import ImageReadError
 
     options.check()
     if not os.path.isfile(options.height_path):
@@ -392,7 +393,7 @@ def _compare_steps(options):
     out = options.out_dir
     sheet = os.path.join(out, "contact_sheet.png")
     err = os.path.join(out, "error_sheet.png")
-    from . import imageio
+    from ..io import imageio
     imageio.write_image(sheet, np.clip(compare.contact_sheet(options, pixels), 0, 1), bits=8,
                         overwrite=options.overwrite)
     imageio.write_image(err, np.clip(compare.error_sheet(options, pixels), 0, 1), bits=8,
@@ -417,7 +418,7 @@ def compare_job(context, height_path="", out_dir="", engine="cycles", angles=(90
     comma-separated strings; other keywords go to ``compare.CompareOptions``.
     Reports as ``bumpkit.compare`` and the command line do.
     """
-    from . import compare
+    from .. import compare
 
     if not height_path:
         raise BumpKitError("no height map given")

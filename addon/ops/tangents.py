@@ -10,8 +10,8 @@ Works from Object and Edit Mode; every object is reported.
 
 import bpy
 
-from . import mesh as mesh_glue
-from .core.errors import BumpKitError
+from ..blender import mesh as mesh_glue
+from ..core.errors import BumpKitError
 
 _METHOD_ITEMS = (
     ("LENGYEL", "Lengyel", "Per-triangle solve, averaged over corners sharing position, UV, normal and handedness"),

@@ -10,7 +10,7 @@ Rendering blocks Blender until it is done (keep the resolution small).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from .core.errors import BumpKitError
+from ..core.errors import BumpKitError
 
 _TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
 
@@ -62,7 +62,7 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
         return context.window_manager.invoke_props_dialog(self, width=420)
 
     def execute(self, context):
-        from . import compare
+        from .. import compare
 
         try:
             if not self.height_path:

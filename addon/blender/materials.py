@@ -47,7 +47,7 @@ import math
 import bpy
 import numpy as np
 
-from .core.errors import BumpKitError, MeshError
+from ..core.errors import BumpKitError, MeshError
 from .images import set_non_color, array_to_image
 from .nodes import parallax as px
 from .nodes import sampling as sampler
@@ -167,7 +167,7 @@ def uv_grid_image():
 
 def baked_normal_image(height_image, strength, wrap="REPEAT"):
     """A float normal map baked from ``height_image`` with strength k (reused when present)."""
-    from .core import heightmap
+    from ..core import heightmap
 
     name = f"{height_image.name} normal k={strength:.6g}" + (" clamp" if wrap == "CLAMP" else "")
     existing = bpy.data.images.get(name)
@@ -175,7 +175,7 @@ def baked_normal_image(height_image, strength, wrap="REPEAT"):
         return existing
     if existing is not None:
         raise BumpKitError(f"image {name!r} exists and is not a BumpKit bake of {height_image.name!r}; rename it")
-    from .ops_bake import height_of_image
+    from ..ops.bake import height_of_image
 
     height, _ = height_of_image(height_image)
     n = heightmap.bake_normal_map(height, strength=strength, wrap=wrap.lower(), bits=32)
@@ -373,7 +373,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             # MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead.
             osl_tangents = "ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES"
         if use_osl and technique == "PPDM":
-            from .distance_maps import ensure_distance_atlas
+            from ..io.distance_maps import ensure_distance_atlas
             from .nodes.ppdm import add_ppdm_script_node
 
             atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
@@ -395,7 +395,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             size = (1.0, 1.0)
         elif technique == "PPDM":
             try:
-                from .distance_maps import ensure_distance_atlas
+                from ..io.distance_maps import ensure_distance_atlas
                 from .nodes.ppdm import ensure_ppdm_group
             except ImportError as exc:  # pragma: no cover - depends on the other parts
                 raise BumpKitError(f"PPDM is not available in this build ({exc})") from exc
@@ -409,7 +409,7 @@ def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=
             node.node_tree = group
             mat["bumpkit_atlas"] = atlas.name
         elif technique == "CONE":
-            from .distance_maps import ensure_cone_map
+            from ..io.distance_maps import ensure_cone_map
             from .nodes.ppdm import ensure_cone_group
 
             cone, layout = ensure_cone_map(height_image, radius=CONE_RADIUS, wrap=wrap.lower())

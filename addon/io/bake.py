@@ -10,9 +10,9 @@ input, so that a refusal writes nothing and costs nothing.
 import os
 import time
 
-from .core import heightmap
-from .core.errors import BumpKitError
-from .core.image import height_from_pixels
+from ..core import heightmap
+from ..core.errors import BumpKitError
+from ..core.image import height_from_pixels
 from . import imageio
 
 DEFAULTS = dict(method="central", wrap="repeat", invert=False, convention="opengl",

@@ -30,10 +30,10 @@ import tempfile
 import bpy
 import numpy as np
 
-from .core.errors import BumpKitError
-from .imageio import write_image
+from ..core.errors import BumpKitError
+from ..io.imageio import write_image
 
-SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "shaders")
+SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shaders")
 PARALLAX_SHADER = "bumpkit_parallax.osl"
 #: Bumped when the shader's interface changes (text datablock names carry it).
 REVISION = 1
@@ -124,7 +124,7 @@ def image_file_for_osl(image, folder=None):
 
 
 def _user_folder():
-    from . import base_package
+    from .. import base_package
 
     package = base_package()
     if package.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):

@@ -61,10 +61,10 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
-from .core import metrics as M
-from .core.errors import BumpKitError, ImageReadError, OutputExistsError
-from . import images as bk_images
-from . import imageio
+from ..core import metrics as M
+from ..core.errors import BumpKitError, ImageReadError, OutputExistsError
+from ..blender import images as bk_images
+from ..io import imageio
 
 ENGINES = ("cycles", "eevee")
 TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
@@ -360,7 +360,7 @@ def configure_render(scene, engine, resolution, samples):
 def _materials():
     """The node engineer's module, or None with the reason it is not usable."""
     try:
-        from . import materials
+        from ..blender import materials
     except ImportError as exc:
         return None, f"addon/materials.py is not importable ({exc})"
     missing = [f for f in ("build_material", "add_displace_copy") if not hasattr(materials, f)]

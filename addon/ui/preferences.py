@@ -19,7 +19,7 @@ import tempfile
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
-from . import base_package
+from .. import base_package
 
 NORMAL_METHODS = (
     ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),

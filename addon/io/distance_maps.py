@@ -25,8 +25,8 @@ import os
 
 import numpy as np
 
-from .core import distance as core
-from .core.errors import BumpKitError, OutputExistsError
+from ..core import distance as core
+from ..core.errors import BumpKitError, OutputExistsError
 from .imageio import check_bits, check_writable, output_extension, read_height, read_image, write_image
 
 LAYOUT_KEY = "bumpkit:distance_layout"
@@ -142,7 +142,7 @@ def write_atlas_arrays(atlas, layout, out_path, bits=16, overwrite=False):
 
 def write_atlas_file(atlas_image, layout, out_path, bits=16, overwrite=False):
     """Write a Blender atlas image to ``out_path`` (+ sidecar); returns the path."""
-    from .images import image_to_array
+    from ..blender.images import image_to_array
 
     pixels = image_to_array(atlas_image)[:, :, 0]
     write_atlas_arrays(pixels, layout, out_path, bits=bits, overwrite=overwrite)
@@ -168,7 +168,7 @@ def read_atlas(path):
     """``(atlas float32 (h, w) in [0, 1], layout)`` of an atlas file."""
     data = read_image(path)
     layout = read_layout(path)
-    from .core.image import normalize_pixels
+    from ..core.image import normalize_pixels
 
     atlas = normalize_pixels(data.pixels)[:, :, 0]
     core.unpack_atlas(atlas, layout)  # checks the size against the layout
@@ -181,7 +181,7 @@ def read_atlas(path):
 
 def atlas_name(height_image, slices, size=None):
     """``"<height> distance D<slices>[ WxH]"``, shortened stably past Blender 4.x's 63-byte names."""
-    from .nodes.ppdm import fit_name
+    from ..blender.nodes.ppdm import fit_name
 
     base = f"{height_image.name} distance D{int(slices)}"
     if size is not None:
@@ -205,7 +205,7 @@ def _gather_image(name, quads, refill):
     (``refill``), else a new image under the first free name derived from it."""
     import bpy
 
-    from .images import array_to_image
+    from ..blender.images import array_to_image
 
     if refill:
         return array_to_image(name, quads, float_buffer=True, non_color=True, overwrite=True,
@@ -237,7 +237,7 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     """
     import bpy
 
-    from .images import height_from_image
+    from ..blender.images import height_from_image
 
     if height_image is None:
         raise BumpKitError("no height image given")
@@ -290,11 +290,11 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     """
     import bpy
 
-    from .images import height_from_image
+    from ..blender.images import height_from_image
 
     if height_image is None:
         raise BumpKitError("no height image given")
-    from .nodes.ppdm import fit_name
+    from ..blender.nodes.ppdm import fit_name
 
     name = fit_name(f"{height_image.name} cone R{int(radius)}")
     existing = bpy.data.images.get(name)

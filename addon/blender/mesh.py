@@ -16,8 +16,8 @@ import contextlib
 import bpy
 import numpy as np
 
-from .core import tangents as core_tangents
-from .core.errors import MeshError
+from ..core import tangents as core_tangents
+from ..core.errors import MeshError
 
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
