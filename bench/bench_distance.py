@@ -141,7 +141,7 @@ def bench_convergence():
 
 
 def bench_render(repeat):
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "support"))
     import bpy
 
     import parallax_harness as ph

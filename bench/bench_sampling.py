@@ -24,7 +24,7 @@ from common import best_of, save  # noqa: F401  (sets paths)
 import bpy
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "support"))
 import parallax_harness as ph  # noqa: E402
 
 from addon.blender.nodes import sampling  # noqa: E402

@@ -28,7 +28,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import common  # noqa: E402  (sets up paths)
 
-sys.path.insert(0, os.path.join(common.ROOT, "tests"))
+sys.path.insert(0, os.path.join(common.ROOT, "tests", "support"))
 
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402

@@ -1,58 +1,14 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Test set-up: the suite runs on the real Blender of the bpy wheel.
+"""Paths for every test: the repository root is importable as ``addon``, the
+shared helpers of ``tests/support`` as plain modules (benchmarks use them too).
 
-The bundled OpenImageIO / oslquery folder is put on sys.path here (tests may
-set paths; the add-on may not), the repository root is importable as
-``addon``, and every test starts from factory settings with BumpKit
-registered.
-"""
+``tests/core`` runs with plain numpy (no bpy); ``tests/blender`` on the real
+Blender of the bpy wheel (its conftest sets that up)."""
 
-import glob
 import os
 import sys
-import sysconfig
-
-import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-
-
-def _bundle_path():
-    purelib = sysconfig.get_paths()["purelib"]
-    found = sorted(glob.glob(os.path.join(purelib, "bpy", "*", "python", "lib", "python3*", "site-packages")))
-    return found[-1] if found else None
-
-
-_bundle = _bundle_path()
-if _bundle and _bundle not in sys.path:
-    sys.path.append(_bundle)
-
-import bpy  # noqa: E402
-
-import addon  # noqa: E402
-
-SAMPLES = os.path.join(ROOT, "samples")
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _registered():
-    addon.register()
-    yield
-    addon.unregister()
-
-
-@pytest.fixture
-def clean_blender():
-    """Factory settings, no node groups, BumpKit registered (opt-in per test)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    for group in list(bpy.data.node_groups):
-        bpy.data.node_groups.remove(group)
-    yield
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-
-
-@pytest.fixture
-def root():
-    return ROOT
+for _p in (ROOT, os.path.join(ROOT, "tests", "support")):
+    if _p not in sys.path:
+        sys.path.insert(0, _p)

@@ -10,7 +10,7 @@ with, and pytest, and writes the same ``.pth`` for the wheel's bundled
 site-packages (OpenImageIO, oslquery) as ``tools/bundle_pth.py`` does for the
 main venv (the 4.2 wheel bundles neither module; the compat tests do not need
 them). Version 5.0 runs in the main ``.venv``. Each then runs
-``tests/test_compat.py`` (registration, node groups on the unrolled and, on
+``tests/blender/test_compat.py`` (registration, node groups on the unrolled and, on
 5.0, repeat-zone paths, one tiny Cycles render per technique, the zip built,
 installed and removed by that version's own extension system; ``--eevee`` adds
 an Eevee render of POM, about a minute per version through software OpenGL).
@@ -78,10 +78,10 @@ def setup(version, log=print):
 
 
 def run_tests(version, py, pytest_args=()):
-    """Run tests/test_compat.py with ``py``; returns (rc, seconds, last line of output)."""
+    """Run tests/blender/test_compat.py with ``py``; returns (rc, seconds, last line of output)."""
     t0 = time.perf_counter()
     proc = subprocess.run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           os.path.join("tests", "test_compat.py")] + list(pytest_args),
+                           os.path.join("tests", "blender", "test_compat.py")] + list(pytest_args),
                           cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(proc.stdout)
     sys.stderr.write(proc.stderr)

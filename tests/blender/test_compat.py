@@ -20,7 +20,7 @@ import pytest
 import addon
 from addon.blender import images
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "tools"))
 
 VERSION = bpy.app.version
 REPEAT_ZONES = VERSION >= (5, 0, 0)
@@ -271,7 +271,7 @@ def test_file_backed_height_image_bakes(clean_blender):
     through Blender's own loader (addon/io/imageio.py's fallback reader)."""
     from addon.blender import materials
 
-    img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+    img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                                          "samples", "rivets.png"), non_color=True)
     bpy.ops.mesh.primitive_plane_add(size=2.0)
     mat = materials.build_material(bpy.context.active_object, "NORMAL_MAP", img, height_scale=0.03)

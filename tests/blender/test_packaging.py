@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 if __name__ == "__main__":  # run as a script (--write-cli-doc): the repository root is not on the path
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 import addon  # noqa: E402
 from addon.io import imageio  # noqa: E402
 from addon.ops import jobs  # noqa: E402
@@ -32,7 +32,7 @@ from addon.ui import menus, preferences  # noqa: E402
 from addon.ui import panels as ui  # noqa: E402
 from addon.core import heightmap  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.join(ROOT, "tools"))
 import build_zip  # noqa: E402
 import make_samples  # noqa: E402

@@ -35,7 +35,7 @@ from addon.blender.nodes import common, parallax as px
 
 H, M = 0.15, 1.0
 STEPS, MIN_STEPS, REFINE = 16, 4, 5
-OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "out", "test_parallax_nodes")
+OUT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "out", "test_parallax_nodes")
 
 
 def _height():

@@ -1,0 +1,131 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The technique table: one row per technique, from which everything derives.
+
+The operator enums, the panel's visible options, the command line's choices,
+the comparison's technique list, the Add menu and the demo .blend are all
+views of :data:`TABLE`. No other module spells a list of techniques (a test
+checks that). This module imports neither bpy nor numpy, so the command line
+and the core can read it anywhere.
+
+Adding a technique: a numpy reference (``reference``, in ``core/``), a node
+branch (``node_builder``), an OSL branch (``osl``, optional) and its row here.
+
+Options a row can use (the operator's and the panel's property names):
+
+steps           linear / sphere-tracing steps (POM: the maximum)
+min_steps       POM's steps at normal incidence
+refine_steps    bisection steps after the linear search (relief, PPDM)
+shadow          self-shadowing mode and its steps, light and softness
+tangent_source  MikkTSpace or BumpKit's stored attributes
+wrap            repeat or clamp edges
+sampling        exact (Eevee) or linear height reads
+engine          node groups or OSL
+normal_image    a tangent-space normal map for shading
+"""
+
+from dataclasses import dataclass
+
+#: Families: how a technique gets its look.
+SHADING = "shading"        # no UV shift: flat, bump, normal map
+PARALLAX = "parallax"      # the parallax family (one shared group builder)
+DISTANCE = "distance"      # marching on a baked distance atlas or cone map
+GEOMETRY = "geometry"      # real geometry (the ground truth)
+
+MARCH_OPTIONS = frozenset({"steps", "shadow", "tangent_source", "wrap", "sampling", "engine"})
+
+
+@dataclass(frozen=True)
+class Technique:
+    """One technique. ``id`` is the operator's enum value; ``key`` its lower-case name."""
+
+    id: str
+    label: str
+    description: str
+    family: str
+    options: frozenset = frozenset()
+    marches: bool = False            # shifts the UV by a ray march (parallax family and beyond)
+    shadows: bool = False            # offers self-shadowing
+    needs_distance_map: bool = False  # needs a baked distance atlas (PPDM)
+    needs_cone_map: bool = False     # needs a baked cone map (CONE)
+    osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
+    osl_shader: str = ""             # shaders/<name>.osl
+    reference: str = ""              # numpy reference, "module:function" under addon.core
+    node_builder: str = ""           # node group builder, "module:function" under addon.blender.nodes
+    add_menu: bool = True            # offered in the Shader Editor's Add > BumpKit menu
+    compared: bool = True            # a column of the comparison (the ground truth is always there)
+    demo: bool = True                # an object of the demo .blend
+
+    @property
+    def key(self):
+        return self.id.lower()
+
+    def uses(self, option):
+        return option in self.options
+
+
+TABLE = (
+    Technique("FLAT", "Flat", "Colour only, no relief (the baseline)", SHADING, add_menu=False),
+    Technique("BUMP", "Bump", "Blender's Bump node on the height (Distance = height scale); no UV shift",
+              SHADING, add_menu=False),
+    Technique("NORMAL_MAP", "Normal Map",
+              "Normal map baked from the height with k = H / texel size (matches the Displace modifier)",
+              SHADING, options=frozenset({"normal_image"}), node_builder="normal_map:ensure_normal_map_group"),
+    Technique("PARALLAX", "Parallax", "Kaneko 2001: one offset by the height over V.z; cheap, swims at grazing angles",
+              PARALLAX, options=MARCH_OPTIONS - {"steps"}, marches=True, osl=0, osl_shader="bumpkit_parallax",
+              reference="raymarch:parallax", node_builder="parallax:ensure_parallax_group"),
+    Technique("PARALLAX_LIMITED", "Parallax (Offset Limited)",
+              "Welsh 2004: the offset is not divided by V.z, so it never blows up at grazing angles",
+              PARALLAX, options=MARCH_OPTIONS - {"steps"}, marches=True, osl=1, osl_shader="bumpkit_parallax",
+              reference="raymarch:parallax_limited", node_builder="parallax:ensure_parallax_group"),
+    Technique("RELIEF", "Relief Mapping", "Policarpo et al. 2005: linear search, then binary refinement",
+              PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, shadows=True, osl=2,
+              osl_shader="bumpkit_parallax", reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
+    Technique("POM", "Parallax Occlusion",
+              "Tatarchuk 2006: linear search with view-dependent steps, then interpolation",
+              PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, shadows=True, osl=3,
+              osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
+    Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
+              DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, shadows=True,
+              needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",
+              node_builder="ppdm:ensure_ppdm_group"),
+    Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
+              DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine"}, marches=True, needs_cone_map=True,
+              reference="sphere_trace:cone_step", node_builder="ppdm:ensure_cone_group"),
+    Technique("DISPLACE_MODIFIER", "Displace Modifier",
+              "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",
+              GEOMETRY, add_menu=False, compared=False),
+)
+
+BY_ID = {t.id: t for t in TABLE}
+IDS = tuple(t.id for t in TABLE)
+
+
+def get(technique_id):
+    """The row of ``technique_id`` (upper- or lower-case). Raises KeyError with the choices."""
+    row = BY_ID.get(str(technique_id).upper())
+    if row is None:
+        raise KeyError(f"unknown technique {technique_id!r}; use one of {', '.join(IDS)}")
+    return row
+
+
+def select(**where):
+    """Rows whose attributes equal the given values, in table order: ``select(marches=True)``."""
+    return tuple(t for t in TABLE if all(getattr(t, k) == v for k, v in where.items()))
+
+
+def ids(**where):
+    return tuple(t.id for t in select(**where))
+
+
+def keys(**where):
+    """Lower-case names (the command line's and the comparison's spelling)."""
+    return tuple(t.key for t in select(**where))
+
+
+def enum_items(rows=TABLE):
+    """(identifier, label, description) triples for a Blender EnumProperty."""
+    return [(t.id, t.label, t.description) for t in rows]
+
+
+def osl_ids():
+    return tuple(t.id for t in TABLE if t.osl >= 0)
