@@ -24,3 +24,20 @@ class OutputExistsError(BumpKitError):
 
 class MeshError(BumpKitError):
     """A mesh that cannot be processed (no UVs, no faces, ...)."""
+
+
+class Interrupted(BaseException):
+    """The run was stopped by SIGINT (Ctrl-C) or SIGTERM.
+
+    A BaseException like KeyboardInterrupt, so that no ``except Exception``
+    turns a stop into a reported input failure. ``exit_code`` is the shell's
+    128 + signal number: 130 for SIGINT, 143 for SIGTERM.
+    """
+
+    def __init__(self, signum=2):
+        super().__init__(f"interrupted by signal {signum}")
+        self.signum = int(signum)
+
+    @property
+    def exit_code(self):
+        return 128 + self.signum
