@@ -132,10 +132,10 @@ def _scene_settings(bpy, scene, samples):
 
 def _label_strip(text, width, height=26, size=17):
     """Panel caption, float (height, width, 3), white text on dark grey."""
-    from addon import compare
+    from addon.compare import labels
 
     strip = np.full((height, width, 3), 0.1)
-    t = compare.text_image(text, height=height, size=size)
+    t = labels.text_image(text, height=height, size=size)
     t = t[:, :width]
     x0 = max(0, (width - t.shape[1]) // 2)
     alpha = t[:, :, None]

@@ -2,16 +2,22 @@
 """Command ``compare HEIGHT --out DIR``: every technique against the Displace modifier.
 
 Exit status: 0 everything asked for was rendered and written; 1 an input
-failed (unreadable height map, existing outputs without ``--overwrite``, a
-technique that is not available: the others are still rendered); 2 usage.
-Progress goes to stderr, the paths of the results to stdout.
+failed (an unusable height map or colour image, existing outputs without
+``--overwrite``, a technique whose material refuses the options: the others
+are still rendered); 2 usage. SIGINT / SIGTERM stop the run after the
+current render: the comparison scene and every partial file are removed,
+nothing new appears under a final name, and ``Interrupted`` goes up to
+``addon.cli.main`` (exit 130 / 143). Progress goes to stderr, the paths of
+the results to stdout.
 """
 
 import sys
 
+from .. import techniques as _techniques
 from ..core.errors import BumpKitError
+from .signals import stop_on_signals
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
+_TECHNIQUES = _techniques.keys(compared=True)
 
 
 def _list(text, kind, allowed=None):
@@ -51,12 +57,25 @@ def add_parser(subparsers):
     p.add_argument("--min-steps", type=int, default=8, help="POM steps at normal incidence (default 8)")
     p.add_argument("--refine-steps", type=int, default=6, help="relief bisection steps (default 6)")
     p.add_argument("--color", metavar="IMAGE", default=None,
-                   help="base-colour texture (default: Blender's generated Color Grid)")
+                   help="base-colour texture, checked like the height map (default: BumpKit's own UV checker, "
+                        "8 x 8 cells, hue by cell, dark cell borders, so any UV shift moves visible edges)")
     p.add_argument("--shadow", default="none", choices=("none", "hard", "soft"),
                    help="self-shadowing of the parallax family and PPDM toward the sun (default none)")
     p.add_argument("--shading", default="lit", choices=("lit", "emission"),
                    help="lit: the materials under a sun and world (default); emission: base colour only, "
                         "which measures where each technique's UV lands")
+    p.add_argument("--lighting", default="both", choices=("sun", "world", "both"),
+                   help="lit shading: the sun alone, the grey world alone, or both (default)")
+    p.add_argument("--reference-shadows", default="on", choices=("on", "off"),
+                   help="shadow rays of the references (Displace plane, Cycles displacement): off removes "
+                        "their cast shadows, also onto themselves (default on)")
+    p.add_argument("--reference-shading", default="flat", choices=("flat", "smooth"),
+                   help="face shading of the references: flat, the facets' own normals (default, the truth "
+                        "for the bilinear relief, see docs/comparison.md), or smooth")
+    p.add_argument("--wrap", default="repeat", choices=("repeat", "clamp"),
+                   help="texture edges: repeat (default) or clamp, where rays that leave the texture see "
+                        "nothing, so the marched silhouettes follow the Displace plane's outline "
+                        "(plane surface, UV scale 1)")
     p.add_argument("--no-cycles-displacement", action="store_true",
                    help="skip the second reference (Cycles material displacement)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
@@ -89,7 +108,9 @@ def run(args):
         samples=args.samples, color_path=args.color, overwrite=args.overwrite,
         steps=args.steps, min_steps=args.min_steps, refine_steps=args.refine_steps,
         cycles_displacement=not args.no_cycles_displacement, shadow=args.shadow.upper(),
-        shading=args.shading.upper(),
+        shading=args.shading.upper(), lighting=args.lighting.upper(),
+        reference_shadows=args.reference_shadows == "on", reference_shading=args.reference_shading.upper(),
+        wrap=args.wrap.upper(),
         progress=compare.stderr_progress,
     )
     try:
@@ -98,7 +119,8 @@ def run(args):
         print(f"bumpkit compare: {exc}", file=sys.stderr)
         return 2
     try:
-        result = compare.run_comparison(options)
+        with stop_on_signals():
+            result = compare.run_comparison(options)
     except BumpKitError as exc:
         print(f"bumpkit compare: {exc}", file=sys.stderr)
         return 1

@@ -10,9 +10,10 @@ Rendering blocks Blender until it is done (keep the resolution small).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from .. import techniques as _techniques
 from ..core.errors import BumpKitError
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
+_TECHNIQUES = _techniques.keys(compared=True)
 
 
 def _parse_list(text, what):
@@ -48,7 +49,7 @@ class BUMPKIT_OT_compare(bpy.types.Operator):
     resolution: IntProperty(name="Resolution", default=64, min=8, max=4096, subtype="PIXEL")
     samples: IntProperty(name="Samples", default=4, min=1, max=4096)
     color_path: StringProperty(name="Color Image", subtype="FILE_PATH",
-                               description="Base-colour texture (empty: a generated Color Grid)")
+                               description="Base-colour texture (empty: BumpKit's own UV checker)")
     shadow: EnumProperty(name="Self-Shadowing", items=(("NONE", "None", ""), ("HARD", "Hard", ""),
                                                         ("SOFT", "Soft", "")), default="NONE",
                          description="Self-shadowing of the parallax family and PPDM toward the sun")

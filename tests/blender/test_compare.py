@@ -67,7 +67,7 @@ def test_scene_builder_cameras_and_height_scale(clean_blender, height_path, tmp_
     opts = _options(height_path, tmp_path, angles=(90, 45, 15), techniques=("flat", "bump", "parallax", "pom"))
     cs = compare.build_scene(opts)
     assert set(cs.cameras) == {90, 45, 15}
-    target, normal, _toward, _dist = compare._VIEW["plane"]
+    target, normal, _toward, _dist = compare.scene.VIEW["plane"]
     for angle, cam in cs.cameras.items():
         loc = cam.matrix_world.translation
         to_cam = (loc - Vector(target)).normalized()
@@ -120,7 +120,7 @@ def test_camera_matrix_straight_down_keeps_far_side_up():
 
 @pytest.mark.parametrize("kind", ["plane", "sphere", "cylinder"])
 def test_surfaces_have_scaled_uvs(clean_blender, kind):
-    mesh = compare._surface_mesh(kind, 3.0, f"t {kind}")
+    mesh = compare.scene.surface_mesh(kind, 3.0, f"t {kind}")
     assert len(mesh.polygons) > 0 and mesh.uv_layers.active is not None
     uv = np.empty(len(mesh.loops) * 2, np.float32)
     mesh.uv_layers.active.data.foreach_get("uv", uv)
@@ -131,10 +131,10 @@ def test_surfaces_have_scaled_uvs(clean_blender, kind):
 
 
 def test_subdivision_levels_one_quad_per_texel(clean_blender):
-    mesh = compare._surface_mesh("plane", 1.0, "p")
+    mesh = compare.scene.surface_mesh("plane", 1.0, "p")
     assert compare.subdivision_levels(mesh, 64) == 6
     assert compare.subdivision_levels(mesh, 100) == 7  # 128 >= 100
-    mesh2 = compare._surface_mesh("plane", 2.0, "p2")
+    mesh2 = compare.scene.surface_mesh("plane", 2.0, "p2")
     assert compare.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
 
 
@@ -205,8 +205,8 @@ def test_ground_truth_rendered_twice_is_identical(runs):
     # An independent second render (the CLI run) of the reference: infinite PSNR.
     for angle in ANGLES:
         name = compare.render_name("cycles", angle, "displace")
-        a = compare._read_rgba(os.path.join(runs["out1"], name))
-        b = compare._read_rgba(os.path.join(runs["out2"], name))
+        a = compare.read_rgba(os.path.join(runs["out1"], name))
+        b = compare.read_rgba(os.path.join(runs["out2"], name))
         assert metrics.psnr(a, b) == math.inf
         assert metrics.compare_images(a, b)["psnr"] == math.inf
 
@@ -226,7 +226,7 @@ def test_same_camera_for_every_technique(runs):
     cov = {}
     for angle in ANGLES:
         for tech in ("displace", "flat", "pom"):
-            rgba = compare._read_rgba(os.path.join(runs["out1"], compare.render_name("cycles", angle, tech)))
+            rgba = compare.read_rgba(os.path.join(runs["out1"], compare.render_name("cycles", angle, tech)))
             cov[angle, tech] = rgba[:, :, 3] > 0.5
     for angle in ANGLES:
         a, b = cov[angle, "displace"], cov[angle, "flat"]
@@ -305,7 +305,7 @@ def test_eevee_end_to_end(clean_blender, height_path, tmp_path):
     # At 32 px Eevee's POM is only as close as flat (isolated wrong pixels,
     # see docs/comparison.md); it must still render the surface and shift it.
     assert 12.0 < rows["pom"]["psnr"] < math.inf and rows["pom"]["ssim"] > 0.5
-    px = {t: compare._read_rgba(os.path.join(tmp_path, compare.render_name("eevee", 40, t))) for t in rows}
+    px = {t: compare.read_rgba(os.path.join(tmp_path, compare.render_name("eevee", 40, t))) for t in rows}
     assert np.abs(px["pom"] - px["flat"]).max() > 0.1
     assert (px["pom"][:, :, 3] > 0.5).sum() > 200
 
@@ -368,8 +368,11 @@ def test_iter_comparison_steps_and_early_close(clean_blender, height_path, tmp_p
     assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] < 1.0
     after = {k: len(getattr(bpy.data, k)) for k in before}
     assert after == before
-    assert os.path.isfile(os.path.join(tmp_path, compare.render_name("cycles", 45, "displace")))
+    # The set is written as a whole or not at all: the finished first render
+    # is not left under its final name, and no partial file stays behind.
+    assert not os.path.exists(os.path.join(tmp_path, compare.render_name("cycles", 45, "displace")))
     assert not os.path.exists(os.path.join(tmp_path, "metrics.json"))
+    assert os.listdir(tmp_path) == []
 
 
 def test_command_line_round_trip(height_path, tmp_path):

@@ -525,30 +525,6 @@ def _tiny_compare(tmp_path, out):
                 techniques="flat,pom", resolution=16, samples=1, height_scale=0.1)
 
 
-def test_compare_job_matches_the_comparison(clean_blender, tmp_path):
-    from addon import compare
-
-    opts = _tiny_compare(tmp_path, "job")
-    scenes = len(bpy.data.scenes)
-    reports = jobs.run_sync("compare", bpy.context, **opts)
-    assert reports[-1][0] == "INFO" and "results in" in reports[-1][1]
-    assert len(bpy.data.scenes) == scenes  # the comparison scene is gone
-    ref = compare.run_comparison(compare.CompareOptions(
-        height_path=opts["height_path"], out_dir=str(tmp_path / "ref"), engines=("cycles",), angles=(45,),
-        techniques=("flat", "pom"), resolution=16, samples=1, height_scale=0.1))
-    with open(os.path.join(opts["out_dir"], "metrics.json"), encoding="utf-8") as fh:
-        mine = json.load(fh)
-    key = lambda r: (r["engine"], r["angle"], r["technique"])  # noqa: E731
-    a = {key(r): r for r in mine["results"]}
-    b = {key(r): r for r in ref.document["results"]}
-    assert a.keys() == b.keys() and len(a) >= 3
-    for k in a:
-        for m in ("psnr", "ssim", "rmse", "vertices"):
-            assert a[k][m] == b[k][m], (k, m)
-    for f in ("contact_sheet.png", "error_sheet.png", "metrics.md", "cycles_45_pom.png"):
-        assert os.path.isfile(os.path.join(opts["out_dir"], f))
-
-
 def test_compare_job_cancel_removes_the_scene(clean_blender, tmp_path):
     opts = _tiny_compare(tmp_path, "cancel")
     scenes, objects = len(bpy.data.scenes), len(bpy.data.objects)

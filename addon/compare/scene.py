@@ -1,0 +1,400 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The comparison scene: one surface copy per technique, the references, cameras, sun and world.
+
+Everything here is created in a new bpy scene and recorded, so that
+:func:`remove_created` leaves the user's file as it was. This module is the
+only place of the comparison that calls ``materials.build_material``
+(:func:`_build`).
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import bmesh
+import bpy
+import numpy as np
+from mathutils import Matrix, Vector
+
+from ..blender import images as bk_images
+from ..blender import materials
+from ..core import sheets
+from ..core.errors import BumpKitError, ImageReadError
+from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label
+
+# Toward-the-sun direction, world space: high and to the side, so that bumps
+# and carved grooves get visible light and shadow from every camera.
+SUN_DIRECTION = (-0.45, -0.35, 0.82)
+SUN_ENERGY = 3.0
+WORLD_GREY = 0.25
+LENS_MM = 50.0
+SENSOR_MM = 36.0
+# Where the camera looks and which way is "up" on each surface: look-at point,
+# surface normal there, horizontal direction toward the camera, and the
+# distance that frames the whole surface.
+VIEW = {
+    "plane": ((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), 3.0),
+    "sphere": ((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), 5.0),
+    "cylinder": ((0.0, 0.0, 1.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0), 5.0),
+}
+TRACKED = ("objects", "meshes", "materials", "cameras", "lights", "worlds", "images",
+           "node_groups", "textures", "scenes", "collections")
+
+
+@dataclass
+class CompareScene:
+    """What :func:`build_scene` made; ``objects`` maps technique to object."""
+
+    scene: object
+    height_image: object
+    color_image: object
+    surface: object
+    objects: dict = field(default_factory=dict)
+    cameras: dict = field(default_factory=dict)
+    sun: object = None
+    world: object = None
+    build_seconds: dict = field(default_factory=dict)
+    unavailable: dict = field(default_factory=dict)
+    vertices: dict = field(default_factory=dict)
+
+
+def snapshot():
+    """The datablocks that exist now, per ``bpy.data`` collection."""
+    return {k: set(getattr(bpy.data, k)[:]) for k in TRACKED}
+
+
+def remove_created(before):
+    """Remove every datablock that is not in the :func:`snapshot` ``before``; returns how many."""
+    removed = 0
+    # Scenes and objects first, so the data they use loses its users.
+    for key in ("scenes", "objects", "collections", "meshes", "materials", "cameras", "lights",
+                "worlds", "node_groups", "textures", "images"):
+        coll = getattr(bpy.data, key)
+        for block in [b for b in coll[:] if b not in before[key]]:
+            coll.remove(block)
+            removed += 1
+    return removed
+
+
+def surface_mesh(kind, uv_scale, name):
+    """A new mesh with a UV map: 2 x 2 plane, unit sphere, or unit cylinder along x."""
+    bm = bmesh.new()
+    # calc_uvs fills an existing UV layer only.
+    bm.loops.layers.uv.new("UVMap")
+    try:
+        if kind == "plane":
+            bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0, calc_uvs=True)
+        elif kind == "sphere":
+            bmesh.ops.create_uvsphere(bm, u_segments=48, v_segments=24, radius=1.0, calc_uvs=True)
+        elif kind == "cylinder":
+            bmesh.ops.create_cone(bm, cap_ends=False, cap_tris=False, segments=48, radius1=1.0,
+                                  radius2=1.0, depth=2.0, calc_uvs=True)
+            # One ring of tall quads would make the per-texel subdivision of the
+            # references subdivide around the axis just as finely as along it;
+            # 16 rings give nearly square quads (48 x 16 over 2 pi x 2 units).
+            along = [e for e in bm.edges if abs(e.verts[0].co.z - e.verts[1].co.z) > 1e-6]
+            bmesh.ops.subdivide_edges(bm, edges=along, cuts=15, use_grid_fill=False)
+            # Axis along x, so the curved direction runs toward the camera.
+            bmesh.ops.rotate(bm, verts=bm.verts, cent=(0, 0, 0), matrix=Matrix.Rotation(math.pi / 2, 3, "Y"))
+        else:
+            raise BumpKitError(f"unknown surface {kind!r}")
+        mesh = bpy.data.meshes.new(name)
+        bm.to_mesh(mesh)
+    finally:
+        bm.free()
+    if kind != "plane":
+        mesh.shade_smooth()
+    if uv_scale != 1.0:
+        uv = mesh.uv_layers.active.data
+        buf = np.empty(len(uv) * 2, dtype=np.float32)
+        uv.foreach_get("uv", buf)
+        uv.foreach_set("uv", buf * np.float32(uv_scale))
+    return mesh
+
+
+def subdivision_levels(mesh, texels):
+    """Simple-subdivision levels so that every face spans at most one texel.
+
+    Parameters
+    ----------
+    mesh : bpy.types.Mesh with an active UV map
+    texels : int, the height map's larger side
+
+    Returns
+    -------
+    int: ``ceil(log2(largest UV edge length * texels))``, at least 0.
+    """
+    uv = mesh.uv_layers.active.data
+    n = len(uv)
+    coords = np.empty(n * 2, dtype=np.float64)
+    uv.foreach_get("uv", coords)
+    coords = coords.reshape(n, 2)
+    starts = np.empty(len(mesh.polygons), dtype=np.int64)
+    counts = np.empty(len(mesh.polygons), dtype=np.int64)
+    mesh.polygons.foreach_get("loop_start", starts)
+    mesh.polygons.foreach_get("loop_total", counts)
+    # The next corner of each corner within its polygon.
+    poly_of = np.repeat(np.arange(len(starts)), counts)
+    local = np.arange(n) - starts[poly_of]
+    nxt = starts[poly_of] + (local + 1) % counts[poly_of]
+    longest = float(np.max(np.linalg.norm(coords[nxt] - coords, axis=1)))
+    spans = longest * texels
+    # float32 UVs: an edge of exactly 8 texels may read 8.0000005; no extra level for that.
+    return max(0, int(math.ceil(math.log2(max(spans, 1.0)) - 1e-4)))
+
+
+def camera_matrix(target, normal, toward, elevation, distance):
+    """World matrix of a camera ``elevation`` degrees above the tangent plane.
+
+    The camera sits at ``target + distance * (cos(e) * toward + sin(e) * normal)``,
+    looks at ``target``, and keeps the surface's far side at the top of the
+    image (also at 90 degrees, where the view is straight down).
+
+    Returns
+    -------
+    mathutils.Matrix 4 x 4
+    """
+    n = Vector(normal).normalized()
+    a = Vector(toward).normalized()
+    e = math.radians(float(elevation))
+    offset = a * math.cos(e) + n * math.sin(e)
+    location = Vector(target) + offset * distance
+    forward = -offset
+    up = n * math.cos(e) - a * math.sin(e)
+    right = forward.cross(up).normalized()
+    up = right.cross(forward).normalized()
+    mat = Matrix.Identity(4)
+    for i in range(3):
+        mat[i][0] = right[i]
+        mat[i][1] = up[i]
+        mat[i][2] = -forward[i]
+        mat[i][3] = location[i]
+    return mat
+
+
+def _build(cs, obj, technique, options, name):
+    """The comparison's one call of ``materials.build_material``."""
+    return materials.build_material(
+        obj, technique.upper(), cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
+        color_image=cs.color_image, steps=options.steps, min_steps=options.min_steps,
+        refine_steps=options.refine_steps, light_direction=tuple(Vector(SUN_DIRECTION).normalized()),
+        # CONE has no self-shadowing: it runs unshadowed rather than not at all.
+        shadow=options.shadow if technique != "cone" else "NONE",
+        wrap=options.wrap, name=name)
+
+
+def _add_lights(cs, options):
+    """One sun and one world; ``lighting`` switches either off (hidden sun, black world)."""
+    scene = cs.scene
+    sun_data = bpy.data.lights.new("BumpKit Compare Sun", "SUN")
+    sun_data.energy = SUN_ENERGY
+    sun = bpy.data.objects.new("BumpKit Compare Sun", sun_data)
+    sun.rotation_euler = Vector(SUN_DIRECTION).normalized().to_track_quat("Z", "Y").to_euler()
+    sun.hide_render = options.lighting == "WORLD"
+    scene.collection.objects.link(sun)
+    world = bpy.data.worlds.new("BumpKit Compare World")
+    if world.node_tree is None:  # before 5.0 a new world has no node tree until asked
+        world.use_nodes = True
+    bg = next(n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground")
+    bg.inputs["Color"].default_value = (WORLD_GREY, WORLD_GREY, WORLD_GREY, 1.0)
+    bg.inputs["Strength"].default_value = 0.0 if options.lighting == "SUN" else 1.0
+    scene.world = world
+    cs.sun, cs.world = sun, world
+
+
+def _add_cameras(cs, options):
+    """One camera per angle, all aimed at the same point."""
+    target, normal, toward, distance = VIEW[options.surface]
+    for angle in options.angles:
+        cam_data = bpy.data.cameras.new(f"BumpKit Compare Camera {angle_label(angle)}")
+        cam_data.lens = LENS_MM
+        cam_data.sensor_width = SENSOR_MM
+        cam_data.clip_start = 0.01
+        cam_data.clip_end = 100.0
+        cam = bpy.data.objects.new(cam_data.name, cam_data)
+        cam.matrix_world = camera_matrix(target, normal, toward, angle, distance)
+        cs.scene.collection.objects.link(cam)
+        cs.cameras[angle] = cam
+
+
+def _copy_surface(surface, scene, name):
+    obj = surface.copy()
+    obj.data = surface.data.copy()
+    obj.name = name
+    obj.data.name = name
+    obj.data.materials.clear()
+    scene.collection.objects.link(obj)
+    return obj
+
+
+def _height_texture_extension(options):
+    return "EXTEND" if options.wrap == "CLAMP" else "REPEAT"
+
+
+def _cycles_displacement(cs, obj, options):
+    """A flat-colour material plus true displacement (Cycles: Displacement Only)."""
+    mat = _build(cs, obj, "flat", options, f"BumpKit Compare {CYCLES_DISPLACEMENT}")
+    tree = mat.node_tree
+    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = obj.data.uv_layers.active.name
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image = cs.height_image
+    tex.interpolation = "Linear"
+    tex.extension = _height_texture_extension(options)
+    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    disp = tree.nodes.new("ShaderNodeDisplacement")
+    disp.space = "OBJECT"
+    disp.inputs["Midlevel"].default_value = options.midlevel
+    disp.inputs["Scale"].default_value = options.height_scale
+    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+    mat.displacement_method = "DISPLACEMENT"
+    return mat
+
+
+def _add_references(cs, options, levels):
+    """The Displace-modifier ground truth and (Cycles) the material-displacement reference."""
+    scene, surface = cs.scene, cs.surface
+    t0 = time.perf_counter()
+    gt = materials.add_displace_copy(surface, cs.height_image, height_scale=options.height_scale,
+                                     midlevel=options.midlevel, subdivisions=levels)
+    for coll in list(gt.users_collection):
+        coll.objects.unlink(gt)
+    scene.collection.objects.link(gt)
+    gt.modifiers["BumpKit Displace"].texture.extension = _height_texture_extension(options)
+    _build(cs, gt, "flat", options, "BumpKit Compare displace")
+    cs.build_seconds[GROUND_TRUTH] = time.perf_counter() - t0
+    cs.objects[GROUND_TRUTH] = gt
+    if "cycles" in options.engines and options.cycles_displacement:
+        t0 = time.perf_counter()
+        obj = _copy_surface(surface, scene, f"BumpKit Compare {CYCLES_DISPLACEMENT}")
+        mod = obj.modifiers.new("BumpKit fine subdivision", "SUBSURF")
+        mod.subdivision_type = "SIMPLE"
+        mod.levels = mod.render_levels = levels
+        mod.uv_smooth = "NONE"
+        _cycles_displacement(cs, obj, options)
+        cs.objects[CYCLES_DISPLACEMENT] = obj
+        cs.build_seconds[CYCLES_DISPLACEMENT] = time.perf_counter() - t0
+    for name in REFERENCES:
+        obj = cs.objects.get(name)
+        if obj is None:
+            continue
+        if options.reference_shading == "FLAT":
+            obj.data.shade_flat()
+        else:
+            obj.data.shade_smooth()
+        # Shadow rays off: the reference casts no shadow, onto itself either (sun and world alike).
+        obj.visible_shadow = bool(options.reference_shadows)
+
+
+def _add_techniques(cs, options):
+    """One surface copy per technique; a documented refusal (BumpKitError) is recorded, anything else raises."""
+    for tech in options.techniques:
+        obj = _copy_surface(cs.surface, cs.scene, f"BumpKit Compare {tech}")
+        t0 = time.perf_counter()
+        try:
+            _build(cs, obj, tech, options, f"BumpKit Compare {tech}")
+        except BumpKitError as exc:
+            cs.unavailable[tech] = str(exc)
+            bpy.data.objects.remove(obj)
+            continue
+        cs.build_seconds[tech] = time.perf_counter() - t0
+        cs.objects[tech] = obj
+
+
+def load_color(options):
+    """The colour texture: ``color_path`` (colour managed), or the UV checker of :func:`sheets.uv_checker`."""
+    if options.color_path:
+        return bk_images.load_image(options.color_path, non_color=False, check_existing=False)
+    return bk_images.array_to_image("BumpKit Compare UV Checker", sheets.uv_checker(), non_color=False)
+
+
+def build_scene(options):
+    """Build the comparison scene (a new bpy scene) for ``options``; returns a CompareScene.
+
+    Raises BumpKitError when an image cannot be loaded; a technique whose
+    material refuses the options (BumpKitError from ``build_material``) is
+    recorded in ``unavailable`` (technique -> reason) and not rendered; any
+    other failure propagates.
+    """
+    scene = bpy.data.scenes.new("BumpKit Compare")
+    height_image = bk_images.load_image(options.height_path, non_color=True, check_existing=False)
+    w, h = height_image.size
+    if w == 0 or h == 0:
+        raise ImageReadError(f"{options.height_path}: Blender cannot read its pixels")
+    color_image = load_color(options)
+    if tuple(color_image.size) == (0, 0):
+        raise ImageReadError(f"{options.color_path}: Blender cannot read its pixels (colour image)")
+    mesh = surface_mesh(options.surface, options.uv_scale, f"BumpKit Compare {options.surface}")
+    surface = bpy.data.objects.new(f"BumpKit Compare {options.surface}", mesh)
+    cs = CompareScene(scene=scene, height_image=height_image, color_image=color_image, surface=surface)
+    _add_lights(cs, options)
+    _add_cameras(cs, options)
+    # At least one quad per height texel (the interactive default caps the level; the reference must not).
+    _add_references(cs, options, subdivision_levels(mesh, max(w, h)))
+    _add_techniques(cs, options)
+    if options.shading == "EMISSION":
+        for obj in cs.objects.values():
+            for mat in obj.data.materials:
+                emission_only(mat)
+    cs.vertices = evaluated_vertices(scene, cs.objects)
+    return cs
+
+
+def emission_only(mat):
+    """Rewire ``mat`` so that its surface is an Emission of the Principled BSDF's base colour.
+
+    The base colour keeps whatever drives it (the technique's shifted UV);
+    the shadow factor multiplied into it stays, lighting goes. Displacement
+    and a clamped silhouette's transparency stay connected. Cycles' emission
+    sampling is set to NONE: an emissive surface is not sampled as a light
+    (there is nothing left to light; sampling it would cost time and memory
+    that no technique needs).
+    """
+    tree = mat.node_tree
+    outs = [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]
+    fallback = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None)
+    if not outs or fallback is None:
+        raise BumpKitError(f"material {mat.name!r} has no Principled BSDF to turn into emission")
+    emit = None
+    for out in outs:
+        # Each output (one per engine in the marched materials) keeps its own base colour.
+        bsdf = _upstream_principled(out) or fallback
+        emit = tree.nodes.new("ShaderNodeEmission")
+        emit.inputs["Strength"].default_value = 1.0
+        base = bsdf.inputs["Base Color"]
+        if base.is_linked:
+            tree.links.new(base.links[0].from_socket, emit.inputs["Color"])
+        else:
+            emit.inputs["Color"].default_value = base.default_value
+        # Replace the BSDF where it enters the output (or the clamp's mix with transparency).
+        target = out.inputs["Surface"]
+        for link in list(bsdf.outputs["BSDF"].links):
+            if link.to_node.bl_idname == "ShaderNodeMixShader" or link.to_node == out:
+                target = link.to_socket
+        tree.links.new(emit.outputs["Emission"], target)
+    mat.cycles.emission_sampling = "NONE"
+    return emit
+
+
+def _upstream_principled(out):
+    """The Principled BSDF that feeds ``out``'s Surface, through mix shaders; None if none."""
+    todo = [link.from_node for link in out.inputs["Surface"].links]
+    while todo:
+        node = todo.pop()
+        if node.bl_idname == "ShaderNodeBsdfPrincipled":
+            return node
+        todo.extend(link.from_node for sock in node.inputs for link in sock.links
+                    if sock.type == "SHADER")
+    return None
+
+
+def evaluated_vertices(scene, objects):
+    """Vertex count of each object's evaluated mesh (modifiers at render levels)."""
+    out = {}
+    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for tech, obj in objects.items():
+            out[tech] = len(obj.evaluated_get(depsgraph).data.vertices)
+    return out

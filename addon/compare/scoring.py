@@ -1,0 +1,46 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Scores of each render against the same engine's and angle's Displace-modifier render."""
+
+import numpy as np
+
+from ..core import metrics as M
+from .options import GROUND_TRUTH
+
+# The "inside" scores leave out pixels this close to either outline, which
+# separates silhouette errors from errors within the surface.
+INSIDE_RADIUS = 3
+
+
+def inside_mask(test_rgba, ref_rgba, radius=INSIDE_RADIUS):
+    """Pixels both renders cover, at least ``radius`` px from either outline, ``(H, W)`` bool."""
+    return M.erode((np.asarray(test_rgba)[:, :, 3] > 0.5) & (np.asarray(ref_rgba)[:, :, 3] > 0.5), radius)
+
+
+def scores(test_rgba, ref_rgba):
+    """psnr, ssim, rmse (pixels either render covers) and psnr_inside, ssim_inside (:func:`inside_mask`)."""
+    m = M.compare_images(test_rgba, ref_rgba)
+    inside = inside_mask(test_rgba, ref_rgba)
+    a, b = M.over_black(test_rgba), M.over_black(ref_rgba)
+    return {"psnr": m["psnr"], "ssim": m["ssim"], "rmse": m["rmse"],
+            "psnr_inside": M.psnr(a, b, inside), "ssim_inside": M.ssim(a, b, inside)}
+
+
+def score(rows, pixels):
+    """Add the :func:`scores` to each row (None where the ground truth is missing); returns ``rows``."""
+    for row in rows:
+        ref = pixels.get((row["engine"], row["angle"], GROUND_TRUTH))
+        if ref is None:
+            row.update(psnr=None, ssim=None, rmse=None, psnr_inside=None, ssim_inside=None)
+            continue
+        row.update(scores(pixels[row["engine"], row["angle"], row["technique"]], ref))
+    return rows
+
+
+def errors(pixels):
+    """``{(engine, angle, technique): |render - ground truth|}`` for the error sheet."""
+    out = {}
+    for (engine, angle, tech), test in pixels.items():
+        ref = pixels.get((engine, angle, GROUND_TRUTH))
+        if ref is not None:
+            out[engine, angle, tech] = M.error_image(test, ref)
+    return out
