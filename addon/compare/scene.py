@@ -307,7 +307,10 @@ def load_color(options):
     """The colour texture: ``color_path`` (colour managed), or the UV checker of :func:`sheets.uv_checker`."""
     if options.color_path:
         return bk_images.load_image(options.color_path, non_color=False, check_existing=False)
-    return bk_images.array_to_image("BumpKit Compare UV Checker", sheets.uv_checker(), non_color=False)
+    name, n = "BumpKit Compare UV Checker", 1
+    while name in bpy.data.images:  # a kept comparison scene's checker stays the user's
+        name, n = f"BumpKit Compare UV Checker {n}", n + 1
+    return bk_images.array_to_image(name, sheets.uv_checker(), non_color=False)
 
 
 def build_scene(options):
