@@ -127,12 +127,20 @@ def run_comparison(options, command=None):
     ``options.progress``.
     """
     steps = iter_comparison(options, command)
-    while True:
-        try:
-            _fraction, message = next(steps)
-        except StopIteration as stop:
-            return stop.value
-        _say(options, message)
+    try:
+        while True:
+            try:
+                _fraction, message = next(steps)
+            except StopIteration as stop:
+                return stop.value
+            try:
+                _say(options, message)
+            except Interrupted as exc:
+                # Stopped between two steps: the comparison cleans up, says so and raises it again.
+                steps.throw(exc)
+                raise
+    finally:
+        steps.close()
 
 
 def stderr_progress(message):
