@@ -79,7 +79,7 @@ def _scene_and_renders(options, staging):
         return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable))
     finally:
         if not options.keep_scene:
-            with report.signals_held():
+            with report.signals_deferred():
                 _scene.remove_created(before)
 
 

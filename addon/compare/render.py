@@ -16,6 +16,7 @@ import numpy as np
 from ..core.errors import BumpKitError
 from ..io import imageio
 from .options import angle_label, columns, render_name
+from .report import signals_deferred
 
 
 def eevee_engine_id():
@@ -91,9 +92,10 @@ def render_one(cs, engine, angle, tech, path):
     _show_only(cs, tech)
     scene.render.filepath = path
     measured = _reset_peak()
-    t0 = time.perf_counter()
-    result = bpy.ops.render.render(write_still=True, scene=scene.name)
-    seconds = time.perf_counter() - t0
+    with signals_deferred():  # a stop request waits for the end of this render
+        t0 = time.perf_counter()
+        result = bpy.ops.render.render(write_still=True, scene=scene.name)
+        seconds = time.perf_counter() - t0
     if "FINISHED" not in result or not os.path.isfile(path):
         raise BumpKitError(f"render of {tech} ({engine}, {angle} deg) failed: no {path}")
     return seconds, (_peak_mb() if measured else None)
@@ -119,7 +121,8 @@ def warm_up(cs, tech, angle, path):
         scene.camera = cs.cameras[angle]
         _show_only(cs, tech)
         scene.render.filepath = path
-        bpy.ops.render.render(write_still=True, scene=scene.name)
+        with signals_deferred():
+            bpy.ops.render.render(write_still=True, scene=scene.name)
         return time.perf_counter() - t0
     finally:
         scene.render.resolution_x, scene.render.resolution_y = keep

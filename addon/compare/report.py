@@ -14,6 +14,7 @@ import json
 import math
 import os
 import signal
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,17 +26,35 @@ from .options import angle_label, columns
 from .scoring import INSIDE_RADIUS
 
 PARTIAL_PREFIX = ".bumpkit-compare-"
-_HELD = {signal.SIGINT, signal.SIGTERM}
+_HELD = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextlib.contextmanager
-def signals_held():
-    """SIGINT and SIGTERM wait until the block is done (then they are delivered)."""
-    signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+def signals_deferred():
+    """SIGINT and SIGTERM that arrive during the block are handled when it ends.
+
+    Inside the block a Python handler only records them; at the end the
+    previous handlers come back and the first signal recorded is raised
+    again, so the command's own handler (``cli.signals``) acts on it in this
+    frame. Used around renders (a Python exception raised inside the render
+    engine's own callbacks would be swallowed by Blender) and around the
+    renames that make the outputs one set. Outside the main thread (where
+    Python runs no signal handler) it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = {s: signal.getsignal(s) for s in _HELD}
+    for s in _HELD:
+        signal.signal(s, lambda signum, _frame: caught.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 
 
 def _alive(pid):
@@ -109,7 +128,7 @@ class Staging:
             if taken:
                 raise OutputExistsError(f"{taken[0]}: appeared during the run; refusing to overwrite "
                                         "(ask with --overwrite); nothing was renamed")
-        with signals_held():
+        with signals_deferred():
             for name, final in zip(self.names, finals):
                 os.replace(self._partial(name), final)
                 _readable(final)
@@ -118,7 +137,7 @@ class Staging:
     def discard(self):
         """Remove this run's partial files that are still there; returns how many."""
         count = 0
-        with signals_held():
+        with signals_deferred():
             for name in self.names + self.scratch_names:
                 path = self._partial(name)
                 if os.path.exists(path):
