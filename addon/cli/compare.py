@@ -69,9 +69,10 @@ def add_parser(subparsers):
     p.add_argument("--reference-shadows", default="on", choices=("on", "off"),
                    help="shadow rays of the references (Displace plane, Cycles displacement): off removes "
                         "their cast shadows, also onto themselves (default on)")
-    p.add_argument("--reference-shading", default="flat", choices=("flat", "smooth"),
-                   help="face shading of the references: flat, the facets' own normals (default, the truth "
-                        "for the bilinear relief, see docs/comparison.md), or smooth")
+    p.add_argument("--reference-shading", default="auto", choices=("auto", "flat", "smooth"),
+                   help="face shading of the references: flat, the facets' own normals (the truth for the "
+                        "relief, see docs/comparison.md), or smooth; auto (default): flat on the plane, "
+                        "smooth on the sphere and cylinder, whose base polygons stand for a curved surface")
     p.add_argument("--wrap", default="repeat", choices=("repeat", "clamp"),
                    help="texture edges: repeat (default) or clamp, where rays that leave the texture see "
                         "nothing, so the marched silhouettes follow the Displace plane's outline "

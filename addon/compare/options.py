@@ -31,8 +31,10 @@ SHADOWS = ("NONE", "HARD", "SOFT")
 SHADINGS = ("LIT", "EMISSION")
 # Which lights a LIT render has: the sun, the world, or both.
 LIGHTINGS = ("SUN", "WORLD", "BOTH")
-# Shading of the references' faces: FLAT (the facets' own normals) or SMOOTH (interpolated).
-REFERENCE_SHADINGS = ("FLAT", "SMOOTH")
+# Shading of the references' faces: FLAT (the facets' own normals) or SMOOTH (interpolated);
+# AUTO is FLAT on the plane and SMOOTH on the sphere and cylinder, whose coarse base polygons
+# stand for a curved surface (the techniques' copies shade them smooth too).
+REFERENCE_SHADINGS = ("AUTO", "FLAT", "SMOOTH")
 WRAPS = ("REPEAT", "CLAMP")
 DEFAULT_ANGLES = (90, 60, 45, 30, 15)
 OUTPUT_FILES = ("contact_sheet.png", "error_sheet.png", "metrics.json", "metrics.md")
@@ -65,7 +67,7 @@ class CompareOptions:
     shading: str = "LIT"
     lighting: str = "BOTH"
     reference_shadows: bool = True
-    reference_shading: str = "FLAT"
+    reference_shading: str = "AUTO"
     wrap: str = "REPEAT"
     keep_scene: bool = False
     progress: object = None
@@ -107,6 +109,13 @@ class CompareOptions:
             raise BumpKitError(f"resolution {self.resolution} px is outside 8 to 4096")
         if not (1 <= self.samples <= 4096):
             raise BumpKitError(f"samples {self.samples} is outside 1 to 4096")
+
+
+def reference_shading(options):
+    """FLAT or SMOOTH: the references' face shading (AUTO resolved by the surface)."""
+    if options.reference_shading != "AUTO":
+        return options.reference_shading
+    return "FLAT" if options.surface == "plane" else "SMOOTH"
 
 
 def angle_label(angle):

@@ -22,7 +22,7 @@ import numpy as np
 from ..core import sheets
 from ..core.errors import OutputExistsError
 from ..io import imageio
-from .options import angle_label, columns
+from .options import angle_label, columns, reference_shading
 from .scoring import INSIDE_RADIUS
 
 PARTIAL_PREFIX = ".bumpkit-compare-"
@@ -201,7 +201,7 @@ def metrics_markdown(options, rows, build, startup, unavailable, command):
         f"midlevel m = {options.midlevel:g}, surface {options.surface}, UV scale {options.uv_scale:g}, "
         f"{options.resolution} x {options.resolution} px, {options.samples} samples; shading "
         f"{options.shading.lower()}, lighting {options.lighting.lower()}, reference shadows "
-        f"{'on' if options.reference_shadows else 'off'}, reference shading {options.reference_shading.lower()}, "
+        f"{'on' if options.reference_shadows else 'off'}, reference shading {reference_shading(options).lower()}, "
         f"wrap {options.wrap.lower()}.",
         "Metrics against the same engine's and angle's Displace-modifier render (`displace`), on the "
         "pixels where either render shows the surface; PSNR and RMSE on RGB display values (peak 1), "

@@ -20,7 +20,7 @@ from ..blender import images as bk_images
 from ..blender import materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
-from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label
+from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
 
 # Toward-the-sun direction, world space: high and to the side, so that bumps
 # and carved grooves get visible light and shadow from every camera.
@@ -280,7 +280,7 @@ def _add_references(cs, options, levels):
         obj = cs.objects.get(name)
         if obj is None:
             continue
-        if options.reference_shading == "FLAT":
+        if reference_shading(options) == "FLAT":
             obj.data.shade_flat()
         else:
             obj.data.shade_smooth()

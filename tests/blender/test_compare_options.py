@@ -322,3 +322,27 @@ def test_a_technique_that_breaks_fails_the_run(maps, tmp_path, monkeypatch):
         compare.run_comparison(_opts(maps["terraces"], tmp_path, techniques=("flat", "pom")))
     assert {k: len(getattr(bpy.data, k)) for k in before} == before
     assert os.listdir(tmp_path) == []
+
+
+def test_reference_shading_auto_follows_the_surface(maps, tmp_path):
+    for surface, smooth in (("plane", False), ("cylinder", True)):
+        cs = compare.build_scene(_opts(maps["bricks"], tmp_path, surface=surface))
+        flags = np.empty(len(cs.objects["displace"].data.polygons), bool)
+        cs.objects["displace"].data.polygons.foreach_get("use_smooth", flags)
+        assert flags.all() == smooth and flags.any() == smooth, surface
+        bpy.data.scenes.remove(cs.scene)
+
+
+def test_new_options_round_trip_through_the_command_line(maps, tmp_path):
+    import shlex
+
+    from addon.cli import build_parser
+
+    opts = _opts(maps["bricks"], tmp_path, lighting="SUN", reference_shadows=False, reference_shading="SMOOTH",
+                 wrap="CLAMP")
+    args = build_parser().parse_args(shlex.split(compare.command_line(opts))[3:])
+    assert (args.lighting, args.reference_shadows, args.reference_shading, args.wrap) == (
+        "sun", "off", "smooth", "clamp")
+    code = cli_main(["compare", maps["bricks"], "--out", str(tmp_path / "bad"), "--wrap", "clamp",
+                     "--uv-scale", "2"])
+    assert code == 2 and not (tmp_path / "bad").exists()
