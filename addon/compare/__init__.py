@@ -94,6 +94,7 @@ def iter_comparison(options, command=None):
     and every partial file, and leaves the folder as it was.
     """
     check_inputs(options)
+    made_folder = not os.path.isdir(options.out_dir)
     os.makedirs(options.out_dir, exist_ok=True)
     leftovers = report.remove_leftovers(options.out_dir)
     if leftovers:
@@ -116,6 +117,8 @@ def iter_comparison(options, command=None):
     finally:
         if not finished:
             staging.discard()
+            if made_folder and not os.listdir(options.out_dir):
+                os.rmdir(options.out_dir)  # the folder this run made goes too
 
 
 def run_comparison(options, command=None):

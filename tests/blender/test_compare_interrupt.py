@@ -57,8 +57,9 @@ def test_interrupt_leaves_nothing_under_final_names(height, tmp_path, signum, co
     rc, err, stdout = _interrupt(_command(height, out), signum)
     assert "interrupted after" in err and "comparison scene was removed" in err, err
     assert "Segmentation" not in err
-    # Nothing new in the folder: no render, sheet or metrics under a final name, no partial file left.
-    assert os.listdir(out) == [], os.listdir(out)
+    # Nothing new: no render, sheet or metrics under a final name, no partial file left, and the
+    # folder that the run made is gone too.
+    assert not out.exists(), os.listdir(out)
     assert "contact sheet:" not in stdout
     assert rc == code, (rc, err[-2000:])
 
