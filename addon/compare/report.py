@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core import sheets
-from ..core.errors import OutputExistsError
+from ..core.errors import BumpKitError, OutputExistsError
 from ..io import imageio
 from .options import angle_label, columns, reference_shading
 from .scoring import INSIDE_RADIUS
@@ -122,7 +122,7 @@ class Staging:
         finals = [os.path.join(self.out_dir, n) for n in self.names]
         missing = [n for n in self.names if not os.path.isfile(self._partial(n))]
         if missing:
-            raise OutputExistsError(f"{self.out_dir}: the partial {missing[0]} is gone; nothing was renamed")
+            raise BumpKitError(f"{self.out_dir}: the partial file of {missing[0]} is gone; nothing was renamed")
         if not overwrite:
             taken = [p for p in finals if os.path.exists(p)]
             if taken:
