@@ -346,3 +346,20 @@ def test_new_options_round_trip_through_the_command_line(maps, tmp_path):
     code = cli_main(["compare", maps["bricks"], "--out", str(tmp_path / "bad"), "--wrap", "clamp",
                      "--uv-scale", "2"])
     assert code == 2 and not (tmp_path / "bad").exists()
+
+
+def test_commit_renames_all_or_nothing(tmp_path):
+    staging = report.Staging(str(tmp_path))
+    for name in ("a.png", "metrics.json"):
+        with open(staging.path(name), "w") as fh:
+            fh.write("new " + name)
+    (tmp_path / "metrics.json").write_text("someone else's")
+    with pytest.raises(BumpKitError, match="appeared during the run"):
+        staging.commit(overwrite=False)
+    assert not (tmp_path / "a.png").exists() and (tmp_path / "metrics.json").read_text() == "someone else's"
+    staging.commit(overwrite=True)
+    assert sorted(os.listdir(tmp_path)) == ["a.png", "metrics.json"]
+    assert (tmp_path / "metrics.json").read_text() == "new metrics.json"
+    umask = os.umask(0)
+    os.umask(umask)
+    assert os.stat(tmp_path / "a.png").st_mode & 0o777 == 0o666 & ~umask
