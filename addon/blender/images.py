@@ -46,15 +46,47 @@ def image_to_array(image):
     return np.ascontiguousarray(from_blender_rows(buf.reshape(h, w, channels)))
 
 
-def height_from_image(image, channel=None):
+def file_of_image(image):
+    """The file an image was loaded from, when its pixels are still that file's
+    (unpacked, not edited, a format BumpKit reads); else None."""
+    from ..io import imageio
+
+    if image.source != "FILE" or image.packed_file is not None or image.is_dirty:
+        return None
+    path = bpy.path.abspath(image.filepath_raw or image.filepath, library=image.library)
+    if not path or not os.path.isfile(path):
+        return None
+    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
+        return None
+    return path
+
+
+def height_from_image(image, channel=None, source=None):
     """Height in [0, 1] (float32 ``(H, W)``, file order) of a Blender image.
 
-    Blender images always have RGBA; an image whose file has one channel
-    carries it in R=G=B, so the luminance equals that channel.
+    An image that still holds its file's pixels is read from the file (exact
+    codes, whatever its colour space; alpha unassociated). Otherwise its
+    pixels are used: Blender hands them over as stored, colour never
+    multiplied by alpha, whatever the image's alpha mode (tested for
+    Straight, Premultiplied, Channel Packed and None). Blender images always
+    have RGBA; an image whose file has one channel carries it in R=G=B, so
+    the luminance equals that channel. Alpha enters only with ``channel="A"``.
+
+    ``source``: None, or a list that gets ``"file"`` or ``"pixels"`` appended.
     """
+    from ..io import imageio
+
+    path = file_of_image(image)
+    if path is not None:
+        data = imageio.read_image(path, unassociated_alpha=True)
+        if source is not None:
+            source.append("file")
+        return height_from_pixels(data.pixels, channel=channel, name=path)
     pixels = image_to_array(image)
     if channel is None and pixels.shape[2] >= 3:
         pixels = pixels[:, :, :3]
+    if source is not None:
+        source.append("pixels")
     return height_from_pixels(pixels, channel=channel, name=f"image {image.name!r}")
 
 

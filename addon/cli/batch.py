@@ -3,17 +3,89 @@
 
 Each input is processed on its own: a bad one is reported and the rest go on;
 two inputs that map to one output are refused; a summary closes the run.
-Exit status: 0 all succeeded, 1 any failed, 2 usage error (from ``plan``).
+Exit status: 0 all succeeded, 1 any failed, 2 usage error (from ``plan``, or
+a run whose outputs would replace one of its own inputs: refused before any
+work).
+
+Every failure is reported, never a traceback: BumpKit's own errors, and any
+OSError (a full disk, no permission, a name too long, a folder in the way)
+with the path it concerns. An interrupt (SIGINT / SIGTERM, see
+:mod:`addon.cli.signals`) stops after the current input; the summary of what
+was done is printed and the interrupt goes on to :func:`addon.cli.main`,
+which exits 130 / 143. Outputs are written atomically (:mod:`addon.io.atomic`),
+so an interrupted input leaves nothing behind.
 """
 
 import os
 import sys
 
-from ..core.errors import BumpKitError
+from ..core.errors import BumpKitError, Interrupted
+from ..io.atomic import describe_oserror, printable
 
 
 class UsageError(BumpKitError):
     """Arguments that do not make a valid command (exit status 2)."""
+
+
+def _file_keys(path):
+    """Keys that identify a file: its real path, and (device, inode) when it exists."""
+    keys = {os.path.normcase(os.path.realpath(path))}
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError):
+        return keys
+    keys.add((info.st_dev, info.st_ino))
+    return keys
+
+
+def check_no_self_overwrite(pairs):
+    """Raise UsageError when an output is one of the run's own inputs (by real
+    path or same file): a second run of ``bake-normal maps/*.png --out-dir maps``
+    would otherwise bake over the maps the first one made."""
+    inputs = {}
+    for src, _dst in pairs:
+        for key in _file_keys(src):
+            inputs.setdefault(key, src)
+    for src, dst in pairs:
+        for key in _file_keys(dst):
+            if key in inputs:
+                raise UsageError(
+                    f"{printable(dst)} (the output of {printable(src)}) is also an input of this run "
+                    f"({printable(inputs[key])}); refusing to replace an input: choose another "
+                    "output folder or leave earlier outputs out of the inputs")
+
+
+def _prepare_out_dir(out_dir):
+    """Create ``out_dir``; returns None, or the message why it cannot be."""
+    if os.path.isdir(out_dir):
+        return None
+    if os.path.lexists(out_dir):
+        return f"{printable(out_dir)}: exists and is not a folder"
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+    except OSError as exc:
+        return f"cannot create the output folder {describe_oserror(exc.filename or out_dir, exc)}"
+    return None
+
+
+def _summary(command, ok, failed, total, interrupted=False):
+    head = f"{command}: interrupted: {len(ok)} of {total} done" if interrupted else \
+        f"{command}: {len(ok)} of {total} baked"
+    print(f"{head}, {len(failed)} failed", flush=True)
+    for _src, msg in failed:
+        print(f"  failed: {msg}", flush=True)
+
+
+def _bake_safely(bake_one, src, dst, options):
+    """``(result, None)`` or ``(None, message)``: every reportable failure becomes a message."""
+    try:
+        return bake_one(src, dst, options), None
+    except BumpKitError as exc:
+        return None, str(exc)
+    except MemoryError:
+        return None, f"{printable(src)}: not enough memory for this image"
+    except OSError as exc:
+        return None, describe_oserror(exc.filename or dst, exc)
 
 
 def run_batch(command, args, plan, bake_one):
@@ -29,40 +101,40 @@ def run_batch(command, args, plan, bake_one):
 
     try:
         pairs, options = plan(args)
+        check_no_self_overwrite(pairs)
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
-    out_dir = getattr(args, "out_dir", None)
-    if out_dir and not os.path.isdir(out_dir):
-        if os.path.exists(out_dir):
-            print(f"bumpkit {command}: error: {out_dir}: exists and is not a folder", file=sys.stderr)
-            return 2
-        os.makedirs(out_dir, exist_ok=True)
     ok, failed = [], []
-    seen = {}
     total = len(pairs)
-    for i, (src, dst) in enumerate(pairs, 1):
-        progress(f"[{i}/{total}] {src} -> {dst}")
-        key = os.path.normcase(os.path.abspath(dst))
-        if key in seen:
-            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
-        seen[key] = src
-        try:
-            result = bake_one(src, dst, options)
-        except BumpKitError as exc:
-            msg = str(exc)
-        except MemoryError:
-            msg = f"{src}: not enough memory for this image"
-        else:
-            progress(f"[{i}/{total}] ok: {result}")
-            ok.append(dst)
-            continue
-        progress(f"[{i}/{total}] FAILED: {msg}")
-        failed.append((src, msg))
-    print(f"{command}: {len(ok)} of {total} baked, {len(failed)} failed")
-    for _src, msg in failed:
-        print(f"  failed: {msg}")
+    out_dir = getattr(args, "out_dir", None)
+    problem = _prepare_out_dir(out_dir) if out_dir else None
+    if problem:
+        print(f"bumpkit {command}: error: {problem}", file=sys.stderr)
+        failed = [(src, f"{printable(src)}: {problem}") for src, _dst in pairs]
+        _summary(command, ok, failed, total)
+        return 1
+    seen = {}
+    try:
+        for i, (src, dst) in enumerate(pairs, 1):
+            progress(f"[{i}/{total}] {printable(src)} -> {printable(dst)}")
+            key = os.path.normcase(os.path.abspath(dst))
+            if key in seen:
+                msg = f"{printable(dst)}: same output as input {printable(seen[key])}; rename one of them"
+                progress(f"[{i}/{total}] FAILED: {msg}")
+                failed.append((src, msg))
+                continue
+            seen[key] = src
+            result, msg = _bake_safely(bake_one, src, dst, options)
+            if msg is None:
+                progress(f"[{i}/{total}] ok: {result}")
+                ok.append(dst)
+            else:
+                progress(f"[{i}/{total}] FAILED: {msg}")
+                failed.append((src, msg))
+    except (Interrupted, KeyboardInterrupt) as exc:
+        _summary(command, ok, failed, total, interrupted=True)
+        exc.progress = (len(ok), total)
+        raise
+    _summary(command, ok, failed, total)
     return 1 if failed else 0

@@ -313,11 +313,12 @@ def check_layout(layout):
     """Raise BumpKitError if ``layout`` is not a usable atlas layout."""
     if not isinstance(layout, dict) or layout.get("format") != LAYOUT_FORMAT:
         raise BumpKitError("not a BumpKit distance-atlas layout (format key missing)")
-    if layout.get("version", 0) > LAYOUT_VERSION:
+    if not isinstance(layout.get("version", 0), int) or layout.get("version", 0) > LAYOUT_VERSION:
         raise BumpKitError(f"distance-atlas layout version {layout.get('version')} is newer than this BumpKit")
     for key in ("slices", "tile_width", "tile_height", "border"):
-        if int(layout.get(key, -1)) < (0 if key == "border" else 1):
-            raise BumpKitError(f"distance-atlas layout: bad {key} {layout.get(key)!r}")
+        value = layout.get(key, -1)
+        if not isinstance(value, int) or isinstance(value, bool) or value < (0 if key == "border" else 1):
+            raise BumpKitError(f"distance-atlas layout: bad {key} {value!r}")
     return layout
 
 

@@ -22,6 +22,11 @@ class OutputExistsError(BumpKitError):
     """Refusing to replace an existing file or datablock without being asked."""
 
 
+class OutputWriteError(BumpKitError):
+    """An output that could not be written completely (full disk, no permission,
+    a folder in the way, a name too long, a write that did not read back)."""
+
+
 class MeshError(BumpKitError):
     """A mesh that cannot be processed (no UVs, no faces, ...)."""
 

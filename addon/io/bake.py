@@ -7,6 +7,7 @@ and the file bake checks that the output may be written before it reads the
 input, so that a refusal writes nothing and costs nothing.
 """
 
+import math
 import os
 import time
 
@@ -24,13 +25,21 @@ def resolve_strength(strength=None, height_scale=None, texel_size=None):
 
     Giving both forms, or only one of height_scale / texel_size, is an error.
     """
+    for label, value in (("strength", strength), ("height scale", height_scale), ("texel size", texel_size)):
+        if value is not None and not math.isfinite(value):
+            raise BumpKitError(f"the {label} must be a finite number (got {value})")
+    if texel_size is not None and not texel_size > 0:
+        raise BumpKitError(f"the texel size must be positive (got {texel_size})")
     physical = height_scale is not None or texel_size is not None
     if physical and strength is not None:
         raise BumpKitError("give either a strength or a height scale with a texel size, not both")
     if physical:
         if height_scale is None or texel_size is None:
             raise BumpKitError("a height scale needs a texel size (and the other way round)")
-        return heightmap.strength_from_physical(height_scale, texel_size)
+        k = heightmap.strength_from_physical(height_scale, texel_size)
+        if not math.isfinite(k):
+            raise BumpKitError(f"height scale / texel size = {height_scale} / {texel_size} is not a finite strength")
+        return k
     return 1.0 if strength is None else float(strength)
 
 
@@ -104,9 +113,9 @@ def bake_normal_file(in_path, out_path, *, channel=None, overwrite=False, streng
     heightmap.check_options(opts["method"], opts["wrap"], opts["convention"], opts["hybrid"], opts["bits"])
     imageio.check_bits(out_path, opts["bits"])
     imageio.check_writable(out_path, overwrite)
-    if os.path.abspath(in_path) == os.path.abspath(out_path):
+    if os.path.realpath(in_path) == os.path.realpath(out_path):
         raise BumpKitError(f"{out_path}: the output would replace its own input")
-    data = imageio.read_image(in_path)
+    data = imageio.read_image(in_path, unassociated_alpha=True)
     height = height_from_pixels(data.pixels, channel=channel, name=in_path)
     del data  # the stored pixels are not needed any more: keeps peak memory down
     size = (height.shape[1], height.shape[0])

@@ -20,6 +20,7 @@ an image to a file (:func:`write_atlas_file`) writes the plain one-channel
 atlas.
 """
 
+import hashlib
 import json
 import os
 
@@ -27,12 +28,17 @@ import numpy as np
 
 from ..core import distance as core
 from ..core.errors import BumpKitError, OutputExistsError
-from .imageio import check_bits, check_writable, output_extension, read_height, read_image, write_image
+from . import atomic
+from .imageio import _encoded, check_bits, check_writable, image_writer, output_extension, read_height, read_image
 
 LAYOUT_KEY = "bumpkit:distance_layout"
 LAYOUT_PROP = "bumpkit_distance_layout"
 SOURCE_PROP = "bumpkit_height_source"
 GATHER_PROP = "bumpkit_atlas_gather"  # as nodes.ppdm.GATHER_PROP
+#: Content hash of the height (and options) a cached image was made from.
+HASH_PROP = "bumpkit_height_hash"
+#: Content hash of the cached image's own pixels, checked before reuse.
+PIXELS_PROP = "bumpkit_pixels_hash"
 #: Room for a ".001" suffix inside Blender 4.x's 63-byte names.
 MAX_NAME_FREE = 59
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
@@ -40,6 +46,32 @@ MAX_ATLAS_WIDTH = 16384
 #: Largest tile side chosen by itself (size=None): 16 x 512 x 512 voxels bake
 #: in seconds and the RGBA atlas stays near 70 MB; Donnelly used 256.
 DEFAULT_MAX_TILE = 512
+
+
+def content_hash(array, **options):
+    """SHA-256 of an array's shape, type and values and of the options that made it.
+
+    The caches (distance atlas, cone map) store it and are reused only when
+    the height they would be made from hashes the same (same pixels, same
+    options); the atlas files store the hash of their own values too, so that
+    a file edited after baking is refused.
+    """
+    array = np.ascontiguousarray(array)
+    digest = hashlib.sha256()
+    digest.update(f"{array.shape}|{array.dtype.str}|".encode())
+    digest.update(json.dumps(options, sort_keys=True).encode())
+    digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def _stored_values(atlas, out_path, bits):
+    """The atlas as it reads back from ``out_path`` (codes / top or half), float32 (h, w)."""
+    from ..core.image import normalize_pixels
+
+    data, type_name = _encoded(out_path, atlas, bits)
+    if type_name == "half":
+        data = data.astype(np.float16)
+    return normalize_pixels(data)[:, :, 0]
 
 
 def sidecar_path(path):
@@ -116,7 +148,8 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
     check_writable(side, overwrite)
     height = read_height(in_path, channel=channel)
     atlas, layout = bake_atlas(height, slices, size, wrap)
-    layout = dict(layout, source=os.path.basename(in_path))
+    layout = dict(layout, source=os.path.basename(in_path),
+                  source_hash=content_hash(height, slices=int(slices), size=size, wrap=wrap))
     return write_atlas_arrays(atlas, layout, out_path, bits=bits, overwrite=overwrite)
 
 
@@ -128,15 +161,22 @@ def write_atlas_arrays(atlas, layout, out_path, bits=16, overwrite=False):
     check_writable(out_path, overwrite)
     check_writable(side, overwrite)
     core.unpack_atlas(atlas, layout)  # refuses an atlas that does not fit its layout
-    layout = dict(layout, bits=int(bits))
+    layout = dict(layout, bits=int(bits), atlas_hash=content_hash(_stored_values(atlas, out_path, bits)))
     text = core.layout_to_json(layout)
-    write_image(out_path, atlas, bits=bits, overwrite=overwrite,
-                metadata={LAYOUT_KEY: text, "ImageDescription": text})
-    tmp = side + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(layout, fh, indent=2, sort_keys=True)
-        fh.write("\n")
-    os.replace(tmp, side)
+    write, verify = image_writer(out_path, atlas, bits=bits,
+                                 metadata={LAYOUT_KEY: text, "ImageDescription": text})
+    side_text = json.dumps(layout, indent=2, sort_keys=True) + "\n"
+
+    def verify_side(tmp):
+        with open(tmp, "rb") as fh:
+            if fh.read() != side_text.encode("utf-8"):
+                raise BumpKitError(f"{side}: the written sidecar does not read back (disk full?)")
+
+    # The atlas and its sidecar appear together or not at all.
+    with atomic.outputs([out_path, side], overwrite, verify=[verify, verify_side]) as (tmp, tmp_side):
+        write(tmp)
+        with open(tmp_side, "w", encoding="utf-8") as fh:
+            fh.write(side_text)
     return layout
 
 
@@ -149,29 +189,65 @@ def write_atlas_file(atlas_image, layout, out_path, bits=16, overwrite=False):
     return os.fspath(out_path)
 
 
-def read_layout(path):
-    """Layout of an atlas file: from its metadata, else from its sidecar."""
+def _sidecar_layout(side):
+    try:
+        with open(side, encoding="utf-8") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BumpKitError(f"{side}: cannot read the sidecar ({exc})") from exc
+    try:
+        return core.layout_from_json(text)
+    except BumpKitError as exc:
+        raise BumpKitError(f"{side}: {exc}") from exc
+
+
+def read_layout(path, data=None):
+    """Layout of an atlas file: from its metadata, else from its sidecar.
+
+    Where both exist they must agree: an atlas whose sidecar was edited (or
+    replaced by another atlas') is refused.
+    """
     path = os.fspath(path)
-    data = read_image(path)
+    data = read_image(path) if data is None else data
+    side = sidecar_path(path)
+    layout = None
     for key in (LAYOUT_KEY, "ImageDescription"):
         text = data.metadata.get(key)
         if isinstance(text, str) and core.LAYOUT_FORMAT in text:
-            return core.layout_from_json(text)
-    side = sidecar_path(path)
-    if os.path.isfile(side):
-        with open(side, encoding="utf-8") as fh:
-            return core.layout_from_json(fh.read())
-    raise BumpKitError(f"{path}: no distance-atlas layout in its metadata and no sidecar {side}")
+            try:
+                layout = core.layout_from_json(text)
+            except BumpKitError as exc:
+                raise BumpKitError(f"{path}: {exc}") from exc
+            break
+    if layout is None:
+        if not os.path.isfile(side):
+            raise BumpKitError(f"{path}: no distance-atlas layout in its metadata and no sidecar {side}")
+        return _sidecar_layout(side)
+    if os.path.isfile(side) and _sidecar_layout(side) != layout:
+        raise BumpKitError(f"{side}: the sidecar does not match the layout stored in {path} "
+                           "(edited, or another atlas' sidecar); refusing to use either")
+    return layout
 
 
 def read_atlas(path):
-    """``(atlas float32 (h, w) in [0, 1], layout)`` of an atlas file."""
-    data = read_image(path)
-    layout = read_layout(path)
+    """``(atlas float32 (h, w) in [0, 1], layout)`` of an atlas file.
+
+    Refuses an atlas whose values no longer hash to the ``atlas_hash`` it was
+    written with (edited after baking), or that does not fit its layout.
+    """
     from ..core.image import normalize_pixels
 
+    data = read_image(path)
+    layout = read_layout(path, data)
     atlas = normalize_pixels(data.pixels)[:, :, 0]
-    core.unpack_atlas(atlas, layout)  # checks the size against the layout
+    try:
+        core.unpack_atlas(atlas, layout)  # checks the size against the layout
+    except BumpKitError as exc:
+        raise BumpKitError(f"{path}: {exc}") from exc
+    expected = layout.get("atlas_hash")
+    if expected is not None and content_hash(atlas) != expected:
+        raise BumpKitError(f"{path}: the atlas values do not match the hash it was baked with "
+                           "(edited after baking); bake it again")
     return atlas, layout
 
 
@@ -218,6 +294,41 @@ def _gather_image(name, quads, refill):
     return array_to_image(unique, quads, float_buffer=True, non_color=True, alpha_mode="CHANNEL_PACKED")
 
 
+def _image_values(image):
+    """The float pixels of a Blender image exactly as stored (flat float32)."""
+    buf = np.empty(image.size[0] * image.size[1] * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    return buf
+
+
+def _cache_state(existing, options_match, height_hash, overwrite):
+    """What to do with a cached image: 'reuse', 'refill' (ours, stale or asked
+    to) or 'new' (none, or made with other options / for another image).
+
+    A cache whose pixels no longer hash to what it was baked with (edited, or
+    a tampered .blend) is refused unless ``overwrite``: it would render wrong.
+    """
+    if existing is None or not options_match:
+        return "new"
+    if overwrite or existing.get(HASH_PROP) != height_hash:
+        return "refill"  # asked to, or the height changed since: the cache is stale
+    if existing.get(PIXELS_PROP) != content_hash(_image_values(existing)):
+        raise BumpKitError(f"image {existing.name!r}: its pixels were changed after baking (or the "
+                           "file was tampered with); rebake it with Overwrite, or remove it")
+    return "reuse"
+
+
+def _store_cache(image, height_hash):
+    image[HASH_PROP] = height_hash
+    image[PIXELS_PROP] = content_hash(_image_values(image))
+    image[GATHER_PROP] = 1
+    # Kept with the .blend: a generated image is lost on save otherwise.
+    try:
+        image.pack()
+    except RuntimeError:
+        pass
+
+
 def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", overwrite=False, channel=None):
     """The distance atlas of a Blender height image, baked when missing.
 
@@ -248,30 +359,28 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     name = atlas_name(height_image, slices, None if size is None else tile)
     existing = bpy.data.images.get(name)
     layout = image_layout(existing)
-    matches = (
+    options_match = (
         layout is not None
         and layout["slices"] == int(slices)
         and (layout["tile_height"], layout["tile_width"]) == tuple(tile)
         and layout.get("wrap") == wrap
+        and layout.get("channel", "AUTO") == (channel or "AUTO")
         and existing.get(SOURCE_PROP) == height_image.name
     )
-    if matches and not overwrite:
-        return existing, layout
     height = height_from_image(height_image, channel=channel)
+    height_hash = content_hash(height, slices=int(slices), tile=list(tile), wrap=wrap, channel=channel)
+    state = _cache_state(existing, options_match, height_hash, overwrite)
+    if state == "reuse":
+        return existing, layout
     atlas, layout = bake_atlas(height, slices, tile, wrap)
-    layout = dict(layout, source=height_image.name)
+    layout = dict(layout, source=height_image.name, channel=channel or "AUTO")
     # RGBA gather packing: the shader reads a bilinear footprint in one
     # Closest lookup (R stays the plain atlas; see core.distance.gather_quads).
     quads = core.gather_quads(atlas)
-    image = _gather_image(name, quads, refill=matches)
+    image = _gather_image(name, quads, refill=(state == "refill"))
     image[LAYOUT_PROP] = core.layout_to_json(layout)
     image[SOURCE_PROP] = height_image.name
-    image[GATHER_PROP] = 1
-    # Kept with the .blend: a generated image is lost on save otherwise.
-    try:
-        image.pack()
-    except RuntimeError:
-        pass
+    _store_cache(image, height_hash)
     return image, layout
 
 
@@ -302,24 +411,27 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     if existing is not None and existing.get(CONE_PROP):
         try:
             layout = json.loads(existing[CONE_PROP])
-        except ValueError:
+        except (TypeError, ValueError):
             layout = None
-    matches = (layout is not None and layout.get("wrap") == wrap and existing.get(SOURCE_PROP) == height_image.name
-               and (layout["tile_height"], layout["tile_width"]) == tuple(height_image.size)[::-1])
-    if matches and not overwrite:
-        return existing, layout
+    try:
+        options_match = (isinstance(layout, dict) and layout.get("wrap") == wrap
+                         and existing.get(SOURCE_PROP) == height_image.name
+                         and layout.get("channel", "AUTO") == (channel or "AUTO")
+                         and (layout["tile_height"], layout["tile_width"]) == tuple(height_image.size)[::-1])
+    except KeyError:
+        options_match = False
     height = height_from_image(height_image, channel=channel)
+    height_hash = content_hash(height, radius=int(radius), wrap=wrap, channel=channel)
+    state = _cache_state(existing, options_match, height_hash, overwrite)
+    if state == "reuse":
+        return existing, layout
     cones = core.cone_ratios(height, radius=radius, wrap=wrap)
     atlas, layout = core.pack_atlas(np.stack([height, cones]), wrap=wrap)
     layout = dict(layout, content="tile 0: height h, tile 1: cone ratio (texels per unit h)", radius=int(radius),
-                  normalisation="none (float)", source=height_image.name)
+                  normalisation="none (float)", source=height_image.name, channel=channel or "AUTO")
     quads = core.gather_quads(atlas)
-    image = _gather_image(name, quads, refill=matches)
+    image = _gather_image(name, quads, refill=(state == "refill"))
     image[CONE_PROP] = json.dumps(layout, sort_keys=True)
     image[SOURCE_PROP] = height_image.name
-    image[GATHER_PROP] = 1
-    try:
-        image.pack()
-    except RuntimeError:
-        pass
+    _store_cache(image, height_hash)
     return image, layout

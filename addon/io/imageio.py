@@ -1,10 +1,16 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Image files through OpenImageIO, the module bundled with Blender.
 
-Rows stay in file order (row 0 = top of the image). Writes are atomic: the
-data goes to a temporary file in the destination folder, which is renamed
-over the destination only when complete. Existing files are never replaced
-unless ``overwrite=True``.
+Rows stay in file order (row 0 = top of the image). Writes go through
+:mod:`addon.io.atomic`: the data goes to a temporary file in the destination
+folder, is decoded back and compared with what was meant (OpenImageIO's PNG
+writer does not report a full disk), and only then renamed over the
+destination. Existing files are never replaced unless ``overwrite=True``.
+
+Reads refuse, before opening, anything that is not a regular, non-empty,
+readable file (a FIFO or ``/dev/zero`` would never end), and every read keeps
+alpha unassociated: colour is never multiplied by alpha, so a height never
+depends on transparency (docs/conventions.md).
 
 OpenImageIO is imported lazily: inside Blender its bundled module is on the
 path; with the bpy wheel, the project's launcher (a ``.pth`` file written by
@@ -12,18 +18,25 @@ path; with the bpy wheel, the project's launcher (a ``.pth`` file written by
 """
 
 import os
-import tempfile
+import stat
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.errors import ImageReadError, OutputExistsError, BumpKitError
+from ..core.errors import BumpKitError, ImageReadError, OutputWriteError
 from ..core.image import height_from_pixels
+from . import atomic
 
 READ_EXTENSIONS = (".png", ".tif", ".tiff", ".exr")
 WRITE_FORMATS = {"png": ".png", "tif": ".tif", "tiff": ".tif", "exr": ".exr"}
 # Bit depths each format can store: 32 means float (16 in EXR means half).
 FORMAT_BITS = {".png": (8, 16), ".tif": (8, 16, 32), ".tiff": (8, 16, 32), ".exr": (16, 32)}
+#: Largest image read (texels x channels): 16384^2 RGBA. A header that claims
+#: more is refused before any pixel memory is taken.
+MAX_VALUES = 16384 * 16384 * 4
+#: Written images up to this many bytes are decoded whole and compared after
+#: writing; larger ones have their header and last scanline checked.
+FULL_VERIFY_BYTES = 64 << 20
 
 
 def oiio():
@@ -145,30 +158,49 @@ def _native(spec_format):
     return "float", 32, True
 
 
-def read_image(path, unassociated_alpha=False):
+def check_readable(path):
+    """Refuse, before opening it, a path that is not a regular, non-empty,
+    readable image file of a supported format; returns the path as text."""
+    path = atomic.check_name(os.fspath(path))
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise ImageReadError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ImageReadError(atomic.describe_oserror(path, exc)) from exc
+    if stat.S_ISDIR(info.st_mode):
+        raise ImageReadError(f"{path}: is a folder, not an image")
+    if not stat.S_ISREG(info.st_mode):
+        raise ImageReadError(f"{path}: not a regular file (a FIFO, device or socket); refusing to read it")
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in READ_EXTENSIONS:
+        raise ImageReadError(
+            f"{path}: unsupported format {ext or '(no extension)'}; "
+            f"use one of {', '.join(READ_EXTENSIONS)}"
+        )
+    if info.st_size == 0:
+        raise ImageReadError(f"{path}: the file is empty (0 bytes)")
+    if not os.access(path, os.R_OK):
+        raise ImageReadError(f"{path}: permission denied")
+    return path
+
+
+def read_image(path, unassociated_alpha=True):
     """Read an image file as stored.
 
     Parameters
     ----------
     path : str or os.PathLike
     unassociated_alpha : bool
-        Keep RGB independent of alpha (for hybrid maps, where alpha is data).
+        Keep RGB independent of alpha (the default: heights and hybrid maps
+        hold data, never colour multiplied by coverage). False gives
+        OpenImageIO's own behaviour (RGB multiplied by alpha).
 
     Raises
     ------
     ImageReadError for a missing, truncated, unsupported or unreadable file.
     """
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    if not os.path.exists(path):
-        raise ImageReadError(f"{path}: no such file")
-    if os.path.isdir(path):
-        raise ImageReadError(f"{path}: is a folder, not an image")
-    if ext not in READ_EXTENSIONS:
-        raise ImageReadError(
-            f"{path}: unsupported format {ext or '(no extension)'}; "
-            f"use one of {', '.join(READ_EXTENSIONS)}"
-        )
+    path = check_readable(path)
     io = _import_oiio()
     if io is None and _blender_available():
         return _read_with_blender(path)
@@ -184,6 +216,10 @@ def read_image(path, unassociated_alpha=False):
         spec = inp.spec()
         if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
             raise ImageReadError(f"{path}: the image is empty")
+        if spec.width * spec.height * spec.nchannels > MAX_VALUES:
+            raise ImageReadError(
+                f"{path}: the header claims {spec.width} x {spec.height} x {spec.nchannels} values, "
+                f"more than the {MAX_VALUES} BumpKit reads; refusing to read it")
         fmt, bits, is_float = _native(spec.format)
         pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
         err = inp.geterror() if inp.has_error else ""
@@ -208,8 +244,8 @@ def read_image(path, unassociated_alpha=False):
 
 
 def read_height(path, channel=None):
-    """Height in [0, 1], float32 ``(H, W)`` in file row order."""
-    data = read_image(path)
+    """Height in [0, 1], float32 ``(H, W)`` in file row order (alpha never multiplied in)."""
+    data = read_image(path, unassociated_alpha=True)
     return height_from_pixels(data.pixels, channel=channel, name=os.fspath(path))
 
 
@@ -231,38 +267,17 @@ def check_bits(path, bits):
 
 
 def check_writable(path, overwrite=False):
-    """Refuse an existing output unless ``overwrite`` (the file stays untouched)."""
-    path = os.fspath(path)
-    if os.path.exists(path) and not overwrite:
-        raise OutputExistsError(f"{path}: exists; refusing to overwrite (ask with --overwrite)")
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise BumpKitError(f"{path}: the folder {folder} does not exist")
+    """Refuse an output that may not or cannot be written (see :func:`atomic.check_writable`)."""
+    atomic.check_writable(path, overwrite)
 
 
-def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociated_alpha=False):
-    """Write ``pixels`` atomically.
-
-    Parameters
-    ----------
-    path : str or os.PathLike; the format follows the extension.
-    pixels : ndarray (H, W) or (H, W, C), file row order. Integer arrays of the
-        target depth are written as they are; float arrays are written as
-        float (bits 32, or half for EXR with bits 16), or, for integer depths,
-        must already be in [0, 1] and are rounded to the nearest code.
-    bits : 8, 16 or 32
-    metadata : dict of str to str/int/float, stored in the file's header.
-    unassociated_alpha : bool
-        Store RGB as given, not divided by alpha (alpha is data).
-    """
-    path = os.fspath(path)
-    check_bits(path, bits)
-    check_writable(path, overwrite)
+def _encoded(path, pixels, bits):
+    """``(data (H, W, C), type name)`` of what will be stored for ``pixels``."""
     ext = output_extension(path)
     pixels = np.asarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
-    h, w, c = pixels.shape
+    h, w, _c = pixels.shape
     if h == 0 or w == 0:
         raise BumpKitError(f"{path}: refusing to write an empty image")
     if bits == 32 or (ext == ".exr"):
@@ -278,6 +293,74 @@ def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociat
         else:
             raise BumpKitError(f"{path}: cannot store {pixels.dtype} data as {bits}-bit")
         type_name = _TYPE_FOR_BITS[bits]
+    return data, type_name
+
+
+def _encode(tmp, spec, data):
+    """Write ``data`` to ``tmp`` with OpenImageIO; False (and the message) when it says it failed."""
+    io = oiio()
+    out = io.ImageOutput.create(tmp)
+    if out is None:
+        return False, io.geterror().strip()
+    if not out.open(tmp, spec):
+        return False, out.geterror().strip()
+    # In blocks of rows: a whole-image write makes OpenImageIO hold a
+    # second copy of the image (about +70 MiB for a 4096^2 16-bit RGB PNG).
+    h, w, c = data.shape
+    ok = True
+    step = max(1, (1 << 22) // max(1, w * c * data.itemsize))
+    for y0 in range(0, h, step):
+        y1 = min(h, y0 + step)
+        ok = out.write_scanlines(y0, y1, 0, np.ascontiguousarray(data[y0:y1]))
+        if not ok:
+            break
+    ok = out.close() and ok
+    return ok, ("" if ok else out.geterror().strip())
+
+
+def _verify(path, tmp, data, type_name, unassociated_alpha):
+    """Decode ``tmp`` back and compare with ``data`` (whole, or header + last row
+    for big images); raises OutputWriteError naming ``path``."""
+    io = oiio()
+    h, w, c = data.shape
+    config = io.ImageSpec()
+    if unassociated_alpha:
+        config.attribute("oiio:UnassociatedAlpha", 1)
+    inp = io.ImageInput.open(tmp, config)
+    if inp is None:
+        raise OutputWriteError(f"{path}: the written file does not read back "
+                               f"({io.geterror().strip()}; disk full?)")
+    try:
+        spec = inp.spec()
+        if (spec.width, spec.height, spec.nchannels) != (w, h, c):
+            raise OutputWriteError(f"{path}: the written file reads back as {spec.width} x {spec.height} "
+                                   f"x {spec.nchannels}, not {w} x {h} x {c}")
+        fmt = "float" if type_name in ("half", "float") else type_name
+        if data.nbytes <= FULL_VERIFY_BYTES:
+            back, expected = inp.read_image(0, 0, 0, c, fmt), data
+        else:
+            back, expected = inp.read_scanline(h - 1, 0, fmt), data[h - 1]
+        err = inp.geterror() if inp.has_error else ""
+    finally:
+        inp.close()
+        io.geterror()
+    if back is None or err:
+        raise OutputWriteError(f"{path}: the written file is truncated or corrupt "
+                               f"({(err or 'read failed').strip()}; disk full?)")
+    if type_name == "half":
+        expected = expected.astype(np.float16).astype(np.float32)
+    back = np.asarray(back).reshape(np.shape(expected))
+    if not np.array_equal(back, expected, equal_nan=np.issubdtype(back.dtype, np.floating)):
+        raise OutputWriteError(f"{path}: the written file does not read back as written (disk full?)")
+
+
+def image_writer(path, pixels, bits=8, metadata=None, unassociated_alpha=False):
+    """``(write(tmp), verify(tmp))`` for :func:`atomic.outputs`; checks everything first."""
+    path = os.fspath(path)
+    check_bits(path, bits)
+    data, type_name = _encoded(path, pixels, bits)
+    h, w, c = data.shape
+    ext = output_extension(path)
     io = oiio()
     spec = io.ImageSpec(w, h, c, type_name)
     if c == 4:
@@ -290,32 +373,42 @@ def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociat
         spec.attribute("compression", "zip")
     for key, value in (metadata or {}).items():
         spec.attribute(str(key), value if isinstance(value, (int, float)) else str(value))
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".bumpkit-", suffix=ext, dir=folder)
-    os.close(fd)
-    try:
-        out = io.ImageOutput.create(tmp)
-        if out is None:
-            raise BumpKitError(f"{path}: cannot create a writer ({io.geterror().strip()})")
-        if not out.open(tmp, spec):
-            raise BumpKitError(f"{path}: cannot open for writing ({out.geterror().strip()})")
-        # In blocks of rows: a whole-image write makes OpenImageIO hold a
-        # second copy of the image (about +70 MiB for a 4096^2 16-bit RGB PNG).
-        ok = True
-        step = max(1, (1 << 22) // max(1, w * c * data.itemsize))
-        for y0 in range(0, h, step):
-            y1 = min(h, y0 + step)
-            ok = out.write_scanlines(y0, y1, 0, np.ascontiguousarray(data[y0:y1]))
-            if not ok:
-                break
-        ok = out.close() and ok
+
+    def write(tmp):
+        ok, message = _encode(tmp, spec, data)
         if not ok:
-            raise BumpKitError(f"{path}: write failed ({out.geterror().strip()})")
-        if not overwrite and os.path.exists(path):
-            raise OutputExistsError(f"{path}: appeared while writing; refusing to overwrite")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+            raise OutputWriteError(f"{path}: write failed ({message or 'no reason given'})")
+
+    def verify(tmp):
+        _verify(path, tmp, data, type_name, unassociated_alpha)
+
+    return write, verify
+
+
+def write_image(path, pixels, bits=8, overwrite=False, metadata=None, unassociated_alpha=False):
+    """Write ``pixels`` atomically, verified by a read-back before the rename.
+
+    Parameters
+    ----------
+    path : str or os.PathLike; the format follows the extension.
+    pixels : ndarray (H, W) or (H, W, C), file row order. Integer arrays of the
+        target depth are written as they are; float arrays are written as
+        float (bits 32, or half for EXR with bits 16), or, for integer depths,
+        must already be in [0, 1] and are rounded to the nearest code.
+    bits : 8, 16 or 32
+    metadata : dict of str to str/int/float, stored in the file's header.
+    unassociated_alpha : bool
+        Store RGB as given, not divided by alpha (alpha is data).
+
+    Raises
+    ------
+    OutputWriteError (full disk, permissions, a folder in the way, ...),
+    OutputExistsError; the destination is untouched then.
+    """
+    path = os.fspath(path)
+    check_bits(path, bits)
+    check_writable(path, overwrite)
+    write, verify = image_writer(path, pixels, bits, metadata, unassociated_alpha)
+    with atomic.outputs([path], overwrite, verify=[verify]) as (tmp,):
+        write(tmp)
     return path

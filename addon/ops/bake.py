@@ -12,7 +12,6 @@ a file on disk (exact codes, whatever its colour space); otherwise from its
 pixels, which Blender may have colour-managed unless the image is Non-Color.
 """
 
-import os
 
 import bpy
 import numpy as np
@@ -21,7 +20,6 @@ from ..io import imageio
 from ..blender import images
 from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from ..core.errors import BumpKitError
-from ..core.image import height_from_pixels
 
 _METHODS = [
     ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
@@ -45,25 +43,11 @@ _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance
 _PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
 
 
-def _file_height(image, channel):
-    """Height from the image's file, or None when the pixels must be used."""
-    if image.source != "FILE" or image.packed_file is not None or image.is_dirty:
-        return None
-    path = bpy.path.abspath(image.filepath_raw or image.filepath)
-    if not path or not os.path.isfile(path):
-        return None
-    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
-        return None
-    data = imageio.read_image(path)
-    return height_from_pixels(data.pixels, channel=channel, name=path)
-
-
 def height_of_image(image, channel=None):
     """``(height (H, W) float32 file order, source description)`` of a Blender image."""
-    height = _file_height(image, channel)
-    if height is not None:
-        return height, "file"
-    return images.height_from_image(image, channel=channel), "pixels"
+    source = []
+    height = images.height_from_image(image, channel=channel, source=source)
+    return height, source[0]
 
 
 class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
@@ -154,6 +138,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
             kwargs = dict(height_scale=self.height_scale, texel_size=self.texel_size)
         else:
             kwargs = dict(strength=self.strength)
+        resolve_strength(**kwargs)  # refuses what the command line refuses, before reading
         channel = None if self.channel == "AUTO" else self.channel
         height, read_from = height_of_image(source, channel)
         encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,

@@ -245,6 +245,7 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
     from ..blender import images
     from ..ui import preferences
     from ..core import heightmap
+    from ..io.bake import resolve_strength
     from .bake import height_of_image
 
     src = bpy.data.images.get(image)
@@ -258,10 +259,14 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
         raise BumpKitError(f"the output image {name!r} would replace the height image")
     if bpy.data.images.get(name) is not None and not overwrite:
         raise BumpKitError(f"image {name!r} already exists; refusing to replace it (turn on Overwrite)")
+    # The same refusals as the operator and the command line, before any work.
+    if height_scale is not None or texel_size is not None:
+        strength = resolve_strength(None, height_scale, texel_size)
+    else:
+        strength = resolve_strength(strength)
+    heightmap.check_options(method, wrap, convention, hybrid, bits)
     yield 0.0, f"Reading {src.name}"
     height, read_from = height_of_image(src, channel)
-    if height_scale is not None and texel_size:
-        strength = heightmap.strength_from_physical(height_scale, texel_size)
     out = None
     for fraction, out in bake_in_bands(height, method=method, strength=strength, wrap=wrap, invert=invert,
                                        convention=convention, hybrid=hybrid, bits=bits):
