@@ -25,7 +25,6 @@ image is first written to a float EXR in BumpKit's user folder
 
 import hashlib
 import os
-import tempfile
 
 import bpy
 import numpy as np
@@ -132,7 +131,9 @@ def _user_folder():
             return bpy.utils.extension_path_user(package, path="osl_textures", create=True)
         except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
             pass
-    return os.path.join(tempfile.gettempdir(), "bumpkit-osl")
+    from ..io.atomic import private_temp_folder
+
+    return private_temp_folder("osl")  # per user and per process: nobody else can plant a file there
 
 
 def add_parallax_script_node(tree, technique, height_image=None, *, height_file=None, uv_socket=None,

@@ -56,11 +56,12 @@ def check_no_self_overwrite(pairs):
 
 
 def _prepare_out_dir(out_dir):
-    """Create ``out_dir``; returns None, or the message why it cannot be."""
+    """Create ``out_dir``; returns None, or the message why it cannot be (a
+    file in the way is a UsageError: an impossible option)."""
     if os.path.isdir(out_dir):
         return None
     if os.path.lexists(out_dir):
-        return f"{printable(out_dir)}: exists and is not a folder"
+        raise UsageError(f"{printable(out_dir)}: exists and is not a folder")
     try:
         os.makedirs(out_dir, exist_ok=True)
     except OSError as exc:
@@ -102,13 +103,13 @@ def run_batch(command, args, plan, bake_one):
     try:
         pairs, options = plan(args)
         check_no_self_overwrite(pairs)
+        out_dir = getattr(args, "out_dir", None)
+        problem = _prepare_out_dir(out_dir) if out_dir else None
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
     ok, failed = [], []
     total = len(pairs)
-    out_dir = getattr(args, "out_dir", None)
-    problem = _prepare_out_dir(out_dir) if out_dir else None
     if problem:
         print(f"bumpkit {command}: error: {problem}", file=sys.stderr)
         failed = [(src, f"{printable(src)}: {problem}") for src, _dst in pairs]

@@ -27,6 +27,7 @@ import hashlib
 import os
 import re
 import signal
+import tempfile
 import threading
 
 from ..core.errors import BumpKitError, OutputExistsError, OutputWriteError
@@ -134,6 +135,21 @@ def remove_stale(folder):
             os.unlink(os.path.join(folder, name))
             removed.append(name)
     return removed
+
+
+_PRIVATE_FOLDERS = {}
+
+
+def private_temp_folder(purpose):
+    """A temporary folder of this user and this process only (mode 0700, made
+    by ``mkstemp``'s rules: never an existing folder or a link someone else
+    put there), one per ``purpose``, kept for the process's life."""
+    folder = _PRIVATE_FOLDERS.get(purpose)
+    if folder is None or not os.path.isdir(folder):
+        uid = os.getuid() if hasattr(os, "getuid") else "user"
+        folder = tempfile.mkdtemp(prefix=f"bumpkit-{purpose}-{uid}-{os.getpid()}-")
+        _PRIVATE_FOLDERS[purpose] = folder
+    return folder
 
 
 def current_umask():

@@ -14,7 +14,6 @@ temp directory is used instead. Never the add-on's own folder.
 """
 
 import os
-import tempfile
 
 import bpy
 from bpy.props import EnumProperty, StringProperty
@@ -39,9 +38,6 @@ SHADER_PATHS = (
     ("OSL", "OSL", "Open Shading Language script nodes: Cycles only, true loops with early exit"),
 )
 
-_FALLBACK_FOLDER = os.path.join(tempfile.gettempdir(), "bumpkit")
-
-
 def default_output_folder():
     """Where baked files go by default: the extension's user folder, or a temp folder."""
     pkg = base_package()
@@ -50,8 +46,9 @@ def default_output_folder():
             return bpy.utils.extension_path_user(pkg, path="bakes", create=True)
         except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
             pass
-    os.makedirs(_FALLBACK_FOLDER, exist_ok=True)
-    return _FALLBACK_FOLDER
+    from ..io.atomic import private_temp_folder
+
+    return private_temp_folder("bakes")  # per user and per process, never a shared /tmp/bumpkit
 
 
 class BUMPKIT_AP_preferences(bpy.types.AddonPreferences):
