@@ -211,7 +211,7 @@ def read_image(path, unassociated_alpha=True):
     inp = io.ImageInput.open(path, config)
     if inp is None:
         msg = io.geterror() or "unknown error"
-        raise ImageReadError(f"{path}: cannot open image ({msg.strip()})")
+        raise ImageReadError(f"{path}: cannot open image ({_one_line(msg)})")
     try:
         spec = inp.spec()
         if spec.width <= 0 or spec.height <= 0 or spec.nchannels <= 0:
@@ -224,7 +224,7 @@ def read_image(path, unassociated_alpha=True):
         pixels = inp.read_image(0, 0, 0, spec.nchannels, fmt)
         err = inp.geterror() if inp.has_error else ""
         if pixels is None or err:
-            raise ImageReadError(f"{path}: truncated or corrupt image ({(err or 'read failed').strip()})")
+            raise ImageReadError(f"{path}: truncated or corrupt image ({_one_line(err or 'read failed')})")
         metadata = {}
         for attr in spec.extra_attribs:
             try:
@@ -318,6 +318,11 @@ def _encode(tmp, spec, data):
     return ok, ("" if ok else out.geterror().strip())
 
 
+def _one_line(message):
+    """OpenImageIO's messages on one line (a log keeps one line per failure)."""
+    return " ".join((message or "").split())
+
+
 def _verify(path, tmp, data, type_name, unassociated_alpha):
     """Decode ``tmp`` back and compare with ``data`` (whole, or header + last row
     for big images); raises OutputWriteError naming ``path``."""
@@ -329,7 +334,7 @@ def _verify(path, tmp, data, type_name, unassociated_alpha):
     inp = io.ImageInput.open(tmp, config)
     if inp is None:
         raise OutputWriteError(f"{path}: the written file does not read back "
-                               f"({io.geterror().strip()}; disk full?)")
+                               f"({_one_line(io.geterror())}; disk full?)")
     try:
         spec = inp.spec()
         if (spec.width, spec.height, spec.nchannels) != (w, h, c):
@@ -346,7 +351,7 @@ def _verify(path, tmp, data, type_name, unassociated_alpha):
         io.geterror()
     if back is None or err:
         raise OutputWriteError(f"{path}: the written file is truncated or corrupt "
-                               f"({(err or 'read failed').strip()}; disk full?)")
+                               f"({_one_line(err or 'read failed')}; disk full?)")
     if type_name == "half":
         expected = expected.astype(np.float16).astype(np.float32)
     back = np.asarray(back).reshape(np.shape(expected))
@@ -377,7 +382,7 @@ def image_writer(path, pixels, bits=8, metadata=None, unassociated_alpha=False):
     def write(tmp):
         ok, message = _encode(tmp, spec, data)
         if not ok:
-            raise OutputWriteError(f"{path}: write failed ({message or 'no reason given'})")
+            raise OutputWriteError(f"{path}: write failed ({_one_line(message) or 'no reason given'}; disk full?)")
 
     def verify(tmp):
         _verify(path, tmp, data, type_name, unassociated_alpha)
