@@ -87,5 +87,7 @@ def height_from_pixels(pixels, channel=None, name="image"):
         return np.ascontiguousarray(values[:, :, index])
     if nch <= 2:
         return np.ascontiguousarray(values[:, :, 0])
-    rgb = values[:, :, :3]
+    # Contiguous first: the product of a strided RGBA view is summed in another
+    # order, so an RGBA file would differ from its RGB twin by an ulp.
+    rgb = np.ascontiguousarray(values[:, :, :3])
     return (rgb @ REC709.astype(np.float32)).astype(np.float32)
