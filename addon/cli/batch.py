@@ -116,6 +116,7 @@ def run_batch(command, args, plan, bake_one):
         _summary(command, ok, failed, total)
         return 1
     seen = {}
+    dst = None
     try:
         for i, (src, dst) in enumerate(pairs, 1):
             progress(f"[{i}/{total}] {printable(src)} -> {printable(dst)}")
@@ -127,13 +128,16 @@ def run_batch(command, args, plan, bake_one):
                 continue
             seen[key] = src
             result, msg = _bake_safely(bake_one, src, dst, options)
+            # Counted before it is printed: an interrupt during the print still counts it.
             if msg is None:
-                progress(f"[{i}/{total}] ok: {result}")
                 ok.append(dst)
+                progress(f"[{i}/{total}] ok: {result}")
             else:
-                progress(f"[{i}/{total}] FAILED: {msg}")
                 failed.append((src, msg))
+                progress(f"[{i}/{total}] FAILED: {msg}")
     except (Interrupted, KeyboardInterrupt) as exc:
+        if dst is not None and dst not in ok and os.fspath(dst) in getattr(exc, "outputs_written", ()):
+            ok.append(dst)  # the signal came just as its outputs were renamed into place
         _summary(command, ok, failed, total, interrupted=True)
         exc.progress = (len(ok), total)
         raise

@@ -30,7 +30,7 @@ import signal
 import tempfile
 import threading
 
-from ..core.errors import BumpKitError, OutputExistsError, OutputWriteError
+from ..core.errors import BumpKitError, Interrupted, OutputExistsError, OutputWriteError
 
 TMP_TAG = ".bumpkit-tmp-"
 # The optional "@" is Blender's own temporary of a .blend being saved.
@@ -249,11 +249,18 @@ def outputs(paths, overwrite=False, verify=None, modes=None):
                 if verify is not None and verify[i] is not None:
                     verify[i](tmp)
                 os.chmod(tmp, output_mode() if modes is None or modes[i] is None else modes[i])
-            with signals_held():
-                for tmp, path in zip(tmps, paths):
-                    current = path
-                    _place(tmp, path, overwrite)
-                    placed.append(path)
+            try:
+                with signals_held():
+                    for tmp, path in zip(tmps, paths):
+                        current = path
+                        _place(tmp, path, overwrite)
+                        placed.append(path)
+            except (Interrupted, KeyboardInterrupt) as exc:
+                # A signal held back during the renames arrives here: the
+                # outputs are complete, and the interrupt says so.
+                if len(placed) == len(paths):
+                    exc.outputs_written = list(paths)
+                raise
         except OSError as exc:
             for path in placed if not overwrite else ():
                 with contextlib.suppress(OSError):
