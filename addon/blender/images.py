@@ -142,9 +142,10 @@ def array_to_image(name, pixels, float_buffer=False, non_color=True, alpha_mode=
 
 def load_image(path, non_color=True, check_existing=True, alpha_mode=None):
     """Load a file as a Blender image (Non-Color by default for data maps)."""
-    path = os.path.abspath(os.fspath(path))
-    if not os.path.isfile(path):
-        raise ImageReadError(f"{path}: no such file")
+    from ..io.imageio import check_readable
+
+    # Refused before Blender opens it: a FIFO or /dev/zero would never end.
+    path = check_readable(os.path.abspath(os.fspath(path)), extensions=None)
     try:
         image = bpy.data.images.load(path, check_existing=check_existing)
     except RuntimeError as exc:

@@ -158,9 +158,10 @@ def _native(spec_format):
     return "float", 32, True
 
 
-def check_readable(path):
+def check_readable(path, extensions=READ_EXTENSIONS):
     """Refuse, before opening it, a path that is not a regular, non-empty,
-    readable image file of a supported format; returns the path as text."""
+    readable image file of a supported format (``extensions``; None: any);
+    returns the path as text."""
     path = atomic.check_name(os.fspath(path))
     try:
         info = os.stat(path)
@@ -173,10 +174,10 @@ def check_readable(path):
     if not stat.S_ISREG(info.st_mode):
         raise ImageReadError(f"{path}: not a regular file (a FIFO, device or socket); refusing to read it")
     ext = os.path.splitext(path)[1].lower()
-    if ext not in READ_EXTENSIONS:
+    if extensions is not None and ext not in extensions:
         raise ImageReadError(
             f"{path}: unsupported format {ext or '(no extension)'}; "
-            f"use one of {', '.join(READ_EXTENSIONS)}"
+            f"use one of {', '.join(extensions)}"
         )
     if info.st_size == 0:
         raise ImageReadError(f"{path}: the file is empty (0 bytes)")

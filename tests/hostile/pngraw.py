@@ -28,3 +28,13 @@ def palette_png(path, indices, palette_rgb, palette_alpha):
     data += _chunk(b"IEND", b"")
     with open(path, "wb") as fh:
         fh.write(data)
+
+
+def huge_header_png(path, width=100000, height=100000):
+    """A tiny PNG whose header claims an enormous grey image (the data is one row)."""
+    data = b"\x89PNG\r\n\x1a\n"
+    data += _chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0))
+    data += _chunk(b"IDAT", zlib.compress(b"\x00" * 64))
+    data += _chunk(b"IEND", b"")
+    with open(path, "wb") as fh:
+        fh.write(data)
