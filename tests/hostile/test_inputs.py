@@ -154,6 +154,9 @@ def test_operators_refuse_non_finite_heights(tmp_path):
     values[2, 3] = np.nan
     _float_height("N", values)
     assert bpy.ops.bumpkit.bake_normal_map(height_image="N") == {"CANCELLED"}
-    assert bpy.ops.bumpkit.bake_distance_map(image="N", slices=4) == {"CANCELLED"}
-    assert bpy.ops.bumpkit.bake_distance_map(image="N", kind="CONE") == {"CANCELLED"}
+    # The distance operator reports refusals as errors (scripts see a RuntimeError).
+    with pytest.raises(RuntimeError, match="not finite"):
+        bpy.ops.bumpkit.bake_distance_map(image="N", slices=4)
+    with pytest.raises(RuntimeError, match="not finite"):
+        bpy.ops.bumpkit.bake_distance_map(image="N", kind="CONE")
     assert [im.name for im in bpy.data.images] == ["N"]
