@@ -750,7 +750,8 @@ Every command runs headless, without opening Blender's window, in two ways:
   registered with `bpy.utils.register_cli_command` while the add-on is enabled).
 
 Exit status, for every command: **0** everything succeeded, **1** any input failed (the others
-are still processed; a summary closes the run), **2** usage error. Progress goes to stderr.
+are still processed; a summary closes the run), **2** usage error, **130** / **143** interrupted
+by SIGINT / SIGTERM (see [Guarantees](#guarantees)). Progress goes to stderr.
 Outputs are never overwritten unless `--overwrite` is given. Conventions (height in [0, 1],
 white is high, `t` grows upward, OpenGL normals, one height scale H in object units for every
 technique) are those of the project's conventions page and [the user guide](user_guide.md).
@@ -783,6 +784,58 @@ blender -b -c bumpkit bake-normal height.png -o normal.png --strength 4
 """
 
 
+CLI_GUARANTEES = """## Guarantees
+
+What every command promises; the tests in `tests/hostile/` check each point.
+
+- **Exit status.** 0: everything succeeded. 1: an input failed: an unreadable or invalid input,
+  or a failure of the system (a full disk, no permission, a read-only file system, an output
+  folder that cannot be created, a name too long for the file system, an output path that is a
+  folder, a file name that is not valid UTF-8). The message names the path; the other inputs are
+  still processed and the summary is printed. 2: an impossible command, refused before anything
+  is read or written: bad options, `--out-dir` naming a file, or a run whose outputs would
+  replace one of its own inputs (by path, symbolic link or hard link; for example a second
+  `bake-normal maps/*.png --out-dir maps --overwrite`). 130 / 143: interrupted by SIGINT /
+  SIGTERM. Never a traceback for bad input or a system failure, never 0 after a failure or an
+  interrupt.
+- **Outputs appear whole or not at all.** Each output is written to a temporary beside it,
+  `.NAME.bumpkit-tmp-PID.EXT`, flushed to the disk and checked before it is renamed into place:
+  an image is decoded back and compared with what was meant (whole up to 64 MiB of pixels, else
+  its header and last row), a sidecar or text read back, a saved .blend read back (its blocks
+  listed and the object found). A full disk is therefore an error even where the image library
+  does not report it. With `--overwrite` the old file stays until its replacement was verified;
+  without it, a file that appears meanwhile is never replaced. A distance atlas and its sidecar
+  appear together. Temporaries left by a killed run (its PID dead) are removed by the next
+  write into that folder.
+- **Permissions.** New outputs get `0666` less the umask, as `cp` gives (0644 with the usual
+  umask 022); `tangents --in-place` keeps the file's own mode.
+- **Interrupts.** Ctrl-C (SIGINT) or SIGTERM stops the run after the current block of work; the
+  output being written is discarded with its temporary, every finished output is whole. The
+  summary on stdout says `COMMAND: interrupted: N of M done, F failed` and stderr
+  `bumpkit COMMAND: interrupted: N of M done`; the exit status is 130 or 143.
+- **Inputs are checked before they are read.** Refused with a message naming the file: missing,
+  a folder, not a regular file (a FIFO, a device such as /dev/zero, a socket: they would never
+  end), empty, an unsupported format, a header claiming more than 16384 x 16384 x 4 values,
+  truncated or corrupt, NaN or infinite values. `tangents` refuses a file that is not a .blend
+  (by its first bytes) or is truncated.
+- **Alpha never enters a height.** Files are read with alpha unassociated (colour never
+  multiplied by alpha), so grey+alpha, RGBA and palette PNGs with transparency bake exactly as
+  the same file without alpha; alpha is the height only with `--channel A`.
+- **Standard streams.** A reader that goes away (`| head`) or a closed stdout / stderr does not
+  stop the run or change its exit status; bytes of a name that are not valid UTF-8 are printed
+  as `\\xNN`.
+- **.blend files run no code.** `tangents` opens the file with its scripts disabled whatever the
+  preferences say (also under `blender -b -c bumpkit`). `--in-place` writes the real file behind
+  a symbolic link (the link stays) and keeps its compression and mode.
+- **Caches cannot go stale.** An atlas file stores the hash of the height and options it was
+  made from (`source_hash`) and of its own values (`atlas_hash`); reading it refuses values that
+  no longer match, and a sidecar that disagrees with the layout in the file. Atlas and cone-map
+  images inside Blender are reused only for the same height pixels and options, rebaked in
+  place when the height changed, and refused when their own pixels were edited (Overwrite
+  rebakes them). Temporary folders are private to the user and the process (mode 0700).
+"""
+
+
 def cli_reference_text():
     """docs/cli.md, made from the commands' own ``--help`` (fixed width: COLUMNS=100)."""
     def helptext(args):
@@ -793,6 +846,7 @@ def cli_reference_text():
     parts = [CLI_INTRO, "## Commands\n\n```text\n" + helptext([]) + "\n```\n"]
     for name, title in CLI_COMMANDS:
         parts.append(f"## `{name}`: {title}\n\n```text\n" + helptext([name]) + "\n```\n")
+    parts.append(CLI_GUARANTEES)
     parts.append(CLI_EXAMPLES)
     return "\n".join(parts)
 
