@@ -86,6 +86,9 @@ def check_writable(path, overwrite=False):
     shown = printable(path)
     if os.path.isdir(path):
         raise OutputWriteError(f"{shown}: is a folder, not a file")
+    if os.path.exists(path) and not os.path.isfile(path):
+        raise OutputWriteError(f"{shown}: exists and is not a regular file (a device, FIFO or socket); "
+                               "refusing to replace it")
     if os.path.lexists(path) and not overwrite:
         raise OutputExistsError(f"{shown}: exists; refusing to overwrite (ask with --overwrite)")
     folder = os.path.dirname(os.path.abspath(path))

@@ -130,3 +130,16 @@ def test_operators_report_write_failures(tmp_path):
         bpy.ops.bumpkit.bake_distance_map(image="H", slices=2, filepath=str(tmp_path / "dir.png"), overwrite=True)
     with pytest.raises(RuntimeError, match="does not exist"):
         bpy.ops.bumpkit.bake_distance_map(image="H", slices=2, filepath=str(tmp_path / "no" / "d.png"))
+
+
+@pytest.mark.parametrize("target", ["fifo", "device"])
+def test_output_that_is_not_a_regular_file_is_never_replaced(tmp_path, two, target, capsys):
+    if target == "fifo":
+        path = tmp_path / "n.png"
+        os.mkfifo(path)
+    else:
+        path = tmp_path / "full.png"
+        os.symlink("/dev/full", path)
+    assert main(["bake-normal", str(two[0]), "-o", str(path), "--overwrite", "-q"]) == 1
+    assert "not a regular file" in capsys.readouterr().out
+    assert not os.path.isfile(path) and temporaries(tmp_path) == []
