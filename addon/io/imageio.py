@@ -326,7 +326,8 @@ def _one_line(message):
 
 def _verify(path, tmp, data, type_name, unassociated_alpha):
     """Decode ``tmp`` back and compare with ``data`` (whole, or header + last row
-    for big images); raises OutputWriteError naming ``path``."""
+    for big images; values only where the round trip is exact: not for
+    associated alpha); raises OutputWriteError naming ``path``."""
     io = oiio()
     h, w, c = data.shape
     config = io.ImageSpec()
@@ -353,6 +354,10 @@ def _verify(path, tmp, data, type_name, unassociated_alpha):
     if back is None or err:
         raise OutputWriteError(f"{path}: the written file is truncated or corrupt "
                                f"({_one_line(err or 'read failed')}; disk full?)")
+    if c in (2, 4) and not unassociated_alpha:
+        # Associated alpha: the writer divides colour by alpha and the reader
+        # multiplies it back, which is not exact; a whole decode is the check.
+        return
     if type_name == "half":
         expected = expected.astype(np.float16).astype(np.float32)
     back = np.asarray(back).reshape(np.shape(expected))

@@ -170,3 +170,16 @@ def test_real_full_disk(tmp_path, capsys):
         out = capsys.readouterr().out
         assert code == 1 and ("no space left" in out or "disk full" in out), out
         assert sorted(os.listdir(folder)) == ["n.png"]
+
+
+@pytest.mark.parametrize("ext,bits", [(".png", 8), (".png", 16), (".tif", 8), (".exr", 32)])
+def test_associated_alpha_writes_pass_their_check_and_truncation_still_fails(tmp_path, ext, bits):
+    """Colour with associated alpha does not round-trip exactly; the check is the decode."""
+    rgba = np.random.default_rng(0).random((30, 20, 4)).astype(np.float32)
+    path = tmp_path / ("c" + ext)
+    imageio.write_image(path, rgba, bits=bits)
+    data, type_name = imageio._encoded(str(path), rgba, bits)
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(OutputWriteError):
+        imageio._verify(str(path), str(path), data, type_name, False)
