@@ -268,7 +268,8 @@ def outputs(paths, overwrite=False, verify=None, modes=None):
             for path in placed if not overwrite else ():
                 with contextlib.suppress(OSError):
                     os.unlink(path)
-            raise OutputWriteError(describe_oserror(exc.filename or current, exc)) from exc
+            named = dict(zip(tmps, paths)).get(exc.filename, exc.filename or current)  # the output, not its temporary
+            raise OutputWriteError(describe_oserror(named, exc)) from exc
     finally:
         for tmp in tmps:
             with contextlib.suppress(FileNotFoundError):

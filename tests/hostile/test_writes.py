@@ -76,7 +76,8 @@ def test_enospc_writer_is_a_reported_failure_and_batch_goes_on(tmp_path, monkeyp
     code = main(["bake-normal", str(a), str(b), "--out-dir", str(tmp_path / "out"), "-q"])
     out = capsys.readouterr().out
     assert code == 1
-    assert "1 of 2 baked, 1 failed" in out and "no space left on the device" in out and "a_normal.png" in out
+    assert "1 of 2 baked, 1 failed" in out and "no space left on the device" in out
+    assert f"{tmp_path / 'out' / 'a_normal.png'}: no space left" in out  # the output named, not its temporary
     assert not (tmp_path / "out" / "a_normal.png").exists()
     assert imageio.read_image(tmp_path / "out" / "b_normal.png").pixels.shape == (24, 20, 3)
     assert temporaries(tmp_path / "out") == []
