@@ -143,3 +143,11 @@ def test_output_that_is_not_a_regular_file_is_never_replaced(tmp_path, two, targ
     assert main(["bake-normal", str(two[0]), "-o", str(path), "--overwrite", "-q"]) == 1
     assert "not a regular file" in capsys.readouterr().out
     assert not os.path.isfile(path) and temporaries(tmp_path) == []
+
+
+def test_longest_allowed_name_still_works(tmp_path, two, capsys):
+    """A 250-byte name fits; its longer temporary falls back to a hashed name."""
+    out = tmp_path / ("z" * 246 + ".png")
+    assert main(["bake-normal", str(two[0]), "-o", str(out), "-q"]) == 0
+    assert out.exists() and temporaries(tmp_path) == []
+    capsys.readouterr()
