@@ -97,8 +97,10 @@ def compile_script_node(node):
 def image_file_for_osl(image, folder=None):
     """A file path OSL's texture() can read with the pixels of ``image``.
 
-    A clean, unpacked image whose file exists is used where it is. Otherwise
-    (packed, generated, edited in Blender, or missing on disk) its pixels are
+    A clean, unpacked image whose file exists and has no alpha is used where
+    it is. Otherwise (alpha in the file, which a texture lookup could multiply
+    into the height; packed, generated, edited in Blender, or missing on disk)
+    its pixels, as stored and without alpha, are
     written to a float EXR named after the image and a hash of its pixels in
     ``folder`` (default: BumpKit's extension user folder, else the temporary
     folder); the same pixels reuse the same file.
@@ -107,7 +109,7 @@ def image_file_for_osl(image, folder=None):
         raise BumpKitError("no height image given for the OSL shader")
     path = bpy.path.abspath(image.filepath_raw or image.filepath, library=image.library) if image.filepath else ""
     if (path and os.path.isfile(path) and image.packed_file is None and not image.is_dirty
-            and image.source == "FILE"):
+            and image.source == "FILE" and _without_alpha(path)):
         return os.path.abspath(path)
     from .images import image_to_array
 
@@ -120,6 +122,15 @@ def image_file_for_osl(image, folder=None):
     if not os.path.isfile(out):
         write_image(out, pixels[:, :, :3], bits=32, overwrite=False)
     return out
+
+
+def _without_alpha(path):
+    """True for a file BumpKit reads whose header has one or three channels."""
+    from ..io import imageio
+
+    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
+        return True  # another format Blender reads: used as before
+    return imageio.image_channels(path) in (1, 3)
 
 
 def _user_folder():

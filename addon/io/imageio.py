@@ -244,6 +244,19 @@ def read_image(path, unassociated_alpha=True):
                      is_float=is_float, metadata=metadata)
 
 
+def image_channels(path):
+    """The channel count in a file's header (nothing else is read)."""
+    path = check_readable(path)
+    io = oiio()
+    inp = io.ImageInput.open(path)
+    if inp is None:
+        raise ImageReadError(f"{path}: cannot open image ({_one_line(io.geterror())})")
+    try:
+        return inp.spec().nchannels
+    finally:
+        inp.close()
+
+
 def read_height(path, channel=None):
     """Height in [0, 1], float32 ``(H, W)`` in file row order (alpha never multiplied in)."""
     data = read_image(path, unassociated_alpha=True)

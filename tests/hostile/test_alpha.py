@@ -119,3 +119,16 @@ def test_operators_and_caches_ignore_alpha(files, name, ref):
         results[stem] = (normal, images.image_to_array(atlas), images.image_to_array(cone))
     for a, b in zip(results[name], results[ref]):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("name,ref", PAIRS)
+def test_osl_textures_carry_no_alpha(files, name, ref):
+    """OSL reads heights with texture(); a file with alpha is handed over as an alpha-free EXR."""
+    from addon.blender import osl
+
+    opaque = images.load_image(files[ref])
+    assert osl.image_file_for_osl(opaque) == str(files[ref])  # no alpha: used where it is
+    image = images.load_image(files[name])
+    path = osl.image_file_for_osl(image)
+    assert path != str(files[name]) and imageio.image_channels(path) == 3
+    np.testing.assert_allclose(imageio.read_height(path), imageio.read_height(files[ref]), atol=1e-6)
