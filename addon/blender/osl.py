@@ -25,7 +25,6 @@ image is first written to a float EXR in BumpKit's user folder
 
 import hashlib
 import os
-import tempfile
 
 import bpy
 import numpy as np
@@ -98,8 +97,10 @@ def compile_script_node(node):
 def image_file_for_osl(image, folder=None):
     """A file path OSL's texture() can read with the pixels of ``image``.
 
-    A clean, unpacked image whose file exists is used where it is. Otherwise
-    (packed, generated, edited in Blender, or missing on disk) its pixels are
+    A clean, unpacked image whose file exists and has no alpha is used where
+    it is. Otherwise (alpha in the file, which a texture lookup could multiply
+    into the height; packed, generated, edited in Blender, or missing on disk)
+    its pixels, as stored and without alpha, are
     written to a float EXR named after the image and a hash of its pixels in
     ``folder`` (default: BumpKit's extension user folder, else the temporary
     folder); the same pixels reuse the same file.
@@ -108,7 +109,7 @@ def image_file_for_osl(image, folder=None):
         raise BumpKitError("no height image given for the OSL shader")
     path = bpy.path.abspath(image.filepath_raw or image.filepath, library=image.library) if image.filepath else ""
     if (path and os.path.isfile(path) and image.packed_file is None and not image.is_dirty
-            and image.source == "FILE"):
+            and image.source == "FILE" and _without_alpha(path)):
         return os.path.abspath(path)
     from .images import image_to_array
 
@@ -123,6 +124,15 @@ def image_file_for_osl(image, folder=None):
     return out
 
 
+def _without_alpha(path):
+    """True for a file BumpKit reads whose header has one or three channels."""
+    from ..io import imageio
+
+    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
+        return True  # another format Blender reads: used as before
+    return imageio.image_channels(path) in (1, 3)
+
+
 def _user_folder():
     from .. import base_package
 
@@ -132,7 +142,9 @@ def _user_folder():
             return bpy.utils.extension_path_user(package, path="osl_textures", create=True)
         except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
             pass
-    return os.path.join(tempfile.gettempdir(), "bumpkit-osl")
+    from ..io.atomic import private_temp_folder
+
+    return private_temp_folder("osl")  # per user and per process: nobody else can plant a file there
 
 
 def add_parallax_script_node(tree, technique, height_image=None, *, height_file=None, uv_socket=None,

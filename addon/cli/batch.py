@@ -3,17 +3,27 @@
 
 Each input is processed on its own: a bad one is reported and the rest go on;
 two inputs that map to one output are refused; a summary closes the run.
-Exit status: 0 all succeeded, 1 any failed, 2 usage error (from ``plan``).
+Exit status: 0 all succeeded, 1 any failed, 2 usage error (from ``plan``, or
+a run whose outputs would replace one of its own inputs: refused before any
+work).
+
+Every failure is reported, never a traceback: BumpKit's own errors, and any
+OSError (a full disk, no permission, a name too long, a folder in the way)
+with the path it concerns. An interrupt (SIGINT / SIGTERM, see
+:mod:`addon.cli.signals`) stops after the current input; the summary of what
+was done is printed and the interrupt goes on to :func:`addon.cli.main`,
+which exits 130 / 143. Outputs are written atomically (:mod:`addon.io.atomic`),
+so an interrupted input leaves nothing behind.
 """
 
 import os
 import sys
 
-from ..core.errors import BumpKitError
+from ..core.errors import Interrupted
+from ..io.atomic import printable
+from .guards import UsageError, bake_safely, check_no_self_overwrite, prepare_out_dir, print_summary
 
-
-class UsageError(BumpKitError):
-    """Arguments that do not make a valid command (exit status 2)."""
+__all__ = ("UsageError", "run_batch")
 
 
 def run_batch(command, args, plan, bake_one):
@@ -29,40 +39,44 @@ def run_batch(command, args, plan, bake_one):
 
     try:
         pairs, options = plan(args)
+        check_no_self_overwrite(pairs)
+        out_dir = getattr(args, "out_dir", None)
+        problem = prepare_out_dir(out_dir) if out_dir else None
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
-    out_dir = getattr(args, "out_dir", None)
-    if out_dir and not os.path.isdir(out_dir):
-        if os.path.exists(out_dir):
-            print(f"bumpkit {command}: error: {out_dir}: exists and is not a folder", file=sys.stderr)
-            return 2
-        os.makedirs(out_dir, exist_ok=True)
     ok, failed = [], []
-    seen = {}
     total = len(pairs)
-    for i, (src, dst) in enumerate(pairs, 1):
-        progress(f"[{i}/{total}] {src} -> {dst}")
-        key = os.path.normcase(os.path.abspath(dst))
-        if key in seen:
-            msg = f"{dst}: same output as input {seen[key]}; rename one of them"
-            progress(f"[{i}/{total}] FAILED: {msg}")
-            failed.append((src, msg))
-            continue
-        seen[key] = src
-        try:
-            result = bake_one(src, dst, options)
-        except BumpKitError as exc:
-            msg = str(exc)
-        except MemoryError:
-            msg = f"{src}: not enough memory for this image"
-        else:
-            progress(f"[{i}/{total}] ok: {result}")
-            ok.append(dst)
-            continue
-        progress(f"[{i}/{total}] FAILED: {msg}")
-        failed.append((src, msg))
-    print(f"{command}: {len(ok)} of {total} baked, {len(failed)} failed")
-    for _src, msg in failed:
-        print(f"  failed: {msg}")
+    if problem:
+        print(f"bumpkit {command}: error: {problem}", file=sys.stderr)
+        failed = [(src, f"{printable(src)}: {problem}") for src, _dst in pairs]
+        print_summary(command, ok, failed, total)
+        return 1
+    seen = {}
+    dst = None
+    try:
+        for i, (src, dst) in enumerate(pairs, 1):
+            progress(f"[{i}/{total}] {printable(src)} -> {printable(dst)}")
+            key = os.path.normcase(os.path.abspath(dst))
+            if key in seen:
+                msg = f"{printable(dst)}: same output as input {printable(seen[key])}; rename one of them"
+                progress(f"[{i}/{total}] FAILED: {msg}")
+                failed.append((src, msg))
+                continue
+            seen[key] = src
+            result, msg = bake_safely(bake_one, src, dst, options)
+            # Counted before it is printed: an interrupt during the print still counts it.
+            if msg is None:
+                ok.append(dst)
+                progress(f"[{i}/{total}] ok: {result}")
+            else:
+                failed.append((src, msg))
+                progress(f"[{i}/{total}] FAILED: {msg}")
+    except (Interrupted, KeyboardInterrupt) as exc:
+        if dst is not None and dst not in ok and os.fspath(dst) in getattr(exc, "outputs_written", ()):
+            ok.append(dst)  # the signal came just as its outputs were renamed into place
+        print_summary(command, ok, failed, total, interrupted=True)
+        exc.progress = (len(ok), total)
+        raise
+    print_summary(command, ok, failed, total)
     return 1 if failed else 0
