@@ -21,6 +21,10 @@ from ..core.errors import MeshError
 
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
+#: CORNER FLOAT_VECTOR (|S|, |T|, 0): object units per UV unit along s and t
+#: (LENGYEL's texture-space lengths), written with every frame so that a
+#: tangent-space normal map baked for a physical height can be rescaled.
+UV_SCALE_ATTR = "bumpkit_uv_scale"
 METHODS = core_tangents.METHODS + ("MIKKTSPACE",)
 SPACES = core_tangents.SPACES
 
@@ -214,10 +218,38 @@ def compute_frames(mesh, method="LENGYEL", space="TANGENT", uv_map=None):
     return core_tangents.TangentFrames(t, b, s), name
 
 
+def uv_scale(mesh, uv_map=None):
+    """``(L, 3)`` float: (|S|, |T|, 0) per corner, LENGYEL's texture-space lengths."""
+    arrays = read_arrays(mesh, uv_map)
+    arrays.pop("uv_map")
+    ref = core_tangents.compute_tangents(method="LENGYEL", space="TEXTURE", **arrays)
+    out = np.zeros((len(mesh.loops), 3))
+    out[:, 0] = np.linalg.norm(ref.tangent, axis=1)
+    out[:, 1] = np.linalg.norm(ref.bitangent, axis=1)
+    return out
+
+
+def write_uv_scale(mesh, scale):
+    """Store ``(L, 3)`` (|S|, |T|, 0) as the CORNER attribute ``bumpkit_uv_scale``."""
+    data = np.ascontiguousarray(scale, dtype=np.float32).reshape(-1)
+    if data.size != len(mesh.loops) * 3:
+        raise MeshError(f"{data.size // 3} UV scales for {len(mesh.loops)} corners of mesh '{mesh.name}'")
+    _corner_vector_attribute(mesh, UV_SCALE_ATTR)
+    mesh.attributes[UV_SCALE_ATTR].data.foreach_set("vector", data)
+    mesh.update_tag()
+
+
 def store_tangents(mesh, method="LENGYEL", space="TANGENT", uv_map=None):
-    """Compute and write the frames of ``mesh``; returns the UV map name used."""
+    """Compute and write the frames of ``mesh`` and its UV scale; returns the UV map name used."""
     frames, name = compute_frames(mesh, method, space, uv_map)
     write_frames(mesh, frames.tangent, frames.bitangent)
+    if method == "LENGYEL" and space == "TEXTURE":
+        scale = np.zeros((len(mesh.loops), 3))
+        scale[:, 0] = np.linalg.norm(frames.tangent, axis=1)
+        scale[:, 1] = np.linalg.norm(frames.bitangent, axis=1)
+    else:
+        scale = uv_scale(mesh, name)
+    write_uv_scale(mesh, scale)
     return name
 
 

@@ -62,13 +62,66 @@ def default_suffix(hybrid):
     return "_hybrid" if hybrid not in (None, "none") else "_normal"
 
 
-def file_metadata(k, opts):
-    """What a baked file says about itself in its header."""
-    meta = {"Software": "BumpKit", "bumpkit:strength": float(k)}
+#: What a physical bake records: the slope of a stored normal is per texel,
+#: n = normalize(-k b_s, -k b_t, 1) with k = H / texel_size, so the map spans
+#: texel_size * (width, height) object units along s and t.
+SLOPE_UNIT = "texel"
+
+
+def file_metadata(k, opts, height_scale=None, texel_size=None):
+    """What a baked file says about itself in its header.
+
+    Always: ``bumpkit:strength`` (k), method, wrap, convention, hybrid,
+    invert, ``bumpkit:slope_unit``, all as text. A physical bake (``height_scale`` and
+    ``texel_size`` given) also records ``bumpkit:height_scale`` (H, object
+    units) and ``bumpkit:texel_size`` (object units per texel), from which the
+    normal-map groups rescale the slopes to any mesh (see
+    :func:`physical_from_metadata`).
+    """
+    # Numbers as text (repr: exact round trip): PNG keeps only text chunks.
+    meta = {"Software": "BumpKit", "bumpkit:strength": repr(float(k)), "bumpkit:slope_unit": SLOPE_UNIT}
     for key in ("method", "wrap", "convention", "hybrid"):
         meta[f"bumpkit:{key}"] = str(opts[key])
-    meta["bumpkit:invert"] = int(bool(opts["invert"]))
+    meta["bumpkit:invert"] = str(int(bool(opts["invert"])))
+    if (height_scale is None) != (texel_size is None):
+        raise BumpKitError("a height scale needs a texel size (and the other way round)")
+    if height_scale is not None:
+        meta["bumpkit:height_scale"] = repr(float(height_scale))
+        meta["bumpkit:texel_size"] = repr(float(texel_size))
     return meta
+
+
+def physical_from_metadata(meta, size, name="map"):
+    """``(height_scale, texel_size, baked_size)`` of a physical bake, or None.
+
+    Parameters
+    ----------
+    meta : dict, a file header (:func:`file_metadata`'s keys) or image properties
+        with the same keys (``bumpkit:`` prefix optional)
+    size : (width, height) of the map in texels
+    name : the file or image, for messages
+
+    ``baked_size`` = texel_size * (width, height): the object units that one
+    UV unit spans at bake, along s and t (the ``Baked Size`` of the groups).
+    """
+    def get(key):
+        for k in (f"bumpkit:{key}", f"bumpkit_{key}", key):
+            if k in meta:
+                return meta[k]
+        return None
+
+    H, texel = get("height_scale"), get("texel_size")
+    if H is None and texel is None:
+        return None
+    try:
+        H, texel = float(H), float(texel)
+    except (TypeError, ValueError):
+        raise BumpKitError(f"{name}: height_scale {H!r} / texel_size {texel!r} in its metadata are not "
+                           "two numbers") from None
+    if not (texel > 0.0) or H != H:
+        raise BumpKitError(f"{name}: texel_size {texel} in its metadata must be positive")
+    w, h = size
+    return H, texel, (texel * w, texel * h)
 
 
 def bake_normal_file(in_path, out_path, *, channel=None, overwrite=False, strength=None,
@@ -113,7 +166,7 @@ def bake_normal_file(in_path, out_path, *, channel=None, overwrite=False, streng
     encoded = heightmap.bake_normal_map(height, strength=k, **opts)
     del height
     imageio.write_image(out_path, encoded, bits=opts["bits"], overwrite=overwrite,
-                        metadata=file_metadata(k, opts),
+                        metadata=file_metadata(k, opts, height_scale, texel_size),
                         unassociated_alpha=(opts["hybrid"] == "alpha"))
     return {"input": in_path, "output": out_path, "size": size, "strength": k,
             "seconds": time.perf_counter() - t0}

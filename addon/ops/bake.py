@@ -154,20 +154,22 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
             kwargs = dict(height_scale=self.height_scale, texel_size=self.texel_size)
         else:
             kwargs = dict(strength=self.strength)
+        opts = dict(method=self.method, wrap=self.wrap, invert=self.invert,
+                    convention=self.convention, hybrid=self.hybrid)
+        meta = file_metadata(resolve_strength(**kwargs), opts, kwargs.get("height_scale"),
+                             kwargs.get("texel_size"))
         channel = None if self.channel == "AUTO" else self.channel
         height, read_from = height_of_image(source, channel)
         encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,
                               convention=self.convention, hybrid=self.hybrid, bits=bits, **kwargs)
         if path:
-            opts = dict(method=self.method, wrap=self.wrap, invert=self.invert,
-                        convention=self.convention, hybrid=self.hybrid)
-            imageio.write_image(path, encoded, bits=bits, overwrite=self.overwrite,
-                                metadata=file_metadata(resolve_strength(**kwargs), opts),
+            imageio.write_image(path, encoded, bits=bits, overwrite=self.overwrite, metadata=meta,
                                 unassociated_alpha=(self.hybrid == "alpha"))
         image = images.array_to_image(
             name, _as_image_values(encoded, bits, self.hybrid), float_buffer=(bits != 8),
             alpha_mode=("CHANNEL_PACKED" if self.hybrid == "alpha" else None),
             overwrite=self.overwrite)
+        _record_metadata(image, meta)
         if path and bits != 32:
             # The image now stands for that file (same codes); a float file
             # holds unbiased n, so a float image is not linked to it.
@@ -177,6 +179,19 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         saved = f", saved to {path}" if path else ""
         return (f"Baked {kind} {image.name!r} ({w}x{h}, {self.method}, {bits}-bit) "
                 f"from {source.name!r} (height from its {read_from}){saved}")
+
+
+def _record_metadata(image, meta):
+    """The file header's ``bumpkit:`` keys as the image's custom properties ``bumpkit_<key>``.
+
+    The Normal Map groups' Baked Size is read from them
+    (:func:`addon.blender.nodes.normal_map.baked_size`).
+    """
+    numbers = ("strength", "height_scale", "texel_size")
+    for key, value in meta.items():
+        if key.startswith("bumpkit:"):
+            key = key.split(":", 1)[1]
+            image["bumpkit_" + key] = float(value) if key in numbers else value
 
 
 def _as_image_values(encoded, bits, hybrid):

@@ -24,7 +24,30 @@ default 1; Blender's Normal Map node rule, measured in both engines: the frame
 coordinates become ``(k x, k y, mix(1, z, min(k, 1)))`` before normalising, so
 k < 1 blends toward the mesh normal and k > 1 steepens the slopes),
 ``Hybrid Blue`` (FLOAT 0/1: 1 reads a 'blue' hybrid map, R and G hold n_x and
-n_y, B holds the height, and n_z = sqrt(1 - n_x^2 - n_y^2)).
+n_y, B holds the height, and n_z = sqrt(1 - n_x^2 - n_y^2)), ``Baked Size``
+(VECTOR: for a map baked with physical strength k = H / texel_size, the object
+units the whole map spanned at bake along s and t, texel_size * (width,
+height), see :func:`baked_size`; 0, the default, uses the stored slopes as
+they are).
+
+Physical slopes
+---------------
+A physical bake stores slopes per texel scaled to object units at the baker's
+texel size: x / z = -H dh/ds / (texel_size * width). The Displace modifier
+with strength H shows z = H h(s, t), whose slope per UV unit is H dh/ds. So
+with Baked Size B = (B_s, B_t):
+
+- texture space: x and y are multiplied by B_s and B_t (slopes per UV unit,
+  which the texture-space frame S, T turns into object units exactly);
+- tangent space: by B_s / |S| and B_t / |T|, with |S|, |T| (object units per
+  UV unit) from the CORNER attribute ``bumpkit_uv_scale`` that the tangent
+  operator writes beside the frames (exact where S and T are orthogonal; a
+  tangent-space map cannot hold the cross terms of skewed UVs). Where that
+  attribute is missing (0), the stored slopes are used.
+
+Without this, a map baked for the 2 x 2 plane at its own texel size shades
+with half the tilt through the texture-space group (slope per UV unit read as
+slope per object unit).
 Outputs: ``Normal`` (VECTOR, world-space shading normal for a BSDF's Normal
 input), ``Height`` (FLOAT, the B channel: the height of a 'blue' hybrid map).
 
@@ -51,9 +74,12 @@ from . import common
 
 TANGENT_GROUP = "BumpKit Normal Map v1"
 TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
-REVISION = 3  # 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node
+# 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node;
+# 4: Baked Size (physical slopes)
+REVISION = 4
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
+UV_SCALE_ATTR = "bumpkit_uv_scale"
 
 
 def _interface(group):
@@ -63,26 +89,59 @@ def _interface(group):
                       description="0: the mesh's normal, 1: the map's normal, above 1: steeper")
     common.add_socket(group, "Hybrid Blue", "INPUT", "FLOAT", default=0.0, min_value=0.0, max_value=1.0,
                       description="1: blue hybrid map (B holds height, n_z rebuilt from R and G)")
+    common.add_socket(group, "Baked Size", "INPUT", "VECTOR", default=(0.0, 0.0, 0.0),
+                      description="Physical bake: object units the whole map spanned along s and t "
+                                  "(texel size times width and height); 0: slopes as stored")
     common.add_socket(group, "Normal", "OUTPUT", "VECTOR", description="World-space shading normal")
     common.add_socket(group, "Height", "OUTPUT", "FLOAT", description="The B channel (height of a blue hybrid map)")
 
 
-def _decode(b, group_in):
-    """(x, y, z) of the map's normal and the raw B channel, as sockets."""
-    r, g, bl = b.separate(group_in.outputs["Color"])
+def decode_map(b, color, strength, hybrid_blue, factor_s=None, factor_t=None):
+    """(x, y, z) of a map's normal in its frame and the raw B channel, as sockets.
+
+    ``factor_s`` / ``factor_t`` (sockets or None) multiply the slopes x / z and
+    y / z before the Strength rule (the physical rescaling). Shared by the
+    lighting group (:mod:`.texture_lighting`).
+    """
+    r, g, bl = b.separate(color)
     x = b.madd(r, 2.0, -1.0)
     y = b.madd(g, 2.0, -1.0)
     z_map = b.madd(bl, 2.0, -1.0)
     rest = b.sub(b.sub(1.0, b.mul(x, x)), b.mul(y, y))
     z_blue = b.math("SQRT", b.math("MAXIMUM", rest, 0.0))
-    z = b.mix_float(group_in.outputs["Hybrid Blue"], z_map, z_blue)
+    z = b.mix_float(hybrid_blue, z_map, z_blue)
+    if factor_s is not None:
+        x = b.mul(x, factor_s)
+    if factor_t is not None:
+        y = b.mul(y, factor_t)
     # Strength as Blender's Normal Map node applies it (measured in Cycles and
     # Eevee, bpy 5.0.1): (k x, k y, mix(1, z, min(k, 1))) in the frame, unnormalised.
-    k = group_in.outputs["Strength"]
+    k = strength
     x = b.mul(x, k)
     y = b.mul(y, k)
     z = b.mix_float(b.math("MINIMUM", k, 1.0), 1.0, z)
     return x, y, z, bl
+
+
+def texture_factors(b, baked_size):
+    """Texture space: (B_s, B_t), each 1 where 0 (no physical bake)."""
+    bs, bt, _ = b.separate(baked_size)
+    return tuple(b.add(v, b.math("COMPARE", v, 0.0, 0.0)) for v in (bs, bt))
+
+
+def _tangent_factors(b, baked_size):
+    """Tangent space: (B_s / |S|, B_t / |T|), each 1 where B or the UV scale is 0."""
+    bs, bt, _ = b.separate(baked_size)
+    ls, lt, _ = b.separate(attribute(b, UV_SCALE_ATTR))
+    out = []
+    for B, length in ((bs, ls), (bt, lt)):
+        valid = b.mul(b.math("GREATER_THAN", B, 0.0), b.math("GREATER_THAN", length, 0.0))
+        out.append(b.mix_float(valid, 1.0, b.div(B, length)))
+    return tuple(out)
+
+
+def _decode(b, gin, factors):
+    return decode_map(b, gin.outputs["Color"], gin.outputs["Strength"], gin.outputs["Hybrid Blue"], *factors)
 
 
 def _front_normal(b):
@@ -97,12 +156,13 @@ def _front_normal(b):
     return b.vscale(n, f), f
 
 
-def _attribute(b, name):
+def attribute(b, name):
+    """An Attribute node's Vector output (GEOMETRY; object space in both engines)."""
     node = b.node("ShaderNodeAttribute", label=name, attribute_type="GEOMETRY", attribute_name=name)
     return node.outputs["Vector"]
 
 
-def _object_to_world_normal(b, n_obj):
+def object_to_world_normal(b, n_obj):
     """``normalize(M^-T n_obj)`` for the object matrix M, the same in both engines.
 
     Eevee's Vector Transform of type NORMAL applies M itself (measured: it
@@ -127,7 +187,7 @@ def _object_to_world_normal(b, n_obj):
 def _finish(b, group_in, group_out, n_obj, height):
     """Object-space normal -> world, outputs."""
     b.next_column()
-    b.link(_object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
+    b.link(object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
     b.link(height, group_out.inputs["Height"])
 
 
@@ -136,10 +196,10 @@ def _build_tangent(group):
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    x, y, z, height = _decode(b, gin)
+    x, y, z, height = _decode(b, gin, _tangent_factors(b, gin.outputs["Baked Size"]))
     b.next_column()
-    t = _attribute(b, TANGENT_ATTR)
-    bt = _attribute(b, BITANGENT_ATTR)
+    t = attribute(b, TANGENT_ATTR)
+    bt = attribute(b, BITANGENT_ATTR)
     n, facing = _front_normal(b)  # object space
     n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
     n_obj = b.vscale(n_obj, facing)
@@ -153,10 +213,10 @@ def _build_texture(group):
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    x, y, z, height = _decode(b, gin)
+    x, y, z, height = _decode(b, gin, texture_factors(b, gin.outputs["Baked Size"]))
     b.next_column()
-    S = _attribute(b, TANGENT_ATTR)
-    T = _attribute(b, BITANGENT_ATTR)
+    S = attribute(b, TANGENT_ATTR)
+    T = attribute(b, BITANGENT_ATTR)
     n, facing = _front_normal(b)
     N = b.normalize(n)
     TxN = b.cross(T, N)
@@ -177,3 +237,30 @@ def ensure_normal_map_group(space="TANGENT"):
     if space == "TEXTURE":
         return common.get_or_create(TEXTURE_GROUP, REVISION, _build_texture)
     raise ValueError(f"unknown tangent space {space!r}; expected 'TANGENT' or 'TEXTURE'")
+
+
+def baked_size(image):
+    """The ``Baked Size`` of a physically baked map: texel_size * (width, height), or (0, 0, 0).
+
+    Read from the image's custom properties (``bumpkit_texel_size``, written by
+    ``bumpkit.bake_normal_map``), else from its file's header
+    (``bumpkit:texel_size``, written by the bake command) when the image comes
+    from a readable file. A map baked with a plain strength gives (0, 0, 0).
+    """
+    import os
+
+    import bpy
+
+    from ...io import bake as io_bake
+    from ...io import imageio
+
+    w, h = image.size
+    found = io_bake.physical_from_metadata(dict(image.items()), (w, h), name=f"image '{image.name}'")
+    if found is None and image.source == "FILE" and image.packed_file is None:
+        path = bpy.path.abspath(image.filepath_raw or image.filepath)
+        if path and os.path.isfile(path) and os.path.splitext(path)[1].lower() in imageio.READ_EXTENSIONS:
+            data = imageio.read_image(path)
+            found = io_bake.physical_from_metadata(data.metadata, (data.width, data.height), name=path)
+    if found is None:
+        return (0.0, 0.0, 0.0)
+    return (found[2][0], found[2][1], 0.0)
