@@ -17,13 +17,15 @@ One round of all sweeps (``passes=1``) is the default; more rounds can only
 shorten a vector, never lengthen it.
 
 Error against the exact transform (scipy's ``distance_transform_edt``,
-measured by tests/test_distance.py and bench/bench_distance.py): the result
-is never below the exact distance (every vector points at a real feature).
-Measured: exact (error 0) on the random 2D / 3D masks of the tests and on
-the 256 x 256 x 16 brick volume of the benchmark; on a smooth "waves"
-relief volume of the same size the largest error is 0.101 voxel and the
-mean 3e-6 voxel (Danielsson's own bound for 4SED is 0.29 pixel). The tests
-hold it to largest < 0.3 and mean < 0.01 voxel.
+measured by tests/core/test_distance_core.py, bench/bench_distance.py and
+tools/measure_limits.py): the result is never below the exact distance
+(every vector points at a real feature). Measured: exact (error 0) on the
+random 2D / 3D masks of the tests and on the 256 x 256 x 16 brick volume of
+the benchmark; on smooth relief volumes (waves and Gaussian bumps, 64 x 64
+x 16 and x 32) the largest error is 0.19 to 0.21 voxel and the mean below
+5e-4 voxel. (The 0.29 pixel often quoted is Danielsson's bound for his 2D
+4SED, not a measurement of this 3D propagation.) The tests hold it to
+largest < 0.3 and mean < 0.01 voxel.
 
 Distance-map volume (shared/conventions.md)
 -------------------------------------------

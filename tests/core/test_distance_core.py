@@ -9,6 +9,8 @@ from addon.core.errors import BumpKitError
 from addon.core.texture import sample_bilinear
 
 # Bounds of the documented error against the exact transform (core/distance.py).
+# Measured on smooth relief volumes (tools/measure_limits.py, 64 x 64 x 16 and x 32):
+# largest 0.209 voxel, mean below 5e-4; the bound keeps 0.09 voxel of headroom.
 MAX_ERR = 0.3
 MEAN_ERR = 0.01
 
@@ -86,6 +88,21 @@ def test_danielsson_matches_scipy_on_relief_volume():
     exact = scipy_ndimage.distance_transform_edt(~solid)
     err = got - exact
     assert err.min() >= -1e-9 and err.max() <= MAX_ERR and err.mean() <= MEAN_ERR
+
+
+@pytest.mark.parametrize("slices", [16, 32])
+def test_danielsson_matches_scipy_on_smooth_volumes(slices):
+    from scipy import ndimage
+
+    yy, xx = np.mgrid[0:64, 0:64] / 64.0
+    h = np.clip(0.5 + 0.25 * np.sin(2 * np.pi * (xx + 0.3 * yy)) * np.cos(4 * np.pi * yy)
+                + 0.15 * np.sin(6 * np.pi * (xx - yy)), 0, 1)
+    solid = dist.height_to_solid(h, slices)
+    err = dist.danielsson(solid) - ndimage.distance_transform_edt(~solid)
+    assert err.min() >= -1e-9  # never short: every vector points at a solid voxel
+    assert err.max() <= MAX_ERR
+    assert err.mean() <= MEAN_ERR
+    assert err.max() > 0.0  # a smooth volume does show the propagation error (0.19 to 0.21 measured)
 
 
 # -- volumes ----------------------------------------------------------------
