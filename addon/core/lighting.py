@@ -43,6 +43,24 @@ def _dot(a, b):
     return np.sum(a * b, axis=-1)
 
 
+def decode_normal(color, strength=1.0, hybrid_blue=0.0, baked_size=(0.0, 0.0)):
+    """The texture-space normal n' (unnormalised) the lighting and Normal Map groups take from a map colour.
+
+    color (..., 3) in [0, 1]: x, y, z = 2 c - 1 (a 'blue' hybrid map rebuilds
+    z = sqrt(1 - x^2 - y^2), blended by ``hybrid_blue``); a physical bake's
+    Baked Size (B_s, B_t) multiplies x and y (0: 1); then Blender's Normal Map
+    strength rule ``(k x, k y, mix(1, z, min(k, 1)))``.
+    """
+    c = np.asarray(color, dtype=np.float64)
+    x, y, z_map = 2 * c[..., 0] - 1, 2 * c[..., 1] - 1, 2 * c[..., 2] - 1
+    z_blue = np.sqrt(np.maximum(1 - x * x - y * y, 0.0))
+    z = z_map + hybrid_blue * (z_blue - z_map)
+    fs, ft = (1.0 if b == 0 else float(b) for b in baked_size[:2])
+    k = float(strength)
+    w = min(k, 1.0)
+    return np.stack([k * fs * x, k * ft * y, (1 - w) + w * z], axis=-1)
+
+
 def frame_columns(S, T, N):
     """[S T N] (..., 3, 3) with S, T, N as columns."""
     return np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (S, T, N))), axis=-1)

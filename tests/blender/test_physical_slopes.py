@@ -138,7 +138,7 @@ def test_metadata_records_the_physical_bake(clean_blender):
                                atol=1e-5)
 
 
-def test_file_metadata_round_trip(tmp_path):
+def test_file_metadata_round_trip(clean_blender, tmp_path):
     from addon.io import imageio
 
     src = tmp_path / "h.exr"
@@ -151,9 +151,13 @@ def test_file_metadata_round_trip(tmp_path):
     assert meta["bumpkit:slope_unit"] == "texel"
     found = io_bake.physical_from_metadata(meta, MAP, name=str(out))
     assert found[2] == pytest.approx((TEXEL * MAP[0], TEXEL * MAP[1]))
+    # A map loaded from the file: its Baked Size comes from the header.
+    loaded = bpy.data.images.load(str(out))
+    assert baked_size(loaded) == pytest.approx((TEXEL * MAP[0], TEXEL * MAP[1], 0.0))
     plain = tmp_path / "p.png"
     io_bake.bake_normal_file(src, plain, strength=2.0)
     assert io_bake.physical_from_metadata(imageio.read_image(plain).metadata, MAP) is None
+    assert baked_size(bpy.data.images.load(str(plain))) == (0.0, 0.0, 0.0)
 
 
 @pytest.mark.parametrize("engine", nm.ENGINES)

@@ -184,3 +184,52 @@ def test_osl_matches_reference(clean_blender, tmp_path, case):
         img = _render(obj, _osl_socket(exact_form), tmp_path / f"osl_{case}_{exact_form}.exr",
                       shading_system=True)
         _check(img, mask, uv, S, T, N, "INVERSE" if exact_form else "ROWS", "CYCLES")
+
+
+DECODE_CASES = [  # (colour, Strength, Hybrid Blue, Baked Size)
+    ((0.62, 0.41, 0.93), 0.6, 0.0, (1.5, 0.7, 0.0)),
+    ((0.30, 0.66, 0.20), 2.5, 1.0, (0.0, 0.0, 0.0)),
+]
+
+
+def _constant_socket(build, color, strength, blue, size):
+    def socket_of(tree, _color, uv):
+        node = build(tree)
+        node.inputs["Color"].default_value = (*color, 1.0)
+        node.inputs["Strength"].default_value = strength
+        node.inputs["Hybrid Blue"].default_value = blue
+        node.inputs["Baked Size"].default_value = size
+        return _combine(tree, node.outputs["Diffuse"], node.outputs["Specular"])
+    return socket_of
+
+
+def _lighting_group_node(tree):
+    node = tree.nodes.new("ShaderNodeGroup")
+    node.node_tree = ensure_texture_lighting_group()
+    node.inputs["Light Direction"].default_value = tuple(LIGHT)
+    node.inputs["Shininess"].default_value = SHININESS
+    return node
+
+
+def _lighting_osl_node(tree):
+    return lighting_osl.add_texture_lighting_script_node(tree, light_direction=tuple(LIGHT), shininess=SHININESS)
+
+
+@pytest.mark.parametrize("kind", ["GROUP_CYCLES", "GROUP_EEVEE", "OSL"])
+def test_strength_hybrid_and_baked_size_as_the_reference(clean_blender, tmp_path, kind):
+    """The map decode (Strength rule, blue hybrid, Baked Size) agrees with core.lighting.decode_normal."""
+    _scene("EEVEE" if kind == "GROUP_EEVEE" else "CYCLES")
+    obj, S, T, N = _plane(CASES["sheared"])
+    build = _lighting_osl_node if kind == "OSL" else _lighting_group_node
+    key = "EEVEE" if kind == "GROUP_EEVEE" else "CYCLES"
+    for i, (color, strength, blue, size) in enumerate(DECODE_CASES):
+        img = _render(obj, _constant_socket(build, color, strength, blue, size), tmp_path / f"dec{i}.exr",
+                      shading_system=(kind == "OSL"))
+        mask = img[..., 3] > 0.999
+        n_tex = lighting.decode_normal(color, strength, blue, size)
+        d_ref, s_ref = lighting.texture_space_lighting(n_tex, S, T, N, LIGHT, VIEW, SHININESS, form="INVERSE")
+        plain = lighting.texture_space_lighting(lighting.decode_normal(color), S, T, N, LIGHT, VIEW, SHININESS)
+        assert abs(plain[0] - d_ref) > 0.02  # the decode options change the result
+        print(kind, i, np.abs(img[mask][:, 0] - d_ref).max(), np.abs(img[mask][:, 1] - s_ref).max())
+        assert np.abs(img[mask][:, 0] - d_ref).max() < TOL_DIFFUSE[key]
+        assert np.abs(img[mask][:, 1] - s_ref).max() < TOL_SPECULAR[key]
