@@ -2,7 +2,8 @@
 """A normal map baked for a physical height shades like the Displace modifier with it.
 
 The mesh is a 3 x 1.5 plane whose UVs run over [0, 2] x [0, 0.5] (|S| = 1.5,
-|T| = 3 object units per UV unit, neither square nor 1), the map is 128 x 96
+|T| = 3 object units per UV unit, neither square nor 1), rotated about z and
+scaled non-uniformly in its plane, the map is 128 x 96
 texels and baked with k = H / texel_size at a texel size that is not the
 mesh's. The reference is Blender's own Displace modifier with strength H on a
 dense copy of the plane, its smooth-shaded normals rendered as emission; the
@@ -28,9 +29,9 @@ H = 0.25
 TEXEL = 0.004  # the baker's texel size: not this mesh's (0.0117 along s, 0.031 along t)
 RES = (96, 48)
 # Measured (bpy 5.0.1), degrees between the normals, both groups alike: Cycles median
-# 0.01, 95th percentile 0.04; Eevee median 0.14, 95th percentile 0.37. Without the
-# Baked Size: median 33.8 (tangent: k = H / 0.004 is far too steep for this mesh) and
-# 15.5 (texture: slopes per UV unit taken as per texel-size unit).
+# 0.026, 95th percentile 0.065; Eevee median 0.18, 95th percentile 0.41. Without the
+# Baked Size: median 30.7 (tangent: k = H / 0.004 is far too steep for this mesh) and
+# 15.2 (texture: slopes per UV unit taken as per texel-size unit).
 MEDIAN_DEG = 0.5
 P95_DEG = 1.5
 UNFIXED_MIN_DEG = 1.5
@@ -46,8 +47,13 @@ def _height():
     return z.astype(np.float32)
 
 
+#: Object transform of both planes: the match must hold in world space too.
+ROTATION_Z = 0.35
+OBJECT_SCALE = (0.85, 1.25, 1.0)
+
+
 def _plane(name, nx, ny):
-    """The 3 x 1.5 grid plane with UVs (x / 3 + 1/2) * 2, (y / 1.5 + 1/2) * 0.5."""
+    """The 3 x 1.5 grid plane with UVs (x / 3 + 1/2) * 2, (y / 1.5 + 1/2) * 0.5, rotated and scaled."""
     xs = np.linspace(-SIZE[0] / 2, SIZE[0] / 2, nx + 1)
     ys = np.linspace(-SIZE[1] / 2, SIZE[1] / 2, ny + 1)
     X, Y = np.meshgrid(xs, ys)
@@ -57,6 +63,8 @@ def _plane(name, nx, ny):
     uv = np.c_[(pos[quads, 0] / SIZE[0] + 0.5) * UV_SCALE[0], (pos[quads, 1] / SIZE[1] + 0.5) * UV_SCALE[1]]
     me = mesh_glue.new_mesh(name, pos, quads, np.full(nx * ny, 4), uvs=uv, smooth=True)
     obj = bpy.data.objects.new(name, me)
+    obj.rotation_euler = (0.0, 0.0, ROTATION_Z)
+    obj.scale = OBJECT_SCALE
     bpy.context.scene.collection.objects.link(obj)
     return obj
 
