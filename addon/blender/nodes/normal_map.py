@@ -184,6 +184,10 @@ def object_to_world_normal(b, n_obj):
     return b.normalize(b.vscale(n, det_sign))
 
 
+# The former private name, kept for builders written against it.
+_object_to_world_normal = object_to_world_normal
+
+
 def _finish(b, group_in, group_out, n_obj, height):
     """Object-space normal -> world, outputs."""
     b.next_column()
