@@ -1,0 +1,400 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Texel-exact ray intersection with a triangulated height field, numpy only.
+
+The reference of technique EXACT: the hit is exact (up to float64 rounding)
+for a surface made of triangles over a grid of height vertices, the kind of
+surface Blender's Displace modifier builds on a subdivided plane.
+
+The surface (:class:`Grid`)
+---------------------------
+A grid of vertices with heights ``g`` in [0, 1] (the height map's units),
+stored as an image in file row order (row 0 = top, conventions.md). Grid
+coordinates of a texture coordinate ``(s, t)`` are::
+
+    x = s * cx - ox,   y = (1 - t) * cy - oy
+
+(``cx, cy`` vertices per UV unit, ``(ox, oy)`` the offset); vertex
+``(col, row)`` sits at integer ``(x, y) = (col, row)``. Each cell
+``[i, i+1] x [j, j+1]`` is split by the diagonal from its lower-left corner
+(in UV: smallest s, smallest t; grid ``(i, j+1)``) to its upper-right
+``(i+1, j)``, the split Blender's loop triangles of the subdivided comparison
+plane use (measured: every triangle holds the UV diagonal (s0, t0)-(s1, t1)).
+With ``fx = x - i``, ``fy = y - j`` and vertex heights ``g00 = g[j, i]``,
+``g10 = g[j, i+1]``, ``g01 = g[j+1, i]``, ``g11 = g[j+1, i+1]``::
+
+    fx + fy <= 1:  g = g00 + fx (g10 - g00) + fy (g01 - g00)
+    fx + fy >= 1:  g = g11 + (1 - fx) (g01 - g11) + (1 - fy) (g10 - g11)
+
+and the relief is ``z = (g - m) * H`` (conventions.md). Vertex indices wrap
+(``'repeat'``: modulo the vertex count, which is then the period) or clamp
+(``'clamp'``: the edge vertices extend outward, so the border cells are
+flat across, as Blender's EXTEND).
+
+Two grids are built here:
+
+* :func:`texel_grid`: the height texels themselves as vertices, at the texel
+  centres (``c = size``, ``o = 0.5``, ``g = h``): no resampling, the height
+  image is the vertex image.
+* :func:`displace_grid`: the surface of the Displace modifier on a plane
+  simple-subdivided into ``cells`` quads per UV unit: vertices at
+  ``(i / nx, 1 - j / ny)`` (``o = 0``) with ``g = `` the bilinear height there
+  (measured in Blender 5.0: the modifier's evaluated vertices equal the
+  bilinear sample of :func:`addon.core.texture.sample_bilinear` at the vertex
+  UV to 1e-8, repeat wrap).
+
+The march
+---------
+The eye ray of :mod:`addon.core.raymarch` runs from ``z_top`` down; with
+``tau = z_top - z`` (object units of descent, 0 at z_top, ``H`` at z_bottom)
+its grid position is ``x(tau) = x_top + tau * dx`` with
+``dx = -cx * V.x / max(V.z, MIN_VZ)`` and ``dy = +cy * V.y / max(V.z, MIN_VZ)``
+(rows grow downward in t).
+
+Cells are visited in ray order with a 2D DDA, accelerated by a maximum
+mipmap (Tevs, Ihrke and Seidel, "Maximum mipmaps for fast, accurate, and
+scalable dynamic height field rendering", I3D 2008): level 0 holds each
+cell's largest vertex height (the largest height of its two triangles),
+level ``l`` the maximum over 2^l x 2^l cells (:func:`max_pyramid`). At a node
+of level ``l > 0``: if the ray is above the node's maximum where it leaves
+the node, the node is skipped and the traversal goes one level up; else it
+advances to where it meets the maximum's plane (if later) and descends. At
+level 0 the cell's two triangles are intersected exactly
+(:func:`_cell_hit`, a pure function of the ray and the cell, so the
+accelerated march returns bit for bit the same hits as the plain DDA,
+``levels=0``). The first hit ends the ray; a ray that reaches z_bottom
+without one (only by rounding: every height is >= 0) ends there.
+
+Outputs per ray as the other marchers: hit UV, ``depth = -z``, ``mask``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .raymarch import MIN_VZ, _as_rays, _check, _mask, ray_uv
+from .texture import sample_bilinear
+
+GRIDS = ("TEXELS", "DISPLACE")
+#: Grid-space nudge along the ray used to pick the node a point on a boundary enters.
+NUDGE = 1e-9
+
+
+@dataclass(frozen=True)
+class Grid:
+    """Vertex heights and their placement in UV (see the module docstring).
+
+    vertices : (rows, cols) float64, file row order, heights in [0, 1]
+    per_uv : (cx, cy) vertices per UV unit along s and t (the period for repeat)
+    offset : (ox, oy) grid coordinates of UV (0, 1)
+    wrap : 'repeat' | 'clamp'
+    """
+
+    vertices: np.ndarray
+    per_uv: tuple
+    offset: tuple
+    wrap: str
+
+    @property
+    def cells(self):
+        """(columns, rows) of cells that are not edge extrusions."""
+        rows, cols = self.vertices.shape
+        if self.wrap == "repeat":
+            return cols, rows
+        return max(cols - 1, 1), max(rows - 1, 1)
+
+    def to_grid(self, s, t):
+        """Grid coordinates ``x, y`` of texture coordinates (arrays)."""
+        cx, cy = self.per_uv
+        ox, oy = self.offset
+        return np.asarray(s, dtype=np.float64) * cx - ox, (1.0 - np.asarray(t, dtype=np.float64)) * cy - oy
+
+    def vertex(self, i, j):
+        """Vertex heights at integer grid indices (wrapped or clamped)."""
+        rows, cols = self.vertices.shape
+        if self.wrap == "repeat":
+            return self.vertices[np.mod(j, rows), np.mod(i, cols)]
+        return self.vertices[np.clip(j, 0, rows - 1), np.clip(i, 0, cols - 1)]
+
+    def height(self, s, t):
+        """The triangulated surface's height ``g`` at ``(s, t)`` (arrays)."""
+        x, y = self.to_grid(s, t)
+        i = np.floor(x).astype(np.int64)
+        j = np.floor(y).astype(np.int64)
+        fx, fy = x - i, y - j
+        g00, g10 = self.vertex(i, j), self.vertex(i + 1, j)
+        g01, g11 = self.vertex(i, j + 1), self.vertex(i + 1, j + 1)
+        upper = g00 + fx * (g10 - g00) + fy * (g01 - g00)
+        lower = g11 + (1.0 - fx) * (g01 - g11) + (1.0 - fy) * (g10 - g11)
+        return np.where(fx + fy <= 1.0, upper, lower)
+
+
+def _check_wrap(wrap):
+    if wrap not in ("repeat", "clamp"):
+        raise ValueError(f"unknown wrap mode {wrap!r}; expected 'repeat' or 'clamp'")
+
+
+def texel_grid(height, wrap="repeat"):
+    """The height texels as vertices at their centres: ``height (rows, cols)`` -> :class:`Grid`."""
+    _check_wrap(wrap)
+    height = np.asarray(height, dtype=np.float64)
+    if height.ndim != 2 or height.size == 0:
+        raise ValueError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    rows, cols = height.shape
+    return Grid(height.copy(), (float(cols), float(rows)), (0.5, 0.5), wrap)
+
+
+def displace_grid(height, cells=None, wrap="repeat"):
+    """The Displace modifier's surface on a plane with ``cells = (nx, ny)`` quads per UV unit.
+
+    Vertex ``(i, j)`` at ``s = i / nx``, ``t = 1 - j / ny`` holds the bilinear
+    height there. ``cells`` defaults to the image size (vertices on the texel
+    corners, what the comparison's plane gets for a power-of-two map and one
+    tile). ``'repeat'`` keeps ``nx x ny`` vertices (the last row and column
+    repeat the first), ``'clamp'`` ``(nx + 1) x (ny + 1)``.
+    """
+    _check_wrap(wrap)
+    height = np.asarray(height, dtype=np.float64)
+    if height.ndim != 2 or height.size == 0:
+        raise ValueError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    rows, cols = height.shape
+    nx, ny = (cols, rows) if cells is None else (int(cells[0]), int(cells[1]))
+    if nx < 1 or ny < 1:
+        raise ValueError(f"cells must be positive, got {cells}")
+    extra = 0 if wrap == "repeat" else 1
+    i = np.arange(nx + extra, dtype=np.float64)
+    j = np.arange(ny + extra, dtype=np.float64)
+    s, t = np.meshgrid(i / nx, 1.0 - j / ny)
+    return Grid(sample_bilinear(height, s, t, wrap), (float(nx), float(ny)), (0.0, 0.0), wrap)
+
+
+def make_grid(kind, height, cells=None, wrap="repeat"):
+    """:func:`texel_grid` for ``'TEXELS'``, :func:`displace_grid` for ``'DISPLACE'``."""
+    if kind == "TEXELS":
+        if cells is not None:
+            raise ValueError("the TEXELS grid takes no cell count (it is the image size)")
+        return texel_grid(height, wrap)
+    if kind == "DISPLACE":
+        return displace_grid(height, cells, wrap)
+    raise ValueError(f"unknown grid {kind!r}; expected one of {GRIDS}")
+
+
+def _pool_max(a, wrap):
+    """2 x 2 maximum; clamp pads odd sizes with the edge (repeat needs even sizes)."""
+    rows, cols = a.shape
+    if rows % 2 or cols % 2:
+        if wrap == "repeat":
+            raise ValueError("a repeating pyramid level needs even sizes")
+        a = np.pad(a, ((0, rows % 2), (0, cols % 2)), mode="edge")
+    return np.maximum(np.maximum(a[0::2, 0::2], a[1::2, 0::2]), np.maximum(a[0::2, 1::2], a[1::2, 1::2]))
+
+
+def max_pyramid(grid, levels=None):
+    """Maximum mipmap of a grid's cells: a list of (rows_l, cols_l) arrays, level 0 first.
+
+    Level 0: each cell's largest vertex height. Level ``l``: the maximum
+    over the 2^l x 2^l cells it covers. A repeating grid stops where a size
+    turns odd (a node must not straddle the period); a clamped one pads odd
+    sizes with the edge (conservative) and stops at one node. ``levels``
+    caps the number of levels above 0 (None: as many as allowed).
+    """
+    ncx, ncy = grid.cells
+    i, j = np.meshgrid(np.arange(ncx), np.arange(ncy))
+    base = np.maximum(np.maximum(grid.vertex(i, j), grid.vertex(i + 1, j)),
+                      np.maximum(grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)))
+    pyramid = [base]
+    while levels is None or len(pyramid) <= int(levels):
+        rows, cols = pyramid[-1].shape
+        if rows == 1 and cols == 1:
+            break
+        if grid.wrap == "repeat" and (rows % 2 or cols % 2):
+            break
+        pyramid.append(_pool_max(pyramid[-1], grid.wrap))
+    return pyramid
+
+
+def _node_lookup(pyramid, level, ni, nj, wrap):
+    """Pyramid values at node indices per ray (level (n,) int)."""
+    out = np.empty(level.shape[0])
+    for lev in np.unique(level):
+        sel = level == lev
+        arr = pyramid[lev]
+        rows, cols = arr.shape
+        if wrap == "repeat":
+            out[sel] = arr[np.mod(nj[sel], rows), np.mod(ni[sel], cols)]
+        else:
+            out[sel] = arr[np.clip(nj[sel], 0, rows - 1), np.clip(ni[sel], 0, cols - 1)]
+    return out
+
+
+def _axis_span(p0, d, lo, hi):
+    """tau range of the ray ``p0 + tau * d`` inside ``[lo, hi]`` along one axis."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta = (lo - p0) / d
+        tb = (hi - p0) / d
+    enter = np.where(d > 0, ta, np.where(d < 0, tb, -np.inf))
+    leave = np.where(d > 0, tb, np.where(d < 0, ta, np.inf))
+    return enter, leave
+
+
+def _plane_root(c, k, lo, hi):
+    """First tau in [lo, hi] where ``c - tau * k <= 0`` (for a segment known to end at or below)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.where(k != 0.0, c / np.where(k != 0.0, k, 1.0), lo)
+    return np.clip(root, lo, hi)
+
+
+def _cell_hit(grid, ci, cj, ray, H, m, tau_lo, tau_hi):
+    """Exact first crossing of the ray with cell ``(ci, cj)``'s two triangles.
+
+    ``ray = (x_top, y_top, dx, dy, z_top)``; ``[tau_lo, tau_hi]`` the ray's
+    span in the cell. Returns ``hit (n,) bool, tau (n,)``. The diagonal
+    ``fx + fy = 1`` splits the span in at most two pieces, each inside one
+    triangle where ``z_ray - z_surface = c - tau * k`` is linear.
+    """
+    x0, y0, dx, dy, z_top = ray
+    fx0, fy0 = x0 - ci, y0 - cj
+    g00, g10 = grid.vertex(ci, cj), grid.vertex(ci + 1, cj)
+    g01, g11 = grid.vertex(ci, cj + 1), grid.vertex(ci + 1, cj + 1)
+    # Upper triangle (fx + fy <= 1): z = (g00 + fx A + fy B - m) H.
+    a_u, b_u = (g10 - g00) * H, (g01 - g00) * H
+    c_u = z_top - (g00 - m) * H - fx0 * a_u - fy0 * b_u
+    k_u = 1.0 + dx * a_u + dy * b_u
+    # Lower triangle: z = (g11 + (1 - fx) C + (1 - fy) D - m) H.
+    a_l, b_l = (g01 - g11) * H, (g10 - g11) * H
+    c_l = z_top - (g11 - m) * H - (1.0 - fx0) * a_l - (1.0 - fy0) * b_l
+    k_l = 1.0 - dx * a_l - dy * b_l
+    s = dx + dy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_diag = np.where(s != 0.0, (1.0 - fx0 - fy0) / np.where(s != 0.0, s, 1.0), tau_lo)
+    t_mid = np.clip(t_diag, tau_lo, tau_hi)
+
+    def piece(lo, hi):
+        mid = 0.5 * (lo + hi)
+        upper = (fx0 + mid * dx) + (fy0 + mid * dy) <= 1.0
+        c = np.where(upper, c_u, c_l)
+        k = np.where(upper, k_u, k_l)
+        return c, k
+
+    c1, k1 = piece(tau_lo, t_mid)
+    c2, k2 = piece(t_mid, tau_hi)
+    hit1 = c1 - t_mid * k1 <= 0.0
+    hit2 = ~hit1 & (c2 - tau_hi * k2 <= 0.0)
+    tau = np.where(hit1, _plane_root(c1, k1, tau_lo, t_mid), _plane_root(c2, k2, t_mid, tau_hi))
+    return hit1 | hit2, tau
+
+
+def _ray_setup(grid, height_scale, midlevel, uv0, view_ts):
+    vz = np.maximum(view_ts[:, 2], MIN_VZ)
+    z_top = (1.0 - midlevel) * height_scale
+    uv_top = ray_uv(uv0, view_ts, np.full(uv0.shape[0], z_top))
+    x_top, y_top = grid.to_grid(uv_top[:, 0], uv_top[:, 1])
+    cx, cy = grid.per_uv
+    dx = -cx * view_ts[:, 0] / vz
+    dy = cy * view_ts[:, 1] / vz
+    return x_top, y_top, dx, dy, z_top
+
+
+def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start=None, pyramid=None):
+    """Descent ``tau`` of the first hit of each eye ray with the grid's surface.
+
+    Parameters
+    ----------
+    grid : :class:`Grid`
+    height_scale, midlevel : float (H >= 0, m)
+    uv0 : (n, 2); view_ts : (n, 3) toward-eye in texture space
+    levels : None (the whole pyramid) or the number of pyramid levels above
+        0 to use; 0 is the plain DDA
+    tau_start : None or (n,) descent at which each ray starts (a finish
+        after another march); the span before it is not searched
+    pyramid : a :func:`max_pyramid` of ``grid`` to reuse (else built)
+
+    Returns
+    -------
+    tau (n,) float64 in [tau_start, H]; iterations (int) of the loop
+    """
+    uv0, view_ts = _as_rays(uv0, view_ts)
+    n = uv0.shape[0]
+    H, m = float(height_scale), float(midlevel)
+    if pyramid is None:
+        pyramid = max_pyramid(grid, levels)
+    top = len(pyramid) - 1 if levels is None else min(int(levels), len(pyramid) - 1)
+    x_top, y_top, dx, dy, z_top = _ray_setup(grid, H, m, uv0, view_ts)
+    start = np.zeros(n) if tau_start is None else np.clip(np.asarray(tau_start, dtype=np.float64), 0.0, H)
+    tau = start.copy()
+    level = np.full(n, top, dtype=np.int64)
+    hit_tau = np.full(n, H)
+    active = np.ones(n, dtype=bool) if H > 0 else np.zeros(n, dtype=bool)
+    # Bound: every level-0 cell costs at most 2 (top + 1) visits, plus the descent.
+    crossed = (np.abs(dx) + np.abs(dy)) * H + 2.0
+    limit = int(np.max(crossed, initial=0.0) * 2 * (top + 1)) + 4 * (top + 1) + 16
+    sx, sy = np.sign(dx) * NUDGE, np.sign(dy) * NUDGE
+    it = 0
+    while active.any():
+        it += 1
+        if it > limit:
+            raise RuntimeError(f"exact march did not finish in {limit} iterations (a traversal bug)")
+        idx = np.nonzero(active)[0]
+        t, lev = tau[idx], level[idx]
+        size = np.ldexp(1.0, lev)
+        x = x_top[idx] + t * dx[idx]
+        y = y_top[idx] + t * dy[idx]
+        ni = np.floor((x + sx[idx]) / size).astype(np.int64)
+        nj = np.floor((y + sy[idx]) / size).astype(np.int64)
+        _, leave_x = _axis_span(x_top[idx], dx[idx], ni * size, (ni + 1) * size)
+        _, leave_y = _axis_span(y_top[idx], dy[idx], nj * size, (nj + 1) * size)
+        leave = np.minimum(np.minimum(leave_x, leave_y), H)
+        new_tau = leave.copy()
+        new_level = np.minimum(lev + 1, top)
+        done = np.zeros(idx.shape[0], dtype=bool)
+        coarse = lev > 0
+        if coarse.any():
+            c = np.nonzero(coarse)[0]
+            zmax = (_node_lookup(pyramid, lev[c], ni[c], nj[c], grid.wrap) - m) * H
+            skip = z_top - leave[c] > zmax
+            down = c[~skip]
+            new_level[down] = lev[down] - 1
+            new_tau[down] = np.maximum(t[down], np.minimum(z_top - zmax[~skip], leave[down]))
+        fine = np.nonzero(~coarse)[0]
+        if fine.size:
+            r = idx[fine]
+            enter_x, _ = _axis_span(x_top[r], dx[r], ni[fine], ni[fine] + 1)
+            enter_y, _ = _axis_span(y_top[r], dy[r], nj[fine], nj[fine] + 1)
+            lo = np.maximum(np.maximum(enter_x, enter_y), start[r])
+            hi = np.maximum(leave[fine], lo)
+            ray = (x_top[r], y_top[r], dx[r], dy[r], z_top)
+            hit, th = _cell_hit(grid, ni[fine], nj[fine], ray, H, m, lo, hi)
+            hit_tau[r[hit]] = th[hit]
+            done[fine[hit]] = True
+        new_tau = np.maximum(new_tau, t)
+        done |= new_tau >= H
+        tau[idx] = new_tau
+        level[idx] = new_level
+        active[idx[done]] = False
+    return hit_tau, it
+
+
+def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DISPLACE", cells=None, levels=None):
+    """Technique EXACT: the first hit with the triangulated height field.
+
+    Parameters
+    ----------
+    height : (H, W) float, file order, values in [0, 1]
+    height_scale, midlevel : float (H object units, m)
+    uv0 : (n, 2); view_ts : (n, 3) toward-eye in texture space
+    wrap : 'repeat' | 'clamp'
+    grid : 'DISPLACE' (:func:`displace_grid`, the comparison plane's surface)
+        or 'TEXELS' (:func:`texel_grid`); or a :class:`Grid`
+    cells : (nx, ny) cells per UV unit for 'DISPLACE' (default the image size)
+    levels : pyramid levels (None: all; 0: plain DDA)
+
+    Returns
+    -------
+    uv (n, 2), depth (n,), mask (n,)
+    """
+    height = _check(height, height_scale, midlevel, wrap)
+    uv0, view_ts = _as_rays(uv0, view_ts)
+    g = grid if isinstance(grid, Grid) else make_grid(grid, height, cells, wrap)
+    tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, levels)
+    z = (1.0 - midlevel) * height_scale - tau
+    uv = ray_uv(uv0, view_ts, z)
+    return uv, -z, _mask(uv, wrap)

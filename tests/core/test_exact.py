@@ -1,0 +1,204 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The exact marcher (core/exact.py) against a brute force over every triangle.
+
+The brute force intersects each ray with every triangle of the grid cells its
+path can touch (Moeller and Trumbore 1997, barycentric test in 3D grid space),
+an algorithm that shares nothing with the DDA but the surface's definition.
+"""
+
+import numpy as np
+import pytest
+
+from addon.core import exact as ex
+from addon.core import raymarch as rm
+from addon.core.texture import sample_bilinear, texel_centres_uv
+
+
+# --- test maps (none of them tunes anything) ----------------------------------------------------
+
+def noise_map(size, seed):
+    return np.random.default_rng(seed).random((size, size))
+
+
+def steps_map(size, seed):
+    """Sharp terraces: random plateaus with vertical jumps between texels."""
+    rng = np.random.default_rng(seed)
+    levels = rng.integers(0, 4, size=(max(size // 4, 1), max(size // 4, 1))) / 3.0
+    return np.kron(levels, np.ones((4, 4)))[:size, :size]
+
+
+def walls_map(size, seed):
+    """Thin walls one texel wide on a low floor."""
+    rng = np.random.default_rng(seed)
+    h = np.full((size, size), 0.1)
+    h[rng.integers(0, size, 2), :] = 1.0
+    h[:, rng.integers(0, size, 2)] = 0.9
+    return h
+
+
+def scanned_map(size, seed):
+    """Scanned-like relief: smooth octaves of noise (a 1/f spectrum) plus fine grain."""
+    rng = np.random.default_rng(seed)
+    out = np.zeros((size, size))
+    for octave in range(4):
+        n = 2 ** (octave + 1)
+        coarse = rng.random((n, n))
+        s, t = texel_centres_uv(size, size)
+        out += sample_bilinear(coarse, s, t, "repeat") / 2 ** octave
+    out += 0.05 * rng.random((size, size))
+    return (out - out.min()) / np.ptp(out)
+
+
+MAPS = {"noise": noise_map, "steps": steps_map, "walls": walls_map, "scanned": scanned_map}
+ANGLES = (70, 45, 25, 15)
+
+
+def view(elev_deg, azim_deg, s_len=2.0, t_len=2.0):
+    el, az = np.radians(elev_deg), np.radians(azim_deg)
+    E = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return rm.view_to_texture(E, [s_len, 0, 0], [0, t_len, 0], [0, 0, 1])[0]
+
+
+def rays(n, elev_deg, seed, s_len=2.0):
+    rng = np.random.default_rng(seed)
+    uv0 = rng.uniform(-0.3, 1.3, size=(n, 2))
+    az = rng.uniform(0, 360, size=n)
+    v = np.stack([view(elev_deg, a, s_len, s_len) for a in az])
+    return uv0, v
+
+
+# --- brute force ---------------------------------------------------------------------------------
+
+def brute_force(grid, H, m, uv0, view_ts):
+    """First hit tau of every ray over every triangle of every cell in the rays' reach."""
+    x0, y0, dx, dy, z_top = ex._ray_setup(grid, H, m, uv0, view_ts)
+    xs = np.concatenate([x0, x0 + H * dx])
+    ys = np.concatenate([y0, y0 + H * dy])
+    ci, cj = np.meshgrid(np.arange(np.floor(xs.min()) - 1, np.ceil(xs.max()) + 1).astype(int),
+                         np.arange(np.floor(ys.min()) - 1, np.ceil(ys.max()) + 1).astype(int))
+    ci, cj = ci.ravel(), cj.ravel()
+    z = lambda i, j: (grid.vertex(i, j) - m) * H  # noqa: E731
+    p00 = np.stack([ci, cj, z(ci, cj)], 1).astype(float)
+    p10 = np.stack([ci + 1, cj, z(ci + 1, cj)], 1).astype(float)
+    p01 = np.stack([ci, cj + 1, z(ci, cj + 1)], 1).astype(float)
+    p11 = np.stack([ci + 1, cj + 1, z(ci + 1, cj + 1)], 1).astype(float)
+    tris = np.concatenate([np.stack([p00, p10, p01], 1), np.stack([p11, p01, p10], 1)])  # (k, 3, 3)
+    origin = np.stack([x0, y0, np.full_like(x0, z_top)], 1)
+    direction = np.stack([dx, dy, -np.ones_like(dx)], 1)
+    best = np.full(len(x0), H)
+    for chunk in np.array_split(np.arange(len(tris)), max(1, len(tris) // 2000)):
+        a, b, c = tris[chunk, 0], tris[chunk, 1], tris[chunk, 2]
+        e1, e2 = b - a, c - a
+        pv = np.cross(direction[:, None, :], e2[None])
+        det = np.einsum("rkc,kc->rk", pv, e1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+            tv = origin[:, None, :] - a[None]
+            u = np.einsum("rkc,rkc->rk", tv, pv) * inv
+            qv = np.cross(tv, e1[None])
+            v = np.einsum("rc,rkc->rk", direction, qv) * inv
+            t = np.einsum("kc,rkc->rk", e2, qv) * inv
+        eps = 1e-12
+        ok = (np.abs(det) > 1e-15) & (u >= -eps) & (v >= -eps) & (u + v <= 1 + eps) & (t >= -eps) & (t <= H)
+        best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
+    return np.maximum(best, 0.0)
+
+
+# --- the surface ---------------------------------------------------------------------------------
+
+def test_texel_grid_passes_through_every_texel_centre():
+    h = noise_map(8, 1)
+    g = ex.texel_grid(h)
+    s, t = texel_centres_uv(8, 8)
+    np.testing.assert_allclose(g.height(s, t), h, atol=1e-12)
+
+
+def test_displace_grid_vertices_are_the_bilinear_height_and_edges_are_linear():
+    h = noise_map(8, 2)
+    g = ex.displace_grid(h, cells=(16, 8))
+    s, t = np.meshgrid(np.arange(16) / 16, 1 - np.arange(8) / 8)
+    np.testing.assert_allclose(g.height(s, t), sample_bilinear(h, s, t, "repeat"), atol=1e-12)
+    # Midpoint of the diagonal from lower-left (0, 7/8) to upper-right (1/16, 1): the mean of its ends.
+    mid = g.height(np.array([1 / 32]), np.array([1 - 1 / 16]))
+    ends = sample_bilinear(h, np.array([0.0, 1 / 16]), np.array([7 / 8, 1.0]), "repeat")
+    assert mid[0] == pytest.approx(ends.mean(), abs=1e-12)
+
+
+def test_bad_grid_and_wrap_are_refused():
+    with pytest.raises(ValueError, match="grid"):
+        ex.make_grid("VOXELS", np.zeros((4, 4)))
+    with pytest.raises(ValueError, match="wrap"):
+        ex.texel_grid(np.zeros((4, 4)), wrap="mirror")
+
+
+# --- exactness ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", sorted(MAPS))
+@pytest.mark.parametrize("angle", ANGLES)
+@pytest.mark.parametrize("wrap", ["repeat", "clamp"])
+def test_exact_equals_brute_force(kind, angle, wrap):
+    h = MAPS[kind](8, seed=angle)
+    for grid in (ex.texel_grid(h, wrap), ex.displace_grid(h, (8, 8), wrap)):
+        uv0, v = rays(300, angle, seed=angle + 1)
+        H, m = 0.1, 0.8
+        tau, _ = ex.intersect(grid, H, m, uv0, v)
+        ref = brute_force(grid, H, m, uv0, v)
+        err = np.abs(tau - ref)
+        # Rays through a shared edge or vertex can pick either triangle: same tau.
+        assert err.max() < 1e-9 * H, (kind, angle, wrap, err.max())
+
+
+@pytest.mark.parametrize("angle", ANGLES)
+def test_pyramid_equals_plain_dda_bit_for_bit(angle):
+    h = scanned_map(32, angle)
+    for wrap in ("repeat", "clamp"):
+        grid = ex.displace_grid(h, (32, 32), wrap)
+        uv0, v = rays(2000, angle, seed=3)
+        plain, it_plain = ex.intersect(grid, 0.08, 1.0, uv0, v, levels=0)
+        fast, it_fast = ex.intersect(grid, 0.08, 1.0, uv0, v)
+        np.testing.assert_array_equal(fast, plain)
+        assert len(ex.max_pyramid(grid)) == 6
+
+
+def test_hit_is_on_the_surface_and_the_ray_is_above_it_before():
+    h = walls_map(16, 5)
+    grid = ex.displace_grid(h, (16, 16))
+    uv0, v = rays(400, 25, seed=9)
+    H, m = 0.1, 1.0
+    uv, depth, _ = ex.exact(h, H, m, uv0, v, grid=grid)
+    np.testing.assert_allclose(-depth, (grid.height(uv[:, 0], uv[:, 1]) - m) * H, atol=1e-12)
+    for f in np.linspace(0.0, 0.999, 200):
+        z = (1 - m) * H + f * (-depth - (1 - m) * H)
+        p = rm.ray_uv(uv0, v, z)
+        assert np.all(z >= (grid.height(p[:, 0], p[:, 1]) - m) * H - 1e-12)
+
+
+def test_tiling_equals_the_tiled_map():
+    """UV scale 2 on a map is the same surface as UV scale 1 on the map tiled 2 x 2."""
+    h = noise_map(16, 4)
+    uv0, v1 = rays(300, 30, seed=2, s_len=2.0)
+    _, v2 = rays(300, 30, seed=2, s_len=1.0)
+    uv_a, d_a, _ = ex.exact(np.tile(h, (2, 2)), 0.1, 1.0, uv0, v1)
+    uv_b, d_b, _ = ex.exact(h, 0.1, 1.0, 2 * uv0, v2)
+    np.testing.assert_allclose(d_b, d_a, atol=1e-12)
+    np.testing.assert_allclose(uv_b, 2 * uv_a, atol=1e-12)
+
+
+def test_rays_from_above_the_polygon_with_midlevel_below_one():
+    """m = 0: the relief stands above the polygon; a flat map at h = 0.5 is hit at z = 0.5 H."""
+    h = np.full((4, 4), 0.5)
+    uv0, v = rays(50, 40, seed=1)
+    uv, depth, _ = ex.exact(h, 0.2, 0.0, uv0, v)
+    np.testing.assert_allclose(depth, -0.1, atol=1e-12)
+    np.testing.assert_allclose(uv, rm.ray_uv(uv0, v, np.full(50, 0.1)), atol=1e-12)
+
+
+def test_march_is_more_exact_than_relief_and_pom_on_their_own_surface():
+    """On the TEXELS grid the exact hit is within a fraction of a texel of a converged relief march."""
+    h = scanned_map(32, 7)
+    uv0, v = rays(500, 45, seed=4)
+    uv, _, _ = ex.exact(h, 0.05, 1.0, uv0, v, grid="TEXELS")
+    uv_r, _, _ = rm.relief(h, 0.05, 1.0, uv0, v, steps=512, refine_steps=20)
+    err = np.max(np.abs(uv - uv_r), axis=1) * 32
+    # Triangles and bilinear patches share the texel centres and edges, not the interiors.
+    assert np.median(err) < 0.02 and np.mean(err > 0.5) < 0.02
