@@ -1,0 +1,144 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The exact marcher (core/exact.py) against the comparison's Displace plane, hit for hit.
+
+The plane is built as the comparison builds it (compare._surface_mesh,
+compare.subdivision_levels, materials.add_displace_copy); its evaluated mesh
+is read back to confirm the surface core/exact.py assumes (vertices = the
+bilinear height at the vertex UV, the UV diagonal (s0, t0)-(s1, t1) in every
+quad), and rays are cast at it with mathutils' BVH tree.
+"""
+
+import math
+
+import bpy
+import numpy as np
+import pytest
+from mathutils import Vector
+from mathutils.bvhtree import BVHTree
+
+import parallax_harness as ph
+from addon import compare
+from addon.blender import materials
+from addon.core import exact as ex
+from addon.core import raymarch as rm
+from addon.core.texture import sample_bilinear, texel_centres_uv
+
+H, M = 0.08, 1.0
+
+
+def scanned(size, seed):
+    rng = np.random.default_rng(seed)
+    out = np.zeros((size, size))
+    s, t = texel_centres_uv(size, size)
+    for octave in range(4):
+        n = 2 ** (octave + 1)
+        out += sample_bilinear(rng.random((n, n)), s, t, "repeat") / 2 ** octave
+    out += 0.05 * rng.random((size, size))
+    return (out - out.min()) / np.ptp(out)
+
+
+def terraces(size, seed):
+    rng = np.random.default_rng(seed)
+    levels = rng.integers(0, 4, size=(size // 4, size // 4)) / 3.0
+    return np.kron(levels, np.ones((4, 4)))
+
+
+def walls(size, seed):
+    rng = np.random.default_rng(seed)
+    h = np.full((size, size), 0.1)
+    h[rng.integers(0, size, 3), :] = 1.0
+    h[:, rng.integers(0, size, 3)] = 0.9
+    return h
+
+
+def displace_plane(height, folder, uv_scale):
+    image, _ = ph.height_image(height, folder)
+    mesh = compare._surface_mesh("plane", uv_scale, "Exact Plane")
+    obj = bpy.data.objects.new("Exact Plane", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    levels = compare.subdivision_levels(mesh, max(image.size))
+    gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=M, subdivisions=levels)
+    bpy.context.view_layer.update()
+    return gt, levels
+
+
+def evaluated(obj):
+    dg = bpy.context.evaluated_depsgraph_get()
+    me = obj.evaluated_get(dg).to_mesh()
+    n = len(me.vertices)
+    co = np.empty(n * 3)
+    me.vertices.foreach_get("co", co)
+    nl = len(me.loops)
+    uv = np.empty(nl * 2)
+    me.uv_layers.active.data.foreach_get("uv", uv)
+    lv = np.empty(nl, dtype=np.int64)
+    me.loops.foreach_get("vertex_index", lv)
+    me.calc_loop_triangles()
+    tl = np.empty(len(me.loop_triangles) * 3, dtype=np.int64)
+    me.loop_triangles.foreach_get("loops", tl)
+    vuv = np.zeros((n, 2))
+    vuv[lv] = uv.reshape(-1, 2)
+    tri_uv = uv.reshape(-1, 2)[tl.reshape(-1, 3)]
+    obj.evaluated_get(dg).to_mesh_clear()
+    return co.reshape(-1, 3), vuv, tri_uv
+
+
+def test_displace_plane_is_the_bilinear_height_at_vertices_split_on_the_uv_diagonal(tmp_path):
+    h = scanned(24, 1)  # not a power of two: 32 cells over 24 texels
+    gt, levels = displace_plane(h, tmp_path, 1.0)
+    co, vuv, tri_uv = evaluated(gt)
+    assert levels == 5 and len(co) == 33 * 33
+    np.testing.assert_allclose(co[:, 2], (sample_bilinear(h, vuv[:, 0], vuv[:, 1], "repeat") - M) * H, atol=1e-7)
+    lo, hi = tri_uv.min(axis=1), tri_uv.max(axis=1)
+
+    def holds(p):
+        return np.any(np.all(np.abs(tri_uv - p[:, None, :]) < 1e-6, axis=2), axis=1)
+
+    assert np.all(holds(lo) & holds(hi))  # every triangle has the (s0, t0)-(s1, t1) diagonal
+    grid = ex.displace_grid(h, (32, 32))
+    np.testing.assert_allclose((grid.height(vuv[:, 0], vuv[:, 1]) - M) * H, co[:, 2], atol=1e-7)
+
+
+def cast(gt, uv0, E, uv_scale):
+    dg = bpy.context.evaluated_depsgraph_get()
+    tree = BVHTree.FromObject(gt, dg)
+    p0 = np.c_[uv0 / uv_scale * 2.0 - 1.0, np.zeros(len(uv0))]
+    out = np.full((len(uv0), 3), np.nan)
+    for k in range(len(uv0)):  # mathutils casts one ray per call
+        loc, _, _, _ = tree.ray_cast(Vector(p0[k] + E[k]), Vector(-E[k]))
+        if loc is not None:
+            out[k] = loc
+    return out
+
+
+@pytest.mark.parametrize("uv_scale", [1.0, 2.0])
+@pytest.mark.parametrize("maker,size", [(scanned, 32), (terraces, 32), (walls, 24)])
+def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale):
+    h = maker(size, 7)
+    gt, levels = displace_plane(h, tmp_path, uv_scale)
+    cells = 2 ** levels / uv_scale
+    grid = ex.displace_grid(h, (cells, cells))
+    texel_obj = 2.0 / (uv_scale * cells)  # object units per cell
+    rng = np.random.default_rng(3)
+    report = []
+    for angle in (70, 45, 25, 15):
+        n = 600
+        az = rng.uniform(0, 2 * math.pi, n)
+        el = math.radians(angle)
+        E = np.stack([math.cos(el) * np.cos(az), math.cos(el) * np.sin(az), np.full(n, math.sin(el))], 1)
+        uv0 = rng.uniform(0.25, 0.75, (n, 2)) * uv_scale
+        S, T = [2.0 / uv_scale, 0, 0], [0, 2.0 / uv_scale, 0]
+        v = rm.view_to_texture(E, S, T, [0, 0, 1])
+        uv, depth, _ = ex.exact(h, H, M, uv0, v, grid=grid)
+        mine = np.c_[uv / uv_scale * 2.0 - 1.0, -depth]
+        theirs = cast(gt, uv0, E, uv_scale)
+        inside = np.all((uv > 0.01 * uv_scale) & (uv < 0.99 * uv_scale), axis=1)
+        assert np.all(np.isfinite(theirs[inside]))
+        err = np.linalg.norm(mine - theirs, axis=1)[inside] / texel_obj
+        bad = np.mean(err > 1e-4)
+        report.append((angle, float(np.median(err)), float(np.max(err)), bad))
+        print(maker.__name__, uv_scale, angle, "median %.2e max %.2e over1e-4 %.4f n=%d" % (report[-1][1], report[-1][2], bad, inside.sum()))
+        # float32 vertices and BVH: 1e-5 of a cell; rays through an edge or a vertex may pick the
+        # neighbour's triangle (same point) or graze past a silhouette edge.
+        assert np.median(err) < 5e-6, report
+        assert bad <= 0.005, report
