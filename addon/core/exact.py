@@ -294,7 +294,8 @@ def _ray_setup(grid, height_scale, midlevel, uv0, view_ts):
     return x_top, y_top, dx, dy, z_top
 
 
-def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start=None, pyramid=None):
+def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start=None, pyramid=None,
+              max_cells=None):
     """Descent ``tau`` of the first hit of each eye ray with the grid's surface.
 
     Parameters
@@ -307,6 +308,9 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
     tau_start : None or (n,) descent at which each ray starts (a finish
         after another march); the span before it is not searched
     pyramid : a :func:`max_pyramid` of ``grid`` to reuse (else built)
+    max_cells : None or the most level-0 cells a ray may test (a shader's
+        budget); a ray that spends it without a hit ends where it left its
+        last cell (a point above the surface)
 
     Returns
     -------
@@ -328,6 +332,7 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
     crossed = (np.abs(dx) + np.abs(dy)) * H + 2.0
     limit = int(np.max(crossed, initial=0.0) * 2 * (top + 1)) + 4 * (top + 1) + 16
     sx, sy = np.sign(dx) * NUDGE, np.sign(dy) * NUDGE
+    tested = np.zeros(n, dtype=np.int64)
     it = 0
     while active.any():
         it += 1
@@ -365,12 +370,46 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
             hit, th = _cell_hit(grid, ni[fine], nj[fine], ray, H, m, lo, hi)
             hit_tau[r[hit]] = th[hit]
             done[fine[hit]] = True
+            if max_cells is not None:
+                tested[r] += 1
+                spent = ~hit & (tested[r] >= int(max_cells))
+                hit_tau[r[spent]] = np.minimum(leave[fine[spent]], H)
+                done[fine[spent]] = True
         new_tau = np.maximum(new_tau, t)
         done |= new_tau >= H
         tau[idx] = new_tau
         level[idx] = new_level
         active[idx[done]] = False
     return hit_tau, it
+
+
+def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",
+           max_cells=None):
+    """Exact search after another march: :func:`intersect` from above ``z_stop``.
+
+    The ray restarts at ``z = min(z_stop + back, z_top)``, a point the other
+    march passed, and runs the exact traversal from there, so a march that
+    stopped above the real surface (PPDM on its voxelised relief) or just
+    below it ends on the triangulated surface instead. Where that restart
+    point is itself below the surface (a voxelised step half a jump off the
+    real one) it moves up to ``z_stop + 4 * back``, and where that is below
+    too, to ``z_top`` (two more height reads in a shader).
+
+    height (H, W) file order; uv0 (n, 2); view_ts (n, 3); z_stop (n,); back
+    float >= 0 (object units); grid 'DISPLACE' | 'TEXELS' | :class:`Grid`.
+    Returns the hit z (n,).
+    """
+    g = grid if isinstance(grid, Grid) else make_grid(grid, height, None, wrap)
+    uv0, view_ts = _as_rays(uv0, view_ts)
+    z_top = (1.0 - midlevel) * height_scale
+    z_stop = np.asarray(z_stop, dtype=np.float64)
+    z0 = np.minimum(z_stop + float(back), z_top)
+    for wider in (4.0 * float(back), np.inf):
+        p = ray_uv(uv0, view_ts, z0)
+        inside = z0 <= (g.height(p[:, 0], p[:, 1]) - midlevel) * height_scale
+        z0 = np.where(inside, np.minimum(z_stop + wider, z_top), z0)
+    tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, tau_start=z_top - z0, max_cells=max_cells)
+    return z_top - tau
 
 
 def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DISPLACE", cells=None, levels=None):

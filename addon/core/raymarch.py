@@ -62,6 +62,15 @@ POM (Tatarchuk 2006)
     ``f = d_A / (d_A - d_B)`` and ``z_hit = z_A + f * (z_B - z_A)``. If i = 0 the
     hit is ``z_0``.
 
+Steps that follow the texture (``step_texels``, RELIEF and POM; off by
+default): the step count of each ray becomes
+``n = clip(ceil(X / step_texels), n_min, steps)`` with
+``X = max(|ds| * W, |dt| * Ht)``, ``(ds, dt) = (z_top - z_bottom) * V.xy / V.z``,
+the texels the ray crosses between z_top and z_bottom along its longer axis
+(:func:`texel_steps`): a tiled texture, a taller relief or a lower angle get
+more steps, ``steps`` is the user's maximum, ``n_min`` is 1 for RELIEF and
+``min_steps`` for POM (whose angle rule it replaces).
+
 Self-shadowing (:func:`shadow`) is a second march toward the light that starts
 on the relief surface at the hit UV (for every technique), documented there.
 """
@@ -226,7 +235,23 @@ def _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap):
     return z_above, z_below, d_above, d_below
 
 
-def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=6, wrap="repeat"):
+def texel_steps(shape, height_scale, view_ts, step_texels, min_steps, max_steps):
+    """Per-ray step counts that follow the texture (module docstring), ``(n,)`` int.
+
+    shape : (rows, cols) of the height map; view_ts (n, 3); step_texels > 0
+    texels per step; min_steps <= max_steps bounds.
+    """
+    if not step_texels > 0.0:
+        raise ValueError(f"step_texels must be > 0, got {step_texels}")
+    rows, cols = shape
+    vz = np.maximum(view_ts[:, 2], MIN_VZ)
+    span = height_scale / vz
+    crossed = np.maximum(np.abs(view_ts[:, 0]) * span * cols, np.abs(view_ts[:, 1]) * span * rows)
+    n = np.ceil(crossed / float(step_texels) - 1e-9)
+    return np.clip(n, max(int(min_steps), 1), max(int(max_steps), 1)).astype(np.int64)
+
+
+def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=6, wrap="repeat", step_texels=None):
     """Relief mapping (Policarpo et al. 2005): N linear steps, then M bisection steps.
 
     Parameters
@@ -234,8 +259,9 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     height : (H, W) float, file order, values in [0, 1]
     height_scale, midlevel : float (H object units, m)
     uv0 : (n, 2) float; view_ts : (n, 3) toward-eye in texture space
-    steps : int N >= 1; refine_steps : int M >= 0
+    steps : int N >= 1 (with ``step_texels``: the maximum); refine_steps : int M >= 0
     wrap : 'repeat' | 'clamp'
+    step_texels : None (N steps for every ray) or texels per step (:func:`texel_steps`)
 
     Returns
     -------
@@ -247,7 +273,9 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     if steps < 1 or int(refine_steps) < 0:
         raise ValueError("relief needs steps >= 1 and refine_steps >= 0")
     n = uv0.shape[0]
-    a, b, _, _ = _linear_search(height, height_scale, midlevel, uv0, view_ts, np.full(n, steps), wrap)
+    per_ray = np.full(n, steps) if step_texels is None else texel_steps(
+        height.shape, height_scale, view_ts, step_texels, 1, steps)
+    a, b, _, _ = _linear_search(height, height_scale, midlevel, uv0, view_ts, per_ray, wrap)
     for _ in range(int(refine_steps)):
         c = 0.5 * (a + b)
         below = c <= _surface(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
@@ -265,7 +293,8 @@ def pom_steps(cos_theta, min_steps, max_steps):
     return np.maximum(1, n).astype(np.int64)
 
 
-def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32, cos_theta=None, wrap="repeat"):
+def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32, cos_theta=None, wrap="repeat",
+        step_texels=None):
     """Parallax occlusion mapping (Tatarchuk 2006).
 
     Step count from the view angle (:func:`pom_steps`), linear search, then
@@ -277,6 +306,8 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
         ``|dot(normalize(E_obj), N)|``. When None it is taken as ``|V.z|``,
         which equals it when S and T are perpendicular to N (a plane, or
         tangent-space frames); pass it explicitly for skewed frames.
+    step_texels : None (the angle rule) or texels per step: the count
+        :func:`texel_steps` between ``min_steps`` and ``max_steps`` instead
     Other parameters as :func:`relief`.
 
     Returns
@@ -287,7 +318,10 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
     uv0, view_ts = _as_rays(uv0, view_ts)
     if cos_theta is None:
         cos_theta = view_ts[:, 2]
-    steps = np.broadcast_to(pom_steps(cos_theta, min_steps, max_steps), (uv0.shape[0],))
+    if step_texels is None:
+        steps = np.broadcast_to(pom_steps(cos_theta, min_steps, max_steps), (uv0.shape[0],))
+    else:
+        steps = texel_steps(height.shape, height_scale, view_ts, step_texels, min_steps, max_steps)
     za, zb, da, db = _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap)
     denom = da - db
     f = np.where(denom > 0.0, da / np.where(denom > 0.0, denom, 1.0), 0.0)
@@ -297,16 +331,19 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
 
 
 def march(technique, height, height_scale, midlevel, uv0, view_ts, steps=32, min_steps=8, refine_steps=6,
-          cos_theta=None, wrap="repeat"):
-    """Dispatch by technique name (see :data:`TECHNIQUES`); POM uses ``steps`` as its maximum."""
+          cos_theta=None, wrap="repeat", step_texels=None):
+    """Dispatch by technique name (see :data:`TECHNIQUES`); POM uses ``steps`` as its maximum.
+
+    ``step_texels`` (RELIEF and POM only): steps that follow the texture.
+    """
     if technique == "PARALLAX":
         return parallax(height, height_scale, midlevel, uv0, view_ts, wrap)
     if technique == "PARALLAX_LIMITED":
         return parallax_limited(height, height_scale, midlevel, uv0, view_ts, wrap)
     if technique == "RELIEF":
-        return relief(height, height_scale, midlevel, uv0, view_ts, steps, refine_steps, wrap)
+        return relief(height, height_scale, midlevel, uv0, view_ts, steps, refine_steps, wrap, step_texels)
     if technique == "POM":
-        return pom(height, height_scale, midlevel, uv0, view_ts, min_steps, steps, cos_theta, wrap)
+        return pom(height, height_scale, midlevel, uv0, view_ts, min_steps, steps, cos_theta, wrap, step_texels)
     raise ValueError(f"unknown technique {technique!r}; expected one of {TECHNIQUES}")
 
 

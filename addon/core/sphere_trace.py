@@ -53,6 +53,7 @@ raymarch (1 for repeat, else 1 where the hit UV is in [0, 1]^2).
 import numpy as np
 
 from .distance import check_layout, pack_atlas, sample_atlas
+from .exact import finish
 from .raymarch import MIN_VZ, _as_rays, _mask, ray_uv
 
 #: Half a voxel: from a solid voxel's centre to its face (see the module docstring).
@@ -100,7 +101,7 @@ def refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps
 
 
 def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, wrap=None, height=None,
-                 refine_steps=0):
+                 refine_steps=0, finish_cells=0, finish_grid="DISPLACE"):
     """Sphere-trace the eye rays through a packed distance atlas.
 
     Parameters
@@ -115,6 +116,11 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
     height : (H, W) file order, the height map; needed for ``refine_steps``
     refine_steps : int >= 0, bisection steps on the height map after the
         sphere trace (:func:`refine`); 0 is Donnelly's method as published
+    finish_cells : int >= 0; > 0 replaces the bisection by the exact finish
+        (:func:`addon.core.exact.finish`): from one slice (``H / D``) above
+        the traced point, the texel-exact traversal of ``finish_grid``
+        (``'DISPLACE'``: the Displace plane's surface; ``'TEXELS'``) for at
+        most ``finish_cells`` cells
 
     Returns
     -------
@@ -139,9 +145,12 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
         w = (z / height_scale + midlevel) * d
         r = d * sample_atlas(atlas, layout, uv[:, 0], uv[:, 1], w) - SURFACE_OFFSET
         z = np.clip(z - r / length, z_bottom, z_top)
-    if int(refine_steps) > 0:
-        if height is None:
-            raise ValueError("refine_steps needs the height map")
+    if (int(refine_steps) > 0 or int(finish_cells) > 0) and height is None:
+        raise ValueError("refine_steps and finish_cells need the height map")
+    if int(finish_cells) > 0:
+        z = finish(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z,
+                   height_scale / d, wrap, finish_grid, int(finish_cells))
+    elif int(refine_steps) > 0:
         z = refine(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z, d,
                    refine_steps, wrap)
     uv = ray_uv(uv0, view_ts, z)
@@ -149,10 +158,11 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
 
 
 def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", height=None,
-                        refine_steps=0):
+                        refine_steps=0, finish_cells=0, finish_grid="DISPLACE"):
     """:func:`sphere_trace` on an unpacked volume ``(D, rows, cols)`` (packs it first)."""
     atlas, layout = pack_atlas(volume, wrap=wrap)
-    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps)
+    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps,
+                        finish_cells, finish_grid)
 
 
 def min_corners(image, s, t, wrap="repeat"):

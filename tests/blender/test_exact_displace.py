@@ -17,38 +17,14 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 import parallax_harness as ph
+from relief_maps import scanned, terraces, walls
 from addon import compare
 from addon.blender import materials
 from addon.core import exact as ex
 from addon.core import raymarch as rm
-from addon.core.texture import sample_bilinear, texel_centres_uv
+from addon.core.texture import sample_bilinear
 
 H, M = 0.08, 1.0
-
-
-def scanned(size, seed):
-    rng = np.random.default_rng(seed)
-    out = np.zeros((size, size))
-    s, t = texel_centres_uv(size, size)
-    for octave in range(4):
-        n = 2 ** (octave + 1)
-        out += sample_bilinear(rng.random((n, n)), s, t, "repeat") / 2 ** octave
-    out += 0.05 * rng.random((size, size))
-    return (out - out.min()) / np.ptp(out)
-
-
-def terraces(size, seed):
-    rng = np.random.default_rng(seed)
-    levels = rng.integers(0, 4, size=(size // 4, size // 4)) / 3.0
-    return np.kron(levels, np.ones((4, 4)))
-
-
-def walls(size, seed):
-    rng = np.random.default_rng(seed)
-    h = np.full((size, size), 0.1)
-    h[rng.integers(0, size, 3), :] = 1.0
-    h[:, rng.integers(0, size, 3)] = 0.9
-    return h
 
 
 def displace_plane(height, folder, uv_scale):

@@ -12,44 +12,11 @@ import pytest
 from addon.core import exact as ex
 from addon.core import raymarch as rm
 from addon.core.texture import sample_bilinear, texel_centres_uv
+from relief_maps import MAPS, noise as noise_map, scanned as scanned_map, walls as walls_map
 
 
-# --- test maps (none of them tunes anything) ----------------------------------------------------
+# --- test maps: tests/support/relief_maps.py ----------------------------------------------------
 
-def noise_map(size, seed):
-    return np.random.default_rng(seed).random((size, size))
-
-
-def steps_map(size, seed):
-    """Sharp terraces: random plateaus with vertical jumps between texels."""
-    rng = np.random.default_rng(seed)
-    levels = rng.integers(0, 4, size=(max(size // 4, 1), max(size // 4, 1))) / 3.0
-    return np.kron(levels, np.ones((4, 4)))[:size, :size]
-
-
-def walls_map(size, seed):
-    """Thin walls one texel wide on a low floor."""
-    rng = np.random.default_rng(seed)
-    h = np.full((size, size), 0.1)
-    h[rng.integers(0, size, 2), :] = 1.0
-    h[:, rng.integers(0, size, 2)] = 0.9
-    return h
-
-
-def scanned_map(size, seed):
-    """Scanned-like relief: smooth octaves of noise (a 1/f spectrum) plus fine grain."""
-    rng = np.random.default_rng(seed)
-    out = np.zeros((size, size))
-    for octave in range(4):
-        n = 2 ** (octave + 1)
-        coarse = rng.random((n, n))
-        s, t = texel_centres_uv(size, size)
-        out += sample_bilinear(coarse, s, t, "repeat") / 2 ** octave
-    out += 0.05 * rng.random((size, size))
-    return (out - out.min()) / np.ptp(out)
-
-
-MAPS = {"noise": noise_map, "steps": steps_map, "walls": walls_map, "scanned": scanned_map}
 ANGLES = (70, 45, 25, 15)
 
 
