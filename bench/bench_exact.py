@@ -20,8 +20,8 @@ Tables:
   texture (``step_texels``) at UV tiling 1, 2, 4, scored against the
   converged march of their own (bilinear) surface (RELIEF at 8 steps per
   texel crossed, 30 bisections), so that only the step count is measured.
-- ``pyramid``: the exact marcher's loop iterations with the maximum mipmap
-  against the plain DDA.
+- ``pyramid``: the exact marcher's texture reads per ray with the maximum
+  mipmap against the plain DDA.
 
 Usage: ``.venv/bin/python bench/bench_exact.py [--size N] [--table ppdm|tiling|pyramid|all]``
 """
@@ -103,16 +103,19 @@ def table_tiling(size):
 
 
 def table_pyramid(size):
-    print(f"\nExact marcher loop iterations, {size} px scanned map (plain DDA vs maximum mipmap)")
-    print("| angle | plain | pyramid | hits equal |")
-    print("|---|---|---|---|")
+    print(f"\nExact marcher per ray, {size} px scanned map: mean reads (node reads + 4 per cell tested)")
+    print("| angle | plain DDA cells | pyramid nodes + cells | plain reads | pyramid reads | hits equal |")
+    print("|---|---|---|---|---|---|")
     h = MAPS["scanned"](size, 13)
     grid = ex.displace_grid(h)
     for angle in (70, 45, 25, 15):
         uv0, v = rays(angle)
-        plain, it0 = ex.intersect(grid, H, M, uv0, v, levels=0)
-        fast, it1 = ex.intersect(grid, H, M, uv0, v)
-        print(f"| {angle} | {it0} | {it1} | {bool(np.array_equal(plain, fast))} |")
+        plain, v0 = ex.intersect(grid, H, M, uv0, v, levels=0)
+        fast, v1 = ex.intersect(grid, H, M, uv0, v)
+        r0 = np.mean(v0[:, 0] + 4 * v0[:, 1])
+        r1 = np.mean(v1[:, 0] + 4 * v1[:, 1])
+        print(f"| {angle} | {v0[:, 1].mean():.2f} | {v1[:, 0].mean():.2f} + {v1[:, 1].mean():.2f} | {r0:.1f} | "
+              f"{r1:.1f} | {bool(np.array_equal(plain, fast))} |")
 
 
 def main(argv=None):

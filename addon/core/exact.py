@@ -57,7 +57,9 @@ cell's largest vertex height (the largest height of its two triangles),
 level ``l`` the maximum over 2^l x 2^l cells (:func:`max_pyramid`). At a node
 of level ``l > 0``: if the ray is above the node's maximum where it leaves
 the node, the node is skipped and the traversal goes one level up; else it
-advances to where it meets the maximum's plane (if later) and descends. At
+advances to where it meets the maximum's plane (if later) and descends; a
+ray starts at the level whose nodes are as wide as the cells it crosses
+(the next power of two), not wider. At
 level 0 the cell's two triangles are intersected exactly
 (:func:`_cell_hit`, a pure function of the ray and the cell, so the
 accelerated march returns bit for bit the same hits as the plain DDA,
@@ -314,25 +316,31 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
 
     Returns
     -------
-    tau (n,) float64 in [tau_start, H]; iterations (int) of the loop
+    tau (n,) float64 in [tau_start, H]; visits (n, 2) int: per ray, the
+    pyramid nodes read (levels > 0, one read each) and the cells tested
+    (level 0, four vertex reads each)
     """
     uv0, view_ts = _as_rays(uv0, view_ts)
     n = uv0.shape[0]
     H, m = float(height_scale), float(midlevel)
     if pyramid is None:
         pyramid = max_pyramid(grid, levels)
-    top = len(pyramid) - 1 if levels is None else min(int(levels), len(pyramid) - 1)
+    top_all = len(pyramid) - 1 if levels is None else min(int(levels), len(pyramid) - 1)
     x_top, y_top, dx, dy, z_top = _ray_setup(grid, H, m, uv0, view_ts)
+    # A ray that crosses c cells needs no node wider than the next power of two of c.
+    span = np.maximum(np.abs(dx), np.abs(dy)) * H
+    top = np.clip(np.ceil(np.log2(np.maximum(span, 1.0))), 0, top_all).astype(np.int64)
     start = np.zeros(n) if tau_start is None else np.clip(np.asarray(tau_start, dtype=np.float64), 0.0, H)
     tau = start.copy()
-    level = np.full(n, top, dtype=np.int64)
+    level = top.copy()
     hit_tau = np.full(n, H)
     active = np.ones(n, dtype=bool) if H > 0 else np.zeros(n, dtype=bool)
     # Bound: every level-0 cell costs at most 2 (top + 1) visits, plus the descent.
     crossed = (np.abs(dx) + np.abs(dy)) * H + 2.0
-    limit = int(np.max(crossed, initial=0.0) * 2 * (top + 1)) + 4 * (top + 1) + 16
+    limit = int(np.max(crossed, initial=0.0) * 2 * (top_all + 1)) + 4 * (top_all + 1) + 16
     sx, sy = np.sign(dx) * NUDGE, np.sign(dy) * NUDGE
     tested = np.zeros(n, dtype=np.int64)
+    nodes = np.zeros(n, dtype=np.int64)
     it = 0
     while active.any():
         it += 1
@@ -349,11 +357,12 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
         _, leave_y = _axis_span(y_top[idx], dy[idx], nj * size, (nj + 1) * size)
         leave = np.minimum(np.minimum(leave_x, leave_y), H)
         new_tau = leave.copy()
-        new_level = np.minimum(lev + 1, top)
+        new_level = np.minimum(lev + 1, top[idx])
         done = np.zeros(idx.shape[0], dtype=bool)
         coarse = lev > 0
         if coarse.any():
             c = np.nonzero(coarse)[0]
+            nodes[idx[c]] += 1
             zmax = (_node_lookup(pyramid, lev[c], ni[c], nj[c], grid.wrap) - m) * H
             skip = z_top - leave[c] > zmax
             down = c[~skip]
@@ -370,8 +379,8 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
             hit, th = _cell_hit(grid, ni[fine], nj[fine], ray, H, m, lo, hi)
             hit_tau[r[hit]] = th[hit]
             done[fine[hit]] = True
+            tested[r] += 1
             if max_cells is not None:
-                tested[r] += 1
                 spent = ~hit & (tested[r] >= int(max_cells))
                 hit_tau[r[spent]] = np.minimum(leave[fine[spent]], H)
                 done[fine[spent]] = True
@@ -380,7 +389,7 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
         tau[idx] = new_tau
         level[idx] = new_level
         active[idx[done]] = False
-    return hit_tau, it
+    return hit_tau, np.stack([nodes, tested], axis=1)
 
 
 def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",
@@ -437,3 +446,50 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     z = (1.0 - midlevel) * height_scale - tau
     uv = ray_uv(uv0, view_ts, z)
     return uv, -z, _mask(uv, wrap)
+
+
+def pack_pyramid(grid, levels=None):
+    """One 2D image holding a grid's vertices and its maximum mipmap (docs/conventions.md).
+
+    Region A, columns ``[0, vc)`` and rows ``[0, vr)``: the vertex heights
+    ``grid.vertices`` (vr x vc, file row order). Region B, to its right: level
+    ``l = 1..L`` of :func:`max_pyramid` at columns ``[vc, vc + C_l)`` and rows
+    ``[R_1 + ... + R_(l-1), ... + R_l)``, where ``(C_0, R_0)`` is the cell
+    count and ``C_l = ceil(C_(l-1) / 2)``, likewise ``R_l``. Level 0 (a cell's
+    maximum) is not stored: the cell test reads the four vertices. Unused
+    texels are 0. Width ``vc + C_1`` (``vc`` with no levels), height
+    ``max(vr, R_1 + ... + R_L)``.
+
+    Returns ``image (rows, cols) float32, layout dict`` with ``vertex_cols``,
+    ``vertex_rows``, ``cells`` (C_0, R_0), ``levels`` L, ``per_uv``, ``offset``,
+    ``wrap``.
+    """
+    pyramid = max_pyramid(grid, levels)
+    vr, vc = grid.vertices.shape
+    stored = pyramid[1:]
+    width = vc + (stored[0].shape[1] if stored else 0)
+    height = max(vr, sum(p.shape[0] for p in stored))
+    image = np.zeros((height, width), dtype=np.float32)
+    image[:vr, :vc] = grid.vertices
+    row = 0
+    for p in stored:
+        image[row:row + p.shape[0], vc:vc + p.shape[1]] = p
+        row += p.shape[0]
+    layout = {"vertex_cols": vc, "vertex_rows": vr, "cells": tuple(int(c) for c in grid.cells),
+              "levels": len(stored), "per_uv": tuple(float(c) for c in grid.per_uv),
+              "offset": tuple(float(o) for o in grid.offset), "wrap": grid.wrap}
+    return image, layout
+
+
+def unpack_pyramid(image, layout):
+    """Inverse of :func:`pack_pyramid`: ``(Grid, [level 1, ..., level L])``."""
+    vc, vr = layout["vertex_cols"], layout["vertex_rows"]
+    image = np.asarray(image, dtype=np.float64)
+    grid = Grid(image[:vr, :vc].copy(), tuple(layout["per_uv"]), tuple(layout["offset"]), layout["wrap"])
+    cols, rows = layout["cells"]
+    out, row = [], 0
+    for _ in range(layout["levels"]):
+        cols, rows = -(-cols // 2), -(-rows // 2)
+        out.append(image[row:row + rows, vc:vc + cols].copy())
+        row += rows
+    return grid, out

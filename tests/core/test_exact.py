@@ -169,3 +169,22 @@ def test_march_is_more_exact_than_relief_and_pom_on_their_own_surface():
     err = np.max(np.abs(uv - uv_r), axis=1) * 32
     # Triangles and bilinear patches share the texel centres and edges, not the interiors.
     assert np.median(err) < 0.02 and np.mean(err > 0.5) < 0.02
+
+
+@pytest.mark.parametrize("wrap", ["repeat", "clamp"])
+def test_packed_pyramid_round_trips_and_marches_the_same(wrap):
+    h = scanned_map(24, 3)
+    grid = ex.displace_grid(h, (32, 32), wrap) if wrap == "repeat" else ex.texel_grid(h, wrap)
+    image, layout = ex.pack_pyramid(grid)
+    assert image.dtype == np.float32
+    back, levels = ex.unpack_pyramid(image, layout)
+    pyr = ex.max_pyramid(grid)
+    assert layout["levels"] == len(pyr) - 1 == len(levels)
+    for a, b in zip(pyr[1:], levels):
+        np.testing.assert_array_equal(a.astype(np.float32), b)
+    np.testing.assert_array_equal(back.vertices, grid.vertices.astype(np.float32))
+    # Clamp: 23 cells pad to 12, 6, 3, 2, 1 nodes; every level fits beside the vertices.
+    uv0, v = rays(200, 25, seed=5)
+    tau_a, _ = ex.intersect(grid, 0.1, 1.0, uv0, v)
+    tau_b, _ = ex.intersect(back, 0.1, 1.0, uv0, v, pyramid=[ex.max_pyramid(back, 0)[0]] + levels)
+    np.testing.assert_allclose(tau_b, tau_a, atol=1e-6)
