@@ -27,13 +27,13 @@ from addon.core.texture import sample_bilinear
 H, M = 0.08, 1.0
 
 
-def displace_plane(height, folder, uv_scale):
+def displace_plane(height, folder, uv_scale, midlevel=M):
     image, _ = ph.height_image(height, folder)
     mesh = compare._surface_mesh("plane", uv_scale, "Exact Plane")
     obj = bpy.data.objects.new("Exact Plane", mesh)
     bpy.context.scene.collection.objects.link(obj)
     levels = compare.subdivision_levels(mesh, max(image.size))
-    gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=M, subdivisions=levels)
+    gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=midlevel, subdivisions=levels)
     bpy.context.view_layer.update()
     return gt, levels
 
@@ -88,10 +88,12 @@ def cast(gt, uv0, E, uv_scale):
 
 
 @pytest.mark.parametrize("uv_scale", [1.0, 2.0])
-@pytest.mark.parametrize("maker,size", [(scanned, 32), (terraces, 32), (walls, 24)])
-def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale):
+@pytest.mark.parametrize("maker,size,midlevel", [(scanned, 32, M), (terraces, 32, M), (walls, 24, M),
+                                                 (scanned, 32, 0.5)])
+def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale, midlevel):
+    """m = 0.5: half the relief stands above the polygon, rays enter it from above."""
     h = maker(size, 7)
-    gt, levels = displace_plane(h, tmp_path, uv_scale)
+    gt, levels = displace_plane(h, tmp_path, uv_scale, midlevel)
     cells = 2 ** levels / uv_scale
     grid = ex.displace_grid(h, (cells, cells))
     texel_obj = 2.0 / (uv_scale * cells)  # object units per cell
@@ -105,7 +107,7 @@ def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size
         uv0 = rng.uniform(0.25, 0.75, (n, 2)) * uv_scale
         S, T = [2.0 / uv_scale, 0, 0], [0, 2.0 / uv_scale, 0]
         v = rm.view_to_texture(E, S, T, [0, 0, 1])
-        uv, depth, _ = ex.exact(h, H, M, uv0, v, grid=grid)
+        uv, depth, _ = ex.exact(h, H, midlevel, uv0, v, grid=grid)
         mine = np.c_[uv / uv_scale * 2.0 - 1.0, -depth]
         theirs = cast(gt, uv0, E, uv_scale)
         inside = np.all((uv > 0.01 * uv_scale) & (uv < 0.99 * uv_scale), axis=1)

@@ -39,12 +39,14 @@ def render(scene, tmp_path, path, layout, H, m, name, socket="UV", **kw):
 
 
 @pytest.mark.parametrize("elev", [45.0, 20.0])
-@pytest.mark.parametrize("maker,kind,wrap", [(scanned, "DISPLACE", "repeat"), (terraces, "TEXELS", "repeat"),
-                                             (walls, "DISPLACE", "clamp")])
-def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, kind, wrap):
+@pytest.mark.parametrize("maker,kind,wrap,tiling,m", [(scanned, "DISPLACE", "repeat", 1, 1.0),
+                                                     (terraces, "TEXELS", "repeat", 1, 1.0),
+                                                     (walls, "DISPLACE", "clamp", 1, 1.0),
+                                                     (scanned, "DISPLACE", "repeat", 3, 0.5)])
+def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, kind, wrap, tiling, m):
     height = maker(32, 2)
-    H, m = 0.12, 1.0
-    scene = ph.build_plane_scene(elev, resolution=RES)
+    H = 0.12
+    scene = ph.build_plane_scene(elev, resolution=RES, uv_repeat=(tiling, tiling))
     path, layout = exact_osl.pyramid_file(height, kind, wrap=wrap, folder=str(tmp_path))
     grid = ex.make_grid(kind, height, None, wrap)
     ref = reference(scene, height, H, m, grid)
@@ -53,11 +55,12 @@ def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, k
     texel = 1.0 / 32
     err = stats["error"][ref.valid] / texel
     ph.save_preview(tmp_path / "exact_osl.png", np.repeat(np.clip(out[..., :1] % 1, 0, 1), 3, axis=2))
-    print(kind, wrap, elev, "valid", stats["valid"], "of", stats["pixels"], "median %.2e texel" % np.median(err),
+    print(kind, wrap, tiling, m, elev, "valid", stats["valid"], "of", stats["pixels"], "median %.2e texel" % np.median(err),
           "p99 %.2e" % np.percentile(err, 99), "over 0.01 texel:", int(np.sum(err > 0.01)))
     assert stats["valid"] > 0.6 * stats["pixels"], stats
-    # float32 shader arithmetic and Cycles' ~0.05 px sample jitter (measured: median ~1e-4 texel).
-    assert np.median(err) < 2e-3, np.median(err)
+    # float32 shader arithmetic and Cycles' ~0.05 px sample jitter, whose UV size grows with the
+    # tiling (measured: median 6e-4 to 1.1e-3 texel at tiling 1, 2.7e-3 at tiling 3).
+    assert np.median(err) < 2e-3 * tiling, np.median(err)
     # Pixels whose jittered sample crosses a silhouette edge hit another face: at most 2 %.
     assert np.mean(err > 0.05) < 0.02, np.mean(err > 0.05)
     depth = render(scene, tmp_path, path, layout, H, m, f"exact_{kind}", socket="Depth")
