@@ -43,6 +43,15 @@ removes. :func:`refine` bisects against the height map itself within one
 slice of the sphere-traced hit, as RELIEF's binary search does, and keeps the
 sphere-traced hit where that slab holds no crossing.
 
+Exact finish (``finish_cells`` > 0, replaces the bisection): at grazing
+angles the trace stops on the voxelised surface up to half a slice above the
+real one, which is many texels short along the ray, and no bisection within
+a slice reaches the hit. The finish restarts :data:`FINISH_BACK_SLICES`
+slices above the traced point and runs the texel-exact traversal of
+:mod:`addon.core.exact` (the Displace plane's triangles by default) from
+there; measured at 15 deg (bench/bench_exact.py) it takes the rays more than
+a texel off the exact hit from 0.3 to 77 % down to 0 to 0.4 %.
+
 :func:`cone_step` is the reference of technique CONE (cone step mapping,
 Dummer 2006) with the same geometry.
 
@@ -58,6 +67,10 @@ from .raymarch import MIN_VZ, _as_rays, _mask, ray_uv
 
 #: Half a voxel: from a solid voxel's centre to its face (see the module docstring).
 SURFACE_OFFSET = 0.5
+#: The exact finish restarts this many slices above the traced point (measured at 15 deg on
+#: noise, terraces and thin walls, 16 / 32 slices: 1 slice leaves 0.1 to 0.3 % of rays more than
+#: a texel off, 2 slices about half of that, at about one more cell per ray).
+FINISH_BACK_SLICES = 2
 
 
 def voxel_ray_length(view_ts, layout, height_scale):
@@ -117,8 +130,8 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
     refine_steps : int >= 0, bisection steps on the height map after the
         sphere trace (:func:`refine`); 0 is Donnelly's method as published
     finish_cells : int >= 0; > 0 replaces the bisection by the exact finish
-        (:func:`addon.core.exact.finish`): from one slice (``H / D``) above
-        the traced point, the texel-exact traversal of ``finish_grid``
+        (:func:`addon.core.exact.finish`): from :data:`FINISH_BACK_SLICES`
+        slices (``2 H / D``) above the traced point, the texel-exact traversal of ``finish_grid``
         (``'DISPLACE'``: the Displace plane's surface; ``'TEXELS'``) for at
         most ``finish_cells`` cells
 
@@ -149,7 +162,7 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
         raise ValueError("refine_steps and finish_cells need the height map")
     if int(finish_cells) > 0:
         z = finish(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z,
-                   height_scale / d, wrap, finish_grid, int(finish_cells))
+                   FINISH_BACK_SLICES * height_scale / d, wrap, finish_grid, int(finish_cells))
     elif int(refine_steps) > 0:
         z = refine(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z, d,
                    refine_steps, wrap)
