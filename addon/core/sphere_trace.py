@@ -43,6 +43,15 @@ removes. :func:`refine` bisects against the height map itself within one
 slice of the sphere-traced hit, as RELIEF's binary search does, and keeps the
 sphere-traced hit where that slab holds no crossing.
 
+Exact finish (``finish_cells`` > 0, replaces the bisection): at grazing
+angles the trace stops on the voxelised surface up to half a slice above the
+real one, which is many texels short along the ray, and no bisection within
+a slice reaches the hit. The finish restarts :data:`FINISH_BACK_SLICES`
+slices above the traced point and runs the texel-exact traversal of
+:mod:`addon.core.exact` (the Displace plane's triangles by default) from
+there; measured at 15 deg (bench/bench_exact.py) it takes the rays more than
+a texel off the exact hit from 0.3 to 77 % down to 0 to 0.4 %.
+
 :func:`cone_step` is the reference of technique CONE (cone step mapping,
 Dummer 2006) with the same geometry.
 
@@ -53,10 +62,15 @@ raymarch (1 for repeat, else 1 where the hit UV is in [0, 1]^2).
 import numpy as np
 
 from .distance import check_layout, pack_atlas, sample_atlas
+from .exact import finish
 from .raymarch import MIN_VZ, _as_rays, _mask, ray_uv
 
 #: Half a voxel: from a solid voxel's centre to its face (see the module docstring).
 SURFACE_OFFSET = 0.5
+#: The exact finish restarts this many slices above the traced point (measured at 15 deg on
+#: noise, terraces and thin walls, 16 / 32 slices: 1 slice leaves 0.1 to 0.3 % of rays more than
+#: a texel off, 2 slices about half of that, at about one more cell per ray).
+FINISH_BACK_SLICES = 2
 
 
 def voxel_ray_length(view_ts, layout, height_scale):
@@ -100,7 +114,7 @@ def refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps
 
 
 def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, wrap=None, height=None,
-                 refine_steps=0):
+                 refine_steps=0, finish_cells=0, finish_grid="DISPLACE"):
     """Sphere-trace the eye rays through a packed distance atlas.
 
     Parameters
@@ -115,6 +129,11 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
     height : (H, W) file order, the height map; needed for ``refine_steps``
     refine_steps : int >= 0, bisection steps on the height map after the
         sphere trace (:func:`refine`); 0 is Donnelly's method as published
+    finish_cells : int >= 0; > 0 replaces the bisection by the exact finish
+        (:func:`addon.core.exact.finish`): from :data:`FINISH_BACK_SLICES`
+        slices (``2 H / D``) above the traced point, the texel-exact traversal of ``finish_grid``
+        (``'DISPLACE'``: the Displace plane's surface; ``'TEXELS'``) for at
+        most ``finish_cells`` cells
 
     Returns
     -------
@@ -139,9 +158,12 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
         w = (z / height_scale + midlevel) * d
         r = d * sample_atlas(atlas, layout, uv[:, 0], uv[:, 1], w) - SURFACE_OFFSET
         z = np.clip(z - r / length, z_bottom, z_top)
-    if int(refine_steps) > 0:
-        if height is None:
-            raise ValueError("refine_steps needs the height map")
+    if (int(refine_steps) > 0 or int(finish_cells) > 0) and height is None:
+        raise ValueError("refine_steps and finish_cells need the height map")
+    if int(finish_cells) > 0:
+        z = finish(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z,
+                   FINISH_BACK_SLICES * height_scale / d, wrap, finish_grid, int(finish_cells))
+    elif int(refine_steps) > 0:
         z = refine(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z, d,
                    refine_steps, wrap)
     uv = ray_uv(uv0, view_ts, z)
@@ -149,10 +171,11 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
 
 
 def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", height=None,
-                        refine_steps=0):
+                        refine_steps=0, finish_cells=0, finish_grid="DISPLACE"):
     """:func:`sphere_trace` on an unpacked volume ``(D, rows, cols)`` (packs it first)."""
     atlas, layout = pack_atlas(volume, wrap=wrap)
-    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps)
+    return sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps, wrap, height, refine_steps,
+                        finish_cells, finish_grid)
 
 
 def min_corners(image, s, t, wrap="repeat"):
