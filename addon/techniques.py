@@ -7,8 +7,17 @@ views of :data:`TABLE`. No other module spells a list of techniques (a test
 checks that). This module imports neither bpy nor numpy, so the command line
 and the core can read it anywhere.
 
-Adding a technique: a numpy reference (``reference``, in ``core/``), a node
-branch (``node_builder``), an OSL branch (``osl``, optional) and its row here.
+Adding a technique touches four places, all named by its row:
+
+1. ``reference``: its numpy reference, a function in ``addon/core/``;
+2. ``node_builder``: its node-group builder in ``addon/blender/nodes/`` (a
+   marching technique builds on the skeleton of ``nodes/march.py``);
+3. ``osl`` / ``osl_shader``: its branch in an OSL shader (optional);
+4. its row here (label, family, options, flags).
+
+The material dispatcher (``blender/materials.build_material``) picks the
+family's builder from ``family``; the operator, the panel, the command line,
+the comparison, the Add menu and the demo read the row.
 
 Options a row can use (the operator's and the panel's property names):
 
@@ -21,6 +30,7 @@ wrap            repeat or clamp edges
 sampling        exact (Eevee) or linear height reads
 engine          node groups or OSL
 normal_image    a tangent-space normal map for shading
+hybrid_image    a hybrid normal + height map for shading
 """
 
 from dataclasses import dataclass
@@ -31,7 +41,8 @@ PARALLAX = "parallax"      # the parallax family (one shared group builder)
 DISTANCE = "distance"      # marching on a baked distance atlas or cone map
 GEOMETRY = "geometry"      # real geometry (the ground truth)
 
-MARCH_OPTIONS = frozenset({"steps", "shadow", "tangent_source", "wrap", "sampling", "engine"})
+MARCH_OPTIONS = frozenset({"steps", "shadow", "tangent_source", "wrap", "sampling", "engine", "normal_image",
+                           "hybrid_image"})
 
 
 @dataclass(frozen=True)
@@ -44,7 +55,6 @@ class Technique:
     family: str
     options: frozenset = frozenset()
     marches: bool = False            # shifts the UV by a ray march (parallax family and beyond)
-    shadows: bool = False            # offers self-shadowing
     needs_distance_map: bool = False  # needs a baked distance atlas (PPDM)
     needs_cone_map: bool = False     # needs a baked cone map (CONE)
     osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
@@ -62,6 +72,15 @@ class Technique:
     def uses(self, option):
         return option in self.options
 
+    @property
+    def shadows(self):
+        """Offers self-shadowing (the ``shadow`` option)."""
+        return "shadow" in self.options
+
+    @property
+    def has_osl(self):
+        return self.osl >= 0
+
 
 TABLE = (
     Technique("FLAT", "Flat", "Colour only, no relief (the baseline)", SHADING, add_menu=False),
@@ -78,19 +97,19 @@ TABLE = (
               PARALLAX, options=MARCH_OPTIONS - {"steps"}, marches=True, osl=1, osl_shader="bumpkit_parallax",
               reference="raymarch:parallax_limited", node_builder="parallax:ensure_parallax_group"),
     Technique("RELIEF", "Relief Mapping", "Policarpo et al. 2005: linear search, then binary refinement",
-              PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, shadows=True, osl=2,
+              PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, osl=2,
               osl_shader="bumpkit_parallax", reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
     Technique("POM", "Parallax Occlusion",
               "Tatarchuk 2006: linear search with view-dependent steps, then interpolation",
-              PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, shadows=True, osl=3,
+              PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, osl=3,
               osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
     Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
-              DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, shadows=True,
+              DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True,
               needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",
               node_builder="ppdm:ensure_ppdm_group"),
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
-              DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine"}, marches=True, needs_cone_map=True,
-              reference="sphere_trace:cone_step", node_builder="ppdm:ensure_cone_group"),
+              DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine", "normal_image", "hybrid_image"}, marches=True,
+              needs_cone_map=True, reference="sphere_trace:cone_step", node_builder="cone:ensure_cone_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",
               GEOMETRY, add_menu=False, compared=False),
@@ -127,5 +146,15 @@ def enum_items(rows=TABLE):
     return [(t.id, t.label, t.description) for t in rows]
 
 
-def osl_ids():
-    return tuple(t.id for t in TABLE if t.osl >= 0)
+def osl_ids(shader=None):
+    """Techniques with an OSL branch (in ``shaders/<shader>.osl`` when given)."""
+    return tuple(t.id for t in TABLE if t.has_osl and (shader is None or t.osl_shader == shader))
+
+
+def osl_codes(shader):
+    """``{id: code}`` of the techniques in ``shaders/<shader>.osl``."""
+    return {t.id: t.osl for t in TABLE if t.has_osl and t.osl_shader == shader}
+
+
+def labels(rows=TABLE):
+    return ", ".join(t.id for t in rows)

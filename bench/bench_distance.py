@@ -142,11 +142,13 @@ def bench_convergence():
 
 def bench_render(repeat):
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "support"))
+    from specs import group_spec
     import bpy
 
     import parallax_harness as ph
     from addon.blender.nodes import parallax as px
-    from addon.blender.nodes.ppdm import ensure_cone_group, ensure_ppdm_group
+    from addon.blender.nodes.cone import ensure_cone_group
+    from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     results = {}
@@ -159,9 +161,9 @@ def bench_render(repeat):
         cone_img, cone_layout = distance_maps.ensure_cone_map(img, radius=32)
         results["cone_map_bake_s"] = time.perf_counter() - t0
         groups = {
-            "CONE": ensure_cone_group(img, cone_img, cone_layout, steps=16, tangent_source="ATTRIBUTE"),
-            "PPDM": ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE"),
-            "RELIEF": px.ensure_parallax_group("RELIEF", img, steps=16, refine_steps=6, tangent_source="ATTRIBUTE"),
+            "CONE": ensure_cone_group(group_spec("CONE", img, steps=16, tangent_source="ATTRIBUTE"), cone_img, cone_layout),
+            "PPDM": ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"), atlas, layout),
+            "RELIEF": px.ensure_parallax_group(group_spec("RELIEF", img, steps=16, refine_steps=6, tangent_source="ATTRIBUTE")),
         }
         results["nodes"] = {k: px.count_nodes(g) for k, g in groups.items()}
         for engine in ("CYCLES", ph.eevee_engine()):

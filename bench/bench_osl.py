@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 
 import parallax_harness as ph  # noqa: E402
 from addon.blender import materials  # noqa: E402
+from specs import spec  # noqa: E402
 
 
 def _bricks(n=64):
@@ -40,9 +41,9 @@ def main():
     times = {}
     for tech in ("BUMP", "PARALLAX", "RELIEF", "POM"):
         for use_osl in (False, True):
-            mat = materials.build_material(scene.plane, tech, image, height_scale=0.08, steps=32, min_steps=8,
+            mat = materials.build_material(scene.plane, spec(tech, image, height_scale=0.08, steps=32, min_steps=8,
                                            refine_steps=6, use_osl=use_osl and tech != "BUMP",
-                                           tangent_source="ATTRIBUTE")
+                                           tangent_source="ATTRIBUTE"))
             ph.assign_material(scene, mat)
             ph.configure_engine(scene.scene, "CYCLES", shading_system=use_osl)
             scene.scene.cycles.samples = 4

@@ -33,6 +33,7 @@ import parallax_harness as ph  # noqa: E402
 import addon  # noqa: E402
 from addon.blender import materials  # noqa: E402
 from addon.blender.nodes import parallax as px  # noqa: E402
+from specs import group_spec, spec  # noqa: E402
 
 QUICK = "--quick" in sys.argv
 TECHS = ("BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
@@ -79,9 +80,9 @@ def cost(folder, engine, repeat):
         sc.plane.data.materials.clear()
         t0 = time.perf_counter()
         # Materials read the height EXACT by default; POM_LINEAR shows one Linear read instead.
-        materials.build_material(sc.plane, tech.replace("_LINEAR", ""), img, height_scale=H, midlevel=M, steps=32,
+        materials.build_material(sc.plane, spec(tech.replace("_LINEAR", ""), img, height_scale=H, midlevel=M, steps=32,
                                  min_steps=8, refine_steps=6,
-                                 sampling="LINEAR" if tech.endswith("_LINEAR") else "EXACT")
+                                 sampling="LINEAR" if tech.endswith("_LINEAR") else "EXACT"))
         build = time.perf_counter() - t0
         first = _render(scene, os.path.join(folder, f"{tech}_{engine}_first.png"))
         warm = min(_render(scene, os.path.join(folder, f"{tech}_{engine}.png")) for _ in range(repeat))
@@ -100,11 +101,11 @@ def node_counts(folder):
     _, img = _scene(folder)
     out = {}
     for tech in px.TECHNIQUES:
-        rep = px.ensure_parallax_group(tech, img, loop="REPEAT", steps=32, refine_steps=6)
-        unr = px.ensure_parallax_group(tech, img, loop="UNROLLED", steps=32, refine_steps=6)
+        rep = px.ensure_parallax_group(group_spec(tech, img, loop="REPEAT", steps=32, refine_steps=6))
+        unr = px.ensure_parallax_group(group_spec(tech, img, loop="UNROLLED", steps=32, refine_steps=6))
         t0 = time.perf_counter()
-        px.ensure_parallax_group(tech, img, loop="UNROLLED", steps=64, refine_steps=6, shadow="HARD",
-                                 shadow_steps=16)
+        px.ensure_parallax_group(group_spec(tech, img, loop="UNROLLED", steps=64, refine_steps=6, shadow="HARD",
+                                 shadow_steps=16))
         unr_time = time.perf_counter() - t0
         out[tech] = {"repeat": px.count_nodes(rep), "unrolled32": px.count_nodes(unr),
                      "unrolled64_shadow16_build_s": unr_time}
@@ -119,7 +120,7 @@ def steps_sweep(folder):
     out = {}
     fine = {t: ph.reference(sc, t, hgt, H, M, steps=256, min_steps=256, refine_steps=8) for t in ("RELIEF", "POM")}
     for tech in ("RELIEF", "POM"):
-        g = px.ensure_parallax_group(tech, img, tangent_source="ATTRIBUTE")
+        g = px.ensure_parallax_group(group_spec(tech, img, tangent_source="ATTRIBUTE"))
         for n in (4, 8, 16, 32, 64, 128):
             mat = bpy.data.materials.new("sweep")
             nt = mat.node_tree

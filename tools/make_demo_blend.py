@@ -4,11 +4,10 @@
     .venv/bin/python tools/make_demo_blend.py [-o out/demo.blend] [--height samples/bricks.png]
         [--height-scale 0.06] [--midlevel 1] [--techniques FLAT,BUMP,...] [--pack] [--overwrite]
 
-Each technique gets its own 2 x 2 plane (with a text label) and a material made by
-``addon.blender.materials.build_material``. A technique the add-on cannot build yet
-(the module or the technique is missing, or building fails) is reported and
-skipped; the exit status is 0 when every technique was built, 1 when some
-were not, 2 for a usage error. The height image is packed with ``--pack`` so
+Each technique row of ``addon/techniques.py`` with ``demo`` gets its own 2 x 2 plane
+(with a text label) and a material made by ``addon.blender.materials.build_material``.
+A technique whose build refuses the input (a BumpKitError) is reported and skipped; the
+exit status is 0 when every technique was built, 1 when some were not, 2 for a usage error. The height image is packed with ``--pack`` so
 the file can travel; otherwise it references the sample by absolute path.
 """
 
@@ -26,8 +25,12 @@ _found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", 
 if _found and _found[-1] not in sys.path:
     sys.path.append(_found[-1])
 
-TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM",
-              "DISPLACE_MODIFIER")
+from addon import techniques  # noqa: E402 - after the path set-up above
+from addon.core.errors import BumpKitError  # noqa: E402
+from addon.spec import MaterialSpec  # noqa: E402
+
+#: One plane per technique row with ``demo`` (CONE included; the Displace copy is the ground truth).
+TECHNIQUES = techniques.ids(demo=True)
 
 
 def _plane(bpy, name, x):
@@ -67,11 +70,8 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
     already = bool(getattr(addon, "_loaded", None))  # a caller that registered it keeps it
     addon.register()
     try:
-        try:
-            from addon.blender import materials
-        except ImportError as exc:
-            materials = None
-            missing = f"addon.blender.materials is not available ({exc})"
+        from addon.blender import materials
+
         height = images.load_image(height_path, non_color=True)
         if pack:
             height.pack()
@@ -82,13 +82,11 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
             x = (i - (len(techniques) - 1) / 2.0) * spacing
             obj = _plane(bpy, "BumpKit " + tech, x)
             _label(bpy, tech, x)
-            if materials is None:
-                skipped.append((tech, missing))
-                continue
             try:
-                materials.build_material(obj, tech, height, height_scale=height_scale, midlevel=midlevel)
-            except Exception as exc:  # noqa: BLE001 - report and go on with the other techniques
-                skipped.append((tech, f"{type(exc).__name__}: {exc}"))
+                materials.build_material(obj, MaterialSpec(tech, height, height_scale=height_scale,
+                                                           midlevel=midlevel))
+            except BumpKitError as exc:  # a refused input: report it and go on with the other techniques
+                skipped.append((tech, str(exc)))
                 continue
             if tech == "DISPLACE_MODIFIER":
                 # the displaced copy stands in for the plane (both would show at one place)
@@ -151,7 +149,7 @@ def main(argv=None):
     try:
         built, skipped = build(args.output, args.height, args.height_scale, args.midlevel, techniques,
                                args.pack, args.overwrite)
-    except Exception as exc:  # noqa: BLE001
+    except (BumpKitError, OSError) as exc:  # refused input, existing output, unwritable folder
         print(f"error: {exc}", file=sys.stderr)
         return 1
     for tech, reason in skipped:

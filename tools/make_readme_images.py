@@ -150,6 +150,7 @@ def build(out, height_path, height_scale=0.06, width=320, samples=16, overwrite=
     import addon
     from addon.io import imageio
     from addon.blender import images, materials
+    from addon.spec import March, MaterialSpec, Shadow
 
     out = os.path.abspath(out)
     imageio.check_writable(out, overwrite=overwrite)
@@ -174,15 +175,14 @@ def build(out, height_path, height_scale=0.06, width=320, samples=16, overwrite=
                 # 512 quads across 2 tiles of a 512 px map: half a quad per texel, ample at this size.
                 gt = materials.add_displace_copy(obj, height, height_scale=height_scale, midlevel=1.0,
                                                  subdivisions=9)
-                materials.build_material(gt, "FLAT", height, height_scale=height_scale, color_image=color)
+                materials.build_material(gt, MaterialSpec("FLAT", height, height_scale=height_scale, color_image=color))
                 obj.hide_render = True
                 objects[tech] = gt
                 continue
-            kw = {}
+            spec = MaterialSpec(tech, height, height_scale=height_scale, midlevel=1.0, color_image=color)
             if tech == "POM":
-                kw = dict(shadow="HARD", light_direction=SUN_TOWARD, steps=48, min_steps=16)
-            materials.build_material(obj, tech, height, height_scale=height_scale, midlevel=1.0,
-                                     color_image=color, **kw)
+                spec = spec.with_(shadow=Shadow("HARD", direction=SUN_TOWARD), march=March(steps=48, min_steps=16))
+            materials.build_material(obj, spec)
             objects[tech] = obj
         tiles = []
         for tech, caption in PANELS:

@@ -13,8 +13,9 @@ import os
 import bpy
 import numpy as np
 
-from ..core.errors import ImageReadError, OutputExistsError
+from ..core.errors import ImageReadError, InvalidImageError, OutputExistsError
 from ..core.image import height_from_pixels
+from ..io import imageio
 from ..core.texture import from_blender_rows, to_blender_rows
 
 NON_COLOR = "Non-Color"
@@ -122,3 +123,35 @@ def load_image(path, non_color=True, check_existing=True, alpha_mode=None):
     if alpha_mode is not None:
         image.alpha_mode = alpha_mode
     return image
+
+
+def _file_height(image, channel):
+    """Height from the image's file, or None when the pixels must be used."""
+    if image.source != "FILE" or image.packed_file is not None or image.is_dirty:
+        return None
+    path = bpy.path.abspath(image.filepath_raw or image.filepath)
+    if not path or not os.path.isfile(path):
+        return None
+    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
+        return None
+    data = imageio.read_image(path)
+    return height_from_pixels(data.pixels, channel=channel, name=path)
+
+
+def height_of_image(image, channel=None):
+    """``(height (H, W) float32 file order, source description)`` of a Blender image."""
+    height = _file_height(image, channel)
+    if height is not None:
+        return height, "file"
+    return images.height_from_image(image, channel=channel), "pixels"
+
+
+def check_finite_height(image):
+    """Refuse a height image with NaN or infinite pixels (every technique reads it)."""
+    if not getattr(image, "is_float", False):
+        return  # integer codes are always finite
+    height, _ = height_of_image(image)
+    bad = int(np.count_nonzero(~np.isfinite(height)))
+    if bad:
+        raise InvalidImageError(f"height image {image.name!r}: {bad} pixel(s) are not finite (NaN or infinity); "
+                                "heights must be finite numbers")

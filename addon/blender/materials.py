@@ -1,26 +1,51 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Materials for every technique of BumpKit, all driven by one H and m.
 
-:func:`build_material` makes a NEW material on an object (appended to its
-slots, made active, and assigned to all faces unless ``assign=False``; the
-user's materials stay untouched in their slots). Techniques:
+:func:`build_material` ``(obj, spec)`` makes a NEW material on a mesh object
+(appended to its slots, made active, and assigned to all faces unless
+``spec.assign`` is False; the user's materials stay untouched in their
+slots). ``spec`` is an :class:`addon.spec.MaterialSpec` (bpy-free, frozen);
+its parts and their defaults:
 
-FLAT              colour image at the plain UV, no relief
-BUMP              Blender's Bump node on the height, Distance = H
-NORMAL_MAP        Normal Map node (tangent space) on a normal map baked from
-                  the height with k = H / texel_size (conventions: matches the
-                  Displace modifier); or on ``normal_image`` when given
+    MaterialSpec(technique, height_image, height_scale=0.05, midlevel=1.0,
+                 color_image=None, wrap="REPEAT", march=March(), shadow=Shadow(),
+                 normal=NormalSource(), name=None, assign=True)
+    March(steps=32, min_steps=8, refine_steps=6, sampling="EXACT",
+          engine="NODES" | "OSL", loop=None | "REPEAT" | "UNROLLED")
+    Shadow(mode="NONE" | "HARD" | "SOFT", steps=16, softness=0.1,
+           direction=(0, 0, 1), light=None)        # light: a light object
+    NormalSource(normal_image=None, hybrid_image=None, hybrid_channel=None,
+                 tangent_source="MIKKTSPACE" | "ATTRIBUTE", uv_map="")
+
+Per technique (the row of ``techniques.TABLE`` says which options it uses;
+:meth:`MaterialSpec.check` refuses the others):
+
+FLAT, BUMP        ``MaterialSpec(id, height, height_scale=H, midlevel=m,
+                  color_image=c)``; BUMP: Blender's Bump node, Distance = H
+NORMAL_MAP        as BUMP; the Normal Map node (tangent space) on a map baked
+                  from the height with k = H / texel_size (matches the
+                  Displace modifier), or on ``normal=NormalSource(normal_image=n)``
 PARALLAX, PARALLAX_LIMITED, RELIEF, POM
-                  the node groups of addon/nodes/parallax.py (or the OSL
-                  shader with ``use_osl``)
-PPDM              addon/nodes/ppdm.py on a distance atlas of the height (baked
-                  when missing); with ``use_osl`` shaders/bumpkit_ppdm.osl
-CONE              relaxed cone step mapping (Dummer 2006; Policarpo and
-                  Oliveira 2007), addon/nodes/ppdm.ensure_cone_group on a cone
-                  map of the height (baked when missing); nodes only
+                  plus ``march=March(steps=, min_steps= (POM), refine_steps=
+                  (RELIEF), sampling=)``, ``shadow=Shadow(mode, direction=...)``,
+                  ``wrap``, ``normal=NormalSource(tangent_source=...)``; the node
+                  groups of nodes/parallax.py, or with ``March(engine="OSL")``
+                  shaders/bumpkit_parallax.osl (the caller switches the scene
+                  to Cycles OSL: osl.enable_osl)
+PPDM              as RELIEF; nodes/ppdm.py on a distance atlas of the height
+                  (baked when missing); ``engine="OSL"``: shaders/bumpkit_ppdm.osl
+CONE              ``march=March(steps=, sampling=)``, ``wrap``, tangent source;
+                  nodes/cone.py on a cone map (baked when missing); no OSL, no
+                  shadow, no normal/hybrid image
 DISPLACE_MODIFIER :func:`add_displace_copy` (a subdivided copy of the object
                   with Blender's Displace modifier) carrying a FLAT material;
                   the copy's name is in ``material["bumpkit_displace_object"]``
+
+The dispatcher checks the spec, the object and the height image (every
+technique refuses a height image with NaN or infinite pixels), fills in what
+only Blender knows (a hybrid image's channel from its alpha mode, a light
+object's direction) and hands over to the family's builder
+(``techniques.SHADING``, ``PARALLAX``, ``DISTANCE``, ``GEOMETRY``).
 
 Float images that BumpKit samples as data (height, normal, hybrid, and the
 distance atlas, cone map and normal map it bakes) get
@@ -43,21 +68,26 @@ texture-space mode) carry the exact per-corner lengths and use (1, 1).
 """
 
 import math
+from dataclasses import replace
 
 import bpy
 import numpy as np
+from mathutils import Vector
 
+from .. import techniques
+from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGENT_ATTR
 from ..core.errors import BumpKitError, MeshError
-from .images import set_non_color, array_to_image
+from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
+from ..spec import March, NormalSource, Shadow
+from . import compat, osl
+from .images import array_to_image, check_finite_height, height_of_image, set_non_color
+from .nodes import cone, ppdm
 from .nodes import parallax as px
 from .nodes import sampling as sampler
 
-TECHNIQUES = ("FLAT", "BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM", "CONE",
-              "DISPLACE_MODIFIER")
+TECHNIQUES = techniques.IDS
 #: Techniques with an OSL shader (shaders/): the parallax family and PPDM.
-OSL_TECHNIQUES = px.TECHNIQUES + ("PPDM",)
-#: Cone-map radius (texels) searched for each texel's widest empty cone.
-CONE_RADIUS = 32
+OSL_TECHNIQUES = techniques.osl_ids()
 GRID_NAME = "BumpKit UV Grid"
 BAKED_PROP = "bumpkit_baked_from"
 MAX_SUBDIV_LEVELS = 8
@@ -119,7 +149,7 @@ def uv_size(mesh, uv_map=None):
 def _attribute_lengths(mesh):
     """Mean lengths of the stored tangent attributes, or None when missing."""
     out = []
-    for name in (px.TANGENT_ATTR, px.BITANGENT_ATTR):
+    for name in (TANGENT_ATTR, BITANGENT_ATTR):
         attr = mesh.attributes.get(name)
         if attr is None or attr.domain != "CORNER" or attr.data_type != "FLOAT_VECTOR":
             return None
@@ -134,7 +164,7 @@ def _frame_uv_size(mesh, uv_map, tangent_source):
         lengths = _attribute_lengths(mesh)
         if lengths is None:
             raise MeshError(
-                f"mesh '{mesh.name}' has no '{px.TANGENT_ATTR}' / '{px.BITANGENT_ATTR}' corner attributes: "
+                f"mesh '{mesh.name}' has no '{TANGENT_ATTR}' / '{BITANGENT_ATTR}' corner attributes: "
                 "run BumpKit > Compute Tangents first, or use the MikkTSpace tangent source")
         su, sv = uv_size(mesh, uv_map)
         # Unit vectors are the tangent-space mode: scale them like MikkTSpace's.
@@ -175,8 +205,6 @@ def baked_normal_image(height_image, strength, wrap="REPEAT"):
         return existing
     if existing is not None:
         raise BumpKitError(f"image {name!r} exists and is not a BumpKit bake of {height_image.name!r}; rename it")
-    from ..ops.bake import height_of_image
-
     height, _ = height_of_image(height_image)
     n = heightmap.bake_normal_map(height, strength=strength, wrap=wrap.lower(), bits=32)
     # Stored as (n + 1) / 2 so the Normal Map node (which expects that) decodes it.
@@ -192,9 +220,7 @@ class _Mat:
     """A material's tree with a Principled BSDF wired to a Material Output."""
 
     def __init__(self, name):
-        self.mat = bpy.data.materials.new(name)
-        if self.mat.node_tree is None:  # Blender < 5.0 creates the tree on demand
-            self.mat.use_nodes = True
+        self.mat = compat.new_material(name)
         self.nt = self.mat.node_tree
         self.nt.nodes.clear()
         self.out = self.node("ShaderNodeOutputMaterial", (600, 0))
@@ -218,16 +244,16 @@ class _Mat:
         return tex
 
 
-def _check_inputs(obj, technique, height_image):
+def _check_object(obj):
     if obj is None or obj.type != "MESH":
         raise MeshError(f"{'no object' if obj is None else repr(obj.name)}: BumpKit materials need a mesh object")
-    if technique not in TECHNIQUES:
-        raise BumpKitError(f"unknown technique {technique!r}; use one of {', '.join(TECHNIQUES)}")
-    if height_image is None:
-        raise BumpKitError("no height image given")
-    if tuple(height_image.size) == (0, 0):
-        raise BumpKitError(f"height image {height_image.name!r} has no pixels (file missing?)")
     _uv_name(obj.data)
+
+
+def _check_height(image):
+    if tuple(image.size) == (0, 0):
+        raise BumpKitError(f"height image {image.name!r} has no pixels (file missing?)")
+    check_finite_height(image)
 
 
 def full_precision(image):
@@ -246,243 +272,234 @@ def _attach(obj, mat, assign):
         mesh.update()
 
 
-def _record(mat, technique, height_scale, midlevel):
-    mat["bumpkit_technique"] = technique
-    mat["bumpkit_height_scale"] = float(height_scale)
-    mat["bumpkit_midlevel"] = float(midlevel)
+def _record(mat, spec):
+    mat["bumpkit_technique"] = spec.technique
+    mat["bumpkit_height_scale"] = float(spec.height_scale)
+    mat["bumpkit_midlevel"] = float(spec.midlevel)
 
 
-def build_material(obj, technique, height_image, *, height_scale=0.05, midlevel=1.0, color_image=None,
-                   normal_image=None, hybrid_image=None, steps=32, min_steps=8, refine_steps=6, shadow="NONE",
-                   light_direction=(0.0, 0.0, 1.0), use_osl=False, tangent_source="MIKKTSPACE", wrap="REPEAT",
-                   name=None, shadow_steps=16, shadow_softness=0.1, hybrid_mode=None, loop=None, assign=True,
-                   sampling="EXACT"):
-    """A new material of ``technique`` on ``obj`` (see the module docstring).
+def light_direction_of(light_obj, target_obj):
+    """World-space unit vector toward ``light_obj`` from ``target_obj``'s origin (a sun: its +Z axis)."""
+    if light_obj.type == "LIGHT" and light_obj.data.type == "SUN":
+        d = light_obj.matrix_world.to_3x3() @ Vector((0.0, 0.0, 1.0))
+    else:
+        d = light_obj.matrix_world.translation - target_obj.matrix_world.translation
+    if d.length == 0.0:
+        raise BumpKitError(f"light {light_obj.name!r} sits at the object's origin: no direction")
+    return tuple(d.normalized())
 
-    Parameters
-    ----------
-    obj : bpy.types.Object, a mesh with a UV map
-    technique : one of TECHNIQUES
-    height_image : bpy.types.Image (set to Non-Color here)
-    height_scale, midlevel : H (object units) and m, shared by every technique
-    color_image : base colour (default: Blender's UV grid), sampled at the shifted UV
-    normal_image : tangent-space normal map (OpenGL) for the shading normal
-    hybrid_image : hybrid map; ``hybrid_mode`` 'ALPHA' or 'BLUE' (default:
-        'ALPHA' when its alpha mode is Channel Packed, else 'BLUE')
-    steps, min_steps, refine_steps : RELIEF / POM / PPDM steps
-    shadow : 'NONE', 'HARD' or 'SOFT' self-shadowing toward ``light_direction``
-        (world space, toward the light), with ``shadow_steps`` and ``shadow_softness``
-    use_osl : the OSL shader instead of nodes (renders in Cycles with the OSL
-        shading system only: the operator switches the scene, this does not)
-    tangent_source : 'MIKKTSPACE' or 'ATTRIBUTE'
-    wrap : 'REPEAT' or 'CLAMP' (clamped edges get a transparent silhouette)
-    name : material name (default "BumpKit TECHNIQUE [height]"; Blender adds
-        a suffix when taken, never replacing an existing material)
-    loop : None (default of the Blender version), 'REPEAT' or 'UNROLLED'
-    assign : put every face of the mesh on the new material slot
-    sampling : height reads of the parallax groups: 'EXACT' (bilinear from
-        four Closest reads: exact in Eevee too, about 1.5x the Cycles cost) or
-        'LINEAR' (one Linear read: exact in Cycles, blurred by Eevee's texture
-        filtering at grazing angles); see nodes.parallax.ensure_height_group
 
-    Returns
-    -------
-    bpy.types.Material
+def _resolve(obj, spec):
+    """The spec with what only Blender knows filled in: the hybrid channel and the light's direction."""
+    normal, shadow = spec.normal, spec.shadow
+    if normal.hybrid_image is not None and normal.hybrid_channel is None:
+        channel = "ALPHA" if normal.hybrid_image.alpha_mode == "CHANNEL_PACKED" else "BLUE"
+        normal = replace(normal, hybrid_channel=channel)
+    if shadow.light is not None:
+        shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
+    return spec.with_(normal=normal, shadow=shadow)
+
+
+def build_material(obj, spec):
+    """A new material on ``obj`` as ``spec`` (an :class:`addon.spec.MaterialSpec`) says.
+
+    See the module docstring. Checks the spec (:meth:`MaterialSpec.check`),
+    the object (a mesh with a UV map) and the height image (pixels, all
+    finite: every technique refuses NaN or infinite heights), then hands over
+    to the builder of the technique's family. Nothing half-built is left
+    behind when a builder refuses. Returns the bpy.types.Material.
     """
-    _check_inputs(obj, technique, height_image)
-    if wrap not in px.WRAPS:
-        raise BumpKitError(f"unknown wrap {wrap!r}; use REPEAT or CLAMP")
-    if shadow not in px.SHADOWS:
-        raise BumpKitError(f"unknown shadow {shadow!r}; use NONE, HARD or SOFT")
-    if not (math.isfinite(height_scale) and math.isfinite(midlevel)):
-        raise BumpKitError("height scale and midlevel must be finite numbers")
-    if int(steps) < 1 or int(min_steps) < 1 or int(refine_steps) < 0:
-        raise BumpKitError("steps and min steps must be at least 1, refine steps at least 0")
-    for img in (height_image, normal_image, hybrid_image):
+    spec.check()
+    _check_object(obj)
+    _check_height(spec.height_image)
+    spec = _resolve(obj, spec)
+    for img in (spec.height_image, spec.normal.normal_image, spec.normal.hybrid_image):
         if img is not None:
             set_non_color(img)
             full_precision(img)
-    if hybrid_image is not None and hybrid_mode is None:
-        hybrid_mode = "ALPHA" if hybrid_image.alpha_mode == "CHANNEL_PACKED" else "BLUE"
+    return _FAMILIES[spec.row.family](obj, spec)
 
-    if technique == "DISPLACE_MODIFIER":
-        copy = add_displace_copy(obj, height_image, height_scale=height_scale, midlevel=midlevel)
-        mat = build_material(copy, "FLAT", height_image, height_scale=height_scale, midlevel=midlevel,
-                             color_image=color_image, wrap=wrap,
-                             name=name or f"BumpKit DISPLACE_MODIFIER [{height_image.name}]", assign=True)
-        _record(mat, technique, height_scale, midlevel)
-        mat["bumpkit_displace_object"] = copy.name
-        return mat
 
-    mesh = obj.data
+def _name(spec):
+    return spec.name or f"BumpKit {spec.technique} [{spec.height_image.name}]"
+
+
+def _build_geometry(obj, spec):
+    """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material."""
+    copy = add_displace_copy(obj, spec.height_image, height_scale=spec.height_scale, midlevel=spec.midlevel)
+    flat = spec.with_(technique="FLAT", name=_name(spec), assign=True, march=March(), shadow=Shadow(),
+                      normal=NormalSource())
+    mat = build_material(copy, flat)
+    _record(mat, spec)
+    mat["bumpkit_displace_object"] = copy.name
+    return mat
+
+
+def _building(build):
+    """Run a family builder on a new material; remove the material if the builder refuses."""
+    def run(obj, spec):
+        m = _Mat(_name(spec))
+        try:
+            build(m, obj, spec)
+        except BaseException:
+            bpy.data.materials.remove(m.mat)
+            raise
+        _record(m.mat, spec)
+        _attach(obj, m.mat, spec.assign)
+        return m.mat
+    run.__doc__ = build.__doc__
+    return run
+
+
+def _uv_node(m, mesh):
     uv_map = _uv_name(mesh)
-    m = _Mat(name or f"BumpKit {technique} [{height_image.name}]")
-    try:
-        mat = m.mat
-        ext = "REPEAT" if wrap == "REPEAT" else "EXTEND"
-        uvn = m.node("ShaderNodeUVMap", (-900, 0), uv_map=uv_map)
-        uv = uvn.outputs["UV"]
-        color = color_image if color_image is not None else uv_grid_image()
+    return uv_map, m.node("ShaderNodeUVMap", (-900, 0), uv_map=uv_map).outputs["UV"]
 
-        if technique in ("FLAT", "BUMP", "NORMAL_MAP"):
-            ctex = m.image(color, uv, (0, 200))
-            m.link(ctex.outputs["Color"], m.bsdf.inputs["Base Color"])
-            if technique == "BUMP":
-                htex = m.image(height_image, uv, (-400, -200), ext)
-                bump = m.node("ShaderNodeBump", (0, -200))
-                bump.inputs["Strength"].default_value = 1.0
-                bump.inputs["Distance"].default_value = float(height_scale)
-                m.link(htex.outputs["Color"], bump.inputs["Height"])
-                m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
-            elif technique == "NORMAL_MAP":
-                nimg = normal_image
-                if nimg is None:
-                    k = float(height_scale) / texel_size(mesh, height_image, uv_map)
-                    nimg = baked_normal_image(height_image, k, wrap)
-                    full_precision(nimg)
-                    mat["bumpkit_normal_strength"] = k
-                ntex = m.image(nimg, uv, (-400, -200), ext)
-                nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
-                m.link(ntex.outputs["Color"], nmap.inputs["Color"])
-                m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
-                mat["bumpkit_normal_image"] = nimg.name
-            _record(mat, technique, height_scale, midlevel)
-            _attach(obj, mat, assign)
-            return mat
 
-        if normal_image is not None:
-            normal_source, nimg = "NORMAL_MAP", normal_image
-        elif hybrid_image is not None:
-            normal_source, nimg = f"HYBRID_{hybrid_mode}", hybrid_image
+@_building
+def _build_shading(m, obj, spec):
+    """FLAT, BUMP, NORMAL_MAP: the colour at the plain UV; a Bump or Normal Map node."""
+    mesh = obj.data
+    uv_map, uv = _uv_node(m, mesh)
+    ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
+    color = spec.color_image if spec.color_image is not None else uv_grid_image()
+    ctex = m.image(color, uv, (0, 200))
+    m.link(ctex.outputs["Color"], m.bsdf.inputs["Base Color"])
+    if spec.technique == "BUMP":
+        htex = m.image(spec.height_image, uv, (-400, -200), ext)
+        bump = m.node("ShaderNodeBump", (0, -200))
+        bump.inputs["Strength"].default_value = 1.0
+        bump.inputs["Distance"].default_value = float(spec.height_scale)
+        m.link(htex.outputs["Color"], bump.inputs["Height"])
+        m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
+    elif spec.technique == "NORMAL_MAP":
+        nimg = spec.normal.normal_image
+        if nimg is None:
+            k = float(spec.height_scale) / texel_size(mesh, spec.height_image, uv_map)
+            nimg = baked_normal_image(spec.height_image, k, spec.wrap)
+            full_precision(nimg)
+            m.mat["bumpkit_normal_strength"] = k
+        ntex = m.image(nimg, uv, (-400, -200), ext)
+        nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
+        m.link(ntex.outputs["Color"], nmap.inputs["Color"])
+        m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
+        m.mat["bumpkit_normal_image"] = nimg.name
+
+
+def _group_node(m, group):
+    node = m.node("ShaderNodeGroup", (-500, 0))
+    node.node_tree = group
+    return node
+
+
+def _parallax_node(m, spec, uv, mesh, uv_map):
+    """The parallax family's group node (or OSL script node) and its UV Size."""
+    if spec.march.use_osl:
+        return osl.add_parallax_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)),
+                                            uv_socket=uv), (1.0, 1.0)
+    size = _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
+    return _group_node(m, px.ensure_parallax_group(spec)), size
+
+
+def _distance_node(m, spec, uv, mesh, uv_map):
+    """PPDM (group or OSL, on a distance atlas) or CONE (group, on a cone map), baked when missing."""
+    wrap = spec.wrap.lower()
+    # Measured first: a mesh without the asked-for tangents is refused before any bake.
+    size = (1.0, 1.0) if spec.march.use_osl else _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
+    if spec.technique == "CONE":
+        cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap)
+        full_precision(cone_map)
+        m.mat["bumpkit_cone_map"] = cone_map.name
+        return _group_node(m, cone.ensure_cone_group(spec, cone_map, layout)), size
+    atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap)
+    full_precision(atlas)
+    m.mat["bumpkit_atlas"] = atlas.name
+    if spec.march.use_osl:
+        node = osl.add_ppdm_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)), atlas,
+                                        layout, uv_socket=uv)
+        return node, size
+    return _group_node(m, ppdm.ensure_ppdm_group(spec, atlas, layout)), size
+
+
+def _set_march_inputs(node, spec, size):
+    values = {"Height Scale": float(spec.height_scale), "Midlevel": float(spec.midlevel),
+              "Steps": spec.march.steps, "Min Steps": spec.march.min_steps,
+              "Refine Steps": spec.march.refine_steps, "UV Size": (size[0], size[1], 0.0),
+              "Shadow Steps": spec.shadow.steps, "Light Direction": tuple(spec.shadow.direction),
+              "Shadow Softness": float(spec.shadow.softness)}
+    for key, value in values.items():
+        sock = node.inputs.get(key)  # each group has the inputs its technique uses
+        if sock is not None:
+            sock.default_value = value
+
+
+def _surface_chains(m, spec, node, color):
+    """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
+
+    One surface chain per engine where they need different colour reads: the
+    marched UV jumps between neighbouring pixels, so Eevee's mipmapped Linear
+    read picks a coarse level there (grey speckles along every step edge) and
+    needs the exact bilinear read; Cycles' Linear read has no mipmaps, and for
+    an sRGB image it differs from a mix of decoded Closest reads, so Cycles
+    keeps it. Each engine compiles only its own output.
+    """
+    exact = spec.march.sampling == "EXACT"
+    chains = [("ALL" if not exact else "CYCLES", m.bsdf, m.out)]
+    if exact:
+        m.out.target = "CYCLES"
+        bsdf_e = m.node("ShaderNodeBsdfPrincipled", (300, -500))
+        out_e = m.node("ShaderNodeOutputMaterial", (600, -500))
+        out_e.target = "EEVEE"
+        m.link(bsdf_e.outputs["BSDF"], out_e.inputs["Surface"])
+        chains.append(("EEVEE", bsdf_e, out_e))
+    for target, bsdf, out in chains:
+        if target == "EEVEE":
+            base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
+                                                     mode="EXACT", channel="COLOR")
         else:
-            normal_source, nimg = "HEIGHT", None
-        if not use_osl:
-            size = _frame_uv_size(mesh, uv_map, tangent_source)
-        if technique == "CONE" and (normal_source != "HEIGHT" or shadow != "NONE"):
-            raise BumpKitError("CONE shades with the height's own normal and has no self-shadowing; "
-                               "drop the normal/hybrid image and set shadow to NONE")
-        if use_osl:
-            if technique not in OSL_TECHNIQUES:
-                raise BumpKitError(f"OSL offers {', '.join(OSL_TECHNIQUES)}, not {technique}; use the node groups")
-            if normal_source != "HEIGHT":
-                raise BumpKitError("the OSL shader shades with the height's own normal; drop the normal/hybrid image")
-            try:
-                from . import osl
-            except ImportError as exc:  # pragma: no cover - depends on the other parts
-                raise BumpKitError(f"OSL shaders are not available in this build ({exc})") from exc
-            # MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead.
-            osl_tangents = "ATTRIBUTE" if tangent_source == "ATTRIBUTE" else "DERIVATIVES"
-        if use_osl and technique == "PPDM":
-            from ..io.distance_maps import ensure_distance_atlas
-            from .nodes.ppdm import add_ppdm_script_node
+            base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
+        if spec.shadow.on:
+            mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
+            mul.inputs["Factor"].default_value = 1.0
+            m.link(base, mul.inputs[6])
+            m.link(node.outputs["Shadow"], mul.inputs[7])
+            base = mul.outputs[2]
+        m.link(base, bsdf.inputs["Base Color"])
+        m.link(node.outputs["Normal"], bsdf.inputs["Normal"])
+        if spec.wrap == "CLAMP":
+            # Rays that leave a clamped texture see nothing: a silhouette.
+            transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
+            mix = m.node("ShaderNodeMixShader", (450, 0))
+            m.link(node.outputs["Mask"], mix.inputs["Fac"])
+            m.link(transp.outputs["BSDF"], mix.inputs[1])
+            m.link(bsdf.outputs["BSDF"], mix.inputs[2])
+            m.link(mix.outputs["Shader"], out.inputs["Surface"])
+    if spec.wrap == "CLAMP":
+        compat.set_dithered(m.mat)
 
-            atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
-            full_precision(atlas)
-            node = add_ppdm_script_node(
-                m.nt, height_image, atlas, layout, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
-                steps=int(steps), refine_steps=int(refine_steps), shadow=shadow, shadow_steps=int(shadow_steps),
-                shadow_softness=float(shadow_softness), light_direction=tuple(light_direction),
-                tangent_source=osl_tangents, uv_map=uv_map)
-            mat["bumpkit_atlas"] = atlas.name
-            size = (1.0, 1.0)
-        elif use_osl:
-            node = osl.add_parallax_script_node(
-                m.nt, technique, height_image, uv_socket=uv, height_scale=height_scale, midlevel=midlevel,
-                steps=int(steps), min_steps=int(min_steps), refine_steps=int(refine_steps), wrap=wrap, shadow=shadow,
-                shadow_steps=int(shadow_steps), shadow_softness=float(shadow_softness),
-                light_direction=tuple(light_direction),
-                tangent_source=osl_tangents, uv_map=uv_map)
-            size = (1.0, 1.0)
-        elif technique == "PPDM":
-            try:
-                from ..io.distance_maps import ensure_distance_atlas
-                from .nodes.ppdm import ensure_ppdm_group
-            except ImportError as exc:  # pragma: no cover - depends on the other parts
-                raise BumpKitError(f"PPDM is not available in this build ({exc})") from exc
-            atlas, layout = ensure_distance_atlas(height_image, slices=16, wrap=wrap.lower())
-            full_precision(atlas)
-            group = ensure_ppdm_group(height_image, atlas, layout, steps=steps, unrolled=None if loop is None else
-                                      (loop == "UNROLLED"), tangent_source=tangent_source,
-                                      normal_source=normal_source, normal_image=nimg, shadow=shadow,
-                                      shadow_steps=shadow_steps)
-            node = m.node("ShaderNodeGroup", (-500, 0))
-            node.node_tree = group
-            mat["bumpkit_atlas"] = atlas.name
-        elif technique == "CONE":
-            from ..io.distance_maps import ensure_cone_map
-            from .nodes.ppdm import ensure_cone_group
 
-            cone, layout = ensure_cone_map(height_image, radius=CONE_RADIUS, wrap=wrap.lower())
-            full_precision(cone)
-            group = ensure_cone_group(height_image, cone, layout, steps=int(steps),
-                                      unrolled=None if loop is None else (loop == "UNROLLED"),
-                                      tangent_source=tangent_source)
-            node = m.node("ShaderNodeGroup", (-500, 0))
-            node.node_tree = group
-            mat["bumpkit_cone_map"] = cone.name
-        else:
-            group = px.ensure_parallax_group(technique, height_image, loop=loop, steps=int(steps),
-                                             min_steps=int(min_steps), refine_steps=int(refine_steps),
-                                             tangent_source=tangent_source, wrap=wrap, normal_source=normal_source,
-                                             normal_image=nimg, shadow=shadow, shadow_steps=int(shadow_steps),
-                                         sampling=sampling)
-            node = m.node("ShaderNodeGroup", (-500, 0))
-            node.node_tree = group
-        node.label = f"BumpKit {technique}"
-        values = {"Height Scale": float(height_scale), "Midlevel": float(midlevel), "Steps": int(steps),
-                  "Min Steps": int(min_steps), "Refine Steps": int(refine_steps), "UV Size": (size[0], size[1], 0.0),
-                  "Shadow Steps": int(shadow_steps), "Light Direction": tuple(light_direction),
-                  "Shadow Softness": float(shadow_softness)}
-        for key, value in values.items():
-            sock = node.inputs.get(key)
-            if sock is not None:
-                sock.default_value = value
+def _marching(make_node):
+    """A builder for a marching family from its node maker."""
+    def build(m, obj, spec):
+        mesh = obj.data
+        uv_map, uv = _uv_node(m, mesh)
+        node, size = make_node(m, spec, uv, mesh, uv_map)
+        node.label = f"BumpKit {spec.technique}"
+        _set_march_inputs(node, spec, size)
         m.link(uv, node.inputs["UV"])
-        # One surface chain per engine where they need different colour reads: the marched UV
-        # jumps between neighbouring pixels, so Eevee's mipmapped Linear read picks a coarse
-        # level there (grey speckles along every step edge) and needs the exact bilinear read;
-        # Cycles' Linear read has no mipmaps, and for an sRGB image it differs from a mix of
-        # decoded Closest reads, so Cycles keeps it. Each engine compiles only its own output.
-        chains = [("ALL" if sampling != "EXACT" else "CYCLES", m.bsdf, m.out)]
-        if sampling == "EXACT":
-            m.out.target = "CYCLES"
-            bsdf_e = m.node("ShaderNodeBsdfPrincipled", (300, -500))
-            out_e = m.node("ShaderNodeOutputMaterial", (600, -500))
-            out_e.target = "EEVEE"
-            m.link(bsdf_e.outputs["BSDF"], out_e.inputs["Surface"])
-            chains.append(("EEVEE", bsdf_e, out_e))
-        for target, bsdf, out in chains:
-            if target == "EEVEE":
-                base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
-                                                         mode="EXACT", channel="COLOR")
-            else:
-                base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
-            if shadow != "NONE":
-                mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
-                mul.inputs["Factor"].default_value = 1.0
-                m.link(base, mul.inputs[6])
-                m.link(node.outputs["Shadow"], mul.inputs[7])
-                base = mul.outputs[2]
-            m.link(base, bsdf.inputs["Base Color"])
-            m.link(node.outputs["Normal"], bsdf.inputs["Normal"])
-            if wrap == "CLAMP":
-                # Rays that leave a clamped texture see nothing: a silhouette.
-                transp = m.node("ShaderNodeBsdfTransparent", (300, -300))
-                mix = m.node("ShaderNodeMixShader", (450, 0))
-                m.link(node.outputs["Mask"], mix.inputs["Fac"])
-                m.link(transp.outputs["BSDF"], mix.inputs[1])
-                m.link(bsdf.outputs["BSDF"], mix.inputs[2])
-                m.link(mix.outputs["Shader"], out.inputs["Surface"])
-        if wrap == "CLAMP" and hasattr(mat, "surface_render_method"):
-            mat.surface_render_method = "DITHERED"
-        mat["bumpkit_uv_size"] = size
-        _record(mat, technique, height_scale, midlevel)
-        _attach(obj, mat, assign)
-        return mat
-    except BaseException:
-        # Leave nothing half-built behind (a missing PPDM part, a refused bake...).
-        bpy.data.materials.remove(m.mat)
-        raise
+        color = spec.color_image if spec.color_image is not None else uv_grid_image()
+        _surface_chains(m, spec, node, color)
+        m.mat["bumpkit_uv_size"] = size
+    build.__doc__ = make_node.__doc__
+    return _building(build)
+
+
+_FAMILIES = {
+    techniques.SHADING: _build_shading,
+    techniques.PARALLAX: _marching(_parallax_node),
+    techniques.DISTANCE: _marching(_distance_node),
+    techniques.GEOMETRY: _build_geometry,
+}
 
 
 def parallax_node(material):
@@ -540,14 +557,12 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
         sub.subdivision_type = "SIMPLE"
         sub.levels = levels
         sub.render_levels = levels
-        if hasattr(sub, "uv_smooth"):
-            sub.uv_smooth = "NONE"
+        compat.subsurf_keep_uvs(sub)
     tex = bpy.data.textures.new(f"BumpKit height [{height_image.name}]", "IMAGE")
     tex.image = height_image
     tex.extension = "REPEAT"
     tex.use_interpolation = True
-    if hasattr(tex, "use_mipmap"):
-        tex.use_mipmap = False
+    compat.texture_no_mipmap(tex)
     disp = copy.modifiers.new("BumpKit Displace", "DISPLACE")
     disp.texture = tex
     disp.direction = "NORMAL"

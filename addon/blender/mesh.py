@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core import tangents as core_tangents
 from ..core.errors import MeshError
+from . import compat
 
 TANGENT_ATTR = "bumpkit_tangent"
 BITANGENT_ATTR = "bumpkit_bitangent"
@@ -53,7 +54,7 @@ def _polygon_sizes(mesh, L, P):
     corners has n - 2 triangles. Should the counts not add up (a polygon with
     fewer than 3 corners), the slow path gives the true sizes.
     """
-    tri_polys = getattr(mesh, "loop_triangle_polygons", None)
+    tri_polys = compat.loop_triangle_polygons(mesh)
     if tri_polys is not None:
         tp = np.empty(len(tri_polys), dtype=np.int32)
         tri_polys.foreach_get("value", tp)
@@ -98,11 +99,7 @@ def read_arrays(mesh, uv_map=None):
     uvs = np.empty(L * 2, dtype=np.float32)
     mesh.uv_layers[name].uv.foreach_get("vector", uvs)
     normals = np.empty(L * 3, dtype=np.float32)
-    if hasattr(mesh, "corner_normals"):  # Blender 4.1+
-        mesh.corner_normals.foreach_get("vector", normals)
-    else:  # pragma: no cover - Blender 4.0 and older
-        mesh.calc_normals_split()
-        mesh.loops.foreach_get("normal", normals)
+    compat.corner_normals(mesh, normals)
     return {
         "positions": positions.reshape(V, 3),
         "corner_verts": corner_verts,
@@ -179,10 +176,7 @@ def mikktspace_frames(mesh, uv_map=None):
     mesh.loops.foreach_get("bitangent_sign", s)
     # corner_normals: the same values as loops "normal", read in bulk
     # (1.7 ms vs 75 ms for 1M corners, measured on 5.0.1)
-    if hasattr(mesh, "corner_normals"):
-        mesh.corner_normals.foreach_get("vector", n)
-    else:  # pragma: no cover - Blender 4.0 and older
-        mesh.loops.foreach_get("normal", n)
+    compat.corner_normals(mesh, n)
     mesh.free_tangents()
     t = t.reshape(L, 3).astype(np.float64)
     n = n.reshape(L, 3).astype(np.float64)
@@ -272,7 +266,7 @@ def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True):
     if uvs is not None:
         layer = me.uv_layers.new(name="UVMap")
         layer.uv.foreach_set("vector", np.ascontiguousarray(uvs, dtype=np.float32).ravel())
-    if smooth and hasattr(me, "shade_smooth"):  # Blender 4.1+
-        me.shade_smooth()
+    if smooth:
+        compat.shade_smooth(me)
     me.validate()
     return me

@@ -1,7 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""OSL script nodes for the parallax family (Cycles only, CPU or OptiX).
+"""OSL script nodes (Cycles only, CPU or OptiX): the parallax family and PPDM.
 
-The shader is ``shaders/bumpkit_parallax.osl`` (beside the add-on package);
+Both script-node adders live here and take the material spec
+(``addon/spec.py``): :func:`add_parallax_script_node`
+(``shaders/bumpkit_parallax.osl``) and :func:`add_ppdm_script_node`
+(``shaders/bumpkit_ppdm.osl``). The parallax shader (beside the add-on package);
 its definitions are those of :mod:`addon.core.raymarch`. It is loaded as an
 *internal* text datablock (so nothing is written next to the add-on, which an
 external script's ``.oso`` would be) and compiled through Cycles' own OSL
@@ -30,14 +33,19 @@ import tempfile
 import bpy
 import numpy as np
 
+from .. import techniques
+from ..core.constants import BITANGENT_ATTR, TANGENT_ATTR
 from ..core.errors import BumpKitError
+from . import compat
 from ..io.imageio import write_image
 
 SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shaders")
 PARALLAX_SHADER = "bumpkit_parallax.osl"
+PPDM_SHADER = "bumpkit_ppdm.osl"
 #: Bumped when the shader's interface changes (text datablock names carry it).
 REVISION = 1
-TECHNIQUE_CODES = {"PARALLAX": 0, "PARALLAX_LIMITED": 1, "RELIEF": 2, "POM": 3}
+#: Technique codes of shaders/bumpkit_parallax.osl (the rows' ``osl`` field).
+TECHNIQUE_CODES = techniques.osl_codes("bumpkit_parallax")
 SHADOW_CODES = {"NONE": 0, "HARD": 1, "SOFT": 2}
 WRAP_CODES = {"REPEAT": 0, "CLAMP": 1, "repeat": 0, "clamp": 1}
 
@@ -126,73 +134,114 @@ def image_file_for_osl(image, folder=None):
 def _user_folder():
     from .. import base_package
 
-    package = base_package()
-    if package.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):
-        try:
-            return bpy.utils.extension_path_user(package, path="osl_textures", create=True)
-        except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
-            pass
+    folder = compat.extension_user_folder(base_package(), "osl_textures")
+    if folder is not None:
+        return folder
     return os.path.join(tempfile.gettempdir(), "bumpkit-osl")
 
 
-def add_parallax_script_node(tree, technique, height_image=None, *, height_file=None, uv_socket=None,
-                             height_scale=0.05, midlevel=1.0, steps=32, min_steps=8, refine_steps=6,
-                             wrap="REPEAT", shadow="NONE", shadow_steps=16, shadow_softness=0.1,
-                             light_direction=(0.0, 0.0, 1.0), tangent_source="ATTRIBUTE", uv_map="",
-                             scene=None):
-    """Add a compiled ``bumpkit_parallax`` Script node to ``tree`` and wire its inputs.
+def osl_tangents(normal):
+    """The shaders' frame: 'ATTRIBUTE' (texture-space corner attributes) or 'DERIVATIVES'
+    (MikkTSpace gives no lengths in OSL; the shader solves S, T from derivatives instead)."""
+    return "ATTRIBUTE" if normal.tangent_source == "ATTRIBUTE" else "DERIVATIVES"
+
+
+def _height_file(spec, height_file):
+    if height_file is None:
+        height_file = image_file_for_osl(spec.height_image)
+    height_file = os.path.abspath(bpy.path.abspath(os.fspath(height_file)))
+    if not os.path.isfile(height_file):
+        # OSL's texture() would silently read zeros from a missing file.
+        raise BumpKitError(f"{height_file}: no such height file for the OSL shader")
+    return height_file
+
+
+def _script_node(tree, name, shader, scene):
+    if scene is not None:
+        enable_osl(scene)
+    node = tree.nodes.new("ShaderNodeScript")
+    node.name = node.label = name
+    node.mode = "INTERNAL"
+    node.script = ensure_text(shader)
+    compile_script_node(node)
+    return node
+
+
+def _set_common_inputs(node, spec, height_file):
+    """The inputs both shaders share: height, H, m, steps, shadow, frame."""
+    inputs = node.inputs
+    inputs["Height File"].default_value = str(height_file)
+    inputs["Height Scale"].default_value = float(spec.height_scale)
+    inputs["Midlevel"].default_value = float(spec.midlevel)
+    inputs["Steps"].default_value = int(spec.march.steps)
+    inputs["Refine Steps"].default_value = int(spec.march.refine_steps)
+    inputs["Light Direction"].default_value = tuple(spec.shadow.direction)
+    inputs["Shadow Mode"].default_value = SHADOW_CODES[spec.shadow.mode]
+    inputs["Shadow Steps"].default_value = int(spec.shadow.steps)
+    inputs["Shadow Softness"].default_value = float(spec.shadow.softness)
+    inputs["Use Derivatives"].default_value = 1 if osl_tangents(spec.normal) == "DERIVATIVES" else 0
+
+
+def add_parallax_script_node(tree, spec, *, height_file=None, uv_socket=None, scene=None):
+    """Add a compiled ``bumpkit_parallax`` Script node for ``spec`` to ``tree`` and wire its inputs.
 
     Parameters
     ----------
     tree : bpy.types.ShaderNodeTree (a material's)
-    technique : 'PARALLAX' | 'PARALLAX_LIMITED' | 'RELIEF' | 'POM'
-    height_image : bpy.types.Image, or height_file : str (a path OSL can read)
-    uv_socket : an output socket giving the start UV; default a new UV Map node (``uv_map``).
-    tangent_source : 'ATTRIBUTE' (Attribute nodes ``bumpkit_tangent`` / ``bumpkit_bitangent``,
-        texture-space mode, object space) or 'DERIVATIVES' (solved per pixel in the shader).
-    scene : if given, switched to Cycles with OSL (:func:`enable_osl`).
-    Other parameters as the node groups; ``steps`` is POM's maximum.
+    spec : addon.spec.MaterialSpec of PARALLAX, PARALLAX_LIMITED, RELIEF or POM
+        (``march.steps`` is POM's maximum; ``normal.tangent_source``
+        ATTRIBUTE reads the texture-space attributes ``bumpkit_tangent`` /
+        ``bumpkit_bitangent``, MIKKTSPACE solves the frame per pixel from
+        derivatives; ``normal.uv_map`` for the UV Map node)
+    height_file : a path OSL can read (default: the spec's height image, see
+        :func:`image_file_for_osl`); then ``spec.height_image`` may be None
+    uv_socket : an output socket giving the start UV; default a new UV Map node
+    scene : if given, switched to Cycles with OSL (:func:`enable_osl`)
 
     Returns
     -------
     bpy.types.ShaderNodeScript, with outputs "UV", "Depth", "Normal", "Mask", "Shadow".
     """
-    if technique not in TECHNIQUE_CODES:
-        raise BumpKitError(f"unknown technique {technique!r}; OSL offers {sorted(TECHNIQUE_CODES)}")
-    if shadow not in SHADOW_CODES:
-        raise BumpKitError(f"unknown shadow mode {shadow!r}; expected one of {sorted(SHADOW_CODES)}")
-    if wrap not in WRAP_CODES:
-        raise BumpKitError(f"unknown wrap {wrap!r}; expected REPEAT or CLAMP")
-    if tangent_source not in ("ATTRIBUTE", "DERIVATIVES"):
-        raise BumpKitError(f"unknown tangent source {tangent_source!r} for OSL; expected ATTRIBUTE or DERIVATIVES")
-    if height_file is None:
-        height_file = image_file_for_osl(height_image)
-    height_file = os.path.abspath(bpy.path.abspath(os.fspath(height_file)))
-    if not os.path.isfile(height_file):
-        # OSL's texture() would silently read zeros from a missing file.
-        raise BumpKitError(f"{height_file}: no such height file for the OSL shader")
-    if scene is not None:
-        enable_osl(scene)
-    node = tree.nodes.new("ShaderNodeScript")
-    node.name = node.label = f"BumpKit OSL {technique}"
-    node.mode = "INTERNAL"
-    node.script = ensure_text()
-    compile_script_node(node)
-    inputs = node.inputs
-    inputs["Height File"].default_value = height_file
-    inputs["Technique"].default_value = TECHNIQUE_CODES[technique]
-    inputs["Height Scale"].default_value = float(height_scale)
-    inputs["Midlevel"].default_value = float(midlevel)
-    inputs["Steps"].default_value = int(steps)
-    inputs["Min Steps"].default_value = int(min_steps)
-    inputs["Refine Steps"].default_value = int(refine_steps)
-    inputs["Wrap"].default_value = WRAP_CODES[wrap]
-    inputs["Light Direction"].default_value = tuple(light_direction)
-    inputs["Shadow Mode"].default_value = SHADOW_CODES[shadow]
-    inputs["Shadow Steps"].default_value = int(shadow_steps)
-    inputs["Shadow Softness"].default_value = float(shadow_softness)
-    inputs["Use Derivatives"].default_value = 1 if tangent_source == "DERIVATIVES" else 0
-    link_frame_inputs(tree, node, uv_socket, uv_map, tangent_source)
+    spec.check_options()
+    if spec.technique not in TECHNIQUE_CODES:
+        raise BumpKitError(f"unknown technique {spec.technique!r}; OSL offers {sorted(TECHNIQUE_CODES)}")
+    height_file = _height_file(spec, height_file)
+    node = _script_node(tree, f"BumpKit OSL {spec.technique}", PARALLAX_SHADER, scene)
+    _set_common_inputs(node, spec, height_file)
+    node.inputs["Technique"].default_value = TECHNIQUE_CODES[spec.technique]
+    node.inputs["Min Steps"].default_value = int(spec.march.min_steps)
+    node.inputs["Wrap"].default_value = WRAP_CODES[spec.wrap]
+    link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
+    return node
+
+
+def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, scene=None, atlas_file=None,
+                         height_file=None):
+    """Add a compiled ``bumpkit_ppdm`` Script node for ``spec`` (technique PPDM) and wire its inputs.
+
+    As :func:`add_parallax_script_node`; ``atlas_image, layout`` from
+    :func:`addon.io.distance_maps.ensure_distance_atlas` (the wrap is the
+    layout's). The images are read by path (a packed or generated atlas is
+    written to BumpKit's user folder as a float EXR first, never over a
+    user's file). Returns the node, with outputs "UV", "Depth", "Normal",
+    "Mask", "Shadow".
+    """
+    from ..core.distance import check_layout
+
+    spec.check_options()
+    check_layout(layout)
+    atlas_file = atlas_file or image_file_for_osl(atlas_image)
+    height_file = height_file or image_file_for_osl(spec.height_image)
+    node = _script_node(tree, "BumpKit OSL PPDM", PPDM_SHADER, scene)
+    _set_common_inputs(node, spec, height_file)
+    i = node.inputs
+    i["Atlas File"].default_value = str(atlas_file)
+    i["Slices"].default_value = int(layout["slices"])
+    i["Tile Width"].default_value = int(layout["tile_width"])
+    i["Tile Height"].default_value = int(layout["tile_height"])
+    i["Border"].default_value = int(layout["border"])
+    i["Wrap"].default_value = 1 if layout.get("wrap") == "clamp" else 0
+    link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
     return node
 
 
@@ -208,7 +257,7 @@ def link_frame_inputs(tree, node, uv_socket, uv_map, tangent_source):
         uv_socket = uv.outputs["UV"]
     tree.links.new(uv_socket, inputs["UV"])
     if tangent_source == "ATTRIBUTE":
-        for i, (name, socket) in enumerate((("bumpkit_tangent", "Tangent"), ("bumpkit_bitangent", "Bitangent"))):
+        for i, (name, socket) in enumerate(((TANGENT_ATTR, "Tangent"), (BITANGENT_ATTR, "Bitangent"))):
             attr = tree.nodes.new("ShaderNodeAttribute")
             attr.attribute_type = "GEOMETRY"
             attr.attribute_name = name

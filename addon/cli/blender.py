@@ -3,6 +3,8 @@
 
 import bpy
 
+from ..blender import compat
+
 _handle = None
 
 
@@ -14,8 +16,7 @@ def _run(argv):
 
 def register():
     global _handle
-    if hasattr(bpy.utils, "register_cli_command"):
-        _handle = bpy.utils.register_cli_command("bumpkit", _run)
+    _handle = compat.register_cli_command("bumpkit", _run)
 
 
 def unregister():

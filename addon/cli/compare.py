@@ -9,9 +9,11 @@ Progress goes to stderr, the paths of the results to stdout.
 
 import sys
 
+from .. import techniques
 from ..core.errors import BumpKitError
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
+#: The comparison's columns (the technique table's rows with ``compared``).
+_TECHNIQUES = techniques.keys(compared=True)
 
 
 def _list(text, kind, allowed=None):

@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 
 from ..io import imageio
-from ..blender import images
+from ..blender import compat, images
 from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from ..core.errors import BumpKitError
 from ..core.image import height_from_pixels
@@ -42,28 +42,7 @@ _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance
 
 # "//" (blend-relative) paths are resolved with bpy.path.abspath; Blender 4.5+
 # wants that declared.
-_PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
-
-
-def _file_height(image, channel):
-    """Height from the image's file, or None when the pixels must be used."""
-    if image.source != "FILE" or image.packed_file is not None or image.is_dirty:
-        return None
-    path = bpy.path.abspath(image.filepath_raw or image.filepath)
-    if not path or not os.path.isfile(path):
-        return None
-    if os.path.splitext(path)[1].lower() not in imageio.READ_EXTENSIONS:
-        return None
-    data = imageio.read_image(path)
-    return height_from_pixels(data.pixels, channel=channel, name=path)
-
-
-def height_of_image(image, channel=None):
-    """``(height (H, W) float32 file order, source description)`` of a Blender image."""
-    height = _file_height(image, channel)
-    if height is not None:
-        return height, "file"
-    return images.height_from_image(image, channel=channel), "pixels"
+_PATH_OPTIONS = compat.PATH_OPTIONS
 
 
 class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
@@ -155,7 +134,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         else:
             kwargs = dict(strength=self.strength)
         channel = None if self.channel == "AUTO" else self.channel
-        height, read_from = height_of_image(source, channel)
+        height, read_from = images.height_of_image(source, channel)
         encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,
                               convention=self.convention, hybrid=self.hybrid, bits=bits, **kwargs)
         if path:

@@ -10,9 +10,11 @@ Rendering blocks Blender until it is done (keep the resolution small).
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from .. import techniques
 from ..core.errors import BumpKitError
 
-_TECHNIQUES = ("flat", "bump", "normal_map", "parallax", "parallax_limited", "relief", "pom", "ppdm", "cone")
+#: The comparison's columns (the technique table's rows with ``compared``).
+_TECHNIQUES = techniques.keys(compared=True)
 
 
 def _parse_list(text, what):

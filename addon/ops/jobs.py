@@ -245,7 +245,6 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
     from ..blender import images
     from ..ui import preferences
     from ..core import heightmap
-    from .bake import height_of_image
 
     src = bpy.data.images.get(image)
     if src is None:
@@ -259,7 +258,7 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
     if bpy.data.images.get(name) is not None and not overwrite:
         raise BumpKitError(f"image {name!r} already exists; refusing to replace it (turn on Overwrite)")
     yield 0.0, f"Reading {src.name}"
-    height, read_from = height_of_image(src, channel)
+    height, read_from = images.height_of_image(src, channel)
     if height_scale is not None and texel_size:
         strength = heightmap.strength_from_physical(height_scale, texel_size)
     out = None
@@ -336,79 +335,6 @@ def operator_job(context, operator="bumpkit.compare", props=None):
     return [("INFO", f"{operator}: finished")] if "FINISHED" in result else [("WARNING", f"{operator}: cancelled")]
 
 
-def _compare_steps(options):
-    """Generator: ``compare.run_comparison`` in steps, one render per step.
-
-    The same calls in the same order as ``run_comparison`` (scene, renders,
-    scores, sheets, metrics), so the files are the same; closing the generator
-    (Esc) removes the comparison scene and everything it created, as the
-    ``finally`` of ``run_comparison`` does. Returns the CompareResult.
-    """
-    import os
-
-    from .. import compare
-    from ..core.errors import ImageReadError
-
-    options.check()
-    if not os.path.isfile(options.height_path):
-        raise ImageReadError(f"{options.height_path}: no such file")
-    if options.color_path and not os.path.isfile(options.color_path):
-        raise ImageReadError(f"{options.color_path}: no such file")
-    compare.check_outputs(options)
-    before = compare._snapshot()
-    rows, pixels, compile_s = [], {}, {}
-    try:
-        yield 0.0, "Building the comparison scene"
-        cs = compare.build_scene(options)
-        cols = compare.columns(options)
-        todo = {e: [t for t in cols[e] if t in cs.objects] for e in options.engines}
-        total = sum(len(t) * len(options.angles) + (len(t) if e == "eevee" else 0) for e, t in todo.items())
-        done = 0
-        os.makedirs(options.out_dir, exist_ok=True)
-        for engine in options.engines:
-            compare.configure_render(cs.scene, engine, options.resolution, options.samples)
-            if engine == "eevee":
-                for tech in todo[engine]:
-                    yield 0.05 + 0.85 * done / total, f"eevee: compiling {tech}"
-                    compile_s[tech] = compare._warm_up(cs, engine, tech, options.angles[0])
-                    done += 1
-            for angle in options.angles:
-                for tech in todo[engine]:
-                    yield 0.05 + 0.85 * done / total, f"{engine} {angle} deg {tech}"
-                    path = os.path.join(options.out_dir, compare.render_name(engine, angle, tech))
-                    if os.path.exists(path):
-                        os.unlink(path)  # check_outputs refused existing files unless overwrite
-                    seconds, peak = compare.render_one(cs, engine, angle, tech, path)
-                    pixels[engine, angle, tech] = compare._read_rgba(path)
-                    rows.append({"technique": tech, "engine": engine, "angle": angle, "render_seconds": seconds,
-                                 "peak_memory_mb": peak, "vertices": cs.vertices.get(tech)})
-                    done += 1
-        unavailable = dict(cs.unavailable)
-        build_seconds = dict(cs.build_seconds)
-    finally:
-        if not options.keep_scene:
-            compare.remove_created(before)
-    yield 0.92, "Scoring and writing the sheets"
-    compare.score(rows, pixels)
-    out = options.out_dir
-    sheet = os.path.join(out, "contact_sheet.png")
-    err = os.path.join(out, "error_sheet.png")
-    from ..io import imageio
-    imageio.write_image(sheet, np.clip(compare.contact_sheet(options, pixels), 0, 1), bits=8,
-                        overwrite=options.overwrite)
-    imageio.write_image(err, np.clip(compare.error_sheet(options, pixels), 0, 1), bits=8,
-                        overwrite=options.overwrite)
-    doc = compare.metrics_document(options, rows)
-    json_path = os.path.join(out, "metrics.json")
-    md_path = os.path.join(out, "metrics.md")
-    compare._write_text(json_path, json.dumps(doc, indent=2) + "\n", options.overwrite)
-    compare._write_text(md_path, compare.metrics_markdown(options, rows, (build_seconds, compile_s, unavailable),
-                                                          compare.command_line(options)), options.overwrite)
-    return compare.CompareResult(document=doc, rows=rows, unavailable=unavailable, out_dir=out,
-                                 contact_sheet=sheet, error_sheet=err, metrics_json=json_path,
-                                 metrics_md=md_path)
-
-
 @job("compare", "Compare with Displace Modifier")
 def compare_job(context, height_path="", out_dir="", engine="cycles", angles=(90, 60, 45, 30, 15),
                 techniques=None, **options):
@@ -436,8 +362,7 @@ def compare_job(context, height_path="", out_dir="", engine="cycles", angles=(90
         height_path=bpy.path.abspath(height_path), out_dir=bpy.path.abspath(out_dir),
         engines=("cycles", "eevee") if engine == "both" else (engine,), angles=angles,
         techniques=tuple(techniques) if techniques else compare.TECHNIQUES, **options)
-    steps = getattr(compare, "iter_comparison", None)  # the module's own stepwise version, when it has one
-    result = yield from (steps(opts) if steps is not None else _compare_steps(opts))
+    result = yield from compare.iter_comparison(opts)
     reports = [("WARNING", f"BumpKit compare: {tech} not rendered: {why}") for tech, why in result.unavailable.items()]
     reports.append(("INFO", f"BumpKit compare: results in {result.out_dir}"))
     return reports

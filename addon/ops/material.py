@@ -11,29 +11,23 @@ world-space direction.
 Engine: AUTO uses the node groups (they run in Eevee and Cycles) unless the
 scene already renders with Cycles' OSL shading system; OSL switches the
 scene to Cycles with OSL; NODES forces the node groups. OSL covers the
-parallax family and PPDM; CONE always uses its node group.
+techniques whose row has an OSL branch (``techniques.osl_ids()``).
+
+The technique enum and the options drawn for each technique come from the
+technique table (``addon/techniques.py``); the operator builds an
+:class:`addon.spec.MaterialSpec` and hands it to ``build_material``.
 """
 
 import os
 
 import bpy
-from mathutils import Vector
 
+from .. import techniques
 from ..blender import materials
+from ..blender.materials import light_direction_of  # noqa: F401 - the operator's light rule, for scripts
 from ..core.errors import BumpKitError
+from ..spec import March, MaterialSpec, NormalSource, Shadow
 
-_TECHNIQUES = [
-    ("FLAT", "Flat", "Colour only, no relief"),
-    ("BUMP", "Bump", "Blender's Bump node (Distance = height scale)"),
-    ("NORMAL_MAP", "Normal Map", "Normal map baked from the height (matches the Displace modifier)"),
-    ("PARALLAX", "Parallax", "Parallax mapping (Kaneko 2001)"),
-    ("PARALLAX_LIMITED", "Parallax (Offset Limited)", "Offset-limited parallax (Welsh 2004)"),
-    ("RELIEF", "Relief Mapping", "Linear then binary search (Policarpo et al. 2005)"),
-    ("POM", "Parallax Occlusion", "POM with view-dependent steps (Tatarchuk 2006)"),
-    ("PPDM", "Distance-Map Displacement", "Sphere tracing a distance map (Donnelly 2005)"),
-    ("CONE", "Relaxed Cone Stepping", "Cone step mapping on a baked cone map (Dummer 2006); nodes only"),
-    ("DISPLACE_MODIFIER", "Displace Modifier", "Ground truth: a subdivided copy with Blender's Displace modifier"),
-]
 _SHADOWS = [("NONE", "None", "No self-shadowing"), ("HARD", "Hard", "Hard self-shadowing"),
             ("SOFT", "Soft", "Soft self-shadowing (penumbra estimate)")]
 _ENGINES = [("AUTO", "Auto", "Node groups, or OSL when the scene uses Cycles' OSL shading system"),
@@ -64,17 +58,6 @@ def _image(name_or_path, what, required):
     raise BumpKitError(f"{what} image {value!r}: no image of that name in this file")
 
 
-def light_direction_of(light_obj, target_obj):
-    """World-space unit vector toward ``light_obj`` from ``target_obj``'s origin."""
-    if light_obj.type == "LIGHT" and light_obj.data.type == "SUN":
-        d = light_obj.matrix_world.to_3x3() @ Vector((0.0, 0.0, 1.0))
-    else:
-        d = light_obj.matrix_world.translation - target_obj.matrix_world.translation
-    if d.length == 0.0:
-        raise BumpKitError(f"light {light_obj.name!r} sits at the object's origin: no direction")
-    return tuple(d.normalized())
-
-
 class BUMPKIT_OT_setup_material(bpy.types.Operator):
     """Add a new BumpKit material (bump, normal map, parallax family, PPDM, CONE or Displace) to the active object"""
 
@@ -86,14 +69,14 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     color_image: bpy.props.StringProperty(name="Color Image", description="Base colour (default: a UV grid)")
     normal_image: bpy.props.StringProperty(name="Normal Image", description="Tangent-space normal map for shading")
     hybrid_image: bpy.props.StringProperty(name="Hybrid Image", description="Hybrid normal+height map for shading")
-    technique: bpy.props.EnumProperty(name="Technique", items=_TECHNIQUES, default="POM")
+    technique: bpy.props.EnumProperty(name="Technique", items=techniques.enum_items(), default="POM")
     height_scale: bpy.props.FloatProperty(name="Height Scale", default=0.05, min=0.0, soft_max=1.0, unit="LENGTH",
                                           description="H: object units for a height difference of 1")
     midlevel: bpy.props.FloatProperty(name="Midlevel", default=1.0, min=0.0, max=1.0,
                                       description="Height at the polygon (1: everything carved inward)")
     steps: bpy.props.IntProperty(name="Steps", default=32, min=1, max=1024, description="Linear steps (POM: maximum)")
     min_steps: bpy.props.IntProperty(name="Min Steps", default=8, min=1, max=1024, description="POM: steps at normal incidence")
-    refine_steps: bpy.props.IntProperty(name="Refine Steps", default=6, min=0, max=64, description="Relief: bisection steps")
+    refine_steps: bpy.props.IntProperty(name="Refine Steps", default=6, min=0, max=64, description="Relief, PPDM: bisection steps")
     shadow: bpy.props.EnumProperty(name="Self-Shadowing", items=_SHADOWS, default="NONE")
     shadow_steps: bpy.props.IntProperty(name="Shadow Steps", default=16, min=1, max=1024)
     shadow_softness: bpy.props.FloatProperty(name="Shadow Softness", default=0.1, min=1e-4, max=10.0)
@@ -135,24 +118,29 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         color = _image(self.color_image, "color", False)
         normal = _image(self.normal_image, "normal", False)
         hybrid = _image(self.hybrid_image, "hybrid", False)
-        direction = tuple(self.light_direction)
+        light = None
         if self.light:
-            light_obj = bpy.data.objects.get(self.light)
-            if light_obj is None:
+            light = bpy.data.objects.get(self.light)
+            if light is None:
                 raise BumpKitError(f"no object named {self.light!r} for the light direction")
-            direction = light_direction_of(light_obj, obj)
-        has_osl = self.technique in materials.OSL_TECHNIQUES
+        row = techniques.get(self.technique)
         scene = context.scene
-        use_osl = has_osl and (self.engine == "OSL" or (
+        if self.engine == "OSL" and not row.has_osl:
+            raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {self.technique}")
+        use_osl = row.has_osl and (self.engine == "OSL" or (
             self.engine == "AUTO" and scene.render.engine == "CYCLES" and scene.cycles.shading_system))
-        if self.engine == "OSL" and not has_osl:
-            raise BumpKitError(f"OSL offers {', '.join(materials.OSL_TECHNIQUES)}, not {self.technique}")
-        mat = materials.build_material(
-            obj, self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel,
-            color_image=color, normal_image=normal, hybrid_image=hybrid, steps=self.steps,
-            min_steps=self.min_steps, refine_steps=self.refine_steps, shadow=self.shadow,
-            light_direction=direction, use_osl=use_osl, tangent_source=self.tangent_source, wrap=self.wrap,
-            shadow_steps=self.shadow_steps, shadow_softness=self.shadow_softness, sampling=self.sampling)
+        spec = MaterialSpec(
+            self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel, color_image=color,
+            wrap=self.wrap,
+            march=March(steps=self.steps, min_steps=self.min_steps, refine_steps=self.refine_steps,
+                        sampling=self.sampling, engine="OSL" if use_osl else "NODES"),
+            # Options the technique does not use stay at their defaults (the dialog hides them).
+            shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
+                          direction=tuple(self.light_direction), light=light),
+            normal=NormalSource(normal_image=normal if row.uses("normal_image") else None,
+                                hybrid_image=hybrid if row.uses("hybrid_image") else None,
+                                tangent_source=self.tangent_source))
+        mat = materials.build_material(obj, spec)
         if use_osl:
             from ..blender import osl
 
@@ -167,18 +155,14 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         layout.prop(self, "height_scale")
         layout.prop(self, "midlevel")
         layout.prop_search(self, "color_image", bpy.data, "images")
-        layout.prop_search(self, "normal_image", bpy.data, "images")
-        layout.prop_search(self, "hybrid_image", bpy.data, "images")
-        if self.technique in ("RELIEF", "POM", "PPDM", "CONE"):
-            layout.prop(self, "steps")
-        if self.technique == "POM":
-            layout.prop(self, "min_steps")
-        if self.technique in ("RELIEF", "PPDM"):
-            layout.prop(self, "refine_steps")
-        if self.technique == "CONE":
-            layout.prop(self, "tangent_source")
-            layout.prop(self, "wrap")
-        if self.technique in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM"):
+        row = techniques.get(self.technique)
+        for option in ("normal_image", "hybrid_image"):
+            if row.uses(option):
+                layout.prop_search(self, option, bpy.data, "images")
+        for option in ("steps", "min_steps", "refine_steps"):
+            if row.uses(option):
+                layout.prop(self, option)
+        if row.uses("shadow"):
             layout.prop(self, "shadow")
             if self.shadow != "NONE":
                 layout.prop(self, "shadow_steps")
@@ -187,10 +171,9 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
                     layout.prop(self, "light_direction")
                 if self.shadow == "SOFT":
                     layout.prop(self, "shadow_softness")
-            layout.prop(self, "engine")
-            layout.prop(self, "tangent_source")
-            layout.prop(self, "wrap")
-            layout.prop(self, "sampling")
+        for option in ("engine", "tangent_source", "wrap", "sampling"):
+            if row.uses(option):
+                layout.prop(self, option)
 
     def invoke(self, context, event):
         return context.window_manager.invoke_props_dialog(self)

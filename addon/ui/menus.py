@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Add > BumpKit in the Shader Editor: BumpKit's node groups for hand-built materials.
 
-Each entry is ``bumpkit.add_node_group`` with a ``kind``: it gets the group
-from its builder (``nodes/parallax.py``, ``nodes/ppdm.py``,
-``nodes/normal_map.py``), which reuses a group of the same name and rebuilds
+Each entry is ``bumpkit.add_node_group`` with a ``kind`` (the technique rows
+with ``add_menu`` in ``addon/techniques.py``, and the texture-space Normal Map
+group): it gets the group from its builder (the row's ``node_builder``), which reuses a group of the same name and rebuilds
 one whose revision is older than the builder's (``nodes.common.get_or_create``),
 then adds a Group node for it at the cursor and selects it. The parallax family
 and PPDM build one group per height image (shader groups have no image
@@ -15,53 +15,51 @@ BumpKit groups already in the file, to add another node of one of them.
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from .. import techniques
+from ..blender.nodes import cone, normal_map, parallax, ppdm
+from ..core.constants import NAME_PREFIX
 from ..core.errors import BumpKitError
+from ..io import distance_maps
+from ..spec import March, MaterialSpec
 
-# (kind, label, needs a height image, description)
-KINDS = (
-    ("POM", "Parallax Occlusion (POM)", True, "Tatarchuk's parallax occlusion mapping group"),
-    ("RELIEF", "Relief", True, "Relief mapping group: linear search and binary refinement"),
-    ("PARALLAX", "Parallax", True, "Kaneko's parallax mapping group"),
-    ("PARALLAX_LIMITED", "Parallax (Offset Limited)", True, "Welsh's offset-limited parallax group"),
-    ("PPDM", "Distance Map (PPDM)", True, "Sphere tracing through a distance map (baked when missing)"),
-    ("CONE", "Relaxed Cone Stepping", True, "Cone step mapping on a cone map (baked when missing)"),
-    ("NORMAL_MAP", "Normal Map (BumpKit Tangents)", False,
-     "Decodes a tangent-space normal map with BumpKit's stored tangent attributes"),
+# (kind, label, needs a height image, description): one entry per technique row offered in the
+# Add menu (the marching ones are built per height image), then the texture-space variant of the
+# Normal Map group (a group of the NORMAL_MAP row, not a technique of its own).
+KINDS = tuple((t.id, t.label, t.marches, t.description) for t in techniques.select(add_menu=True)) + (
     ("NORMAL_MAP_TEXTURE", "Normal Map (Texture Space)", False,
      "Decodes a normal map with BumpKit's texture-space (non-orthonormal) S and T attributes"),
 )
 _KIND_ITEMS = tuple((k, label, desc) for k, label, _img, desc in KINDS) + (
     ("EXISTING", "Existing Group", "Another node of a BumpKit group already in this file"),)
 _NEEDS_IMAGE = {k for k, _l, img, _d in KINDS if img}
-GROUP_PREFIX = "BumpKit "
+GROUP_PREFIX = NAME_PREFIX
 
 
 def build_group(kind, height_image=None):
-    """The node group for ``kind`` (reused or upgraded by its builder). Raises BumpKitError."""
+    """The node group for ``kind`` (reused or upgraded by its builder). Raises BumpKitError.
+
+    Marching groups get the builders' defaults (LINEAR height reads; 16 steps for the
+    distance family), as a hand-built material starts from.
+    """
     if kind in _NEEDS_IMAGE and height_image is None:
         raise BumpKitError(f"{kind} groups are built per height image: choose one")
+    if kind in ("NORMAL_MAP", "NORMAL_MAP_TEXTURE"):
+        return normal_map.ensure_normal_map_group(space="TEXTURE" if kind == "NORMAL_MAP_TEXTURE" else "TANGENT")
+    if kind not in _NEEDS_IMAGE:
+        raise BumpKitError(f"unknown node group kind {kind!r}")
+    row = techniques.get(kind)
+    steps = 16 if row.family == techniques.DISTANCE else 32
+    spec = MaterialSpec(kind, height_image, march=March(steps=steps, sampling="LINEAR"))
     try:
-        if kind in ("POM", "RELIEF", "PARALLAX", "PARALLAX_LIMITED"):
-            from ..blender.nodes import parallax
-            return parallax.ensure_parallax_group(kind, height_image)
-        if kind == "PPDM":
-            from ..io import distance_maps
-            from ..blender.nodes import ppdm
+        if row.family == techniques.PARALLAX:
+            return parallax.ensure_parallax_group(spec)
+        if row.needs_distance_map:
             atlas, layout = distance_maps.ensure_distance_atlas(height_image)
-            return ppdm.ensure_ppdm_group(height_image, atlas, layout)
-        if kind == "CONE":
-            from ..io import distance_maps
-            from ..blender.nodes import ppdm
-            cone, layout = distance_maps.ensure_cone_map(height_image)
-            return ppdm.ensure_cone_group(height_image, cone, layout)
-        if kind in ("NORMAL_MAP", "NORMAL_MAP_TEXTURE"):
-            from ..blender.nodes import normal_map
-            return normal_map.ensure_normal_map_group(space="TEXTURE" if kind == "NORMAL_MAP_TEXTURE" else "TANGENT")
-    except ImportError as exc:
-        raise BumpKitError(f"{kind} node groups are not available in this build ({exc})") from exc
+            return ppdm.ensure_ppdm_group(spec, atlas, layout)
+        cone_map, layout = distance_maps.ensure_cone_map(height_image)
+        return cone.ensure_cone_group(spec, cone_map, layout)
     except ValueError as exc:
         raise BumpKitError(str(exc)) from exc
-    raise BumpKitError(f"unknown node group kind {kind!r}")
 
 
 def _target_tree(context, material_name):

@@ -7,10 +7,10 @@ the height image, technique, height scale, midlevel, steps, shadows, and the
 bake and tangent options. Every button is an operator with a tooltip; when one
 cannot run, the panel says why in a label instead of a dead button.
 
-The buttons call the team's operators (``bumpkit.bake_normal_map``,
-``bumpkit.compute_tangents``, ``bumpkit.setup_material``,
-``bumpkit.bake_distance_map``, ``bumpkit.compare``); properties are set only
-where the operator has them, so a renamed option never breaks the panel. Bakes
+The buttons call the operators by their classes' ``bl_idname`` (a rename
+breaks loudly); the technique's options shown and passed to
+``bumpkit.setup_material`` are those its row of the technique table uses
+(``addon/techniques.py``), so what the panel draws is what it builds. Bakes
 of normal and hybrid maps, tangents on many objects and the comparison run
 through ``bumpkit.run_job`` (addon/jobs.py) for a progress bar and Esc.
 
@@ -23,23 +23,16 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
-from ..ops import jobs
-from . import preferences
+from .. import techniques
 from ..core.errors import BumpKitError
+from ..ops import jobs
+from ..ops.bake import BUMPKIT_OT_bake_normal_map
+from ..ops.compare import BUMPKIT_OT_compare
+from ..ops.distance import BUMPKIT_OT_bake_distance_map
+from ..ops.material import BUMPKIT_OT_setup_material
+from ..ops.tangents import BUMPKIT_OT_compute_tangents
+from . import preferences
 
-TECHNIQUES = (
-    ("POM", "Parallax Occlusion", "Tatarchuk 2006: linear search with view-dependent steps, then interpolation"),
-    ("RELIEF", "Relief", "Policarpo et al. 2005: linear search then binary refinement"),
-    ("PARALLAX", "Parallax", "Kaneko 2001: one offset by the height; cheap, swims at grazing angles"),
-    ("PARALLAX_LIMITED", "Parallax (Offset Limited)", "Welsh 2004: offset not divided by V.z; never blows up"),
-    ("PPDM", "Distance Map", "Donnelly 2005: sphere tracing through a baked distance volume"),
-    ("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map; nodes only"),
-    ("NORMAL_MAP", "Normal Map", "A baked normal map; no UV shift"),
-    ("BUMP", "Bump", "Blender's Bump node on the height; no UV shift"),
-    ("FLAT", "Flat", "No relief at all (the baseline)"),
-    ("DISPLACE_MODIFIER", "Displace Modifier", "A subdivided copy with Blender's Displace modifier (true geometry)"),
-)
-MARCHING = {"POM", "RELIEF", "PPDM", "CONE"}
 HYBRIDS = (
     ("none", "Normal Map", "RGB normal map"),
     ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
@@ -56,7 +49,7 @@ class BumpKitSettings(bpy.types.PropertyGroup):
     height_image: PointerProperty(
         name="Height", type=bpy.types.Image,
         description="Height map (white = high); used as Non-Color data")
-    technique: EnumProperty(name="Technique", items=TECHNIQUES, default="POM",
+    technique: EnumProperty(name="Technique", items=techniques.enum_items(), default="POM",
                             description="How the height shows in the material")
     height_scale: FloatProperty(
         name="Height Scale", default=0.05, min=0.0, soft_max=0.5, step=0.1, precision=4, unit="LENGTH",
@@ -69,7 +62,7 @@ class BumpKitSettings(bpy.types.PropertyGroup):
     min_steps: IntProperty(name="Min Steps", default=8, min=1, soft_max=64,
                            description="POM steps when looking straight at the surface")
     refine_steps: IntProperty(name="Refine Steps", default=6, min=0, soft_max=16,
-                              description="Binary refinement steps (relief)")
+                              description="Binary refinement steps (relief, distance map)")
     shadow: EnumProperty(name="Shadows", items=SHADOWS, default="NONE",
                          description="Self-shadowing toward the light direction")
     hybrid: EnumProperty(name="Map", items=HYBRIDS, default="none",
@@ -101,16 +94,9 @@ def op_available(idname):
 
 
 def set_props(op, **values):
-    """Set only the properties that the operator has (the panel survives renamed options)."""
-    if op is None:
-        return op
-    names = op.bl_rna.properties.keys()
+    """Set the operator's properties (an unknown name is an error: the panel follows the operators)."""
     for key, value in values.items():
-        if key in names:
-            try:
-                setattr(op, key, value)
-            except (TypeError, ValueError):
-                pass
+        setattr(op, key, value)
     return op
 
 
@@ -132,9 +118,6 @@ def _button(layout, idname, text, icon, reason=None, exec_now=False, **props):
     ``exec_now``: run with the panel's settings at once (one click), without
     the operator's own dialog.
     """
-    if not op_available(idname):
-        layout.label(text=f"{text}: {idname} not available", icon="ERROR")
-        return None
     if reason:
         row = layout.row()
         row.enabled = False
@@ -216,21 +199,16 @@ def draw_bumpkit(layout, context):
     sub = box.column(align=True)
     sub.prop(s, "height_scale")
     sub.prop(s, "midlevel")
-    if s.technique in MARCHING:
-        sub.prop(s, "steps")
-        if s.technique == "POM":
-            sub.prop(s, "min_steps")
-        if s.technique == "RELIEF":
-            sub.prop(s, "refine_steps")
-    if s.technique in {"POM", "RELIEF", "PPDM"}:
-        box.prop(s, "shadow")
+    row = techniques.get(s.technique)
+    for option in ("steps", "min_steps", "refine_steps", "shadow"):
+        if row.uses(option):
+            sub.prop(s, option)
     height_name = s.height_image.name if s.height_image else ""
-    _button(box, "bumpkit.setup_material", "Build Material", "NODE_MATERIAL", mesh or no_height, exec_now=True,
-            technique=s.technique, height_image=height_name, height_scale=s.height_scale,
-            midlevel=s.midlevel, steps=s.steps, min_steps=s.min_steps, refine_steps=s.refine_steps,
-            shadow=s.shadow if s.technique != "CONE" else "NONE",
-            # CONE has no OSL shader: always its node group.
-            engine=preferences.get(context).shader_path if s.technique != "CONE" else "NODES")
+    # What is drawn is what is passed: options the technique does not use stay at the operator's defaults.
+    used = {k: getattr(s, k) for k in ("steps", "min_steps", "refine_steps", "shadow") if row.uses(k)}
+    _button(box, BUMPKIT_OT_setup_material.bl_idname, "Build Material", "NODE_MATERIAL", mesh or no_height,
+            exec_now=True, technique=s.technique, height_image=height_name, height_scale=s.height_scale,
+            midlevel=s.midlevel, engine=preferences.get(context).shader_path if row.has_osl else "NODES", **used)
 
     box = layout.box()
     box.label(text="Bake", icon="IMAGE_DATA")
@@ -247,11 +225,11 @@ def draw_bumpkit(layout, context):
         jobs.invoke_job(box, "bake_normal_map", "Bake Normal / Hybrid Map", "RENDER_STILL",
                         image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
                         method=preferences.get(context).default_normal_method, overwrite=s.overwrite)
-        _button(box, "bumpkit.bake_normal_map", "Bake with Options...", "PREFERENCES", None,
+        _button(box, BUMPKIT_OT_bake_normal_map.bl_idname, "Bake with Options...", "PREFERENCES", None,
                 height_image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
                 method=preferences.get(context).default_normal_method)
     box.prop(s, "slices")
-    _button(box, "bumpkit.bake_distance_map", "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
+    _button(box, BUMPKIT_OT_bake_distance_map.bl_idname, "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
             image=height_name, slices=s.slices, overwrite=s.overwrite)
 
     box = layout.box()
@@ -261,13 +239,13 @@ def draw_bumpkit(layout, context):
     if method == "PREFERENCES":
         method = preferences.get(context).default_tangent_method
     n_meshes = sum(1 for o in context.selected_objects if o.type == "MESH")
-    if n_meshes > 1 and op_available("bumpkit.compute_tangents"):
+    if n_meshes > 1:
         # many (possibly big) meshes: one step per object, with progress and Esc
         jobs.invoke_job(box, "operator_per_object", f"Compute Tangents ({n_meshes} objects)",
-                        "ORIENTATION_NORMAL", operator="bumpkit.compute_tangents",
+                        "ORIENTATION_NORMAL", operator=BUMPKIT_OT_compute_tangents.bl_idname,
                         props={"method": method})
     else:
-        _button(box, "bumpkit.compute_tangents", "Compute Tangents", "ORIENTATION_NORMAL", mesh, exec_now=True,
+        _button(box, BUMPKIT_OT_compute_tangents.bl_idname, "Compute Tangents", "ORIENTATION_NORMAL", mesh, exec_now=True,
                 method=method)
 
     box = layout.box()
@@ -284,7 +262,7 @@ def draw_bumpkit(layout, context):
         jobs.invoke_job(box, "compare", "Compare with Displace Modifier", "IMAGE_REFERENCE",
                         height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel,
                         angles="90,60,45,30,15", resolution=64, samples=4)
-        _button(box, "bumpkit.compare", "Compare with Options...", "PREFERENCES", None,
+        _button(box, BUMPKIT_OT_compare.bl_idname, "Compare with Options...", "PREFERENCES", None,
                 height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel)
 
 

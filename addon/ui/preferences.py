@@ -20,6 +20,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import base_package
+from ..blender import compat
 
 NORMAL_METHODS = (
     ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
@@ -44,12 +45,9 @@ _FALLBACK_FOLDER = os.path.join(tempfile.gettempdir(), "bumpkit")
 
 def default_output_folder():
     """Where baked files go by default: the extension's user folder, or a temp folder."""
-    pkg = base_package()
-    if pkg.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):
-        try:
-            return bpy.utils.extension_path_user(pkg, path="bakes", create=True)
-        except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
-            pass
+    folder = compat.extension_user_folder(base_package(), "bakes")
+    if folder is not None:
+        return folder
     os.makedirs(_FALLBACK_FOLDER, exist_ok=True)
     return _FALLBACK_FOLDER
 

@@ -19,6 +19,7 @@ import pytest
 
 import addon
 from addon.blender import images
+from specs import group_spec, spec
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "tools"))
 
@@ -127,10 +128,10 @@ def test_node_groups_build_on_this_version(clean_blender, tmp_path, technique, l
         from addon.io import distance_maps
         from addon.blender.nodes import ppdm
         atlas, layout = distance_maps.ensure_distance_atlas(img, slices=4)
-        group = ppdm.ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=(loop == "UNROLLED"))
+        group = ppdm.ensure_ppdm_group(group_spec("PPDM", img, steps=4, unrolled=(loop == "UNROLLED")), atlas, layout)
     else:
         from addon.blender.nodes import parallax
-        group = parallax.ensure_parallax_group(technique, img, loop=loop, steps=4, min_steps=2, refine_steps=2)
+        group = parallax.ensure_parallax_group(group_spec(technique, img, loop=loop, steps=4, min_steps=2, refine_steps=2))
     ins, outs = _sockets(group)
     assert {"UV", "Height Scale", "Midlevel"} <= ins
     assert OUTPUTS <= outs
@@ -143,7 +144,7 @@ def test_repeat_zones_refused_before_5(clean_blender, tmp_path):
         pytest.skip("Blender 5.0+ has shader repeat zones")
     from addon.blender.nodes import parallax
     with pytest.raises(ValueError, match="5.0"):
-        parallax.ensure_parallax_group("POM", _height(tmp_path), loop="REPEAT")
+        parallax.ensure_parallax_group(group_spec("POM", _height(tmp_path), loop="REPEAT"))
 
 
 def test_normal_map_groups_build(clean_blender):
@@ -213,7 +214,7 @@ def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_
     kwargs = dict(height_scale=0.15, midlevel=1.0, steps=8, min_steps=4, refine_steps=3)
     if not REPEAT_ZONES and technique in PARALLAX_FAMILY + ("PPDM",):
         kwargs["loop"] = "UNROLLED"
-    mat = materials.build_material(obj, technique, img, **kwargs)
+    mat = materials.build_material(obj, spec(technique, img, **kwargs))
     assert mat.get("bumpkit_technique") == technique
     if technique == "DISPLACE_MODIFIER":
         copy = bpy.data.objects[mat["bumpkit_displace_object"]]
@@ -251,9 +252,9 @@ def test_eevee_renders_pom(clean_blender, tmp_path):
     kwargs = dict(height_scale=0.15, steps=8, min_steps=4)
     if not REPEAT_ZONES:
         kwargs["loop"] = "UNROLLED"
-    materials.build_material(obj, "FLAT", img)
+    materials.build_material(obj, spec("FLAT", img))
     flat = _render(scene, str(tmp_path / "flat.png"))[:, :, :3]
-    materials.build_material(obj, "POM", img, **kwargs)
+    materials.build_material(obj, spec("POM", img, **kwargs))
     pom = _render(scene, str(tmp_path / "pom.png"))[:, :, :3]
     assert np.isfinite(pom).all() and pom.mean() > 0.02
     assert np.abs(pom - flat).mean() > 0.01
@@ -274,7 +275,7 @@ def test_file_backed_height_image_bakes(clean_blender):
     img = images.load_image(os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
                                          "samples", "rivets.png"), non_color=True)
     bpy.ops.mesh.primitive_plane_add(size=2.0)
-    mat = materials.build_material(bpy.context.active_object, "NORMAL_MAP", img, height_scale=0.03)
+    mat = materials.build_material(bpy.context.active_object, spec("NORMAL_MAP", img, height_scale=0.03))
     assert mat.get("bumpkit_technique") == "NORMAL_MAP"
     assert bpy.ops.bumpkit.bake_normal_map(height_image=img.name, strength=2.0) == {"FINISHED"}
 
@@ -292,12 +293,12 @@ def test_osl_pom_renders_like_nodes(clean_blender, tmp_path):
     bpy.ops.mesh.primitive_plane_add(size=2.0)
     obj = bpy.context.active_object
     kwargs = dict(height_scale=0.15, steps=8, min_steps=4)
-    materials.build_material(obj, "POM", img, use_osl=True, **kwargs)
+    materials.build_material(obj, spec("POM", img, use_osl=True, **kwargs))
     osl = _render(scene, str(tmp_path / "osl.png"))[:, :, :3]
     scene.cycles.shading_system = False
     if not REPEAT_ZONES:
         kwargs["loop"] = "UNROLLED"
-    materials.build_material(obj, "POM", img, **kwargs)
+    materials.build_material(obj, spec("POM", img, **kwargs))
     nodes = _render(scene, str(tmp_path / "nodes.png"))[:, :, :3]
     assert osl.mean() > 0.02
     # the same march: most pixels agree (edges of steps may land on either side)

@@ -12,6 +12,7 @@ import bpy
 import numpy as np
 import pytest
 
+from specs import spec
 import parallax_harness as ph
 from addon.blender import osl
 from addon.core import raymarch as rm
@@ -47,9 +48,11 @@ def _preview(tmp_path, name, rendered, ref):
     ph.save_preview(tmp_path / f"{name}_ref.png", _checker(ref.uv) * ref.hit[..., None])
 
 
-def _osl_material(name, technique, height_file, **kw):
+def _osl_material(name, technique, height_file, *, scene=None, tangent_source="ATTRIBUTE", **options):
+    """A script node of ``technique`` (``options``: the spec's, as tests/support/specs.spec names them)."""
     mat = bpy.data.materials.new(name)
-    node = osl.add_parallax_script_node(mat.node_tree, technique, height_file=height_file, **kw)
+    node = osl.add_parallax_script_node(mat.node_tree, spec(technique, None, tangent_source=tangent_source, **options),
+                                        height_file=height_file, scene=scene)
     return mat, node
 
 
@@ -125,8 +128,8 @@ def test_osl_agrees_with_node_groups_in_cycles(clean_blender, tmp_path):
     for tech in rm.TECHNIQUES:
         outs = []
         for use_osl in (False, True):
-            mat = materials.build_material(scene.plane, tech, image, height_scale=H, steps=20, min_steps=6,
-                                           refine_steps=5, use_osl=use_osl, tangent_source="ATTRIBUTE")
+            mat = materials.build_material(scene.plane, spec(tech, image, height_scale=H, steps=20, min_steps=6,
+                                           refine_steps=5, use_osl=use_osl, tangent_source="ATTRIBUTE"))
             node = materials.parallax_node(mat)
             outs.append(ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES",
                                            tmp_path / f"{tech}{use_osl}.exr", shading_system=use_osl))
@@ -204,7 +207,8 @@ def test_osl_derivative_frame_matches_attribute_frame(clean_blender, tmp_path):
     height = _smooth_height()
     scene = ph.build_plane_scene(45.0, resolution=RES, uv_repeat=(1.5, 1.0))
     _, path = ph.height_image(height, tmp_path)
-    mat, node = _osl_material("deriv", "POM", path, height_scale=0.1, tangent_source="DERIVATIVES",
+    # MIKKTSPACE in OSL: the shader solves the frame from derivatives (no lengths from the Tangent node)
+    mat, node = _osl_material("deriv", "POM", path, height_scale=0.1, tangent_source="MIKKTSPACE",
                               scene=scene.scene)
     out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "deriv.exr", shading_system=True)
     ref = ph.reference(scene, "POM", height, 0.1, 1.0)
@@ -361,8 +365,8 @@ def test_image_file_for_osl_writes_generated_images_once(clean_blender, tmp_path
 def test_bad_options_are_refused(clean_blender):
     mat = bpy.data.materials.new("bad")
     with pytest.raises(BumpKitError):
-        osl.add_parallax_script_node(mat.node_tree, "CONE", height_file="x.exr")
+        osl.add_parallax_script_node(mat.node_tree, spec("CONE", None), height_file="x.exr")
     with pytest.raises(BumpKitError):
-        osl.add_parallax_script_node(mat.node_tree, "POM", height_file="x.exr", shadow="FUZZY")
+        osl.add_parallax_script_node(mat.node_tree, spec("POM", None, shadow="FUZZY"), height_file="x.exr")
     with pytest.raises(BumpKitError, match="no such height file"):
-        osl.add_parallax_script_node(mat.node_tree, "POM", height_file="/nonexistent/height.exr")
+        osl.add_parallax_script_node(mat.node_tree, spec("POM", None), height_file="/nonexistent/height.exr")

@@ -29,6 +29,8 @@ import bpy
 import numpy as np
 import pytest
 
+from specs import group_spec, spec
+from addon.spec import NormalSource
 import parallax_harness as ph
 from addon.core import raymarch
 from addon.blender.nodes import common, parallax as px
@@ -97,7 +99,7 @@ def _preview(name, rgb):
 
 def _group(technique, img, **kw):
     kw.setdefault("tangent_source", "ATTRIBUTE")
-    return px.ensure_parallax_group(technique, img, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE, **kw)
+    return px.ensure_parallax_group(group_spec(technique, img, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE, **kw))
 
 
 # ---------------------------------------------------------------------------
@@ -111,36 +113,37 @@ def test_group_names_and_interface(clean_blender, tmp_path):
     }
     outs = ["UV", "Depth", "Normal", "Mask", "Shadow"]
     for tech in px.TECHNIQUES:
-        g = px.ensure_parallax_group(tech, img)
+        g = px.ensure_parallax_group(group_spec(tech, img))
         assert g.name == f"BumpKit {tech} v{px.VERSION} [{img.name}]"
         ins, o = common.group_sockets(g)
         assert ins == expected_in[tech]
         assert o == outs
         assert g[common.REVISION_KEY] == px.REVISION
         # get_or_create returns the same group the second time
-        assert px.ensure_parallax_group(tech, img) == g
-        gs = px.ensure_parallax_group(tech, img, shadow="SOFT", loop="UNROLLED", steps=4, refine_steps=2)
+        assert px.ensure_parallax_group(group_spec(tech, img)) == g
+        gs = px.ensure_parallax_group(group_spec(tech, img, shadow="SOFT", loop="UNROLLED", steps=4, refine_steps=2))
         ins, _ = common.group_sockets(gs)
         assert ins[-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
         assert "shadow-soft" in gs.name and gs.name.endswith(f"[{img.name}]")
     midlevel = g.interface.items_tree["Midlevel"]
     assert midlevel.default_value == pytest.approx(1.0)
     with pytest.raises(ValueError):
-        px.ensure_parallax_group("CONE", img)
+        px.ensure_parallax_group(group_spec("CONE", img))
     with pytest.raises(ValueError):
-        px.ensure_parallax_group("POM", img, normal_source="NORMAL_MAP")
+        # a hybrid map whose channel was never chosen (build_material chooses it from the image)
+        px.ensure_parallax_group(group_spec("POM", img).with_(normal=NormalSource(hybrid_image=img)))
 
 
 def test_repeat_zone_count_is_group_input(clean_blender, tmp_path):
     """Cycles needs the repeat count straight from an (unlinked) group input."""
     img, _ = ph.height_image(_height(), tmp_path)
-    g = px.ensure_parallax_group("RELIEF", img, loop="REPEAT")
+    g = px.ensure_parallax_group(group_spec("RELIEF", img, loop="REPEAT"))
     zones = [n for n in g.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
     assert len(zones) == 2
     for z in zones:
         link = z.inputs["Iterations"].links[0]
         assert link.from_node.bl_idname == "NodeGroupInput"
-    gu = px.ensure_parallax_group("RELIEF", img, loop="UNROLLED", steps=8, refine_steps=3)
+    gu = px.ensure_parallax_group(group_spec("RELIEF", img, loop="UNROLLED", steps=8, refine_steps=3))
     assert not [n for n in gu.nodes if n.bl_idname.startswith("GeometryNodeRepeat")]
     steps = [n for n in gu.nodes if n.bl_idname == "ShaderNodeGroup" and "Linear Step" in n.node_tree.name]
     assert len(steps) == 8 + 1  # sample 0 plus 8 steps
@@ -386,7 +389,7 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
     ph.configure_engine(scene, eng)
     results = {}
     for tech in ("POM", "RELIEF"):
-        mats = [materials.build_material(o, tech, img, height_scale=0.1, steps=12, min_steps=4, refine_steps=4)
+        mats = [materials.build_material(o, spec(tech, img, height_scale=0.1, steps=12, min_steps=4, refine_steps=4))
                 for o in (sph, cyl)]
         # UV output as emission: every covered pixel finite and inside the shifted range
         for mat in mats:

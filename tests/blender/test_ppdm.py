@@ -7,6 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
+from specs import group_spec, spec
 import parallax_harness as ph
 from addon.io import distance_maps
 from addon.core import distance as dist
@@ -178,20 +179,20 @@ def test_group_interface(clean_blender, tmp_path):
     from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     _, img, atlas, layout, _ = _scene(tmp_path, 45)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16)
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16), atlas, layout)
     ins, outs = common.group_sockets(g)
     assert ins == ["UV", "Height Scale", "Midlevel", "Steps", "Refine Steps", "UV Size"]
     assert outs == ["UV", "Depth", "Normal", "Mask", "Shadow"]
     assert g.name.startswith("BumpKit PPDM v1") and f"[{img.name}]" in g.name
-    assert ensure_ppdm_group(img, atlas, layout, steps=16) == g  # reused, not rebuilt
-    gs = ensure_ppdm_group(img, atlas, layout, shadow="HARD")
+    assert ensure_ppdm_group(group_spec("PPDM", img, steps=16), atlas, layout) == g  # reused, not rebuilt
+    gs = ensure_ppdm_group(group_spec("PPDM", img, shadow="HARD"), atlas, layout)
     assert common.group_sockets(gs)[0][-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
     with pytest.raises(ValueError):
-        ensure_ppdm_group(img, atlas, layout, shadow="BOGUS")
+        ensure_ppdm_group(group_spec("PPDM", img, shadow="BOGUS"), atlas, layout)
     with pytest.raises(ValueError, match="between 1 and 128"):
-        ensure_ppdm_group(img, atlas, layout, steps=256)  # Cycles would render it black
+        ensure_ppdm_group(group_spec("PPDM", img, steps=256), atlas, layout)  # Cycles would render it black
     with pytest.raises(ValueError, match="gather-packed"):
-        ensure_ppdm_group(img, atlas, layout, filtering="MANUAL")
+        ensure_ppdm_group(group_spec("PPDM", img), atlas, layout, filtering="MANUAL")
 
 
 @pytest.mark.parametrize("elevation,refine", [(45, 0), (45, 6), (20, 6)])
@@ -199,7 +200,7 @@ def test_cycles_repeat_zone_matches_reference(clean_blender, tmp_path, elevation
     from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", refine_steps=refine)
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE", refine_steps=refine), atlas, layout)
     mat, gn = _material(g)
     r = _render(sc, mat, gn.outputs["UV"], "CYCLES", tmp_path, f"cycles_{elevation}_{refine}")
     ref = _reference(sc, atlas, layout, height=h, refine_steps=refine)
@@ -216,12 +217,12 @@ def test_cycles_depth_and_unrolled(clean_blender, tmp_path):
 
     sc, img, atlas, layout, h = _scene(tmp_path, 45, resolution=(32, 32))
     ref = _reference(sc, atlas, layout, height=h, refine_steps=6)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"), atlas, layout)
     mat, gn = _material(g)
     d = _render(sc, mat, gn.outputs["Depth"], "CYCLES", tmp_path, "cycles_depth")
     err = np.abs(d[..., 0] - ref.depth)[ref.valid]
     assert np.median(err) < 1e-4 and err.max() < 2e-3
-    gu = ensure_ppdm_group(img, atlas, layout, steps=16, unrolled=True, tangent_source="ATTRIBUTE")
+    gu = ensure_ppdm_group(group_spec("PPDM", img, steps=16, unrolled=True, tangent_source="ATTRIBUTE"), atlas, layout)
     assert "unrolled16+6" in gu.name
     assert (gu != g) == (bpy.app.version >= (5, 0, 0))  # 4.x builds unrolled groups by default
     mat2, gn2 = _material(gu)
@@ -240,7 +241,7 @@ def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
     from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"), atlas, layout)
     mat, gn = _material(g)
     r = _render(sc, mat, gn.outputs["UV"], ph.eevee_engine(), tmp_path, f"eevee_{elevation}")
     stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
@@ -251,13 +252,13 @@ def test_eevee_matches_reference(clean_blender, tmp_path, elevation):
 
 @pytest.mark.parametrize("elevation", [45, 20])
 def test_osl_matches_reference(clean_blender, tmp_path, elevation):
-    from addon.blender.nodes.ppdm import add_ppdm_script_node
+    from addon.blender.osl import add_ppdm_script_node
 
     sc, img, atlas, layout, h = _scene(tmp_path, elevation)
     mat = bpy.data.materials.new("PPDM OSL")
     if bpy.app.version < (5, 0, 0):
         mat.use_nodes = True
-    node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16, scene=sc.scene)
+    node = add_ppdm_script_node(mat.node_tree, spec("PPDM", img, height_scale=H_RENDER, steps=16, tangent_source="ATTRIBUTE"), atlas, layout, scene=sc.scene)
     r = _render(sc, mat, node.outputs["UV"], "CYCLES", tmp_path, f"osl_{elevation}", shading_system=True)
     stats = ph.compare_uv(r, _reference(sc, atlas, layout, height=h, refine_steps=6))
     assert stats["valid"] > (0.8 if elevation > 30 else 0.7) * stats["pixels"]
@@ -307,7 +308,7 @@ def test_cycles_clamp_mask(clean_blender, tmp_path):
     img, _ = ph.height_image(h, tmp_path)
     atlas, layout = distance_maps.ensure_distance_atlas(img, slices=16, wrap="clamp")
     assert layout["wrap"] == "clamp"
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE")
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"), atlas, layout)
     assert "clamp" in g.name
     mat, gn = _material(g)
     r = _render(sc, mat, gn.outputs["Mask"], "CYCLES", tmp_path, "cycles_clamp_mask")
@@ -326,7 +327,7 @@ def test_cycles_hard_shadow(clean_blender, tmp_path):
     from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _scene(tmp_path, 45)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD")
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE", shadow="HARD"), atlas, layout)
     mat, gn = _material(g)
     light = np.array([0.8, 0.2, 0.15])
     light /= np.linalg.norm(light)
@@ -397,13 +398,13 @@ def test_cone_thin_wall_is_never_tunnelled():
 
 def test_cone_group_cycles_and_eevee(clean_blender, tmp_path):
     from addon.core.sphere_trace import cone_step
-    from addon.blender.nodes.ppdm import ensure_cone_group
+    from addon.blender.nodes.cone import ensure_cone_group
 
     sc, img, _, _, h = _scene(tmp_path, 45)
     cone_img, layout = distance_maps.ensure_cone_map(img, radius=16)
     assert distance_maps.ensure_cone_map(img, radius=16)[0] == cone_img  # reused
     tiles = dist.unpack_atlas(image_to_array(cone_img)[:, :, 0], layout)
-    g = ensure_cone_group(img, cone_img, layout, steps=16, tangent_source="ATTRIBUTE")
+    g = ensure_cone_group(group_spec("CONE", img, steps=16, tangent_source="ATTRIBUTE"), cone_img, layout)
     uv0, v, hit, _ = sc.rays()
     idx = hit.ravel()
     uv = np.full(uv0.shape, np.nan)
@@ -429,8 +430,8 @@ def test_long_names_are_found_again(clean_blender):
                          float_buffer=True)
     atlas, layout = distance_maps.ensure_distance_atlas(img, slices=4)
     assert distance_maps.ensure_distance_atlas(img, slices=4)[0] == atlas
-    g = ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=True)
-    assert ensure_ppdm_group(img, atlas, layout, steps=4, unrolled=True) == g
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=4, unrolled=True), atlas, layout)
+    assert ensure_ppdm_group(group_spec("PPDM", img, steps=4, unrolled=True), atlas, layout) == g
     assert len(g.name.encode()) <= MAX_NAME and len(atlas.name.encode()) <= MAX_NAME
     assert fit_name("short") == "short" and fit_name("x" * 80) != fit_name("x" * 79 + "y")
 
@@ -485,8 +486,8 @@ def test_flat_tops_lit(clean_blender, tmp_path, engine, refine):
     from addon.blender.nodes.ppdm import ensure_ppdm_group
 
     sc, img, atlas, layout, h = _tops_scene(tmp_path)
-    g = ensure_ppdm_group(img, atlas, layout, steps=16, tangent_source="ATTRIBUTE", shadow="HARD",
-                          refine_steps=refine)
+    g = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE", shadow="HARD",
+                          refine_steps=refine), atlas, layout)
     mat, gn = _material(g)
     gn.inputs["Light Direction"].default_value = tuple(TOPS_LIGHT)
     gn.inputs["Shadow Steps"].default_value = 24
@@ -497,14 +498,14 @@ def test_flat_tops_lit(clean_blender, tmp_path, engine, refine):
 
 @pytest.mark.parametrize("refine", [0, 6])
 def test_osl_flat_tops_lit(clean_blender, tmp_path, refine):
-    from addon.blender.nodes.ppdm import add_ppdm_script_node
+    from addon.blender.osl import add_ppdm_script_node
 
     sc, img, atlas, layout, h = _tops_scene(tmp_path)
     mat = bpy.data.materials.new("PPDM OSL tops")
     if bpy.app.version < (5, 0, 0):
         mat.use_nodes = True
-    node = add_ppdm_script_node(mat.node_tree, img, atlas, layout, height_scale=H_RENDER, steps=16,
+    node = add_ppdm_script_node(mat.node_tree, spec("PPDM", img, height_scale=H_RENDER, steps=16,
                                 refine_steps=refine, shadow="HARD", shadow_steps=24,
-                                light_direction=tuple(TOPS_LIGHT), scene=sc.scene)
+                                light_direction=tuple(TOPS_LIGHT), tangent_source="ATTRIBUTE"), atlas, layout, scene=sc.scene)
     out = _render(sc, mat, node.outputs["Shadow"], "CYCLES", tmp_path, f"osl_tops_{refine}", shading_system=True)
     _check_flat_tops(out, sc, atlas, layout, h, refine)

@@ -8,6 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
+from specs import spec
 import parallax_harness as ph
 from addon.blender import materials
 from addon.core import heightmap
@@ -118,7 +119,7 @@ def test_same_height_everywhere(clean_blender, tmp_path):
     obj, _ = _plane_with_user_material()
     hgt = _height()
     img, _ = ph.height_image(hgt, tmp_path)
-    mats = {t: materials.build_material(obj, t, img, height_scale=H, midlevel=M, steps=8) for t in materials.TECHNIQUES}
+    mats = {t: materials.build_material(obj, spec(t, img, height_scale=H, midlevel=M, steps=8)) for t in materials.TECHNIQUES}
     for t in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM"):
         node = materials.parallax_node(mats[t])
         assert node.inputs["Height Scale"].default_value == pytest.approx(H), t
@@ -200,18 +201,18 @@ def test_bad_arguments_raise_clear_errors(clean_blender, tmp_path):
     obj, _ = _plane_with_user_material()
     img, _ = ph.height_image(_height(), tmp_path)
     with pytest.raises(BumpKitError, match="unknown technique"):
-        materials.build_material(obj, "CONE_STEP", img)
+        materials.build_material(obj, spec("CONE_STEP", img))
     with pytest.raises(BumpKitError, match="no height image"):
-        materials.build_material(obj, "POM", None)
+        materials.build_material(obj, spec("POM", None))
     with pytest.raises(BumpKitError, match="steps"):
-        materials.build_material(obj, "POM", img, steps=0)
+        materials.build_material(obj, spec("POM", img, steps=0))
     cam = bpy.data.objects.new("c", bpy.data.cameras.new("c"))
     with pytest.raises(MeshError):
-        materials.build_material(cam, "POM", img)
+        materials.build_material(cam, spec("POM", img))
     # a refusal in the middle of the build leaves no half-built material
     n = len(bpy.data.materials)
     with pytest.raises(MeshError, match="bumpkit_tangent"):
-        materials.build_material(obj, "POM", img, tangent_source="ATTRIBUTE")
+        materials.build_material(obj, spec("POM", img, tangent_source="ATTRIBUTE"))
     assert len(bpy.data.materials) == n
     assert len(obj.data.materials) == 1
 
@@ -231,7 +232,7 @@ def test_cone_material(clean_blender, tmp_path):
     obj, user = _plane_with_user_material()
     img, _ = ph.height_image(_height(), tmp_path)
     before = set(bpy.data.images)
-    mat = materials.build_material(obj, "CONE", img, height_scale=H, midlevel=M, steps=12)
+    mat = materials.build_material(obj, spec("CONE", img, height_scale=H, midlevel=M, steps=12))
     node = _group_node(mat, "BumpKit CONE v1")
     assert node.node_tree["bumpkit_technique"] == "CONE"
     assert node.inputs["Height Scale"].default_value == pytest.approx(H)
@@ -249,16 +250,16 @@ def test_cone_material(clean_blender, tmp_path):
     uv_in = tex.inputs.get("Vector") or tex.inputs.get("UV")
     assert uv_in.links[0].from_node == node
     # A second build reuses the group and the cone map.
-    mat2 = materials.build_material(obj, "CONE", img, height_scale=H, midlevel=M, steps=12)
+    mat2 = materials.build_material(obj, spec("CONE", img, height_scale=H, midlevel=M, steps=12))
     assert _group_node(mat2, "BumpKit CONE v1").node_tree == node.node_tree
     assert {im for im in set(bpy.data.images) - before if im.name != materials.GRID_NAME} == baked
     assert obj.data.materials[0] == user
     # No OSL shader, no self-shadowing: refused, nothing half-built left.
     n = len(bpy.data.materials)
     with pytest.raises(BumpKitError, match="OSL offers"):
-        materials.build_material(obj, "CONE", img, use_osl=True)
+        materials.build_material(obj, spec("CONE", img, use_osl=True))
     with pytest.raises(BumpKitError, match="no self-shadowing"):
-        materials.build_material(obj, "CONE", img, shadow="HARD")
+        materials.build_material(obj, spec("CONE", img, shadow="HARD"))
     assert len(bpy.data.materials) == n
     bpy.context.view_layer.objects.active = obj
     assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
@@ -277,10 +278,10 @@ def test_ppdm_osl_material_renders_like_the_nodes(clean_blender, tmp_path, tange
     sc = ph.build_plane_scene(elevation_deg=45, resolution=(32, 32))
     img, _ = ph.height_image(_height(), tmp_path)
     kw = dict(height_scale=hr, midlevel=1.0, steps=16, refine_steps=6, tangent_source=tangents)
-    mat_osl = materials.build_material(sc.plane, "PPDM", img, use_osl=True, **kw)
+    mat_osl = materials.build_material(sc.plane, spec("PPDM", img, use_osl=True, **kw))
     node = materials.parallax_node(mat_osl)
     assert node.bl_idname == "ShaderNodeScript"
-    mat_nodes = materials.build_material(sc.plane, "PPDM", img, **kw)
+    mat_nodes = materials.build_material(sc.plane, spec("PPDM", img, **kw))
     assert mat_nodes["bumpkit_atlas"] == mat_osl["bumpkit_atlas"]  # one bake serves both
     r_osl = ph.render_emission(sc, mat_osl, node.outputs["UV"], "CYCLES", tmp_path / "osl.exr",
                                shading_system=True)
@@ -317,9 +318,9 @@ def test_long_image_names_reuse_groups(clean_blender, tmp_path):
     img, _ = ph.height_image(_height(), tmp_path, name="a_rather_long_height_map_name_for_a_brick_wall_v2.exr")
     assert len(f"BumpKit POM v1 exact [{img.name}]".encode()) > common.MAX_NAME_BYTES
     for tech, kw in (("POM", {}), ("RELIEF", dict(loop="UNROLLED", shadow="SOFT", wrap="CLAMP")), ("CONE", {})):
-        first = materials.build_material(obj, tech, img, steps=8, **kw)
+        first = materials.build_material(obj, spec(tech, img, steps=8, **kw))
         n_groups = len(bpy.data.node_groups)
-        second = materials.build_material(obj, tech, img, steps=8, **kw)
+        second = materials.build_material(obj, spec(tech, img, steps=8, **kw))
         g1 = materials.parallax_node(first).node_tree
         assert materials.parallax_node(second).node_tree == g1, tech
         assert len(bpy.data.node_groups) == n_groups, tech  # nothing rebuilt under a new name
@@ -335,7 +336,7 @@ def test_float_height_images_sampled_in_full_precision(clean_blender, tmp_path):
     img, _ = ph.height_image(_height(), tmp_path)
     img.use_half_precision = True  # Blender's default for float images
     pixels = np.array(img.pixels[:])
-    materials.build_material(obj, "POM", img, steps=8)
+    materials.build_material(obj, spec("POM", img, steps=8))
     assert img.is_float and img.use_half_precision is False
     assert np.array_equal(np.array(img.pixels[:]), pixels)  # the data itself is untouched
     assert not img.is_dirty
@@ -388,7 +389,7 @@ def test_one_height_sampler_for_every_group(clean_blender, tmp_path):
             assert g == sampling.ensure_bilinear_group(img, wrap=wrap, mode=mode)
             assert sorted((s.in_out, s.name) for s in g.interface.items_tree) == [("INPUT", "UV"), ("OUTPUT", "Height")]
     groups = {g.name for g in bpy.data.node_groups}
-    materials.build_material(bpy.data.objects.new("o", _plane_mesh()), "RELIEF", img, steps=4, sampling="EXACT")
+    materials.build_material(bpy.data.objects.new("o", _plane_mesh()), spec("RELIEF", img, steps=4, sampling="EXACT"))
     used = [g.name for g in bpy.data.node_groups if g.name.startswith("BumpKit Bilinear v1")]
     assert used and not any(g.startswith("BumpKit Height v") for g in {g.name for g in bpy.data.node_groups})
     assert {sampling.group_name(img)} <= groups

@@ -11,8 +11,11 @@ rebuilds a group whose revision is older than the builder's.
 
 import bpy
 
+from ...core.constants import MAX_NAME_BYTES
+from .. import compat
+
 REVISION_KEY = "bumpkit_revision"
-REPEAT_ZONES = bpy.app.version >= (5, 0, 0)
+REPEAT_ZONES = compat.REPEAT_ZONES
 
 _SOCKET_TYPES = {
     "FLOAT": "NodeSocketFloat",
@@ -190,11 +193,6 @@ class TreeBuilder:
         return n.outputs[1]
 
 
-#: Blender 4.x keeps at most 63 bytes of a datablock name (5.0: 255); names
-#: are fitted to the smaller limit so one .blend finds its groups in both.
-MAX_NAME_BYTES = 63
-
-
 def fit_name(name, limit=MAX_NAME_BYTES):
     """``name``, or for one longer than ``limit`` UTF-8 bytes a stable short form.
 
@@ -210,3 +208,38 @@ def fit_name(name, limit=MAX_NAME_BYTES):
     digest = hashlib.sha1(raw).hexdigest()[:8]
     head = raw[:limit - 9].decode("utf-8", "ignore")
     return f"{head}~{digest}"
+
+
+# ---------------------------------------------------------------------------
+# object <-> world for normals, the same in Cycles and Eevee
+# ---------------------------------------------------------------------------
+# The Vector Transform node of type NORMAL differs between the engines
+# (measured, bpy 5.0.1): Cycles applies the inverse transpose, Eevee applies
+# the matrix itself (object -> world: normalize(M n)), which is wrong on
+# non-uniformly scaled objects. Type VECTOR gives M's columns in both, and the
+# normal transforms are built from them by hand.
+def object_columns(b):
+    """The object matrix's columns c1, c2, c3 (object axes in world space)."""
+    cols = []
+    for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
+        xf = b.node("ShaderNodeVectorTransform", label="object -> world (vector)",
+                    vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
+        xf.inputs["Vector"].default_value = axis
+        cols.append(xf.outputs["Vector"])
+    return tuple(cols)
+
+
+def object_to_world_normal(b, n_obj, cols=None):
+    """``normalize(M^-T n_obj)``: M^-T = sign(det M) [c2 x c3, c3 x c1, c1 x c2] / |det M| (cofactors)."""
+    c1, c2, c3 = cols or object_columns(b)
+    r1, r2, r3 = b.cross(c2, c3), b.cross(c3, c1), b.cross(c1, c2)
+    x, y, z = b.separate(n_obj)
+    n = b.vadd(b.vadd(b.vscale(r1, x), b.vscale(r2, y)), b.vscale(r3, z))
+    det_sign = b.math("SIGN", b.dot(c1, r1))
+    return b.normalize(b.vscale(n, det_sign))
+
+
+def world_to_object_normal(b, n_world, cols=None):
+    """``normalize(M^T n_world)``: the object-space normal of a world-space one."""
+    c1, c2, c3 = cols or object_columns(b)
+    return b.normalize(b.combine(b.dot(c1, n_world), b.dot(c2, n_world), b.dot(c3, n_world)))

@@ -41,19 +41,19 @@ against Blender's Normal Map node with negative and non-uniform scale).
 The Vector Transform node of type NORMAL cannot do this portably: measured,
 Eevee's applies M itself (normalize(M n)), Cycles' applies M^-T. The groups
 build M^-T from three type-VECTOR transforms of the axes (M's columns, the
-same in both engines) by cofactors.
+same in both engines) by cofactors (common.object_to_world_normal, which the
+marching groups use too).
 Back faces: the Texture Coordinate normal is flipped there; like Blender's
 Normal Map node (measured in both engines) the groups build the front-face
 normal and negate it.
 """
 
+from ...core.constants import BITANGENT_ATTR, TANGENT_ATTR
 from . import common
 
 TANGENT_GROUP = "BumpKit Normal Map v1"
 TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
 REVISION = 3  # 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node
-TANGENT_ATTR = "bumpkit_tangent"
-BITANGENT_ATTR = "bumpkit_bitangent"
 
 
 def _interface(group):
@@ -102,32 +102,10 @@ def _attribute(b, name):
     return node.outputs["Vector"]
 
 
-def _object_to_world_normal(b, n_obj):
-    """``normalize(M^-T n_obj)`` for the object matrix M, the same in both engines.
-
-    Eevee's Vector Transform of type NORMAL applies M itself (measured: it
-    equals normalize(M n) on a non-uniformly scaled object), Cycles' applies
-    M^-T. Type VECTOR gives M's columns c1, c2, c3 in both, and
-    M^-T = sign(det M) * [c2 x c3, c3 x c1, c1 x c2] / |det M| (cofactors).
-    """
-    cols = []
-    for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
-        xf = b.node("ShaderNodeVectorTransform", label="object -> world (vector)",
-                    vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
-        xf.inputs["Vector"].default_value = axis
-        cols.append(xf.outputs["Vector"])
-    c1, c2, c3 = cols
-    r1, r2, r3 = b.cross(c2, c3), b.cross(c3, c1), b.cross(c1, c2)
-    x, y, z = b.separate(n_obj)
-    n = b.vadd(b.vadd(b.vscale(r1, x), b.vscale(r2, y)), b.vscale(r3, z))
-    det_sign = b.math("SIGN", b.dot(c1, r1))
-    return b.normalize(b.vscale(n, det_sign))
-
-
 def _finish(b, group_in, group_out, n_obj, height):
     """Object-space normal -> world, outputs."""
     b.next_column()
-    b.link(_object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
+    b.link(common.object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
     b.link(height, group_out.inputs["Height"])
 
 

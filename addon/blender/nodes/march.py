@@ -1,0 +1,498 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The skeleton every marching group is built on (parallax family, PPDM, CONE).
+
+A marching group is: the interface (:func:`add_inputs`, :data:`OUTPUTS`), the
+eye ray in texture space (:func:`view_ray`), a loop of per-step groups
+(:func:`run_loop`: a repeat zone on Blender 5.0+, guarded unrolled steps on
+4.x), the hit, the clamp mask (:func:`clamp_mask`), the shading normal
+(:func:`shading_normal`), the march toward the light (:func:`shadow_march`)
+and the outputs (:func:`set_outputs`). Only the loop body and what happens
+between the ray and the hit differ per technique; the technique modules
+(``parallax.py``, ``ppdm.py``, ``cone.py``) supply those.
+
+Geometry (``addon/core/raymarch.py`` is the authority): the relief surface
+in texture space is ``z(s, t) = (h(s, t) - m) * H``; the eye vector ``E``
+(Geometry > Incoming, normalised in object space) is solved in the corner
+frame, ``(Vs, Vt, Vz) = [S T N]^-1 E`` (Cramer's rule with cross products),
+and the ray through the shading point ``T0`` reaches height ``z`` at
+``uv(z) = T0 + z * (Vs, Vt) / max(Vz, MIN_VZ)``.
+
+Frame: ``ATTRIBUTE`` reads S and T from the corner attributes (object space;
+texture-space mode carries their lengths, exact per corner). ``MIKKTSPACE``
+takes the Tangent node's unit tangent t' and the signed bitangent from a
+Normal Map node fed the colour (0.5, 1, 0.5) (the Tangent node has no sign),
+both brought to object space, then S = UV Size.x * t', T = UV Size.y * b'.
+
+Normals and object scale: the Vector Transform node of type NORMAL is the
+inverse transpose in Cycles but the plain matrix in Eevee (measured, bpy
+5.0.1), which tilts Eevee's normals on non-uniformly scaled objects (POM on a
+ramp at scale (2, 1, 0.5): 15.7 degrees). N (world -> object, ``M^T n``) and
+the shading normal (object -> world, ``M^-T n``) are therefore built by hand
+from the object's axes (:func:`addon.blender.nodes.common.object_to_world_normal`),
+as the Normal Map groups do; the results are the same in both engines.
+
+Loops (Cycles, bpy 5.0.1): a repeat zone whose count is per-pixel runs zero
+iterations, so every loop repeats a count straight from an unlinked group
+input; techniques with a per-pixel count (POM) mask the steps past it.
+Unrolled loops (the only choice on 4.2-4.5) chain a fixed number of step
+groups; the count input is clamped to them (``guard``: steps past the input
+leave the state unchanged).
+
+Cycles compiles node groups to SVM with a fixed stack: a loop body whose nodes
+do not all wait for the previous step overflows it. The step groups here and
+in the technique modules advance their state through the previous step's
+result (see the note in parallax.py above LINEAR_STATE).
+"""
+
+from typing import NamedTuple
+
+from ...core.constants import BITANGENT_ATTR, MIN_VZ, SHADOW_BIAS, TANGENT_ATTR
+from .. import compat
+from . import common, sampling
+from .common import TreeBuilder, add_socket
+
+VERSION = 1
+#: Revision of the step groups built here (shadow steps).
+REVISION = 3
+
+#: Outputs of every marching group, in order.
+OUTPUTS = (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT"))
+
+
+def resolve_loop(loop):
+    """The loop variant to build: ``loop`` or the Blender version's default; refuses repeat zones on 4.x."""
+    loop = loop or compat.default_loop()
+    if loop == "REPEAT" and not common.REPEAT_ZONES:
+        raise ValueError("repeat zones in shader nodes need Blender 5.0 or later; use the UNROLLED loop")
+    return loop
+
+
+# ---------------------------------------------------------------------------
+# small socket arithmetic
+# ---------------------------------------------------------------------------
+def io_nodes(b):
+    return b.node("NodeGroupInput"), b.node("NodeGroupOutput")
+
+
+def not_(b, x):
+    return b.sub(1.0, x)
+
+
+def lerp(b, f, a, c):
+    """a + f * (c - a): picks ``c`` where f = 1, ``a`` where f = 0."""
+    return b.madd(f, b.sub(c, a), a)
+
+
+def uv_at(b, t0, r, z):
+    """T0 + z * r (vector)."""
+    return b.vadd(t0, b.vscale(r, z))
+
+
+def group_node(b, group):
+    n = b.node("ShaderNodeGroup")
+    n.node_tree = group
+    return n
+
+
+def image_tag(image):
+    return f"[{image.name}]"
+
+
+def ensure_height_group(image, wrap="REPEAT", exact=False):
+    """Height sampler group: input UV (VECTOR), output Height (FLOAT).
+
+    ``exact=False``: one Image Texture node, Linear. ``exact=True``: the four
+    texel centres around uv read with Closest and mixed bilinearly in nodes,
+    as core.texture.sample_bilinear (nodes/sampling.py, mode EXACT). Eevee
+    filters Linear reads with mipmaps chosen from the screen-space derivatives
+    of the shifted UV, which are large at grazing angles and across occlusion
+    edges: the relief blurs there (UV error 0.02 at 20 degrees measured);
+    Closest reads are not filtered. Cycles reads Linear exactly; exact costs
+    it four reads instead of one.
+    """
+    return sampling.ensure_bilinear_group(image, wrap=wrap, mode="EXACT" if exact else "LINEAR")
+
+
+def surface_z(b, hgroup, uv, H, m):
+    """(h(uv) - m) * H."""
+    n = group_node(b, hgroup)
+    b.link(uv, n.inputs["UV"])
+    return b.mul(b.sub(n.outputs["Height"], m), H)
+
+
+# ---------------------------------------------------------------------------
+# interface
+# ---------------------------------------------------------------------------
+def add_inputs(g, *, steps=None, min_steps=None, refine_steps=None, shadow=None):
+    """The inputs of a marching group, in the one order all of them share.
+
+    ``steps``: (default, maximum, description) or None; ``min_steps``: default
+    or None (POM); ``refine_steps``: (default, description) or None;
+    ``shadow``: the spec's Shadow part when the group shadows, else None.
+    """
+    add_socket(g, "UV", "INPUT", "VECTOR", description="Texture coordinates of the shading point")
+    g.interface.items_tree["UV"].hide_value = True
+    add_socket(g, "Height Scale", "INPUT", "FLOAT", 0.05, 0.0, description="H, object units")
+    add_socket(g, "Midlevel", "INPUT", "FLOAT", 1.0, 0.0, 1.0, description="m: height at the polygon")
+    if steps is not None:
+        default, most, text = steps
+        add_socket(g, "Steps", "INPUT", "INT", default, 1, most, description=text)
+    if min_steps is not None:
+        add_socket(g, "Min Steps", "INPUT", "INT", min_steps, 1, 1024, description="POM steps at normal incidence")
+    if refine_steps is not None:
+        default, text = refine_steps
+        add_socket(g, "Refine Steps", "INPUT", "INT", default, 0, 64, description=text)
+    add_socket(g, "UV Size", "INPUT", "VECTOR", (1.0, 1.0, 0.0), description="Object units per UV unit along s and t")
+    if shadow is not None:
+        add_socket(g, "Shadow Steps", "INPUT", "INT", shadow.steps, 1, 1024,
+                   description="Steps of the march toward the light; keep unlinked for Cycles")
+        add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0), description="World space, toward the light")
+        add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6,
+                   description="SOFT: blocker height (fraction of H) that gives a full shadow")
+    add_outputs(g)
+
+
+def add_outputs(g):
+    """The shared output sockets of a marching group."""
+    for name, kind in OUTPUTS:
+        add_socket(g, name, "OUTPUT", kind)
+
+
+def set_outputs(b, go, uv, depth, normal, mask, shadow):
+    for name, value in (("UV", uv), ("Depth", depth), ("Normal", normal), ("Mask", mask), ("Shadow", shadow)):
+        b.set_input(go.inputs[name], value)
+
+
+def frame_tags(normal, wrap, exact=False):
+    """Name tags of the frame and reads: ``attr``, ``uv=MAP``, ``clamp``, ``exact``."""
+    return [tag for tag, on in (("attr", normal.tangent_source == "ATTRIBUTE"), (f"uv={normal.uv_map}", bool(normal.uv_map)),
+                                ("clamp", wrap == "CLAMP"), ("exact", exact)) if on]
+
+
+def shading_tags(normal, shadow, loop):
+    """Name tags of the shading normal and the shadow: ``hybrid_alpha=IMG``, ``shadow-hard16``."""
+    tags = []
+    if normal.source != "HEIGHT":
+        tags.append(f"{normal.source.lower()}={normal.image.name}")
+    if shadow.on:
+        tags.append(f"shadow-{shadow.mode.lower()}" + (f"{shadow.steps}" if loop == "UNROLLED" else ""))
+    return tags
+
+
+def tagged_name(head, tags, tail):
+    """``"head tag1 tag2 tail"`` fitted to Blender 4.x's name limit (stable: get-or-create finds it again)."""
+    tag = (" " + " ".join(tags)) if tags else ""
+    return common.fit_name(f"{head}{tag} {tail}")
+
+
+# ---------------------------------------------------------------------------
+# loops
+# ---------------------------------------------------------------------------
+def _state_kind(step_group, name):
+    item = step_group.interface.items_tree.get(name)
+    return "VECTOR" if item is not None and item.socket_type == "NodeSocketVector" else "FLOAT"
+
+
+#: State a marching step may carry beside its own; run_loop starts it from Z0 / UV0.
+MARCH_STATE = ("Z", "UV")
+
+
+def run_loop(b, step_group, state_names, init, consts, count_socket, loop, unrolled, guard=None):
+    """Runs ``step_group`` over the state, ``count_socket`` times (REPEAT) or
+    ``unrolled`` times (UNROLLED). Returns {name: final socket}.
+
+    ``init``: {state name: socket or constant}; ``consts``: {input name:
+    socket or constant} wired into every step. Steps that march (outputs Z
+    and UV beside ``state_names``) get them as state too, started from the
+    constants Z0 / UV0, and DUV = L * Step is computed once here when not
+    given. ``guard`` (UNROLLED only): a count socket; step i changes the
+    state only where i < guard (steps that do not clamp themselves).
+    """
+    state_names = list(state_names)
+    init = dict(init)
+    consts = dict(consts)
+    outs = {s.name for s in step_group.interface.items_tree if getattr(s, "in_out", "") == "OUTPUT"}
+    for k in MARCH_STATE:
+        if k in outs and k not in state_names:
+            state_names.append(k)
+            init.setdefault(k, consts.get(k + "0"))
+    ins = {s.name for s in step_group.interface.items_tree if getattr(s, "in_out", "") == "INPUT"}
+    if "DUV" in ins and "DUV" not in consts and "L" in consts:
+        consts["DUV"] = b.vscale(consts["L"], consts["Step"])
+    if loop == "UNROLLED":
+        state = dict(init)
+        for i in range(unrolled):
+            n = group_node(b, step_group)
+            for k, v in list(state.items()) + list(consts.items()):
+                b.set_input(n.inputs[k], v)
+            if guard is None:
+                state = {k: n.outputs[k] for k in state_names}
+            else:
+                active = b.math("LESS_THAN", float(i), b.sub(guard, 0.5))
+                state = {k: lerp(b, active, state[k], n.outputs[k]) for k in state_names}
+        return state
+    rin = b.node("GeometryNodeRepeatInput")
+    rout = b.node("GeometryNodeRepeatOutput")
+    rin.pair_with_output(rout)
+    rout.repeat_items.clear()
+    for k in state_names:
+        rout.repeat_items.new(_state_kind(step_group, k), k)
+    b.set_input(rin.inputs["Iterations"], count_socket)
+    for k in state_names:
+        b.set_input(rin.inputs[k], init[k])
+    n = group_node(b, step_group)
+    for k in state_names:
+        b.link(rin.outputs[k], n.inputs[k])
+    for k, v in consts.items():
+        b.set_input(n.inputs[k], v)
+    for k in state_names:
+        b.link(n.outputs[k], rout.inputs[k])
+    return {k: rout.outputs[k] for k in state_names}
+
+
+# ---------------------------------------------------------------------------
+# frame and view ray
+# ---------------------------------------------------------------------------
+def transform(b, v, vector_type, src, dst):
+    n = b.node("ShaderNodeVectorTransform", vector_type=vector_type, convert_from=src, convert_to=dst)
+    b.link(v, n.inputs["Vector"])
+    return n.outputs["Vector"]
+
+
+def _frame(b, gi, tangent_source, uv_map, cols):
+    """Object-space S, T (with lengths from UV Size) and unit N."""
+    geo = b.node("ShaderNodeNewGeometry")
+    n_obj = common.world_to_object_normal(b, geo.outputs["Normal"], cols)
+    if tangent_source == "ATTRIBUTE":
+        ta = b.node("ShaderNodeAttribute", attribute_type="GEOMETRY", attribute_name=TANGENT_ATTR)
+        ba = b.node("ShaderNodeAttribute", attribute_type="GEOMETRY", attribute_name=BITANGENT_ATTR)
+        s_dir, t_dir = ta.outputs["Vector"], ba.outputs["Vector"]
+    else:
+        # The Tangent node gives MikkTSpace's unit tangent without a sign;
+        # a Normal Map node fed the tangent-space +Y colour returns the signed
+        # bitangent (sign * N x t') of the same frame.
+        tn = b.node("ShaderNodeTangent", direction_type="UV_MAP", uv_map=uv_map)
+        nm = b.node("ShaderNodeNormalMap", space="TANGENT", uv_map=uv_map)
+        nm.inputs["Color"].default_value = (0.5, 1.0, 0.5, 1.0)
+        nm.inputs["Strength"].default_value = 1.0
+        t_obj = transform(b, tn.outputs["Tangent"], "VECTOR", "WORLD", "OBJECT")
+        b_obj = transform(b, nm.outputs["Normal"], "VECTOR", "WORLD", "OBJECT")
+        t_unit = b.normalize(b.vsub(t_obj, b.vscale(n_obj, b.dot(n_obj, t_obj))))
+        nxt = b.cross(n_obj, t_unit)
+        sign = b.math("SIGN", b.dot(b_obj, nxt))
+        s_dir, t_dir = t_unit, b.vscale(nxt, sign)
+    size = b.separate(gi.outputs["UV Size"])
+    return b.vscale(s_dir, size[0]), b.vscale(t_dir, size[1]), n_obj, geo
+
+
+def to_texture(b, v_obj, S, T, N):
+    """(Vs, Vt, Vz) = [S T N]^-1 v, by Cramer's rule. Returns three sockets."""
+    det = b.dot(S, b.cross(T, N))
+    vs = b.div(b.dot(v_obj, b.cross(T, N)), det)
+    vt = b.div(b.dot(v_obj, b.cross(N, S)), det)
+    vz = b.div(b.dot(v_obj, b.cross(S, T)), det)
+    return vs, vt, vz
+
+
+class ViewRay(NamedTuple):
+    """The eye ray in texture space at the shaded point (sockets); see core/raymarch.py."""
+
+    t0: object      # start UV (z dropped)
+    S: object
+    T: object
+    N: object
+    geo: object     # the Geometry node
+    e_obj: object   # unit toward-eye vector, object space
+    vs: object      # V = [S T N]^-1 e_obj
+    vt: object
+    vz: object
+    rs: object      # V.xy / max(V.z, MIN_VZ): UV shift per unit of z
+    rt: object
+    cols: tuple     # the object matrix's columns (for the normal transforms)
+
+
+def view_ray(b, gi, normal):
+    """The texture-space eye ray every marching group starts from (``normal``: the spec's NormalSource)."""
+    # The material links a UV Map node here (shader group inputs cannot fall
+    # back to a UV map by themselves); z is dropped so uv(z) stays 2D.
+    t0 = b.vmath("MULTIPLY", gi.outputs["UV"], (1.0, 1.0, 0.0))
+    cols = common.object_columns(b)
+    S, T, N, geo = _frame(b, gi, normal.tangent_source, normal.uv_map, cols)
+    e_obj = b.normalize(transform(b, geo.outputs["Incoming"], "VECTOR", "WORLD", "OBJECT"))
+    vs, vt, vz = to_texture(b, e_obj, S, T, N)
+    vz_safe = b.math("MAXIMUM", vz, MIN_VZ)
+    return ViewRay(t0, S, T, N, geo, e_obj, vs, vt, vz, b.div(vs, vz_safe), b.div(vt, vz_safe), cols)
+
+
+def ray_vector(b, ray):
+    """(V.xy / V.z, 0): the UV shift per unit of z."""
+    return b.combine(ray.rs, ray.rt, 0.0)
+
+
+def z_range(b, H, m):
+    """(z_top, z_bottom) = ((1 - m) H, -m H)."""
+    return b.mul(b.sub(1.0, m), H), b.mul(b.mul(m, -1.0), H)
+
+
+# ---------------------------------------------------------------------------
+# after the hit: mask, normal, shadow
+# ---------------------------------------------------------------------------
+def clamp_mask(b, uv, wrap):
+    """1 inside [0, 1]^2 with wrap CLAMP (rays leaving the texture see nothing); 1 with REPEAT."""
+    if wrap != "CLAMP":
+        return 1.0
+    sx, sy, _ = b.separate(uv)
+    return b.mul(b.mul(b.math("GREATER_THAN", sx, -1e-7), b.math("LESS_THAN", sx, 1.0 + 1e-7)),
+                 b.mul(b.math("GREATER_THAN", sy, -1e-7), b.math("LESS_THAN", sy, 1.0 + 1e-7)))
+
+
+def _height_normal(b, hgroup, uv, S, T, N, H, width, height):
+    """Object-space normal of the relief at uv from central differences.
+
+    The surface P = s S + t T + (h - m) H N has tangents S + H h_s N and
+    T + H h_t N; their cross product, turned toward N, is the normal the
+    Displace modifier's geometry has.
+    """
+    es, et = 1.0 / width, 1.0 / height
+
+    def h_at(ds, dt):
+        n = group_node(b, hgroup)
+        b.link(b.vadd(uv, (ds, dt, 0.0)), n.inputs["UV"])
+        return n.outputs["Height"]
+
+    hs = b.div(b.sub(h_at(es, 0.0), h_at(-es, 0.0)), 2.0 * es)
+    ht = b.div(b.sub(h_at(0.0, et), h_at(0.0, -et)), 2.0 * et)
+    du = b.vadd(S, b.vscale(N, b.mul(H, hs)))
+    dv = b.vadd(T, b.vscale(N, b.mul(H, ht)))
+    n = b.cross(du, dv)
+    n = b.vscale(n, b.math("SIGN", b.dot(n, N)))
+    return b.normalize(n)
+
+
+def _map_normal(b, image, uv, S, T, N, source, wrap):
+    """Object-space normal from a tangent-space normal / hybrid map at uv."""
+    tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension="REPEAT" if wrap == "REPEAT" else "EXTEND")
+    tex.image = image
+    b.link(uv, tex.inputs["Vector"])
+    c = b.vmath("MULTIPLY_ADD", tex.outputs["Color"], (2.0, 2.0, 2.0), (-1.0, -1.0, -1.0))
+    x, y, z = b.separate(c)
+    if source == "HYBRID_BLUE":
+        z = b.math("SQRT", b.math("MAXIMUM", b.sub(1.0, b.add(b.mul(x, x), b.mul(y, y))), 0.0))
+    # conventions: t' = normalize(S - N (N.S)), b' = sign (N x t').
+    t_unit = b.normalize(b.vsub(S, b.vscale(N, b.dot(N, S))))
+    nxt = b.cross(N, t_unit)
+    sign = b.math("SIGN", b.dot(nxt, T))
+    bt = b.vscale(nxt, sign)
+    n = b.vadd(b.vadd(b.vscale(t_unit, x), b.vscale(bt, y)), b.vscale(N, z))
+    return b.normalize(n)
+
+
+def shading_normal(b, ray, hgroup, uv_hit, H, height_image, normal, wrap):
+    """World-space shading normal at the hit: the height's own (``normal.source`` HEIGHT: central
+    differences one texel apart, the Displace modifier's normal) or the normal / hybrid map's."""
+    if normal.source == "HEIGHT":
+        w, h = height_image.size
+        n_obj = _height_normal(b, hgroup, uv_hit, ray.S, ray.T, ray.N, H, max(w, 1), max(h, 1))
+    else:
+        n_obj = _map_normal(b, normal.image, uv_hit, ray.S, ray.T, ray.N, normal.source, wrap)
+    return common.object_to_world_normal(b, n_obj, ray.cols)
+
+
+SHADOW_STATE = ("I", "Occ")
+
+
+def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
+    """One step of the march from the hit toward the light (raymarch.shadow).
+
+    State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
+    Sample ``j = I + 1`` (1..N) at ``z_j = Z + Step`` (= Z0 + j * Step up to
+    rounding) and ``uv_j = UV + DUV`` with ``DUV = Step * L`` (L = L.xy / L.z);
+    ``e_j = (z_surface - z_j) / H``. HARD: Occ = max(Occ, e_j > bias).
+    SOFT: Occ = max(Occ, (e_j - bias) * (1 - (j - 1) / N) / Softness).
+    Samples past N change nothing (the unrolled variant's clamp). Inputs UV0,
+    Z0 and L are the march's start and direction (run_loop derives the
+    state's start and DUV from them when not given).
+    """
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    kind = "Soft" if soft else "Hard"
+    name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}"
+    hgroup = ensure_height_group(image, wrap, exact)
+
+    def build(g):
+        for s in SHADOW_STATE:
+            add_socket(g, s, "INPUT", "FLOAT")
+        add_socket(g, "Z", "INPUT", "FLOAT")
+        add_socket(g, "UV", "INPUT", "VECTOR")
+        for s in ("UV0", "L", "DUV"):
+            add_socket(g, s, "INPUT", "VECTOR")
+        for s in ("Z0", "Step", "N", "H", "m", "Softness"):
+            add_socket(g, s, "INPUT", "FLOAT")
+        for s in SHADOW_STATE:
+            add_socket(g, s, "OUTPUT", "FLOAT")
+        add_socket(g, "Z", "OUTPUT", "FLOAT")
+        add_socket(g, "UV", "OUTPUT", "VECTOR")
+        b = TreeBuilder(g)
+        gi, go = io_nodes(b)
+        o = gi.outputs
+        j = b.add(o["I"], 1.0)
+        active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
+        # Stops once fully shadowed (Occ >= 1 clips to 0 light whatever
+        # follows); advancing through Occ ties each step to the previous
+        # one, which keeps Cycles compiling step by step.
+        go_on = b.math("LESS_THAN", o["Occ"], 1.0)
+        z = b.add(o["Z"], b.mul(o["Step"], go_on))
+        uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
+        zs = surface_z(b, hgroup, uv, o["H"], o["m"])
+        # H = 0 would divide by zero; raymarch uses 1 then (e is 0 anyway).
+        scale = b.add(o["H"], b.math("COMPARE", o["H"], 0.0, 0.0))
+        e = b.div(b.sub(zs, z), scale)
+        if soft:
+            w = b.sub(1.0, b.div(b.sub(j, 1.0), o["N"]))
+            occ = b.div(b.mul(b.sub(e, SHADOW_BIAS), w), o["Softness"])
+        else:
+            occ = b.math("GREATER_THAN", e, SHADOW_BIAS)
+        occ = b.mul(occ, active)
+        b.link(j, go.inputs["I"])
+        b.link(b.math("MAXIMUM", o["Occ"], occ), go.inputs["Occ"])
+        b.link(z, go.inputs["Z"])
+        b.link(uv, go.inputs["UV"])
+
+    return common.get_or_create(common.fit_name(name), REVISION, build)
+
+
+def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact):
+    """1 = lit: the march toward the light from the surface at the hit UV (raymarch.shadow,
+    start='SURFACE'); 1.0 without shadows. The light direction goes world -> object ->
+    texture space like the eye vector."""
+    if not shadow.on:
+        return 1.0
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    l_obj = b.normalize(transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
+    ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
+    lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
+    lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    # Start ON the surface at the hit UV: a start below it (parallax's z_hit
+    # belongs to the unshifted UV; a sphere trace stops up to half a slice off)
+    # shadows the point itself, one above it misses the walls next to it.
+    z_light = surface_z(b, hgroup, uv_hit, H, m)
+    sstep = b.div(b.sub(z_top, z_light), sn)
+    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact)
+    sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
+               "Softness": o["Shadow Softness"]}
+    ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)
+    facing = b.math("GREATER_THAN", lz, 0.0)
+    return b.mul(facing, not_(b, b.math("MINIMUM", b.math("MAXIMUM", ss["Occ"], 0.0), 1.0)))
+
+
+def count_nodes(group):
+    """Nodes in ``group`` including nested groups (each instance counted)."""
+    total = 0
+    for node in group.nodes:
+        total += 1
+        if node.bl_idname == "ShaderNodeGroup" and node.node_tree is not None:
+            total += count_nodes(node.node_tree)
+    return total

@@ -1,0 +1,35 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The numbers and names every part of BumpKit shares, in one place.
+
+The numpy references (core/), the node groups (blender/nodes/), the OSL
+shaders (shaders/*.osl, whose ``#define`` lines a test checks against this
+module), the bakers and the command line all read these. Nothing here
+imports numpy or bpy.
+"""
+
+#: Keeps 1 / V.z finite at grazing angles and behind the polygon (the eye and
+#: light rays divide by max(V.z, MIN_VZ); docs/conventions.md).
+MIN_VZ = 1e-4
+#: A blocker must rise this fraction of H above the light ray to shadow.
+SHADOW_BIAS = 1e-4
+#: Rec.709 luminance weights: the height of an RGB(A) image (docs/conventions.md).
+REC709 = (0.2126, 0.7152, 0.0722)
+REC709_R, REC709_G, REC709_B = REC709
+
+#: CORNER FLOAT_VECTOR attributes holding BumpKit's tangent frame (object space).
+TANGENT_ATTR = "bumpkit_tangent"
+BITANGENT_ATTR = "bumpkit_bitangent"
+
+#: Blender 4.x keeps at most 63 bytes of a datablock name (5.0: 255); names are
+#: fitted to the smaller limit so one .blend finds its groups in both.
+MAX_NAME_BYTES = 63
+#: Room for a ``.NNN`` suffix below MAX_NAME_BYTES (images made per height map).
+MAX_NAME_FREE = MAX_NAME_BYTES - 4
+
+#: Depth slices of the distance volume when none are asked for (Donnelly's 16).
+DISTANCE_SLICES = 16
+#: Cone-map radius (texels) searched for each texel's widest empty cone.
+CONE_RADIUS = 32
+
+#: Prefix of every datablock name BumpKit makes (node groups, materials, images).
+NAME_PREFIX = "BumpKit "
