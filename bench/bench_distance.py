@@ -160,11 +160,14 @@ def bench_render(repeat):
         t0 = time.perf_counter()
         cone_img, cone_layout = distance_maps.ensure_cone_map(img, radius=32)
         results["cone_map_bake_s"] = time.perf_counter() - t0
-        groups = {
-            "CONE": ensure_cone_group(group_spec("CONE", img, steps=16, tangent_source="ATTRIBUTE"), cone_img, cone_layout),
-            "PPDM": ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"), atlas, layout),
-            "RELIEF": px.ensure_parallax_group(group_spec("RELIEF", img, steps=16, refine_steps=6, tangent_source="ATTRIBUTE")),
-        }
+        # 16 steps each; RELIEF (the parallax family's searching technique) as the baseline.
+        groups = {}
+        groups["CONE"] = ensure_cone_group(group_spec("CONE", img, steps=16, tangent_source="ATTRIBUTE"),
+                                           cone_img, cone_layout)
+        groups["PPDM"] = ensure_ppdm_group(group_spec("PPDM", img, steps=16, tangent_source="ATTRIBUTE"),
+                                           atlas, layout)
+        groups["RELIEF"] = px.ensure_parallax_group(group_spec("RELIEF", img, steps=16, refine_steps=6,
+                                                               tangent_source="ATTRIBUTE"))
         results["nodes"] = {k: px.count_nodes(g) for k, g in groups.items()}
         for engine in ("CYCLES", ph.eevee_engine()):
             mats = {}

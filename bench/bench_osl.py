@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 
 import parallax_harness as ph  # noqa: E402
 from addon.blender import materials  # noqa: E402
+from addon import techniques  # noqa: E402
 from specs import spec  # noqa: E402
 
 
@@ -39,7 +40,8 @@ def main():
     sun = bpy.data.lights.new("sun", "SUN")
     scene.scene.collection.objects.link(bpy.data.objects.new("sun", sun))
     times = {}
-    for tech in ("BUMP", "PARALLAX", "RELIEF", "POM"):
+    # Blender's Bump node as the baseline, then every technique of the parallax shader.
+    for tech in ("BUMP",) + techniques.osl_ids("bumpkit_parallax"):
         for use_osl in (False, True):
             mat = materials.build_material(scene.plane, spec(tech, image, height_scale=0.08, steps=32, min_steps=8,
                                            refine_steps=6, use_osl=use_osl and tech != "BUMP",

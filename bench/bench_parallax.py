@@ -31,12 +31,17 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 import parallax_harness as ph  # noqa: E402
 
 import addon  # noqa: E402
+from addon import techniques  # noqa: E402
 from addon.blender import materials  # noqa: E402
 from addon.blender.nodes import parallax as px  # noqa: E402
 from specs import group_spec, spec  # noqa: E402
 
 QUICK = "--quick" in sys.argv
-TECHS = ("BUMP", "NORMAL_MAP", "PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
+#: Every shading and parallax technique but the flat baseline.
+TECHS = tuple(t.id for t in techniques.TABLE if t.family in (techniques.SHADING, techniques.PARALLAX)
+              and t.id != "FLAT")
+#: The parallax techniques that search (their step count matters).
+SEARCHING = tuple(t.id for t in techniques.select(family=techniques.PARALLAX) if t.uses("steps"))
 H, M = 0.15, 1.0
 
 
@@ -118,8 +123,8 @@ def steps_sweep(folder):
     sc, img = _scene(folder, resolution=(48, 48), elevation=20.0)
     hgt = _height()
     out = {}
-    fine = {t: ph.reference(sc, t, hgt, H, M, steps=256, min_steps=256, refine_steps=8) for t in ("RELIEF", "POM")}
-    for tech in ("RELIEF", "POM"):
+    fine = {t: ph.reference(sc, t, hgt, H, M, steps=256, min_steps=256, refine_steps=8) for t in SEARCHING}
+    for tech in SEARCHING:
         g = px.ensure_parallax_group(group_spec(tech, img, tangent_source="ATTRIBUTE"))
         for n in (4, 8, 16, 32, 64, 128):
             mat = bpy.data.materials.new("sweep")

@@ -19,9 +19,8 @@ import numpy as np
 from ..core import tangents as core_tangents
 from ..core.errors import MeshError
 from . import compat
+from ..core.constants import BITANGENT_ATTR, TANGENT_ATTR  # noqa: F401 - the attribute names
 
-TANGENT_ATTR = "bumpkit_tangent"
-BITANGENT_ATTR = "bumpkit_bitangent"
 METHODS = core_tangents.METHODS + ("MIKKTSPACE",)
 SPACES = core_tangents.SPACES
 

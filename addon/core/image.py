@@ -7,9 +7,10 @@ Arrays stay in file row order (row 0 = top). Nothing here flips rows.
 import numpy as np
 
 from .errors import InvalidImageError
+from .constants import REC709 as _REC709
 
 # Rec.709 luma weights, applied to the stored (non-colour-managed) values.
-REC709 = np.array([0.2126, 0.7152, 0.0722])
+REC709 = np.array(_REC709)
 CHANNELS = ("R", "G", "B", "A")
 
 

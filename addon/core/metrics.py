@@ -23,8 +23,9 @@ Conventions
 """
 
 import numpy as np
+from .constants import REC709 as _REC709
 
-REC709 = np.array([0.2126, 0.7152, 0.0722])
+REC709 = np.array(_REC709)
 SSIM_WINDOW = 11
 SSIM_SIGMA = 1.5
 SSIM_K1 = 0.01

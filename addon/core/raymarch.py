@@ -68,18 +68,21 @@ on the relief surface at the hit UV (for every technique), documented there.
 
 import numpy as np
 
+from .. import techniques as _techniques
 from .texture import sample_bilinear
+from . import constants as _constants
 
-TECHNIQUES = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
+#: The parallax family (addon/techniques.py): the techniques :func:`march` implements.
+TECHNIQUES = _techniques.ids(family=_techniques.PARALLAX)
 SHADOW_MODES = ("NONE", "HARD", "SOFT")
 #: Where the shadow march starts: on the surface at the hit UV, or at the hit depth.
 SHADOW_STARTS = ("SURFACE", "HIT")
 
 #: Smallest V.z (and L.z) used in a division: keeps grazing rays finite.
-MIN_VZ = 1e-4
+MIN_VZ = _constants.MIN_VZ
 #: A shadow blocker must rise this fraction of H above the light ray (guards
 #: against a hit that lies a rounding error below the surface shadowing itself).
-SHADOW_BIAS = 1e-4
+SHADOW_BIAS = _constants.SHADOW_BIAS
 
 
 def _as_rays(uv0, view_ts):

@@ -28,13 +28,14 @@ import numpy as np
 from ..core import distance as core
 from ..core.errors import BumpKitError, OutputExistsError
 from .imageio import check_bits, check_writable, output_extension, read_height, read_image, write_image
+from ..core.constants import MAX_NAME_FREE as _MAX_NAME_FREE
 
 LAYOUT_KEY = "bumpkit:distance_layout"
 LAYOUT_PROP = "bumpkit_distance_layout"
 SOURCE_PROP = "bumpkit_height_source"
 GATHER_PROP = "bumpkit_atlas_gather"  # as nodes.ppdm.GATHER_PROP
 #: Room for a ".001" suffix inside Blender 4.x's 63-byte names.
-MAX_NAME_FREE = 59
+MAX_NAME_FREE = _MAX_NAME_FREE
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
 MAX_ATLAS_WIDTH = 16384
 #: Largest tile side chosen by itself (size=None): 16 x 512 x 512 voxels bake

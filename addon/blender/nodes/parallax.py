@@ -216,7 +216,7 @@ def group_name(spec, loop=None):
     loop = loop or default_loop()
     m = spec.march
     tags = []
-    if loop == "UNROLLED" and spec.technique in ("RELIEF", "POM"):
+    if loop == "UNROLLED" and spec.row.uses("steps"):  # the searching techniques
         tags.append(f"unrolled{m.steps}" + (f"+{m.refine_steps}" if spec.row.uses("refine_steps") else ""))
     tags += march.frame_tags(spec.normal, spec.wrap, exact=(m.sampling == "EXACT"))
     tags += march.shading_tags(spec.normal, spec.shadow, loop)
@@ -283,7 +283,7 @@ def _hit(b, o, spec, loop, ray, r, hgroup, exact):
     """(z, uv) at the hit of the family's technique."""
     H, mid = o["Height Scale"], o["Midlevel"]
     t0 = ray.t0
-    if spec.technique in ("PARALLAX", "PARALLAX_LIMITED"):
+    if not spec.row.uses("steps"):  # one offset, no search: PARALLAX and PARALLAX_LIMITED
         z_hit = surface_z(b, hgroup, t0, H, mid)
         # Offset limiting (Welsh 2004): the shift is not divided by V.z.
         shift = r if spec.technique == "PARALLAX" else b.combine(ray.vs, ray.vt, 0.0)

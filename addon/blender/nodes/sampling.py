@@ -78,6 +78,7 @@ import bpy
 from ...core.errors import ImageReadError, InvalidImageError
 from . import common
 from .common import TreeBuilder, add_socket
+from ...core.constants import MAX_NAME_BYTES, REC709 as _REC709
 
 VERSION = 1
 REVISION = 1
@@ -85,12 +86,12 @@ MODES = ("EXACT", "LINEAR")
 WRAPS = ("REPEAT", "CLAMP")
 CHANNELS = ("LUMINANCE", "R", "G", "B", "A", "COLOR")
 #: Rec.709 luma weights (conventions.md; the same as addon.core.image.REC709).
-REC709 = (0.2126, 0.7152, 0.0722)
+REC709 = _REC709
 _EXTENSION = {"REPEAT": "REPEAT", "CLAMP": "EXTEND"}
 # Blender's datablock names hold at most 255 bytes (bpy 5.0.1), 63 on 4.x; a
 # longer group name would be cut and could then collide with another image's
 # group, so names fit the smaller limit (common.MAX_NAME_BYTES).
-_MAX_NAME_BYTES = common.MAX_NAME_BYTES
+_MAX_NAME_BYTES = MAX_NAME_BYTES
 
 
 def _check(image, wrap, mode, channel):
