@@ -16,7 +16,7 @@ metadata.
 import argparse
 import os
 
-from .bake_normal import FORMAT_BITS, _format_of
+from .bake_normal import FORMAT_BITS, format_of
 from .batch import UsageError, run_batch
 
 EPILOG = """\
@@ -76,7 +76,7 @@ def plan(args):
         raise UsageError(f"--slices must be between 1 and 256 (got {args.slices})")
     if args.size is not None and args.size < 1:
         raise UsageError(f"--size must be positive (got {args.size})")
-    fmt = _format_of(args.output) if args.output else (args.format or "png")
+    fmt = format_of(args.output) if args.output else (args.format or "png")
     bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 16)
     if bits not in FORMAT_BITS[fmt]:
         allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])

@@ -70,7 +70,7 @@ def add_parser(subparsers):
     return p
 
 
-def _format_of(path):
+def format_of(path):
     ext = os.path.splitext(path)[1].lower()
     fmt = EXTENSIONS.get(ext)
     if fmt is None:
@@ -100,7 +100,7 @@ def plan(args):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
-    fmt = _format_of(args.output) if args.output else (args.format or "png")
+    fmt = format_of(args.output) if args.output else (args.format or "png")
     bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 8)
     if bits not in FORMAT_BITS[fmt]:
         allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])

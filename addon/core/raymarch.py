@@ -85,7 +85,7 @@ MIN_VZ = _constants.MIN_VZ
 SHADOW_BIAS = _constants.SHADOW_BIAS
 
 
-def _as_rays(uv0, view_ts):
+def as_rays(uv0, view_ts):
     uv0 = np.asarray(uv0, dtype=np.float64).reshape(-1, 2)
     view_ts = np.asarray(view_ts, dtype=np.float64).reshape(-1, 3)
     if uv0.shape[0] != view_ts.shape[0]:
@@ -108,14 +108,14 @@ def _check(height, height_scale, midlevel, wrap):
     return height
 
 
-def _mask(uv, wrap):
+def clamp_mask(uv, wrap):
     if wrap == "repeat":
         return np.ones(uv.shape[0])
     inside = np.all((uv >= 0.0) & (uv <= 1.0), axis=1)
     return inside.astype(np.float64)
 
 
-def _surface(height, uv, height_scale, midlevel, wrap):
+def surface_z(height, uv, height_scale, midlevel, wrap):
     """Relief surface z at ``uv`` (n, 2) -> (n,), object units."""
     return (sample_bilinear(height, uv[:, 0], uv[:, 1], wrap) - midlevel) * height_scale
 
@@ -171,10 +171,10 @@ def parallax(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"):
     texture space. Returns ``uv (n, 2), depth (n,), mask (n,)``.
     """
     height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
-    z = _surface(height, uv0, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
+    z = surface_z(height, uv0, height_scale, midlevel, wrap)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def parallax_limited(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"):
@@ -183,10 +183,10 @@ def parallax_limited(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"
     Same arguments and returns as :func:`parallax`.
     """
     height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
-    z = _surface(height, uv0, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
+    z = surface_z(height, uv0, height_scale, midlevel, wrap)
     uv = uv0 + z[:, None] * view_ts[:, :2]
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap):
@@ -213,7 +213,7 @@ def _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap):
         # The last step lands on z_bottom exactly, whatever the rounding.
         z = np.where(i >= steps, z_bottom, z_top - i * dz)
         idx = np.nonzero(active)[0]
-        d = z[idx] - _surface(height, ray_uv(uv0[idx], view_ts[idx], z[idx]), height_scale, midlevel, wrap)
+        d = z[idx] - surface_z(height, ray_uv(uv0[idx], view_ts[idx], z[idx]), height_scale, midlevel, wrap)
         hit = d <= 0.0
         # i == N always qualifies (h >= 0): guard against h slightly below 0 by rounding.
         hit |= i >= steps[idx]
@@ -245,7 +245,7 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     uv (n, 2), depth (n,), mask (n,)
     """
     height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     steps = int(steps)
     if steps < 1 or int(refine_steps) < 0:
         raise ValueError("relief needs steps >= 1 and refine_steps >= 0")
@@ -253,12 +253,12 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     a, b, _, _ = _linear_search(height, height_scale, midlevel, uv0, view_ts, np.full(n, steps), wrap)
     for _ in range(int(refine_steps)):
         c = 0.5 * (a + b)
-        below = c <= _surface(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
+        below = c <= surface_z(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
         b = np.where(below, c, b)
         a = np.where(below, a, c)
     z = 0.5 * (a + b)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def pom_steps(cos_theta, min_steps, max_steps):
@@ -287,7 +287,7 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
     uv (n, 2), depth (n,), mask (n,)
     """
     height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     if cos_theta is None:
         cos_theta = view_ts[:, 2]
     steps = np.broadcast_to(pom_steps(cos_theta, min_steps, max_steps), (uv0.shape[0],))
@@ -296,7 +296,7 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
     f = np.where(denom > 0.0, da / np.where(denom > 0.0, denom, 1.0), 0.0)
     z = za + f * (zb - za)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def march(technique, height, height_scale, midlevel, uv0, view_ts, steps=32, min_steps=8, refine_steps=6,
@@ -365,7 +365,7 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     (n,) float64 in [0, 1], 1 = lit.
     """
     height = _check(height, height_scale, midlevel, wrap)
-    uv_hit, light_ts = _as_rays(uv_hit, light_ts)
+    uv_hit, light_ts = as_rays(uv_hit, light_ts)
     n = uv_hit.shape[0]
     if mode not in SHADOW_MODES:
         raise ValueError(f"unknown shadow mode {mode!r}; expected one of {SHADOW_MODES}")
@@ -381,7 +381,7 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     scale = height_scale if height_scale != 0.0 else 1.0
     z_top = (1.0 - midlevel) * height_scale
     if start == "SURFACE":
-        z_hit = _surface(height, uv_hit, height_scale, midlevel, wrap)
+        z_hit = surface_z(height, uv_hit, height_scale, midlevel, wrap)
     else:
         if depth_hit is None:
             raise ValueError("start='HIT' needs depth_hit")
@@ -392,7 +392,7 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     for j in range(1, steps + 1):
         z = z_hit + j * dz
         uv = uv_hit + ((z - z_hit) / lz)[:, None] * light_ts[:, :2]
-        e = (_surface(height, uv, height_scale, midlevel, wrap) - z) / scale
+        e = (surface_z(height, uv, height_scale, midlevel, wrap) - z) / scale
         if mode == "HARD":
             occlusion = np.maximum(occlusion, (e > SHADOW_BIAS).astype(np.float64))
         else:

@@ -53,7 +53,7 @@ raymarch (1 for repeat, else 1 where the hit UV is in [0, 1]^2).
 import numpy as np
 
 from .distance import check_layout, pack_atlas, sample_atlas
-from .raymarch import MIN_VZ, _as_rays, _mask, ray_uv
+from .raymarch import MIN_VZ, as_rays, clamp_mask, ray_uv
 
 #: Half a voxel: from a solid voxel's centre to its face (see the module docstring).
 SURFACE_OFFSET = 0.5
@@ -81,19 +81,19 @@ def refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps
 
     height (H, W) file order; uv0 (n, 2); view_ts (n, 3); z (n,) -> (n,).
     """
-    from .raymarch import _surface
+    from .raymarch import surface_z
 
     z_top = (1.0 - midlevel) * height_scale
     z_bottom = -midlevel * height_scale
     slab = height_scale / slices
     za = np.minimum(z + slab, z_top)
     zb = np.maximum(z - slab, z_bottom)
-    d_top = za - _surface(height, ray_uv(uv0, view_ts, za), height_scale, midlevel, wrap)
-    d_bottom = zb - _surface(height, ray_uv(uv0, view_ts, zb), height_scale, midlevel, wrap)
+    d_top = za - surface_z(height, ray_uv(uv0, view_ts, za), height_scale, midlevel, wrap)
+    d_bottom = zb - surface_z(height, ray_uv(uv0, view_ts, zb), height_scale, midlevel, wrap)
     ok = (d_top > 0.0) & (d_bottom <= 0.0)
     for _ in range(int(refine_steps)):
         c = 0.5 * (za + zb)
-        below = c <= _surface(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
+        below = c <= surface_z(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
         zb = np.where(below, c, zb)
         za = np.where(below, za, c)
     return np.where(ok, 0.5 * (za + zb), z)
@@ -124,7 +124,7 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
     atlas = np.asarray(atlas, dtype=np.float64)
     if atlas.ndim == 3:
         atlas = atlas[:, :, 0]
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     steps = int(steps)
     if steps < 1:
         raise ValueError("sphere_trace needs steps >= 1")
@@ -145,7 +145,7 @@ def sphere_trace(atlas, layout, height_scale, midlevel, uv0, view_ts, steps=16, 
         z = refine(np.asarray(height, dtype=np.float64), height_scale, midlevel, uv0, view_ts, z, d,
                    refine_steps, wrap)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def sphere_trace_volume(volume, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", height=None,
@@ -160,14 +160,14 @@ def min_corners(image, s, t, wrap="repeat"):
 
     image (rows, cols) file order; s, t (n,) -> (n,) float64.
     """
-    from .texture import _wrap_index, uv_to_texel
+    from .texture import wrap_index, uv_to_texel
 
     rows, cols = image.shape
     x, y = uv_to_texel(s, t, cols, rows)
     x0 = np.floor(x).astype(np.int64)
     y0 = np.floor(y).astype(np.int64)
-    xa, xb = _wrap_index(x0, cols, wrap), _wrap_index(x0 + 1, cols, wrap)
-    ya, yb = _wrap_index(y0, rows, wrap), _wrap_index(y0 + 1, rows, wrap)
+    xa, xb = wrap_index(x0, cols, wrap), wrap_index(x0 + 1, cols, wrap)
+    ya, yb = wrap_index(y0, rows, wrap), wrap_index(y0 + 1, rows, wrap)
     img = np.asarray(image, dtype=np.float64)
     return np.minimum(np.minimum(img[ya, xa], img[ya, xb]), np.minimum(img[yb, xa], img[yb, xb]))
 
@@ -194,7 +194,7 @@ def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wra
 
     height = np.asarray(height, dtype=np.float64)
     cones = np.asarray(cones, dtype=np.float64)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     rows, cols = height.shape
     vz = np.maximum(view_ts[:, 2], MIN_VZ)
     g = height_scale * np.hypot(view_ts[:, 0] / vz * cols, view_ts[:, 1] / vz * rows)
@@ -211,4 +211,4 @@ def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wra
     if int(refine_steps) > 0:
         z = refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps, wrap)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)

@@ -63,7 +63,7 @@ def from_blender_rows(array):
     return np.asarray(array)[::-1]
 
 
-def _wrap_index(i, n, wrap):
+def wrap_index(i, n, wrap):
     if wrap == "repeat":
         return np.mod(i, n)
     if wrap == "clamp":
@@ -96,10 +96,10 @@ def sample_bilinear(image, s, t, wrap="repeat"):
     fy = y - y0
     x0 = x0.astype(np.int64)
     y0 = y0.astype(np.int64)
-    xa = _wrap_index(x0, w, wrap)
-    xb = _wrap_index(x0 + 1, w, wrap)
-    ya = _wrap_index(y0, h, wrap)
-    yb = _wrap_index(y0 + 1, h, wrap)
+    xa = wrap_index(x0, w, wrap)
+    xb = wrap_index(x0 + 1, w, wrap)
+    ya = wrap_index(y0, h, wrap)
+    yb = wrap_index(y0 + 1, h, wrap)
     img = image.astype(np.float64, copy=False)
     if img.ndim == 3:
         fx = fx[..., None]
@@ -114,6 +114,6 @@ def sample_nearest(image, s, t, wrap="repeat"):
     image = np.asarray(image)
     h, w = image.shape[:2]
     x, y = uv_to_texel(s, t, w, h)
-    xi = _wrap_index(np.floor(x + 0.5).astype(np.int64), w, wrap)
-    yi = _wrap_index(np.floor(y + 0.5).astype(np.int64), h, wrap)
+    xi = wrap_index(np.floor(x + 0.5).astype(np.int64), w, wrap)
+    yi = wrap_index(np.floor(y + 0.5).astype(np.int64), h, wrap)
     return image[yi, xi].astype(np.float64)
