@@ -2,7 +2,7 @@
 """Command ``bake-distance``: height maps to distance-map atlases (PPDM), many at a time.
 
 Same rules as ``bake-normal`` (addon/cli/bake_normal.py, whose argument
-helpers this reuses): each input is baked on its own, a bad one is reported
+parsing this reuses): each input is baked on its own, a bad one is reported
 and the rest go on; exit status 0 when every input succeeded, 1 when any
 failed, 2 for a usage error (nothing is read or written then). ``-o`` takes
 one input; ``--out-dir`` (created if missing) names each output
@@ -35,7 +35,7 @@ def add_parser(subparsers):
         description="Bake the distance volume of each height map (Danielsson's Euclidean distance "
                     "transform; W x H x D voxels, solid below the relief) into a 2D atlas of D slices "
                     "side by side, distance / D in [0, 1], with the layout in the file's metadata and "
-                    "a sidecar JSON (shared/conventions.md).",
+                    "a sidecar JSON (docs/conventions.md).",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -32,7 +32,7 @@ def add_parser(subparsers):
         "bake-normal",
         help="bake normal or hybrid maps from height maps",
         description="Bake normal maps (or hybrid maps: normal + height) from height maps. "
-                    "Slopes, encoding and orientation follow shared/conventions.md: "
+                    "Slopes, encoding and orientation follow docs/conventions.md: "
                     "n = normalize(-k*b_s, -k*b_t, 1), stored as (n+1)/2 in integer files.",
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -25,7 +25,7 @@ relief volume of the same size the largest error is 0.101 voxel and the
 mean 3e-6 voxel (Danielsson's own bound for 4SED is 0.29 pixel). The tests
 hold it to largest < 0.3 and mean < 0.01 voxel.
 
-Distance-map volume (shared/conventions.md)
+Distance-map volume (docs/conventions.md)
 -------------------------------------------
 A height map ``h`` (file row order, ``(rows, cols)``) becomes a volume of
 ``D`` slices, array shape ``(D, rows, cols)``; slice ``k`` holds the voxels

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Height maps to normal maps and hybrid maps, as shared/conventions.md defines them.
+"""Height maps to normal maps and hybrid maps, as docs/conventions.md defines them.
 
 Arrays are in file row order (row 0 = top of the image, ``t = 1``), so the
 texel "above" (``t + 1``) is the *previous* row. Nothing here flips rows.

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Pixel arrays to heights, as shared/conventions.md defines them.
+"""Pixel arrays to heights, as docs/conventions.md defines them.
 
 Arrays stay in file row order (row 0 = top). Nothing here flips rows.
 """

@@ -6,7 +6,7 @@ the OSL shader (shaders/bumpkit_parallax.osl) and the distance-map march are
 tested against. Every definition below is exact; a shader that matches it
 matches the tests.
 
-Geometry (shared/conventions.md)
+Geometry (docs/conventions.md)
 --------------------------------
 Texture space at a surface point has the basis ``S = dP/ds``, ``T = dP/dt``
 (object space, with their lengths: object units per UV unit) and the unit

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Tangent frames from UVs: LENGYEL, APPROXIMATE and CHEAT (numpy only).
 
-Conventions (shared/conventions.md, "Tangent frames"):
+Conventions (docs/conventions.md, "Tangent frames"):
 
 * Texture space at a corner: ``S ~ dP/ds`` and ``T ~ dP/dt`` in object space,
   not normalised (object units per UV unit).

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Texture coordinates and sampling of images held in file row order.
 
-Convention (shared/conventions.md): arrays are ``(rows, cols[, channels])``
+Convention (docs/conventions.md): arrays are ``(rows, cols[, channels])``
 with row 0 the *top* of the image, i.e. ``t = 1``. Blender's texture
 coordinates have ``s`` growing to the right and ``t`` growing upward, and a
 texel's centre sits at ``((col + 0.5) / W, 1 - (row + 0.5) / H)``, the same

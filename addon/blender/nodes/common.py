@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Helpers shared by the node-group builders.
+"""What every node-group builder shares: socket arithmetic, get-or-create, names, normals.
 
 ``TreeBuilder`` wraps a node tree so that arithmetic reads like the formula it
 implements: every operand is either an output socket or a constant, and each

@@ -22,7 +22,7 @@ Interface (inputs):
     Midlevel (FLOAT)      m, default 1 (everything carved inward)
     Steps (INT)           linear steps (RELIEF), the maximum (POM). Leave it
                           unlinked: Cycles needs a constant repeat count
-                          (anchors.md).
+                          (measured with bpy 5.0.1, see march.py).
     Min Steps (INT)       POM only: steps at normal incidence
     Refine Steps (INT)    RELIEF only: bisection steps
     UV Size (VECTOR)      object units per UV unit along s (x) and t (y):
