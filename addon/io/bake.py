@@ -7,6 +7,7 @@ and the file bake checks that the output may be written before it reads the
 input, so that a refusal writes nothing and costs nothing.
 """
 
+import math
 import os
 import time
 
@@ -22,8 +23,13 @@ DEFAULTS = dict(method="central", wrap="repeat", invert=False, convention="openg
 def resolve_strength(strength=None, height_scale=None, texel_size=None):
     """The strength k: given directly, or ``height_scale / texel_size``, or 1.
 
-    Giving both forms, or only one of height_scale / texel_size, is an error.
+    Giving both forms, only one of height_scale / texel_size, or a value that
+    is not a finite number is an error (the operators refuse what the command
+    line refuses).
     """
+    for name, value in (("strength", strength), ("height scale", height_scale), ("texel size", texel_size)):
+        if value is not None and not math.isfinite(float(value)):
+            raise BumpKitError(f"the {name} must be a finite number, got {value!r}")
     physical = height_scale is not None or texel_size is not None
     if physical and strength is not None:
         raise BumpKitError("give either a strength or a height scale with a texel size, not both")

@@ -332,6 +332,29 @@ def test_panel_buttons_carry_the_settings(clean_blender):
     assert "refine_steps" in props and "min_steps" not in props
 
 
+def test_panel_draws_and_passes_the_rows_options(clean_blender):
+    """What the panel shows for a technique is what it passes to the operator (the technique table)."""
+    from addon import techniques
+
+    bpy.ops.mesh.primitive_plane_add()
+    s = bpy.context.scene.bumpkit
+    s.height_image = bpy.data.images.new("h", 8, 8)
+    s.shadow = "HARD"
+    for row in techniques.TABLE:
+        s.technique = row.id
+        log = _draw()
+        props = {e[1] for e in log if e[0] == "prop"}
+        values = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.setup_material"][0][4]
+        for option in ("steps", "min_steps", "refine_steps", "shadow"):
+            assert (option in props) == row.uses(option), (row.id, option)
+            assert (option in values) == row.uses(option), (row.id, option)
+        assert values["engine"] == (preferences.get().shader_path if row.has_osl else "NODES"), row.id
+    # the stored shadow reaches PARALLAX (it shadows) and not FLAT (it cannot)
+    s.technique = "PARALLAX"
+    values = [e for e in _draw() if e[0] == "operator" and e[1] == "bumpkit.setup_material"][0][4]
+    assert values["shadow"] == "HARD"
+
+
 def test_panel_tangent_method_defaults_to_preferences(clean_blender):
     bpy.ops.mesh.primitive_plane_add()
     assert bpy.context.scene.bumpkit.tangent_method == "PREFERENCES"

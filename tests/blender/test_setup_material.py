@@ -414,3 +414,45 @@ def test_operator_auto_uses_osl_for_ppdm_in_an_osl_scene(clean_blender, tmp_path
     assert _op(height_image=img.name, technique="CONE", engine="AUTO", steps=8) == {"FINISHED"}
     assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeGroup"
     assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
+
+
+# -- every technique refuses what the command line refuses ------------------------
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_heights_refused_by_every_technique(clean_blender, tmp_path, bad):
+    """A float height map with a NaN or infinite texel: refused by every technique, nothing built."""
+    from addon.core.errors import BumpKitError
+
+    obj, user = _plane_with_user_material()
+    hgt = _height()
+    hgt[5, 7] = bad
+    img, _ = ph.height_image(hgt, tmp_path)
+    n_mats, n_objs = len(bpy.data.materials), len(bpy.data.objects)
+    for tech in materials.TECHNIQUES:
+        with pytest.raises(BumpKitError, match="not finite"):
+            materials.build_material(obj, spec(tech, img, steps=8))
+    assert len(bpy.data.materials) == n_mats and len(bpy.data.objects) == n_objs
+    assert list(obj.data.materials) == [user]
+    bpy.context.view_layer.objects.active = obj
+    assert _op(height_image=img.name, technique="POM", steps=8) == {"CANCELLED"}
+
+
+def test_operator_refuses_bad_light_and_infinite_numbers(clean_blender, tmp_path):
+    obj, _ = _plane_with_user_material()
+    img, _ = ph.height_image(_height(), tmp_path)
+    bpy.context.view_layer.objects.active = obj
+    n = len(bpy.data.materials)
+    assert _op(height_image=img.name, technique="POM", steps=8, shadow="HARD",
+               light_direction=(0.0, 0.0, 0.0)) == {"CANCELLED"}
+    assert len(bpy.data.materials) == n
+    # (an operator's float property cannot hold infinity: Blender stores FLT_MAX; the spec refuses
+    # infinite numbers, tests/core/test_techniques.py)
+    from addon.core.errors import BumpKitError
+    with pytest.raises(BumpKitError, match="height scale"):
+        materials.build_material(obj, spec("POM", img, height_scale=float("inf")))
+    # a shadow setting on a technique without shadows is not passed on (the dialog hides it)
+    assert _op(height_image=img.name, technique="FLAT", shadow="HARD") == {"FINISHED"}
+    # the bake refuses an infinite strength as bake-normal does (shared by the operator and the job)
+    from addon.io.bake import resolve_strength
+    with pytest.raises(BumpKitError, match="strength"):
+        resolve_strength(float("inf"))
