@@ -12,18 +12,10 @@ the file can travel; otherwise it references the sample by absolute path.
 """
 
 import argparse
-import glob
 import os
 import sys
-import sysconfig
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-_found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", "*", "python", "lib",
-                                       "python3*", "site-packages")))
-if _found and _found[-1] not in sys.path:
-    sys.path.append(_found[-1])
+from paths import ROOT  # noqa: E402 - sets sys.path for addon and Blender's bundled modules
 
 from addon import techniques  # noqa: E402 - after the path set-up above
 from addon.core.errors import BumpKitError  # noqa: E402

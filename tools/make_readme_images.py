@@ -14,20 +14,12 @@ from the height with a seeded random tint per brick. Exit status 0 on success, 1
 """
 
 import argparse
-import glob
 import math
 import os
 import sys
-import sysconfig
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-_found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", "*", "python", "lib",
-                                       "python3*", "site-packages")))
-if _found and _found[-1] not in sys.path:
-    sys.path.append(_found[-1])
+from paths import ROOT  # noqa: E402 - sets sys.path for addon and Blender's bundled modules
 
 import numpy as np  # noqa: E402
 

@@ -12,22 +12,12 @@ The random parts use a fixed seed, so reruns give identical files.
 """
 
 import argparse
-import glob
 import os
 import sys
-import sysconfig
 
 import numpy as np
 
-# Tools may set paths (the add-on may not): the repository root for ``addon``
-# and the bpy wheel's bundled site-packages for OpenImageIO.
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-_found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", "*", "python", "lib",
-                                       "python3*", "site-packages")))
-if _found and _found[-1] not in sys.path:
-    sys.path.append(_found[-1])
+from paths import ROOT  # noqa: E402 - sets sys.path for addon and Blender's bundled modules
 
 from addon.io.imageio import write_image  # noqa: E402
 

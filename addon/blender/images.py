@@ -143,7 +143,7 @@ def height_of_image(image, channel=None):
     height = _file_height(image, channel)
     if height is not None:
         return height, "file"
-    return images.height_from_image(image, channel=channel), "pixels"
+    return height_from_image(image, channel=channel), "pixels"
 
 
 def check_finite_height(image):

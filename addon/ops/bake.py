@@ -12,7 +12,6 @@ a file on disk (exact codes, whatever its colour space); otherwise from its
 pixels, which Blender may have colour-managed unless the image is Non-Color.
 """
 
-import os
 
 import bpy
 import numpy as np
@@ -21,7 +20,6 @@ from ..io import imageio
 from ..blender import compat, images
 from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from ..core.errors import BumpKitError
-from ..core.image import height_from_pixels
 
 _METHODS = [
     ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),

@@ -370,12 +370,4 @@ def compare_job(context, height_path="", out_dir="", engine="cycles", angles=(90
 
 classes = (BUMPKIT_OT_run_job,)
 
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(classes)

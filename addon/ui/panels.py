@@ -217,10 +217,7 @@ def draw_bumpkit(layout, context):
     row.prop(s, "strength")
     box.prop(s, "overwrite")
     if no_height:
-        r = box.row()
-        r.enabled = False
-        r.operator(jobs.BUMPKIT_OT_run_job.bl_idname, text="Bake Normal / Hybrid", icon="RENDER_STILL")
-        box.label(text=no_height, icon="INFO")
+        _button(box, jobs.BUMPKIT_OT_run_job.bl_idname, "Bake Normal / Hybrid", "RENDER_STILL", no_height)
     else:
         jobs.invoke_job(box, "bake_normal_map", "Bake Normal / Hybrid Map", "RENDER_STILL",
                         image=s.height_image.name, hybrid=s.hybrid, strength=s.strength,
@@ -253,10 +250,7 @@ def draw_bumpkit(layout, context):
     path = image_file(s.height_image)
     why = no_height or (None if path else "Save the height image to a file first")
     if why:
-        r = box.row()
-        r.enabled = False
-        r.operator(jobs.BUMPKIT_OT_run_job.bl_idname, text="Compare with Displace Modifier", icon="IMAGE_REFERENCE")
-        box.label(text=why, icon="INFO")
+        _button(box, jobs.BUMPKIT_OT_run_job.bl_idname, "Compare with Displace Modifier", "IMAGE_REFERENCE", why)
     else:
         out_dir = compare_folder(context, s.height_image)
         jobs.invoke_job(box, "compare", "Compare with Displace Modifier", "IMAGE_REFERENCE",
@@ -266,9 +260,17 @@ def draw_bumpkit(layout, context):
                 height_path=path, out_dir=out_dir, height_scale=s.height_scale, midlevel=s.midlevel)
 
 
-class BUMPKIT_PT_shader_editor(bpy.types.Panel):
-    bl_idname = "BUMPKIT_PT_shader_editor"
+class _BumpKitPanel:
+    """The shared panel body and title (both panels draw :func:`draw_bumpkit`)."""
+
     bl_label = "BumpKit"
+
+    def draw(self, context):
+        draw_bumpkit(self.layout, context)
+
+
+class BUMPKIT_PT_shader_editor(_BumpKitPanel, bpy.types.Panel):
+    bl_idname = "BUMPKIT_PT_shader_editor"
     bl_space_type = "NODE_EDITOR"
     bl_region_type = "UI"
     bl_category = "BumpKit"
@@ -278,13 +280,9 @@ class BUMPKIT_PT_shader_editor(bpy.types.Panel):
         space = context.space_data
         return space is not None and getattr(space, "tree_type", "") == "ShaderNodeTree"
 
-    def draw(self, context):
-        draw_bumpkit(self.layout, context)
 
-
-class BUMPKIT_PT_material(bpy.types.Panel):
+class BUMPKIT_PT_material(_BumpKitPanel, bpy.types.Panel):
     bl_idname = "BUMPKIT_PT_material"
-    bl_label = "BumpKit"
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "material"
@@ -293,9 +291,6 @@ class BUMPKIT_PT_material(bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         return context.object is not None
-
-    def draw(self, context):
-        draw_bumpkit(self.layout, context)
 
 
 classes = (BumpKitSettings, BUMPKIT_OT_load_height_image, BUMPKIT_PT_shader_editor, BUMPKIT_PT_material)

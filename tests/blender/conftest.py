@@ -61,3 +61,13 @@ def clean_blender():
 @pytest.fixture
 def root():
     return ROOT
+
+
+@pytest.fixture
+def no_aniso():
+    """Eevee's anisotropic filtering (a user preference, 2x by default) off for render comparisons."""
+    prefs = bpy.context.preferences.system
+    old = prefs.anisotropic_filter
+    prefs.anisotropic_filter = "FILTER_0"
+    yield
+    prefs.anisotropic_filter = old

@@ -38,16 +38,6 @@ TRANSFORMS = {
 }
 
 
-@pytest.fixture
-def no_aniso():
-    """Eevee's anisotropic filtering (a user preference) off, as the other render tests."""
-    prefs = bpy.context.preferences.system
-    old = prefs.anisotropic_filter
-    prefs.anisotropic_filter = "FILTER_0"
-    yield
-    prefs.anisotropic_filter = old
-
-
 def _ramp():
     return np.tile((np.arange(W) + 0.5) / W, (W, 1)).astype(np.float32)
 
@@ -134,4 +124,6 @@ def test_distance_family_normal_in_eevee_under_non_uniform_scale(clean_blender, 
     err = np.abs(normal[..., :3][inside] - _expected(TRANSFORMS["scaled"]))
     assert np.percentile(err, 99) < bound, (technique, np.max(err, axis=0))
     n = _expected(TRANSFORMS["scaled"])
-    assert math.degrees(math.acos(min(1.0, float(np.dot(np.median(normal[..., :3][inside], axis=0), n))))) < 0.2
+    median = np.median(normal[..., :3][inside], axis=0)
+    cos = float(np.dot(median / np.linalg.norm(median), n))
+    assert math.degrees(math.acos(min(1.0, cos))) < 0.2

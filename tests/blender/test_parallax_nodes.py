@@ -47,15 +47,6 @@ def _height():
     return h.astype(np.float32)
 
 
-@pytest.fixture
-def no_aniso():
-    prefs = bpy.context.preferences.system
-    old = prefs.anisotropic_filter
-    prefs.anisotropic_filter = "FILTER_0"
-    yield
-    prefs.anisotropic_filter = old
-
-
 def _material(group, inputs=None, uv_map=""):
     mat = bpy.data.materials.new("BumpKit test")
     nt = mat.node_tree

@@ -24,8 +24,8 @@ Name: ``"BumpKit CONE v1 [height] {cone map}"`` plus tags (``unrolled16``,
 """
 
 from . import common, march
-from .common import TreeBuilder, add_socket
-from .ppdm import GATHER_PROP, MAX_STEPS, PPDMOptionError, fit_name, layout_consts
+from .common import TreeBuilder
+from .ppdm import GATHER_PROP, MAX_STEPS, PPDMOptionError, fit_name, footprint, layout_consts
 
 VERSION = 1
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
@@ -43,12 +43,7 @@ def _gather_bilinear(b, image, layout, s, t):
     """
     d, w, h, bd = layout_consts(layout)
     tw = w + 2 * bd
-    x = b.madd(s, float(w), float(bd) - 0.5)
-    y = b.madd(t, float(h), float(bd) - 0.5)
-    x0 = b.math("FLOOR", x)
-    y0 = b.math("FLOOR", y)
-    fx = b.sub(x, x0)
-    fy = b.sub(y, y0)
+    x0, y0, fx, fy = footprint(b, s, t, layout)
     u0 = b.div(b.add(x0, 0.5), float(d * tw))
     v0 = b.div(b.add(y0, 0.5), float(h + 2 * bd))
 
@@ -74,12 +69,7 @@ def ensure_cone_step_group(cone_image, layout):
     name = f"BumpKit CONE Step v{VERSION} {{{cone_image.name}}}"
 
     def build(g):
-        add_socket(g, "U", "INPUT", "FLOAT")
-        for k in ("T0", "R"):
-            add_socket(g, k, "INPUT", "VECTOR")
-        for k in ("G", "H", "m"):
-            add_socket(g, k, "INPUT", "FLOAT")
-        add_socket(g, "U", "OUTPUT", "FLOAT")
+        march.step_sockets(g, CONE_STATE, ("T0", "R", "G", "H", "m"), vectors=("T0", "R"))
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
         o = gi.outputs
@@ -140,12 +130,8 @@ def _build(g, spec, cone_image, layout, loop):
     steps = spec.march.steps
     march.add_inputs(g, steps=(steps, MAX_STEPS["GATHER"], "Cone steps; keep unlinked for Cycles"))
     w, h = layout["tile_width"], layout["tile_height"]
-    b = TreeBuilder(g)
-    gi, go = march.io_nodes(b)
+    b, gi, go, H, m, ray, r = march.begin(g, spec)
     o = gi.outputs
-    H, m = o["Height Scale"], o["Midlevel"]
-    ray = march.view_ray(b, gi, spec.normal)
-    r = march.ray_vector(b, ray)
     gx, gy = b.mul(ray.rs, float(w)), b.mul(ray.rt, float(h))
     gg = b.mul(H, b.math("SQRT", b.add(b.mul(gx, gx), b.mul(gy, gy))))
     b.next_column()

@@ -47,6 +47,7 @@ result (see the note in parallax.py above LINEAR_STATE).
 from typing import NamedTuple
 
 from ...core.constants import BITANGENT_ATTR, MIN_VZ, SHADOW_BIAS, TANGENT_ATTR
+from ...spec import LOOPS, NORMAL_SOURCES, SAMPLINGS, SHADOW_MODES, TANGENT_SOURCES, WRAPS
 from .. import compat
 from . import common, sampling
 from .common import TreeBuilder, add_socket
@@ -57,6 +58,20 @@ REVISION = 3
 
 #: Outputs of every marching group, in order.
 OUTPUTS = (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT"))
+
+
+def check_choices(spec, loop, error=ValueError):
+    """Refuse (with ``error``) a spec option a marching group cannot build: a loop, tangent source,
+    wrap, sampling, normal source or shadow mode outside its choices, or a normal source without
+    its image."""
+    normal = spec.normal
+    if normal.source != "HEIGHT" and normal.image is None:
+        raise error(f"normal source {normal.source!r} needs an image")
+    for value, allowed in ((loop, LOOPS), (normal.tangent_source, TANGENT_SOURCES), (spec.wrap, WRAPS),
+                           (spec.march.sampling, SAMPLINGS), (normal.source, NORMAL_SOURCES),
+                           (spec.shadow.mode, SHADOW_MODES)):
+        if value not in allowed:
+            raise error(f"{value!r} is not one of {allowed}")
 
 
 def resolve_loop(loop):
@@ -150,6 +165,23 @@ def add_inputs(g, *, steps=None, min_steps=None, refine_steps=None, shadow=None)
         add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6,
                    description="SOFT: blocker height (fraction of H) that gives a full shadow")
     add_outputs(g)
+
+
+def step_sockets(g, state, consts, vectors=()):
+    """The interface of a loop-body group: ``state`` in, ``consts`` in, ``state`` out (names in
+    ``vectors`` are VECTOR sockets, the others FLOAT)."""
+    for names, in_out in ((state, "INPUT"), (consts, "INPUT"), (state, "OUTPUT")):
+        for name in names:
+            add_socket(g, name, in_out, "VECTOR" if name in vectors else "FLOAT")
+
+
+def begin(g, spec):
+    """Builder, group input / output, their sockets, H and m, the view ray and its UV shift r."""
+    b = TreeBuilder(g)
+    gi, go = io_nodes(b)
+    o = gi.outputs
+    ray = view_ray(b, gi, spec.normal)
+    return b, gi, go, o["Height Scale"], o["Midlevel"], ray, ray_vector(b, ray)
 
 
 def add_outputs(g):
@@ -419,18 +451,8 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
     hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
-        for s in SHADOW_STATE:
-            add_socket(g, s, "INPUT", "FLOAT")
-        add_socket(g, "Z", "INPUT", "FLOAT")
-        add_socket(g, "UV", "INPUT", "VECTOR")
-        for s in ("UV0", "L", "DUV"):
-            add_socket(g, s, "INPUT", "VECTOR")
-        for s in ("Z0", "Step", "N", "H", "m", "Softness"):
-            add_socket(g, s, "INPUT", "FLOAT")
-        for s in SHADOW_STATE:
-            add_socket(g, s, "OUTPUT", "FLOAT")
-        add_socket(g, "Z", "OUTPUT", "FLOAT")
-        add_socket(g, "UV", "OUTPUT", "VECTOR")
+        step_sockets(g, SHADOW_STATE + MARCH_STATE, ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness"),
+                     vectors=("UV", "UV0", "L", "DUV"))
         b = TreeBuilder(g)
         gi, go = io_nodes(b)
         o = gi.outputs

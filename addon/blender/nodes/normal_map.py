@@ -109,24 +109,8 @@ def _finish(b, group_in, group_out, n_obj, height):
     b.link(height, group_out.inputs["Height"])
 
 
-def _build_tangent(group):
-    _interface(group)
-    b = common.TreeBuilder(group)
-    gin = b.node("NodeGroupInput")
-    b.next_column()
-    x, y, z, height = _decode(b, gin)
-    b.next_column()
-    t = _attribute(b, TANGENT_ATTR)
-    bt = _attribute(b, BITANGENT_ATTR)
-    n, facing = _front_normal(b)  # object space
-    n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
-    n_obj = b.vscale(n_obj, facing)
-    b.next_column()
-    gout = b.node("NodeGroupOutput")
-    _finish(b, gin, gout, n_obj, height)
-
-
-def _build_texture(group):
+def _build(group, frame_normal):
+    """The shared body: decode the colour, read the frame, ``frame_normal`` -> n_obj, to world."""
     _interface(group)
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
@@ -135,17 +119,36 @@ def _build_texture(group):
     b.next_column()
     S = _attribute(b, TANGENT_ATTR)
     T = _attribute(b, BITANGENT_ATTR)
-    n, facing = _front_normal(b)
+    n, facing = _front_normal(b)  # object space
+    n_obj = frame_normal(b, x, y, z, S, T, n, facing)
+    b.next_column()
+    gout = b.node("NodeGroupOutput")
+    _finish(b, gin, gout, n_obj, height)
+
+
+def _tangent_normal(b, x, y, z, t, bt, n, facing):
+    """Tangent space: x t' + y b' + z N (the attributes hold t' and b')."""
+    n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
+    return b.vscale(n_obj, facing)
+
+
+def _texture_normal(b, x, y, z, S, T, n, facing):
+    """Texture space: the inverse transpose of [S T N] applied to (x, y, z), outward on mirrored islands."""
     N = b.normalize(n)
     TxN = b.cross(T, N)
     NxS = b.cross(N, S)
     SxT = b.cross(S, T)
     handed = b.math("SIGN", b.dot(S, TxN))
     n_obj = b.vadd(b.vadd(b.vscale(TxN, x), b.vscale(NxS, y)), b.vscale(SxT, z))
-    n_obj = b.vscale(n_obj, b.mul(handed, facing))
-    b.next_column()
-    gout = b.node("NodeGroupOutput")
-    _finish(b, gin, gout, n_obj, height)
+    return b.vscale(n_obj, b.mul(handed, facing))
+
+
+def _build_tangent(group):
+    _build(group, _tangent_normal)
+
+
+def _build_texture(group):
+    _build(group, _texture_normal)
 
 
 def ensure_normal_map_group(space="TANGENT"):

@@ -78,9 +78,9 @@ the square of the steps: over a minute at 1024 on this machine).
 """
 
 from ... import techniques
-from ...spec import LOOPS, NORMAL_SOURCES, SAMPLINGS, SHADOW_MODES, TANGENT_SOURCES, WRAPS
+from ...spec import SHADOW_MODES
 from . import common, march
-from .common import TreeBuilder, add_socket
+from .common import TreeBuilder
 from .march import count_nodes, ensure_height_group, lerp, not_, surface_z, uv_at  # noqa: F401 - re-exported
 
 VERSION = 1
@@ -131,13 +131,8 @@ def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
     hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
-        for s in LINEAR_STATE:
-            add_socket(g, s, "INPUT", "VECTOR" if s == "UV" else "FLOAT")
-        for s, kind in (("Step", "FLOAT"), ("DUV", "VECTOR"), ("Bottom", "FLOAT"), ("UVBottom", "VECTOR"),
-                        ("H", "FLOAT"), ("m", "FLOAT")):
-            add_socket(g, s, "INPUT", kind)
-        for s in LINEAR_STATE:
-            add_socket(g, s, "OUTPUT", "VECTOR" if s == "UV" else "FLOAT")
+        march.step_sockets(g, LINEAR_STATE, ("Step", "DUV", "Bottom", "UVBottom", "H", "m"),
+                           vectors=("UV", "DUV", "UVBottom"))
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
         o = gi.outputs
@@ -185,14 +180,7 @@ def ensure_bisect_step_group(image, wrap="REPEAT", exact=False):
     hgroup = ensure_height_group(image, wrap, exact)
 
     def build(g):
-        for s in BISECT_STATE:
-            add_socket(g, s, "INPUT", "FLOAT")
-        for s in ("T0", "R"):
-            add_socket(g, s, "INPUT", "VECTOR")
-        for s in ("N", "H", "m"):
-            add_socket(g, s, "INPUT", "FLOAT")
-        for s in BISECT_STATE:
-            add_socket(g, s, "OUTPUT", "FLOAT")
+        march.step_sockets(g, BISECT_STATE, ("T0", "R", "N", "H", "m"), vectors=("T0", "R"))
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
         o = gi.outputs
@@ -239,14 +227,8 @@ def ensure_parallax_group(spec):
     technique = spec.technique
     if technique not in TECHNIQUES:
         raise ValueError(f"unknown technique {technique!r}; expected one of {TECHNIQUES}")
-    m, normal = spec.march, spec.normal
-    loop = march.resolve_loop(m.loop)
-    if normal.source != "HEIGHT" and normal.image is None:
-        raise ValueError(f"normal source {normal.source!r} needs an image")
-    for value, allowed in ((loop, LOOPS), (normal.tangent_source, TANGENT_SOURCES), (spec.wrap, WRAPS),
-                           (m.sampling, SAMPLINGS), (normal.source, NORMAL_SOURCES), (spec.shadow.mode, SHADOWS)):
-        if value not in allowed:
-            raise ValueError(f"{value!r} is not one of {allowed}")
+    loop = march.resolve_loop(spec.march.loop)
+    march.check_choices(spec, loop)
     g = common.get_or_create(group_name(spec, loop), REVISION, lambda g: _build(g, spec, loop))
     g["bumpkit_technique"] = technique
     g["bumpkit_loop"] = loop
@@ -314,14 +296,10 @@ def _build(g, spec, loop):
                      refine_steps=(m.refine_steps, "Bisection steps") if t.uses("refine_steps") else None,
                      shadow=spec.shadow if spec.shadow.on else None)
     exact = m.sampling == "EXACT"
-    b = TreeBuilder(g)
-    gi, go = march.io_nodes(b)
-    o = gi.outputs
     image = spec.height_image
+    b, gi, go, H, mid, ray, r = march.begin(g, spec)
+    o = gi.outputs
     hgroup = ensure_height_group(image, spec.wrap, exact)
-    H, mid = o["Height Scale"], o["Midlevel"]
-    ray = march.view_ray(b, gi, spec.normal)
-    r = march.ray_vector(b, ray)
     z_top, _ = march.z_range(b, H, mid)
     b.next_column()
     z_hit, uv_hit = _hit(b, o, spec, loop, ray, r, hgroup, exact)

@@ -57,9 +57,8 @@ CONE lives in ``cone.py``; the OSL version of PPDM is
 from ...core.constants import MAX_NAME_BYTES
 from ...core.distance import check_layout
 from ...core.errors import BumpKitError
-from ...spec import NORMAL_SOURCES, SHADOW_MODES, TANGENT_SOURCES
 from . import common, march
-from .common import TreeBuilder, add_socket
+from .common import TreeBuilder
 
 VERSION = 1
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
@@ -103,6 +102,17 @@ def layout_consts(layout):
     return d, w, h, b
 
 
+def footprint(b, s, t, layout):
+    """The bilinear footprint of (s, t) in a tile: lower-left texel (x0, y0) of the tile's
+    padded grid and the weights (fx, fy). s, t already wrapped or clamped to [0, 1]."""
+    _, w, h, bd = layout_consts(layout)
+    x = b.madd(s, float(w), float(bd) - 0.5)
+    y = b.madd(t, float(h), float(bd) - 0.5)
+    x0 = b.math("FLOOR", x)
+    y0 = b.math("FLOOR", y)
+    return x0, y0, b.sub(x, x0), b.sub(y, y0)
+
+
 def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
     """One sphere-tracing step: state Z; constants T0, R (= V.xy / V.z),
     L (voxels per unit descent), Top, Bottom, H, m.
@@ -120,12 +130,7 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
     tw = w + 2 * bd
 
     def build(g):
-        add_socket(g, "Z", "INPUT", "FLOAT")
-        for s in ("T0", "R"):
-            add_socket(g, s, "INPUT", "VECTOR")
-        for s in ("L", "Top", "Bottom", "H", "m"):
-            add_socket(g, s, "INPUT", "FLOAT")
-        add_socket(g, "Z", "OUTPUT", "FLOAT")
+        march.step_sockets(g, STEP_STATE, ("T0", "R", "L", "Top", "Bottom", "H", "m"), vectors=("T0", "R"))
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
         o = gi.outputs
@@ -161,12 +166,7 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
             # coordinate jumps between slices from pixel to pixel, which makes
             # Eevee's Linear lookups pick a coarse mipmap (blurring slices
             # together); Closest reads are exact in both engines.
-            x = b.madd(s, float(w), float(bd) - 0.5)
-            y = b.madd(t, float(h), float(bd) - 0.5)
-            x0 = b.math("FLOOR", x)
-            y0 = b.math("FLOOR", y)
-            fx = b.sub(x, x0)
-            fy = b.sub(y, y0)
+            x0, y0, fx, fy = footprint(b, s, t, layout)
             du = 1.0 / (d * tw)
             dv = 1.0 / (h + 2 * bd)
             # Texel centre (x0, y0) of slice k0 in atlas coordinates.
@@ -229,14 +229,7 @@ def ensure_refine_step_group(image, wrap="REPEAT"):
     hgroup = ensure_exact_height_group(image, wrap)
 
     def build(g):
-        for k in REFINE_STATE:
-            add_socket(g, k, "INPUT", "FLOAT")
-        for k in ("T0", "R"):
-            add_socket(g, k, "INPUT", "VECTOR")
-        for k in ("H", "m"):
-            add_socket(g, k, "INPUT", "FLOAT")
-        for k in REFINE_STATE:
-            add_socket(g, k, "OUTPUT", "FLOAT")
+        march.step_sockets(g, REFINE_STATE, ("T0", "R", "H", "m"), vectors=("T0", "R"))
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
         o = gi.outputs
@@ -298,13 +291,7 @@ def ensure_ppdm_group(spec, atlas_image, layout, filtering=None):
         raise PPDMOptionError(str(exc)) from exc
     spec = spec.with_(wrap="CLAMP" if layout.get("wrap") == "clamp" else "REPEAT")
     filtering = _filtering(atlas_image, filtering)
-    normal = spec.normal
-    for value, allowed in ((normal.tangent_source, TANGENT_SOURCES), (normal.source, NORMAL_SOURCES),
-                           (spec.shadow.mode, SHADOW_MODES)):
-        if value not in allowed:
-            raise PPDMOptionError(f"{value!r} is not one of {allowed}")
-    if normal.source != "HEIGHT" and normal.image is None:
-        raise PPDMOptionError(f"normal source {normal.source!r} needs an image")
+    march.check_choices(spec, loop, PPDMOptionError)
     steps, refine_steps = int(spec.march.steps), int(spec.march.refine_steps)
     if not 0 <= refine_steps <= 64:
         raise PPDMOptionError(f"PPDM refine steps must be between 0 and 64, got {refine_steps}")
@@ -344,12 +331,8 @@ def _build(g, spec, atlas_image, layout, loop, filtering):
                                    "Bisection steps on the height map within one slice of the hit (0: plain PPDM)"),
                      shadow=spec.shadow if spec.shadow.on else None)
     d, w, h, _ = layout_consts(layout)
-    b = TreeBuilder(g)
-    gi, go = march.io_nodes(b)
+    b, gi, go, H, m, ray, r = march.begin(g, spec)
     o = gi.outputs
-    H, m = o["Height Scale"], o["Midlevel"]
-    ray = march.view_ray(b, gi, spec.normal)
-    r = march.ray_vector(b, ray)
     z_top, z_bottom = march.z_range(b, H, m)
     # Voxels per unit descent: |(Vs/Vz W, Vt/Vz Ht, D/H)| (core/sphere_trace.py).
     lx = b.mul(ray.rs, float(w))
