@@ -20,19 +20,11 @@ from ..io import imageio
 from ..blender import compat, images
 from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from ..core.errors import BumpKitError
+from ..ui.items import HYBRIDS, NORMAL_METHODS
 
-_METHODS = [
-    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
-    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
-    ("sobel", "Sobel", "3x3 Sobel divided by 8"),
-    ("scharr", "Scharr", "3x3 Scharr (3, 10, 3) divided by 32"),
-]
 _WRAPS = [("repeat", "Repeat", "The image tiles"), ("clamp", "Clamp", "The edge texel is repeated")]
 _CONVENTIONS = [("opengl", "OpenGL", "Blender's convention (Y up)"),
                 ("directx", "DirectX", "Green flipped (Y down)")]
-_HYBRIDS = [("none", "Normal Map", "RGB normal"),
-            ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
-            ("blue", "Hybrid (Blue)", "R, G normal x, y; height in blue")]
 _BITS = [("8", "8 bit", "8-bit integer codes"), ("16", "16 bit", "16-bit integer codes"),
          ("32", "32 bit float", "Float normals as they are")]
 _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance of RGB"),
@@ -53,7 +45,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
     height_image: bpy.props.StringProperty(name="Height Image", description="Height image in this file")
     output_name: bpy.props.StringProperty(
         name="Output Name", description="Name of the new image (default: <height>_normal or _hybrid)")
-    method: bpy.props.EnumProperty(name="Method", items=_METHODS, default="central")
+    method: bpy.props.EnumProperty(name="Method", items=NORMAL_METHODS, default="central")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, description="k in normalize(-k b_s, -k b_t, 1)")
     use_physical: bpy.props.BoolProperty(
         name="Physical Size", default=False,
@@ -65,7 +57,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
     wrap: bpy.props.EnumProperty(name="Edges", items=_WRAPS, default="repeat")
     invert: bpy.props.BoolProperty(name="Invert", default=False, description="Depth map: flip the slopes")
     convention: bpy.props.EnumProperty(name="Convention", items=_CONVENTIONS, default="opengl")
-    hybrid: bpy.props.EnumProperty(name="Map", items=_HYBRIDS, default="none")
+    hybrid: bpy.props.EnumProperty(name="Map", items=HYBRIDS, default="none")
     bits: bpy.props.EnumProperty(name="Bits", items=_BITS, default="8")
     channel: bpy.props.EnumProperty(name="Height Channel", items=_CHANNELS, default="AUTO")
     filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,

@@ -27,9 +27,8 @@ from ..blender import materials
 from ..blender.materials import light_direction_of  # noqa: F401 - the operator's light rule, for scripts
 from ..core.errors import BumpKitError
 from ..spec import March, MaterialSpec, NormalSource, Shadow
+from ..ui.items import SHADOWS
 
-_SHADOWS = [("NONE", "None", "No self-shadowing"), ("HARD", "Hard", "Hard self-shadowing"),
-            ("SOFT", "Soft", "Soft self-shadowing (penumbra estimate)")]
 _ENGINES = [("AUTO", "Auto", "Node groups, or OSL when the scene uses Cycles' OSL shading system"),
             ("NODES", "Nodes", "Node groups (Eevee and Cycles)"),
             ("OSL", "OSL", "OSL script (Cycles with Open Shading Language; switches the scene)")]
@@ -77,7 +76,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     steps: bpy.props.IntProperty(name="Steps", default=32, min=1, max=1024, description="Linear steps (POM: maximum)")
     min_steps: bpy.props.IntProperty(name="Min Steps", default=8, min=1, max=1024, description="POM: steps at normal incidence")
     refine_steps: bpy.props.IntProperty(name="Refine Steps", default=6, min=0, max=64, description="Relief, PPDM: bisection steps")
-    shadow: bpy.props.EnumProperty(name="Self-Shadowing", items=_SHADOWS, default="NONE")
+    shadow: bpy.props.EnumProperty(name="Self-Shadowing", items=SHADOWS, default="NONE")
     shadow_steps: bpy.props.IntProperty(name="Shadow Steps", default=16, min=1, max=1024)
     shadow_softness: bpy.props.FloatProperty(name="Shadow Softness", default=0.1, min=1e-4, max=10.0)
     light: bpy.props.StringProperty(name="Light", description="Light object whose direction shadows follow (captured now)")

@@ -12,13 +12,8 @@ import bpy
 
 from ..blender import mesh as mesh_glue
 from ..core.errors import BumpKitError
+from ..ui.items import TANGENT_METHODS
 
-_METHOD_ITEMS = (
-    ("LENGYEL", "Lengyel", "Per-triangle solve, averaged over corners sharing position, UV, normal and handedness"),
-    ("APPROXIMATE", "Approximate", "Polygon sides weighted by their change in s and t"),
-    ("CHEAT", "Cheat", "From the normal alone (x cross n); ignores UVs"),
-    ("MIKKTSPACE", "MikkTSpace", "Blender's own tangents (triangles and quads only)"),
-)
 _SPACE_ITEMS = (
     ("TANGENT", "Tangent Space", "Orthonormal t', b' = sign * (N x t')"),
     ("TEXTURE", "Texture Space", "S = dP/ds, T = dP/dt, object units per UV unit (for parallax and relief)"),
@@ -32,7 +27,7 @@ class BUMPKIT_OT_compute_tangents(bpy.types.Operator):
     bl_label = "Compute Tangent Frames"
     bl_options = {"REGISTER", "UNDO"}
 
-    method: bpy.props.EnumProperty(name="Method", items=_METHOD_ITEMS, default="LENGYEL")
+    method: bpy.props.EnumProperty(name="Method", items=TANGENT_METHODS, default="LENGYEL")
     space: bpy.props.EnumProperty(name="Space", items=_SPACE_ITEMS, default="TANGENT")
     uv_map: bpy.props.StringProperty(name="UV Map", description="UV map to use; empty: the active render UV map", default="")
 

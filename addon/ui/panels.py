@@ -32,17 +32,8 @@ from ..ops.distance import BUMPKIT_OT_bake_distance_map
 from ..ops.material import BUMPKIT_OT_setup_material
 from ..ops.tangents import BUMPKIT_OT_compute_tangents
 from . import preferences
+from .items import HYBRIDS, SHADOWS, TANGENT_METHODS
 
-HYBRIDS = (
-    ("none", "Normal Map", "RGB normal map"),
-    ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
-    ("blue", "Hybrid (Blue)", "Normal x, y in red and green, height in blue"),
-)
-SHADOWS = (
-    ("NONE", "None", "No self-shadowing"),
-    ("HARD", "Hard", "A second march toward the light; lit or not"),
-    ("SOFT", "Soft", "A second march toward the light with a soft penumbra"),
-)
 
 
 class BumpKitSettings(bpy.types.PropertyGroup):
@@ -72,7 +63,7 @@ class BumpKitSettings(bpy.types.PropertyGroup):
     tangent_method: EnumProperty(
         name="Tangents", default="PREFERENCES", description="Method for Compute Tangents",
         items=(("PREFERENCES", "Preferences Default", "The tangent method chosen in BumpKit's preferences"),)
-        + preferences.TANGENT_METHODS)
+        + TANGENT_METHODS)
     slices: IntProperty(name="Slices", default=16, min=2, max=64,
                         description="Depth slices of the distance map")
     overwrite: BoolProperty(name="Overwrite", default=False,

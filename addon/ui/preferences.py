@@ -22,18 +22,7 @@ from bpy.props import EnumProperty, StringProperty
 from .. import base_package
 from ..blender import compat
 
-NORMAL_METHODS = (
-    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
-    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
-    ("sobel", "Sobel", "3x3 Sobel kernel divided by 8 (smooths noise)"),
-    ("scharr", "Scharr", "3x3 Scharr kernel (3, 10, 3) divided by 32 (most rotation invariant)"),
-)
-TANGENT_METHODS = (
-    ("MIKKTSPACE", "MikkTSpace", "Blender's own tangents (refuses n-gons)"),
-    ("LENGYEL", "Lengyel", "Per-triangle solve, accumulated over shared corners; works on n-gons"),
-    ("APPROXIMATE", "Approximate", "Polygon sides weighted by their change in s and t"),
-    ("CHEAT", "Cheat", "From the normal and a fixed axis; no UVs needed for the direction"),
-)
+from .items import NORMAL_METHODS, TANGENT_METHODS  # noqa: E402,F401 - the shared choices
 SHADER_PATHS = (
     ("AUTO", "Automatic", "OSL when rendering with Cycles on the CPU with Open Shading Language on, else node groups"),
     ("NODES", "Node Groups", "Node groups: work in Eevee and Cycles"),

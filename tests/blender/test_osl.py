@@ -288,11 +288,7 @@ def test_osl_flat_tops_lit(clean_blender, tmp_path, technique):
     L_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
     lit = rm.shadow(height, H, m, ref.uv[idx], ref.depth[idx], np.tile(L_ts, (idx.sum(), 1)), steps=24)
     r = out[..., 0][idx]
-    uvs, d = ref.uv[idx], 1.5 / height.shape[1]
-    on_top = np.ones(len(uvs), bool)
-    for ds in (-d, 0.0, d):
-        for dt in (-d, 0.0, d):
-            on_top &= sample_bilinear(height, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    on_top = ph.on_flat_tops(height, ref.uv[idx])
     ph.save_preview(tmp_path / "tops.png", np.repeat(out[..., :1], 3, axis=2))
     assert on_top.sum() > 100 and (~on_top).sum() > 50
     assert np.all(lit[on_top] == 1.0)

@@ -311,13 +311,7 @@ def test_flat_tops_lit(clean_blender, tmp_path, technique, engine, no_aniso):
     lit = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0), steps=24)
     r = out[..., 0][valid]
     # On a top: all bilinear taps within 1.5 texels of the reference hit are top texels.
-    from addon.core.texture import sample_bilinear
-
-    uvs, d = ref.uv[valid], 1.5 / hgt.shape[1]
-    on_top = np.ones(len(uvs), bool)
-    for ds in (-d, 0.0, d):
-        for dt in (-d, 0.0, d):
-            on_top &= sample_bilinear(hgt, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    on_top = ph.on_flat_tops(hgt, ref.uv[valid])
     _preview(f"flat_tops_{technique}_{engine}", np.repeat(out[..., :1], 3, axis=2))
     assert on_top.sum() > 100 and (~on_top).sum() > 50
     assert np.all(lit[on_top] == 1.0)

@@ -452,18 +452,13 @@ def _check_flat_tops(out, sc, atlas, layout, h, refine):
     """Every pixel whose reference hit lies on a top is lit; the floors behind
     the walls are dark; the rest agrees with raymarch.shadow (start on the
     surface) from the reference hits."""
-    from addon.core.texture import sample_bilinear
 
     ref = _reference(sc, atlas, layout, height=h, refine_steps=refine)
     valid = ref.valid & (out[..., 3] > 0.999)
     lt = rm.view_to_texture(TOPS_LIGHT, sc.S, sc.T, sc.N)
     lit = rm.shadow(h, H_RENDER, 1.0, ref.uv[valid], None, np.repeat(lt, valid.sum(), axis=0), steps=24)
     r = out[..., 0][valid]
-    uvs, d = ref.uv[valid], 1.5 / h.shape[1]
-    on_top = np.ones(len(uvs), bool)
-    for ds in (-d, 0.0, d):
-        for dt in (-d, 0.0, d):
-            on_top &= sample_bilinear(h, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    on_top = ph.on_flat_tops(h, ref.uv[valid])
     assert on_top.sum() > 100 and (~on_top).sum() > 50
     assert np.all(lit[on_top] == 1.0)
     assert np.all(r[on_top] > 0.999), np.mean(r[on_top] <= 0.999)

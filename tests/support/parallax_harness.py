@@ -456,3 +456,16 @@ def reference_from_frame(frame, technique, height, height_scale, midlevel, steps
         mask.reshape(-1)[idx] = r_mask
     valid = ~discontinuity_mask(uv, uv0, hit, factor) & hit
     return Reference(uv, depth, mask, uv0, hit, valid)
+
+
+def on_flat_tops(height, uv, level=0.7, radius=1.5):
+    """(n,) bool: every bilinear tap within ``radius`` texels of each uv (n, 2) reads a top
+    texel (height >= ``level``): points whose light march starts on a flat top."""
+    from addon.core.texture import sample_bilinear
+
+    d = radius / height.shape[1]
+    on_top = np.ones(len(uv), bool)
+    for ds in (-d, 0.0, d):
+        for dt in (-d, 0.0, d):
+            on_top &= sample_bilinear(height, uv[:, 0] + ds, uv[:, 1] + dt, "repeat") >= level - 1e-6
+    return on_top

@@ -176,21 +176,23 @@ class TreeBuilder:
         self.set_input(n.inputs[0], v)
         return n.outputs[0], n.outputs[1], n.outputs[2]
 
+    def _mix(self, data_type, factor, a, b):
+        # The Mix node's sockets per data type: FLOAT uses inputs 2, 3 / output 0,
+        # VECTOR inputs 4, 5 / output 1.
+        first, out = {"FLOAT": (2, 0), "VECTOR": (4, 1)}[data_type]
+        n = self.node("ShaderNodeMix", data_type=data_type, clamp_factor=False)
+        self.set_input(n.inputs["Factor"], factor)
+        self.set_input(n.inputs[first], a)
+        self.set_input(n.inputs[first + 1], b)
+        return n.outputs[out]
+
     def mix_float(self, factor, a, b):
         """(1 - factor) * a + factor * b, as a Mix node (FLOAT)."""
-        n = self.node("ShaderNodeMix", data_type="FLOAT", clamp_factor=False)
-        self.set_input(n.inputs["Factor"], factor)
-        self.set_input(n.inputs[2], a)
-        self.set_input(n.inputs[3], b)
-        return n.outputs[0]
+        return self._mix("FLOAT", factor, a, b)
 
     def mix_vector(self, factor, a, b):
         """(1 - factor) * a + factor * b for vectors (scalar factor)."""
-        n = self.node("ShaderNodeMix", data_type="VECTOR", clamp_factor=False)
-        self.set_input(n.inputs["Factor"], factor)
-        self.set_input(n.inputs[4], a)
-        self.set_input(n.inputs[5], b)
-        return n.outputs[1]
+        return self._mix("VECTOR", factor, a, b)
 
 
 def fit_name(name, limit=MAX_NAME_BYTES):
