@@ -46,13 +46,7 @@ def _material(image, mode):
     uv = b.node("ShaderNodeUVMap").outputs["UV"]
     if mode == "NONE":
         return mat, uv
-    rin = b.node("GeometryNodeRepeatInput")
-    rout = b.node("GeometryNodeRepeatOutput")
-    rin.pair_with_output(rout)
-    rout.repeat_items.clear()
-    rout.repeat_items.new("FLOAT", "Acc")
-    rout.repeat_items.new("VECTOR", "UV")
-    rin.inputs["Iterations"].default_value = READS
+    rin, rout = b.repeat_zone((("Acc", "FLOAT"), ("UV", "VECTOR")), READS)
     b.link(uv, rin.inputs["UV"])
     h = sampling.add_bilinear_node(b, image, rin.outputs["UV"], mode=mode)
     b.link(b.add(rin.outputs["Acc"], h), rout.inputs["Acc"])

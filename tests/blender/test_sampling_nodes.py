@@ -316,13 +316,7 @@ LOOP_DELTA = (0.043, -0.029)  # UV step per iteration (texels: ~1.0, ~0.6)
 def _loop_mean(b, image, mode="EXACT", steps=LOOP_STEPS):
     """Mean of h(uv + k * delta), k < steps, summed in a repeat zone: one group node per read."""
     uv = _map(b, b.node("ShaderNodeUVMap").outputs["UV"], 1.0, REPEAT_SHIFT)
-    rin = b.node("GeometryNodeRepeatInput")
-    rout = b.node("GeometryNodeRepeatOutput")
-    rin.pair_with_output(rout)
-    rout.repeat_items.clear()
-    rout.repeat_items.new("FLOAT", "Acc")
-    rout.repeat_items.new("VECTOR", "UV")
-    rin.inputs["Iterations"].default_value = steps
+    rin, rout = b.repeat_zone((("Acc", "FLOAT"), ("UV", "VECTOR")), steps)
     rin.inputs["Acc"].default_value = 0.0
     b.link(uv, rin.inputs["UV"])
     h = sampling.add_bilinear_node(b, image, rin.outputs["UV"], mode=mode)

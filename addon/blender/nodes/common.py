@@ -112,6 +112,18 @@ class TreeBuilder:
     def link(self, from_socket, to_socket):
         return self.links.new(from_socket, to_socket)
 
+    def repeat_zone(self, items, iterations):
+        """A shader repeat zone (Blender 5.0+) carrying ``items`` ((name, 'FLOAT' | 'VECTOR') pairs),
+        run ``iterations`` times (a socket or a constant). Returns (repeat input, repeat output)."""
+        rin = self.node("GeometryNodeRepeatInput")
+        rout = self.node("GeometryNodeRepeatOutput")
+        rin.pair_with_output(rout)
+        rout.repeat_items.clear()
+        for name, kind in items:
+            rout.repeat_items.new(kind, name)
+        self.set_input(rin.inputs["Iterations"], iterations)
+        return rin, rout
+
     # -- arithmetic -----------------------------------------------------
     def math(self, operation, a, b=None, c=None, clamp=False):
         """Scalar Math node; returns its output socket."""

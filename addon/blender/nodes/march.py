@@ -263,13 +263,7 @@ def run_loop(b, step_group, state_names, init, consts, count_socket, loop, unrol
                 active = b.math("LESS_THAN", float(i), b.sub(guard, 0.5))
                 state = {k: lerp(b, active, state[k], n.outputs[k]) for k in state_names}
         return state
-    rin = b.node("GeometryNodeRepeatInput")
-    rout = b.node("GeometryNodeRepeatOutput")
-    rin.pair_with_output(rout)
-    rout.repeat_items.clear()
-    for k in state_names:
-        rout.repeat_items.new(_state_kind(step_group, k), k)
-    b.set_input(rin.inputs["Iterations"], count_socket)
+    rin, rout = b.repeat_zone([(k, _state_kind(step_group, k)) for k in state_names], count_socket)
     for k in state_names:
         b.set_input(rin.inputs[k], init[k])
     n = group_node(b, step_group)
