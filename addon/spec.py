@@ -37,6 +37,7 @@ option the technique does not have such as OSL for CONE) and returns the spec.
 """
 
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 
 from . import techniques
@@ -62,12 +63,12 @@ def _choice(value, allowed, what):
 
 
 def _count(value, low, high, what):
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not low <= value <= high:
         raise BumpKitError(f"{what} must be a whole number from {low} to {high}, got {value!r}")
 
 
 def _finite(value, what):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise BumpKitError(f"{what} must be a finite number, got {value!r}")
 
 

@@ -24,7 +24,6 @@ import bpy
 
 from .. import techniques
 from ..blender import materials
-from ..blender.materials import light_direction_of  # noqa: F401 - the operator's light rule, for scripts
 from ..core.errors import BumpKitError
 from ..spec import March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
