@@ -74,16 +74,6 @@ def settings(context):
     return context.scene.bumpkit
 
 
-def op_available(idname):
-    """True when the operator ``idname`` ('bumpkit.x') is registered."""
-    module, name = idname.split(".", 1)
-    try:
-        getattr(getattr(bpy.ops, module), name).get_rna_type()
-    except (KeyError, AttributeError):
-        return False
-    return True
-
-
 def set_props(op, **values):
     """Set the operator's properties (an unknown name is an error: the panel follows the operators)."""
     for key, value in values.items():

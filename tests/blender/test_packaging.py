@@ -309,14 +309,11 @@ def test_panel_buttons_carry_the_settings(clean_blender):
     job = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.run_job"][0]
     assert job[3] and job[4]["job"] == "bake_normal_map"
     assert json.loads(job[4]["options"])["image"] == "h" and json.loads(job[4]["options"])["hybrid"] == "alpha"
-    if "bumpkit.compute_tangents" in ops:
-        assert ops["bumpkit.compute_tangents"][3] and ops["bumpkit.compute_tangents"][4]["method"] == "CHEAT"
-    if "bumpkit.bake_normal_map" in ops:
-        assert ops["bumpkit.bake_normal_map"][4]["height_image"] == "h"
-    if "bumpkit.setup_material" in ops:
-        values = ops["bumpkit.setup_material"][4]
-        assert values.get("technique") == "RELIEF"
-        assert values.get("height_scale") == pytest.approx(0.07)
+    assert ops["bumpkit.compute_tangents"][3] and ops["bumpkit.compute_tangents"][4]["method"] == "CHEAT"
+    assert ops["bumpkit.bake_normal_map"][4]["height_image"] == "h"
+    values = ops["bumpkit.setup_material"][4]
+    assert values.get("technique") == "RELIEF"
+    assert values.get("height_scale") == pytest.approx(0.07)
     # a generated height image has no file for the comparison to read
     assert "Save the height image to a file first" in labels
     # two selected meshes: tangents run as a job with progress, one step per object
@@ -325,8 +322,7 @@ def test_panel_buttons_carry_the_settings(clean_blender):
         o.select_set(True)
     jobs_drawn = [json.loads(e[4].get("options", "{}")) for e in _draw()
                   if e[0] == "operator" and e[1] == "bumpkit.run_job"]
-    if ui.op_available("bumpkit.compute_tangents"):
-        assert {"operator": "bumpkit.compute_tangents", "props": {"method": "CHEAT"}} in jobs_drawn
+    assert {"operator": "bumpkit.compute_tangents", "props": {"method": "CHEAT"}} in jobs_drawn
     # RELIEF shows its refinement steps, not POM's minimum
     props = {e[1] for e in log if e[0] == "prop"}
     assert "refine_steps" in props and "min_steps" not in props
@@ -359,8 +355,7 @@ def test_panel_tangent_method_defaults_to_preferences(clean_blender):
     bpy.ops.mesh.primitive_plane_add()
     assert bpy.context.scene.bumpkit.tangent_method == "PREFERENCES"
     ops = {e[1]: e for e in _draw() if e[0] == "operator"}
-    if "bumpkit.compute_tangents" in ops:
-        assert ops["bumpkit.compute_tangents"][4]["method"] == preferences.get().default_tangent_method
+    assert ops["bumpkit.compute_tangents"][4]["method"] == preferences.get().default_tangent_method
 
 
 def test_panel_compare_button_uses_the_file(clean_blender, tmp_path):
@@ -371,9 +366,8 @@ def test_panel_compare_button_uses_the_file(clean_blender, tmp_path):
             and json.loads(e[4].get("options", "{}")).get("height_path")]
     assert runs and runs[0]["height_path"] == str(tmp_path / "bricks_h.png")
     assert runs[0]["out_dir"].endswith("compare_bricks_h")
-    if ui.op_available("bumpkit.compare"):
-        op = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.compare"][0]
-        assert op[3] and op[4]["height_path"] == runs[0]["height_path"]
+    op = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.compare"][0]
+    assert op[3] and op[4]["height_path"] == runs[0]["height_path"]
 
 
 def test_load_height_image_operator(clean_blender, tmp_path):
@@ -526,8 +520,6 @@ def test_run_job_refuses_bad_input(clean_blender):
 
 
 def test_per_object_job_runs_tangents(clean_blender):
-    if not ui.op_available("bumpkit.compute_tangents"):
-        pytest.skip("bumpkit.compute_tangents not built yet")
     for x in (0, 3):
         bpy.ops.mesh.primitive_plane_add(location=(x, 0, 0))
     for o in bpy.context.scene.objects:
