@@ -41,7 +41,7 @@ import numbers
 from dataclasses import dataclass, field, replace
 
 from . import techniques
-from .core.errors import BumpKitError
+from .core.errors import BumpKitError, check_choice
 
 LOOPS = ("REPEAT", "UNROLLED")
 SAMPLINGS = ("EXACT", "LINEAR")
@@ -58,8 +58,7 @@ MAX_REFINE_STEPS = 64
 
 
 def _choice(value, allowed, what):
-    if value not in allowed:
-        raise BumpKitError(f"unknown {what} {value!r}; use {', '.join(allowed)}")
+    check_choice(value, allowed, what)
 
 
 def _count(value, low, high, what):

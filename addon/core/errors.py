@@ -41,3 +41,10 @@ class Interrupted(BaseException):
     @property
     def exit_code(self):
         return 128 + self.signum
+
+
+def check_choice(value, allowed, what, error=BumpKitError):
+    """Raise ``error`` "unknown WHAT 'value'; use one of A, B" unless ``value`` is in ``allowed``."""
+    if value not in allowed:
+        raise error(f"unknown {what} {value!r}; use one of {', '.join(str(a) for a in allowed)}")
+    return value

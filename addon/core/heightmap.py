@@ -42,7 +42,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .errors import BumpKitError, InvalidImageError
+from .errors import BumpKitError, InvalidImageError, check_choice
 
 METHODS = ("forward", "central", "sobel", "scharr")
 WRAPS = ("repeat", "clamp")
@@ -92,14 +92,9 @@ def strength_from_physical(height_scale, texel_size):
 
 def check_options(method, wrap, convention, hybrid, bits):
     """Raise BumpKitError naming the first unknown option value."""
-    if method not in METHODS:
-        raise BumpKitError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
-    if wrap not in WRAPS:
-        raise BumpKitError(f"unknown wrap {wrap!r}; use one of {', '.join(WRAPS)}")
-    if convention not in CONVENTIONS:
-        raise BumpKitError(f"unknown convention {convention!r}; use one of {', '.join(CONVENTIONS)}")
-    if hybrid not in HYBRIDS:
-        raise BumpKitError(f"unknown hybrid mode {hybrid!r}; use one of {', '.join(HYBRIDS)}")
+    for value, allowed, what in ((method, METHODS, "method"), (wrap, WRAPS, "wrap"),
+                                 (convention, CONVENTIONS, "convention"), (hybrid, HYBRIDS, "hybrid mode")):
+        check_choice(value, allowed, what)
     if bits not in BITS:
         raise BumpKitError(f"unsupported bit depth {bits}; use 8, 16 or 32 (float)")
 

@@ -75,7 +75,7 @@ import hashlib
 
 import bpy
 
-from ...core.errors import ImageReadError, InvalidImageError
+from ...core.errors import ImageReadError, InvalidImageError, check_choice
 from . import common
 from .common import TreeBuilder, add_socket
 from ...core.constants import MAX_NAME_BYTES, REC709 as _REC709
@@ -100,12 +100,8 @@ def _check(image, wrap, mode, channel):
     mode = str(mode).upper()
     # None is the conventions' default height (the --channel option unset).
     channel = "LUMINANCE" if channel is None else str(channel).upper()
-    if wrap not in WRAPS:
-        raise ValueError(f"unknown wrap {wrap!r}; expected one of {WRAPS}")
-    if mode not in MODES:
-        raise ValueError(f"unknown sampling mode {mode!r}; expected one of {MODES}")
-    if channel not in CHANNELS:
-        raise ValueError(f"unknown channel {channel!r}; expected one of {CHANNELS}")
+    for value, allowed, what in ((wrap, WRAPS, "wrap"), (mode, MODES, "sampling mode"), (channel, CHANNELS, "channel")):
+        check_choice(value, allowed, what, ValueError)
     if image is None:
         raise InvalidImageError("no image to sample (None)")
     if not isinstance(image, bpy.types.Image):
