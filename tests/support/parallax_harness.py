@@ -57,6 +57,7 @@ Definitions
 """
 
 import math
+from dataclasses import dataclass
 import os
 
 import bpy
@@ -76,16 +77,16 @@ def eevee_engine():
     return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in ids else "BLENDER_EEVEE"
 
 
+@dataclass(eq=False)
 class PlaneScene:
     """What :func:`build_plane_scene` made; all the numbers the reference needs."""
 
-    def __init__(self, scene, plane, camera, size, uv_repeat, resolution):
-        self.scene = scene
-        self.plane = plane
-        self.camera = camera
-        self.size = size
-        self.uv_repeat = uv_repeat
-        self.resolution = resolution
+    scene: object
+    plane: object
+    camera: object
+    size: tuple
+    uv_repeat: tuple
+    resolution: tuple
 
     @property
     def S(self):
@@ -253,16 +254,16 @@ def configure_engine(scene, engine, shading_system=False):
             scene.render.filter_size = 0.01
 
 
+@dataclass(eq=False)
 class Reference:
     """Reference hits for every pixel: uv (h, w, 2), depth (h, w), mask (h, w), uv0, hit, valid."""
 
-    def __init__(self, uv, depth, mask, uv0, hit, valid):
-        self.uv = uv
-        self.depth = depth
-        self.mask = mask
-        self.uv0 = uv0
-        self.hit = hit
-        self.valid = valid
+    uv: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    uv0: np.ndarray
+    hit: np.ndarray
+    valid: np.ndarray
 
     @property
     def excluded(self):
