@@ -262,6 +262,42 @@ def _direct_slopes(up, mid, down, method, wrap, gx, gy, flip_t=False):
             gx[:, -1] = 0.0
 
 
+def _output_codes(out, h, w, nch, bits):
+    """The output array (allocated or checked) and the code mapping: code = n * half + offset."""
+    dtype = {8: np.uint8, 16: np.uint16, 32: np.float32}[bits]
+    if out is None:
+        out = np.empty((h, w, nch), dtype)
+    elif out.shape != (h, w, nch) or out.dtype != dtype:
+        raise BumpKitError(f"output array must be {(h, w, nch)} {np.dtype(dtype)}")
+    if bits == 32:
+        return out, 1.0, 0.0
+    top = 255.0 if bits == 8 else 65535.0
+    # code = floor((n + 1) / 2 * top + 0.5) = floor(n * top/2 + top/2 + 0.5); the
+    # values are never negative, so truncation in the cast is the floor.
+    return out, top / 2.0, top / 2.0 + 0.5
+
+
+def _slope_plan(method, w, a, half, bits, exact):
+    """``(direct, u, qnum, block float type)`` for the slope factor ``a`` (see below)."""
+    # float32 blocks are fast, but would put about 0.3 % of 16-bit codes one
+    # off the nearest; float64 blocks make them exact.
+    ft = np.float64 if (bits == 16 and exact) else np.float32
+    # a * (unscaled difference) is the unnormalised normal's x and y. The
+    # direct path (forward, central) reads the height itself and never scales it:
+    # normalize(a dx, a dy, 1) = sign(a) (dx, dy, u) / |(dx, dy, u)| with u = 1 / a.
+    # Otherwise (Sobel, Scharr, maps under 3 texels wide, extreme strengths)
+    # the rows are copied scaled by a into a padded block and u = 1.
+    u = 1.0 / a if a != 0.0 else np.inf
+    # u^2 must stay well inside float32's range (Python floats: no overflow warning).
+    direct = method in ("forward", "central") and w >= 3 and 1e-30 < u * u < 1e30
+    if direct:
+        return True, u, np.copysign(half, a), ft
+    if abs(a) > 1e15:
+        # Scaled slopes this steep would overflow float32 when squared.
+        ft = np.float64
+    return False, 1.0, half, ft
+
+
 def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", invert=False,
                     convention="opengl", hybrid="none", bits=8, out=None, block_rows=None,
                     exact=True):
@@ -294,38 +330,11 @@ def bake_normal_map(height, strength=1.0, method="central", wrap="repeat", inver
         raise BumpKitError(f"strength must be finite (got {strength})")
     h, w = height.shape
     nch = output_channels(hybrid)
-    dtype = {8: np.uint8, 16: np.uint16, 32: np.float32}[bits]
-    if out is None:
-        out = np.empty((h, w, nch), dtype)
-    elif out.shape != (h, w, nch) or out.dtype != dtype:
-        raise BumpKitError(f"output array must be {(h, w, nch)} {np.dtype(dtype)}")
-    if bits == 32:
-        half, offset = 1.0, 0.0
-    else:
-        top = 255.0 if bits == 8 else 65535.0
-        # code = floor((n + 1) / 2 * top + 0.5) = floor(n * top/2 + top/2 + 0.5); the
-        # values are never negative, so truncation in the cast is the floor.
-        half, offset = top / 2.0, top / 2.0 + 0.5
-    # float32 blocks are fast, but would put about 0.3 % of 16-bit codes one
-    # off the nearest; float64 blocks make them exact.
-    ft = np.float64 if (bits == 16 and exact) else np.float32
+    out, half, offset = _output_codes(out, h, w, nch, bits)
     a = (1.0 if invert else -1.0) * strength * _method_scale(method)
-    # a * (unscaled difference) is the unnormalised normal's x and y. The
-    # direct path (forward, central) reads the height itself and never scales it:
-    # normalize(a dx, a dy, 1) = sign(a) (dx, dy, u) / |(dx, dy, u)| with u = 1 / a.
-    # Otherwise (Sobel, Scharr, maps under 3 texels wide, extreme strengths)
-    # the rows are copied scaled by a into a padded block and u = 1.
-    u = 1.0 / a if a != 0.0 else np.inf
-    # u^2 must stay well inside float32's range (Python floats: no overflow warning).
-    direct = method in ("forward", "central") and w >= 3 and 1e-30 < u * u < 1e30
+    direct, u, qnum, ft = _slope_plan(method, w, a, half, bits, exact)
     if direct:
         height = np.ascontiguousarray(height)
-        qnum = np.copysign(half, a)
-    else:
-        u, qnum = 1.0, half
-        if abs(a) > 1e15:
-            # Scaled slopes this steep would overflow float32 when squared.
-            ft = np.float64
 
     rows = block_rows or max(1, _BLOCK_TEXELS // max(w, 1))
     rows = int(min(rows, h))
