@@ -39,7 +39,7 @@ def pyramid_file(height, grid="DISPLACE", cells=None, wrap="repeat", folder=None
     g = ex.make_grid(grid, np.asarray(height, dtype=np.float64), cells, wrap)
     image, layout = ex.pack_pyramid(g)
     digest = hashlib.sha1(image.tobytes() + json.dumps(layout, sort_keys=True).encode()).hexdigest()[:16]
-    folder = folder or osl._user_folder()
+    folder = folder or osl.user_folder()
     os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, f"exact-pyramid-{digest}.exr")
     if not os.path.isfile(path):

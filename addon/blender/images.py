@@ -13,8 +13,9 @@ import os
 import bpy
 import numpy as np
 
-from ..core.errors import ImageReadError, OutputExistsError
+from ..core.errors import ImageReadError, InvalidImageError, OutputExistsError
 from ..core.image import height_from_pixels
+from ..io import imageio
 from ..core.texture import from_blender_rows, to_blender_rows
 
 NON_COLOR = "Non-Color"
@@ -155,3 +156,21 @@ def load_image(path, non_color=True, check_existing=True, alpha_mode=None):
     if alpha_mode is not None:
         image.alpha_mode = alpha_mode
     return image
+
+
+def height_of_image(image, channel=None):
+    """``(height (H, W) float32 file order, source description)`` of a Blender image."""
+    source = []
+    height = height_from_image(image, channel=channel, source=source)
+    return height, source[0]
+
+
+def check_finite_height(image):
+    """Refuse a height image with NaN or infinite pixels (every technique reads it)."""
+    if not getattr(image, "is_float", False):
+        return  # integer codes are always finite
+    height, _ = height_of_image(image)
+    bad = int(np.count_nonzero(~np.isfinite(height)))
+    if bad:
+        raise InvalidImageError(f"height image {image.name!r}: {bad} pixel(s) are not finite (NaN or infinity); "
+                                "heights must be finite numbers")

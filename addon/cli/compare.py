@@ -13,11 +13,12 @@ the results to stdout.
 
 import sys
 
-from .. import techniques as _techniques
+from .. import techniques
 from ..core.errors import BumpKitError
 from .signals import stop_on_signals
 
-_TECHNIQUES = _techniques.keys(compared=True)
+#: The comparison's columns (the technique table's rows with ``compared``).
+_TECHNIQUES = techniques.keys(compared=True)
 
 
 def _list(text, kind, allowed=None):

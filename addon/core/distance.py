@@ -27,7 +27,7 @@ x 16 and x 32) the largest error is 0.19 to 0.21 voxel and the mean below
 4SED, not a measurement of this 3D propagation.) The tests hold it to
 largest < 0.3 and mean < 0.01 voxel.
 
-Distance-map volume (shared/conventions.md)
+Distance-map volume (docs/conventions.md)
 -------------------------------------------
 A height map ``h`` (file row order, ``(rows, cols)``) becomes a volume of
 ``D`` slices, array shape ``(D, rows, cols)``; slice ``k`` holds the voxels

@@ -73,7 +73,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .raymarch import MIN_VZ, _as_rays, _check, _mask, ray_uv
+from .raymarch import MIN_VZ, as_rays, check_relief, clamp_mask, ray_uv
 from .texture import sample_bilinear
 
 GRIDS = ("TEXELS", "DISPLACE")
@@ -320,7 +320,7 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
     pyramid nodes read (levels > 0, one read each) and the cells tested
     (level 0, four vertex reads each)
     """
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     n = uv0.shape[0]
     H, m = float(height_scale), float(midlevel)
     if pyramid is None:
@@ -409,7 +409,7 @@ def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="rep
     Returns the hit z (n,).
     """
     g = grid if isinstance(grid, Grid) else make_grid(grid, height, None, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    uv0, view_ts = as_rays(uv0, view_ts)
     z_top = (1.0 - midlevel) * height_scale
     z_stop = np.asarray(z_stop, dtype=np.float64)
     z0 = np.minimum(z_stop + float(back), z_top)
@@ -439,13 +439,13 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     -------
     uv (n, 2), depth (n,), mask (n,)
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
     g = grid if isinstance(grid, Grid) else make_grid(grid, height, cells, wrap)
     tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, levels)
     z = (1.0 - midlevel) * height_scale - tau
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def pack_pyramid(grid, levels=None):

@@ -6,7 +6,7 @@ the OSL shader (shaders/bumpkit_parallax.osl) and the distance-map march are
 tested against. Every definition below is exact; a shader that matches it
 matches the tests.
 
-Geometry (shared/conventions.md)
+Geometry (docs/conventions.md)
 --------------------------------
 Texture space at a surface point has the basis ``S = dP/ds``, ``T = dP/dt``
 (object space, with their lengths: object units per UV unit) and the unit
@@ -77,21 +77,24 @@ on the relief surface at the hit UV (for every technique), documented there.
 
 import numpy as np
 
+from .. import techniques as _techniques
 from .texture import sample_bilinear
+from . import constants as _constants
 
-TECHNIQUES = ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM")
+#: The parallax family (addon/techniques.py): the techniques :func:`march` implements.
+TECHNIQUES = _techniques.ids(family=_techniques.PARALLAX)
 SHADOW_MODES = ("NONE", "HARD", "SOFT")
 #: Where the shadow march starts: on the surface at the hit UV, or at the hit depth.
 SHADOW_STARTS = ("SURFACE", "HIT")
 
 #: Smallest V.z (and L.z) used in a division: keeps grazing rays finite.
-MIN_VZ = 1e-4
+MIN_VZ = _constants.MIN_VZ
 #: A shadow blocker must rise this fraction of H above the light ray (guards
 #: against a hit that lies a rounding error below the surface shadowing itself).
-SHADOW_BIAS = 1e-4
+SHADOW_BIAS = _constants.SHADOW_BIAS
 
 
-def _as_rays(uv0, view_ts):
+def as_rays(uv0, view_ts):
     uv0 = np.asarray(uv0, dtype=np.float64).reshape(-1, 2)
     view_ts = np.asarray(view_ts, dtype=np.float64).reshape(-1, 3)
     if uv0.shape[0] != view_ts.shape[0]:
@@ -99,7 +102,7 @@ def _as_rays(uv0, view_ts):
     return uv0, view_ts
 
 
-def _check(height, height_scale, midlevel, wrap):
+def check_relief(height, height_scale, midlevel, wrap):
     height = np.asarray(height, dtype=np.float64)
     if height.ndim != 2 or height.size == 0:
         raise ValueError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
@@ -114,14 +117,14 @@ def _check(height, height_scale, midlevel, wrap):
     return height
 
 
-def _mask(uv, wrap):
+def clamp_mask(uv, wrap):
     if wrap == "repeat":
         return np.ones(uv.shape[0])
     inside = np.all((uv >= 0.0) & (uv <= 1.0), axis=1)
     return inside.astype(np.float64)
 
 
-def _surface(height, uv, height_scale, midlevel, wrap):
+def surface_z(height, uv, height_scale, midlevel, wrap):
     """Relief surface z at ``uv`` (n, 2) -> (n,), object units."""
     return (sample_bilinear(height, uv[:, 0], uv[:, 1], wrap) - midlevel) * height_scale
 
@@ -176,11 +179,11 @@ def parallax(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"):
     height (H, W) in file order; uv0 (n, 2); view_ts (n, 3) toward the eye in
     texture space. Returns ``uv (n, 2), depth (n,), mask (n,)``.
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
-    z = _surface(height, uv0, height_scale, midlevel, wrap)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
+    z = surface_z(height, uv0, height_scale, midlevel, wrap)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def parallax_limited(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"):
@@ -188,11 +191,11 @@ def parallax_limited(height, height_scale, midlevel, uv0, view_ts, wrap="repeat"
 
     Same arguments and returns as :func:`parallax`.
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
-    z = _surface(height, uv0, height_scale, midlevel, wrap)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
+    z = surface_z(height, uv0, height_scale, midlevel, wrap)
     uv = uv0 + z[:, None] * view_ts[:, :2]
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap):
@@ -219,7 +222,7 @@ def _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap):
         # The last step lands on z_bottom exactly, whatever the rounding.
         z = np.where(i >= steps, z_bottom, z_top - i * dz)
         idx = np.nonzero(active)[0]
-        d = z[idx] - _surface(height, ray_uv(uv0[idx], view_ts[idx], z[idx]), height_scale, midlevel, wrap)
+        d = z[idx] - surface_z(height, ray_uv(uv0[idx], view_ts[idx], z[idx]), height_scale, midlevel, wrap)
         hit = d <= 0.0
         # i == N always qualifies (h >= 0): guard against h slightly below 0 by rounding.
         hit |= i >= steps[idx]
@@ -267,8 +270,8 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     -------
     uv (n, 2), depth (n,), mask (n,)
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
     steps = int(steps)
     if steps < 1 or int(refine_steps) < 0:
         raise ValueError("relief needs steps >= 1 and refine_steps >= 0")
@@ -278,12 +281,12 @@ def relief(height, height_scale, midlevel, uv0, view_ts, steps=32, refine_steps=
     a, b, _, _ = _linear_search(height, height_scale, midlevel, uv0, view_ts, per_ray, wrap)
     for _ in range(int(refine_steps)):
         c = 0.5 * (a + b)
-        below = c <= _surface(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
+        below = c <= surface_z(height, ray_uv(uv0, view_ts, c), height_scale, midlevel, wrap)
         b = np.where(below, c, b)
         a = np.where(below, a, c)
     z = 0.5 * (a + b)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def pom_steps(cos_theta, min_steps, max_steps):
@@ -314,8 +317,8 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
     -------
     uv (n, 2), depth (n,), mask (n,)
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv0, view_ts = _as_rays(uv0, view_ts)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv0, view_ts = as_rays(uv0, view_ts)
     if cos_theta is None:
         cos_theta = view_ts[:, 2]
     if step_texels is None:
@@ -327,7 +330,7 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
     f = np.where(denom > 0.0, da / np.where(denom > 0.0, denom, 1.0), 0.0)
     z = za + f * (zb - za)
     uv = ray_uv(uv0, view_ts, z)
-    return uv, -z, _mask(uv, wrap)
+    return uv, -z, clamp_mask(uv, wrap)
 
 
 def march(technique, height, height_scale, midlevel, uv0, view_ts, steps=32, min_steps=8, refine_steps=6,
@@ -398,8 +401,8 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     -------
     (n,) float64 in [0, 1], 1 = lit.
     """
-    height = _check(height, height_scale, midlevel, wrap)
-    uv_hit, light_ts = _as_rays(uv_hit, light_ts)
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv_hit, light_ts = as_rays(uv_hit, light_ts)
     n = uv_hit.shape[0]
     if mode not in SHADOW_MODES:
         raise ValueError(f"unknown shadow mode {mode!r}; expected one of {SHADOW_MODES}")
@@ -415,7 +418,7 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     scale = height_scale if height_scale != 0.0 else 1.0
     z_top = (1.0 - midlevel) * height_scale
     if start == "SURFACE":
-        z_hit = _surface(height, uv_hit, height_scale, midlevel, wrap)
+        z_hit = surface_z(height, uv_hit, height_scale, midlevel, wrap)
     else:
         if depth_hit is None:
             raise ValueError("start='HIT' needs depth_hit")
@@ -426,7 +429,7 @@ def shadow(height, height_scale, midlevel, uv_hit, depth_hit, light_ts, steps=16
     for j in range(1, steps + 1):
         z = z_hit + j * dz
         uv = uv_hit + ((z - z_hit) / lz)[:, None] * light_ts[:, :2]
-        e = (_surface(height, uv, height_scale, midlevel, wrap) - z) / scale
+        e = (surface_z(height, uv, height_scale, midlevel, wrap) - z) / scale
         if mode == "HARD":
             occlusion = np.maximum(occlusion, (e > SHADOW_BIAS).astype(np.float64))
         else:

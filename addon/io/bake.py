@@ -23,7 +23,9 @@ DEFAULTS = dict(method="central", wrap="repeat", invert=False, convention="openg
 def resolve_strength(strength=None, height_scale=None, texel_size=None):
     """The strength k: given directly, or ``height_scale / texel_size``, or 1.
 
-    Giving both forms, or only one of height_scale / texel_size, is an error.
+    Giving both forms, only one of height_scale / texel_size, or a value that
+    is not a finite number is an error (the operators refuse what the command
+    line refuses).
     """
     for label, value in (("strength", strength), ("height scale", height_scale), ("texel size", texel_size)):
         if value is not None and not math.isfinite(value):

@@ -29,7 +29,8 @@ import numpy as np
 from ..core import distance as core
 from ..core.errors import BumpKitError, OutputExistsError
 from . import atomic
-from .imageio import _encoded, check_bits, check_writable, image_writer, output_extension, read_height, read_image
+from .imageio import encoded, check_bits, check_writable, image_writer, output_extension, read_height, read_image
+from ..core.constants import MAX_NAME_FREE as _MAX_NAME_FREE
 
 LAYOUT_KEY = "bumpkit:distance_layout"
 LAYOUT_PROP = "bumpkit_distance_layout"
@@ -40,7 +41,7 @@ HASH_PROP = "bumpkit_height_hash"
 #: Content hash of the cached image's own pixels, checked before reuse.
 PIXELS_PROP = "bumpkit_pixels_hash"
 #: Room for a ".001" suffix inside Blender 4.x's 63-byte names.
-MAX_NAME_FREE = 59
+MAX_NAME_FREE = _MAX_NAME_FREE
 #: Largest atlas width: GPU textures of Eevee stay within 16384 texels.
 MAX_ATLAS_WIDTH = 16384
 #: Largest tile side chosen by itself (size=None): 16 x 512 x 512 voxels bake
@@ -68,7 +69,7 @@ def _stored_values(atlas, out_path, bits):
     """The atlas as it reads back from ``out_path`` (codes / top or half), float32 (h, w)."""
     from ..core.image import normalize_pixels
 
-    data, type_name = _encoded(out_path, atlas, bits)
+    data, type_name = encoded(out_path, atlas, bits)
     if type_name == "half":
         data = data.astype(np.float16)
     return normalize_pixels(data)[:, :, 0]

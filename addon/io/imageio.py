@@ -285,7 +285,7 @@ def check_writable(path, overwrite=False):
     atomic.check_writable(path, overwrite)
 
 
-def _encoded(path, pixels, bits):
+def encoded(path, pixels, bits):
     """``(data (H, W, C), type name)`` of what will be stored for ``pixels``."""
     ext = output_extension(path)
     pixels = np.asarray(pixels)
@@ -382,7 +382,7 @@ def image_writer(path, pixels, bits=8, metadata=None, unassociated_alpha=False):
     """``(write(tmp), verify(tmp))`` for :func:`atomic.outputs`; checks everything first."""
     path = os.fspath(path)
     check_bits(path, bits)
-    data, type_name = _encoded(path, pixels, bits)
+    data, type_name = encoded(path, pixels, bits)
     h, w, c = data.shape
     ext = output_extension(path)
     io = oiio()

@@ -17,22 +17,14 @@ import bpy
 import numpy as np
 
 from ..io import imageio
-from ..blender import images
+from ..blender import compat, images
 from ..io.bake import bake_arrays, default_suffix, file_metadata, resolve_strength
 from ..core.errors import BumpKitError
+from ..ui.items import HYBRIDS, NORMAL_METHODS
 
-_METHODS = [
-    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
-    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
-    ("sobel", "Sobel", "3x3 Sobel divided by 8"),
-    ("scharr", "Scharr", "3x3 Scharr (3, 10, 3) divided by 32"),
-]
 _WRAPS = [("repeat", "Repeat", "The image tiles"), ("clamp", "Clamp", "The edge texel is repeated")]
 _CONVENTIONS = [("opengl", "OpenGL", "Blender's convention (Y up)"),
                 ("directx", "DirectX", "Green flipped (Y down)")]
-_HYBRIDS = [("none", "Normal Map", "RGB normal"),
-            ("alpha", "Hybrid (Alpha)", "RGB normal, height in alpha"),
-            ("blue", "Hybrid (Blue)", "R, G normal x, y; height in blue")]
 _BITS = [("8", "8 bit", "8-bit integer codes"), ("16", "16 bit", "16-bit integer codes"),
          ("32", "32 bit float", "Float normals as they are")]
 _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance of RGB"),
@@ -40,14 +32,7 @@ _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance
 
 # "//" (blend-relative) paths are resolved with bpy.path.abspath; Blender 4.5+
 # wants that declared.
-_PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
-
-
-def height_of_image(image, channel=None):
-    """``(height (H, W) float32 file order, source description)`` of a Blender image."""
-    source = []
-    height = images.height_from_image(image, channel=channel, source=source)
-    return height, source[0]
+_PATH_OPTIONS = compat.PATH_OPTIONS
 
 
 class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
@@ -60,7 +45,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
     height_image: bpy.props.StringProperty(name="Height Image", description="Height image in this file")
     output_name: bpy.props.StringProperty(
         name="Output Name", description="Name of the new image (default: <height>_normal or _hybrid)")
-    method: bpy.props.EnumProperty(name="Method", items=_METHODS, default="central")
+    method: bpy.props.EnumProperty(name="Method", items=NORMAL_METHODS, default="central")
     strength: bpy.props.FloatProperty(name="Strength", default=1.0, description="k in normalize(-k b_s, -k b_t, 1)")
     use_physical: bpy.props.BoolProperty(
         name="Physical Size", default=False,
@@ -72,7 +57,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
     wrap: bpy.props.EnumProperty(name="Edges", items=_WRAPS, default="repeat")
     invert: bpy.props.BoolProperty(name="Invert", default=False, description="Depth map: flip the slopes")
     convention: bpy.props.EnumProperty(name="Convention", items=_CONVENTIONS, default="opengl")
-    hybrid: bpy.props.EnumProperty(name="Map", items=_HYBRIDS, default="none")
+    hybrid: bpy.props.EnumProperty(name="Map", items=HYBRIDS, default="none")
     bits: bpy.props.EnumProperty(name="Bits", items=_BITS, default="8")
     channel: bpy.props.EnumProperty(name="Height Channel", items=_CHANNELS, default="AUTO")
     filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,
@@ -144,7 +129,7 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         meta = file_metadata(resolve_strength(**kwargs), opts, kwargs.get("height_scale"),
                              kwargs.get("texel_size"))
         channel = None if self.channel == "AUTO" else self.channel
-        height, read_from = height_of_image(source, channel)
+        height, read_from = images.height_of_image(source, channel)
         encoded = bake_arrays(height, method=self.method, wrap=self.wrap, invert=self.invert,
                               convention=self.convention, hybrid=self.hybrid, bits=bits, **kwargs)
         if path:

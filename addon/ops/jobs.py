@@ -246,7 +246,6 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
     from ..ui import preferences
     from ..core import heightmap
     from ..io.bake import resolve_strength
-    from .bake import height_of_image
 
     src = bpy.data.images.get(image)
     if src is None:
@@ -266,7 +265,7 @@ def bake_normal_map_job(context, image="", name="", method=None, strength=1.0, h
         strength = resolve_strength(strength)
     heightmap.check_options(method, wrap, convention, hybrid, bits)
     yield 0.0, f"Reading {src.name}"
-    height, read_from = height_of_image(src, channel)
+    height, read_from = images.height_of_image(src, channel)
     out = None
     for fraction, out in bake_in_bands(height, method=method, strength=strength, wrap=wrap, invert=invert,
                                        convention=convention, hybrid=hybrid, bits=bits):
@@ -376,12 +375,4 @@ def compare_job(context, height_path="", out_dir="", engine="cycles", angles=(90
 
 classes = (BUMPKIT_OT_run_job,)
 
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(classes)

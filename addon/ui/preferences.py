@@ -19,19 +19,9 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import base_package
+from ..blender import compat
 
-NORMAL_METHODS = (
-    ("central", "Central", "Central differences (h[s+1] - h[s-1]) / 2"),
-    ("forward", "Forward", "Forward differences h[s+1] - h[s]"),
-    ("sobel", "Sobel", "3x3 Sobel kernel divided by 8 (smooths noise)"),
-    ("scharr", "Scharr", "3x3 Scharr kernel (3, 10, 3) divided by 32 (most rotation invariant)"),
-)
-TANGENT_METHODS = (
-    ("MIKKTSPACE", "MikkTSpace", "Blender's own tangents (refuses n-gons)"),
-    ("LENGYEL", "Lengyel", "Per-triangle solve, accumulated over shared corners; works on n-gons"),
-    ("APPROXIMATE", "Approximate", "Polygon sides weighted by their change in s and t"),
-    ("CHEAT", "Cheat", "From the normal and a fixed axis; no UVs needed for the direction"),
-)
+from .items import NORMAL_METHODS, TANGENT_METHODS  # noqa: E402,F401 - the shared choices
 SHADER_PATHS = (
     ("AUTO", "Automatic", "OSL when rendering with Cycles on the CPU with Open Shading Language on, else node groups"),
     ("NODES", "Node Groups", "Node groups: work in Eevee and Cycles"),
@@ -40,12 +30,9 @@ SHADER_PATHS = (
 
 def default_output_folder():
     """Where baked files go by default: the extension's user folder, or a temp folder."""
-    pkg = base_package()
-    if pkg.startswith("bl_ext.") and hasattr(bpy.utils, "extension_path_user"):
-        try:
-            return bpy.utils.extension_path_user(pkg, path="bakes", create=True)
-        except (ValueError, RuntimeError, OSError):  # not installed as an extension after all
-            pass
+    folder = compat.extension_user_folder(base_package(), "bakes")
+    if folder is not None:
+        return folder
     from ..io.atomic import private_temp_folder
 
     return private_temp_folder("bakes")  # per user and per process, never a shared /tmp/bumpkit
@@ -120,12 +107,4 @@ def use_osl(context=None):
 
 classes = (BUMPKIT_AP_preferences,)
 
-
-def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
-
-
-def unregister():
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+register, unregister = bpy.utils.register_classes_factory(classes)

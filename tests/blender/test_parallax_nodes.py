@@ -29,6 +29,8 @@ import bpy
 import numpy as np
 import pytest
 
+from specs import group_spec, spec
+from addon.spec import NormalSource
 import parallax_harness as ph
 from addon.core import raymarch
 from addon.blender.nodes import common, parallax as px
@@ -43,15 +45,6 @@ def _height():
     h = 0.5 + 0.5 * np.sin(2 * np.pi * xx * 2) * np.cos(2 * np.pi * yy * 2)
     h[8:16, 8:16] = 0.0  # a carved square: depth discontinuities
     return h.astype(np.float32)
-
-
-@pytest.fixture
-def no_aniso():
-    prefs = bpy.context.preferences.system
-    old = prefs.anisotropic_filter
-    prefs.anisotropic_filter = "FILTER_0"
-    yield
-    prefs.anisotropic_filter = old
 
 
 def _material(group, inputs=None, uv_map=""):
@@ -97,7 +90,7 @@ def _preview(name, rgb):
 
 def _group(technique, img, **kw):
     kw.setdefault("tangent_source", "ATTRIBUTE")
-    return px.ensure_parallax_group(technique, img, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE, **kw)
+    return px.ensure_parallax_group(group_spec(technique, img, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE, **kw))
 
 
 # ---------------------------------------------------------------------------
@@ -111,36 +104,37 @@ def test_group_names_and_interface(clean_blender, tmp_path):
     }
     outs = ["UV", "Depth", "Normal", "Mask", "Shadow"]
     for tech in px.TECHNIQUES:
-        g = px.ensure_parallax_group(tech, img)
+        g = px.ensure_parallax_group(group_spec(tech, img))
         assert g.name == f"BumpKit {tech} v{px.VERSION} [{img.name}]"
         ins, o = common.group_sockets(g)
         assert ins == expected_in[tech]
         assert o == outs
         assert g[common.REVISION_KEY] == px.REVISION
         # get_or_create returns the same group the second time
-        assert px.ensure_parallax_group(tech, img) == g
-        gs = px.ensure_parallax_group(tech, img, shadow="SOFT", loop="UNROLLED", steps=4, refine_steps=2)
+        assert px.ensure_parallax_group(group_spec(tech, img)) == g
+        gs = px.ensure_parallax_group(group_spec(tech, img, shadow="SOFT", loop="UNROLLED", steps=4, refine_steps=2))
         ins, _ = common.group_sockets(gs)
         assert ins[-3:] == ["Shadow Steps", "Light Direction", "Shadow Softness"]
         assert "shadow-soft" in gs.name and gs.name.endswith(f"[{img.name}]")
     midlevel = g.interface.items_tree["Midlevel"]
     assert midlevel.default_value == pytest.approx(1.0)
     with pytest.raises(ValueError):
-        px.ensure_parallax_group("CONE", img)
+        px.ensure_parallax_group(group_spec("CONE", img))
     with pytest.raises(ValueError):
-        px.ensure_parallax_group("POM", img, normal_source="NORMAL_MAP")
+        # a hybrid map whose channel was never chosen (build_material chooses it from the image)
+        px.ensure_parallax_group(group_spec("POM", img).with_(normal=NormalSource(hybrid_image=img)))
 
 
 def test_repeat_zone_count_is_group_input(clean_blender, tmp_path):
     """Cycles needs the repeat count straight from an (unlinked) group input."""
     img, _ = ph.height_image(_height(), tmp_path)
-    g = px.ensure_parallax_group("RELIEF", img, loop="REPEAT")
+    g = px.ensure_parallax_group(group_spec("RELIEF", img, loop="REPEAT"))
     zones = [n for n in g.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
     assert len(zones) == 2
     for z in zones:
         link = z.inputs["Iterations"].links[0]
         assert link.from_node.bl_idname == "NodeGroupInput"
-    gu = px.ensure_parallax_group("RELIEF", img, loop="UNROLLED", steps=8, refine_steps=3)
+    gu = px.ensure_parallax_group(group_spec("RELIEF", img, loop="UNROLLED", steps=8, refine_steps=3))
     assert not [n for n in gu.nodes if n.bl_idname.startswith("GeometryNodeRepeat")]
     steps = [n for n in gu.nodes if n.bl_idname == "ShaderNodeGroup" and "Linear Step" in n.node_tree.name]
     assert len(steps) == 8 + 1  # sample 0 plus 8 steps
@@ -317,13 +311,7 @@ def test_flat_tops_lit(clean_blender, tmp_path, technique, engine, no_aniso):
     lit = raymarch.shadow(hgt, H, M, ref.uv[valid], ref.depth[valid], np.repeat(l_ts, valid.sum(), 0), steps=24)
     r = out[..., 0][valid]
     # On a top: all bilinear taps within 1.5 texels of the reference hit are top texels.
-    from addon.core.texture import sample_bilinear
-
-    uvs, d = ref.uv[valid], 1.5 / hgt.shape[1]
-    on_top = np.ones(len(uvs), bool)
-    for ds in (-d, 0.0, d):
-        for dt in (-d, 0.0, d):
-            on_top &= sample_bilinear(hgt, uvs[:, 0] + ds, uvs[:, 1] + dt, "repeat") >= 0.7 - 1e-6
+    on_top = ph.on_flat_tops(hgt, ref.uv[valid])
     _preview(f"flat_tops_{technique}_{engine}", np.repeat(out[..., :1], 3, axis=2))
     assert on_top.sum() > 100 and (~on_top).sum() > 50
     assert np.all(lit[on_top] == 1.0)
@@ -386,7 +374,7 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
     ph.configure_engine(scene, eng)
     results = {}
     for tech in ("POM", "RELIEF"):
-        mats = [materials.build_material(o, tech, img, height_scale=0.1, steps=12, min_steps=4, refine_steps=4)
+        mats = [materials.build_material(o, spec(tech, img, height_scale=0.1, steps=12, min_steps=4, refine_steps=4))
                 for o in (sph, cyl)]
         # UV output as emission: every covered pixel finite and inside the shifted range
         for mat in mats:

@@ -70,6 +70,7 @@ Normal Map node (measured in both engines) the groups build the front-face
 normal and negate it.
 """
 
+from ...core.constants import BITANGENT_ATTR, TANGENT_ATTR, UV_SCALE_ATTR  # noqa: F401 - the attribute names
 from . import common
 
 TANGENT_GROUP = "BumpKit Normal Map v1"
@@ -77,9 +78,6 @@ TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
 # 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node;
 # 4: Baked Size (physical slopes)
 REVISION = 4
-TANGENT_ATTR = "bumpkit_tangent"
-BITANGENT_ATTR = "bumpkit_bitangent"
-UV_SCALE_ATTR = "bumpkit_uv_scale"
 
 
 def _interface(group):
@@ -162,76 +160,58 @@ def attribute(b, name):
     return node.outputs["Vector"]
 
 
-def object_to_world_normal(b, n_obj):
-    """``normalize(M^-T n_obj)`` for the object matrix M, the same in both engines.
-
-    Eevee's Vector Transform of type NORMAL applies M itself (measured: it
-    equals normalize(M n) on a non-uniformly scaled object), Cycles' applies
-    M^-T. Type VECTOR gives M's columns c1, c2, c3 in both, and
-    M^-T = sign(det M) * [c2 x c3, c3 x c1, c1 x c2] / |det M| (cofactors).
-    """
-    cols = []
-    for axis in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
-        xf = b.node("ShaderNodeVectorTransform", label="object -> world (vector)",
-                    vector_type="VECTOR", convert_from="OBJECT", convert_to="WORLD")
-        xf.inputs["Vector"].default_value = axis
-        cols.append(xf.outputs["Vector"])
-    c1, c2, c3 = cols
-    r1, r2, r3 = b.cross(c2, c3), b.cross(c3, c1), b.cross(c1, c2)
-    x, y, z = b.separate(n_obj)
-    n = b.vadd(b.vadd(b.vscale(r1, x), b.vscale(r2, y)), b.vscale(r3, z))
-    det_sign = b.math("SIGN", b.dot(c1, r1))
-    return b.normalize(b.vscale(n, det_sign))
-
-
-# The former private name, kept for builders written against it.
-_object_to_world_normal = object_to_world_normal
+#: The inverse-transpose normal transform (shared with the marching groups).
+object_to_world_normal = common.object_to_world_normal
 
 
 def _finish(b, group_in, group_out, n_obj, height):
     """Object-space normal -> world, outputs."""
     b.next_column()
-    b.link(object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
+    b.link(common.object_to_world_normal(b, n_obj), group_out.inputs["Normal"])
     b.link(height, group_out.inputs["Height"])
 
 
-def _build_tangent(group):
+def _build(group, factors, frame_normal):
+    """The shared body: decode the colour with the physical ``factors``, read the
+    frame, ``frame_normal`` -> n_obj, to world."""
     _interface(group)
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    x, y, z, height = _decode(b, gin, _tangent_factors(b, gin.outputs["Baked Size"]))
+    x, y, z, height = _decode(b, gin, factors(b, gin.outputs["Baked Size"]))
     b.next_column()
-    t = attribute(b, TANGENT_ATTR)
-    bt = attribute(b, BITANGENT_ATTR)
+    S = attribute(b, TANGENT_ATTR)
+    T = attribute(b, BITANGENT_ATTR)
     n, facing = _front_normal(b)  # object space
-    n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
-    n_obj = b.vscale(n_obj, facing)
+    n_obj = frame_normal(b, x, y, z, S, T, n, facing)
     b.next_column()
     gout = b.node("NodeGroupOutput")
     _finish(b, gin, gout, n_obj, height)
 
 
-def _build_texture(group):
-    _interface(group)
-    b = common.TreeBuilder(group)
-    gin = b.node("NodeGroupInput")
-    b.next_column()
-    x, y, z, height = _decode(b, gin, texture_factors(b, gin.outputs["Baked Size"]))
-    b.next_column()
-    S = attribute(b, TANGENT_ATTR)
-    T = attribute(b, BITANGENT_ATTR)
-    n, facing = _front_normal(b)
+def _tangent_normal(b, x, y, z, t, bt, n, facing):
+    """Tangent space: x t' + y b' + z N (the attributes hold t' and b')."""
+    n_obj = b.vadd(b.vadd(b.vscale(t, x), b.vscale(bt, y)), b.vscale(n, z))
+    return b.vscale(n_obj, facing)
+
+
+def _texture_normal(b, x, y, z, S, T, n, facing):
+    """Texture space: the inverse transpose of [S T N] applied to (x, y, z), outward on mirrored islands."""
     N = b.normalize(n)
     TxN = b.cross(T, N)
     NxS = b.cross(N, S)
     SxT = b.cross(S, T)
     handed = b.math("SIGN", b.dot(S, TxN))
     n_obj = b.vadd(b.vadd(b.vscale(TxN, x), b.vscale(NxS, y)), b.vscale(SxT, z))
-    n_obj = b.vscale(n_obj, b.mul(handed, facing))
-    b.next_column()
-    gout = b.node("NodeGroupOutput")
-    _finish(b, gin, gout, n_obj, height)
+    return b.vscale(n_obj, b.mul(handed, facing))
+
+
+def _build_tangent(group):
+    _build(group, _tangent_factors, _tangent_normal)
+
+
+def _build_texture(group):
+    _build(group, texture_factors, _texture_normal)
 
 
 def ensure_normal_map_group(space="TANGENT"):
