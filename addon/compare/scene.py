@@ -16,10 +16,12 @@ import bpy
 import numpy as np
 from mathutils import Matrix, Vector
 
+from .. import techniques
 from ..blender import images as bk_images
 from ..blender import materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
+from ..spec import March, MaterialSpec, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
 
 # Toward-the-sun direction, world space: high and to the side, so that bumps
@@ -173,14 +175,15 @@ def camera_matrix(target, normal, toward, elevation, distance):
 
 
 def _build(cs, obj, technique, options, name):
-    """The comparison's one call of ``materials.build_material``."""
-    return materials.build_material(
-        obj, technique.upper(), cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
-        color_image=cs.color_image, steps=options.steps, min_steps=options.min_steps,
-        refine_steps=options.refine_steps, light_direction=tuple(Vector(SUN_DIRECTION).normalized()),
-        # CONE has no self-shadowing: it runs unshadowed rather than not at all.
-        shadow=options.shadow if technique != "cone" else "NONE",
-        wrap=options.wrap, name=name)
+    """The comparison's one call of ``materials.build_material``: the spec of ``technique``."""
+    row = techniques.get(technique)
+    # Techniques without self-shadowing (CONE) run unshadowed rather than not at all.
+    shadow = Shadow(options.shadow if row.uses("shadow") else "NONE",
+                    direction=tuple(Vector(SUN_DIRECTION).normalized()))
+    march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
+    spec = MaterialSpec(row.id, cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
+                        color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow, name=name)
+    return materials.build_material(obj, spec)
 
 
 def _add_lights(cs, options):

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
+from addon.spec import March, MaterialSpec, NormalSource
 from addon import compare
 from addon.blender import exact_osl, materials, osl
 from addon.core import exact as ex
@@ -63,8 +64,10 @@ def test_exact_lands_where_the_displace_plane_is(clean_blender, tmp_path, maker,
             node = exact_osl.add_exact_script_node(mat.node_tree, pyr, layout, height_scale=H, midlevel=M,
                                                    scene=info.scene)
         else:
-            node = osl.add_parallax_script_node(mat.node_tree, tech, height_file=path, height_scale=H, midlevel=M,
-                                                steps=32, min_steps=8, refine_steps=6, scene=info.scene)
+            spec = MaterialSpec(tech, None, height_scale=H, midlevel=M,
+                                march=March(steps=32, min_steps=8, refine_steps=6),
+                                normal=NormalSource(tangent_source="ATTRIBUTE"))
+            node = osl.add_parallax_script_node(mat.node_tree, spec, height_file=path, scene=info.scene)
         out = render_on(info, info.plane, mat, node.outputs["UV"], tmp_path / f"{tech}.exr", objs)
         ok = valid & (out[..., 3] > 0.999)
         err = np.max(np.abs(out[..., :2] - truth[..., :2]), axis=-1)[ok] * SIZE
