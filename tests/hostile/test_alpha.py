@@ -12,7 +12,7 @@ import pytest
 from addon.blender import images
 from addon.cli import main
 from addon.io import distance_maps, imageio
-from addon.ops.bake import height_of_image
+from addon.blender.images import height_of_image
 
 import pngraw
 from hostile_support import noise
