@@ -351,6 +351,17 @@ def test_texture_space_group_gives_the_height_field_normal(clean_blender, tmp_pa
     np.testing.assert_allclose(got, np.tile([n[0], n[2], 0.25], (mask.sum(), 1)), atol=0.01)
 
 
+def _assert_same_render(obj, blender, ours, folder, tag, coverage):
+    """Render ``obj`` with Blender's node chain and with ours: the same normals (0.01) where both cover."""
+    imgs = []
+    for f in (blender, ours):
+        _assign(obj, _emission_material(f.__name__, f))
+        imgs.append(_render(folder / f"{f.__name__}{tag}.exr"))
+    mask = _opaque(imgs[0]) & _opaque(imgs[1])
+    assert mask.sum() > coverage * RES * RES
+    np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)
+
+
 def test_strength_matches_blenders_normal_map_node(clean_blender, tmp_path):
     """Strength 0.5 and 2 (Cycles): the same mix rule as Blender's node."""
     _scene("CYCLES")
@@ -370,13 +381,7 @@ def test_strength_matches_blenders_normal_map_node(clean_blender, tmp_path):
             node.inputs["Strength"].default_value = strength
             return node.outputs["Normal"], 0.5, 0.5
 
-        imgs = []
-        for f in (blender, ours):
-            _assign(obj, _emission_material(f.__name__, f))
-            imgs.append(_render(tmp_path / f"{f.__name__}{strength}.exr"))
-        mask = _opaque(imgs[0]) & _opaque(imgs[1])
-        assert mask.sum() > 0.6 * RES * RES
-        np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)
+        _assert_same_render(obj, blender, ours, tmp_path, f"{strength}", 0.6)
 
 
 @pytest.mark.parametrize(
@@ -403,10 +408,4 @@ def test_object_scale_and_back_faces_match_blender(clean_blender, tmp_path, scal
     def ours(tree):
         return _group_node(tree, "TANGENT", color).outputs["Normal"], 0.5, 0.5
 
-    imgs = []
-    for f in (blender, ours):
-        _assign(obj, _emission_material(f.__name__, f))
-        imgs.append(_render(tmp_path / f"{f.__name__}.exr"))
-    mask = _opaque(imgs[0]) & _opaque(imgs[1])
-    assert mask.sum() > 0.4 * RES * RES
-    np.testing.assert_allclose(imgs[1][mask][:, :3], imgs[0][mask][:, :3], atol=0.01)
+    _assert_same_render(obj, blender, ours, tmp_path, "", 0.4)

@@ -66,13 +66,18 @@ def test_sine_field_against_relief_brute_force(slices, elevation):
     assert np.percentile(np.abs(uv64 - uv).max(axis=1), 99) < 1e-3
 
 
+def _relief_reference(elevation, seed):
+    """The sine relief (H = 0.05), 600 random rays at ``elevation`` and their fine relief hits."""
+    h, H = _sine(), 0.05
+    uv0, v = _rays(600, elevation, seed=seed)
+    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=14)
+    return h, H, uv0, v, ref_uv, ref_depth
+
+
 @pytest.mark.parametrize("elevation", [45, 20])
 def test_refinement_reaches_the_relief(elevation):
     """Bisection on the height map after the trace removes the voxelisation error."""
-    h = _sine()
-    H = 0.05
-    uv0, v = _rays(600, elevation, seed=7)
-    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=14)
+    h, H, uv0, v, ref_uv, ref_depth = _relief_reference(elevation, seed=7)
     vol = dist.distance_volume(h, 16)
     _, plain, _ = sphere_trace_volume(vol, H, 1.0, uv0, v, steps=16)
     uv, depth, _ = sphere_trace_volume(vol, H, 1.0, uv0, v, steps=16, height=h, refine_steps=8)
@@ -363,10 +368,7 @@ def test_cone_ratios_are_conservative():
 def test_cone_step_against_relief(elevation):
     from addon.core.sphere_trace import cone_step
 
-    h = _sine()
-    H = 0.05
-    uv0, v = _rays(600, elevation, seed=3)
-    ref_uv, ref_depth, _ = rm.relief(h, H, 1.0, uv0, v, steps=512, refine_steps=14)
+    h, H, uv0, v, ref_uv, ref_depth = _relief_reference(elevation, seed=3)
     uv, depth, _ = cone_step(h, dist.cone_ratios(h, 32), H, 1.0, uv0, v, steps=32)
     err = np.abs(uv - ref_uv).max(axis=1) * 64
     assert np.median(err) < 0.01 and np.percentile(err, 95) < 0.5
