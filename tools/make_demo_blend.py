@@ -63,6 +63,7 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
     addon.register()
     try:
         from addon.blender import materials
+        from addon.blender.scene import add_camera, add_sun
 
         height = images.load_image(height_path, non_color=True)
         if pack:
@@ -88,20 +89,10 @@ def build(out, height_path, height_scale=0.06, midlevel=1.0, techniques=TECHNIQU
 
         scene = bpy.context.scene
         width = len(techniques) * spacing
-        cam_data = bpy.data.cameras.new("Demo Camera")
-        cam_data.type = "ORTHO"
-        cam_data.ortho_scale = width + 1.0
-        cam = bpy.data.objects.new("Demo Camera", cam_data)
         # Looking down at 45 degrees: where parallax differs visibly from flat shading.
-        cam.location = (0.0, -width * 0.8, width * 0.8)
-        cam.rotation_euler = (0.7854, 0.0, 0.0)
-        scene.collection.objects.link(cam)
-        scene.camera = cam
-        sun_data = bpy.data.lights.new("Demo Sun", "SUN")
-        sun_data.energy = 3.0
-        sun = bpy.data.objects.new("Demo Sun", sun_data)
-        sun.rotation_euler = (0.6, 0.2, 0.4)
-        scene.collection.objects.link(sun)
+        add_camera(scene, "Demo Camera", (0.0, -width * 0.8, width * 0.8), (0.7854, 0.0, 0.0),
+                   ortho_scale=width + 1.0)
+        add_sun(scene, "Demo Sun", 3.0, (0.6, 0.2, 0.4))
         scene.render.resolution_x, scene.render.resolution_y = 1600, 400
         world = bpy.data.worlds.new("Demo World")
         world.color = (0.05, 0.05, 0.05)

@@ -92,6 +92,8 @@ def _camera(bpy, scene, width, height):
 def _scene_settings(bpy, scene, samples):
     from mathutils import Vector
 
+    from addon.blender.scene import add_sun
+
     r = scene.render
     r.engine = "CYCLES"
     r.film_transparent = False
@@ -106,12 +108,8 @@ def _scene_settings(bpy, scene, samples):
     c.use_denoising = False
     c.max_bounces = 4
     scene.view_settings.view_transform = "Standard"
-    sun_data = bpy.data.lights.new("README Sun", "SUN")
-    sun_data.energy = 3.5
-    sun_data.angle = math.radians(1.0)
-    sun = bpy.data.objects.new("README Sun", sun_data)
-    sun.rotation_euler = Vector(SUN_TOWARD).normalized().to_track_quat("Z", "Y").to_euler()
-    scene.collection.objects.link(sun)
+    sun = add_sun(scene, "README Sun", 3.5, Vector(SUN_TOWARD).normalized().to_track_quat("Z", "Y").to_euler())
+    sun.data.angle = math.radians(1.0)
     world = bpy.data.worlds.new("README World")
     if world.node_tree is None:
         world.use_nodes = True

@@ -167,20 +167,11 @@ def _scene(resolution=24):
     scene.render.image_settings.file_format = "PNG"
     scene.render.image_settings.color_depth = "16"
     scene.view_settings.view_transform = "Standard"
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 2.2
-    cam = bpy.data.objects.new("cam", cam_data)
+    from addon.blender.scene import add_camera, add_sun
+
     # 45 degrees above the plane, looking at its centre
-    cam.location = (0.0, -3.0, 3.0)
-    cam.rotation_euler = (np.radians(45.0), 0.0, 0.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    sun_data = bpy.data.lights.new("sun", "SUN")
-    sun_data.energy = 4.0
-    sun = bpy.data.objects.new("sun", sun_data)
-    sun.rotation_euler = (0.5, 0.3, 0.0)
-    scene.collection.objects.link(sun)
+    add_camera(scene, "cam", (0.0, -3.0, 3.0), (np.radians(45.0), 0.0, 0.0), ortho_scale=2.2)
+    add_sun(scene, "sun", 4.0, (0.5, 0.3, 0.0))
     world = bpy.data.worlds.new("w")
     scene.world = world
     return scene
