@@ -34,3 +34,10 @@ CONE_RADIUS = 32
 
 #: Prefix of every datablock name BumpKit makes (node groups, materials, images).
 NAME_PREFIX = "BumpKit "
+
+#: The texel-exact marcher's OSL shader (float32): a point on a cell boundary is
+#: nudged this far (in cells) along the ray to pick the cell it enters; the
+#: numpy reference (float64) uses 1e-9.
+CELL_NUDGE_F32 = 2e-4
+#: Most levels of the packed maximum mipmap (a 65536-texel map).
+MAX_PYRAMID_LEVELS = 16

@@ -29,11 +29,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 SCANNED = ("addon", "tools", "bench")
 TABLE_FILE = os.path.join("addon", "techniques.py")
 #: Files allowed to spell a technique list, each with its reason.
-ALLOWED = {
-    # converted at merge: the comparison package is being split on another branch; its own
-    # TECHNIQUES tuple becomes techniques.keys(compared=True) when the branches meet.
-    os.path.join("addon", "compare", "__init__.py"): "converted at merge",
-}
+#: Files allowed to spell a technique list, with the reason (none today).
+ALLOWED = {}
 IDS = {t.id for t in techniques.TABLE} | {t.key for t in techniques.TABLE}
 
 
