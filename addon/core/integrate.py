@@ -49,7 +49,7 @@ FITS = ("offset", "stretch")
 # untouched). Sobel's smoothing (1, 2, 1) is blind along the whole Nyquist row
 # and column, so quantisation noise there would be amplified without bound;
 # the other kernels lose only isolated frequencies and need none.
-DAMPING = {"forward": 0.0, "central": 0.0, "sobel": 1e-3, "scharr": 0.0}
+DAMPING = {"forward": 0.0, "central": 0.0, "sobel": 1e-5, "scharr": 0.0}
 # Smallest n_z taken: normals at or below the horizon carry no usable slope.
 _MIN_NZ = 1e-3
 
@@ -242,11 +242,21 @@ def _idct(coef, axis):
 
 
 def _inverse_transfer(method, wy, wx, damping):
-    """``1 / (|D(w)|^2 + damping * |D_forward(w)|^4)``, and 0 where the operator is blind."""
+    """``1 / (|D(w)|^2 + damping * |D_forward(w)|^4)``, and 0 where the operator is blind.
+
+    Blind: the mean, and where the kernel's response is under 1e-3 of a plain
+    difference's (``|D|^2 < 1e-6 |D_forward|^2``): those frequencies carry
+    nothing but rounding (float32 slopes), which would be amplified.
+    """
     lam = transfer(method, wy, wx)
-    blind = lam <= 1e-12 * lam.max()
+    ref = transfer("forward", wy, wx)
+    blind = lam <= 1e-6 * ref
+    blind |= ref == 0.0
     if damping:
-        lam += damping * transfer("forward", wy, wx) ** 2
+        ref *= ref
+        ref *= damping
+        lam += ref
+    del ref
     lam[blind] = np.inf
     return np.reciprocal(lam, out=lam)
 
@@ -296,13 +306,13 @@ def fit_height(height, fit="offset"):
         raise BumpKitError(f"unknown fit {fit!r}; use one of {', '.join(FITS)}")
     lo = float(height.min())
     span = float(height.max()) - lo
-    out = np.subtract(height, lo, dtype=np.float32)
+    out = np.subtract(height, lo, dtype=np.float64)
     scale = 1.0
     if span > 0.0 and (fit == "stretch" or span > 1.0):
         scale = span
-        out *= np.float32(1.0 / span)
+        out /= span
     np.clip(out, 0.0, 1.0, out=out)
-    return out, scale, span
+    return out.astype(np.float32), scale, span
 
 
 def decode_normals(pixels, convention="opengl", hybrid="none"):

@@ -1,0 +1,209 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Ambient occlusion of a height field, horizon based and multi-scale.
+
+The relief is the surface ``z = H h`` over texels of ``texel_size`` object
+units (``H`` = height scale). The ambient occlusion of a texel is the
+cosine-weighted fraction of the hemisphere around the relief's normal that
+is not blocked by the relief within ``radius`` object units:
+
+    AO(p) = (1 / pi) * integral over the hemisphere of V(p, w) max(0, n . w) dw,
+
+1 fully open, 0 closed. It is the quantity Cycles bakes as AO: rays drawn
+cosine-weighted about the shading normal, blocked by geometry closer than the
+world's AO distance (``world.light_settings.distance`` = ``radius``).
+
+In a height field everything below the horizon is blocked, so the integral
+splits into slices through the vertical (Jimenez et al. 2016, "Practical
+real-time strategies for accurate indirect occlusion"): for a slice at
+azimuth ``phi`` with horizon angles ``h1 <= 0 <= h2`` from the zenith, the
+normal projected into the slice (length ``|n_p|``, angle ``g`` from the
+zenith) gives the exact cosine-weighted slice integral
+
+    a = |n_p| / 4 * sum over i of (-cos(2 h_i - g) + cos g + 2 h_i sin g),
+
+with ``h_i`` clipped to ``g +- pi/2`` (the normal's hemisphere), and AO is the
+mean of ``a`` over ``directions / 2`` slices (each slice covers two opposite
+directions).
+
+The horizon in a direction is the largest elevation ``(z(p + r d) - z(p)) / r``
+of samples whose 3-D distance ``sqrt(r^2 + dz^2)`` is within the radius. The
+samples are at half a texel, every texel up to 4 texels, then spaced 30 % apart up to the
+radius; a sample spaced ``s`` texels from the previous one reads a max
+pyramid (each level the maximum of 2 x 2 texels of the one below) at the
+level whose cells are no larger than ``s``, so that a thin ridge between two
+far samples still blocks. The cost grows with the logarithm of the radius.
+Edges: ``repeat`` (the relief tiles) or ``clamp`` (the edge texel extends).
+"""
+
+import math
+
+import numpy as np
+
+from .errors import BumpKitError, InvalidImageError
+
+WRAPS = ("repeat", "clamp")
+DEFAULT_RADIUS_TEXELS = 16.0
+_DENSE = 4        # every texel up to this distance
+_GROWTH = 1.3     # then each sample 30 % farther than the last
+
+
+def sample_distances(radius_texels):
+    """``(distances, levels)``: the horizon samples in texels and their pyramid levels."""
+    r_max = float(radius_texels)
+    dist = [0.5] + [float(r) for r in range(1, _DENSE + 1) if r < r_max]
+    while dist and dist[-1] * _GROWTH < r_max:
+        dist.append(dist[-1] * _GROWTH)
+    dist.append(r_max)
+    levels, prev = [], 0.0
+    for r in dist:
+        levels.append(max(0, int(math.floor(math.log2(max(1.0, r - prev))))))
+        prev = r
+    return dist, levels
+
+
+def max_pyramid(z, levels, wrap="repeat"):
+    """``[z, max 2x2 of z, ...]`` up to ``levels`` (odd sizes padded by the wrap)."""
+    out = [z]
+    for _ in range(levels):
+        a = out[-1]
+        h, w = a.shape
+        if h < 2 or w < 2:
+            break
+        if h % 2 or w % 2:
+            a = np.pad(a, ((0, h % 2), (0, w % 2)), mode="wrap" if wrap == "repeat" else "edge")
+        out.append(np.maximum(np.maximum(a[0::2, 0::2], a[1::2, 0::2]),
+                              np.maximum(a[0::2, 1::2], a[1::2, 1::2])))
+    return out
+
+
+def _axis_taps(n_full, n_level, level, offset, wrap):
+    """Indices and weights along one axis for a bilinear read of a pyramid level
+    at full-resolution positions ``i + offset`` (texel centres)."""
+    cell = float(1 << level)
+    u = (np.arange(n_full) + offset + 0.5) / cell - 0.5
+    i0 = np.floor(u)
+    frac = (u - i0).astype(np.float32)
+    i0 = i0.astype(np.int64)
+    i1 = i0 + 1
+    if wrap == "repeat":
+        i0 %= n_level
+        i1 %= n_level
+    else:
+        np.clip(i0, 0, n_level - 1, out=i0)
+        np.clip(i1, 0, n_level - 1, out=i1)
+    return i0, i1, frac
+
+
+def _shifted(level_map, level, shape, dy, dx, wrap):
+    """The pyramid level read bilinearly at every texel shifted by (dy, dx) texels."""
+    h, w = shape
+    ly, lx = level_map.shape
+    r0, r1, fy = _axis_taps(h, ly, level, dy, wrap)
+    c0, c1, fx = _axis_taps(w, lx, level, dx, wrap)
+    rows = level_map[r0]
+    rows += (level_map[r1] - rows) * fy[:, None]
+    out = rows[:, c0]
+    out += (rows[:, c1] - out) * fx[None, :]
+    return out
+
+
+def _normals(z, wrap):
+    """Relief normals (central differences, texel units) as ``(n_x, n_y, n_z)`` along
+    columns and rows of the array."""
+    mode = "wrap" if wrap == "repeat" else "edge"
+    p = np.pad(z, 1, mode=mode)
+    gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
+    gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
+    inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
+    return -gx * inv, -gy * inv, inv
+
+
+def _horizon(pyramid, z, phi, dist, levels, radius, wrap):
+    """Largest elevation tangent toward azimuth ``phi`` (-inf where nothing is in range)."""
+    best = np.full(z.shape, -np.inf, np.float32)
+    r2 = np.float32(radius * radius)
+    cy, cx = math.sin(phi), math.cos(phi)
+    for r, level in zip(dist, levels):
+        level = min(level, len(pyramid) - 1)
+        dz = _shifted(pyramid[level], level, z.shape, r * cy, r * cx, wrap)
+        dz -= z
+        reach = dz * dz
+        reach += np.float32(r * r)
+        dz *= np.float32(1.0 / r)
+        dz[reach > r2] = -np.inf
+        np.maximum(best, dz, out=best)
+    return best
+
+
+def _slice_integral(h1, h2, gamma, length):
+    """Cosine-weighted visible part of one slice (see the module docstring)."""
+    lo = gamma - np.float32(0.5 * math.pi)
+    hi = gamma + np.float32(0.5 * math.pi)
+    h1 = np.clip(h1, lo, hi)
+    h2 = np.clip(h2, lo, hi)
+    cg = np.cos(gamma)
+    sg = np.sin(gamma)
+    a = -np.cos(2.0 * h1 - gamma) - np.cos(2.0 * h2 - gamma)
+    a += 2.0 * cg
+    a += 2.0 * (h1 + h2) * sg
+    a *= 0.25 * length
+    return a
+
+
+def check_options(height_scale, texel_size, radius, directions, wrap):
+    """Raise BumpKitError naming the first bad option."""
+    for name, value in (("height scale", height_scale), ("texel size", texel_size)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise BumpKitError(f"{name} must be a finite number (got {value})")
+    if texel_size <= 0:
+        raise BumpKitError(f"texel size must be positive (got {texel_size})")
+    if radius is not None and (not math.isfinite(radius) or radius <= 0):
+        raise BumpKitError(f"radius must be a positive finite number (got {radius})")
+    if int(directions) != directions or directions < 2 or directions % 2:
+        raise BumpKitError(f"directions must be an even number of at least 2 (got {directions})")
+    if wrap not in WRAPS:
+        raise BumpKitError(f"unknown wrap {wrap!r}; use one of {', '.join(WRAPS)}")
+
+
+def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=16, wrap="repeat"):
+    """Ambient occlusion ``(H, W)`` float32 in [0, 1] (1 = open) of a height map.
+
+    Parameters
+    ----------
+    height : ndarray (H, W) float, h in [0, 1], file row order.
+    height_scale : H, object units of a height difference of 1.
+    texel_size : object units one texel spans.
+    radius : AO distance in object units (default 16 texels).
+    directions : azimuths sampled (even; opposite pairs make one slice).
+    wrap : "repeat" | "clamp".
+    """
+    radius = None if radius is None else float(radius)
+    check_options(height_scale, texel_size, radius, directions, wrap)
+    height = np.asarray(height)
+    if height.ndim != 2 or 0 in height.shape:
+        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    if not np.all(np.isfinite(height)):
+        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
+                                "that are not finite")
+    r_tex = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(texel_size)
+    if r_tex < 1.0:
+        raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")
+    z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
+    nx, ny, nz = _normals(z, wrap)
+    dist, levels = sample_distances(r_tex)
+    pyramid = max_pyramid(z, max(levels), wrap)
+    total = np.zeros(z.shape, np.float32)
+    slices = int(directions) // 2
+    for k in range(slices):
+        phi = math.pi * (k + 0.5) / slices
+        up = _horizon(pyramid, z, phi, dist, levels, r_tex, wrap)
+        down = _horizon(pyramid, z, phi + math.pi, dist, levels, r_tex, wrap)
+        # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side h1 = -(pi/2 - elevation).
+        h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+        h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+        nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
+        gamma = np.arctan2(nd, nz)
+        length = np.sqrt(nd * nd + nz * nz)
+        total += _slice_integral(h1, h2, gamma, length)
+    total *= np.float32(1.0 / slices)
+    return np.clip(total, 0.0, 1.0).astype(np.float32)

@@ -1,0 +1,63 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Brute-force ambient occlusion of a height field, the reference of core/ao.
+
+Rays are drawn on a fixed stratified grid of the cosine-weighted hemisphere
+around each texel's normal (central differences) and marched in small steps
+through the bilinear relief; a ray is blocked when it passes under the relief
+closer than the radius. Slow (vectorised over texels only): for small maps.
+"""
+
+import math
+
+import numpy as np
+
+
+def _bilinear(z, y, x, wrap):
+    h, w = z.shape
+    y0 = np.floor(y).astype(np.int64)
+    x0 = np.floor(x).astype(np.int64)
+    fy, fx = y - y0, x - x0
+    if wrap == "repeat":
+        ya, yb, xa, xb = y0 % h, (y0 + 1) % h, x0 % w, (x0 + 1) % w
+    else:
+        ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
+        xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
+    top = z[ya, xa] * (1 - fx) + z[ya, xb] * fx
+    bot = z[yb, xa] * (1 - fx) + z[yb, xb] * fx
+    return top * (1 - fy) + bot * fy
+
+
+def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25):
+    """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel."""
+    z = np.asarray(height, np.float64) * height_scale / texel_size
+    r_tex = radius / texel_size
+    mode = "wrap" if wrap == "repeat" else "edge"
+    p = np.pad(z, 1, mode=mode)
+    gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
+    gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
+    n = np.stack([-gx, -gy, np.ones_like(z)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    # An orthonormal frame around each normal.
+    a = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t, axis=-1, keepdims=True)
+    b = np.cross(n, t)
+    rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
+    visible = np.zeros(z.shape)
+    for i in range(rings):
+        # cosine-weighted: sin(theta)^2 uniform in [0, 1)
+        s = math.sqrt((i + 0.5) / rings)
+        c = math.sqrt(1.0 - s * s)
+        for j in range(sectors):
+            ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
+            d = (t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c)
+            blocked = np.zeros(z.shape, bool)
+            dist = step
+            while dist <= r_tex:
+                px = cols + d[..., 0] * dist
+                py = rows + d[..., 1] * dist
+                pz = z + d[..., 2] * dist
+                blocked |= _bilinear(z, py, px, wrap) > pz + 1e-9
+                dist += step
+            visible += ~blocked
+    return visible / (rings * sectors)
