@@ -10,13 +10,13 @@ import argparse
 import importlib
 import sys
 
-_COMMANDS = ("bake_normal", "tangents", "bake_distance", "compare")
+_COMMANDS = ("bake_normal", "tangents", "bake_distance", "compare", "bake_height", "bake_ao", "bake_curvature")
 
 
 def build_parser():
     parser = argparse.ArgumentParser(
         prog="bumpkit",
-        description="BumpKit: normal, hybrid and distance maps, tangent frames, comparisons.",
+        description="BumpKit: normal, hybrid, height, AO, curvature and distance maps, tangent frames, comparisons.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _COMMANDS:

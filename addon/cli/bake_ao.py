@@ -1,0 +1,77 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Command ``bake-ao``: ambient occlusion maps from height maps.
+
+The cosine-weighted fraction of the hemisphere over the relief (height scale
+H, texel size X, object units) that no relief blocks within the radius, as
+Cycles bakes AO with that AO distance. Batches, summary and exit codes as
+every bake.
+"""
+
+import argparse
+
+from ..core import ao, heightmap
+from .batch import UsageError, run_batch
+from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
+
+SUFFIX = "_ao"
+DEFAULT_BITS = 8
+
+EPILOG = """\
+examples:
+  bake-ao height.png -o ao.png --height-scale 0.05 --texel-size 0.002
+  bake-ao height.png -o ao.png --height-scale 0.05 --texel-size 0.002 --radius 0.1 --directions 32
+  bake-ao *.png --out-dir maps --height-scale 0.02 --texel-size 0.004 --bits 16
+white = open sky (1), black = closed (0); cosine-weighted about the relief's normal.
+exit status: 0 all inputs baked, 1 any input failed, 2 usage error
+"""
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "bake-ao", help="bake ambient occlusion maps from height maps",
+        description="Bake ambient occlusion from height maps: per texel, the cosine-weighted "
+                    "fraction of the hemisphere around the relief's normal not blocked by the "
+                    "relief within --radius (horizon-based over --directions azimuths, a max "
+                    "pyramid for far samples). Matches Cycles' AO bake with AO distance = radius.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
+    add_output_args(p, SUFFIX, DEFAULT_BITS)
+    add_physical_args(p, required=True)
+    p.add_argument("--radius", type=float, default=None, metavar="R",
+                   help=f"AO distance in object units (default {ao.DEFAULT_RADIUS_TEXELS:g} texels)")
+    p.add_argument("--directions", type=int, default=16, metavar="N",
+                   help="azimuths sampled, even (default 16)")
+    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
+                   help="edges: repeat (the relief tiles, default) or clamp (the edge texel extends)")
+    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
+                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    p.set_defaults(func=run, _parser=p)
+    return p
+
+
+def plan(args):
+    check_finite(args, ("height_scale", "texel_size", "radius"))
+    if args.radius is not None and not args.radius > 0:
+        raise UsageError(f"--radius must be positive (got {args.radius})")
+    if args.directions < 2 or args.directions % 2:
+        raise UsageError(f"--directions must be an even number of at least 2 (got {args.directions})")
+    if args.radius is not None and args.radius < args.texel_size:
+        raise UsageError(f"--radius {args.radius} is under one texel ({args.texel_size})")
+    pairs, bits = plan_outputs(args, SUFFIX, DEFAULT_BITS)
+    options = dict(height_scale=args.height_scale, texel_size=args.texel_size, radius=args.radius,
+                   directions=args.directions, wrap=args.wrap, channel=args.channel, bits=bits,
+                   overwrite=args.overwrite)
+    return pairs, options
+
+
+def bake(src, dst, options):
+    """One input: (src, dst, options) -> the one-line result."""
+    from ..io.bake_maps import bake_ao_file
+
+    info = bake_ao_file(src, dst, **options)
+    w, h = info["size"]
+    return f"{w}x{h}, radius {info['radius']:.6g}, mean AO {info['mean']:.3f}, {info['seconds']:.2f} s"
+
+
+def run(args):
+    return run_batch("bake-ao", args, plan, bake)

@@ -1,0 +1,87 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Command ``bake-curvature``: signed mean-curvature (cavity) maps from height maps.
+
+Convex bright, concave dark, flat 0.5: ``0.5 + 0.5 * clip(kappa / K, -1, 1)``
+with kappa the relief's mean curvature in object units^-1 and K the
+curvature that reaches white (``--range``, or the 99th percentile of the map).
+Batches, summary and exit codes as every bake.
+"""
+
+import argparse
+
+from ..core import heightmap
+from .batch import UsageError, run_batch
+from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
+
+SUFFIX = "_curvature"
+DEFAULT_BITS = 8
+
+EPILOG = """\
+examples:
+  bake-curvature height.png -o cavity.png --height-scale 0.05 --texel-size 0.002
+  bake-curvature height.png -o cavity.png --height-scale 0.05 --texel-size 0.002 --blur 0,2,8
+  bake-curvature *.png --out-dir maps --height-scale 0.05 --texel-size 0.002 --range 50
+kappa = mean curvature (k1 + k2) / 2, positive on bumps: a sphere cap of radius R gives 1/R.
+exit status: 0 all inputs baked, 1 any input failed, 2 usage error
+"""
+
+
+def _blurs(text):
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of numbers: {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("give at least one blur radius")
+    return values
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "bake-curvature", help="bake signed mean-curvature (cavity) maps from height maps",
+        description="Bake the signed mean curvature of the relief z = H h (object units) as an "
+                    "image: convex bright, concave dark, 0.5 flat; 0.5 + 0.5 * clip(kappa / K, -1, 1). "
+                    "Several --blur radii give the mean of the scales, each divided by its K.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
+    add_output_args(p, SUFFIX, DEFAULT_BITS)
+    add_physical_args(p, required=True)
+    p.add_argument("--blur", type=_blurs, default=[0.0], metavar="S[,S...]",
+                   help="Gaussian pre-blur radii (sigma, texels), one per scale (default 0: none)")
+    p.add_argument("--range", dest="curvature_range", type=float, default=None, metavar="K",
+                   help="curvature (object units^-1) that maps to white; default: per scale, "
+                        "the 99th percentile of |kappa| (written in the header)")
+    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
+                   help="edges: repeat (tiling, default) or clamp")
+    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
+                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    p.set_defaults(func=run, _parser=p)
+    return p
+
+
+def plan(args):
+    check_finite(args, ("height_scale", "texel_size", "curvature_range"))
+    if args.curvature_range is not None and not args.curvature_range > 0:
+        raise UsageError(f"--range must be positive (got {args.curvature_range})")
+    for s in args.blur:
+        if not s >= 0 or s == float("inf"):
+            raise UsageError(f"--blur radii must be non-negative finite numbers (got {s})")
+    pairs, bits = plan_outputs(args, SUFFIX, DEFAULT_BITS)
+    options = dict(height_scale=args.height_scale, texel_size=args.texel_size, sigmas=tuple(args.blur),
+                   curvature_range=args.curvature_range, wrap=args.wrap, channel=args.channel, bits=bits,
+                   overwrite=args.overwrite)
+    return pairs, options
+
+
+def bake(src, dst, options):
+    """One input: (src, dst, options) -> the one-line result."""
+    from ..io.bake_maps import bake_curvature_file
+
+    info = bake_curvature_file(src, dst, **options)
+    w, h = info["size"]
+    ranges = ", ".join(f"{k:.4g}" for k in info["ranges"])
+    return f"{w}x{h}, K = {ranges} per object unit, {info['seconds']:.2f} s"
+
+
+def run(args):
+    return run_batch("bake-curvature", args, plan, bake)

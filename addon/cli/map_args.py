@@ -1,0 +1,70 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Arguments and planning shared by bake-height, bake-ao and bake-curvature.
+
+Outputs, formats and bit depths work as in bake-normal: ``-o`` for one input
+or ``--out-dir`` for many (``<stem><suffix>.<format>``), PNG 8/16, TIFF
+8/16/32, EXR 16/32; ``--overwrite`` to replace; ``-q`` for no progress.
+"""
+
+import math
+import os
+
+from .bake_normal import EXTENSIONS, FORMAT_BITS
+from .batch import UsageError
+
+
+def add_output_args(p, suffix, default_bits):
+    """-o/--out-dir, --format, --bits, --overwrite, -q."""
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("-o", "--output", metavar="OUT",
+                     help="output file for a single input; the format follows the extension")
+    out.add_argument("--out-dir", metavar="DIR", help=f"write <stem>{suffix}.<ext> into DIR")
+    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
+                   help="file format with --out-dir (default png)")
+    p.add_argument("--bits", type=int, choices=(8, 16, 32), default=None,
+                   help=f"8 or 16-bit integer, or 32 float (default {default_bits}; 32 for EXR; 16 in EXR = half)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+
+
+def add_physical_args(p, required):
+    """--height-scale H and --texel-size X (object units)."""
+    p.add_argument("--height-scale", type=float, required=required, default=None, metavar="H",
+                   help="object units of a height difference of 1 (the Displace modifier's strength)")
+    p.add_argument("--texel-size", type=float, required=required, default=None, metavar="X",
+                   help="object units that one texel spans")
+
+
+def check_finite(args, names):
+    for name in names:
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
+    if getattr(args, "texel_size", None) is not None and not args.texel_size > 0:
+        raise UsageError(f"--texel-size must be positive (got {args.texel_size})")
+
+
+def plan_outputs(args, suffix, default_bits):
+    """``(pairs, bits)``: (input, output) paths and the bit depth; raises UsageError."""
+    if args.output and len(args.inputs) != 1:
+        raise UsageError(f"-o takes exactly one input ({len(args.inputs)} given); use --out-dir for many")
+    if args.output and args.format:
+        raise UsageError("--format is for --out-dir; with -o the format follows the extension")
+    if args.output:
+        ext = os.path.splitext(args.output)[1].lower()
+        fmt = EXTENSIONS.get(ext)
+        if fmt is None:
+            raise UsageError(f"{args.output}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr")
+    else:
+        fmt = args.format or "png"
+    bits = args.bits if args.bits is not None else (32 if fmt == "exr" else default_bits)
+    if bits not in FORMAT_BITS[fmt]:
+        allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
+        raise UsageError(f"{fmt} cannot store --bits {bits} (allowed: {allowed})")
+    if args.output:
+        return [(args.inputs[0], args.output)], bits
+    pairs = []
+    for path in args.inputs:
+        stem = os.path.splitext(os.path.basename(path))[0]
+        pairs.append((path, os.path.join(args.out_dir, f"{stem}{suffix}.{fmt}")))
+    return pairs, bits
