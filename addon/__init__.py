@@ -20,6 +20,7 @@ _MODULES = (
     "ops.material",
     "ops.distance",
     "ops.compare",
+    "ops.bake_maps",
     "ui.panels",
     "ui.menus",
     "cli.blender",

@@ -9,7 +9,9 @@ is not blocked by the relief within ``radius`` object units:
     AO(p) = (1 / pi) * integral over the hemisphere of V(p, w) max(0, n . w) dw,
 
 1 fully open, 0 closed. It is the quantity Cycles bakes as AO: rays drawn
-cosine-weighted about the shading normal, blocked by geometry closer than the
+cosine-weighted about the shading normal (here the normal of the smooth-shaded
+grid with one vertex per texel that the Displace modifier makes: each texel's
+four quads averaged, which tilts less than central differences on rough maps), blocked by geometry closer than the
 world's AO distance (``world.light_settings.distance`` = ``radius``).
 
 In a height field everything below the horizon is blocked, so the integral
@@ -25,8 +27,10 @@ with ``h_i`` clipped to ``g +- pi/2`` (the normal's hemisphere), and AO is the
 mean of ``a`` over ``directions / 2`` slices (each slice covers two opposite
 directions).
 
-The horizon in a direction is the largest elevation ``(z(p + r d) - z(p)) / r``
-of samples whose 3-D distance ``sqrt(r^2 + dz^2)`` is within the radius. The
+The horizon in a direction is the largest elevation tangent ``(z(p + r d) - z(p)) / r``
+of the samples, each capped at ``sqrt(R^2 - r^2) / r``: a ray at elevation ``e``
+reaches the sample's column at distance ``r / cos(e)``, so a tall occluder
+blocks only the rays that meet it within the radius, as in Cycles. The
 samples are at half a texel, every texel up to 4 texels, then spaced 30 % apart up to the
 radius; a sample spaced ``s`` texels from the previous one reads a max
 pyramid (each level the maximum of 2 x 2 texels of the one below) at the
@@ -107,30 +111,39 @@ def _shifted(level_map, level, shape, dy, dx, wrap):
     return out
 
 
-def _normals(z, wrap):
-    """Relief normals (central differences, texel units) as ``(n_x, n_y, n_z)`` along
-    columns and rows of the array."""
+def relief_normals(z, wrap):
+    """Relief normals ``(n_x, n_y, n_z)`` along columns and rows of the array:
+    those of a smooth-shaded mesh with one vertex per texel (the Displace
+    modifier's grid): each quad's normal from its two diagonals, normalised,
+    and the four quads around a vertex averaged (their corner angles are near
+    equal on a grid)."""
     mode = "wrap" if wrap == "repeat" else "edge"
     p = np.pad(z, 1, mode=mode)
-    gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
-    gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
-    inv = 1.0 / np.sqrt(1.0 + gx * gx + gy * gy)
-    return -gx * inv, -gy * inv, inv
+    # Quads between texel centres (H + 1, W + 1): corners a b / c d.
+    a, b, c, d = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    qx = 0.5 * ((b - a) + (d - c))
+    qy = 0.5 * ((c - a) + (d - b))
+    inv = 1.0 / np.sqrt(1.0 + qx * qx + qy * qy)
+    fx, fy, fz = -qx * inv, -qy * inv, inv
+    def around(f):
+        return f[:-1, :-1] + f[:-1, 1:] + f[1:, :-1] + f[1:, 1:]
+    nx, ny, nz = around(fx), around(fy), around(fz)
+    inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx * inv, ny * inv, nz * inv
 
 
 def _horizon(pyramid, z, phi, dist, levels, radius, wrap):
     """Largest elevation tangent toward azimuth ``phi`` (-inf where nothing is in range)."""
     best = np.full(z.shape, -np.inf, np.float32)
-    r2 = np.float32(radius * radius)
     cy, cx = math.sin(phi), math.cos(phi)
     for r, level in zip(dist, levels):
         level = min(level, len(pyramid) - 1)
         dz = _shifted(pyramid[level], level, z.shape, r * cy, r * cx, wrap)
         dz -= z
-        reach = dz * dz
-        reach += np.float32(r * r)
         dz *= np.float32(1.0 / r)
-        dz[reach > r2] = -np.inf
+        # A ray at elevation e passes this sample at distance r / cos(e): it is
+        # blocked only while that is within the radius, tan(e) <= sqrt(R^2 - r^2) / r.
+        np.minimum(dz, np.float32(math.sqrt(max(radius * radius - r * r, 0.0)) / r), out=dz)
         np.maximum(best, dz, out=best)
     return best
 
@@ -189,7 +202,7 @@ def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=
     if r_tex < 1.0:
         raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")
     z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
-    nx, ny, nz = _normals(z, wrap)
+    nx, ny, nz = relief_normals(z, wrap)
     dist, levels = sample_distances(r_tex)
     pyramid = max_pyramid(z, max(levels), wrap)
     total = np.zeros(z.shape, np.float32)

@@ -25,6 +25,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
 
 from ..ops import jobs
 from . import preferences
+from .bake_maps import draw_bake_maps
 from ..core.errors import BumpKitError
 
 TECHNIQUES = (
@@ -253,6 +254,7 @@ def draw_bumpkit(layout, context):
     box.prop(s, "slices")
     _button(box, "bumpkit.bake_distance_map", "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
             image=height_name, slices=s.slices, overwrite=s.overwrite)
+    draw_bake_maps(box, context)
 
     box = layout.box()
     box.label(text="Mesh", icon="MESH_DATA")

@@ -46,9 +46,29 @@ def test_matches_brute_force(wrap, maker, scale):
     n = 40
     h = maker(n, seed=7)
     got = ao.ambient_occlusion(h, scale, 1.0 / n, radius=6.0 / n, directions=16, wrap=wrap)
-    ref = brute_force_ao(h, scale, 1.0 / n, 6.0 / n, wrap, rings=8, sectors=32, step=0.3)
+    normals = ao.relief_normals(h * (scale * n), wrap)
+    ref = brute_force_ao(h, scale, 1.0 / n, 6.0 / n, wrap, rings=8, sectors=32, step=0.3, normals=normals)
     assert ref.mean() < 0.97  # the relief does occlude
     assert psnr(got, ref) > 30.0
+
+
+def test_mesh_normals_are_the_grid_mesh_vertex_normals():
+    # The average of the four quads' normals around a vertex, each from its diagonals.
+    rng = np.random.default_rng(3)
+    z = rng.random((6, 7)) * 2.0
+    nx, ny, nz = ao.relief_normals(z, "repeat")
+    r, c = 3, 4
+    acc = np.zeros(3)
+    for dr in (-1, 0):
+        for dc in (-1, 0):
+            a, b = z[r + dr, c + dc], z[r + dr, c + dc + 1]
+            cc, d = z[r + dr + 1, c + dc], z[r + dr + 1, c + dc + 1]
+            d1 = np.array([1.0, 1.0, d - a])
+            d2 = np.array([-1.0, 1.0, cc - b])
+            f = np.cross(d1, d2)
+            acc += f / np.linalg.norm(f) * np.sign(f[2])
+    acc /= np.linalg.norm(acc)
+    assert np.allclose([nx[r, c], ny[r, c], nz[r, c]], acc, atol=1e-6)
 
 
 def test_large_radius_stays_cheap_and_consistent():

@@ -27,15 +27,22 @@ def _bilinear(z, y, x, wrap):
     return top * (1 - fy) + bot * fy
 
 
-def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25):
-    """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel."""
+def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25,
+                   normals=None):
+    """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel.
+
+    ``normals``: ``(n_x, n_y, n_z)`` arrays to weight by (default: central differences).
+    """
     z = np.asarray(height, np.float64) * height_scale / texel_size
     r_tex = radius / texel_size
-    mode = "wrap" if wrap == "repeat" else "edge"
-    p = np.pad(z, 1, mode=mode)
-    gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
-    gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
-    n = np.stack([-gx, -gy, np.ones_like(z)], axis=-1)
+    if normals is None:
+        mode = "wrap" if wrap == "repeat" else "edge"
+        p = np.pad(z, 1, mode=mode)
+        gx = 0.5 * (p[1:-1, 2:] - p[1:-1, :-2])
+        gy = 0.5 * (p[2:, 1:-1] - p[:-2, 1:-1])
+        n = np.stack([-gx, -gy, np.ones_like(z)], axis=-1)
+    else:
+        n = np.stack([np.asarray(c, np.float64) for c in normals], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     # An orthonormal frame around each normal.
     a = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))

@@ -1,0 +1,44 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""core/ao against Cycles' own AO bake of the Displace-modifier relief of the same map.
+
+The relief (one vertex per texel, Displace modifier, the map repeating
+around the tile) is baked by ``bpy.ops.object.bake(type='AO')`` with the
+world's AO distance = the radius; BumpKit's AO of the same map, height scale,
+texel size and radius must agree with it (PSNR over the tile, the bake's
+1-texel edge left out; Cycles' noise at 256 samples alone limits it to about
+35 dB).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.core import ao
+
+from cycles_ao import cycles_ao
+from relief_maps import scanned, smooth_noise
+
+
+def psnr(a, b):
+    return -20.0 * math.log10(float(np.sqrt(np.mean((a - b) ** 2))))
+
+
+@pytest.mark.parametrize("maker,height_scale", [(smooth_noise, 0.25), (scanned, 0.12)])
+def test_ao_matches_cycles_bake(clean_blender, maker, height_scale):
+    n = 48
+    texel = 2.0 / n
+    radius = 6 * texel
+    h = maker(n, seed=3).astype(np.float32)
+    baked, _seconds, z_error = cycles_ao(h, height_scale, texel, radius, samples=256)
+    assert z_error < 1e-5  # the Displace modifier put every vertex at z = H h
+    ours = ao.ambient_occlusion(h, height_scale, texel, radius=radius, directions=16)
+    inner = (slice(1, -1), slice(1, -1))
+    assert baked[inner].mean() < 0.97  # the relief does occlude
+    assert psnr(ours[inner], baked[inner]) >= 30.0
+    assert abs(float((ours - baked)[inner].mean())) < 0.01
+    # Orientation: the same map flipped upside down is clearly worse.
+    assert psnr(ours[::-1][inner], baked[inner]) < psnr(ours[inner], baked[inner]) - 4.0
+    # A radius twice as long is measurably darker in both.
+    longer = ao.ambient_occlusion(h, height_scale, texel, radius=2 * radius)
+    assert longer[inner].mean() < ours[inner].mean() - 0.005
