@@ -29,6 +29,11 @@ AO_DEFAULTS = dict(radius=None, directions=16, wrap="repeat", bits=8)
 CURVATURE_DEFAULTS = dict(sigmas=(0.0,), curvature_range=None, wrap="repeat", bits=8)
 
 
+def _text(meta):
+    """Header values as text: PNG's text chunks keep strings only (numbers would be dropped)."""
+    return {k: (f"{v:.9g}" if isinstance(v, float) else str(v)) for k, v in meta.items()}
+
+
 def _options(defaults, options):
     unknown = set(options) - set(defaults)
     if unknown:
@@ -80,7 +85,7 @@ def height_metadata(res, opts):
     for key in ("method", "wrap", "convention", "hybrid", "fit"):
         meta[f"bumpkit:{key}"] = str(opts[key])
     meta["bumpkit:invert"] = int(bool(opts["invert"]))
-    return meta
+    return _text(meta)
 
 
 def bake_height_file(in_path, out_path, *, overwrite=False, strength=None, height_scale=None,
@@ -114,10 +119,10 @@ def bake_height_file(in_path, out_path, *, overwrite=False, strength=None, heigh
 
 
 def ao_metadata(height_scale, texel_size, radius, opts):
-    return {"Software": "BumpKit", "bumpkit:map": "ambient occlusion", "bumpkit:height_scale": float(height_scale),
+    return _text({"Software": "BumpKit", "bumpkit:map": "ambient occlusion", "bumpkit:height_scale": float(height_scale),
             "bumpkit:texel_size": float(texel_size), "bumpkit:radius": float(radius),
             "bumpkit:directions": int(opts["directions"]), "bumpkit:wrap": str(opts["wrap"]),
-            "bumpkit:weighting": "cosine"}
+            "bumpkit:weighting": "cosine"})
 
 
 def effective_radius(radius, texel_size):
@@ -147,12 +152,12 @@ def bake_ao_file(in_path, out_path, *, height_scale, texel_size, channel=None, o
 
 
 def curvature_metadata(height_scale, texel_size, ranges, opts):
-    return {"Software": "BumpKit", "bumpkit:map": "mean curvature", "bumpkit:height_scale": float(height_scale),
+    return _text({"Software": "BumpKit", "bumpkit:map": "mean curvature", "bumpkit:height_scale": float(height_scale),
             "bumpkit:texel_size": float(texel_size),
             "bumpkit:blur_texels": ",".join(f"{s:g}" for s in opts["sigmas"]),
             "bumpkit:curvature_range": ",".join(f"{k:.6g}" for k in ranges),
             "bumpkit:mapping": "0.5 + 0.5 * clip(mean(kappa_i / K_i), -1, 1); kappa > 0 convex",
-            "bumpkit:wrap": str(opts["wrap"])}
+            "bumpkit:wrap": str(opts["wrap"])})
 
 
 def bake_curvature_file(in_path, out_path, *, height_scale, texel_size, channel=None, overwrite=False,
