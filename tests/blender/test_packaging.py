@@ -761,6 +761,9 @@ every option of every command is here.
 """
 
 CLI_COMMANDS = (("bake-normal", "Bake normal or hybrid maps"), ("bake-distance", "Bake distance-map atlases"),
+                ("bake-height", "Integrate normal maps back into height maps"),
+                ("bake-ao", "Bake ambient occlusion maps"),
+                ("bake-curvature", "Bake curvature (cavity) maps"),
                 ("tangents", "Tangent frames in a .blend"),
                 ("compare", "Comparison renders against the Displace modifier"))
 
@@ -773,6 +776,11 @@ python -m addon bake-normal samples/bricks.png -o out/bricks_normal.png --height
 python -m addon bake-normal samples/*.png --out-dir out/maps --hybrid alpha --format tif --bits 16
 # distance atlas with 16 slices
 python -m addon bake-distance samples/rivets.png -o out/rivets_distance.png --slices 16
+# the way back: the normal map integrated into the height (same options as the bake)
+python -m addon bake-height out/bricks_normal.png -o out/bricks_height.png --height-scale 0.06 --texel-size 0.00390625
+# ambient occlusion (as Cycles bakes it from the displaced mesh) and a two-scale cavity map
+python -m addon bake-ao samples/bricks.png -o out/bricks_ao.png --height-scale 0.06 --texel-size 0.00390625 --radius 0.06
+python -m addon bake-curvature samples/bricks.png -o out/bricks_cavity.png --height-scale 0.06 --texel-size 0.00390625 --blur 0,3
 # tangents written into a new .blend
 python -m addon tangents scene.blend --object Plane --method LENGYEL --space TEXTURE -o scene_tangents.blend
 # small comparison, Cycles, three view angles
