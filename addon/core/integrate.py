@@ -87,6 +87,35 @@ def slopes_from_normals(normals, strength=1.0, invert=False):
     return normals[:, :, 0] * q, normals[:, :, 1] * q
 
 
+def slopes_from_codes(codes, strength=1.0, invert=False, convention="opengl"):
+    """Slopes ``(b_s, b_t)`` float32 straight from integer codes ``(H, W, >=3)``.
+
+    The same as decoding then :func:`slopes_from_normals`, in fewer passes: a
+    slope is a ratio ``-n_x / (k n_z)``, so neither the decode's scale nor the
+    normalisation is needed: ``n ~ code - top / 2``. The code that holds
+    ``n = 0`` (128, 32768) is read as exactly 0 in x and y, as in
+    :func:`decode_normals`; ``n_z`` is taken as at least 1e-3 of unit length.
+    """
+    strength = float(strength)
+    if not np.isfinite(strength) or strength == 0.0:
+        raise BumpKitError(f"strength must be finite and non-zero (got {strength})")
+    top = 255.0 if codes.dtype == np.uint8 else 65535.0
+    zero = 128 if codes.dtype == np.uint8 else 32768
+    half = np.float32(top / 2.0)
+    q = np.subtract(codes[:, :, 2], half, dtype=np.float32)
+    np.maximum(q, np.float32(_MIN_NZ * top / 2.0), out=q)
+    scale = (1.0 if invert else -1.0) / strength
+    np.divide(np.float32(scale), q, out=q)
+    out = []
+    for ch, sign in ((0, 1.0), (1, -1.0 if convention == "directx" else 1.0)):
+        c = codes[:, :, ch]
+        b = np.subtract(c, half, dtype=np.float32)
+        b[c == zero] = 0.0
+        b *= q if sign > 0 else -q
+        out.append(b)
+    return out[0], out[1]
+
+
 def _pad(a, wrap, odd_axis, method):
     """``a`` padded by one texel each side, as the slope's extension demands.
 
@@ -290,7 +319,7 @@ def integrate_slopes(bs, bt, method="central", wrap="repeat", damping=None):
         coef *= _inverse_transfer(method, np.pi * np.arange(h) / h, np.pi * np.arange(w) / w, damping)
         height = _idct(_idct(coef, 0), 1)
         del coef
-    height -= height.mean()
+    # The mean's frequency is 0 above: the result has mean zero already.
     return height
 
 
@@ -362,9 +391,13 @@ def height_from_normals(pixels, strength=1.0, method="central", wrap="repeat", i
     relief's extent in those units).
     """
     check_options(method, wrap, convention, hybrid, fit)
-    normals = decode_normals(pixels, convention, hybrid)
-    bs, bt = slopes_from_normals(normals, strength, invert)
-    del normals
+    pixels = np.asarray(pixels)
+    if hybrid != "blue" and pixels.dtype in (np.uint8, np.uint16) and pixels.ndim == 3 and pixels.shape[2] >= 3:
+        bs, bt = slopes_from_codes(pixels, strength, invert, convention)
+    else:
+        normals = decode_normals(pixels, convention, hybrid)
+        bs, bt = slopes_from_normals(normals, strength, invert)
+        del normals
     g = integrate_slopes(bs, bt, method, wrap)
     del bs, bt
     height, scale, span = fit_height(g, fit)

@@ -129,3 +129,14 @@ def test_refusals():
     bad[1, 1, 0] = np.nan
     with pytest.raises(InvalidImageError, match="not finite"):
         ig.height_from_normals(bad)
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+@pytest.mark.parametrize("convention", hm.CONVENTIONS)
+def test_code_path_equals_decode_path(bits, convention):
+    h = sharp_steps(40, seed=8)
+    enc = hm.bake_normal_map(h.astype(np.float32), strength=7, bits=bits, convention=convention)
+    fast = ig.slopes_from_codes(enc, 7.0, False, convention)
+    slow = ig.slopes_from_normals(ig.decode_normals(enc, convention), 7.0, False)
+    for a, b in zip(fast, slow):
+        assert np.abs(a - b).max() < 1e-5
