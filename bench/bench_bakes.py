@@ -52,7 +52,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--size", type=int, default=4096)
     ap.add_argument("--ao-size", type=int, default=1024)
-    ap.add_argument("--samples", type=int, default=64)
+    ap.add_argument("--samples", type=int, default=128)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-cycles", action="store_true")
     args = ap.parse_args()
@@ -76,7 +76,7 @@ def main():
     texel = 2.0 / m
     hs = smooth_noise(m, seed=2).astype(np.float32)
     radius = 16 * texel
-    t_ao, ours = best_of(lambda: ao.ambient_occlusion(hs, 0.05 * m / 128, texel, radius=radius), 1)
+    t_ao, ours = best_of(lambda: ao.ambient_occlusion(hs, 0.1, texel, radius=radius), 1)
     res["ao_s"] = t_ao
     t_fft_m, _ = best_of(lambda: fft_round_trip(hs), args.repeat)
     res["ao_vs_fft"] = t_ao / t_fft_m
@@ -93,7 +93,7 @@ def main():
         from cycles_ao import cycles_ao
 
         bpy.ops.wm.read_factory_settings(use_empty=True)
-        baked, t_cy, _z = cycles_ao(hs, 0.05 * m / 128, texel, radius, samples=args.samples)
+        baked, t_cy, _z = cycles_ao(hs, 0.1, texel, radius, samples=args.samples)
         inner = (slice(1, -1), slice(1, -1))
         psnr = -20 * math.log10(float(np.sqrt(np.mean((ours[inner] - baked[inner]) ** 2))))
         res.update(cycles_s=t_cy, cycles_samples=args.samples, ao_vs_cycles=t_ao / t_cy, ao_psnr_vs_cycles=psnr)

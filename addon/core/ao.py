@@ -32,10 +32,11 @@ of the samples, each capped at ``sqrt(R^2 - r^2) / r``: a ray at elevation ``e``
 reaches the sample's column at distance ``r / cos(e)``, so a tall occluder
 blocks only the rays that meet it within the radius, as in Cycles. The
 samples are at half a texel, every texel up to 4 texels, then spaced 30 % apart up to the
-radius; a sample spaced ``s`` texels from the previous one reads a max
-pyramid (each level the maximum of 2 x 2 texels of the one below) at the
-level whose cells are no larger than ``s``, so that a thin ridge between two
-far samples still blocks. The cost grows with the logarithm of the radius.
+radius; a sample spaced ``s`` texels from the previous one reads the
+relief's maximum over a window of ``2^L`` texels (``2^L <= s``) centred on it,
+so that a thin ridge between two far samples still blocks (a max pyramid kept
+at full resolution, so that every read is a shifted view of one padded array,
+bilinear between texels). The cost grows with the logarithm of the radius.
 Edges: ``repeat`` (the relief tiles) or ``clamp`` (the edge texel extends).
 """
 
@@ -49,6 +50,7 @@ WRAPS = ("repeat", "clamp")
 DEFAULT_RADIUS_TEXELS = 16.0
 _DENSE = 4        # every texel up to this distance
 _GROWTH = 1.3     # then each sample 30 % farther than the last
+_BLOCK_TEXELS = 1 << 15
 
 
 def sample_distances(radius_texels):
@@ -65,49 +67,44 @@ def sample_distances(radius_texels):
     return dist, levels
 
 
-def max_pyramid(z, levels, wrap="repeat"):
-    """``[z, max 2x2 of z, ...]`` up to ``levels`` (odd sizes padded by the wrap)."""
-    out = [z]
-    for _ in range(levels):
-        a = out[-1]
-        h, w = a.shape
-        if h < 2 or w < 2:
-            break
-        if h % 2 or w % 2:
-            a = np.pad(a, ((0, h % 2), (0, w % 2)), mode="wrap" if wrap == "repeat" else "edge")
-        out.append(np.maximum(np.maximum(a[0::2, 0::2], a[1::2, 0::2]),
-                              np.maximum(a[0::2, 1::2], a[1::2, 1::2])))
+def window_maxima(z, levels, margin, wrap="repeat"):
+    """``[m_0, m_1, ...]``: ``m_L[j]`` is the maximum of the padded relief over the
+    ``2^L x 2^L`` window starting at padded index ``j`` (``m_0`` the padded relief).
+
+    The relief is padded by ``margin`` texels on every side (periodically for
+    repeat, by the edge texel for clamp), so that every read below is a view.
+    A level is the level below maxed with itself shifted by half its window
+    (van Herk's doubling), per axis.
+    """
+    base = np.pad(np.asarray(z, np.float32), margin, mode="wrap" if wrap == "repeat" else "edge")
+    out = [base]
+    for level in range(1, levels + 1):
+        s = 1 << (level - 1)
+        m = out[-1]
+        m = np.maximum(m[:, :-s], m[:, s:])
+        m = np.maximum(m[:-s, :], m[s:, :])
+        out.append(m)
     return out
 
 
-def _axis_taps(n_full, n_level, level, offset, wrap):
-    """Indices and weights along one axis for a bilinear read of a pyramid level
-    at full-resolution positions ``i + offset`` (texel centres)."""
-    cell = float(1 << level)
-    u = (np.arange(n_full) + offset + 0.5) / cell - 0.5
-    i0 = np.floor(u)
-    frac = (u - i0).astype(np.float32)
-    i0 = i0.astype(np.int64)
-    i1 = i0 + 1
-    if wrap == "repeat":
-        i0 %= n_level
-        i1 %= n_level
-    else:
-        np.clip(i0, 0, n_level - 1, out=i0)
-        np.clip(i1, 0, n_level - 1, out=i1)
-    return i0, i1, frac
-
-
-def _shifted(level_map, level, shape, dy, dx, wrap):
-    """The pyramid level read bilinearly at every texel shifted by (dy, dx) texels."""
-    h, w = shape
-    ly, lx = level_map.shape
-    r0, r1, fy = _axis_taps(h, ly, level, dy, wrap)
-    c0, c1, fx = _axis_taps(w, lx, level, dx, wrap)
-    rows = level_map[r0]
-    rows += (level_map[r1] - rows) * fy[:, None]
-    out = rows[:, c0]
-    out += (rows[:, c1] - out) * fx[None, :]
+def _shifted(maxima, level, rows, w, margin, dy, dx):
+    """The level-``level`` maxima read bilinearly at the window centred on
+    (row + dy, col + dx) of every texel of the rows ``rows = (start, end)``: four
+    views of the padded map, no gathers."""
+    h = rows[1] - rows[0]
+    m = maxima[level]
+    half = 0.5 * ((1 << level) - 1)
+    y, x = dy - half, dx - half
+    iy, ix = math.floor(y), math.floor(x)
+    fy, fx = np.float32(y - iy), np.float32(x - ix)
+    r0, c0 = margin + iy + rows[0], margin + ix
+    top = m[r0:r0 + h, c0:c0 + w]
+    out = top + fx * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
+    bot = m[r0 + 1:r0 + 1 + h, c0:c0 + w]
+    bot = bot + fx * (m[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] - bot)
+    bot -= out
+    bot *= fy
+    out += bot
     return out
 
 
@@ -132,13 +129,13 @@ def relief_normals(z, wrap):
     return nx * inv, ny * inv, nz * inv
 
 
-def _horizon(pyramid, z, phi, dist, levels, radius, wrap):
-    """Largest elevation tangent toward azimuth ``phi`` (-inf where nothing is in range)."""
+def _horizon(maxima, margin, z, rows, phi, dist, levels, radius):
+    """Largest elevation tangent toward azimuth ``phi`` of the texels of ``z``
+    (the block of rows ``rows``; -inf where nothing is in range)."""
     best = np.full(z.shape, -np.inf, np.float32)
     cy, cx = math.sin(phi), math.cos(phi)
     for r, level in zip(dist, levels):
-        level = min(level, len(pyramid) - 1)
-        dz = _shifted(pyramid[level], level, z.shape, r * cy, r * cx, wrap)
+        dz = _shifted(maxima, level, rows, z.shape[1], margin, r * cy, r * cx)
         dz -= z
         dz *= np.float32(1.0 / r)
         # A ray at elevation e passes this sample at distance r / cos(e): it is
@@ -204,19 +201,28 @@ def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=
     z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
     nx, ny, nz = relief_normals(z, wrap)
     dist, levels = sample_distances(r_tex)
-    pyramid = max_pyramid(z, max(levels), wrap)
+    top = max(levels)
+    margin = int(math.ceil(r_tex)) + (1 << top) + 2
+    maxima = window_maxima(z, top, margin, wrap)
     total = np.zeros(z.shape, np.float32)
     slices = int(directions) // 2
-    for k in range(slices):
-        phi = math.pi * (k + 0.5) / slices
-        up = _horizon(pyramid, z, phi, dist, levels, r_tex, wrap)
-        down = _horizon(pyramid, z, phi + math.pi, dist, levels, r_tex, wrap)
-        # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side h1 = -(pi/2 - elevation).
-        h2 = np.float32(0.5 * math.pi) - np.arctan(up)
-        h1 = np.arctan(down) - np.float32(0.5 * math.pi)
-        nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
-        gamma = np.arctan2(nd, nz)
-        length = np.sqrt(nd * nd + nz * nz)
-        total += _slice_integral(h1, h2, gamma, length)
+    # Blocks of rows small enough that every pass of a sample stays in the
+    # cache (measured 2.5x faster at 1024^2 than whole-image passes).
+    step = max(1, _BLOCK_TEXELS // z.shape[1])
+    for r0 in range(0, z.shape[0], step):
+        rows = (r0, min(z.shape[0], r0 + step))
+        zb = z[rows[0]:rows[1]]
+        for k in range(slices):
+            phi = math.pi * (k + 0.5) / slices
+            up = _horizon(maxima, margin, zb, rows, phi, dist, levels, r_tex)
+            down = _horizon(maxima, margin, zb, rows, phi + math.pi, dist, levels, r_tex)
+            # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side -(pi/2 - elevation).
+            h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+            h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+            bx, by, bz = nx[rows[0]:rows[1]], ny[rows[0]:rows[1]], nz[rows[0]:rows[1]]
+            nd = bx * np.float32(math.cos(phi)) + by * np.float32(math.sin(phi))
+            gamma = np.arctan2(nd, bz)
+            length = np.sqrt(nd * nd + bz * bz)
+            total[rows[0]:rows[1]] += _slice_integral(h1, h2, gamma, length)
     total *= np.float32(1.0 / slices)
     return np.clip(total, 0.0, 1.0).astype(np.float32)
