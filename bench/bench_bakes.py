@@ -55,9 +55,16 @@ def main():
     ap.add_argument("--samples", type=int, default=128)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-cycles", action="store_true")
+    ap.add_argument("--ao-only", action="store_true", help="skip the integration part")
     args = ap.parse_args()
     res = {"size": args.size}
+    if not args.ao_only:
+        integrate_part(args, res)
+    ao_part(args, res)
+    save("bench_bakes", res)
 
+
+def integrate_part(args, res):
     n = args.size
     h = smooth_noise(n, seed=1).astype(np.float32)
     enc = heightmap.bake_normal_map(h, strength=8.0, bits=16)
@@ -72,6 +79,8 @@ def main():
     res["round_trip_rmse_1024_16bit"] = round_trip_errors(1024)
     print("round trip RMSE (height range 1):", res["round_trip_rmse_1024_16bit"])
 
+
+def ao_part(args, res):
     m = args.ao_size
     texel = 2.0 / m
     hs = smooth_noise(m, seed=2).astype(np.float32)
@@ -95,11 +104,18 @@ def main():
         bpy.ops.wm.read_factory_settings(use_empty=True)
         baked, t_cy, _z = cycles_ao(hs, 0.1, texel, radius, samples=args.samples)
         inner = (slice(1, -1), slice(1, -1))
-        psnr = -20 * math.log10(float(np.sqrt(np.mean((ours[inner] - baked[inner]) ** 2))))
-        res.update(cycles_s=t_cy, cycles_samples=args.samples, ao_vs_cycles=t_ao / t_cy, ao_psnr_vs_cycles=psnr)
+        mse = float(np.mean((ours[inner] - baked[inner]) ** 2))
+        psnr = -10 * math.log10(mse)
+        # Each Cycles sample is a 0/1 visibility: its noise variance is p (1 - p) / S.
+        # Taking it out of the MSE gives the PSNR against a noise-free bake.
+        p = baked[inner].astype(np.float64)
+        noise = float(np.mean(p * (1 - p))) / args.samples
+        clean = -10 * math.log10(max(mse - noise, 1e-12))
+        floor = -10 * math.log10(max(noise, 1e-12))
+        res.update(cycles_s=t_cy, cycles_samples=args.samples, ao_vs_cycles=t_ao / t_cy, ao_psnr_vs_cycles=psnr,
+                   ao_psnr_vs_noise_free_cycles=clean, cycles_noise_psnr_floor=floor)
         print(f"Cycles AO bake {m}^2, {args.samples} samples: {t_cy:.1f} s; ours {t_ao / t_cy:.3f}x, "
-              f"PSNR {psnr:.1f} dB")
-    save("bench_bakes", res)
+              f"PSNR {psnr:.1f} dB (Cycles' own noise alone: {floor:.1f} dB; without it: {clean:.1f} dB)")
 
 
 if __name__ == "__main__":
