@@ -12,7 +12,7 @@ breaks loudly); the technique's options shown and passed to
 ``bumpkit.setup_material`` are those its row of the technique table uses
 (``addon/techniques.py``), so what the panel draws is what it builds. Bakes
 of normal and hybrid maps, tangents on many objects and the comparison run
-through ``bumpkit.run_job`` (addon/jobs.py) for a progress bar and Esc.
+through ``bumpkit.run_job`` (addon/ops/jobs.py) for a progress bar and Esc.
 
 This module also registers ``jobs`` (not in the package's module list).
 """
@@ -24,6 +24,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
                        StringProperty)
 
 from .. import techniques
+from .bake_maps import draw_bake_maps
 from ..core.errors import BumpKitError
 from ..ops import jobs
 from ..ops.bake import BUMPKIT_OT_bake_normal_map
@@ -209,6 +210,7 @@ def draw_bumpkit(layout, context):
     box.prop(s, "slices")
     _button(box, BUMPKIT_OT_bake_distance_map.bl_idname, "Bake Distance Map", "MOD_DISPLACE", no_height, exec_now=True,
             image=height_name, slices=s.slices, overwrite=s.overwrite)
+    draw_bake_maps(box, context)
 
     box = layout.box()
     box.label(text="Mesh", icon="MESH_DATA")
