@@ -18,7 +18,7 @@ from ..core.errors import BumpKitError
 from ..core import ao as core_ao
 from ..core import curvature as core_curvature
 from ..io import bake_maps, imageio
-from .bake import height_of_image
+from ..blender.images import height_of_image
 
 _PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
 _WRAPS = [("repeat", "Repeat", "The map tiles"), ("clamp", "Clamp", "The edge texel extends (free edges)")]
