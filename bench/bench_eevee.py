@@ -3,7 +3,9 @@
 
 Each technique runs in its own fresh process (bench/scale_driver.py): Eevee's
 shader compile cache lives in the process, so a second material in the same
-process would find parts of its work done. In each process: a render
+process would find parts of its work done; the GL drivers' on-disk shader
+caches (Mesa's, NVIDIA's) are switched off in the render processes unless
+``--shader-cache``, so every first render is a cold compile. In each process: a render
 with the plane hidden (Eevee's own start-up: GL context, engine and world
 shaders; reported, not counted), then the material is built, then the first
 render (the material's shader compile plus one render) and ``--repeat``
@@ -52,6 +54,8 @@ def parse_args(argv):
     p.add_argument("--min-steps", type=int, default=8)
     p.add_argument("--refine-steps", type=int, default=6)
     p.add_argument("--max-displace-gb", type=float, default=12.0)
+    p.add_argument("--shader-cache", action="store_true",
+                   help="let the GL driver use its on-disk shader cache (default: disabled, a cold compile)")
     p.add_argument("--timeout", type=int, default=1800, help="seconds per render process")
     p.add_argument("--out", default=DEFAULT_OUT, help="output prefix: PREFIX.json and PREFIX.md")
     args = p.parse_args(argv)
@@ -89,7 +93,8 @@ def run(args):
             jobs.append((tiling, sc.GEOMETRY))
     for tiling, tech in jobs:
         load = sc.load_average()
-        res = sc.run_driver("render", _cfg(args, folder, blend, tiling, tech), args.timeout)
+        res = sc.run_driver("render", _cfg(args, folder, blend, tiling, tech), args.timeout,
+                            env=None if args.shader_cache else sc.NO_DISK_SHADER_CACHE)
         res.update(technique=tech, tiling=tiling, load_before=load,
                    compile_seconds=res["first_render_seconds"] - res["render_seconds"])
         rows.append(res)
@@ -109,7 +114,8 @@ def markdown(args, rows, info):
     lines = [f"Measured {info['date_utc']} on {info['cores']} x {info['cpu']}, {info['memory_gb']} GB, "
              f"GL renderer: {gpu} (load average {info['load_start']} at the start, {info['load_end']} at the end). "
              f"Eevee, {w} x {h} px, {args.samples} samples, {args.size} map, H = {args.height_scale}, steps "
-             f"{args.steps}; one process per row. First render = the material's shader compile plus one render "
+             f"{args.steps}; one process per row, "
+             f"{'driver shader cache on' if args.shader_cache else 'no on-disk shader cache'}. First render = the material's shader compile plus one render "
              f"(Eevee's own start-up excluded); warm = best of {args.repeat}; compile = first - warm.\n\n",
              "| technique | tiling | vertices | Eevee start-up s | first render s | warm render s | compile s "
              f"| first / {BASELINE} | warm / {BASELINE} |\n", "|---" * 9 + "|\n"]

@@ -151,7 +151,8 @@ def markdown(args, rows, bakes, info):
               head, rule]
     for size in sizes:
         for tiling in tilings:
-            lines.append(f"| {size} | {tiling} | 1.00 | "
+            g = next(r for r in rows if (r["size"], r["tiling"], r["technique"]) == (size, tiling, sc.GEOMETRY))
+            lines.append(f"| {size} | {tiling} | {'n/a' if g.get('skipped') else '1.00'} | "
                          + " | ".join(_cell(rows, size, tiling, t, "memory_ratio") for t in techs) + " |\n")
     lines += ["\nTexture memory per technique (data images the material holds, MB = 2^20 bytes):\n\n",
               "| technique | " + " | ".join(f"{s} map" for s in sizes) + " |\n", "|---" * (1 + len(sizes)) + "|\n"]

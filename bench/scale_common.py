@@ -43,11 +43,20 @@ def displace_gb(size, tiling):
     return BASE_GB + GB_PER_VERTEX * displace_vertices(size, tiling)
 
 
-def run_driver(mode, cfg, timeout):
-    """Run scale_driver.py MODE in a fresh interpreter; its RESULT dict (raises with its output on failure)."""
+#: Environment of a render process without the GL drivers' on-disk shader caches (Mesa's,
+#: NVIDIA's), so that a fresh process compiles every shader as a first-time user's does.
+NO_DISK_SHADER_CACHE = {"MESA_SHADER_CACHE_DISABLE": "true", "__GL_SHADER_DISK_CACHE": "0"}
+
+
+def run_driver(mode, cfg, timeout, env=None):
+    """Run scale_driver.py MODE in a fresh interpreter; its RESULT dict (raises with its output on failure).
+
+    ``env``: variables added to this process's environment for the child.
+    """
     cmd = [sys.executable, DRIVER, mode, json.dumps(cfg)]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT,
+                          env=None if env is None else {**os.environ, **env})
     wall = time.perf_counter() - t0
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not lines:
