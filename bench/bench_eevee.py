@@ -5,8 +5,8 @@ Each technique runs in its own fresh process (bench/scale_driver.py): Eevee's
 shader compile cache lives in the process, so a second material in the same
 process would find parts of its work done; the GL drivers' on-disk shader
 caches (Mesa's, NVIDIA's) are switched off in the render processes unless
-``--shader-cache``, so every first render is a cold compile. In each process: a render
-with the plane hidden (Eevee's own start-up: GL context, engine and world
+``--shader-cache``, so every first render is a cold compile. In each
+process: a render with the plane hidden (Eevee's own start-up: GL context, engine and world
 shaders; reported, not counted), then the material is built, then the first
 render (the material's shader compile plus one render) and ``--repeat``
 warm renders (best of). Ratios are against BUMP (Blender's Bump node on the
@@ -98,8 +98,9 @@ def run(args):
         res.update(technique=tech, tiling=tiling, load_before=load,
                    compile_seconds=res["first_render_seconds"] - res["render_seconds"])
         rows.append(res)
-        print(f"  x{tiling} {tech:18s} start-up {res['startup_seconds']:6.2f} s  first {res['first_render_seconds']:6.2f}"
-              f" s  warm {res['render_seconds']:6.2f} s  (load {load}, {res.get('gpu', '')})", flush=True)
+        print(f"  x{tiling} {tech:18s} start-up {res['startup_seconds']:6.2f} s  "
+              f"first {res['first_render_seconds']:6.2f} s  warm {res['render_seconds']:6.2f} s  "
+              f"(load {load}, {res.get('gpu', '')})", flush=True)
     base = next(r for r in rows if r["technique"] == BASELINE)
     for r in rows:
         if not r.get("skipped"):
@@ -115,7 +116,8 @@ def markdown(args, rows, info):
              f"GL renderer: {gpu} (load average {info['load_start']} at the start, {info['load_end']} at the end). "
              f"Eevee, {w} x {h} px, {args.samples} samples, {args.size} map, H = {args.height_scale}, steps "
              f"{args.steps}; one process per row, "
-             f"{'driver shader cache on' if args.shader_cache else 'no on-disk shader cache'}. First render = the material's shader compile plus one render "
+             f"{'driver shader cache on' if args.shader_cache else 'no on-disk shader cache'}. "
+             "First render = the material's shader compile plus one render "
              f"(Eevee's own start-up excluded); warm = best of {args.repeat}; compile = first - warm.\n\n",
              "| technique | tiling | vertices | Eevee start-up s | first render s | warm render s | compile s "
              f"| first / {BASELINE} | warm / {BASELINE} |\n", "|---" * 9 + "|\n"]

@@ -138,7 +138,8 @@ def markdown(args, rows, bakes, info):
              f"{args.resolution} px, {args.samples} samples, H = {args.height_scale}, steps {args.steps} "
              f"(POM {args.min_steps}..{args.steps}, refine {args.refine_steps}); one process per render.\n\n",
              "Render time (best of the timed renders after a warm-up) as a multiple of the Displace plane's; "
-             "the Displace column gives its vertices, seconds and process peak; in brackets the same ratio of CPU seconds (all render threads), less sensitive to other jobs on the machine.\n\n", head, rule]
+             "the Displace column gives its vertices, seconds and process peak; in brackets the same ratio "
+             "of CPU seconds (all render threads), less sensitive to other jobs on the machine.\n\n", head, rule]
     for size in sizes:
         for tiling in tilings:
             g = next(r for r in rows if (r["size"], r["tiling"], r["technique"]) == (size, tiling, sc.GEOMETRY))
