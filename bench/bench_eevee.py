@@ -27,6 +27,7 @@ renders 1920 x 1080, 16 samples, 5 warm frames, the Displace plane at tiling
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 
@@ -58,6 +59,7 @@ def parse_args(argv):
                    help="let the GL driver use its on-disk shader cache (default: disabled, a cold compile)")
     p.add_argument("--timeout", type=int, default=1800, help="seconds per render process")
     p.add_argument("--out", default=DEFAULT_OUT, help="output prefix: PREFIX.json and PREFIX.md")
+    p.add_argument("--keep", action="store_true", help="keep the temporary folder (maps, .blend, renders)")
     args = p.parse_args(argv)
     if args.quick:
         args.techniques, args.tiling = "POM,CONE", "1,4"
@@ -141,7 +143,11 @@ def main(argv):
     text = markdown(args, rows, info)
     print(text)
     sc.write_outputs(args.out, {"machine": info, "options": vars(args), "bake_seconds": bake,
-                                "renders_in": folder, "rows": rows}, text)
+                                "renders_in": folder if args.keep else None, "rows": rows}, text)
+    if args.keep:
+        print("maps and renders kept in", folder)
+    else:
+        shutil.rmtree(folder)
     return 0
 
 

@@ -29,6 +29,7 @@ Default (``make bench``): a 512 map at tiling 1, 2, 4, every technique (about
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 
@@ -46,6 +47,7 @@ def parse_args(argv):
                    + ",".join(sc.marching_ids()) + ")")
     p.add_argument("--quick", action="store_true", help="512 map, tiling 1 and 4, POM and CONE")
     p.add_argument("--out", default=DEFAULT_OUT, help="output prefix: PREFIX.json and PREFIX.md")
+    p.add_argument("--keep", action="store_true", help="keep the temporary folder (maps, .blend, renders)")
     p.add_argument("--resolution", type=int, default=256)
     p.add_argument("--samples", type=int, default=16)
     p.add_argument("--height-scale", type=float, default=0.02)
@@ -176,8 +178,12 @@ def main(argv):
     info["load_end"] = sc.load_average()
     text = markdown(args, rows, bakes, info)
     print(text)
-    sc.write_outputs(args.out, {"machine": info, "options": {k: v for k, v in vars(args).items()},
-                                "bake_seconds": bakes, "renders_in": folder, "rows": rows}, text)
+    sc.write_outputs(args.out, {"machine": info, "options": vars(args), "bake_seconds": bakes,
+                                "renders_in": folder if args.keep else None, "rows": rows}, text)
+    if args.keep:
+        print("maps and renders kept in", folder)
+    else:
+        shutil.rmtree(folder)
     return 0
 
 
