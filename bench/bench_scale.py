@@ -145,9 +145,11 @@ def markdown(args, rows, bakes, info):
     for size in sizes:
         for tiling in tilings:
             g = next(r for r in rows if (r["size"], r["tiling"], r["technique"]) == (size, tiling, sc.GEOMETRY))
-            gcell = (f"n/a: needs ~{g['estimated_gb']} GB ({g['vertices'] / 1e6:.1f} M vertices)" if g.get("skipped")
-                     else f"{g['vertices'] / 1e6:.2f} M vertices, {g['render_seconds']:.2f} s, "
-                          f"{g['process_peak_mb']:.0f} MB")
+            if g.get("skipped"):
+                gcell = f"n/a: Displace plane needs ~{g['estimated_gb']} GB ({g['vertices'] / 1e6:.1f} M vertices)"
+            else:
+                gcell = (f"{g['vertices'] / 1e6:.2f} M vertices, {g['render_seconds']:.2f} s "
+                         f"({g['render_cpu_seconds']:.1f} s CPU), {g['process_peak_mb']:.0f} MB")
             lines.append(f"| {size} | {tiling} | {gcell} | "
                          + " | ".join(_cell(rows, size, tiling, t, "time_ratio") for t in techs) + " |\n")
     lines += ["\nPeak memory of the render process (ru_maxrss) as a multiple of the Displace plane's process:\n\n",
