@@ -122,5 +122,5 @@ def test_usage_errors_are_2(tmp_path, argv):
 
 
 def test_output_replacing_its_input_is_refused(height_file):
-    assert main(["bake-ao", str(height_file), "-o", str(height_file), *PHYS, "--overwrite", "-q"]) == 1
+    assert main(["bake-ao", str(height_file), "-o", str(height_file), *PHYS, "--overwrite", "-q"]) == 2  # refused before any work (docs/cli.md: a run that would eat its own input)
     assert read(height_file).pixels.dtype == np.uint16

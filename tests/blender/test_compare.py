@@ -127,15 +127,15 @@ def test_surfaces_have_scaled_uvs(clean_blender, kind):
     assert uv.max() == pytest.approx(3.0, abs=1e-5) and uv.min() == pytest.approx(0.0, abs=1e-5)
     if kind == "cylinder":
         assert len(mesh.polygons) == 48 * 16  # rings keep the references' subdivision balanced
-        assert compare.subdivision_levels(mesh, 64) == 4  # UV edges: 3/48 and 3/16 of 64 texels
+        assert compare.scene.subdivision_levels(mesh, 64) == 4  # UV edges: 3/48 and 3/16 of 64 texels
 
 
 def test_subdivision_levels_one_quad_per_texel(clean_blender):
     mesh = compare.scene.surface_mesh("plane", 1.0, "p")
-    assert compare.subdivision_levels(mesh, 64) == 6
-    assert compare.subdivision_levels(mesh, 100) == 7  # 128 >= 100
+    assert compare.scene.subdivision_levels(mesh, 64) == 6
+    assert compare.scene.subdivision_levels(mesh, 100) == 7  # 128 >= 100
     mesh2 = compare.scene.surface_mesh("plane", 2.0, "p2")
-    assert compare.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
+    assert compare.scene.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
 
 
 def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path, tmp_path, monkeypatch):

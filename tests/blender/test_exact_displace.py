@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The exact marcher (core/exact.py) against the comparison's Displace plane, hit for hit.
 
-The plane is built as the comparison builds it (compare._surface_mesh,
-compare.subdivision_levels, materials.add_displace_copy); its evaluated mesh
+The plane is built as the comparison builds it (compare.scene.surface_mesh,
+compare.scene.subdivision_levels, materials.add_displace_copy); its evaluated mesh
 is read back to confirm the surface core/exact.py assumes (vertices = the
 bilinear height at the vertex UV, the UV diagonal (s0, t0)-(s1, t1) in every
 quad), and rays are cast at it with mathutils' BVH tree.
@@ -18,7 +18,7 @@ from mathutils.bvhtree import BVHTree
 
 import parallax_harness as ph
 from relief_maps import scanned, terraces, walls
-from addon import compare
+from addon.compare import scene as compare_scene
 from addon.blender import materials
 from addon.core import exact as ex
 from addon.core import raymarch as rm
@@ -29,10 +29,10 @@ H, M = 0.08, 1.0
 
 def displace_plane(height, folder, uv_scale, midlevel=M):
     image, _ = ph.height_image(height, folder)
-    mesh = compare._surface_mesh("plane", uv_scale, "Exact Plane")
+    mesh = compare_scene.surface_mesh("plane", uv_scale, "Exact Plane")
     obj = bpy.data.objects.new("Exact Plane", mesh)
     bpy.context.scene.collection.objects.link(obj)
-    levels = compare.subdivision_levels(mesh, max(image.size))
+    levels = compare_scene.subdivision_levels(mesh, max(image.size))
     gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=midlevel, subdivisions=levels)
     bpy.context.view_layer.update()
     return gt, levels

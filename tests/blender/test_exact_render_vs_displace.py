@@ -44,7 +44,7 @@ def test_exact_lands_where_the_displace_plane_is(clean_blender, tmp_path, maker,
     h = maker(SIZE, 8)
     info = ph.build_plane_scene(elev, resolution=RES)
     image, path = ph.height_image(h, tmp_path)
-    levels = compare.subdivision_levels(info.plane.data, SIZE)
+    levels = compare.scene.subdivision_levels(info.plane.data, SIZE)
     gt = materials.add_displace_copy(info.plane, image, height_scale=H, midlevel=M, subdivisions=levels)
     objs = (info.plane, gt)
     mat, socket = uv_material("truth")
