@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.bumpkit-installed
+FARM_STAMP := $(VENV)/.bumpkit-farm-installed
 
-.PHONY: venv demo test test-compat bench zip clean
+.PHONY: venv farm demo test test-compat bench zip clean
 
 venv: $(STAMP)
 
@@ -15,10 +16,17 @@ $(STAMP): requirements.txt tools/bundle_pth.py
 	$(PY) tools/bundle_pth.py
 	touch $(STAMP)
 
+# Optional farm dependencies (dask distributed), for --scheduler / --workers and tests/farm.
+farm: $(FARM_STAMP)
+
+$(FARM_STAMP): requirements-farm.txt $(STAMP)
+	$(PY) -m pip install --quiet -r requirements-farm.txt
+	touch $(FARM_STAMP)
+
 demo: venv
 	$(PY) tools/demo.py
 
-test: venv
+test: venv farm
 	$(PY) -m pytest -q tests
 
 test-compat: venv

@@ -17,6 +17,7 @@ import argparse
 import os
 
 from .bake_normal import FORMAT_BITS, _format_of
+from . import farm
 from .batch import UsageError, run_batch
 
 EPILOG = """\
@@ -58,6 +59,7 @@ def add_parser(subparsers):
                    help="height from one channel (default: single channel, or Rec.709 luminance)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs and sidecars")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    farm.add_options(p)
     p.set_defaults(func=run, _parser=p)
     return p
 
@@ -95,6 +97,8 @@ def plan(args):
 
 def run(args):
     """Bake every input; returns the exit status (0, 1 or 2)."""
+    from ..core import distance as distance_core
+    from ..core.errors import BumpKitError
     from ..io import distance_maps
 
     def bake(src, dst, options):
@@ -103,4 +107,16 @@ def run(args):
                 f"({layout['atlas_width']} x {layout['atlas_height']} atlas), "
                 f"layout in {distance_maps.sidecar_path(dst)}")
 
-    return run_batch("bake-distance", args, plan, bake)
+    def complete(dst):
+        """The atlas decodes whole and its sidecar holds the layout in its metadata."""
+        side = distance_maps.sidecar_path(dst)
+        if not farm.image_complete(dst) or not os.path.isfile(side):
+            return False
+        try:
+            with open(side, encoding="utf-8") as fh:
+                layout = distance_core.layout_from_json(fh.read())
+            return layout == distance_maps.read_layout(dst)
+        except (BumpKitError, ValueError):
+            return False
+
+    return run_batch("bake-distance", args, plan, bake, complete)

@@ -12,6 +12,7 @@ import math
 import os
 
 from ..core import heightmap
+from . import farm
 from .batch import UsageError, run_batch
 
 # Bit depths each output format can store (32 = float; 16 in EXR = half).
@@ -66,6 +67,7 @@ def add_parser(subparsers):
                    help="height from one channel (default: single channel, or Rec.709 luminance)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    farm.add_options(p)
     p.set_defaults(func=run, _parser=p)
     return p
 

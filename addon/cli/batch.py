@@ -10,17 +10,21 @@ import os
 import sys
 
 from ..core.errors import BumpKitError
+from . import farm
 
 
 class UsageError(BumpKitError):
     """Arguments that do not make a valid command (exit status 2)."""
 
 
-def run_batch(command, args, plan, bake_one):
+def run_batch(command, args, plan, bake_one, complete=None):
     """Run ``bake_one(src, dst, options) -> str`` (a one-line result) for every planned pair.
 
     ``plan(args)`` returns ``(pairs, options)`` or raises :class:`UsageError`.
     Progress goes to stderr (unless ``args.quiet``), the summary to stdout.
+    With ``--scheduler``, ``--workers`` or ``--resume`` (:func:`farm.add_options`)
+    the pairs go to :func:`farm.run`; ``complete(dst) -> bool`` tells it whether
+    an existing output is whole (default :func:`farm.image_complete`).
     """
 
     def progress(msg):
@@ -29,6 +33,7 @@ def run_batch(command, args, plan, bake_one):
 
     try:
         pairs, options = plan(args)
+        distributed = farm.wanted(args)
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
@@ -38,6 +43,8 @@ def run_batch(command, args, plan, bake_one):
             print(f"bumpkit {command}: error: {out_dir}: exists and is not a folder", file=sys.stderr)
             return 2
         os.makedirs(out_dir, exist_ok=True)
+    if distributed:
+        return farm.run(command, args, pairs, options, bake_one, complete, progress)
     ok, failed = [], []
     seen = {}
     total = len(pairs)
