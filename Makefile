@@ -32,7 +32,7 @@ test: venv farm
 test-compat: venv
 	$(PY) tools/compat.py
 
-bench: venv
+bench: venv farm
 	$(PY) bench/run.py
 
 zip: venv

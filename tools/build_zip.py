@@ -25,7 +25,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Top-level folders / name parts that must never ship (the user installs only the add-on).
 FORBIDDEN_PARTS = ("tests", "bench", "samples", "tools", "docs", ".venv", ".venv-compat", "__pycache__",
                    ".ci", ".git", "out", "dist", "build", ".pytest_cache")
-FORBIDDEN_SUFFIXES = (".pyc", ".pyo", ".blend1", ".zip")
+FORBIDDEN_SUFFIXES = (".pyc", ".pyo", ".blend1", ".zip", ".whl")
+# The optional farm dependencies (requirements-farm.txt: dask distributed) never ship.
+FORBIDDEN_PACKAGES = ("dask", "distributed")
 
 
 class BuildError(Exception):
@@ -72,7 +74,8 @@ def forbidden_entries(names):
     bad = []
     for name in names:
         parts = name.rstrip("/").split("/")
-        if any(p in FORBIDDEN_PARTS for p in parts) or name.endswith(FORBIDDEN_SUFFIXES):
+        if (any(p in FORBIDDEN_PARTS or p in FORBIDDEN_PACKAGES for p in parts)
+                or name.endswith(FORBIDDEN_SUFFIXES) or parts[-1].startswith("requirements")):
             bad.append(name)
     return bad
 
