@@ -129,23 +129,26 @@ class _Tally:
 
     def __init__(self, command, total, progress, resume):
         self.command, self.total, self.progress, self.resume = command, total, progress, resume
-        self.ok, self.kept, self.failed = [], [], []
+        self.counts = {"ok": 0, "kept": 0, "failed": 0}
+        self.failed = []  # (input, message): kept for the summary; successes are only counted
         self.t0 = time.monotonic()
 
     @property
     def done(self):
-        return len(self.ok) + len(self.kept) + len(self.failed)
+        return sum(self.counts.values())
 
     def record(self, src, dst, status, text):
-        getattr(self, status).append((src, text) if status == "failed" else dst)
+        self.counts[status] += 1
+        if status == "failed":
+            self.failed.append((src, text))
         rate = self.done / max(time.monotonic() - self.t0, 1e-9)
         word = {"ok": "ok", "kept": "kept", "failed": "FAILED"}[status]
         self.progress(f"[{self.done}/{self.total}] {word}: {src} -> {dst}: {text} ({rate:.2f} inputs/s)")
 
     def summary(self):
-        line = f"{self.command}: {len(self.ok)} of {self.total} baked, {len(self.failed)} failed"
+        line = f"{self.command}: {self.counts['ok']} of {self.total} baked, {len(self.failed)} failed"
         if self.resume:
-            line += f", {len(self.kept)} complete and kept"
+            line += f", {self.counts['kept']} complete and kept"
         print(line, flush=True)
         for _src, msg in self.failed:
             print(f"  failed: {msg}", flush=True)
@@ -183,10 +186,10 @@ def run(command, args, pairs, options, bake_one, complete=None, progress=print):
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
     except Interrupted as exc:
-        status = tally.summary()
+        tally.summary()
         print(f"bumpkit {command}: interrupted after {tally.done} of {tally.total} inputs; "
               f"rerun with --resume to go on", file=sys.stderr)
-        return exc.exit_code if status in (0, 1) else 1
+        return exc.exit_code
     return tally.summary()
 
 

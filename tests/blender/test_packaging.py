@@ -751,7 +751,10 @@ Every command runs headless, without opening Blender's window, in two ways:
 
 Exit status, for every command: **0** everything succeeded, **1** any input failed (the others
 are still processed; a summary closes the run), **2** usage error. Progress goes to stderr.
-Outputs are never overwritten unless `--overwrite` is given. Conventions (height in [0, 1],
+Outputs are never overwritten unless `--overwrite` is given. The baking commands also run on
+many processes or machines (`--workers`, `--scheduler`, `--resume`: [farm.md](farm.md)); there,
+exit status 2 also means a cluster that cannot run the batch (nothing submitted), and an
+interrupted batch exits 130 (SIGINT) or 143 (SIGTERM). Conventions (height in [0, 1],
 white is high, `t` grows upward, OpenGL normals, one height scale H in object units for every
 technique) are those of the project's conventions page and [the user guide](user_guide.md).
 
@@ -777,6 +780,11 @@ python -m addon bake-distance samples/rivets.png -o out/rivets_distance.png --sl
 python -m addon tangents scene.blend --object Plane --method LENGYEL --space TEXTURE -o scene_tangents.blend
 # small comparison, Cycles, three view angles
 python -m addon compare samples/bricks.png --out out/compare --engine cycles --angles 70,45,25 --resolution 64 --samples 2
+# 200 maps on two local worker processes; rerun with --resume after an interruption
+python -m addon bake-normal library/*.png --out-dir out/library --bits 16 --workers 2
+python -m addon bake-normal library/*.png --out-dir out/library --bits 16 --workers 2 --resume
+# on a running Dask cluster whose workers see the same paths (docs/farm.md)
+python -m addon bake-normal /mnt/library/*.png --out-dir /mnt/library/normal --scheduler tcp://10.0.0.5:8786
 # the same from an installed Blender
 blender -b -c bumpkit bake-normal height.png -o normal.png --strength 4
 ```
