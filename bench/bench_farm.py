@@ -14,7 +14,9 @@ run, and by ``--workers 2`` (a local cluster inside the command).
   ``--workers`` its worker processes); goal < 200 MB.
 
 Runs alternate (1, 2, 1, 2, ...) so that a change of load hits both alike; every
-run is reported with the load average before it.
+run is reported with the load average before it and the CPU seconds its workers
+got (CPU seconds / wall seconds = the cores they actually had: on a loaded
+machine two workers cannot reach 2).
 
 Usage: ``.venv/bin/python bench/bench_farm.py [--maps 200] [--size 1024] [--repeat 2]``
 """
@@ -103,9 +105,12 @@ def one(names, work, mode, runs):
     shutil.rmtree(out_dir, ignore_errors=True)
     args = ["bake-normal", *names, "--out-dir", out_dir, "--bits", "16", "-q"]
     load = os.getloadavg()[0]
+    cpu = None
     if mode in ("1 worker", "2 workers"):
         with Cluster(workers=1 if mode == "1 worker" else 2) as c:
+            cpu0 = c.worker_cpu_seconds()
             wall, rss, sampled, out = run_client(args + ["--scheduler", c.address], work)
+            cpu = c.worker_cpu_seconds() - cpu0
     elif mode == "--workers 2":
         wall, rss, sampled, out = run_client(args + ["--workers", "2"], work)
     else:
@@ -113,10 +118,12 @@ def one(names, work, mode, runs):
     assert f"{len(names)} of {len(names)} baked" in out, out
     row = dict(mode=mode, seconds=round(wall, 2), maps_per_s=round(len(names) / wall, 3),
                client_peak_rss_mb=round(rss, 1),
-               client_sampled_rss_mb=round(sampled, 1), load_before=round(load, 2))
+               client_sampled_rss_mb=round(sampled, 1), load_before=round(load, 2),
+               worker_cpu_s=None if cpu is None else round(cpu, 1))
     print(f"  {mode:12s} {wall:7.1f} s  {row['maps_per_s']:6.2f} maps/s  client peak RSS "
           f"{rss:.0f} MB (sampled {sampled:.0f} MB)  "
-          f"load {load:.2f}", flush=True)
+          f"load {load:.2f}" + ("" if cpu is None else f"  worker CPU {cpu:.0f} s"
+                                + f" ({cpu / wall:.2f} cores busy)"), flush=True)
     runs.append(row)
 
 

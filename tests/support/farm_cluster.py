@@ -8,6 +8,7 @@ the repository on PYTHONPATH, so paths that were not made absolute break.
 """
 
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -18,10 +19,14 @@ START_TIMEOUT = 90
 
 
 def project_env(pythonpath=ROOT):
+    """The environment with ``pythonpath`` (or nothing) as the project's place on PYTHONPATH;
+    other entries of the caller's PYTHONPATH are kept."""
     env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    if pythonpath:
-        env["PYTHONPATH"] = pythonpath
+    keep = [p for p in env.pop("PYTHONPATH", "").split(os.pathsep)
+            if p and os.path.abspath(p) != ROOT]
+    path = ([pythonpath] if pythonpath else []) + keep
+    if path:
+        env["PYTHONPATH"] = os.pathsep.join(path)
     return env
 
 
@@ -100,6 +105,17 @@ class Cluster:
             time.sleep(0.1)
         raise RuntimeError("the cluster did not become idle")
 
+    def worker_cpu_seconds(self):
+        """User + system CPU seconds the live worker processes have used."""
+        import psutil
+
+        total = 0.0
+        for proc in self.workers:
+            if proc.poll() is None:
+                times = psutil.Process(proc.pid).cpu_times()
+                total += times.user + times.system
+        return total
+
     def log_text(self):
         out = []
         for log in self.logs:
@@ -123,6 +139,7 @@ class Cluster:
                 proc.wait(timeout=15)
         for log in self.logs:
             log.close()
+        shutil.rmtree(self.dir, ignore_errors=True)
 
     def __exit__(self, *exc):
         self.close()
