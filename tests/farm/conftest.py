@@ -8,7 +8,10 @@ command's client nor the tests lean on it; the workers report it themselves.
 """
 
 import importlib.abc
+import os
 import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 class _NoBlender(importlib.abc.MetaPathFinder):
