@@ -27,7 +27,9 @@ when ``--scheduler`` or ``--workers`` is given.
 """
 
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
 
@@ -206,9 +208,17 @@ def _connect(distributed, args):
     if args.workers:
         import logging
 
-        cluster = distributed.LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True,
-                                           host="127.0.0.1", dashboard_address=None,
-                                           silence_logs=logging.ERROR)
+        # The worker processes ignore SIGINT (inherited across their exec): a Ctrl-C at the
+        # terminal reaches the whole process group, and the command alone stops the batch,
+        # then closes the cluster. The scheduler's HTTP endpoint stays on this host.
+        previous = _ignore_sigint()
+        try:
+            cluster = distributed.LocalCluster(
+                n_workers=args.workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                dashboard_address=None, silence_logs=logging.ERROR,
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+        finally:
+            _restore_sigint(previous)
         return distributed.Client(cluster), cluster
     address = args.scheduler
     try:
@@ -219,6 +229,17 @@ def _connect(distributed, args):
     except (OSError, TimeoutError, ValueError) as exc:
         raise FarmError(f"cannot reach the scheduler at {address} ({exc})") from exc
     return client, None
+
+
+def _ignore_sigint():
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _restore_sigint(previous):
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _run_on_cluster(args, pairs, options, bake_one, complete, dup, tally):

@@ -330,3 +330,25 @@ def test_the_zip_never_holds_the_farm_dependencies():
                            "print(any(m.split('.')[0] in ('dask', 'distributed') for m in sys.modules))"],
                           cwd=ROOT, capture_output=True, text=True, env=project_env(), timeout=60)
     assert proc.stdout.strip() == "False", proc.stderr
+
+
+def test_ctrl_c_at_the_terminal_stops_a_local_cluster_cleanly(tmp_path):
+    """A terminal's Ctrl-C reaches the whole process group: the workers leave it to the command."""
+    names = make_inputs(str(tmp_path), 40, size=320, seed=7)
+    proc = subprocess.Popen([sys.executable, "-m", "addon", "bake-normal", *names, "--bits", "16",
+                             "--out-dir", "out", "--workers", "2"], cwd=tmp_path, env=project_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _wait_for_outputs(str(tmp_path / "out"), 3, proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert "interrupted after" in err and "of 40 baked, 0 failed" in out
+    done = [f for f in os.listdir(tmp_path / "out") if not f.startswith(".")]
+    assert 3 <= len(done) < 40 and all(farm.image_complete(str(tmp_path / "out" / f)) for f in done)
