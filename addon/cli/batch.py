@@ -21,16 +21,21 @@ import sys
 
 from ..core.errors import Interrupted
 from ..io.atomic import printable
+from . import farm
 from .guards import UsageError, bake_safely, check_no_self_overwrite, prepare_out_dir, print_summary
 
 __all__ = ("UsageError", "run_batch")
 
 
-def run_batch(command, args, plan, bake_one):
+def run_batch(command, args, plan, bake_one, complete=None):
     """Run ``bake_one(src, dst, options) -> str`` (a one-line result) for every planned pair.
 
     ``plan(args)`` returns ``(pairs, options)`` or raises :class:`UsageError`.
     Progress goes to stderr (unless ``args.quiet``), the summary to stdout.
+    With ``--scheduler``, ``--workers`` or ``--resume`` (:func:`farm.add_options`)
+    the pairs go to :func:`farm.run` after the same refusals; ``complete(dst) ->
+    bool`` tells it whether an existing output is whole (default
+    :func:`farm.image_complete`).
     """
 
     def progress(msg):
@@ -42,6 +47,7 @@ def run_batch(command, args, plan, bake_one):
         check_no_self_overwrite(pairs)
         out_dir = getattr(args, "out_dir", None)
         problem = prepare_out_dir(out_dir) if out_dir else None
+        distributed = farm.wanted(args)
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2
@@ -52,6 +58,8 @@ def run_batch(command, args, plan, bake_one):
         failed = [(src, f"{printable(src)}: {problem}") for src, _dst in pairs]
         print_summary(command, ok, failed, total)
         return 1
+    if distributed:
+        return farm.run(command, args, pairs, options, bake_one, complete, progress)
     seen = {}
     dst = None
     try:

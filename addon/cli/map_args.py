@@ -10,6 +10,7 @@ import math
 import os
 
 from .bake_normal import EXTENSIONS, FORMAT_BITS
+from . import farm
 from .batch import UsageError
 
 
@@ -25,6 +26,7 @@ def add_output_args(p, suffix, default_bits):
                    help=f"8 or 16-bit integer, or 32 float (default {default_bits}; 32 for EXR; 16 in EXR = half)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    farm.add_options(p)
 
 
 def add_physical_args(p, required):
