@@ -44,7 +44,8 @@ import math
 
 import numpy as np
 
-from .errors import BumpKitError, InvalidImageError
+from .errors import BumpKitError
+from .heightmap import finite_height
 
 WRAPS = ("repeat", "clamp")
 DEFAULT_RADIUS_TEXELS = 16.0
@@ -189,12 +190,7 @@ def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=
     """
     radius = None if radius is None else float(radius)
     check_options(height_scale, texel_size, radius, directions, wrap)
-    height = np.asarray(height)
-    if height.ndim != 2 or 0 in height.shape:
-        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
-    if not np.all(np.isfinite(height)):
-        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
-                                "that are not finite")
+    height = finite_height(height)
     r_tex = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(texel_size)
     if r_tex < 1.0:
         raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")

@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from .errors import BumpKitError, InvalidImageError
+from .errors import BumpKitError
+from .heightmap import finite_height
 
 WRAPS = ("repeat", "clamp")
 AUTO_PERCENTILE = 99.0
@@ -56,12 +57,7 @@ def gaussian_blur(a, sigma, wrap="repeat"):
 def mean_curvature(height, height_scale, texel_size, sigma=0.0, wrap="repeat"):
     """Signed mean curvature ``(H, W)`` float64 in object units^-1 (bumps positive)."""
     check_options(height_scale, texel_size, [sigma], wrap)
-    height = np.asarray(height)
-    if height.ndim != 2 or 0 in height.shape:
-        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
-    if not np.all(np.isfinite(height)):
-        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
-                                "that are not finite")
+    height = finite_height(height)
     z = gaussian_blur(height, sigma, wrap) * float(height_scale)
     t = float(texel_size)
     p = np.pad(z, 1, mode="wrap" if wrap == "repeat" else "edge")

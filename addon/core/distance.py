@@ -354,6 +354,19 @@ def layout_from_json(text):
     return check_layout(layout)
 
 
+def _tile_coordinates(s, t, layout):
+    """``(s, t)`` as float64 inside one tile: wrapped with fract for repeat, clamped to [0, 1] for clamp."""
+    s = np.asarray(s, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)
+    if layout.get("wrap", "repeat") == "repeat":
+        s = s - np.floor(s)
+        t = t - np.floor(t)
+    else:
+        s = np.clip(s, 0.0, 1.0)
+        t = np.clip(t, 0.0, 1.0)
+    return s, t
+
+
 def atlas_coordinates(s, t, k, layout):
     """Atlas texture coordinates of slice ``k`` at ``(s, t)``, as the shader computes them.
 
@@ -363,14 +376,7 @@ def atlas_coordinates(s, t, k, layout):
     """
     b = layout["border"]
     w, h, d = layout["tile_width"], layout["tile_height"], layout["slices"]
-    s = np.asarray(s, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    if layout.get("wrap", "repeat") == "repeat":
-        s = s - np.floor(s)
-        t = t - np.floor(t)
-    else:
-        s = np.clip(s, 0.0, 1.0)
-        t = np.clip(t, 0.0, 1.0)
+    s, t = _tile_coordinates(s, t, layout)
     tw = w + 2 * b
     u = (k * tw + b + s * w) / (d * tw)
     v = (b + t * h) / (h + 2 * b)
@@ -428,14 +434,7 @@ def sample_gathered(quads, layout, s, t, level):
     """
     b = layout["border"]
     w, h, d = layout["tile_width"], layout["tile_height"], layout["slices"]
-    s = np.asarray(s, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)
-    if layout.get("wrap", "repeat") == "repeat":
-        s = s - np.floor(s)
-        t = t - np.floor(t)
-    else:
-        s = np.clip(s, 0.0, 1.0)
-        t = np.clip(t, 0.0, 1.0)
+    s, t = _tile_coordinates(s, t, layout)
     f = np.clip(np.asarray(level, dtype=np.float64) - 0.5, 0.0, d - 1.0)
     k0 = np.minimum(np.floor(f), max(d - 2, 0))
     frac = f - k0

@@ -99,6 +99,17 @@ def check_options(method, wrap, convention, hybrid, bits):
         raise BumpKitError(f"unsupported bit depth {bits}; use 8, 16 or 32 (float)")
 
 
+def finite_height(height):
+    """``height`` as an array, checked: (H, W), non-empty, every texel finite (any dtype kept)."""
+    height = np.asarray(height)
+    if height.ndim != 2 or 0 in height.shape:
+        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    if not np.all(np.isfinite(height)):
+        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
+                                "that are not finite")
+    return height
+
+
 def _check_height(height):
     height = np.asarray(height)
     if height.ndim != 2 or height.shape[0] == 0 or height.shape[1] == 0:
