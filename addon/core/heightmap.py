@@ -451,6 +451,17 @@ def _to_unit(pixels, biased):
     return values, (default if biased is None else bool(biased))
 
 
+def _signed(values, count, biased, convention):
+    """The first ``count`` channels of ``values`` as signed components (OpenGL orientation), a new array."""
+    n = values[:, :, :count].copy()
+    if biased:
+        n *= 2.0
+        n -= 1.0
+    if convention == "directx":
+        n[:, :, 1] *= -1.0
+    return n
+
+
 def decode_normal_map(pixels, convention="opengl", biased=None, normalize=True):
     """Normals ``(H, W, 3)`` float32 (OpenGL orientation) from stored pixels.
 
@@ -463,12 +474,7 @@ def decode_normal_map(pixels, convention="opengl", biased=None, normalize=True):
     normalize : renormalise (undoes quantisation's length error).
     """
     values, biased = _to_unit(pixels, biased)
-    n = values[:, :, :3].copy()
-    if biased:
-        n *= 2.0
-        n -= 1.0
-    if convention == "directx":
-        n[:, :, 1] *= -1.0
+    n = _signed(values, 3, biased, convention)
     if normalize:
         length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
         n /= np.maximum(length, np.float32(1e-12))[:, :, None]
@@ -490,12 +496,7 @@ def decode_hybrid(pixels, mode="alpha", convention="opengl", biased=None):
         return normal, np.ascontiguousarray(values[:, :, 3])
     if mode != "blue":
         raise BumpKitError(f"unknown hybrid mode {mode!r}; use 'alpha' or 'blue'")
-    xy = values[:, :, :2].copy()
-    if biased:
-        xy *= 2.0
-        xy -= 1.0
-    if convention == "directx":
-        xy[:, :, 1] *= -1.0
+    xy = _signed(values, 2, biased, convention)
     nz = np.sqrt(np.maximum(0.0, 1.0 - xy[:, :, 0] ** 2 - xy[:, :, 1] ** 2))
     normal = np.concatenate([xy, nz[:, :, None]], axis=2).astype(np.float32)
     return normal, np.ascontiguousarray(values[:, :, 2])

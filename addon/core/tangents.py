@@ -464,6 +464,34 @@ def _solve(e1, e2, d1, d2, h1, h2, d11, d22):
     return S, T, w
 
 
+def _corner_sums(count, n):
+    """Empty ``(sum_S (3, count, n), sum_T (3, count, n), sum_w (count, n))`` for polygons of ``n`` corners."""
+    return np.empty((3, count, n)), np.empty((3, count, n)), np.empty((count, n))
+
+
+def _polygon_blocks(pos_v, cv, uv, n, block):
+    """Blocks of an all-``n``-gon mesh: ``(lo, hi, e, d, h)`` per block of polygons ``lo:hi``.
+
+    ``e[k - 1]`` = p_k - p0 (3, B), ``d[k - 1]`` = uv_k - uv0 (2, B) and
+    ``h[k - 1]`` = |d[k - 1]| (B,) for the corners k = 1 .. n - 1.
+    """
+    count = cv.size // n
+    # np.take is about 3x faster than fancy indexing along axis 1 (numpy 1.26).
+    cq = cv.reshape(count, n).T.copy()
+    uq = uv.reshape(2, count, n)
+    for lo in range(0, count, block):
+        hi = min(count, lo + block)
+        c = cq[:, lo:hi]
+        p0 = np.take(pos_v, c[0], axis=1)
+        e = [np.take(pos_v, c[k], axis=1) - p0 for k in range(1, n)]
+        u = uq[:, lo:hi]
+        u0 = u[:, :, 0]
+        d = [u[:, :, k] - u0 for k in range(1, n)]
+        # |d| only enters the degeneracy threshold: sqrt(x^2 + y^2) is about 3x
+        # faster than hypot and differs from it by an ulp at most.
+        yield lo, hi, e, d, [np.sqrt(x[0] * x[0] + x[1] * x[1]) for x in d]
+
+
 def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     """:func:`_lengyel_corners` for an all-quad mesh, from vertex positions.
 
@@ -474,24 +502,8 @@ def _lengyel_quads(pos_v, cv, uv, block=BLOCK):
     the result does not depend on the block size).
     """
     L = cv.size
-    P = L // 4
-    # np.take is about 3x faster than fancy indexing along axis 1 (numpy 1.26).
-    cq = cv.reshape(P, 4).T.copy()
-    uq = uv.reshape(2, P, 4)
-    sum_S = np.empty((3, P, 4))
-    sum_T = np.empty((3, P, 4))
-    sum_w = np.empty((P, 4))
-    for lo in range(0, P, block):
-        hi = min(P, lo + block)
-        c = cq[:, lo:hi]
-        p0 = np.take(pos_v, c[0], axis=1)
-        e = [np.take(pos_v, c[k], axis=1) - p0 for k in (1, 2, 3)]  # p1 - p0, p2 - p0, p3 - p0
-        u = uq[:, lo:hi]
-        u0 = u[:, :, 0]
-        d = [u[:, :, k] - u0 for k in (1, 2, 3)]
-        # |d| only enters the degeneracy threshold: sqrt(x^2 + y^2) is about 3x
-        # faster than hypot and differs from it by an ulp at most.
-        h = [np.sqrt(x[0] * x[0] + x[1] * x[1]) for x in d]
+    sum_S, sum_T, sum_w = _corner_sums(L // 4, 4)
+    for lo, hi, e, d, h in _polygon_blocks(pos_v, cv, uv, 4, block):
         dd = [_dot(x, x) for x in e]
         S0, T0, w0 = _solve(e[0], e[1], d[0], d[1], h[0], h[1], dd[0], dd[1])
         S1, T1, w1 = _solve(e[1], e[2], d[1], d[2], h[1], h[2], dd[1], dd[2])
@@ -516,20 +528,8 @@ def _lengyel_tris(pos_v, cv, uv, block=BLOCK):
     pos_v (3, V), cv (L,), uv (2, L). Returns ``(sum_w_S (3, L), sum_w_T (3, L), sum_w (L,))``.
     """
     L = cv.size
-    F = L // 3
-    ct = cv.reshape(F, 3).T.copy()
-    ut = uv.reshape(2, F, 3)
-    sum_S = np.empty((3, F, 3))
-    sum_T = np.empty((3, F, 3))
-    sum_w = np.empty((F, 3))
-    for lo in range(0, F, block):
-        hi = min(F, lo + block)
-        c = ct[:, lo:hi]
-        p0 = np.take(pos_v, c[0], axis=1)
-        e = [np.take(pos_v, c[k], axis=1) - p0 for k in (1, 2)]
-        u = ut[:, lo:hi]
-        d = [u[:, :, k] - u[:, :, 0] for k in (1, 2)]
-        h = [np.sqrt(x[0] * x[0] + x[1] * x[1]) for x in d]
+    sum_S, sum_T, sum_w = _corner_sums(L // 3, 3)
+    for lo, hi, e, d, h in _polygon_blocks(pos_v, cv, uv, 3, block):
         S, T, w = _solve(e[0], e[1], d[0], d[1], h[0], h[1], _dot(e[0], e[0]), _dot(e[1], e[1]))
         sum_w[lo:hi] = w.T
         for acc, V in ((sum_S[:, lo:hi], S), (sum_T[:, lo:hi], T)):
