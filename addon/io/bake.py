@@ -45,6 +45,17 @@ def resolve_strength(strength=None, height_scale=None, texel_size=None):
     return 1.0 if strength is None else float(strength)
 
 
+def _options_and_strength(options, strength, height_scale, texel_size):
+    """``(DEFAULTS updated by options, k)``; an option :data:`DEFAULTS` does not name is refused."""
+    opts = dict(DEFAULTS)
+    unknown = set(options) - set(opts)
+    if unknown:
+        raise BumpKitError(f"unknown option(s): {', '.join(sorted(unknown))}")
+    opts.update(options)
+    k = resolve_strength(strength, height_scale, texel_size)
+    return opts, k
+
+
 def bake_arrays(height, *, strength=None, height_scale=None, texel_size=None, **options):
     """Encoded normal or hybrid map of a height array.
 
@@ -59,12 +70,7 @@ def bake_arrays(height, *, strength=None, height_scale=None, texel_size=None, **
     -------
     ndarray (H, W, 3 or 4): uint8 / uint16 codes or float32 normals.
     """
-    opts = dict(DEFAULTS)
-    unknown = set(options) - set(opts)
-    if unknown:
-        raise BumpKitError(f"unknown option(s): {', '.join(sorted(unknown))}")
-    opts.update(options)
-    k = resolve_strength(strength, height_scale, texel_size)
+    opts, k = _options_and_strength(options, strength, height_scale, texel_size)
     return heightmap.bake_normal_map(height, strength=k, **opts)
 
 
@@ -158,12 +164,7 @@ def bake_normal_file(in_path, out_path, *, channel=None, overwrite=False, streng
     t0 = time.perf_counter()
     in_path = os.fspath(in_path)
     out_path = os.fspath(out_path)
-    opts = dict(DEFAULTS)
-    unknown = set(options) - set(opts)
-    if unknown:
-        raise BumpKitError(f"unknown option(s): {', '.join(sorted(unknown))}")
-    opts.update(options)
-    k = resolve_strength(strength, height_scale, texel_size)
+    opts, k = _options_and_strength(options, strength, height_scale, texel_size)
     # Validate everything cheap first: nothing is read or written on a refusal.
     heightmap.check_options(opts["method"], opts["wrap"], opts["convention"], opts["hybrid"], opts["bits"])
     imageio.check_bits(out_path, opts["bits"])
