@@ -35,6 +35,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tests", "support"))
 import common  # noqa: E402,F401  (import set-up)
 from relief_maps import MAPS  # noqa: E402
+from texture_rays import texture_rays  # noqa: E402
 
 from addon.core import distance as dist  # noqa: E402
 from addon.core import exact as ex  # noqa: E402
@@ -45,14 +46,7 @@ H, M = 0.08, 1.0
 
 
 def rays(angle, tiling=1.0, n=64, azimuths=16):
-    g = (np.arange(n) + 0.5) / n * 0.5 + 0.25
-    uu, vv = np.meshgrid(g, g)
-    uv0 = np.tile(np.c_[uu.ravel(), vv.ravel()], (azimuths, 1)) * tiling
-    az = np.repeat(np.arange(azimuths) * 2 * np.pi / azimuths + 0.1, n * n)
-    el = np.radians(angle)
-    E = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full(az.shape, np.sin(el))], 1)
-    v = rm.view_to_texture(E, [2.0 / tiling, 0, 0], [0, 2.0 / tiling, 0], [0, 0, 1])
-    return uv0, v
+    return texture_rays(angle, tiling, n, azimuths, phase=0.1)
 
 
 def wrong(uv, truth, size):

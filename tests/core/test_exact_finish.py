@@ -9,18 +9,13 @@ from addon.core import exact as ex
 from addon.core import raymarch as rm
 from addon.core import sphere_trace as st
 from relief_maps import scanned, terraces, walls
+from texture_rays import texture_rays
 
 H, M = 0.08, 1.0
 
 
 def grazing_rays(angle, tiling=1.0, n=40, azimuths=8):
-    g = (np.arange(n) + 0.5) / n * 0.5 + 0.25
-    uu, vv = np.meshgrid(g, g)
-    uv0 = np.tile(np.c_[uu.ravel(), vv.ravel()], (azimuths, 1)) * tiling
-    az = np.repeat(np.arange(azimuths) * 2 * np.pi / azimuths + 0.3, n * n)
-    el = np.radians(angle)
-    E = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full(az.shape, np.sin(el))], 1)
-    return uv0, rm.view_to_texture(E, [2.0 / tiling, 0, 0], [0, 2.0 / tiling, 0], [0, 0, 1])
+    return texture_rays(angle, tiling, n, azimuths, phase=0.3)
 
 
 def wrong_fraction(uv, truth, size):

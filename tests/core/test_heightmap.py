@@ -11,6 +11,8 @@ import pytest
 from addon.core import heightmap as hm
 from addon.core.errors import BumpKitError, InvalidImageError
 
+from slope_stencils import stencil_slopes
+
 
 def brute_force(h, method, wrap, k, invert=False):
     """Float64 reference: every neighbour by explicit index arithmetic."""
@@ -27,14 +29,7 @@ def brute_force(h, method, wrap, k, invert=False):
             r, c = np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)
         return h[r, c]
 
-    if method == "forward":
-        bs, bt = at(0, 1) - at(0, 0), at(-1, 0) - at(0, 0)
-    elif method == "central":
-        bs, bt = (at(0, 1) - at(0, -1)) / 2, (at(-1, 0) - at(1, 0)) / 2
-    else:
-        a, b, den = (1, 2, 8) if method == "sobel" else (3, 10, 32)
-        bs = (a * (at(-1, 1) - at(-1, -1)) + b * (at(0, 1) - at(0, -1)) + a * (at(1, 1) - at(1, -1))) / den
-        bt = (a * (at(-1, -1) - at(1, -1)) + b * (at(-1, 0) - at(1, 0)) + a * (at(-1, 1) - at(1, 1))) / den
+    bs, bt = stencil_slopes(at, method)
     if invert:
         bs, bt = -bs, -bt
     n = np.stack([-k * bs, -k * bt, np.ones_like(bs)], axis=-1)
@@ -205,11 +200,15 @@ def test_physical_strength():
     assert n[4, 4, 0] == pytest.approx(-slope_obj / np.sqrt(slope_obj ** 2 + 1), abs=1e-6)
 
 
+def _hybrid_and_normal(seed, mode, bits):
+    """A random (20, 24) height, its ``mode`` hybrid map and its plain normal map (strength 3)."""
+    h = np.random.default_rng(seed).random((20, 24)).astype(np.float32)
+    return h, hm.bake_normal_map(h, strength=3, hybrid=mode, bits=bits), hm.bake_normal_map(h, strength=3, bits=bits)
+
+
 @pytest.mark.parametrize("bits", [8, 16, 32])
 def test_hybrid_alpha_channels_and_decoder(bits):
-    h = np.random.default_rng(6).random((20, 24)).astype(np.float32)
-    hyb = hm.bake_normal_map(h, strength=3, hybrid="alpha", bits=bits)
-    nrm = hm.bake_normal_map(h, strength=3, bits=bits)
+    h, hyb, nrm = _hybrid_and_normal(6, "alpha", bits)
     assert hyb.shape == (20, 24, 4)
     assert np.array_equal(hyb[..., :3], nrm)
     top = {8: 255, 16: 65535, 32: None}[bits]
@@ -224,9 +223,7 @@ def test_hybrid_alpha_channels_and_decoder(bits):
 
 @pytest.mark.parametrize("bits", [8, 16, 32])
 def test_hybrid_blue_channels_and_decoder(bits):
-    h = np.random.default_rng(8).random((20, 24)).astype(np.float32)
-    hyb = hm.bake_normal_map(h, strength=3, hybrid="blue", bits=bits)
-    nrm = hm.bake_normal_map(h, strength=3, bits=bits)
+    h, hyb, nrm = _hybrid_and_normal(8, "blue", bits)
     assert hyb.shape == (20, 24, 3)
     assert np.array_equal(hyb[..., :2], nrm[..., :2])
     n, height = hm.decode_hybrid(hyb, "blue")

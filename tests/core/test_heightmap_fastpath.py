@@ -11,6 +11,8 @@ import pytest
 
 from addon.core import heightmap as hm
 
+from slope_stencils import stencil_slopes
+
 
 def reference(h, method, wrap, k, invert=False, directx=False):
     """Float64 unit normals (H, W, 3) by np.roll / edge padding, per conventions.md."""
@@ -21,14 +23,7 @@ def reference(h, method, wrap, k, invert=False, directx=False):
     def at(dr, dc):  # dr = -1: the row above (t + 1)
         return p[1 + dr:p.shape[0] - 1 + dr, 1 + dc:p.shape[1] - 1 + dc]
 
-    if method == "forward":
-        bs, bt = at(0, 1) - at(0, 0), at(-1, 0) - at(0, 0)
-    elif method == "central":
-        bs, bt = (at(0, 1) - at(0, -1)) / 2, (at(-1, 0) - at(1, 0)) / 2
-    else:
-        a, b, den = (1, 2, 8) if method == "sobel" else (3, 10, 32)
-        bs = (a * (at(-1, 1) - at(-1, -1)) + b * (at(0, 1) - at(0, -1)) + a * (at(1, 1) - at(1, -1))) / den
-        bt = (a * (at(-1, -1) - at(1, -1)) + b * (at(-1, 0) - at(1, 0)) + a * (at(-1, 1) - at(1, 1))) / den
+    bs, bt = stencil_slopes(at, method)
     sign = 1.0 if invert else -1.0
     n = np.stack([sign * k * bs, sign * k * bt, np.ones_like(bs)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
