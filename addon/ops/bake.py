@@ -34,13 +34,74 @@ _CHANNELS = [("AUTO", "Auto", "Single channel as is, otherwise Rec.709 luminance
 # wants that declared.
 _PATH_OPTIONS = compat.PATH_OPTIONS
 
+# The output properties of every image bake operator.
+SAVE_TO = bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,
+                                   description="Also write the map to this file (optional)")
+OVERWRITE = bpy.props.BoolProperty(name="Overwrite", default=False,
+                                   description="Replace an existing image of that name and an existing file")
 
-class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
+
+def _stem(name):
+    """An image name without its file extension."""
+    return name.rsplit(".", 1)[0] if "." in name else name
+
+
+class ImageBake:
+    """What every image bake operator shares: invoke, execute and the refusals before any work.
+
+    A subclass has ``output_name``, ``bits``, ``filepath`` and ``overwrite``
+    properties, names the property of its source image in ``source_prop``, and
+    implements ``_run()`` (returns the report's message, raises BumpKitError
+    to refuse).
+    """
+
+    bl_options = {"REGISTER", "UNDO"}
+    # the source image's property; "no <what> named ..."; "the output image ... would replace <role>"
+    source_prop, source_what, source_role = "source_image", "image", "its source"
+
+    def invoke(self, context, event):
+        if not getattr(self, self.source_prop):
+            space = getattr(context, "space_data", None)
+            image = getattr(space, "image", None) if space is not None else None
+            if image is not None:
+                setattr(self, self.source_prop, image.name)
+        return context.window_manager.invoke_props_dialog(self)
+
+    def execute(self, context):
+        try:
+            message = self._run()
+        except BumpKitError as exc:
+            # A warning, not an error: a refused input is reported and the
+            # operator returns CANCELLED (an ERROR report raises in scripts).
+            self.report({"WARNING"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, message)
+        return {"FINISHED"}
+
+    def _plan(self, suffix):
+        """``(source image, output image name, absolute file path or "")``, refused before any work."""
+        wanted = getattr(self, self.source_prop)
+        source = bpy.data.images.get(wanted) if wanted else None
+        if source is None:
+            raise BumpKitError(f"no {self.source_what} named {wanted!r} in this file")
+        name = self.output_name or _stem(source.name) + suffix
+        if name == source.name:
+            raise BumpKitError(f"the output image {name!r} would replace {self.source_role}")
+        if name in bpy.data.images and not self.overwrite:
+            raise BumpKitError(f"image {name!r} already exists; refusing to replace it (enable Overwrite)")
+        path = bpy.path.abspath(self.filepath) if self.filepath else ""
+        if path:
+            imageio.check_bits(path, int(self.bits))
+            imageio.check_writable(path, self.overwrite)
+        return source, name, path
+
+
+class BUMPKIT_OT_bake_normal_map(ImageBake, bpy.types.Operator):
     """Bake a normal map (or a hybrid map) from a height image into a new Non-Color image"""
 
     bl_idname = "bumpkit.bake_normal_map"
     bl_label = "Bake Normal Map from Height"
-    bl_options = {"REGISTER", "UNDO"}
+    source_prop, source_what, source_role = "height_image", "height image", "the height image"
 
     height_image: bpy.props.StringProperty(name="Height Image", description="Height image in this file")
     output_name: bpy.props.StringProperty(
@@ -60,10 +121,8 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
     hybrid: bpy.props.EnumProperty(name="Map", items=HYBRIDS, default="none")
     bits: bpy.props.EnumProperty(name="Bits", items=_BITS, default="8")
     channel: bpy.props.EnumProperty(name="Height Channel", items=_CHANNELS, default="AUTO")
-    filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,
-                                       description="Also write the map to this file (optional)")
-    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
-                                      description="Replace an existing image of that name and an existing file")
+    filepath: SAVE_TO
+    overwrite: OVERWRITE
 
     def draw(self, context):
         layout = self.layout
@@ -85,40 +144,9 @@ class BUMPKIT_OT_bake_normal_map(bpy.types.Operator):
         layout.prop(self, "filepath")
         layout.prop(self, "overwrite")
 
-    def invoke(self, context, event):
-        if not self.height_image:
-            space = getattr(context, "space_data", None)
-            image = getattr(space, "image", None) if space is not None else None
-            if image is not None:
-                self.height_image = image.name
-        return context.window_manager.invoke_props_dialog(self)
-
-    def execute(self, context):
-        try:
-            message = self._bake()
-        except BumpKitError as exc:
-            # A warning, not an error: a refused input is reported and the
-            # operator returns CANCELLED (an ERROR report raises in scripts).
-            self.report({"WARNING"}, str(exc))
-            return {"CANCELLED"}
-        self.report({"INFO"}, message)
-        return {"FINISHED"}
-
-    def _bake(self):
-        source = bpy.data.images.get(self.height_image) if self.height_image else None
-        if source is None:
-            raise BumpKitError(f"no height image named {self.height_image!r} in this file")
+    def _run(self):
+        source, name, path = self._plan(default_suffix(self.hybrid))
         bits = int(self.bits)
-        stem = source.name.rsplit(".", 1)[0] if "." in source.name else source.name
-        name = self.output_name or stem + default_suffix(self.hybrid)
-        if name == source.name:
-            raise BumpKitError(f"the output image {name!r} would replace the height image")
-        if name in bpy.data.images and not self.overwrite:
-            raise BumpKitError(f"image {name!r} already exists; refusing to replace it (enable Overwrite)")
-        path = bpy.path.abspath(self.filepath) if self.filepath else ""
-        if path:
-            imageio.check_bits(path, bits)
-            imageio.check_writable(path, self.overwrite)
         if self.use_physical:
             kwargs = dict(height_scale=self.height_scale, texel_size=self.texel_size)
         else:

@@ -19,8 +19,8 @@ from ..core import ao as core_ao
 from ..core import curvature as core_curvature
 from ..io import bake_maps, imageio
 from ..blender.images import height_of_image
+from .bake import OVERWRITE, SAVE_TO, ImageBake
 
-_PATH_OPTIONS = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (4, 5, 0) else set()
 _WRAPS = [("repeat", "Repeat", "The map tiles"), ("clamp", "Clamp", "The edge texel extends (free edges)")]
 _BITS = [("8", "8 bit", "8-bit codes"), ("16", "16 bit", "16-bit codes"), ("32", "32 bit float", "Float")]
 _METHODS = [("central", "Central", "Central differences"), ("forward", "Forward", "Forward differences"),
@@ -30,10 +30,6 @@ _HYBRIDS = [("none", "Normal Map", "RGB normal"), ("alpha", "Hybrid (Alpha)", "R
             ("blue", "Hybrid (Blue)", "R, G normal x, y; height in blue")]
 _FITS = [("offset", "Offset", "Lowest texel 0, the scale kept (divided only when the range exceeds 1)"),
          ("stretch", "Stretch", "Lowest texel 0, highest 1")]
-
-
-def _stem(name):
-    return name.rsplit(".", 1)[0] if "." in name else name
 
 
 def _normal_pixels(image, hybrid):
@@ -58,52 +54,17 @@ def _normal_pixels(image, hybrid):
     return normal, "pixels"
 
 
-class _MapBake:
+class _MapBake(ImageBake):
     """What the three operators share: the source, the new image, the optional file."""
 
     source_image: bpy.props.StringProperty(name="Source Image", description="Image in this file")
     output_name: bpy.props.StringProperty(name="Output Name", description="Name of the new image")
     wrap: bpy.props.EnumProperty(name="Edges", items=_WRAPS, default="repeat")
     bits: bpy.props.EnumProperty(name="Bits", items=_BITS, default="16")
-    filepath: bpy.props.StringProperty(name="Save To", subtype="FILE_PATH", default="", options=_PATH_OPTIONS,
-                                       description="Also write the map to this file (optional)")
-    overwrite: bpy.props.BoolProperty(name="Overwrite", default=False,
-                                      description="Replace an existing image of that name and an existing file")
+    filepath: SAVE_TO
+    overwrite: OVERWRITE
 
-    suffix = ""
-    what = ""
-
-    def invoke(self, context, event):
-        if not self.source_image:
-            space = getattr(context, "space_data", None)
-            image = getattr(space, "image", None) if space is not None else None
-            if image is not None:
-                self.source_image = image.name
-        return context.window_manager.invoke_props_dialog(self)
-
-    def execute(self, context):
-        try:
-            message = self._run()
-        except BumpKitError as exc:
-            self.report({"WARNING"}, str(exc))
-            return {"CANCELLED"}
-        self.report({"INFO"}, message)
-        return {"FINISHED"}
-
-    def _plan(self):
-        source = bpy.data.images.get(self.source_image) if self.source_image else None
-        if source is None:
-            raise BumpKitError(f"no image named {self.source_image!r} in this file")
-        name = self.output_name or _stem(source.name) + self.suffix
-        if name == source.name:
-            raise BumpKitError(f"the output image {name!r} would replace its source")
-        if name in bpy.data.images and not self.overwrite:
-            raise BumpKitError(f"image {name!r} already exists; refusing to replace it (enable Overwrite)")
-        path = bpy.path.abspath(self.filepath) if self.filepath else ""
-        if path:
-            imageio.check_bits(path, int(self.bits))
-            imageio.check_writable(path, self.overwrite)
-        return source, name, path
+    suffix, what = "", ""  # the new image's name suffix; the report's noun
 
     def _finish(self, name, values, path, metadata, source, detail):
         bits = int(self.bits)
@@ -122,9 +83,7 @@ class BUMPKIT_OT_bake_height_map(_MapBake, bpy.types.Operator):
 
     bl_idname = "bumpkit.bake_height_map"
     bl_label = "Bake Height from Normal Map"
-    bl_options = {"REGISTER", "UNDO"}
-    suffix = "_height"
-    what = "height map"
+    suffix, what = "_height", "height map"
 
     method: bpy.props.EnumProperty(name="Method", items=_METHODS, default="central",
                                    description="The slope estimate the normal map was baked with")
@@ -139,7 +98,7 @@ class BUMPKIT_OT_bake_height_map(_MapBake, bpy.types.Operator):
     fit: bpy.props.EnumProperty(name="Fit", items=_FITS, default="offset")
 
     def _run(self):
-        source, name, path = self._plan()
+        source, name, path = self._plan(self.suffix)
         kwargs = (dict(height_scale=self.height_scale, texel_size=self.texel_size) if self.use_physical
                   else dict(strength=self.strength))
         pixels, read_from = _normal_pixels(source, self.hybrid)
@@ -160,9 +119,12 @@ class _HeightSource:
     texel_size: bpy.props.FloatProperty(name="Texel Size", default=0.001, min=0.0, unit="LENGTH",
                                         description="Object units one texel spans")
 
-    def _height(self, source):
+    def _run(self):
+        source, name, path = self._plan(self.suffix)
+        checked = self._checked_options()  # before the height is read
         height, read_from = height_of_image(source)
-        return height, read_from
+        values, meta, detail = self._bake(height, checked)
+        return self._finish(name, values, path, meta, source, f"{detail}, from its {read_from}")
 
 
 class BUMPKIT_OT_bake_ao_map(_HeightSource, _MapBake, bpy.types.Operator):
@@ -170,25 +132,23 @@ class BUMPKIT_OT_bake_ao_map(_HeightSource, _MapBake, bpy.types.Operator):
 
     bl_idname = "bumpkit.bake_ao_map"
     bl_label = "Bake Ambient Occlusion from Height"
-    bl_options = {"REGISTER", "UNDO"}
-    suffix = "_ao"
-    what = "AO map"
+    suffix, what = "_ao", "AO map"
 
     radius: bpy.props.FloatProperty(name="Radius", default=0.0, min=0.0, unit="LENGTH",
                                     description="AO distance in object units; 0: 16 texels")
     directions: bpy.props.IntProperty(name="Directions", default=16, min=2, max=256,
                                       description="Azimuths sampled (even)")
 
-    def _run(self):
-        source, name, path = self._plan()
+    def _checked_options(self):
         radius = bake_maps.effective_radius(self.radius or None, self.texel_size)
         core_ao.check_options(self.height_scale, self.texel_size, radius, self.directions, self.wrap)
-        height, read_from = self._height(source)
+        return radius
+
+    def _bake(self, height, radius):
         ao = core_ao.ambient_occlusion(height, self.height_scale, self.texel_size, radius=radius,
                                        directions=self.directions, wrap=self.wrap)
         opts = dict(directions=self.directions, wrap=self.wrap)
-        meta = bake_maps.ao_metadata(self.height_scale, self.texel_size, radius, opts)
-        return self._finish(name, ao, path, meta, source, f"radius {radius:.4g}, from its {read_from}")
+        return ao, bake_maps.ao_metadata(self.height_scale, self.texel_size, radius, opts), f"radius {radius:.4g}"
 
 
 class BUMPKIT_OT_bake_curvature_map(_HeightSource, _MapBake, bpy.types.Operator):
@@ -196,9 +156,7 @@ class BUMPKIT_OT_bake_curvature_map(_HeightSource, _MapBake, bpy.types.Operator)
 
     bl_idname = "bumpkit.bake_curvature_map"
     bl_label = "Bake Curvature from Height"
-    bl_options = {"REGISTER", "UNDO"}
-    suffix = "_curvature"
-    what = "curvature map"
+    suffix, what = "_curvature", "curvature map"
 
     blur: bpy.props.StringProperty(name="Blur", default="0",
                                    description="Gaussian pre-blur radii in texels, comma-separated (one per scale)")
@@ -206,21 +164,22 @@ class BUMPKIT_OT_bake_curvature_map(_HeightSource, _MapBake, bpy.types.Operator)
         name="Range", default=0.0, min=0.0,
         description="Curvature (per object unit) that maps to white; 0: the 99th percentile of the map")
 
-    def _run(self):
-        source, name, path = self._plan()
+    def _checked_options(self):
         try:
             sigmas = [float(v) for v in self.blur.split(",") if v.strip()]
         except ValueError:
             raise BumpKitError(f"blur radii must be numbers separated by commas (got {self.blur!r})") from None
         k = self.curvature_range or None
         core_curvature.check_options(self.height_scale, self.texel_size, sigmas, self.wrap, k)
-        height, read_from = self._height(source)
+        return sigmas, k
+
+    def _bake(self, height, checked):
+        sigmas, k = checked
         image, ranges = core_curvature.curvature_map(height, self.height_scale, self.texel_size, sigmas=sigmas,
                                                      curvature_range=k, wrap=self.wrap)
         meta = bake_maps.curvature_metadata(self.height_scale, self.texel_size, ranges,
                                             dict(sigmas=sigmas, wrap=self.wrap))
-        detail = "K = " + ", ".join(f"{r:.4g}" for r in ranges) + f" per unit, from its {read_from}"
-        return self._finish(name, image, path, meta, source, detail)
+        return image, meta, "K = " + ", ".join(f"{r:.4g}" for r in ranges) + " per unit"
 
 
 _CLASSES = (BUMPKIT_OT_bake_height_map, BUMPKIT_OT_bake_ao_map, BUMPKIT_OT_bake_curvature_map)

@@ -10,23 +10,7 @@ from addon.io import imageio
 from addon.ops import bake_maps
 
 from bake_relief import smooth_noise
-
-
-def pixels(image):
-    w, h = image.size
-    buf = np.empty(w * h * 4, np.float32)
-    image.pixels.foreach_get(buf)
-    return buf.reshape(h, w, 4)[::-1]
-
-
-def float_image(name, rgb):
-    h, w = rgb.shape[:2]
-    img = bpy.data.images.new(name, w, h, float_buffer=True)
-    img.colorspace_settings.is_data = True
-    rgba = np.ones((h, w, 4), np.float32)
-    rgba[..., :3] = rgb if rgb.ndim == 3 else rgb[..., None]
-    img.pixels.foreach_set(rgba[::-1].ravel())
-    return img
+from image_data import blender_pixels as pixels, float_image
 
 
 @pytest.fixture

@@ -11,24 +11,7 @@ from addon.io import imageio
 from addon.core import heightmap as hm
 from addon.ops.bake import BUMPKIT_OT_bake_normal_map
 
-
-def blender_pixels(image):
-    """Pixels of a Blender image in file row order, float32 (H, W, 4)."""
-    w, h = image.size
-    buf = np.empty(w * h * 4, np.float32)
-    image.pixels.foreach_get(buf)
-    return buf.reshape(h, w, 4)[::-1]
-
-
-def float_height_image(name, height):
-    """A generated float image holding ``height`` (file row order) in R, G and B."""
-    h, w = height.shape
-    img = bpy.data.images.new(name, w, h, float_buffer=True)
-    img.colorspace_settings.is_data = True
-    rgba = np.ones((h, w, 4), np.float32)
-    rgba[..., :3] = height[..., None]
-    img.pixels.foreach_set(rgba[::-1].ravel())
-    return img
+from image_data import blender_pixels, float_image as float_height_image
 
 
 @pytest.fixture
