@@ -27,7 +27,6 @@ renders 1920 x 1080, 16 samples, 5 warm frames, the Displace plane at tiling
 
 import argparse
 import os
-import shutil
 import sys
 import tempfile
 
@@ -73,10 +72,7 @@ def parse_args(argv):
 
 
 def _cfg(args, folder, blend, tiling, technique):
-    return {"technique": technique, "size": args.size, "tiling": tiling, "folder": folder, "blend": blend,
-            "engine": "EEVEE", "resolution": args.resolution, "samples": args.samples,
-            "height_scale": args.height_scale, "midlevel": 1.0, "steps": args.steps,
-            "min_steps": args.min_steps, "refine_steps": args.refine_steps, "repeat": args.repeat}
+    return sc.render_cfg(args, folder, blend, args.size, tiling, technique, "EEVEE")
 
 
 def run(args):
@@ -136,19 +132,7 @@ def markdown(args, rows, info):
 
 def main(argv):
     args = parse_args(argv)
-    info = sc.machine()
-    info["load_start"] = sc.load_average()
-    rows, bake, folder = run(args)
-    info["load_end"] = sc.load_average()
-    text = markdown(args, rows, info)
-    print(text)
-    sc.write_outputs(args.out, {"machine": info, "options": vars(args), "bake_seconds": bake,
-                                "renders_in": folder if args.keep else None, "rows": rows}, text)
-    if args.keep:
-        print("maps and renders kept in", folder)
-    else:
-        shutil.rmtree(folder)
-    return 0
+    return sc.run_and_report(args, run, lambda rows, bake, info: markdown(args, rows, info))
 
 
 if __name__ == "__main__":

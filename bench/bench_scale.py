@@ -29,7 +29,6 @@ Default (``make bench``): a 512 map at tiling 1, 2, 4, every technique (about
 
 import argparse
 import os
-import shutil
 import sys
 import tempfile
 
@@ -70,10 +69,7 @@ def parse_args(argv):
 
 
 def _cfg(args, folder, blend, size, tiling, technique):
-    return {"technique": technique, "size": size, "tiling": tiling, "folder": folder, "blend": blend,
-            "engine": "CYCLES", "resolution": args.resolution, "samples": args.samples,
-            "height_scale": args.height_scale, "midlevel": 1.0, "steps": args.steps,
-            "min_steps": args.min_steps, "refine_steps": args.refine_steps, "repeat": args.repeat}
+    return sc.render_cfg(args, folder, blend, size, tiling, technique, "CYCLES")
 
 
 def run(args):
@@ -174,19 +170,7 @@ def markdown(args, rows, bakes, info):
 
 def main(argv):
     args = parse_args(argv)
-    info = sc.machine()
-    info["load_start"] = sc.load_average()
-    rows, bakes, folder = run(args)
-    info["load_end"] = sc.load_average()
-    text = markdown(args, rows, bakes, info)
-    print(text)
-    sc.write_outputs(args.out, {"machine": info, "options": vars(args), "bake_seconds": bakes,
-                                "renders_in": folder if args.keep else None, "rows": rows}, text)
-    if args.keep:
-        print("maps and renders kept in", folder)
-    else:
-        shutil.rmtree(folder)
-    return 0
+    return sc.run_and_report(args, run, lambda rows, bakes, info: markdown(args, rows, bakes, info))
 
 
 if __name__ == "__main__":

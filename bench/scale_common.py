@@ -9,6 +9,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import time
@@ -109,3 +110,29 @@ def parse_techniques(text, allowed):
     if bad:
         raise SystemExit(f"not offered here: {', '.join(sorted(bad))}; use {', '.join(allowed)}")
     return tuple(t for t in allowed if t in asked)
+
+
+def render_cfg(args, folder, blend, size, tiling, technique, engine):
+    """The scale_driver.py ``render`` configuration of one technique (or the Displace plane)."""
+    return {"technique": technique, "size": size, "tiling": tiling, "folder": folder, "blend": blend,
+            "engine": engine, "resolution": args.resolution, "samples": args.samples,
+            "height_scale": args.height_scale, "midlevel": 1.0, "steps": args.steps,
+            "min_steps": args.min_steps, "refine_steps": args.refine_steps, "repeat": args.repeat}
+
+
+def run_and_report(args, run, markdown):
+    """Run ``run(args) -> (rows, bakes, folder)`` between two load readings, print and write
+    ``markdown(rows, bakes, info)`` and the JSON, and remove the folder unless ``--keep``."""
+    info = machine()
+    info["load_start"] = load_average()
+    rows, bakes, folder = run(args)
+    info["load_end"] = load_average()
+    text = markdown(rows, bakes, info)
+    print(text)
+    write_outputs(args.out, {"machine": info, "options": vars(args), "bake_seconds": bakes,
+                             "renders_in": folder if args.keep else None, "rows": rows}, text)
+    if args.keep:
+        print("maps and renders kept in", folder)
+    else:
+        shutil.rmtree(folder)
+    return 0
