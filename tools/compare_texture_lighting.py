@@ -19,19 +19,11 @@ Exit status 0 on success, 1 on a failure, 2 for a usage error.
 """
 
 import argparse
-import glob
 import math
 import os
 import sys
-import sysconfig
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-_found = sorted(glob.glob(os.path.join(sysconfig.get_paths()["purelib"], "bpy", "*", "python", "lib",
-                                       "python3*", "site-packages")))
-if _found and _found[-1] not in sys.path:
-    sys.path.append(_found[-1])
+from paths import ROOT  # noqa: E402 - sets sys.path for addon and Blender's bundled modules
 
 import numpy as np  # noqa: E402
 
@@ -77,14 +69,10 @@ def bumps(n=128, seed=11):
 def _scene(size):
     import bpy
 
+    from addon.blender.scene import add_camera
+
     scene = bpy.context.scene
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 2.0
-    cam = bpy.data.objects.new("cam", cam_data)
-    scene.collection.objects.link(cam)
-    cam.location = (0.0, 0.0, 5.0)
-    scene.camera = cam
+    add_camera(scene, "cam", (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), ortho_scale=2.0)
     r = scene.render
     r.resolution_x = r.resolution_y = size
     r.resolution_percentage = 100
