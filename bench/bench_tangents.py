@@ -35,20 +35,15 @@ import numpy as np  # noqa: E402
 
 import addon  # noqa: E402
 from addon.blender import mesh as mesh_glue  # noqa: E402
+from blender_scenes import bumpy_grid  # noqa: E402
 from tangent_meshes import angle_deg, cylinder, plane, sphere_zone, tangent_space_reference  # noqa: E402
 
 METHODS = ("LENGYEL", "APPROXIMATE", "CHEAT", "MIKKTSPACE")
 
 
 def _grid_object(size):
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=size, y_subdivisions=size, size=2.0)
-    obj = bpy.context.object
+    obj = bumpy_grid(size, 0.1, 7, 5)
     me = obj.data
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    co = co.reshape(-1, 3)
-    co[:, 2] = 0.1 * np.sin(7 * co[:, 0]) * np.cos(5 * co[:, 1])
-    me.vertices.foreach_set("co", co.ravel())
     me.update()
     me.shade_smooth()
     return obj

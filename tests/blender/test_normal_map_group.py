@@ -16,6 +16,8 @@ import pytest
 from addon.blender import mesh as mesh_glue
 from addon.blender.nodes.normal_map import TANGENT_GROUP, TEXTURE_GROUP, ensure_normal_map_group
 
+from blender_scenes import bumpy_grid, ortho_scene, render_bottom_up
+
 RES = 32
 
 
@@ -28,21 +30,9 @@ ENGINES = ["CYCLES", _eevee()]
 
 
 def _scene(engine):
-    scene = bpy.context.scene
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 2.4
-    cam = bpy.data.objects.new("cam", cam_data)
-    scene.collection.objects.link(cam)
-    cam.location = (0.0, 0.0, 6.0)
-    scene.camera = cam
+    scene = ortho_scene(RES, 2.4, (0.0, 0.0, 6.0))
     r = scene.render
-    r.resolution_x = r.resolution_y = RES
-    r.resolution_percentage = 100
-    r.film_transparent = True
     r.engine = engine
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
     if engine == "CYCLES":
         scene.cycles.device = "CPU"
         scene.cycles.samples = 1
@@ -57,15 +47,7 @@ def _scene(engine):
 
 def _render(path):
     """Render the scene; returns RGBA (RES, RES, 4) float (rows bottom-up, as Blender stores)."""
-    scene = bpy.context.scene
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    img = bpy.data.images.load(str(path), check_existing=False)
-    img.colorspace_settings.name = "Non-Color"
-    buf = np.empty(RES * RES * 4, np.float32)
-    img.pixels.foreach_get(buf)
-    bpy.data.images.remove(img)
-    return buf.reshape(RES, RES, 4)
+    return render_bottom_up(path)
 
 
 def _emission_material(name, build):
@@ -128,14 +110,8 @@ def _assign(obj, mat):
 
 def _wavy_grid():
     """Grid with bumps (smooth normals vary) and a swirled UV map (tangents vary)."""
-    bpy.ops.mesh.primitive_grid_add(x_subdivisions=9, y_subdivisions=9, size=2.0)
-    obj = bpy.context.object
+    obj = bumpy_grid(9, 0.15, 2.5, 2.0)
     me = obj.data
-    co = np.empty(len(me.vertices) * 3, np.float32)
-    me.vertices.foreach_get("co", co)
-    co = co.reshape(-1, 3)
-    co[:, 2] = 0.15 * np.sin(2.5 * co[:, 0]) * np.cos(2.0 * co[:, 1])
-    me.vertices.foreach_set("co", co.ravel())
     uv = np.empty(len(me.loops) * 2, np.float32)
     me.uv_layers[0].uv.foreach_get("vector", uv)
     uv = uv.reshape(-1, 2) - 0.5

@@ -21,6 +21,7 @@ from addon.blender.nodes.normal_map import baked_size, ensure_normal_map_group
 from addon.io import bake as io_bake
 
 import test_normal_map_group as nm
+from blender_scenes import render_bottom_up
 
 SIZE = (3.0, 1.5)
 UV_SCALE = (2.0, 0.5)
@@ -77,15 +78,7 @@ def _scene(engine):
 
 
 def _render(path):
-    scene = bpy.context.scene
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    img = bpy.data.images.load(str(path), check_existing=False)
-    img.colorspace_settings.name = "Non-Color"
-    buf = np.empty(RES[0] * RES[1] * 4, np.float32)
-    img.pixels.foreach_get(buf)
-    bpy.data.images.remove(img)
-    return buf.reshape(RES[1], RES[0], 4)
+    return render_bottom_up(path)
 
 
 def _normal_material(name, normal_of):

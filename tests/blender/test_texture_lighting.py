@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
+from blender_scenes import ortho_scene
 import tangent_meshes as tm
 from addon.blender import lighting_osl
 from addon.blender import mesh as mesh_glue
@@ -65,21 +66,8 @@ def _plane(A):
 
 
 def _scene(engine):
-    scene = bpy.context.scene
-    cam_data = bpy.data.cameras.new("cam")
-    cam_data.type = "ORTHO"
-    cam_data.ortho_scale = 2.8
-    cam = bpy.data.objects.new("cam", cam_data)
-    scene.collection.objects.link(cam)
-    cam.location = tuple(6.0 * VIEW)
-    cam.rotation_euler = mathutils.Vector(tuple(-VIEW)).to_track_quat("-Z", "Y").to_euler()
-    scene.camera = cam
-    r = scene.render
-    r.resolution_x = r.resolution_y = RES
-    r.resolution_percentage = 100
-    r.film_transparent = True
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
+    scene = ortho_scene(RES, 2.8, tuple(6.0 * VIEW),
+                        mathutils.Vector(tuple(-VIEW)).to_track_quat("-Z", "Y").to_euler())
     ph.configure_engine(scene, engine)
     return scene
 
