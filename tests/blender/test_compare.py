@@ -16,6 +16,8 @@ from addon.cli import main as cli_main
 from addon.core import metrics
 from addon.core.errors import BumpKitError, OutputExistsError
 
+from specs import break_technique
+
 H = 0.06
 M = 1.0
 ANGLES = (90, 30)
@@ -139,16 +141,7 @@ def test_subdivision_levels_one_quad_per_texel(clean_blender):
 
 
 def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path, tmp_path, monkeypatch):
-    from addon.blender import materials
-
-    real = materials.build_material
-
-    def refuse_pom(obj, spec):
-        if spec.technique == "POM":
-            raise BumpKitError("POM is not built yet")
-        return real(obj, spec)
-
-    monkeypatch.setattr(materials, "build_material", refuse_pom)
+    break_technique(monkeypatch, "POM", BumpKitError("POM is not built yet"))
     cs = compare.build_scene(_options(height_path, tmp_path, techniques=("flat", "pom")))
     assert "pom" in cs.unavailable and "not built yet" in cs.unavailable["pom"]
     assert "pom" not in cs.objects and "flat" in cs.objects
@@ -399,16 +392,7 @@ def test_color_image_option(clean_blender, height_path, tmp_path):
 
 
 def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, tmp_path, monkeypatch, capsys):
-    from addon.blender import materials
-
-    real = materials.build_material
-
-    def refuse_relief(obj, spec):
-        if spec.technique == "RELIEF":
-            raise BumpKitError("RELIEF is switched off for this test")
-        return real(obj, spec)
-
-    monkeypatch.setattr(materials, "build_material", refuse_relief)
+    break_technique(monkeypatch, "RELIEF", BumpKitError("RELIEF is switched off for this test"))
     code = cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "45", "--techniques",
                      "flat,relief", "--resolution", "16", "--samples", "1", "--no-cycles-displacement"])
     assert code == 1

@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from addon import compare
-from addon.blender import materials
 from addon.cli import main as cli_main
 from addon.compare import report, scene as cscene, scoring
 from addon.core import metrics
 from addon.core.errors import BumpKitError, ImageReadError, InvalidImageError
 from addon.io import imageio
+
+from specs import break_technique
 
 
 def _write(path, h):
@@ -309,14 +310,7 @@ def test_leftovers_of_a_killed_run_are_removed(maps, tmp_path):
 
 
 def test_a_technique_that_breaks_fails_the_run(maps, tmp_path, monkeypatch):
-    real = materials.build_material
-
-    def broken(obj, spec):
-        if spec.technique == "POM":
-            raise RuntimeError("a bug in the POM builder")
-        return real(obj, spec)
-
-    monkeypatch.setattr(materials, "build_material", broken)
+    break_technique(monkeypatch, "POM", RuntimeError("a bug in the POM builder"))
     before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "scenes", "images")}
     with pytest.raises(RuntimeError, match="a bug in the POM builder"):
         compare.run_comparison(_opts(maps["terraces"], tmp_path, techniques=("flat", "pom")))

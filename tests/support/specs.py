@@ -47,3 +47,18 @@ def group_spec(technique, height_image, *, steps=None, min_steps=8, refine_steps
                         march=March(steps=steps, min_steps=min_steps, refine_steps=refine_steps, sampling=sampling,
                                     loop=loop),
                         shadow=Shadow(shadow, steps=shadow_steps), normal=normal)
+
+
+def break_technique(monkeypatch, technique, error):
+    """Make ``addon.blender.materials.build_material`` raise ``error`` for ``technique`` (a spec id);
+    every other technique builds as usual. Undone by ``monkeypatch`` after the test."""
+    from addon.blender import materials
+
+    real = materials.build_material
+
+    def build(obj, spec):
+        if spec.technique == technique:
+            raise error
+        return real(obj, spec)
+
+    monkeypatch.setattr(materials, "build_material", build)
