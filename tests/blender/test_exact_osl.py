@@ -16,18 +16,8 @@ RES = (48, 40)
 
 def reference(scene, height, H, m, grid):
     uv0, view_ts, hit, _ = scene.rays()
-    h, w = hit.shape
-    uv = np.full((h, w, 2), np.nan)
-    depth = np.full((h, w), np.nan)
-    mask = np.zeros((h, w))
-    idx = hit.ravel()
-    r_uv, r_depth, r_mask = ex.exact(height, H, m, uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx],
-                                     wrap=grid.wrap, grid=grid)
-    uv.reshape(-1, 2)[idx] = r_uv
-    depth.reshape(-1)[idx] = r_depth
-    mask.reshape(-1)[idx] = r_mask
-    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
-    return ph.Reference(uv, depth, mask, uv0, hit, valid)
+    return ph.reference_from_hits(uv0, hit, lambda idx: ex.exact(
+        height, H, m, uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx], wrap=grid.wrap, grid=grid))
 
 
 def render(scene, tmp_path, path, layout, H, m, name, socket="UV", **kw):

@@ -275,16 +275,27 @@ def reference(scene_info, technique, height, height_scale, midlevel, steps=32, m
               wrap="repeat", factor=3.0):
     """March the camera rays of ``scene_info`` with the numpy reference."""
     uv0, view_ts, hit, cos_theta = scene_info.rays()
+
+    def march(idx):
+        return raymarch.march(
+            technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx],
+            steps=steps, min_steps=min_steps, refine_steps=refine_steps, cos_theta=cos_theta.ravel()[idx],
+            wrap=wrap)
+
+    return reference_from_hits(uv0, hit, march, factor)
+
+
+def reference_from_hits(uv0, hit, march, factor=3.0):
+    """A :class:`Reference` from ``march(idx)``, which returns ``(uv (n, 2), depth (n,), mask (n,))``
+    for the pixels of the flat mask ``idx = hit.ravel()`` (called only when some pixel hits);
+    uv and depth are NaN, mask 0 elsewhere. uv0 (h, w, 2), hit (h, w) bool."""
     h, w = hit.shape
     uv = np.full((h, w, 2), np.nan)
     depth = np.full((h, w), np.nan)
     mask = np.zeros((h, w))
     idx = hit.ravel()
     if idx.any():
-        r_uv, r_depth, r_mask = raymarch.march(
-            technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx],
-            steps=steps, min_steps=min_steps, refine_steps=refine_steps, cos_theta=cos_theta.ravel()[idx],
-            wrap=wrap)
+        r_uv, r_depth, r_mask = march(idx)
         uv.reshape(-1, 2)[idx] = r_uv
         depth.reshape(-1)[idx] = r_depth
         mask.reshape(-1)[idx] = r_mask
@@ -437,26 +448,17 @@ def rendered_frame(scene_info, folder, engine="CYCLES"):
 def reference_from_frame(frame, technique, height, height_scale, midlevel, steps=32, min_steps=8, refine_steps=6,
                          wrap="repeat", factor=3.0):
     """:func:`reference` for per-pixel frames from :func:`rendered_frame` (any mesh)."""
-    hit = frame["hit"]
-    h, w = hit.shape
-    idx = hit.ravel()
     uv0 = frame["uv0"][..., :2].copy()
-    uv = np.full((h, w, 2), np.nan)
-    depth = np.full((h, w), np.nan)
-    mask = np.zeros((h, w))
-    if idx.any():
+
+    def march(idx):
         E = frame["E"].reshape(-1, 3)[idx]
         N = frame["N"].reshape(-1, 3)[idx]
         view_ts = raymarch.view_to_texture(E, frame["S"].reshape(-1, 3)[idx], frame["T"].reshape(-1, 3)[idx], N)
         cos = np.abs(np.sum(E * N, axis=1) / (np.linalg.norm(E, axis=1) * np.linalg.norm(N, axis=1)))
-        r_uv, r_depth, r_mask = raymarch.march(technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx],
-                                               view_ts, steps=steps, min_steps=min_steps,
-                                               refine_steps=refine_steps, cos_theta=cos, wrap=wrap)
-        uv.reshape(-1, 2)[idx] = r_uv
-        depth.reshape(-1)[idx] = r_depth
-        mask.reshape(-1)[idx] = r_mask
-    valid = ~discontinuity_mask(uv, uv0, hit, factor) & hit
-    return Reference(uv, depth, mask, uv0, hit, valid)
+        return raymarch.march(technique, height, height_scale, midlevel, uv0.reshape(-1, 2)[idx], view_ts,
+                              steps=steps, min_steps=min_steps, refine_steps=refine_steps, cos_theta=cos, wrap=wrap)
+
+    return reference_from_hits(uv0, frame["hit"], march, factor)
 
 
 def on_flat_tops(height, uv, level=0.7, radius=1.5):
