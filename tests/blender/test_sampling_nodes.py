@@ -340,6 +340,19 @@ def _loop_reference(heights, uv, steps=LOOP_STEPS):
                     for k in range(steps)], axis=0)
 
 
+def _check_loop_errors(label, px_eevee, px_cycles, hit, heights, uv0, steps):
+    """The loop mean in an Eevee render (split mean, s) and a Cycles one (mean, s, t) within 1e-4
+    of :func:`_loop_reference` on the interior pixels each covers (max / median printed)."""
+    valid = _interior(hit & (px_eevee[..., 3] > 0.999))
+    e_eevee = _errors(_unsplit(px_eevee[..., 0], px_eevee[..., 1]), _loop_reference(heights, uv0, steps), valid)
+    valid = _interior(hit & (px_cycles[..., 3] > 0.999))
+    uv_cycles = px_cycles[..., 1:3].astype(np.float64)
+    e_cycles = _errors(px_cycles[..., 0], _loop_reference(heights, uv_cycles, steps), valid)
+    print(f"{label} max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
+    assert e_eevee[0] < 1e-4
+    assert e_cycles[0] < 1e-4
+
+
 @pytest.mark.skipif(not hasattr(bpy.types, "GeometryNodeRepeatInput"), reason="no repeat zones before 5.0")
 def test_group_in_repeat_zone_both_engines(clean_blender, tmp_path):
     heights = _heights(12)
@@ -349,17 +362,10 @@ def test_group_in_repeat_zone_both_engines(clean_blender, tmp_path):
     uv0, _, hit, _ = info.rays()
 
     mat, b, mean, s, t = _loop_material(image, "loop eevee")
-    px = ph.render_emission(info, mat, b.combine(*_split(b, mean), s), "EEVEE", tmp_path / "loop_eevee.exr")
-    valid = _interior(hit & (px[..., 3] > 0.999))
-    e_eevee = _errors(_unsplit(px[..., 0], px[..., 1]), _loop_reference(heights, uv0), valid)
-
+    px_eevee = ph.render_emission(info, mat, b.combine(*_split(b, mean), s), "EEVEE", tmp_path / "loop_eevee.exr")
     mat, b, mean, s, t = _loop_material(image, "loop cycles")
-    px = ph.render_emission(info, mat, b.combine(mean, s, t), "CYCLES", tmp_path / "loop_cycles.exr")
-    valid = _interior(hit & (px[..., 3] > 0.999))
-    e_cycles = _errors(px[..., 0], _loop_reference(heights, px[..., 1:3].astype(np.float64)), valid)
-    print(f"repeat zone max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
-    assert e_eevee[0] < 1e-4
-    assert e_cycles[0] < 1e-4
+    px_cycles = ph.render_emission(info, mat, b.combine(mean, s, t), "CYCLES", tmp_path / "loop_cycles.exr")
+    _check_loop_errors("repeat zone", px_eevee, px_cycles, hit, heights, uv0, LOOP_STEPS)
 
 
 def test_renamed_images_never_repoint_a_group(clean_blender):
@@ -411,15 +417,8 @@ def test_one_material_per_engine_outputs(clean_blender, tmp_path):
     ph.assign_material(info, mat)
     uv0, _, hit, _ = info.rays()
 
-    px = _render_as_is(info, "EEVEE", tmp_path / "eevee.exr")
-    valid = _interior(hit & (px[..., 3] > 0.999))
-    e_eevee = _errors(_unsplit(px[..., 0], px[..., 1]), _loop_reference(heights, uv0, steps), valid)
-    px = _render_as_is(info, "CYCLES", tmp_path / "cycles.exr")
-    valid = _interior(hit & (px[..., 3] > 0.999))
-    e_cycles = _errors(px[..., 0], _loop_reference(heights, px[..., 1:3].astype(np.float64), steps), valid)
-    print(f"per-engine outputs, {steps} reads, max/median |error|: Eevee {e_eevee}, Cycles {e_cycles}")
-    assert e_eevee[0] < 1e-4
-    assert e_cycles[0] < 1e-4
+    _check_loop_errors(f"per-engine outputs, {steps} reads,", _render_as_is(info, "EEVEE", tmp_path / "eevee.exr"),
+                       _render_as_is(info, "CYCLES", tmp_path / "cycles.exr"), hit, heights, uv0, steps)
 
 
 def test_resized_image_rebuilds_its_group(clean_blender):
