@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Blender test set-up: these tests run on the real Blender of the bpy wheel.
 
-The repository root is importable as ``addon``; tests/support/blender_session.py
+The repository root is importable as ``addon``; tests/support/blender_setup.py
 puts the bundled OpenImageIO / oslquery folder on sys.path (tests may set
 paths; the add-on may not), and every test starts from factory settings with
 BumpKit registered (its fixtures, shared with tests/hostile).
@@ -17,7 +17,7 @@ for _p in (ROOT, os.path.join(ROOT, "tests", "support")):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
-from blender_session import _registered, clean_blender  # noqa: E402,F401  (fixtures; set-up on import)
+from blender_setup import _registered, clean_blender  # noqa: E402,F401  (fixtures; set-up on import)
 
 import bpy  # noqa: E402
 

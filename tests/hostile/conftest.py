@@ -15,4 +15,4 @@ for _p in (ROOT, os.path.join(ROOT, "tests", "support"), HERE):
     if _p not in sys.path:
         sys.path.insert(0, _p)
 
-from blender_session import _registered, clean_blender  # noqa: E402,F401  (fixtures; set-up on import)
+from blender_setup import _registered, clean_blender  # noqa: E402,F401  (fixtures; set-up on import)
