@@ -99,6 +99,17 @@ def check_options(method, wrap, convention, hybrid, bits):
         raise BumpKitError(f"unsupported bit depth {bits}; use 8, 16 or 32 (float)")
 
 
+def finite_height(height):
+    """``height`` as an array, checked: (H, W), non-empty, every texel finite (any dtype kept)."""
+    height = np.asarray(height)
+    if height.ndim != 2 or 0 in height.shape:
+        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    if not np.all(np.isfinite(height)):
+        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
+                                "that are not finite")
+    return height
+
+
 def _check_height(height):
     height = np.asarray(height)
     if height.ndim != 2 or height.shape[0] == 0 or height.shape[1] == 0:
@@ -440,6 +451,17 @@ def _to_unit(pixels, biased):
     return values, (default if biased is None else bool(biased))
 
 
+def _signed(values, count, biased, convention):
+    """The first ``count`` channels of ``values`` as signed components (OpenGL orientation), a new array."""
+    n = values[:, :, :count].copy()
+    if biased:
+        n *= 2.0
+        n -= 1.0
+    if convention == "directx":
+        n[:, :, 1] *= -1.0
+    return n
+
+
 def decode_normal_map(pixels, convention="opengl", biased=None, normalize=True):
     """Normals ``(H, W, 3)`` float32 (OpenGL orientation) from stored pixels.
 
@@ -452,12 +474,7 @@ def decode_normal_map(pixels, convention="opengl", biased=None, normalize=True):
     normalize : renormalise (undoes quantisation's length error).
     """
     values, biased = _to_unit(pixels, biased)
-    n = values[:, :, :3].copy()
-    if biased:
-        n *= 2.0
-        n -= 1.0
-    if convention == "directx":
-        n[:, :, 1] *= -1.0
+    n = _signed(values, 3, biased, convention)
     if normalize:
         length = np.sqrt(np.einsum("ijk,ijk->ij", n, n))
         n /= np.maximum(length, np.float32(1e-12))[:, :, None]
@@ -479,12 +496,7 @@ def decode_hybrid(pixels, mode="alpha", convention="opengl", biased=None):
         return normal, np.ascontiguousarray(values[:, :, 3])
     if mode != "blue":
         raise BumpKitError(f"unknown hybrid mode {mode!r}; use 'alpha' or 'blue'")
-    xy = values[:, :, :2].copy()
-    if biased:
-        xy *= 2.0
-        xy -= 1.0
-    if convention == "directx":
-        xy[:, :, 1] *= -1.0
+    xy = _signed(values, 2, biased, convention)
     nz = np.sqrt(np.maximum(0.0, 1.0 - xy[:, :, 0] ** 2 - xy[:, :, 1] ** 2))
     normal = np.concatenate([xy, nz[:, :, None]], axis=2).astype(np.float32)
     return normal, np.ascontiguousarray(values[:, :, 2])
