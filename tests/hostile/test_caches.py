@@ -112,4 +112,4 @@ def test_private_temp_folders():
     assert atomic.private_temp_folder("osl") == folder
     from addon.blender import osl
 
-    assert osl._user_folder() == folder
+    assert osl.user_folder() == folder

@@ -36,7 +36,7 @@ def _failing_encode(tmp, spec, data):
 @pytest.mark.parametrize("ext,bits", [(".png", 8), (".png", 16), (".tif", 16), (".tif", 32), (".exr", 16), (".exr", 32)])
 def test_verify_refuses_a_truncated_temporary(tmp_path, ext, bits):
     """The real verify step on a truncated file of every format: refused, named."""
-    data, type_name = imageio._encoded("x" + ext, noise((40, 36)), bits)
+    data, type_name = imageio.encoded("x" + ext, noise((40, 36)), bits)
     good = tmp_path / ("good" + ext)
     write, verify = imageio.image_writer(good, data, bits=bits)
     write(str(good))
@@ -179,7 +179,7 @@ def test_associated_alpha_writes_pass_their_check_and_truncation_still_fails(tmp
     rgba = np.random.default_rng(0).random((30, 20, 4)).astype(np.float32)
     path = tmp_path / ("c" + ext)
     imageio.write_image(path, rgba, bits=bits)
-    data, type_name = imageio._encoded(str(path), rgba, bits)
+    data, type_name = imageio.encoded(str(path), rgba, bits)
     raw = path.read_bytes()
     path.write_bytes(raw[: len(raw) // 2])
     with pytest.raises(OutputWriteError):
