@@ -102,10 +102,13 @@ def test_pom_normal_and_uv_on_transformed_objects(clean_blender, tmp_path, no_an
     assert st["valid"] > 100 and st["median"] < (1e-4 if engine == "CYCLES" else 1e-3), st
 
 
+@pytest.mark.parametrize("engine", ["CYCLES", "EEVEE"])
+@pytest.mark.parametrize("name", sorted(TRANSFORMS))
 @pytest.mark.parametrize("technique", ["PPDM", "CONE"])
-def test_distance_family_normal_in_eevee_under_non_uniform_scale(clean_blender, tmp_path, no_aniso, technique):
-    """PPDM and CONE share the skeleton's normal stage: Eevee equals the analytic normal."""
-    sc = _scene("scaled")
+def test_distance_family_normal_on_transformed_objects(clean_blender, tmp_path, no_aniso, technique, name, engine):
+    """PPDM and CONE share the skeleton's normal stage: both engines equal the analytic normal
+    on rotated, non-uniformly scaled and mirrored objects."""
+    sc = _scene(name)
     img, _ = ph.height_image(_ramp(), tmp_path)
     spec = group_spec(technique, img, tangent_source="ATTRIBUTE", steps=16)
     if technique == "PPDM":
@@ -114,16 +117,16 @@ def test_distance_family_normal_in_eevee_under_non_uniform_scale(clean_blender, 
     else:
         cone_map, layout = distance_maps.ensure_cone_map(img)
         g = cone.ensure_cone_group(spec, cone_map, layout)
-    eng = ph.eevee_engine()
+    eng = "CYCLES" if engine == "CYCLES" else ph.eevee_engine()
     normal = _render(sc, g, eng, tmp_path, "n", "Normal")
     uv = _render(sc, g, eng, tmp_path, "uv", "UV")
     inside = _inside(normal, uv)
     assert inside.sum() > 100
     # CONE reads its height Linear (Eevee filters it): a little more slack than the exact reads
     bound = 2e-3 if technique == "PPDM" else 5e-3
-    err = np.abs(normal[..., :3][inside] - _expected(TRANSFORMS["scaled"]))
-    assert np.percentile(err, 99) < bound, (technique, np.max(err, axis=0))
-    n = _expected(TRANSFORMS["scaled"])
+    err = np.abs(normal[..., :3][inside] - _expected(TRANSFORMS[name]))
+    assert np.percentile(err, 99) < bound, (technique, name, engine, np.max(err, axis=0))
+    n = _expected(TRANSFORMS[name])
     median = np.median(normal[..., :3][inside], axis=0)
     cos = float(np.dot(median / np.linalg.norm(median), n))
     assert math.degrees(math.acos(min(1.0, cos))) < 0.2
