@@ -50,6 +50,8 @@ SHADOW_MODES = ("NONE", "HARD", "SOFT")
 WRAPS = ("REPEAT", "CLAMP")
 TANGENT_SOURCES = ("MIKKTSPACE", "ATTRIBUTE")
 HYBRID_CHANNELS = ("ALPHA", "BLUE")
+#: The image channel a hybrid map keeps its height in (conventions.md: alpha hybrids in A, blue ones in B).
+HYBRID_HEIGHT_CHANNEL = {"ALPHA": "A", "BLUE": "B"}
 #: Shading-normal sources of the marching groups (NormalSource.source).
 NORMAL_SOURCES = ("HEIGHT", "NORMAL_MAP", "HYBRID_ALPHA", "HYBRID_BLUE")
 #: Largest step counts the inputs accept (the node groups' socket limits).
@@ -173,6 +175,12 @@ class MaterialSpec:
 
     ``name`` None gives "BumpKit TECHNIQUE [height]"; ``assign`` puts every
     face on the new slot. ``color_image`` None is Blender's UV grid.
+
+    Hybrid map as the one texture: with ``normal.hybrid_image`` set,
+    ``height_image`` may be None or that same image; the height is then the
+    hybrid's own channel (A for ALPHA, B for BLUE: :attr:`height_channel`),
+    and :attr:`height_source` is the hybrid image. A different height image
+    beside a hybrid keeps its own (luminance) height and the hybrid shades.
     """
 
     technique: str
@@ -186,6 +194,8 @@ class MaterialSpec:
     normal: NormalSource = field(default_factory=NormalSource)
     name: str = None
     assign: bool = True
+    #: DISPLACE_ADAPTIVE: Cycles' target polygon size in pixels (times the scene's Dicing Rate multiplier).
+    dicing_rate: float = 1.0
 
     @property
     def row(self):
@@ -200,6 +210,9 @@ class MaterialSpec:
         _finite(self.height_scale, "height scale")
         _finite(self.midlevel, "midlevel")
         _choice(self.wrap, WRAPS, "wrap")
+        _finite(self.dicing_rate, "dicing rate")
+        if not 0.1 <= self.dicing_rate <= 1000.0:
+            raise BumpKitError(f"dicing rate must be from 0.1 to 1000 pixels, got {self.dicing_rate!r}")
         self.march.check()
         self.shadow.check()
         self.normal.check()
@@ -210,16 +223,39 @@ class MaterialSpec:
                 raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {row.id}; use the node groups")
             if self.normal.image is not None:
                 raise BumpKitError("the OSL shader shades with the height's own normal; drop the normal/hybrid image")
-        if row.marches and self.normal.image is not None and not row.uses("normal_image"):
-            raise BumpKitError(f"{row.id} shades with the height's own normal; drop the normal/hybrid image")
+        for option, image in (("normal_image", self.normal.normal_image), ("hybrid_image", self.normal.hybrid_image)):
+            if row.marches and image is not None and not row.uses(option):
+                raise BumpKitError(f"{row.id} shades with the height's own normal; drop the {option.split('_')[0]} image")
         return self
 
     def check(self):
         """Validate everything (see the module docstring); returns the spec."""
         self.check_options()
-        if self.height_image is None:
-            raise BumpKitError("no height image given")
+        if self.height_source is None:
+            raise BumpKitError("no height image given (or a hybrid map, whose alpha or blue holds the height)")
         return self
+
+    @property
+    def hybrid_height(self):
+        """True when the height is read from the hybrid map (no other height image given)."""
+        hybrid = self.normal.hybrid_image
+        return hybrid is not None and (self.height_image is None or self.height_image is hybrid)
+
+    @property
+    def height_source(self):
+        """The image every height read samples: the height image, or the hybrid map alone."""
+        return self.normal.hybrid_image if self.hybrid_height else self.height_image
+
+    @property
+    def height_channel(self):
+        """None (the conventions' default height: luminance) or the hybrid's 'A' / 'B'.
+
+        Before the Blender side has resolved a hybrid's channel (``hybrid_channel``
+        None) this is None too; :func:`addon.blender.materials.build_material` resolves it.
+        """
+        if not self.hybrid_height or self.normal.hybrid_channel is None:
+            return None
+        return HYBRID_HEIGHT_CHANNEL[self.normal.hybrid_channel]
 
     def with_(self, **changes):
         """A copy with some fields changed (``dataclasses.replace``)."""

@@ -30,7 +30,8 @@ wrap            repeat or clamp edges
 sampling        exact (Eevee) or linear height reads
 engine          node groups or OSL
 normal_image    a tangent-space normal map for shading
-hybrid_image    a hybrid normal + height map for shading
+hybrid_image    a hybrid normal + height map for shading (alone: its height too)
+dicing_rate     adaptive subdivision's target polygon size in pixels
 """
 
 from dataclasses import dataclass
@@ -64,6 +65,7 @@ class Technique:
     add_menu: bool = True            # offered in the Shader Editor's Add > BumpKit menu
     compared: bool = True            # a column of the comparison (the ground truth is always there)
     demo: bool = True                # an object of the demo .blend
+    engines: tuple = ("cycles", "eevee")  # render engines that show it (the comparison's columns)
 
     @property
     def key(self):
@@ -108,11 +110,16 @@ TABLE = (
               needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",
               node_builder="ppdm:ensure_ppdm_group"),
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
-              DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine", "normal_image", "hybrid_image"}, marches=True,
+              DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine", "normal_image"}, marches=True,
               needs_cone_map=True, reference="sphere_trace:cone_step", node_builder="cone:ensure_cone_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",
               GEOMETRY, add_menu=False, compared=False),
+    Technique("DISPLACE_ADAPTIVE", "Adaptive Displacement (Cycles)",
+              "Cycles adaptive subdivision (dicing rate in pixels) with material displacement: real "
+              "geometry, diced per render for the camera, the way a Cycles user displaces",
+              GEOMETRY, options=frozenset({"dicing_rate", "wrap"}), add_menu=False, demo=False,
+              engines=("cycles",)),
 )
 
 BY_ID = {t.id: t for t in TABLE}

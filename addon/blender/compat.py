@@ -39,6 +39,34 @@ def subsurf_keep_uvs(modifier):
         modifier.uv_smooth = "NONE"
 
 
+def adaptive_subdivision(obj, modifier, dicing_rate):
+    """Cycles adaptive subdivision of ``obj`` through ``modifier`` (its last Subdivision Surface),
+    aiming at polygons of ``dicing_rate`` pixels (times the scene's Dicing Rate multiplier).
+
+    Blender 5.0 keeps the settings on the modifier (``use_adaptive_subdivision``,
+    ``adaptive_space`` PIXEL, ``adaptive_pixel_size``) and no longer marks the
+    feature experimental (the scene's ``cycles.feature_set`` is gone; checked by
+    introspection with bpy 5.0.1). Blender 4.2 to 4.5 keep them on the object
+    (``obj.cycles.use_adaptive_subdivision``, ``obj.cycles.dicing_rate``) and
+    render them only with the Experimental feature set, which is switched on
+    here for every scene that holds ``obj``. Returns the names of the scenes
+    switched to Experimental ([] on 5.0).
+    """
+    if hasattr(modifier, "use_adaptive_subdivision"):
+        modifier.use_adaptive_subdivision = True
+        modifier.adaptive_space = "PIXEL"
+        modifier.adaptive_pixel_size = float(dicing_rate)
+        return []
+    obj.cycles.use_adaptive_subdivision = True  # pragma: no cover - Blender 4.x
+    obj.cycles.dicing_rate = float(dicing_rate)
+    switched = []
+    for scene in obj.users_scene:
+        if scene.cycles.feature_set != "EXPERIMENTAL":
+            scene.cycles.feature_set = "EXPERIMENTAL"
+            switched.append(scene.name)
+    return switched
+
+
 def texture_no_mipmap(texture):
     if hasattr(texture, "use_mipmap"):
         texture.use_mipmap = False

@@ -22,7 +22,15 @@ NON_COLOR = "Non-Color"
 
 
 def set_non_color(image):
-    """Mark an image as data (Non-Color)."""
+    """Mark an image as data (Non-Color).
+
+    An image that is Non-Color already is left alone: setting the colour space of an image
+    made in Blender (source GENERATED: a bake, a hybrid's height) regenerates it, blank
+    (measured with bpy 5.0.1: its pixels render as 0 afterwards, alpha as 1).
+    """
+    settings = image.colorspace_settings
+    if settings.is_data and settings.name == NON_COLOR:
+        return
     image.colorspace_settings.is_data = True
     try:
         image.colorspace_settings.name = NON_COLOR
@@ -165,11 +173,12 @@ def height_of_image(image, channel=None):
     return height, source[0]
 
 
-def check_finite_height(image):
-    """Refuse a height image with NaN or infinite pixels (every technique reads it)."""
+def check_finite_height(image, channel=None):
+    """Refuse a height image with NaN or infinite pixels (every technique reads it;
+    ``channel``: a hybrid map's 'A' / 'B', None for the default height)."""
     if not getattr(image, "is_float", False):
         return  # integer codes are always finite
-    height, _ = height_of_image(image)
+    height, _ = height_of_image(image, channel=channel)
     bad = int(np.count_nonzero(~np.isfinite(height)))
     if bad:
         raise InvalidImageError(f"height image {image.name!r}: {bad} pixel(s) are not finite (NaN or infinity); "

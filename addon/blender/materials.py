@@ -213,6 +213,25 @@ def baked_normal_image(height_image, strength, wrap="REPEAT"):
     return img
 
 
+def hybrid_height_image(hybrid_image, channel):
+    """The height of a hybrid map (``channel`` 'A' or 'B') as its own float image (reused when present).
+
+    For the techniques that read a plain height image (FLAT, BUMP, NORMAL_MAP's
+    bake, the Displace modifier, whose image texture knows no channel): the
+    marching groups read the hybrid's channel directly.
+    """
+    name = f"{hybrid_image.name} height {channel}"
+    existing = bpy.data.images.get(name)
+    if existing is not None and existing.get(BAKED_PROP) == f"{hybrid_image.name} {channel}":
+        return existing
+    if existing is not None:
+        raise BumpKitError(f"image {name!r} exists and is not BumpKit's height of {hybrid_image.name!r}; rename it")
+    height, _ = height_of_image(hybrid_image, channel=channel)
+    img = array_to_image(name, height, float_buffer=True)
+    img[BAKED_PROP] = f"{hybrid_image.name} {channel}"
+    return img
+
+
 # ---------------------------------------------------------------------------
 # material building
 # ---------------------------------------------------------------------------
@@ -250,10 +269,10 @@ def _check_object(obj):
     _uv_name(obj.data)
 
 
-def _check_height(image):
+def _check_height(image, channel=None):
     if tuple(image.size) == (0, 0):
         raise BumpKitError(f"height image {image.name!r} has no pixels (file missing?)")
-    check_finite_height(image)
+    check_finite_height(image, channel)
 
 
 def full_precision(image):
@@ -297,7 +316,13 @@ def _resolve(obj, spec):
         normal = replace(normal, hybrid_channel=channel)
     if shadow.light is not None:
         shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
-    return spec.with_(normal=normal, shadow=shadow)
+    spec = spec.with_(normal=normal, shadow=shadow)
+    if spec.hybrid_height and not spec.row.uses("hybrid_image"):
+        # FLAT, BUMP, NORMAL_MAP, the Displace modifier: a plain image of the hybrid's height.
+        return spec.with_(height_image=hybrid_height_image(normal.hybrid_image, spec.height_channel),
+                          normal=replace(normal, hybrid_image=None, hybrid_channel=None))
+    # A hybrid map alone is the one texture: every height read samples its alpha / blue.
+    return spec.with_(height_image=spec.height_source)
 
 
 def build_material(obj, spec):
@@ -311,8 +336,8 @@ def build_material(obj, spec):
     """
     spec.check()
     _check_object(obj)
-    _check_height(spec.height_image)
     spec = _resolve(obj, spec)
+    _check_height(spec.height_image, spec.height_channel)
     for img in (spec.height_image, spec.normal.normal_image, spec.normal.hybrid_image):
         if img is not None:
             set_non_color(img)
@@ -324,8 +349,62 @@ def _name(spec):
     return spec.name or f"BumpKit {spec.technique} [{spec.height_image.name}]"
 
 
+ADAPTIVE_MODIFIER = "BumpKit Adaptive Subdivision"
+
+
+def add_material_displacement(mat, obj, height_image, *, height_scale, midlevel, wrap="REPEAT"):
+    """Material displacement of ``mat``: (h(uv) - m) * H along the normal, object units
+    (Displacement node, space OBJECT), method Displacement Only. Returns the Displacement node."""
+    tree = mat.node_tree
+    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
+    uv = tree.nodes.new("ShaderNodeUVMap")
+    uv.uv_map = _uv_name(obj.data)
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    tex.image = height_image
+    tex.interpolation = "Linear"
+    tex.extension = "EXTEND" if wrap == "CLAMP" else "REPEAT"
+    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
+    disp = tree.nodes.new("ShaderNodeDisplacement")
+    disp.space = "OBJECT"
+    disp.inputs["Midlevel"].default_value = float(midlevel)
+    disp.inputs["Scale"].default_value = float(height_scale)
+    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
+    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
+    mat.displacement_method = "DISPLACEMENT"
+    return disp
+
+
+def _build_adaptive(obj, spec):
+    """DISPLACE_ADAPTIVE: ``obj`` itself displaced by its material, diced by Cycles' adaptive
+    subdivision (a SIMPLE Subdivision Surface, last in the stack, at ``spec.dicing_rate`` pixels).
+
+    Cycles only: Eevee neither dices adaptively nor displaces by material the same way. Where
+    Blender marks adaptive subdivision experimental (4.x), the object's scenes are switched to
+    Cycles' Experimental feature set; their names are in ``material["bumpkit_experimental_scenes"]``.
+    """
+    flat = spec.with_(technique="FLAT", name=_name(spec), march=March(), shadow=Shadow(), normal=NormalSource())
+    mat = build_material(obj, flat)
+    add_material_displacement(mat, obj, spec.height_image, height_scale=spec.height_scale,
+                              midlevel=spec.midlevel, wrap=spec.wrap)
+    mod = obj.modifiers.get(ADAPTIVE_MODIFIER)
+    if mod is None or mod.type != "SUBSURF":
+        mod = obj.modifiers.new(ADAPTIVE_MODIFIER, "SUBSURF")
+    mod.subdivision_type = "SIMPLE"
+    compat.subsurf_keep_uvs(mod)
+    # Cycles dices adaptively only the last modifier of the stack.
+    obj.modifiers.move(list(obj.modifiers).index(mod), len(obj.modifiers) - 1)
+    switched = compat.adaptive_subdivision(obj, mod, spec.dicing_rate)
+    _record(mat, spec)
+    mat["bumpkit_dicing_rate"] = float(spec.dicing_rate)
+    mat["bumpkit_experimental_scenes"] = switched
+    return mat
+
+
 def _build_geometry(obj, spec):
-    """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material."""
+    """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material;
+    DISPLACE_ADAPTIVE: :func:`_build_adaptive`."""
+    if spec.technique == "DISPLACE_ADAPTIVE":
+        return _build_adaptive(obj, spec)
     copy = add_displace_copy(obj, spec.height_image, height_scale=spec.height_scale, midlevel=spec.midlevel)
     flat = spec.with_(technique="FLAT", name=_name(spec), assign=True, march=March(), shadow=Shadow(),
                       normal=NormalSource())
@@ -407,11 +486,13 @@ def _distance_node(m, spec, uv, mesh, uv_map):
     # Measured first: a mesh without the asked-for tangents is refused before any bake.
     size = (1.0, 1.0) if spec.march.use_osl else _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
     if spec.technique == "CONE":
-        cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap)
+        cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap,
+                                           channel=spec.height_channel)
         full_precision(cone_map)
         m.mat["bumpkit_cone_map"] = cone_map.name
         return _group_node(m, cone.ensure_cone_group(spec, cone_map, layout)), size
-    atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap)
+    atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap,
+                                          channel=spec.height_channel)
     full_precision(atlas)
     m.mat["bumpkit_atlas"] = atlas.name
     if spec.march.use_osl:

@@ -67,6 +67,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     color_image: bpy.props.StringProperty(name="Color Image", description="Base colour (default: a UV grid)")
     normal_image: bpy.props.StringProperty(name="Normal Image", description="Tangent-space normal map for shading")
     hybrid_image: bpy.props.StringProperty(name="Hybrid Image", description="Hybrid normal+height map for shading")
+    hybrid_channel: bpy.props.EnumProperty(
+        name="Hybrid Height", default="AUTO",
+        items=[("AUTO", "Auto", "Alpha when the image's alpha mode is Channel Packed, else blue"),
+               ("ALPHA", "Alpha", "RGB holds the normal, A the height"),
+               ("BLUE", "Blue", "R, G hold n_x, n_y; B holds the height")])
     technique: bpy.props.EnumProperty(name="Technique", items=techniques.enum_items(), default="POM")
     height_scale: bpy.props.FloatProperty(name="Height Scale", default=0.05, min=0.0, soft_max=1.0, unit="LENGTH",
                                           description="H: object units for a height difference of 1")
@@ -112,10 +117,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             raise BumpKitError(f"active object {obj.name!r} is a {obj.type.lower()}, not a mesh")
         if len(obj.data.uv_layers) == 0:
             raise BumpKitError(f"mesh {obj.data.name!r} has no UV map: unwrap it first (UV > Unwrap)")
-        height = _image(self.height_image, "height", True)
+        hybrid = _image(self.hybrid_image, "hybrid", False)
+        # A hybrid map alone is the one texture: its alpha or blue is the height.
+        height = _image(self.height_image, "height", hybrid is None)
         color = _image(self.color_image, "color", False)
         normal = _image(self.normal_image, "normal", False)
-        hybrid = _image(self.hybrid_image, "hybrid", False)
         light = None
         if self.light:
             light = bpy.data.objects.get(self.light)
@@ -136,7 +142,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
                           direction=tuple(self.light_direction), light=light),
             normal=NormalSource(normal_image=normal if row.uses("normal_image") else None,
-                                hybrid_image=hybrid if row.uses("hybrid_image") else None,
+                                hybrid_image=hybrid if row.uses("hybrid_image") or height is None else None,
+                                hybrid_channel=None if self.hybrid_channel == "AUTO" else self.hybrid_channel,
                                 tangent_source=self.tangent_source))
         mat = materials.build_material(obj, spec)
         if use_osl:
@@ -157,6 +164,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         for option in ("normal_image", "hybrid_image"):
             if row.uses(option):
                 layout.prop_search(self, option, bpy.data, "images")
+        if self.hybrid_image:
+            layout.prop(self, "hybrid_channel")
         for option in ("steps", "min_steps", "refine_steps"):
             if row.uses(option):
                 layout.prop(self, option)

@@ -40,6 +40,11 @@ class BumpKitSettings(bpy.types.PropertyGroup):
     height_image: PointerProperty(
         name="Height", type=bpy.types.Image,
         description="Height map (white = high); used as Non-Color data")
+    image_kind: EnumProperty(
+        name="Image Is", default="HEIGHT", description="What the picked image holds",
+        items=(("HEIGHT", "Height Map", "A height map (white = high)"),
+               ("ALPHA", "Alpha Hybrid", "A hybrid map alone: RGB the normal, A the height"),
+               ("BLUE", "Blue Hybrid", "A hybrid map alone: R, G the normal, B the height")))
     technique: EnumProperty(name="Technique", items=techniques.enum_items(), default="POM",
                             description="How the height shows in the material")
     height_scale: FloatProperty(
@@ -171,6 +176,7 @@ def draw_bumpkit(layout, context):
     row = col.row(align=True)
     row.prop(s, "height_image", text="")
     row.operator(BUMPKIT_OT_load_height_image.bl_idname, text="", icon="FILEBROWSER")
+    col.prop(s, "image_kind", text="")
     no_height = None if s.height_image is not None else "Pick or load a height image"
     mesh = mesh_problem(context)
 
@@ -187,8 +193,12 @@ def draw_bumpkit(layout, context):
     height_name = s.height_image.name if s.height_image else ""
     # What is drawn is what is passed: options the technique does not use stay at the operator's defaults.
     used = {k: getattr(s, k) for k in ("steps", "min_steps", "refine_steps", "shadow") if row.uses(k)}
+    if s.image_kind != "HEIGHT":
+        # A hybrid map alone: its alpha or blue is the height, its normal shades (marching techniques).
+        used.update(hybrid_image=height_name, hybrid_channel=s.image_kind)
     _button(box, BUMPKIT_OT_setup_material.bl_idname, "Build Material", "NODE_MATERIAL", mesh or no_height,
-            exec_now=True, technique=s.technique, height_image=height_name, height_scale=s.height_scale,
+            exec_now=True, technique=s.technique, height_image=height_name if s.image_kind == "HEIGHT" else "",
+            height_scale=s.height_scale,
             midlevel=s.midlevel, engine=preferences.get(context).shader_path if row.has_osl else "NODES", **used)
 
     box = layout.box()

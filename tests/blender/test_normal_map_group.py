@@ -153,7 +153,7 @@ def test_group_interfaces(clean_blender):
     for space, name in (("TANGENT", TANGENT_GROUP), ("TEXTURE", TEXTURE_GROUP)):
         group = ensure_normal_map_group(space)
         assert group.name == name
-        assert group_sockets(group) == (["Color", "Strength", "Hybrid Blue", "Baked Size"], ["Normal", "Height"])
+        assert group_sockets(group) == (["Color", "Strength", "Hybrid Blue", "Baked Size", "Alpha"], ["Normal", "Height"])
         assert ensure_normal_map_group(space) is group  # reused, not duplicated
     with pytest.raises(ValueError):
         ensure_normal_map_group("WORLD")

@@ -118,7 +118,7 @@ def ensure_cone_group(spec, cone_image, layout):
     steps = int(spec.march.steps)
     if not 1 <= steps <= MAX_STEPS["GATHER"]:
         raise PPDMOptionError(f"CONE steps must be between 1 and {MAX_STEPS['GATHER']}, got {steps}")
-    spec = spec.with_(wrap="CLAMP" if layout.get("wrap") == "clamp" else "REPEAT")
+    spec = march.with_height_source(spec).with_(wrap="CLAMP" if layout.get("wrap") == "clamp" else "REPEAT")
     g = common.get_or_create(group_name(spec, cone_image, loop), REVISION,
                              lambda g: _build(g, spec, cone_image, layout, loop))
     g["bumpkit_technique"] = "CONE"
@@ -141,6 +141,6 @@ def _build(g, spec, cone_image, layout, loop):
     z_hit = b.mul(b.sub(state["U"], m), H)
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
-    hgroup = march.ensure_height_group(spec.height_image, spec.wrap)
+    hgroup = march.ensure_height_group(spec.height_image, spec.wrap, channel=spec.height_channel)
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), 1.0)

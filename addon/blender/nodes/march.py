@@ -74,6 +74,13 @@ def check_choices(spec, loop, error=ValueError):
             raise error(f"{value!r} is not one of {allowed}")
 
 
+def with_height_source(spec):
+    """``spec`` with ``height_image`` set to the image the heights are read from (a hybrid map alone
+    gives its own alpha or blue, ``MaterialSpec.height_channel``)."""
+    source = spec.height_source
+    return spec if source is spec.height_image else spec.with_(height_image=source)
+
+
 def resolve_loop(loop):
     """The loop variant to build: ``loop`` or the Blender version's default; refuses repeat zones on 4.x."""
     loop = loop or compat.default_loop()
@@ -113,8 +120,16 @@ def image_tag(image):
     return f"[{image.name}]"
 
 
-def ensure_height_group(image, wrap="REPEAT", exact=False):
+def channel_tag(channel):
+    """Name tag of a height read from one channel of the image (a hybrid map's A or B), or ""."""
+    return f" {channel}" if channel else ""
+
+
+def ensure_height_group(image, wrap="REPEAT", exact=False, channel=None):
     """Height sampler group: input UV (VECTOR), output Height (FLOAT).
+
+    ``channel`` None reads the conventions' default height (luminance);
+    'A' / 'B' read a hybrid map's height channel (``MaterialSpec.height_channel``).
 
     ``exact=False``: one Image Texture node, Linear. ``exact=True``: the four
     texel centres around uv read with Closest and mixed bilinearly in nodes,
@@ -125,7 +140,8 @@ def ensure_height_group(image, wrap="REPEAT", exact=False):
     Closest reads are not filtered. Cycles reads Linear exactly; exact costs
     it four reads instead of one.
     """
-    return sampling.ensure_bilinear_group(image, wrap=wrap, mode="EXACT" if exact else "LINEAR")
+    return sampling.ensure_bilinear_group(image, wrap=wrap, mode="EXACT" if exact else "LINEAR",
+                                          channel=channel or "LUMINANCE")
 
 
 def surface_z(b, hgroup, uv, H, m):
@@ -427,7 +443,7 @@ def shading_normal(b, ray, hgroup, uv_hit, H, height_image, normal, wrap):
 SHADOW_STATE = ("I", "Occ")
 
 
-def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
+def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, channel=None):
     """One step of the march from the hit toward the light (raymarch.shadow).
 
     State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
@@ -439,10 +455,10 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
     Z0 and L are the march's start and direction (run_loop derives the
     state's start and DUV from them when not given).
     """
-    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + channel_tag(channel)
     kind = "Soft" if soft else "Hard"
     name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}"
-    hgroup = ensure_height_group(image, wrap, exact)
+    hgroup = ensure_height_group(image, wrap, exact, channel)
 
     def build(g):
         step_sockets(g, SHADOW_STATE + MARCH_STATE, ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness"),
@@ -476,7 +492,7 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False):
     return common.get_or_create(common.fit_name(name), REVISION, build)
 
 
-def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact):
+def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, channel=None):
     """1 = lit: the march toward the light from the surface at the hit UV (raymarch.shadow,
     start='SURFACE'); 1.0 without shadows. The light direction goes world -> object ->
     texture space like the eye vector."""
@@ -496,7 +512,7 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     # shadows the point itself, one above it misses the walls next to it.
     z_light = surface_z(b, hgroup, uv_hit, H, m)
     sstep = b.div(b.sub(z_top, z_light), sn)
-    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact)
+    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel)
     sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
                "Softness": o["Shadow Softness"]}
     ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)

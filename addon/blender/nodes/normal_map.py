@@ -48,8 +48,11 @@ with Baked Size B = (B_s, B_t):
 Without this, a map baked for the 2 x 2 plane at its own texel size shades
 with half the tilt through the texture-space group (slope per UV unit read as
 slope per object unit).
+``Alpha`` (FLOAT, link the Image Texture's Alpha of an 'alpha' hybrid map, alpha
+mode Channel Packed: its height).
 Outputs: ``Normal`` (VECTOR, world-space shading normal for a BSDF's Normal
-input), ``Height`` (FLOAT, the B channel: the height of a 'blue' hybrid map).
+input), ``Height`` (FLOAT: the B channel with Hybrid Blue = 1, the height of a
+'blue' hybrid map; else the Alpha input, the height of an 'alpha' hybrid map).
 
 Spaces (measured with bpy 5.0.1, tests/test_normal_map_group.py)
 ------------------------------------------------------------------
@@ -76,8 +79,8 @@ from . import common
 TANGENT_GROUP = "BumpKit Normal Map v1"
 TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
 # 2: Strength in the frame, as Blender's node; 3: back faces as Blender's node;
-# 4: Baked Size (physical slopes)
-REVISION = 4
+# 4: Baked Size (physical slopes); 5: Alpha input, Height of alpha hybrids
+REVISION = 5
 
 
 def _interface(group):
@@ -90,8 +93,11 @@ def _interface(group):
     common.add_socket(group, "Baked Size", "INPUT", "VECTOR", default=(0.0, 0.0, 0.0),
                       description="Physical bake: object units the whole map spanned along s and t "
                                   "(texel size times width and height); 0: slopes as stored")
+    common.add_socket(group, "Alpha", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=1.0,
+                      description="Alpha of an alpha hybrid map (Channel Packed): its height")
     common.add_socket(group, "Normal", "OUTPUT", "VECTOR", description="World-space shading normal")
-    common.add_socket(group, "Height", "OUTPUT", "FLOAT", description="The B channel (height of a blue hybrid map)")
+    common.add_socket(group, "Height", "OUTPUT", "FLOAT",
+                      description="Height of a hybrid map: B with Hybrid Blue, else the Alpha input")
 
 
 def decode_map(b, color, strength, hybrid_blue, factor_s=None, factor_t=None):
@@ -178,7 +184,8 @@ def _build(group, factors, frame_normal):
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    x, y, z, height = _decode(b, gin, factors(b, gin.outputs["Baked Size"]))
+    x, y, z, blue = _decode(b, gin, factors(b, gin.outputs["Baked Size"]))
+    height = b.mix_float(gin.outputs["Hybrid Blue"], gin.outputs["Alpha"], blue)
     b.next_column()
     S = attribute(b, TANGENT_ATTR)
     T = attribute(b, BITANGENT_ATTR)

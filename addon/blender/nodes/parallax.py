@@ -111,7 +111,7 @@ def default_loop():
 LINEAR_STATE = ("I", "Left", "Z", "UV", "Found", "zA", "dA", "zB", "dB")
 
 
-def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
+def ensure_linear_step_group(image, wrap="REPEAT", exact=False, channel=None):
     """One step of the linear search.
 
     State in/out: I (index of the previous sample; start with -1), Left
@@ -126,9 +126,9 @@ def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
     ``z_i <= z_surface`` or ``i >= N`` (step N is z_bottom, below by
     construction, taken exactly as raymarch does).
     """
-    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + march.channel_tag(channel)
     name = f"BumpKit Linear Step v{VERSION}{tag} {march.image_tag(image)}"
-    hgroup = ensure_height_group(image, wrap, exact)
+    hgroup = ensure_height_group(image, wrap, exact, channel)
 
     def build(g):
         march.step_sockets(g, LINEAR_STATE, ("Step", "DUV", "Bottom", "UVBottom", "H", "m"),
@@ -168,16 +168,16 @@ def ensure_linear_step_group(image, wrap="REPEAT", exact=False):
 BISECT_STATE = ("I", "zA", "zB")
 
 
-def ensure_bisect_step_group(image, wrap="REPEAT", exact=False):
+def ensure_bisect_step_group(image, wrap="REPEAT", exact=False, channel=None):
     """One bisection step between zA (above) and zB (at or below).
 
     Constants: T0, R, N (steps to run: with I >= N the step changes nothing,
     which clamps the unrolled variant), H, m. (Every node depends on zA / zB,
     so Cycles compiles it step by step.)
     """
-    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + march.channel_tag(channel)
     name = f"BumpKit Bisect Step v{VERSION}{tag} {march.image_tag(image)}"
-    hgroup = ensure_height_group(image, wrap, exact)
+    hgroup = ensure_height_group(image, wrap, exact, channel)
 
     def build(g):
         march.step_sockets(g, BISECT_STATE, ("T0", "R", "N", "H", "m"), vectors=("T0", "R"))
@@ -228,6 +228,7 @@ def ensure_parallax_group(spec):
     if technique not in TECHNIQUES:
         raise ValueError(f"unknown technique {technique!r}; expected one of {TECHNIQUES}")
     loop = march.resolve_loop(spec.march.loop)
+    spec = march.with_height_source(spec)
     march.check_choices(spec, loop)
     g = common.get_or_create(group_name(spec, loop), REVISION, lambda g: _build(g, spec, loop))
     g["bumpkit_technique"] = technique
@@ -251,7 +252,7 @@ def _linear_search(b, o, spec, loop, ray, r, z_top, z_bottom, exact):
     if loop == "UNROLLED":
         n_steps = b.math("MINIMUM", n_steps, float(m.steps))
     step = b.div(b.sub(z_top, z_bottom), n_steps)
-    lstep = ensure_linear_step_group(image, spec.wrap, exact)
+    lstep = ensure_linear_step_group(image, spec.wrap, exact, spec.height_channel)
     consts = {"Step": step, "DUV": b.vscale(r, step), "Bottom": z_bottom, "UVBottom": uv_at(b, t0, r, z_bottom),
               "H": H, "m": mid}
     z_start = b.add(z_top, step)
@@ -274,7 +275,7 @@ def _hit(b, o, spec, loop, ray, r, hgroup, exact):
     state = _linear_search(b, o, spec, loop, ray, r, z_top, z_bottom, exact)
     b.next_column()
     if spec.technique == "RELIEF":
-        bis = ensure_bisect_step_group(spec.height_image, spec.wrap, exact)
+        bis = ensure_bisect_step_group(spec.height_image, spec.wrap, exact, spec.height_channel)
         # A hit at sample 0 leaves zA = zB = z_top: the interval is that point.
         bconsts = {"T0": t0, "R": r, "N": o["Refine Steps"], "H": H, "m": mid}
         binit = {"I": 0.0, "zA": state["zA"], "zB": state["zB"]}
@@ -299,11 +300,12 @@ def _build(g, spec, loop):
     image = spec.height_image
     b, gi, go, H, mid, ray, r = march.begin(g, spec)
     o = gi.outputs
-    hgroup = ensure_height_group(image, spec.wrap, exact)
+    hgroup = ensure_height_group(image, spec.wrap, exact, spec.height_channel)
     z_top, _ = march.z_range(b, H, mid)
     b.next_column()
     z_hit, uv_hit = _hit(b, o, spec, loop, ray, r, hgroup, exact)
     b.next_column()
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, image, spec.normal, spec.wrap)
-    lit = march.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact)
+    lit = march.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
+                             spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)

@@ -208,25 +208,25 @@ def ensure_sphere_step_group(atlas_image, layout, filtering="GATHER"):
     return common.get_or_create(fit_name(name), REVISION, build)
 
 
-def ensure_exact_height_group(image, wrap="REPEAT"):
+def ensure_exact_height_group(image, wrap="REPEAT", channel=None):
     """The parallax family's exact height sampler (four Closest reads mixed
     bilinearly, addon/nodes/sampling.py mode EXACT): inside a march Eevee's
     Linear reads are mipmapped, which blurs the height at grazing angles."""
-    return march.ensure_height_group(image, wrap, exact=True)
+    return march.ensure_height_group(image, wrap, exact=True, channel=channel)
 
 
 REFINE_STATE = ("zA", "zB")
 
 
-def ensure_refine_step_group(image, wrap="REPEAT"):
+def ensure_refine_step_group(image, wrap="REPEAT", channel=None):
     """One bisection step of the refinement (core.sphere_trace.refine).
 
     State zA (above), zB (at or below); constants T0, R, H, m. ``c`` is the
     midpoint; ``c <= z_surface(c)`` moves zB to c, else zA.
     """
-    tag = "" if wrap == "REPEAT" else " clamp"
+    tag = ("" if wrap == "REPEAT" else " clamp") + march.channel_tag(channel)
     name = f"BumpKit PPDM Refine Step v{VERSION}{tag} [{image.name}]"
-    hgroup = ensure_exact_height_group(image, wrap)
+    hgroup = ensure_exact_height_group(image, wrap, channel)
 
     def build(g):
         march.step_sockets(g, REFINE_STATE, ("T0", "R", "H", "m"), vectors=("T0", "R"))
@@ -289,7 +289,7 @@ def ensure_ppdm_group(spec, atlas_image, layout, filtering=None):
         loop = march.resolve_loop(spec.march.loop)
     except ValueError as exc:
         raise PPDMOptionError(str(exc)) from exc
-    spec = spec.with_(wrap="CLAMP" if layout.get("wrap") == "clamp" else "REPEAT")
+    spec = march.with_height_source(spec).with_(wrap="CLAMP" if layout.get("wrap") == "clamp" else "REPEAT")
     filtering = _filtering(atlas_image, filtering)
     march.check_choices(spec, loop, PPDMOptionError)
     steps, refine_steps = int(spec.march.steps), int(spec.march.refine_steps)
@@ -318,7 +318,7 @@ def _refine(b, o, spec, loop, ray, r, hgroup, z_hit, slices):
     # ok = d_top > 0 and d_bottom <= 0 (not 0 < d_bottom), and at least one step.
     ok = b.mul(b.math("GREATER_THAN", d_top, 0.0), march.not_(b, b.math("LESS_THAN", 0.0, d_bottom)))
     ok = b.mul(ok, b.math("GREATER_THAN", o["Refine Steps"], 0.5))
-    bis = ensure_refine_step_group(spec.height_image, spec.wrap)
+    bis = ensure_refine_step_group(spec.height_image, spec.wrap, spec.height_channel)
     bs = march.run_loop(b, bis, REFINE_STATE, {"zA": za, "zB": zb}, {"T0": t0, "R": r, "H": H, "m": m},
                         o["Refine Steps"], loop, spec.march.refine_steps, guard=o["Refine Steps"])
     return march.lerp(b, ok, z_hit, b.mul(b.add(bs["zA"], bs["zB"]), 0.5))
@@ -346,11 +346,11 @@ def _build(g, spec, atlas_image, layout, loop, filtering):
     state = march.run_loop(b, step, STEP_STATE, {"Z": z_top}, consts, o["Steps"], loop, m_.steps, guard=o["Steps"])
     b.next_column()
     # Exact reads as every other read here (Eevee mipmaps Linear ones).
-    hgroup = ensure_exact_height_group(spec.height_image, spec.wrap)
+    hgroup = ensure_exact_height_group(spec.height_image, spec.wrap, spec.height_channel)
     z_hit = _refine(b, o, spec, loop, ray, r, hgroup, state["Z"], d)
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
     lit = march.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
-                             exact=True)
+                             exact=True, channel=spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)

@@ -145,9 +145,11 @@ def _extract(b, tex, channel):
         return tex.outputs["Alpha"]
     if channel == "COLOR":
         return tex.outputs["Color"], tex.outputs["Alpha"]
-    sep = b.node("ShaderNodeSeparateColor", mode="RGB")
-    b.link(tex.outputs["Color"], sep.inputs["Color"])
-    return sep.outputs["RGB".index(channel)]
+    # A dot product with the channel's unit vector (exact for finite colours) rather than a
+    # Separate Color node: it compiles like the luminance read, and a march reading B through
+    # Separate Color overflowed Cycles' SVM stack (POM, 32 steps, bpy 5.0.1) where luminance fits.
+    unit = tuple(1.0 if c == channel else 0.0 for c in "RGB")
+    return b.dot(tex.outputs["Color"], unit)
 
 
 def _weigh(b, fx, fy, v00, v10, v01, v11, vector=False):
