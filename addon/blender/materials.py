@@ -81,7 +81,7 @@ from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
 from . import compat, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
-from .nodes import cone, ppdm
+from .nodes import cone, normal_map, ppdm
 from .nodes import parallax as px
 from .nodes import sampling as sampler
 
@@ -453,16 +453,41 @@ def _build_shading(m, obj, spec):
         m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
     elif spec.technique == "NORMAL_MAP":
         nimg = spec.normal.normal_image
+        size = None
         if nimg is None:
-            k = float(spec.height_scale) / texel_size(mesh, spec.height_image, uv_map)
+            texel = texel_size(mesh, spec.height_image, uv_map)
+            k = float(spec.height_scale) / texel
             nimg = baked_normal_image(spec.height_image, k, spec.wrap)
             full_precision(nimg)
             m.mat["bumpkit_normal_strength"] = k
+            w, h = spec.height_image.size
+            size = (texel * w, texel * h, 0.0)
         ntex = m.image(nimg, uv, (-400, -200), ext)
-        nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
+        if spec.normal.tangent_source == "ATTRIBUTE":
+            nmap = _bumpkit_normal_map_node(m, mesh, nimg, size)
+        else:
+            nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
         m.link(ntex.outputs["Color"], nmap.inputs["Color"])
         m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
         m.mat["bumpkit_normal_image"] = nimg.name
+
+
+def _bumpkit_normal_map_node(m, mesh, nimg, size):
+    """BumpKit's Normal Map group on the stored frames (unit vectors: the tangent-space group, else
+    the texture-space one), its Baked Size the map's recorded physical bake (``size`` for a map
+    baked here), so that the map shades like the Displace modifier at any UV and object scale."""
+    lengths = _attribute_lengths(mesh)
+    if lengths is None:
+        raise MeshError(f"mesh '{mesh.name}' has no '{TANGENT_ATTR}' / '{BITANGENT_ATTR}' corner attributes: "
+                        "run BumpKit > Compute Tangents first, or use the MikkTSpace tangent source")
+    unit = abs(lengths[0] - 1.0) < 1e-3 and abs(lengths[1] - 1.0) < 1e-3
+    node = _group_node(m, normal_map.ensure_normal_map_group("TANGENT" if unit else "TEXTURE"))
+    node.location = (0, -200)
+    node.label = "BumpKit NORMAL_MAP"
+    baked = normal_map.baked_size(nimg) if size is None else size
+    node.inputs["Baked Size"].default_value = tuple(baked)
+    m.mat["bumpkit_baked_size"] = tuple(baked)
+    return node
 
 
 def _group_node(m, group):

@@ -11,6 +11,7 @@ nothing new appears under a final name, and ``Interrupted`` goes up to
 the results to stdout.
 """
 
+import os
 import sys
 
 from .. import techniques
@@ -80,12 +81,58 @@ def add_parser(subparsers):
                         "(plane surface, UV scale 1)")
     p.add_argument("--no-cycles-displacement", action="store_true",
                    help="skip the second reference (Cycles material displacement)")
+    p.add_argument("--tangents", metavar="METHODS", default=None,
+                   help="instead: compare tangent methods (comma-separated, from "
+                        f"{','.join(mesh_methods())}) on a sphere, a sheared-UV plane and mirrored UV "
+                        "islands, each normal-mapped surface against the Displace modifier's normals; "
+                        "writes tangents.md, tangents.json and the normal renders into DIR")
+    p.add_argument("--hybrid", default=None, choices=("alpha", "blue"),
+                   help="HEIGHT is a hybrid map: its alpha or blue is the height, and the marching "
+                        "techniques shade with its normal (the one texture)")
+    p.add_argument("--dicing-rate", type=float, default=1.0, metavar="PX",
+                   help="displace_adaptive: Cycles' adaptive subdivision polygon size in pixels (default 1)")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs in DIR")
     p.set_defaults(func=run)
     return p
 
 
+def mesh_methods():
+    """The tangent methods (the mesh glue's list; no bpy needed for the names)."""
+    from ..core import tangents as core_tangents
+
+    return core_tangents.METHODS + ("MIKKTSPACE",)
+
+
+def _run_tangents(args):
+    try:
+        methods = tuple(m.upper() for m in _list(args.tangents, "tangents", None))
+    except ValueError as exc:
+        print(f"bumpkit compare: {exc}", file=sys.stderr)
+        return 2
+    from ..compare import stderr_progress
+    from ..compare.tangents import TangentOptions, run_tangent_comparison
+
+    options = TangentOptions(height_path=args.height, out_dir=args.out, methods=methods,
+                             height_scale=args.height_scale, resolution=max(args.resolution, 16),
+                             overwrite=args.overwrite, progress=stderr_progress)
+    try:
+        options.check()
+        run_tangent_comparison(options)
+    except BumpKitError as exc:
+        print(f"bumpkit compare: {exc}", file=sys.stderr)
+        return 1
+    print(f"table:         {os.path.join(args.out, 'tangents.md')}")
+    return 0
+
+
 def run(args):
+    if args.tangents is not None:
+        try:
+            import bpy  # noqa: F401 - the comparison renders with Blender
+        except ImportError:
+            print("bumpkit compare: needs Blender (bpy)", file=sys.stderr)
+            return 1
+        return _run_tangents(args)
     try:
         angles = tuple(float(a) for a in _list(args.angles, "angles"))
         techniques = tuple(_list(args.techniques, "techniques", _TECHNIQUES))
@@ -112,7 +159,8 @@ def run(args):
         cycles_displacement=not args.no_cycles_displacement, shadow=args.shadow.upper(),
         shading=args.shading.upper(), lighting=args.lighting.upper(),
         reference_shadows=args.reference_shadows == "on", reference_shading=args.reference_shading.upper(),
-        wrap=args.wrap.upper(),
+        wrap=args.wrap.upper(), hybrid=args.hybrid.upper() if args.hybrid else None,
+        dicing_rate=args.dicing_rate,
         progress=compare.stderr_progress,
     )
     try:

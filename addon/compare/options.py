@@ -71,6 +71,10 @@ class CompareOptions:
     wrap: str = "REPEAT"
     keep_scene: bool = False
     progress: object = None
+    #: "ALPHA" / "BLUE": the height file is a hybrid map (its alpha / blue is the height); None: a height map.
+    hybrid: str = None
+    #: displace_adaptive: Cycles' adaptive subdivision polygon size, pixels.
+    dicing_rate: float = 1.0
 
     def check(self):
         """Raise BumpKitError for options that cannot work (before any file is read)."""
@@ -109,6 +113,10 @@ class CompareOptions:
             raise BumpKitError(f"resolution {self.resolution} px is outside 8 to 4096")
         if not (1 <= self.samples <= 4096):
             raise BumpKitError(f"samples {self.samples} is outside 1 to 4096")
+        if self.hybrid not in (None, "ALPHA", "BLUE"):
+            raise BumpKitError(f"unknown hybrid channel {self.hybrid!r}; use ALPHA or BLUE")
+        if not (math.isfinite(self.dicing_rate) and 0.1 <= self.dicing_rate <= 1000.0):
+            raise BumpKitError(f"dicing rate {self.dicing_rate} px is outside 0.1 to 1000")
 
 
 def reference_shading(options):
@@ -135,7 +143,8 @@ def columns(options):
         cols = [GROUND_TRUTH]
         if engine == "cycles" and options.cycles_displacement:
             cols.append(CYCLES_DISPLACEMENT)
-        cols.extend(options.techniques)
+        # A technique shows in the engines its row names (displace_adaptive: Cycles only).
+        cols.extend(t for t in options.techniques if engine in _techniques.get(t).engines)
         out[engine] = cols
     return out
 
@@ -221,4 +230,8 @@ def command_line(options):
         parts += ["--shadow", options.shadow.lower()]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
+    if options.hybrid:
+        parts += ["--hybrid", options.hybrid.lower()]
+    if options.dicing_rate != 1.0:
+        parts += ["--dicing-rate", f"{options.dicing_rate:g}"]
     return " ".join(parts)

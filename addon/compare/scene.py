@@ -21,7 +21,7 @@ from ..blender import images as bk_images
 from ..blender import materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
-from ..spec import March, MaterialSpec, Shadow
+from ..spec import HYBRID_HEIGHT_CHANNEL, March, MaterialSpec, NormalSource, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
 
 # Toward-the-sun direction, world space: high and to the side, so that bumps
@@ -58,6 +58,8 @@ class CompareScene:
     build_seconds: dict = field(default_factory=dict)
     unavailable: dict = field(default_factory=dict)
     vertices: dict = field(default_factory=dict)
+    #: The hybrid map the comparison runs from (``options.hybrid``); ``height_image`` is then its height.
+    hybrid_image: object = None
 
 
 def snapshot():
@@ -181,8 +183,13 @@ def _build(cs, obj, technique, options, name):
     shadow = Shadow(options.shadow if row.uses("shadow") else "NONE",
                     direction=tuple(Vector(SUN_DIRECTION).normalized()))
     march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
-    spec = MaterialSpec(row.id, cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
-                        color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow, name=name)
+    height, normal = cs.height_image, NormalSource()
+    if cs.hybrid_image is not None and row.uses("hybrid_image"):
+        # The one texture: the marching techniques read the hybrid's height and shade with its normal.
+        height, normal = None, NormalSource(hybrid_image=cs.hybrid_image, hybrid_channel=options.hybrid)
+    spec = MaterialSpec(row.id, height, height_scale=options.height_scale, midlevel=options.midlevel,
+                        color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow, name=name,
+                        normal=normal, dicing_rate=options.dicing_rate)
     return materials.build_material(obj, spec)
 
 
@@ -325,16 +332,23 @@ def build_scene(options):
     other failure propagates.
     """
     scene = bpy.data.scenes.new("BumpKit Compare")
-    height_image = bk_images.load_image(options.height_path, non_color=True, check_existing=False)
+    height_image = bk_images.load_image(options.height_path, non_color=True, check_existing=False,
+                                        alpha_mode="CHANNEL_PACKED" if options.hybrid == "ALPHA" else None)
     w, h = height_image.size
     if w == 0 or h == 0:
         raise ImageReadError(f"{options.height_path}: Blender cannot read its pixels")
+    hybrid_image = None
+    if options.hybrid:
+        # The references (Displace modifier, material displacement) read a plain image of its height.
+        hybrid_image = height_image
+        height_image = materials.hybrid_height_image(hybrid_image, HYBRID_HEIGHT_CHANNEL[options.hybrid])
     color_image = load_color(options)
     if tuple(color_image.size) == (0, 0):
         raise ImageReadError(f"{options.color_path}: Blender cannot read its pixels (colour image)")
     mesh = surface_mesh(options.surface, options.uv_scale, f"BumpKit Compare {options.surface}")
     surface = bpy.data.objects.new(f"BumpKit Compare {options.surface}", mesh)
-    cs = CompareScene(scene=scene, height_image=height_image, color_image=color_image, surface=surface)
+    cs = CompareScene(scene=scene, height_image=height_image, color_image=color_image, surface=surface,
+                      hybrid_image=hybrid_image)
     _add_lights(cs, options)
     _add_cameras(cs, options)
     # At least one quad per height texel (the interactive default caps the level; the reference must not).

@@ -2,8 +2,8 @@
 """Add > BumpKit in the Shader Editor: BumpKit's node groups for hand-built materials.
 
 Each entry is ``bumpkit.add_node_group`` with a ``kind`` (the technique rows
-with ``add_menu`` in ``addon/techniques.py``, and the texture-space Normal Map
-group): it gets the group from its builder (the row's ``node_builder``), which reuses a group of the same name and rebuilds
+with ``add_menu`` in ``addon/techniques.py``, the texture-space Normal Map
+group and the texture-space lighting group): it gets the group from its builder (the row's ``node_builder``), which reuses a group of the same name and rebuilds
 one whose revision is older than the builder's (``nodes.common.get_or_create``),
 then adds a Group node for it at the cursor and selects it. The parallax family
 and PPDM build one group per height image (shader groups have no image
@@ -16,7 +16,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import techniques
-from ..blender.nodes import cone, normal_map, parallax, ppdm
+from ..blender.nodes import cone, normal_map, parallax, ppdm, texture_lighting
 from ..core.constants import NAME_PREFIX
 from ..core.errors import BumpKitError
 from ..io import distance_maps
@@ -28,6 +28,8 @@ from ..spec import March, MaterialSpec
 KINDS = tuple((t.id, t.label, t.marches, t.description) for t in techniques.select(add_menu=True)) + (
     ("NORMAL_MAP_TEXTURE", "Normal Map (Texture Space)", False,
      "Decodes a normal map with BumpKit's texture-space (non-orthonormal) S and T attributes"),
+    ("TEXTURE_LIGHTING", "Texture-Space Lighting", False,
+     "Diffuse and specular of a normal map lit in texture coordinates (the lecture's M_vt or the exact inverse)"),
 )
 _KIND_ITEMS = tuple((k, label, desc) for k, label, _img, desc in KINDS) + (
     ("EXISTING", "Existing Group", "Another node of a BumpKit group already in this file"),)
@@ -45,6 +47,8 @@ def build_group(kind, height_image=None):
         raise BumpKitError(f"{kind} groups are built per height image: choose one")
     if kind in ("NORMAL_MAP", "NORMAL_MAP_TEXTURE"):
         return normal_map.ensure_normal_map_group(space="TEXTURE" if kind == "NORMAL_MAP_TEXTURE" else "TANGENT")
+    if kind == "TEXTURE_LIGHTING":
+        return texture_lighting.ensure_texture_lighting_group()
     if kind not in _NEEDS_IMAGE:
         raise BumpKitError(f"unknown node group kind {kind!r}")
     row = techniques.get(kind)
@@ -146,7 +150,7 @@ def bumpkit_groups():
         if g.bl_idname != "ShaderNodeTree" or not g.name.startswith(GROUP_PREFIX):
             continue
         technique = g.get("bumpkit_technique")
-        if technique is not None or "Normal Map" in g.name or "PPDM" in g.name:
+        if technique is not None or "Normal Map" in g.name or "PPDM" in g.name or g.name == texture_lighting.GROUP:
             out.append(g)
     return sorted(out, key=lambda g: g.name)
 

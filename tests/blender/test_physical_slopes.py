@@ -205,3 +205,54 @@ def test_normal_map_groups_match_displace(clean_blender, tmp_path, engine):
         assert np.median(fixed) < MEDIAN_DEG
         assert np.percentile(fixed, 95) < P95_DEG
         assert np.median(unfixed) > UNFIXED_MIN_DEG  # the check can tell a wrong slope scale
+
+
+def _material_normal(mat):
+    """Rewire ``mat`` (built by setup_material) to emit its BumpKit Normal Map group's normal as (n + 1) / 2."""
+    tree = mat.node_tree
+    node = next(n for n in tree.nodes if n.label == "BumpKit NORMAL_MAP")
+    enc = tree.nodes.new("ShaderNodeVectorMath")
+    enc.operation = "MULTIPLY_ADD"
+    enc.inputs[1].default_value = (0.5, 0.5, 0.5)
+    enc.inputs[2].default_value = (0.5, 0.5, 0.5)
+    tree.links.new(node.outputs["Normal"], enc.inputs[0])
+    emit = tree.nodes.new("ShaderNodeEmission")
+    tree.links.new(enc.outputs["Vector"], emit.inputs["Color"])
+    for out in [n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]:
+        tree.nodes.remove(out)
+    out = tree.nodes.new("ShaderNodeOutputMaterial")
+    tree.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    return node
+
+
+@pytest.mark.parametrize("engine", nm.ENGINES)
+def test_setup_material_passes_the_recorded_bake_size(clean_blender, tmp_path, engine):
+    """setup_material's NORMAL_MAP on BumpKit's stored frames reads the map's Baked Size: the
+    physically baked map shades like the Displace modifier (tangent and texture space)."""
+    _scene(engine)
+    height, normal = _bake_map()
+    disp = _displaced(height)
+    nm._assign(disp, _normal_material("disp", lambda tree: tree.nodes.new("ShaderNodeNewGeometry").outputs["Normal"]))
+    truth = _render(tmp_path / f"disp_{engine}.exr")
+    disp.hide_render = True
+    flat = _plane("flat", 4, 2)
+    bpy.context.view_layer.objects.active = flat
+    for space in ("TANGENT", "TEXTURE"):
+        mesh_glue.store_tangents(flat.data, "LENGYEL", space)
+        flat.data.materials.clear()
+        assert bpy.ops.bumpkit.setup_material(technique="NORMAL_MAP", height_image=height.name,
+                                              normal_image=normal.name, tangent_source="ATTRIBUTE",
+                                              height_scale=H, midlevel=0.5) == {"FINISHED"}
+        mat = flat.active_material
+        assert mat["bumpkit_baked_size"] == pytest.approx((TEXEL * MAP[0], TEXEL * MAP[1], 0.0))
+        node = _material_normal(mat)
+        assert node.node_tree.name == ensure_normal_map_group(space).name
+        err = _angles(_render(tmp_path / f"op_{space}_{engine}.exr"), truth)
+        assert err.size > 0.8 * RES[0] * RES[1] * 0.8
+        print(engine, space, "setup_material median", np.median(err), "p95", np.percentile(err, 95))
+        assert np.median(err) < MEDIAN_DEG
+        assert np.percentile(err, 95) < P95_DEG
+    # without the stored frames the operator refuses and says what to do
+    flat.data.attributes.remove(flat.data.attributes[mesh_glue.TANGENT_ATTR])
+    assert bpy.ops.bumpkit.setup_material(technique="NORMAL_MAP", height_image=height.name,
+                                          normal_image=normal.name, tangent_source="ATTRIBUTE") == {"CANCELLED"}

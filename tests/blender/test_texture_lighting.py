@@ -233,3 +233,21 @@ def test_strength_hybrid_and_baked_size_as_the_reference(clean_blender, tmp_path
         print(kind, i, np.abs(img[mask][:, 0] - d_ref).max(), np.abs(img[mask][:, 1] - s_ref).max())
         assert np.abs(img[mask][:, 0] - d_ref).max() < TOL_DIFFUSE[key]
         assert np.abs(img[mask][:, 1] - s_ref).max() < TOL_SPECULAR[key]
+
+
+def test_add_menu_offers_the_lighting_group(clean_blender):
+    """Add > BumpKit > Texture-Space Lighting adds the group (no height image asked), reused after."""
+    from addon.blender.nodes import texture_lighting
+    from addon.ui import menus
+
+    assert "TEXTURE_LIGHTING" in [k for k, *_ in menus.KINDS]
+    mat = bpy.data.materials.new("M")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    for _ in range(2):
+        assert bpy.ops.bumpkit.add_node_group(kind="TEXTURE_LIGHTING", material="M") == {"FINISHED"}
+    nodes = [n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeGroup"]
+    assert len(nodes) == 2 and all(n.node_tree.name == texture_lighting.GROUP for n in nodes)
+    assert [g.name for g in bpy.data.node_groups].count(texture_lighting.GROUP) == 1
+    assert {"Diffuse", "Specular"} <= set(nodes[0].outputs.keys())
+    assert bpy.data.node_groups[texture_lighting.GROUP] in menus.bumpkit_groups()
