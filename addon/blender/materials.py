@@ -79,9 +79,9 @@ from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGE
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
-from . import compat, osl
+from . import compat, material_sources, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
-from .nodes import cone, normal_map, ppdm
+from .nodes import cone, ppdm
 from .nodes import parallax as px
 from .nodes import sampling as sampler
 
@@ -213,25 +213,6 @@ def baked_normal_image(height_image, strength, wrap="REPEAT"):
     return img
 
 
-def hybrid_height_image(hybrid_image, channel):
-    """The height of a hybrid map (``channel`` 'A' or 'B') as its own float image (reused when present).
-
-    For the techniques that read a plain height image (FLAT, BUMP, NORMAL_MAP's
-    bake, the Displace modifier, whose image texture knows no channel): the
-    marching groups read the hybrid's channel directly.
-    """
-    name = f"{hybrid_image.name} height {channel}"
-    existing = bpy.data.images.get(name)
-    if existing is not None and existing.get(BAKED_PROP) == f"{hybrid_image.name} {channel}":
-        return existing
-    if existing is not None:
-        raise BumpKitError(f"image {name!r} exists and is not BumpKit's height of {hybrid_image.name!r}; rename it")
-    height, _ = height_of_image(hybrid_image, channel=channel)
-    img = array_to_image(name, height, float_buffer=True)
-    img[BAKED_PROP] = f"{hybrid_image.name} {channel}"
-    return img
-
-
 # ---------------------------------------------------------------------------
 # material building
 # ---------------------------------------------------------------------------
@@ -319,7 +300,8 @@ def _resolve(obj, spec):
     spec = spec.with_(normal=normal, shadow=shadow)
     if spec.hybrid_height and not spec.row.uses("hybrid_image"):
         # FLAT, BUMP, NORMAL_MAP, the Displace modifier: a plain image of the hybrid's height.
-        return spec.with_(height_image=hybrid_height_image(normal.hybrid_image, spec.height_channel),
+        return spec.with_(height_image=material_sources.hybrid_height_image(normal.hybrid_image,
+                                                                            spec.height_channel),
                           normal=replace(normal, hybrid_image=None, hybrid_channel=None))
     # A hybrid map alone is the one texture: every height read samples its alpha / blue.
     return spec.with_(height_image=spec.height_source)
@@ -349,62 +331,13 @@ def _name(spec):
     return spec.name or f"BumpKit {spec.technique} [{spec.height_image.name}]"
 
 
-ADAPTIVE_MODIFIER = "BumpKit Adaptive Subdivision"
-
-
-def add_material_displacement(mat, obj, height_image, *, height_scale, midlevel, wrap="REPEAT"):
-    """Material displacement of ``mat``: (h(uv) - m) * H along the normal, object units
-    (Displacement node, space OBJECT), method Displacement Only. Returns the Displacement node."""
-    tree = mat.node_tree
-    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial" and n.is_active_output)
-    uv = tree.nodes.new("ShaderNodeUVMap")
-    uv.uv_map = _uv_name(obj.data)
-    tex = tree.nodes.new("ShaderNodeTexImage")
-    tex.image = height_image
-    tex.interpolation = "Linear"
-    tex.extension = "EXTEND" if wrap == "CLAMP" else "REPEAT"
-    tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-    disp = tree.nodes.new("ShaderNodeDisplacement")
-    disp.space = "OBJECT"
-    disp.inputs["Midlevel"].default_value = float(midlevel)
-    disp.inputs["Scale"].default_value = float(height_scale)
-    tree.links.new(tex.outputs["Color"], disp.inputs["Height"])
-    tree.links.new(disp.outputs["Displacement"], out.inputs["Displacement"])
-    mat.displacement_method = "DISPLACEMENT"
-    return disp
-
-
-def _build_adaptive(obj, spec):
-    """DISPLACE_ADAPTIVE: ``obj`` itself displaced by its material, diced by Cycles' adaptive
-    subdivision (a SIMPLE Subdivision Surface, last in the stack, at ``spec.dicing_rate`` pixels).
-
-    Cycles only: Eevee neither dices adaptively nor displaces by material the same way. Where
-    Blender marks adaptive subdivision experimental (4.x), the object's scenes are switched to
-    Cycles' Experimental feature set; their names are in ``material["bumpkit_experimental_scenes"]``.
-    """
-    flat = spec.with_(technique="FLAT", name=_name(spec), march=March(), shadow=Shadow(), normal=NormalSource())
-    mat = build_material(obj, flat)
-    add_material_displacement(mat, obj, spec.height_image, height_scale=spec.height_scale,
-                              midlevel=spec.midlevel, wrap=spec.wrap)
-    mod = obj.modifiers.get(ADAPTIVE_MODIFIER)
-    if mod is None or mod.type != "SUBSURF":
-        mod = obj.modifiers.new(ADAPTIVE_MODIFIER, "SUBSURF")
-    mod.subdivision_type = "SIMPLE"
-    compat.subsurf_keep_uvs(mod)
-    # Cycles dices adaptively only the last modifier of the stack.
-    obj.modifiers.move(list(obj.modifiers).index(mod), len(obj.modifiers) - 1)
-    switched = compat.adaptive_subdivision(obj, mod, spec.dicing_rate)
-    _record(mat, spec)
-    mat["bumpkit_dicing_rate"] = float(spec.dicing_rate)
-    mat["bumpkit_experimental_scenes"] = switched
-    return mat
-
-
 def _build_geometry(obj, spec):
     """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material;
     DISPLACE_ADAPTIVE: :func:`_build_adaptive`."""
     if spec.technique == "DISPLACE_ADAPTIVE":
-        return _build_adaptive(obj, spec)
+        from . import adaptive  # it builds on this module's FLAT material
+
+        return adaptive.build_adaptive(obj, spec)
     copy = add_displace_copy(obj, spec.height_image, height_scale=spec.height_scale, midlevel=spec.midlevel)
     flat = spec.with_(technique="FLAT", name=_name(spec), assign=True, march=March(), shadow=Shadow(),
                       normal=NormalSource())
@@ -464,30 +397,12 @@ def _build_shading(m, obj, spec):
             size = (texel * w, texel * h, 0.0)
         ntex = m.image(nimg, uv, (-400, -200), ext)
         if spec.normal.tangent_source == "ATTRIBUTE":
-            nmap = _bumpkit_normal_map_node(m, mesh, nimg, size)
+            nmap = material_sources.bumpkit_normal_map_node(m, mesh, nimg, size)
         else:
             nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
         m.link(ntex.outputs["Color"], nmap.inputs["Color"])
         m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
         m.mat["bumpkit_normal_image"] = nimg.name
-
-
-def _bumpkit_normal_map_node(m, mesh, nimg, size):
-    """BumpKit's Normal Map group on the stored frames (unit vectors: the tangent-space group, else
-    the texture-space one), its Baked Size the map's recorded physical bake (``size`` for a map
-    baked here), so that the map shades like the Displace modifier at any UV and object scale."""
-    lengths = _attribute_lengths(mesh)
-    if lengths is None:
-        raise MeshError(f"mesh '{mesh.name}' has no '{TANGENT_ATTR}' / '{BITANGENT_ATTR}' corner attributes: "
-                        "run BumpKit > Compute Tangents first, or use the MikkTSpace tangent source")
-    unit = abs(lengths[0] - 1.0) < 1e-3 and abs(lengths[1] - 1.0) < 1e-3
-    node = _group_node(m, normal_map.ensure_normal_map_group("TANGENT" if unit else "TEXTURE"))
-    node.location = (0, -200)
-    node.label = "BumpKit NORMAL_MAP"
-    baked = normal_map.baked_size(nimg) if size is None else size
-    node.inputs["Baked Size"].default_value = tuple(baked)
-    m.mat["bumpkit_baked_size"] = tuple(baked)
-    return node
 
 
 def _group_node(m, group):
@@ -679,3 +594,7 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
     copy["bumpkit_height_scale"] = float(height_scale)
     copy["bumpkit_midlevel"] = float(midlevel)
     return copy
+
+
+#: Shared with ``adaptive.py`` and ``material_sources.py`` (the builders that live beside this module).
+uv_name, attribute_lengths, group_node, material_name, record = _uv_name, _attribute_lengths, _group_node, _name, _record

@@ -18,7 +18,7 @@ from mathutils import Matrix, Vector
 
 from .. import techniques
 from ..blender import images as bk_images
-from ..blender import materials
+from ..blender import material_sources, materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, March, MaterialSpec, NormalSource, Shadow
@@ -341,7 +341,7 @@ def build_scene(options):
     if options.hybrid:
         # The references (Displace modifier, material displacement) read a plain image of its height.
         hybrid_image = height_image
-        height_image = materials.hybrid_height_image(hybrid_image, HYBRID_HEIGHT_CHANNEL[options.hybrid])
+        height_image = material_sources.hybrid_height_image(hybrid_image, HYBRID_HEIGHT_CHANNEL[options.hybrid])
     color_image = load_color(options)
     if tuple(color_image.size) == (0, 0):
         raise ImageReadError(f"{options.color_path}: Blender cannot read its pixels (colour image)")

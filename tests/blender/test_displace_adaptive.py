@@ -16,7 +16,7 @@ import parallax_harness as ph
 from specs import spec
 
 from addon import techniques
-from addon.blender import compat, materials
+from addon.blender import adaptive, compat, materials
 from addon.compare import options as compare_options
 from addon.core.errors import BumpKitError
 from addon.spec import MaterialSpec
@@ -59,7 +59,7 @@ def test_adaptive_displacement_matches_the_displace_modifier(clean_blender, tmp_
     _emit_position(materials.build_material(truth_obj, spec("FLAT", img)))
     mat = materials.build_material(sc.plane, spec("DISPLACE_ADAPTIVE", img, height_scale=H, midlevel=0.5))
     assert mat.displacement_method == "DISPLACEMENT"
-    mod = sc.plane.modifiers[materials.ADAPTIVE_MODIFIER]
+    mod = sc.plane.modifiers[adaptive.ADAPTIVE_MODIFIER]
     assert sc.plane.modifiers[-1] == mod and mod.subdivision_type == "SIMPLE"
     if hasattr(mod, "use_adaptive_subdivision"):  # 5.0: no experimental feature set to switch on
         assert mod.use_adaptive_subdivision and mod.adaptive_space == "PIXEL" and mod.adaptive_pixel_size == 1.0

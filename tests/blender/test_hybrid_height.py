@@ -138,3 +138,26 @@ def test_setup_material_operator_takes_a_hybrid_alone(clean_blender):
     group = materials.parallax_node(mat).node_tree
     assert "hybrid_alpha=hybrid alpha" in group.name and "BumpKit Bilinear v1 A [hybrid alpha]" in bpy.data.node_groups
     assert bpy.ops.bumpkit.setup_material(technique="RELIEF") == {"CANCELLED"}
+
+
+@pytest.mark.parametrize("channel", ["alpha", "blue"])
+def test_compare_runs_from_a_hybrid_map(clean_blender, tmp_path, channel):
+    """``compare HYBRID --hybrid alpha|blue``: the same renders as from the height map (emission)."""
+    from addon import compare
+    from addon.cli import main
+
+    src = tmp_path / "h.png"
+    write_image(str(src), _relief(), bits=16, overwrite=True)
+    hyb = tmp_path / f"hyb_{channel}.tif"
+    assert main(["bake-normal", str(src), "-o", str(hyb), "--hybrid", channel, "--bits", "16"]) == 0
+    renders = {}
+    for name, path, hybrid in (("height", src, None), ("hybrid", hyb, channel.upper())):
+        opts = compare.CompareOptions(str(path), str(tmp_path / name), angles=(45,), techniques=("pom", "cone"),
+                                      resolution=32, shading="EMISSION", hybrid=hybrid)
+        compare.run_comparison(opts)
+        renders[name] = {t: compare.read_rgba(str(tmp_path / name / compare.render_name("cycles", 45, t)))
+                         for t in ("displace", "pom", "cone")}
+    for t in ("displace", "pom", "cone"):
+        # 8-bit renders: at most one code apart (the same heights, read from another file type)
+        np.testing.assert_allclose(renders["hybrid"][t], renders["height"][t], atol=1.01 / 255, err_msg=t)
+    assert "--hybrid " + channel in compare.command_line(opts)
