@@ -161,3 +161,22 @@ def test_compare_runs_from_a_hybrid_map(clean_blender, tmp_path, channel):
         # 8-bit renders: at most one code apart (the same heights, read from another file type)
         np.testing.assert_allclose(renders["hybrid"][t], renders["height"][t], atol=1.01 / 255, err_msg=t)
     assert "--hybrid " + channel in compare.command_line(opts)
+
+
+def test_panel_builds_from_a_hybrid_alone(clean_blender):
+    """Image Is: Alpha Hybrid passes the picked image as the hybrid, no height image, its channel."""
+    import test_packaging as tp
+
+    bpy.ops.mesh.primitive_plane_add()
+    s = bpy.context.scene.bumpkit
+    s.height_image = bpy.data.images.new("hyb", 8, 8)
+    s.technique = "POM"
+    for kind, channel in (("ALPHA", "ALPHA"), ("BLUE", "BLUE")):
+        s.image_kind = kind
+        log = tp._draw()
+        assert ("prop", "image_kind") in log
+        values = [e for e in log if e[0] == "operator" and e[1] == "bumpkit.setup_material"][0][4]
+        assert values["hybrid_image"] == "hyb" and values["height_image"] == "" and values["hybrid_channel"] == channel
+    s.image_kind = "HEIGHT"
+    values = [e for e in tp._draw() if e[0] == "operator" and e[1] == "bumpkit.setup_material"][0][4]
+    assert values["height_image"] == "hyb" and "hybrid_image" not in values

@@ -143,7 +143,13 @@ def test_same_height_everywhere(clean_blender, tmp_path):
     assert disp.texture.image == img and disp.texture.extension == "REPEAT"
     sub = copy.modifiers["BumpKit Subdivide"]
     assert sub.subdivision_type == "SIMPLE" and 2 ** sub.levels >= 32
-    assert copy.data != obj.data and len(obj.modifiers) == 0
+    # the Displace copy leaves the object alone; DISPLACE_ADAPTIVE displaces the object itself (its
+    # Subdivision Surface modifier, the way a Cycles user displaces), by its material, with H and m
+    from addon.blender import adaptive
+    assert copy.data != obj.data and [mod.name for mod in obj.modifiers] == [adaptive.ADAPTIVE_MODIFIER]
+    node = next(n for n in mats["DISPLACE_ADAPTIVE"].node_tree.nodes if n.bl_idname == "ShaderNodeDisplacement")
+    assert node.inputs["Scale"].default_value == pytest.approx(H)
+    assert node.inputs["Midlevel"].default_value == pytest.approx(M)
 
 
 def test_displace_copy_shows_the_relief(clean_blender, tmp_path):
