@@ -61,7 +61,11 @@ def test_height_output_of_hybrids(clean_blender, tmp_path, engine, layout):
     u = ((xs + 0.5) / n - 0.5) * 2.4 / 2.0 + 0.5
     v = ((ys + 0.5) / n - 0.5) * 2.4 / 2.0 + 0.5
     inside = (u > 0.01) & (u < 0.99) & (v > 0.01) & (v < 0.99)
+    # pixel centres within a tenth of a texel of a texel border could read either texel: left out
+    for c in (u * n, v * n):
+        inside &= np.abs(c - np.round(c)) > 0.1
     texel = h[(n - 1 - np.floor(v * n).astype(int))[inside], np.floor(u * n).astype(int)[inside]]
     got = out[ys[inside], xs[inside], 0]
     close = np.abs(got - texel) < (1e-5 if engine == "CYCLES" else 2e-3)
-    assert close.mean() > 0.9, (engine, layout, np.median(np.abs(got - texel)))
+    assert inside.sum() > 300
+    assert close.mean() > 0.99, (engine, layout, np.median(np.abs(got - texel)))
