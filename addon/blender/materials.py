@@ -79,7 +79,7 @@ from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGE
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
-from . import compat, osl
+from . import compat, material_sources, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import parallax as px
@@ -250,10 +250,10 @@ def _check_object(obj):
     _uv_name(obj.data)
 
 
-def _check_height(image):
+def _check_height(image, channel=None):
     if tuple(image.size) == (0, 0):
         raise BumpKitError(f"height image {image.name!r} has no pixels (file missing?)")
-    check_finite_height(image)
+    check_finite_height(image, channel)
 
 
 def full_precision(image):
@@ -297,7 +297,14 @@ def _resolve(obj, spec):
         normal = replace(normal, hybrid_channel=channel)
     if shadow.light is not None:
         shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
-    return spec.with_(normal=normal, shadow=shadow)
+    spec = spec.with_(normal=normal, shadow=shadow)
+    if spec.hybrid_height and not spec.row.uses("hybrid_image"):
+        # FLAT, BUMP, NORMAL_MAP, the Displace modifier: a plain image of the hybrid's height.
+        return spec.with_(height_image=material_sources.hybrid_height_image(normal.hybrid_image,
+                                                                            spec.height_channel),
+                          normal=replace(normal, hybrid_image=None, hybrid_channel=None))
+    # A hybrid map alone is the one texture: every height read samples its alpha / blue.
+    return spec.with_(height_image=spec.height_source)
 
 
 def build_material(obj, spec):
@@ -311,8 +318,8 @@ def build_material(obj, spec):
     """
     spec.check()
     _check_object(obj)
-    _check_height(spec.height_image)
     spec = _resolve(obj, spec)
+    _check_height(spec.height_image, spec.height_channel)
     for img in (spec.height_image, spec.normal.normal_image, spec.normal.hybrid_image):
         if img is not None:
             set_non_color(img)
@@ -325,7 +332,12 @@ def _name(spec):
 
 
 def _build_geometry(obj, spec):
-    """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material."""
+    """DISPLACE_MODIFIER: a displaced copy of ``obj`` carrying a FLAT material;
+    DISPLACE_ADAPTIVE: :func:`_build_adaptive`."""
+    if spec.technique == "DISPLACE_ADAPTIVE":
+        from . import adaptive  # it builds on this module's FLAT material
+
+        return adaptive.build_adaptive(obj, spec)
     copy = add_displace_copy(obj, spec.height_image, height_scale=spec.height_scale, midlevel=spec.midlevel)
     flat = spec.with_(technique="FLAT", name=_name(spec), assign=True, march=March(), shadow=Shadow(),
                       normal=NormalSource())
@@ -374,13 +386,20 @@ def _build_shading(m, obj, spec):
         m.link(bump.outputs["Normal"], m.bsdf.inputs["Normal"])
     elif spec.technique == "NORMAL_MAP":
         nimg = spec.normal.normal_image
+        size = None
         if nimg is None:
-            k = float(spec.height_scale) / texel_size(mesh, spec.height_image, uv_map)
+            texel = texel_size(mesh, spec.height_image, uv_map)
+            k = float(spec.height_scale) / texel
             nimg = baked_normal_image(spec.height_image, k, spec.wrap)
             full_precision(nimg)
             m.mat["bumpkit_normal_strength"] = k
+            w, h = spec.height_image.size
+            size = (texel * w, texel * h, 0.0)
         ntex = m.image(nimg, uv, (-400, -200), ext)
-        nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
+        if spec.normal.tangent_source == "ATTRIBUTE":
+            nmap = material_sources.bumpkit_normal_map_node(m, mesh, nimg, size)
+        else:
+            nmap = m.node("ShaderNodeNormalMap", (0, -200), space="TANGENT", uv_map=uv_map)
         m.link(ntex.outputs["Color"], nmap.inputs["Color"])
         m.link(nmap.outputs["Normal"], m.bsdf.inputs["Normal"])
         m.mat["bumpkit_normal_image"] = nimg.name
@@ -407,11 +426,13 @@ def _distance_node(m, spec, uv, mesh, uv_map):
     # Measured first: a mesh without the asked-for tangents is refused before any bake.
     size = (1.0, 1.0) if spec.march.use_osl else _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
     if spec.technique == "CONE":
-        cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap)
+        cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap,
+                                           channel=spec.height_channel)
         full_precision(cone_map)
         m.mat["bumpkit_cone_map"] = cone_map.name
         return _group_node(m, cone.ensure_cone_group(spec, cone_map, layout)), size
-    atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap)
+    atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap,
+                                          channel=spec.height_channel)
     full_precision(atlas)
     m.mat["bumpkit_atlas"] = atlas.name
     if spec.march.use_osl:
@@ -573,3 +594,7 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
     copy["bumpkit_height_scale"] = float(height_scale)
     copy["bumpkit_midlevel"] = float(midlevel)
     return copy
+
+
+#: Shared with ``adaptive.py`` and ``material_sources.py`` (the builders that live beside this module).
+uv_name, attribute_lengths, group_node, material_name, record = _uv_name, _attribute_lengths, _group_node, _name, _record
