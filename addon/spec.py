@@ -46,7 +46,9 @@ from .core.errors import BumpKitError, check_choice
 LOOPS = ("REPEAT", "UNROLLED")
 SAMPLINGS = ("EXACT", "LINEAR")
 ENGINES = ("NODES", "OSL")
-SHADOW_MODES = ("NONE", "HARD", "SOFT")
+SHADOW_MODES = ("NONE", "HARD", "SOFT", "DISC")
+#: Where the occlusion of the world light comes from (Lighting.occlusion).
+OCCLUSIONS = ("NONE", "HEIGHT", "MAP")
 WRAPS = ("REPEAT", "CLAMP")
 TANGENT_SOURCES = ("MIKKTSPACE", "ATTRIBUTE")
 HYBRID_CHANNELS = ("ALPHA", "BLUE")
@@ -103,13 +105,17 @@ class Shadow:
     """Self-shadowing toward a light. ``direction`` is world space, toward the
     light; with ``light`` (a light object) the Blender side replaces it by the
     light's direction at build time (a sun's +Z axis, else from the shaded
-    object's origin to the light)."""
+    object's origin to the light). ``DISC``: the visible fraction of the sun's
+    disc of angular diameter ``sun_angle`` radians (core/sunlight.py); with a
+    light object the material follows its direction, angle and strength
+    through drivers (:mod:`addon.blender.lighting`)."""
 
     mode: str = "NONE"
     steps: int = 16
     softness: float = 0.1
     direction: tuple = (0.0, 0.0, 1.0)
     light: object = None
+    sun_angle: float = 0.009180432185530663
 
     def check(self):
         _choice(self.mode, SHADOW_MODES, "shadow mode")
@@ -124,11 +130,56 @@ class Shadow:
             _finite(c, "each light direction component")
         if self.light is None and math.sqrt(sum(c * c for c in d)) == 0.0:
             raise BumpKitError("light direction is zero: give a direction toward the light")
+        _finite(self.sun_angle, "sun angle")
+        if not 0.0 <= self.sun_angle <= math.pi:
+            raise BumpKitError(f"sun angle must be from 0 to pi radians, got {self.sun_angle!r}")
         return self
 
     @property
     def on(self):
         return self.mode != "NONE"
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """How the sun's and the world's light reach the marched surface.
+
+    ``occlusion``: the world's light times the ambient occlusion of the relief:
+    ``HEIGHT`` bakes it from the height (core/ao.py, ``occlusion_radius``
+    object units, None = 16 texels), ``MAP`` reads ``occlusion_image``.
+    With DISC shadows or an occlusion the closure is weighted by
+    core/sunlight.light_weight: the sun's light times the shadow, the world's
+    times the occlusion; ``sun_strength`` and ``world_radiance`` None follow
+    the light object's Strength and the scene world's Background through
+    drivers. ``cavity_image`` (0.5 flat, darker concave) darkens the base
+    colour and specular by ``cavity_strength``: a look, not light (not used
+    by the comparison).
+    """
+
+    occlusion: str = "NONE"
+    occlusion_image: object = None
+    occlusion_radius: float = None
+    sun_strength: float = None
+    world_radiance: float = None
+    cavity_image: object = None
+    cavity_strength: float = 1.0
+
+    def check(self):
+        _choice(self.occlusion, OCCLUSIONS, "occlusion")
+        if self.occlusion == "MAP" and self.occlusion_image is None:
+            raise BumpKitError("occlusion MAP needs an occlusion image")
+        for value, what in ((self.occlusion_radius, "occlusion radius"), (self.sun_strength, "sun strength"),
+                            (self.world_radiance, "world radiance")):
+            if value is not None:
+                _finite(value, what)
+                if value < 0.0 or (what == "occlusion radius" and value == 0.0):
+                    raise BumpKitError(f"{what} must be above 0, got {value!r}")
+        _finite(self.cavity_strength, "cavity strength")
+        return self
+
+    @property
+    def splits(self):
+        return self.occlusion != "NONE"
 
 
 @dataclass(frozen=True)
@@ -184,6 +235,7 @@ class MaterialSpec:
     march: March = field(default_factory=March)
     shadow: Shadow = field(default_factory=Shadow)
     normal: NormalSource = field(default_factory=NormalSource)
+    lighting: Lighting = field(default_factory=Lighting)
     name: str = None
     assign: bool = True
 
@@ -203,8 +255,13 @@ class MaterialSpec:
         self.march.check()
         self.shadow.check()
         self.normal.check()
+        self.lighting.check()
         if self.shadow.on and not row.uses("shadow"):
             raise BumpKitError(f"{row.id} has no self-shadowing; set the shadow mode to NONE")
+        if (self.lighting.splits or self.lighting.cavity_image is not None) and not row.marches:
+            raise BumpKitError(f"{row.id} does not march: occlusion and cavity maps are for the marching techniques")
+        if self.march.use_osl and (self.shadow.mode == "DISC" or self.lighting.splits):
+            raise BumpKitError("DISC shadows and occlusion are built in the node groups; use engine NODES")
         if self.march.use_osl:
             if not row.has_osl:
                 raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {row.id}; use the node groups")

@@ -79,7 +79,7 @@ from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGE
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
-from . import compat, osl
+from . import compat, lighting, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import parallax as px
@@ -296,7 +296,8 @@ def _resolve(obj, spec):
         channel = "ALPHA" if normal.hybrid_image.alpha_mode == "CHANNEL_PACKED" else "BLUE"
         normal = replace(normal, hybrid_channel=channel)
     if shadow.light is not None:
-        shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
+        # The light stays in the spec: the material follows it through drivers (lighting.add_drivers).
+        shadow = replace(shadow, direction=light_direction_of(shadow.light, obj))
     return spec.with_(normal=normal, shadow=shadow)
 
 
@@ -433,7 +434,7 @@ def _set_march_inputs(node, spec, size):
             sock.default_value = value
 
 
-def _surface_chains(m, spec, node, color):
+def _surface_chains(m, spec, node, color, occlusion=None):
     """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
 
     One surface chain per engine where they need different colour reads: the
@@ -444,6 +445,7 @@ def _surface_chains(m, spec, node, color):
     keeps it. Each engine compiles only its own output.
     """
     exact = spec.march.sampling == "EXACT"
+    splits = []
     chains = [("ALL" if not exact else "CYCLES", m.bsdf, m.out)]
     if exact:
         m.out.target = "CYCLES"
@@ -458,7 +460,10 @@ def _surface_chains(m, spec, node, color):
                                                      mode="EXACT", channel="COLOR")
         else:
             base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
-        if spec.shadow.on:
+        if spec.lighting.cavity_image is not None:
+            base = _multiply(m, base, lighting.cavity_factor(m, spec.lighting.cavity_image, node.outputs["UV"],
+                                                             spec.lighting.cavity_strength))
+        if spec.shadow.on and not lighting.needs_split(spec):
             mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
             mul.inputs["Factor"].default_value = 1.0
             m.link(base, mul.inputs[6])
@@ -474,8 +479,35 @@ def _surface_chains(m, spec, node, color):
             m.link(transp.outputs["BSDF"], mix.inputs[1])
             m.link(bsdf.outputs["BSDF"], mix.inputs[2])
             m.link(mix.outputs["Shader"], out.inputs["Surface"])
+        if lighting.needs_split(spec):
+            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusion))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
+    return splits
+
+
+def _multiply(m, color, factor):
+    mul = m.node("ShaderNodeMix", (150, 400), data_type="RGBA", blend_type="MULTIPLY")
+    mul.inputs["Factor"].default_value = 1.0
+    m.link(color, mul.inputs[6])
+    m.link(factor, mul.inputs[7])
+    return mul.outputs[2]
+
+
+def _occlusion(m, spec, node, mesh, uv_map):
+    """The occlusion read at the marched UV (an image baked from the height, or the given map), or None."""
+    light = spec.lighting
+    if light.occlusion == "NONE":
+        return None
+    if light.occlusion == "MAP":
+        img = light.occlusion_image
+        set_non_color(img)
+    else:
+        img = lighting.occlusion_image(spec.height_image, spec.height_scale,
+                                       texel_size(mesh, spec.height_image, uv_map), spec.wrap, light.occlusion_radius)
+    m.mat["bumpkit_occlusion_image"] = img.name
+    ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
+    return m.image(img, node.outputs["UV"], (0, -450), ext).outputs["Color"]
 
 
 def _marching(make_node):
@@ -488,7 +520,10 @@ def _marching(make_node):
         _set_march_inputs(node, spec, size)
         m.link(uv, node.inputs["UV"])
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
-        _surface_chains(m, spec, node, color)
+        splits = _surface_chains(m, spec, node, color, _occlusion(m, spec, node, mesh, uv_map))
+        driven = lighting.add_drivers(obj, spec, node, splits)
+        if driven:
+            m.mat["bumpkit_driven"] = ", ".join(driven)
         m.mat["bumpkit_uv_size"] = size
     build.__doc__ = make_node.__doc__
     return _building(build)

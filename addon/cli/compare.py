@@ -60,8 +60,13 @@ def add_parser(subparsers):
     p.add_argument("--color", metavar="IMAGE", default=None,
                    help="base-colour texture, checked like the height map (default: BumpKit's own UV checker, "
                         "8 x 8 cells, hue by cell, dark cell borders, so any UV shift moves visible edges)")
-    p.add_argument("--shadow", default="none", choices=("none", "hard", "soft"),
-                   help="self-shadowing of the parallax family and PPDM toward the sun (default none)")
+    p.add_argument("--shadow", default="none", choices=("none", "hard", "soft", "disc"),
+                   help="self-shadowing of the parallax family and PPDM toward the sun; disc: the fraction "
+                        "of the sun's disc (its Angle) seen over the relief, as Cycles shades it (default none)")
+    p.add_argument("--shadow-steps", type=int, default=16, help="samples of the march toward the sun (default 16)")
+    p.add_argument("--occlusion", default="none", choices=("none", "height"),
+                   help="the world's light times the ambient occlusion baked from the height, at the marched "
+                        "UV, for the marching techniques (default none)")
     p.add_argument("--shading", default="lit", choices=("lit", "emission"),
                    help="lit: the materials under a sun and world (default); emission: base colour only, "
                         "which measures where each technique's UV lands")
@@ -110,6 +115,7 @@ def run(args):
         samples=args.samples, color_path=args.color, overwrite=args.overwrite,
         steps=args.steps, min_steps=args.min_steps, refine_steps=args.refine_steps,
         cycles_displacement=not args.no_cycles_displacement, shadow=args.shadow.upper(),
+        shadow_steps=args.shadow_steps, occlusion=args.occlusion.upper(),
         shading=args.shading.upper(), lighting=args.lighting.upper(),
         reference_shadows=args.reference_shadows == "on", reference_shading=args.reference_shading.upper(),
         wrap=args.wrap.upper(),

@@ -24,7 +24,9 @@ CYCLES_DISPLACEMENT = "cycles_displacement"
 REFERENCES = (GROUND_TRUTH, CYCLES_DISPLACEMENT)
 SURFACES = ("plane", "sphere", "cylinder")
 # Self-shadowing of the parallax family and PPDM toward the scene's sun.
-SHADOWS = ("NONE", "HARD", "SOFT")
+SHADOWS = ("NONE", "HARD", "SOFT", "DISC")
+# Occlusion of the world light for the marching techniques (HEIGHT: baked from the height map).
+OCCLUSIONS = ("NONE", "HEIGHT")
 # LIT: the materials as built (Principled BSDF under the sun and/or world).
 # EMISSION: each material's base colour as emission, so a render shows only
 # where each pixel's UV lands (the UV accuracy of the technique, no shading).
@@ -64,6 +66,8 @@ class CompareOptions:
     refine_steps: int = 6
     cycles_displacement: bool = True
     shadow: str = "NONE"
+    shadow_steps: int = 16
+    occlusion: str = "NONE"
     shading: str = "LIT"
     lighting: str = "BOTH"
     reference_shadows: bool = True
@@ -89,7 +93,8 @@ class CompareOptions:
         for t in self.techniques:
             if t not in TECHNIQUES:
                 raise BumpKitError(f"unknown technique {t!r}; use some of {', '.join(TECHNIQUES)}")
-        for value, allowed, what in ((self.shadow, SHADOWS, "shadow"), (self.shading, SHADINGS, "shading"),
+        for value, allowed, what in ((self.shadow, SHADOWS, "shadow"), (self.occlusion, OCCLUSIONS, "occlusion"),
+                                     (self.shading, SHADINGS, "shading"),
                                      (self.surface, SURFACES, "surface"), (self.lighting, LIGHTINGS, "lighting"),
                                      (self.reference_shading, REFERENCE_SHADINGS, "reference shading"),
                                      (self.wrap, WRAPS, "wrap")):
@@ -107,6 +112,8 @@ class CompareOptions:
                                "the plane surface with UV scale 1")
         if not (8 <= self.resolution <= 4096):
             raise BumpKitError(f"resolution {self.resolution} px is outside 8 to 4096")
+        if not (1 <= self.shadow_steps <= 1024):
+            raise BumpKitError(f"shadow steps {self.shadow_steps} is outside 1 to 1024")
         if not (1 <= self.samples <= 4096):
             raise BumpKitError(f"samples {self.samples} is outside 1 to 4096")
 
@@ -218,7 +225,9 @@ def command_line(options):
     if not options.cycles_displacement:
         parts.append("--no-cycles-displacement")
     if options.shadow != "NONE":
-        parts += ["--shadow", options.shadow.lower()]
+        parts += ["--shadow", options.shadow.lower(), "--shadow-steps", str(options.shadow_steps)]
+    if options.occlusion != "NONE":
+        parts += ["--occlusion", options.occlusion.lower()]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
     return " ".join(parts)

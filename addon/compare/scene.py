@@ -21,7 +21,7 @@ from ..blender import images as bk_images
 from ..blender import materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
-from ..spec import March, MaterialSpec, Shadow
+from ..spec import Lighting, March, MaterialSpec, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
 
 # Toward-the-sun direction, world space: high and to the side, so that bumps
@@ -178,11 +178,14 @@ def _build(cs, obj, technique, options, name):
     """The comparison's one call of ``materials.build_material``: the spec of ``technique``."""
     row = techniques.get(technique)
     # Techniques without self-shadowing (CONE) run unshadowed rather than not at all.
-    shadow = Shadow(options.shadow if row.uses("shadow") else "NONE",
-                    direction=tuple(Vector(SUN_DIRECTION).normalized()))
+    # The scene's sun is the shadows' light: the material follows it (direction, angle, strength) by drivers.
+    shadow = Shadow(options.shadow if row.uses("shadow") else "NONE", steps=options.shadow_steps,
+                    direction=tuple(Vector(SUN_DIRECTION).normalized()), light=cs.sun)
+    lighting = Lighting(occlusion=options.occlusion if row.marches else "NONE")
     march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
     spec = MaterialSpec(row.id, cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
-                        color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow, name=name)
+                        color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow,
+                        lighting=lighting, name=name)
     return materials.build_material(obj, spec)
 
 

@@ -28,4 +28,6 @@ SHADOWS = (
     ("NONE", "None", "No self-shadowing"),
     ("HARD", "Hard", "A second march toward the light; lit or not"),
     ("SOFT", "Soft", "A second march toward the light with a soft penumbra"),
+    ("DISC", "Sun Disc", "The fraction of the sun's disc seen over the relief, as a ray tracer shades it; "
+                         "follows the light object's direction, angle and strength"),
 )

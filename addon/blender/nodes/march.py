@@ -44,9 +44,11 @@ in the technique modules advance their state through the previous step's
 result (see the note in parallax.py above LINEAR_STATE).
 """
 
+import math
 from typing import NamedTuple
 
 from ...core.constants import BITANGENT_ATTR, MIN_VZ, SHADOW_BIAS, TANGENT_ATTR
+from ...core.sunlight import MIN_RADIUS, MIN_TAN
 from ...spec import LOOPS, NORMAL_SOURCES, SAMPLINGS, SHADOW_MODES, TANGENT_SOURCES, WRAPS
 from .. import compat
 from . import common, sampling
@@ -164,6 +166,9 @@ def add_inputs(g, *, steps=None, min_steps=None, refine_steps=None, shadow=None)
         add_socket(g, "Light Direction", "INPUT", "VECTOR", (0.0, 0.0, 1.0), description="World space, toward the light")
         add_socket(g, "Shadow Softness", "INPUT", "FLOAT", 0.1, 1e-6,
                    description="SOFT: blocker height (fraction of H) that gives a full shadow")
+        if shadow.mode == "DISC":
+            add_socket(g, "Sun Angle", "INPUT", "FLOAT", shadow.sun_angle, 0.0, 3.14159,
+                       description="DISC: the sun's angular diameter, radians (the sun light's Angle)")
     add_outputs(g)
 
 
@@ -486,6 +491,8 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     H, m = o["Height Scale"], o["Midlevel"]
     l_obj = b.normalize(transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
     ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
+    if shadow.mode == "DISC":
+        return disc_shadow_march(b, gi, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact)
     lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
     lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
     sn = o["Shadow Steps"]
@@ -502,6 +509,77 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)
     facing = b.math("GREATER_THAN", lz, 0.0)
     return b.mul(facing, not_(b, b.math("MINIMUM", b.math("MAXIMUM", ss["Occ"], 0.0), 1.0)))
+
+
+DISC_STATE = ("I", "Best")
+
+
+def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False):
+    """One sample of the horizon toward the sun (core/sunlight.sun_shadow).
+
+    State: I, Best (the largest rise / distance so far, start -1e6) and UV
+    (start UV0). Sample ``j = I + 1`` at ``uv_j = UV + DUV`` (``DUV`` = UV per
+    step along the sun's azimuth), horizontal distance ``j D``:
+    ``Best = max(Best, (z_surface(uv_j) - Z0) / (j D))``. Samples past N change
+    nothing; once Best reaches TanTop (the tangent of the disc's top edge) the
+    point is fully shadowed and the march stops moving.
+    """
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    name = f"BumpKit Disc Shadow Step v{VERSION}{tag} {image_tag(image)}"
+    hgroup = ensure_height_group(image, wrap, exact)
+
+    def build(g):
+        step_sockets(g, DISC_STATE + ("UV",), ("UV0", "DUV", "Z0", "D", "N", "H", "m", "TanTop"),
+                     vectors=("UV", "UV0", "DUV"))
+        b = TreeBuilder(g)
+        gi, go = io_nodes(b)
+        o = gi.outputs
+        j = b.add(o["I"], 1.0)
+        active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
+        go_on = b.mul(b.math("LESS_THAN", o["Best"], o["TanTop"]), active)
+        uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
+        rise = b.sub(surface_z(b, hgroup, uv, o["H"], o["m"]), o["Z0"])
+        tan = b.div(rise, b.math("MAXIMUM", b.mul(j, o["D"]), 1e-12))
+        best = lerp(b, go_on, o["Best"], b.math("MAXIMUM", o["Best"], tan))
+        b.link(j, go.inputs["I"])
+        b.link(best, go.inputs["Best"])
+        b.link(uv, go.inputs["UV"])
+
+    return common.get_or_create(common.fit_name(name), REVISION, build)
+
+
+def disc_fraction(b, x, r):
+    """Visible fraction of a disc of radius r whose centre is x above a straight horizon."""
+    u = b.math("MAXIMUM", b.math("MINIMUM", b.div(x, r), 1.0), -1.0)
+    seg = b.add(b.mul(u, b.math("SQRT", b.sub(1.0, b.mul(u, u)))), b.math("ARCSINE", u))
+    return b.madd(seg, 1.0 / math.pi, 0.5)
+
+
+def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact):
+    """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
+    against the disc of the Sun Angle input (core/sunlight.sun_shadow, same samples)."""
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    ls, lt, lz = light_ts
+    theta = b.math("ARCSINE", b.math("MAXIMUM", b.math("MINIMUM", lz, 1.0), -1.0))
+    r = b.math("MAXIMUM", b.mul(o["Sun Angle"], 0.5), MIN_RADIUS)
+    tan_low = b.math("MAXIMUM", b.math("TANGENT", b.math("MINIMUM", b.sub(theta, r), 0.5 * math.pi - 1e-6)), MIN_TAN)
+    tan_top = b.math("TANGENT", b.math("MINIMUM", b.add(theta, r), 0.5 * math.pi - 1e-6))
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    z0 = surface_z(b, hgroup, uv_hit, H, m)
+    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
+    tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
+    per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
+    duv = b.vscale(b.combine(ls, lt, 0.0), b.mul(per_unit, dist))
+    group = ensure_disc_shadow_step_group(height_image, wrap, exact)
+    consts = {"UV0": uv_hit, "DUV": duv, "Z0": z0, "D": dist, "N": sn, "H": H, "m": m, "TanTop": tan_top}
+    st = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"], loop,
+                  shadow.steps)
+    alpha = b.math("ARCTANGENT", st["Best"])
+    lit = disc_fraction(b, b.sub(theta, alpha), r)
+    return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
 
 
 def count_nodes(group):

@@ -1,0 +1,226 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The sun's and the world's light on a marched surface: occlusion, weights, drivers, cavity.
+
+A shader cannot tell which light a sample came from (Cycles evaluates one
+closure for its sun, world and bounce samples; the Light Path node describes
+the ray that arrived, not the light being sampled; the Ambient Occlusion node
+traces the real geometry, which here is a flat polygon), so the sun's shadow
+and the world's occlusion cannot be applied to "their" light separately. What
+is exact for a Lambertian surface under one sun and a uniform world is one
+weight on the whole closure (core/sunlight.light_weight):
+
+    k = (S E cos_l / pi + A W) / (E cos_l / pi + W)
+
+S the visible fraction of the sun disc (shadow mode DISC, or the HARD / SOFT
+factor), A the occlusion of the world (baked from the height by core/ao.py,
+or a given map, read at the marched UV), E the sun's Strength, W the world's
+radiance, cos_l from the marched shading normal. The BSDF goes through a Mix
+Shader with factor k against no closure, so diffuse and specular scale alike.
+
+Drivers (:func:`add_drivers`): with a light object the material follows the
+light live: Light Direction (a sun's +Z axis; any other light from the
+object's origin to it), Sun Angle (a sun's Angle) and Sun Strength (a sun's
+Strength, 0 while it is hidden from renders); World Radiance follows the
+scene world's Background colour times strength (luminance) when its colour
+is not linked to other nodes. Without them the spec's numbers are used.
+"""
+
+import math
+
+import bpy
+
+from ..core import ao as core_ao
+from .images import array_to_image, height_of_image
+from .nodes import common
+from .nodes.common import TreeBuilder, add_socket
+
+BAKED_PROP = "bumpkit_baked_from"
+SPLIT_VERSION = 1
+SPLIT_REVISION = 1
+#: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
+LUMA = (0.2126, 0.7152, 0.0722)
+#: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
+RADIUS_PER_HEIGHT = 8.0
+AO_DIRECTIONS = 16
+
+
+def needs_split(spec):
+    """Whether the material weighs its closure by the light split (DISC shadows or an occlusion)."""
+    return spec.shadow.mode == "DISC" or spec.lighting.splits
+
+
+def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None):
+    """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused."""
+    radius = float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
+    name = common.fit_name(f"{height_image.name} AO H={height_scale:.6g} r={radius:.6g}"
+                           + (" clamp" if wrap == "CLAMP" else ""))
+    existing = bpy.data.images.get(name)
+    if existing is not None and existing.get(BAKED_PROP) == height_image.name:
+        return existing
+    height, _ = height_of_image(height_image)
+    occ = core_ao.ambient_occlusion(height, float(height_scale), float(texel), radius=radius,
+                                    directions=AO_DIRECTIONS, wrap=wrap.lower())
+    img = array_to_image(name, occ, float_buffer=True, overwrite=existing is not None)
+    img[BAKED_PROP] = height_image.name
+    return img
+
+
+def ensure_split_group():
+    """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance -> Weight."""
+    name = f"BumpKit Light Split v{SPLIT_VERSION}"
+
+    def build(g):
+        for sock, kind, default in (("Shadow", "FLOAT", 1.0), ("Occlusion", "FLOAT", 1.0), ("Normal", "VECTOR", None),
+                                    ("Light Direction", "VECTOR", (0.0, 0.0, 1.0)), ("Sun Strength", "FLOAT", 1.0),
+                                    ("World Radiance", "FLOAT", 0.0)):
+            add_socket(g, sock, "INPUT", kind, default)
+        add_socket(g, "Weight", "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi, go = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
+        o = gi.outputs
+        cos_l = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), b.normalize(o["Light Direction"])), 0.0)
+        sun = b.mul(b.mul(o["Sun Strength"], cos_l), 1.0 / math.pi)
+        world = o["World Radiance"]
+        total = b.add(sun, world)
+        lit = b.add(b.mul(o["Shadow"], sun), b.mul(o["Occlusion"], world))
+        none = b.math("LESS_THAN", total, 1e-12)
+        k = b.div(b.add(lit, none), b.add(total, none))
+        b.link(k, go.inputs["Weight"])
+
+    return common.get_or_create(name, SPLIT_REVISION, build)
+
+
+def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket):
+    """Put ``bsdf``'s closure through a Mix Shader weighted by the light split; returns the split node.
+
+    Every link leaving ``bsdf`` now leaves the mix (the clamp mask and the output stay as wired).
+    """
+    split = m.node("ShaderNodeGroup", (150, -150))
+    split.node_tree = ensure_split_group()
+    split.label = "BumpKit Light Split"
+    m.link(tech_node.outputs["Shadow"], split.inputs["Shadow"])
+    m.link(tech_node.outputs["Normal"], split.inputs["Normal"])
+    if occlusion_socket is not None:
+        m.link(occlusion_socket, split.inputs["Occlusion"])
+    split.inputs["Light Direction"].default_value = tuple(spec.shadow.direction)
+    lighting = spec.lighting
+    split.inputs["Sun Strength"].default_value = 1.0 if lighting.sun_strength is None else lighting.sun_strength
+    split.inputs["World Radiance"].default_value = 0.0 if lighting.world_radiance is None else lighting.world_radiance
+    mix = m.node("ShaderNodeMixShader", (450, -150))
+    targets = [link.to_socket for link in bsdf.outputs["BSDF"].links]
+    for link in list(bsdf.outputs["BSDF"].links):
+        m.nt.links.remove(link)
+    m.link(split.outputs["Weight"], mix.inputs["Fac"])
+    m.link(bsdf.outputs["BSDF"], mix.inputs[2])
+    for sock in targets:
+        m.link(mix.outputs["Shader"], sock)
+    return split
+
+
+def cavity_factor(m, cavity_image, uv_socket, strength, loc=(0, 450)):
+    """min(1, 2 c) mixed toward 1 by ``1 - strength``: concave texels darken, convex ones stay."""
+    tex = m.image(cavity_image, uv_socket, loc)
+    dark = m.node("ShaderNodeMath", (loc[0] + 200, loc[1]), operation="MULTIPLY", use_clamp=True)
+    m.link(tex.outputs["Color"], dark.inputs[0])
+    dark.inputs[1].default_value = 2.0
+    mix = m.node("ShaderNodeMix", (loc[0] + 400, loc[1]), data_type="FLOAT")
+    mix.inputs["Factor"].default_value = float(strength)
+    mix.inputs["A"].default_value = 1.0
+    m.link(dark.outputs["Value"], mix.inputs["B"])
+    return mix.outputs["Result"]
+
+
+# ---------------------------------------------------------------------------
+# drivers
+# ---------------------------------------------------------------------------
+def _var(driver, name, id_type, id_block, path):
+    v = driver.variables.new()
+    v.name = name
+    v.type = "SINGLE_PROP"
+    v.targets[0].id_type = id_type
+    v.targets[0].id = id_block
+    v.targets[0].data_path = path
+    return v
+
+
+def _transform_var(driver, name, obj, channel):
+    v = driver.variables.new()
+    v.name = name
+    v.type = "TRANSFORMS"
+    v.targets[0].id = obj
+    v.targets[0].transform_type = channel
+    v.targets[0].transform_space = "WORLD_SPACE"
+    return v
+
+
+def drive_direction(socket, light, obj):
+    """Light Direction <- the light: a sun's +Z axis (RNA stores matrix_world by columns: [2][i]), else light - object origin."""
+    is_sun = light.type == "LIGHT" and light.data.type == "SUN"
+    for i, axis in enumerate("XYZ"):
+        fc = socket.driver_add("default_value", i)
+        d = fc.driver
+        d.type = "SCRIPTED"
+        if is_sun:
+            _var(d, "a", "OBJECT", light, f"matrix_world[2][{i}]")
+            d.expression = "a"
+        else:
+            _transform_var(d, "l", light, f"LOC_{axis}")
+            _transform_var(d, "o", obj, f"LOC_{axis}")
+            d.expression = "l - o"
+
+
+def _drive_scalar(socket, id_type, id_block, paths, expression):
+    fc = socket.driver_add("default_value")
+    d = fc.driver
+    d.type = "SCRIPTED"
+    for name, path in paths.items():
+        _var(d, name, id_type, id_block, path)
+    d.expression = expression
+
+
+def _world_of(obj):
+    scenes = list(obj.users_scene)
+    scene = scenes[0] if scenes else bpy.context.scene
+    return scene.world
+
+
+def drive_world(socket, world):
+    """World Radiance <- the world's Background: luminance of Color times Strength (None: left as is)."""
+    if world is None or world.node_tree is None:
+        return False
+    bg = next((n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground"), None)
+    if bg is None or bg.inputs["Color"].is_linked or bg.inputs["Strength"].is_linked:
+        return False
+    base = f'node_tree.nodes["{bg.name}"].inputs'
+    paths = {f"c{i}": f"{base}[0].default_value[{i}]" for i in range(3)}
+    paths["s"] = f"{base}[1].default_value"
+    expr = f"({LUMA[0]} * c0 + {LUMA[1]} * c1 + {LUMA[2]} * c2) * s"
+    _drive_scalar(socket, "WORLD", world, paths, expr)
+    return True
+
+
+def add_drivers(obj, spec, tech_node, splits):
+    """Live drivers from ``spec.shadow.light`` (and the scene's world) into the technique node and the
+    split nodes; returns the names of the driven inputs."""
+    driven = []
+    light = spec.shadow.light
+    if "Sun Angle" in tech_node.inputs:
+        tech_node.inputs["Sun Angle"].default_value = float(spec.shadow.sun_angle)
+    is_sun = light is not None and light.type == "LIGHT" and light.data.type == "SUN"
+    if light is not None:
+        for node in [tech_node] + list(splits):
+            if "Light Direction" in node.inputs:
+                drive_direction(node.inputs["Light Direction"], light, obj)
+                driven.append("Light Direction")
+        if is_sun and "Sun Angle" in tech_node.inputs:
+            _drive_scalar(tech_node.inputs["Sun Angle"], "LIGHT", light.data, {"a": "angle"}, "a")
+            driven.append("Sun Angle")
+    world = _world_of(obj)
+    for split in splits:
+        if is_sun and spec.lighting.sun_strength is None:
+            _drive_scalar(split.inputs["Sun Strength"], "OBJECT", light, {"e": "data.energy", "h": "hide_render"},
+                          "e * (1 - h)")
+            driven.append("Sun Strength")
+        if spec.lighting.world_radiance is None and drive_world(split.inputs["World Radiance"], world):
+            driven.append("World Radiance")
+    return sorted(set(driven))

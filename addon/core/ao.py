@@ -1,0 +1,228 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Ambient occlusion of a height field, horizon based and multi-scale.
+
+The relief is the surface ``z = H h`` over texels of ``texel_size`` object
+units (``H`` = height scale). The ambient occlusion of a texel is the
+cosine-weighted fraction of the hemisphere around the relief's normal that
+is not blocked by the relief within ``radius`` object units:
+
+    AO(p) = (1 / pi) * integral over the hemisphere of V(p, w) max(0, n . w) dw,
+
+1 fully open, 0 closed. It is the quantity Cycles bakes as AO: rays drawn
+cosine-weighted about the shading normal (here the normal of the smooth-shaded
+grid with one vertex per texel that the Displace modifier makes: each texel's
+four quads averaged, which tilts less than central differences on rough maps), blocked by geometry closer than the
+world's AO distance (``world.light_settings.distance`` = ``radius``).
+
+In a height field everything below the horizon is blocked, so the integral
+splits into slices through the vertical (Jimenez et al. 2016, "Practical
+real-time strategies for accurate indirect occlusion"): for a slice at
+azimuth ``phi`` with horizon angles ``h1 <= 0 <= h2`` from the zenith, the
+normal projected into the slice (length ``|n_p|``, angle ``g`` from the
+zenith) gives the exact cosine-weighted slice integral
+
+    a = |n_p| / 4 * sum over i of (-cos(2 h_i - g) + cos g + 2 h_i sin g),
+
+with ``h_i`` clipped to ``g +- pi/2`` (the normal's hemisphere), and AO is the
+mean of ``a`` over ``directions / 2`` slices (each slice covers two opposite
+directions).
+
+The horizon in a direction is the largest elevation tangent ``(z(p + r d) - z(p)) / r``
+of the samples, each capped at ``sqrt(R^2 - r^2) / r``: a ray at elevation ``e``
+reaches the sample's column at distance ``r / cos(e)``, so a tall occluder
+blocks only the rays that meet it within the radius, as in Cycles. The
+samples are at half a texel, every texel up to 4 texels, then spaced 30 % apart up to the
+radius; a sample spaced ``s`` texels from the previous one reads the
+relief's maximum over a window of ``2^L`` texels (``2^L <= s``) centred on it,
+so that a thin ridge between two far samples still blocks (a max pyramid kept
+at full resolution, so that every read is a shifted view of one padded array,
+bilinear between texels). The cost grows with the logarithm of the radius.
+Edges: ``repeat`` (the relief tiles) or ``clamp`` (the edge texel extends).
+"""
+
+import math
+
+import numpy as np
+
+from .errors import BumpKitError, InvalidImageError
+
+WRAPS = ("repeat", "clamp")
+DEFAULT_RADIUS_TEXELS = 16.0
+_DENSE = 4        # every texel up to this distance
+_GROWTH = 1.3     # then each sample 30 % farther than the last
+_BLOCK_TEXELS = 1 << 15
+
+
+def sample_distances(radius_texels):
+    """``(distances, levels)``: the horizon samples in texels and their pyramid levels."""
+    r_max = float(radius_texels)
+    dist = [0.5] + [float(r) for r in range(1, _DENSE + 1) if r < r_max]
+    while dist and dist[-1] * _GROWTH < r_max:
+        dist.append(dist[-1] * _GROWTH)
+    dist.append(r_max)
+    levels, prev = [], 0.0
+    for r in dist:
+        levels.append(max(0, int(math.floor(math.log2(max(1.0, r - prev))))))
+        prev = r
+    return dist, levels
+
+
+def window_maxima(z, levels, margin, wrap="repeat"):
+    """``[m_0, m_1, ...]``: ``m_L[j]`` is the maximum of the padded relief over the
+    ``2^L x 2^L`` window starting at padded index ``j`` (``m_0`` the padded relief).
+
+    The relief is padded by ``margin`` texels on every side (periodically for
+    repeat, by the edge texel for clamp), so that every read below is a view.
+    A level is the level below maxed with itself shifted by half its window
+    (van Herk's doubling), per axis.
+    """
+    base = np.pad(np.asarray(z, np.float32), margin, mode="wrap" if wrap == "repeat" else "edge")
+    out = [base]
+    for level in range(1, levels + 1):
+        s = 1 << (level - 1)
+        m = out[-1]
+        m = np.maximum(m[:, :-s], m[:, s:])
+        m = np.maximum(m[:-s, :], m[s:, :])
+        out.append(m)
+    return out
+
+
+def _shifted(maxima, level, rows, w, margin, dy, dx):
+    """The level-``level`` maxima read bilinearly at the window centred on
+    (row + dy, col + dx) of every texel of the rows ``rows = (start, end)``: four
+    views of the padded map, no gathers."""
+    h = rows[1] - rows[0]
+    m = maxima[level]
+    half = 0.5 * ((1 << level) - 1)
+    y, x = dy - half, dx - half
+    iy, ix = math.floor(y), math.floor(x)
+    fy, fx = np.float32(y - iy), np.float32(x - ix)
+    r0, c0 = margin + iy + rows[0], margin + ix
+    top = m[r0:r0 + h, c0:c0 + w]
+    out = top + fx * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
+    bot = m[r0 + 1:r0 + 1 + h, c0:c0 + w]
+    bot = bot + fx * (m[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] - bot)
+    bot -= out
+    bot *= fy
+    out += bot
+    return out
+
+
+def relief_normals(z, wrap):
+    """Relief normals ``(n_x, n_y, n_z)`` along columns and rows of the array:
+    those of a smooth-shaded mesh with one vertex per texel (the Displace
+    modifier's grid): each quad's normal from its two diagonals, normalised,
+    and the four quads around a vertex averaged (their corner angles are near
+    equal on a grid)."""
+    mode = "wrap" if wrap == "repeat" else "edge"
+    p = np.pad(z, 1, mode=mode)
+    # Quads between texel centres (H + 1, W + 1): corners a b / c d.
+    a, b, c, d = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    qx = 0.5 * ((b - a) + (d - c))
+    qy = 0.5 * ((c - a) + (d - b))
+    inv = 1.0 / np.sqrt(1.0 + qx * qx + qy * qy)
+    fx, fy, fz = -qx * inv, -qy * inv, inv
+    def around(f):
+        return f[:-1, :-1] + f[:-1, 1:] + f[1:, :-1] + f[1:, 1:]
+    nx, ny, nz = around(fx), around(fy), around(fz)
+    inv = 1.0 / np.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx * inv, ny * inv, nz * inv
+
+
+def _horizon(maxima, margin, z, rows, phi, dist, levels, radius):
+    """Largest elevation tangent toward azimuth ``phi`` of the texels of ``z``
+    (the block of rows ``rows``; -inf where nothing is in range)."""
+    best = np.full(z.shape, -np.inf, np.float32)
+    cy, cx = math.sin(phi), math.cos(phi)
+    for r, level in zip(dist, levels):
+        dz = _shifted(maxima, level, rows, z.shape[1], margin, r * cy, r * cx)
+        dz -= z
+        dz *= np.float32(1.0 / r)
+        # A ray at elevation e passes this sample at distance r / cos(e): it is
+        # blocked only while that is within the radius, tan(e) <= sqrt(R^2 - r^2) / r.
+        np.minimum(dz, np.float32(math.sqrt(max(radius * radius - r * r, 0.0)) / r), out=dz)
+        np.maximum(best, dz, out=best)
+    return best
+
+
+def _slice_integral(h1, h2, gamma, length):
+    """Cosine-weighted visible part of one slice (see the module docstring)."""
+    lo = gamma - np.float32(0.5 * math.pi)
+    hi = gamma + np.float32(0.5 * math.pi)
+    h1 = np.clip(h1, lo, hi)
+    h2 = np.clip(h2, lo, hi)
+    cg = np.cos(gamma)
+    sg = np.sin(gamma)
+    a = -np.cos(2.0 * h1 - gamma) - np.cos(2.0 * h2 - gamma)
+    a += 2.0 * cg
+    a += 2.0 * (h1 + h2) * sg
+    a *= 0.25 * length
+    return a
+
+
+def check_options(height_scale, texel_size, radius, directions, wrap):
+    """Raise BumpKitError naming the first bad option."""
+    for name, value in (("height scale", height_scale), ("texel size", texel_size)):
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise BumpKitError(f"{name} must be a finite number (got {value})")
+    if texel_size <= 0:
+        raise BumpKitError(f"texel size must be positive (got {texel_size})")
+    if radius is not None and (not math.isfinite(radius) or radius <= 0):
+        raise BumpKitError(f"radius must be a positive finite number (got {radius})")
+    if int(directions) != directions or directions < 2 or directions % 2:
+        raise BumpKitError(f"directions must be an even number of at least 2 (got {directions})")
+    if wrap not in WRAPS:
+        raise BumpKitError(f"unknown wrap {wrap!r}; use one of {', '.join(WRAPS)}")
+
+
+def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=16, wrap="repeat"):
+    """Ambient occlusion ``(H, W)`` float32 in [0, 1] (1 = open) of a height map.
+
+    Parameters
+    ----------
+    height : ndarray (H, W) float, h in [0, 1], file row order.
+    height_scale : H, object units of a height difference of 1.
+    texel_size : object units one texel spans.
+    radius : AO distance in object units (default 16 texels).
+    directions : azimuths sampled (even; opposite pairs make one slice).
+    wrap : "repeat" | "clamp".
+    """
+    radius = None if radius is None else float(radius)
+    check_options(height_scale, texel_size, radius, directions, wrap)
+    height = np.asarray(height)
+    if height.ndim != 2 or 0 in height.shape:
+        raise InvalidImageError(f"height must be a non-empty (H, W) array, got shape {height.shape}")
+    if not np.all(np.isfinite(height)):
+        raise InvalidImageError(f"height has {int(np.count_nonzero(~np.isfinite(height)))} texel(s) "
+                                "that are not finite")
+    r_tex = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(texel_size)
+    if r_tex < 1.0:
+        raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")
+    z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
+    nx, ny, nz = relief_normals(z, wrap)
+    dist, levels = sample_distances(r_tex)
+    top = max(levels)
+    margin = int(math.ceil(r_tex)) + (1 << top) + 2
+    maxima = window_maxima(z, top, margin, wrap)
+    total = np.zeros(z.shape, np.float32)
+    slices = int(directions) // 2
+    # Blocks of rows small enough that every pass of a sample stays in the
+    # cache (measured 2.5x faster at 1024^2 than whole-image passes).
+    step = max(1, _BLOCK_TEXELS // z.shape[1])
+    for r0 in range(0, z.shape[0], step):
+        rows = (r0, min(z.shape[0], r0 + step))
+        zb = z[rows[0]:rows[1]]
+        for k in range(slices):
+            phi = math.pi * (k + 0.5) / slices
+            up = _horizon(maxima, margin, zb, rows, phi, dist, levels, r_tex)
+            down = _horizon(maxima, margin, zb, rows, phi + math.pi, dist, levels, r_tex)
+            # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side -(pi/2 - elevation).
+            h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+            h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+            bx, by, bz = nx[rows[0]:rows[1]], ny[rows[0]:rows[1]], nz[rows[0]:rows[1]]
+            nd = bx * np.float32(math.cos(phi)) + by * np.float32(math.sin(phi))
+            gamma = np.arctan2(nd, bz)
+            length = np.sqrt(nd * nd + bz * bz)
+            total[rows[0]:rows[1]] += _slice_integral(h1, h2, gamma, length)
+    total *= np.float32(1.0 / slices)
+    return np.clip(total, 0.0, 1.0).astype(np.float32)
