@@ -153,7 +153,8 @@ class Lighting:
     the light object's Strength and the scene world's Background through
     drivers. ``cavity_image`` (0.5 flat, darker concave) darkens the base
     colour and specular by ``cavity_strength``: a look, not light (not used
-    by the comparison).
+    by the comparison). ``bounce``: the hidden sky shows relief of the
+    base colour's albedo lit by the sun and world (one bounce), not black.
     """
 
     occlusion: str = "NONE"
@@ -163,6 +164,7 @@ class Lighting:
     world_radiance: float = None
     cavity_image: object = None
     cavity_strength: float = 1.0
+    bounce: bool = True
 
     def check(self):
         _choice(self.occlusion, OCCLUSIONS, "occlusion")

@@ -36,7 +36,7 @@ from .nodes.common import TreeBuilder, add_socket
 
 BAKED_PROP = "bumpkit_baked_from"
 SPLIT_VERSION = 1
-SPLIT_REVISION = 1
+SPLIT_REVISION = 2
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
 #: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
@@ -66,7 +66,7 @@ def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=Non
 
 
 def ensure_split_group():
-    """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance -> Weight."""
+    """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo -> Weight."""
     name = f"BumpKit Light Split v{SPLIT_VERSION}"
 
     def build(g):
@@ -74,15 +74,22 @@ def ensure_split_group():
                                     ("Light Direction", "VECTOR", (0.0, 0.0, 1.0)), ("Sun Strength", "FLOAT", 1.0),
                                     ("World Radiance", "FLOAT", 0.0)):
             add_socket(g, sock, "INPUT", kind, default)
+        add_socket(g, "Albedo", "INPUT", "FLOAT", 0.0)
         add_socket(g, "Weight", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
         o = gi.outputs
-        cos_l = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), b.normalize(o["Light Direction"])), 0.0)
+        l_dir = b.normalize(o["Light Direction"])
+        cos_l = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), l_dir), 0.0)
         sun = b.mul(b.mul(o["Sun Strength"], cos_l), 1.0 / math.pi)
         world = o["World Radiance"]
         total = b.add(sun, world)
-        lit = b.add(b.mul(o["Shadow"], sun), b.mul(o["Occlusion"], world))
+        # One bounce: the hidden sky shows relief lit by the sun on open ground (the polygon's own
+        # normal) and the world (core/sunlight.light_weight).
+        cos_g = b.math("MAXIMUM", b.dot(b.node("ShaderNodeNewGeometry").outputs["True Normal"], l_dir), 0.0)
+        ground = b.mul(b.mul(o["Sun Strength"], cos_g), 1.0 / math.pi)
+        bounce = b.mul(b.mul(b.sub(1.0, o["Occlusion"]), o["Albedo"]), b.add(ground, world))
+        lit = b.add(b.add(b.mul(o["Shadow"], sun), b.mul(o["Occlusion"], world)), bounce)
         none = b.math("LESS_THAN", total, 1e-12)
         k = b.div(b.add(lit, none), b.add(total, none))
         b.link(k, go.inputs["Weight"])
@@ -90,7 +97,7 @@ def ensure_split_group():
     return common.get_or_create(name, SPLIT_REVISION, build)
 
 
-def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket):
+def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None):
     """Put ``bsdf``'s closure through a Mix Shader weighted by the light split; returns the split node.
 
     Every link leaving ``bsdf`` now leaves the mix (the clamp mask and the output stay as wired).
@@ -102,6 +109,10 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket):
     m.link(tech_node.outputs["Normal"], split.inputs["Normal"])
     if occlusion_socket is not None:
         m.link(occlusion_socket, split.inputs["Occlusion"])
+    if albedo_socket is not None and spec.lighting.bounce:
+        luma = m.node("ShaderNodeRGBToBW", (0, -300))
+        m.link(albedo_socket, luma.inputs["Color"])
+        m.link(luma.outputs["Val"], split.inputs["Albedo"])
     split.inputs["Light Direction"].default_value = tuple(spec.shadow.direction)
     lighting = spec.lighting
     split.inputs["Sun Strength"].default_value = 1.0 if lighting.sun_strength is None else lighting.sun_strength

@@ -480,7 +480,7 @@ def _surface_chains(m, spec, node, color, occlusion=None):
             m.link(bsdf.outputs["BSDF"], mix.inputs[2])
             m.link(mix.outputs["Shader"], out.inputs["Surface"])
         if lighting.needs_split(spec):
-            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusion))
+            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusion, base))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
     return splits

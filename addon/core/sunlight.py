@@ -112,10 +112,18 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     return np.where(theta + r > 0.0, lit, 0.0)
 
 
-def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance):
-    """The closure factor k of the module docstring (arrays broadcast); 1 where nothing lights."""
+def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance, albedo=0.0, cos_ground=0.0):
+    """The closure factor k of the module docstring (arrays broadcast); 1 where nothing lights.
+
+    ``albedo`` > 0 adds one bounce: the part of the sky the relief hides (1 - A) shows relief
+    of that albedo lit by the sun on open ground (``cos_ground``: the sun's elevation sine over the
+    polygon) and the world, ``L_r = albedo (E cos_ground / pi + W)``, instead of the world W.
+    """
     sun = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_light, np.float64), 0.0) / math.pi
     world = np.asarray(world_radiance, np.float64)
+    ground = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_ground, np.float64), 0.0) / math.pi
+    occ = np.asarray(occlusion, np.float64)
+    bounce = (1.0 - occ) * np.asarray(albedo, np.float64) * (ground + world)
     total = sun + world
-    k = (np.asarray(shadow) * sun + np.asarray(occlusion) * world) / np.where(total > 0.0, total, 1.0)
+    k = (np.asarray(shadow) * sun + occ * world + bounce) / np.where(total > 0.0, total, 1.0)
     return np.where(total > 0.0, k, 1.0)

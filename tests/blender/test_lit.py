@@ -137,23 +137,24 @@ def test_split_weight_renders_the_lambertian_split(clean_blender, tmp_path):
     """The split group, rendered as emission, against core/sunlight.light_weight on a grid of inputs."""
     sc = ph.build_plane_scene(elevation_deg=90.0, resolution=(8, 8))
     rng = np.random.default_rng(3)
-    cases = [(rng.random(), rng.random(), rng.normal(size=3), rng.normal(size=3), 4 * rng.random(), rng.random())
-             for _ in range(5)]
+    cases = [(rng.random(), rng.random(), rng.normal(size=3), rng.normal(size=3), 4 * rng.random(), rng.random(),
+              rng.random() * (i % 2)) for i in range(6)]
     group = lighting.ensure_split_group()
-    for shadow, occ, n, l, e, w in cases:
+    for shadow, occ, n, l, e, w, albedo in cases:
         mat = bpy.data.materials.new("split")
         nt = mat.node_tree
         nt.nodes.clear()
         node = nt.nodes.new("ShaderNodeGroup")
         node.node_tree = group
         for k, v in (("Shadow", shadow), ("Occlusion", occ), ("Normal", tuple(n)), ("Light Direction", tuple(l)),
-                     ("Sun Strength", e), ("World Radiance", w)):
+                     ("Sun Strength", e), ("World Radiance", w), ("Albedo", albedo)):
             node.inputs[k].default_value = v
         out = ph.render_emission(sc, mat, node.outputs["Weight"], "CYCLES", tmp_path / "split.exr")
         out = out[..., 0][out[..., 3] > 0.999]
         assert out.size > 10
         cos_l = float(np.dot(n, l) / np.linalg.norm(n) / np.linalg.norm(l))
-        want = float(sunlight.light_weight(shadow, occ, cos_l, e, w))
+        # The plane faces +Z (object = world): the bounce's open ground sees the sun at l.z.
+        want = float(sunlight.light_weight(shadow, occ, cos_l, e, w, albedo=albedo, cos_ground=l[2] / np.linalg.norm(l)))
         assert np.allclose(out, want, atol=2e-3), (out.mean(), want)
 
 
