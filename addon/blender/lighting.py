@@ -9,13 +9,16 @@ and the world's occlusion cannot be applied to "their" light separately. What
 is exact for a Lambertian surface under one sun and a uniform world is one
 weight on the whole closure (core/sunlight.light_weight):
 
-    k = (S E cos_l / pi + A W) / (E cos_l / pi + W)
+    k = (S E cos_l / pi + A W + (1 - A) rho (E cos_g / pi + W)) / (E cos_l / pi + W (1 + cos_b) / 2)
 
 S the visible fraction of the sun disc (shadow mode DISC, or the HARD / SOFT
 factor), A the occlusion of the world (baked from the height by core/ao.py,
 or a given map, read at the marched UV), E the sun's Strength, W the world's
-radiance, cos_l from the marched shading normal. The BSDF goes through a Mix
-Shader with factor k against no closure, so diffuse and specular scale alike.
+radiance, cos_l from the marched shading normal, rho the base colour's
+luminance (one bounce), b the shading normal's tilt from the polygon's (the
+polygon's closure gets no light from under its own plane). The BSDF goes
+through two Mix Shaders against no closure, added (a Mix Shader clamps its
+factor to [0, 1]; k up to 2), so diffuse and specular scale alike.
 
 Drivers (:func:`add_drivers`): with a light object the material follows the
 light live: Light Direction (a sun's +Z axis; any other light from the
@@ -36,7 +39,7 @@ from .nodes.common import TreeBuilder, add_socket
 
 BAKED_PROP = "bumpkit_baked_from"
 SPLIT_VERSION = 1
-SPLIT_REVISION = 2
+SPLIT_REVISION = 3
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
 #: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
@@ -83,10 +86,15 @@ def ensure_split_group():
         cos_l = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), l_dir), 0.0)
         sun = b.mul(b.mul(o["Sun Strength"], cos_l), 1.0 / math.pi)
         world = o["World Radiance"]
-        total = b.add(sun, world)
+        # What the flat polygon's closure gets from a uniform world: a reflection closure takes no light
+        # from under the polygon's own plane (Cycles), so a shading normal tilted by beta from it sees
+        # (1 + cos beta) / 2 of the sky (the view factor of a tilted plane).
+        geo = b.node("ShaderNodeNewGeometry")
+        cos_b = b.dot(b.normalize(o["Normal"]), geo.outputs["True Normal"])
+        total = b.add(sun, b.mul(world, b.madd(cos_b, 0.5, 0.5)))
         # One bounce: the hidden sky shows relief lit by the sun on open ground (the polygon's own
         # normal) and the world (core/sunlight.light_weight).
-        cos_g = b.math("MAXIMUM", b.dot(b.node("ShaderNodeNewGeometry").outputs["True Normal"], l_dir), 0.0)
+        cos_g = b.math("MAXIMUM", b.dot(geo.outputs["True Normal"], l_dir), 0.0)
         ground = b.mul(b.mul(o["Sun Strength"], cos_g), 1.0 / math.pi)
         bounce = b.mul(b.mul(b.sub(1.0, o["Occlusion"]), o["Albedo"]), b.add(ground, world))
         lit = b.add(b.add(b.mul(o["Shadow"], sun), b.mul(o["Occlusion"], world)), bounce)
@@ -117,14 +125,21 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     lighting = spec.lighting
     split.inputs["Sun Strength"].default_value = 1.0 if lighting.sun_strength is None else lighting.sun_strength
     split.inputs["World Radiance"].default_value = 0.0 if lighting.world_radiance is None else lighting.world_radiance
-    mix = m.node("ShaderNodeMixShader", (450, -150))
     targets = [link.to_socket for link in bsdf.outputs["BSDF"].links]
     for link in list(bsdf.outputs["BSDF"].links):
         m.nt.links.remove(link)
-    m.link(split.outputs["Weight"], mix.inputs["Fac"])
-    m.link(bsdf.outputs["BSDF"], mix.inputs[2])
+    # A Mix Shader clamps its factor to [0, 1]: k = min(k, 1) + clamp(k - 1, 0, 1), two mixes added (k <= 2).
+    add = m.node("ShaderNodeAddShader", (600, -150))
+    for i, op in enumerate(("MINIMUM", "SUBTRACT")):
+        f = m.node("ShaderNodeMath", (300, -250 - 100 * i), operation=op, use_clamp=True)
+        m.link(split.outputs["Weight"], f.inputs[0])
+        f.inputs[1].default_value = 1.0
+        mix = m.node("ShaderNodeMixShader", (450, -150 - 150 * i))
+        m.link(f.outputs["Value"], mix.inputs["Fac"])
+        m.link(bsdf.outputs["BSDF"], mix.inputs[2])
+        m.link(mix.outputs["Shader"], add.inputs[i])
     for sock in targets:
-        m.link(mix.outputs["Shader"], sock)
+        m.link(add.outputs["Shader"], sock)
     return split
 
 

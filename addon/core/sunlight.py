@@ -31,14 +31,19 @@ surface the sun's light times the shadow and the world's light times the
 ambient occlusion, when a renderer can only scale the closure as a whole (a
 shader cannot tell which light a sample came from):
 
-    k = (S E cos_l / pi + A W) / (E cos_l / pi + W)
+    k = (S E cos_l / pi + A W + (1 - A) rho (E cos_g / pi + W)) / (E cos_l / pi + W (1 + cos_b) / 2)
 
 with E the sun's irradiance (Blender's sun Strength), ``cos_l = max(0, n . l)``
 for the shading normal, W the world's radiance (a uniform world: its
 Background colour times strength, luminance) and A the occlusion of the world.
-It is exact for a Lambertian surface under one sun and a uniform world, and
-weighs the specular part as the diffuse one (the error is the specular
-share of the light; docs/comparison.md).
+The numerator is the light the relief gets; the third term is one bounce
+(the sky the relief hides shows relief of albedo rho, lit by the sun on open
+ground, ``cos_g = max(0, N_polygon . l)``, and by the world). The denominator
+is the light the flat polygon's closure gets: a reflection closure takes no
+light from under the polygon's own plane, so a shading normal tilted by
+``b`` sees ``(1 + cos b) / 2`` of a uniform sky. It is exact for a Lambertian
+surface under one sun and a uniform world up to the bounce estimate, and
+weighs the specular part as the diffuse one (docs/comparison.md).
 """
 
 import math
@@ -112,18 +117,22 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     return np.where(theta + r > 0.0, lit, 0.0)
 
 
-def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance, albedo=0.0, cos_ground=0.0):
+def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance, albedo=0.0, cos_ground=0.0,
+                 cos_tilt=1.0):
     """The closure factor k of the module docstring (arrays broadcast); 1 where nothing lights.
 
     ``albedo`` > 0 adds one bounce: the part of the sky the relief hides (1 - A) shows relief
     of that albedo lit by the sun on open ground (``cos_ground``: the sun's elevation sine over the
     polygon) and the world, ``L_r = albedo (E cos_ground / pi + W)``, instead of the world W.
+    ``cos_tilt``: the cosine between the shading normal and the polygon's; the flat polygon's
+    closure takes no light from under its own plane (Cycles), so it gets ``W (1 + cos_tilt) / 2``
+    from the world (the sky view factor of a plane tilted by that angle), and k divides by that.
     """
     sun = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_light, np.float64), 0.0) / math.pi
     world = np.asarray(world_radiance, np.float64)
     ground = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_ground, np.float64), 0.0) / math.pi
     occ = np.asarray(occlusion, np.float64)
     bounce = (1.0 - occ) * np.asarray(albedo, np.float64) * (ground + world)
-    total = sun + world
+    total = sun + world * (1.0 + np.asarray(cos_tilt, np.float64)) / 2.0
     k = (np.asarray(shadow) * sun + occ * world + bounce) / np.where(total > 0.0, total, 1.0)
     return np.where(total > 0.0, k, 1.0)

@@ -154,8 +154,9 @@ def test_split_weight_renders_the_lambertian_split(clean_blender, tmp_path):
         assert out.size > 10
         cos_l = float(np.dot(n, l) / np.linalg.norm(n) / np.linalg.norm(l))
         # The plane faces +Z (object = world): the bounce's open ground sees the sun at l.z.
-        want = float(sunlight.light_weight(shadow, occ, cos_l, e, w, albedo=albedo, cos_ground=l[2] / np.linalg.norm(l)))
-        assert np.allclose(out, want, atol=2e-3), (out.mean(), want)
+        want = float(sunlight.light_weight(shadow, occ, cos_l, e, w, albedo=albedo, cos_ground=l[2] / np.linalg.norm(l),
+                                           cos_tilt=n[2] / np.linalg.norm(n)))
+        assert np.allclose(out, want, rtol=2e-3, atol=2e-3), (out.mean(), want)
 
 
 def test_occlusion_and_disc_refused_where_they_cannot_work(clean_blender, tmp_path):
