@@ -4,9 +4,12 @@
 Builds on the active mesh object with :func:`addon.materials.build_material`:
 a NEW material appended to its slots (the user's materials stay), undoable.
 The height image is an image of this file (by name) or a file path to load.
-The light for self-shadowing is a light object (its direction is captured
-now: a sun's -Z axis, otherwise from the object's origin to the light) or a
-world-space direction.
+The light for self-shadowing is a light object, which the material follows
+live through drivers (its direction: a sun's +Z axis, otherwise from the
+object's origin to the light; a sun's Angle and Strength for DISC shadows;
+addon/blender/lighting.py), or a fixed world-space direction. Occlusion
+FROM HEIGHT bakes the relief's ambient occlusion and applies it to the
+world's light only; a cavity image darkens the base colour.
 
 Engine: AUTO uses the node groups (they run in Eevee and Cycles) unless the
 scene already renders with Cycles' OSL shading system; OSL switches the
@@ -25,7 +28,7 @@ import bpy
 from .. import techniques
 from ..blender import materials
 from ..core.errors import BumpKitError
-from ..spec import March, MaterialSpec, NormalSource, Shadow
+from ..spec import Lighting, March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
 
 _ENGINES = [("AUTO", "Auto", "Node groups, or OSL when the scene uses Cycles' OSL shading system"),
@@ -78,7 +81,13 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     shadow: bpy.props.EnumProperty(name="Self-Shadowing", items=SHADOWS, default="NONE")
     shadow_steps: bpy.props.IntProperty(name="Shadow Steps", default=16, min=1, max=1024)
     shadow_softness: bpy.props.FloatProperty(name="Shadow Softness", default=0.1, min=1e-4, max=10.0)
-    light: bpy.props.StringProperty(name="Light", description="Light object whose direction shadows follow (captured now)")
+    light: bpy.props.StringProperty(name="Light", description="Light object the shadows follow live (drivers)")
+    occlusion: bpy.props.EnumProperty(
+        name="World Occlusion", default="NONE",
+        items=[("NONE", "None", "The world lights the relief unoccluded"),
+               ("HEIGHT", "From Height", "Ambient occlusion baked from the height, on the world's light only")])
+    cavity_image: bpy.props.StringProperty(name="Cavity", description="Cavity map (0.5 flat, dark concave): darkens the base colour")
+    cavity_strength: bpy.props.FloatProperty(name="Cavity Strength", default=1.0, min=0.0, max=1.0)
     light_direction: bpy.props.FloatVectorProperty(name="Light Direction", size=3, default=(0.0, 0.0, 1.0),
                                                    subtype="DIRECTION", description="World space, toward the light")
     engine: bpy.props.EnumProperty(name="Engine", items=_ENGINES, default="AUTO")
@@ -125,8 +134,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         scene = context.scene
         if self.engine == "OSL" and not row.has_osl:
             raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {self.technique}")
+        node_only = self.shadow == "DISC" or self.occlusion != "NONE"  # built in the node groups only
         use_osl = row.has_osl and (self.engine == "OSL" or (
-            self.engine == "AUTO" and scene.render.engine == "CYCLES" and scene.cycles.shading_system))
+            self.engine == "AUTO" and not node_only and scene.render.engine == "CYCLES"
+            and scene.cycles.shading_system))
+        cavity = _image(self.cavity_image, "cavity", False)
         spec = MaterialSpec(
             self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel, color_image=color,
             wrap=self.wrap,
@@ -135,6 +147,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             # Options the technique does not use stay at their defaults (the dialog hides them).
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
                           direction=tuple(self.light_direction), light=light),
+            lighting=Lighting(occlusion=self.occlusion if row.marches else "NONE",
+                              cavity_image=cavity if row.marches else None, cavity_strength=self.cavity_strength),
             normal=NormalSource(normal_image=normal if row.uses("normal_image") else None,
                                 hybrid_image=hybrid if row.uses("hybrid_image") else None,
                                 tangent_source=self.tangent_source))
@@ -169,6 +183,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
                     layout.prop(self, "light_direction")
                 if self.shadow == "SOFT":
                     layout.prop(self, "shadow_softness")
+        if row.marches:
+            layout.prop(self, "occlusion")
+            layout.prop_search(self, "cavity_image", bpy.data, "images")
+            if self.cavity_image:
+                layout.prop(self, "cavity_strength")
         for option in ("engine", "tangent_source", "wrap", "sampling"):
             if row.uses(option):
                 layout.prop(self, option)

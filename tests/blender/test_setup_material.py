@@ -111,6 +111,24 @@ def test_height_from_file_path_and_light_object(clean_blender, tmp_path):
     assert np.allclose(d, expect, atol=1e-6)
     assert "shadow-soft" in node.node_tree.name
     assert bpy.data.images["fromfile.exr"].colorspace_settings.is_data
+    # The material follows the light: a driver, not a captured direction.
+    sun.rotation_euler = (1.0, 0.3, 0.0)
+    bpy.context.view_layer.update()
+    assert np.allclose(node.inputs["Light Direction"].default_value, sun.matrix_world.col[2][:3], atol=1e-6)
+
+
+def test_operator_disc_shadows_and_occlusion_follow_the_sun(clean_blender, tmp_path):
+    _, path = ph.height_image(_height(), tmp_path, "disc.exr")
+    bpy.ops.object.light_add(type="SUN", rotation=(0.5, 0.0, 0.0))
+    sun = bpy.context.active_object
+    obj, _ = _plane_with_user_material()
+    assert _op(height_image=path, technique="POM", shadow="DISC", occlusion="HEIGHT", light=sun.name) == {"FINISHED"}
+    mat = obj.active_material
+    node = materials.parallax_node(mat)
+    assert mat["bumpkit_occlusion_image"] in bpy.data.images
+    sun.data.angle = 0.3
+    bpy.context.view_layer.update()
+    assert node.inputs["Sun Angle"].default_value == pytest.approx(0.3, abs=1e-6)
 
 
 def test_same_height_everywhere(clean_blender, tmp_path):
