@@ -16,9 +16,10 @@ factor), A the occlusion of the world (baked from the height by core/ao.py,
 or a given map, read at the marched UV), E the sun's Strength, W the world's
 radiance, cos_l from the marched shading normal, rho the base colour's
 luminance (one bounce), b the shading normal's tilt from the polygon's (the
-polygon's closure gets no light from under its own plane). The BSDF goes
-through two Mix Shaders against no closure, added (a Mix Shader clamps its
-factor to [0, 1]; k up to 2), so diffuse and specular scale alike.
+polygon's closure gets no light from under its own plane). k multiplies the
+BSDF's base colour (Cycles does not clamp it, so k may exceed 1) and its
+Specular IOR Level (F0 scales with it): diffuse and specular scale alike up
+to the specular's Fresnel shape, in one closure.
 
 Drivers (:func:`add_drivers`): with a light object the material follows the
 light live: Light Direction (a sun's +Z axis; any other light from the
@@ -106,10 +107,7 @@ def ensure_split_group():
 
 
 def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None):
-    """Put ``bsdf``'s closure through a Mix Shader weighted by the light split; returns the split node.
-
-    Every link leaving ``bsdf`` now leaves the mix (the clamp mask and the output stay as wired).
-    """
+    """Weigh ``bsdf`` by the light split: its base colour and specular level times k; returns the split node."""
     split = m.node("ShaderNodeGroup", (150, -150))
     split.node_tree = ensure_split_group()
     split.label = "BumpKit Light Split"
@@ -125,21 +123,23 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     lighting = spec.lighting
     split.inputs["Sun Strength"].default_value = 1.0 if lighting.sun_strength is None else lighting.sun_strength
     split.inputs["World Radiance"].default_value = 0.0 if lighting.world_radiance is None else lighting.world_radiance
-    targets = [link.to_socket for link in bsdf.outputs["BSDF"].links]
-    for link in list(bsdf.outputs["BSDF"].links):
-        m.nt.links.remove(link)
-    # A Mix Shader clamps its factor to [0, 1]: k = min(k, 1) + clamp(k - 1, 0, 1), two mixes added (k <= 2).
-    add = m.node("ShaderNodeAddShader", (600, -150))
-    for i, op in enumerate(("MINIMUM", "SUBTRACT")):
-        f = m.node("ShaderNodeMath", (300, -250 - 100 * i), operation=op, use_clamp=True)
-        m.link(split.outputs["Weight"], f.inputs[0])
-        f.inputs[1].default_value = 1.0
-        mix = m.node("ShaderNodeMixShader", (450, -150 - 150 * i))
-        m.link(f.outputs["Value"], mix.inputs["Fac"])
-        m.link(bsdf.outputs["BSDF"], mix.inputs[2])
-        m.link(mix.outputs["Shader"], add.inputs[i])
-    for sock in targets:
-        m.link(add.outputs["Shader"], sock)
+    # k on the base colour (diffuse, no clamp in Cycles: k may exceed 1) and on the Specular IOR
+    # Level (F0 scales with it): one closure, where mixing the BSDF against nothing twice (a Mix
+    # Shader clamps its factor to 1) evaluated it twice.
+    k = split.outputs["Weight"]
+    base_link = bsdf.inputs["Base Color"].links[0] if bsdf.inputs["Base Color"].is_linked else None
+    mul = m.node("ShaderNodeMix", (150, 100), data_type="RGBA", blend_type="MULTIPLY")
+    mul.inputs["Factor"].default_value = 1.0
+    if base_link is not None:
+        m.link(base_link.from_socket, mul.inputs[6])
+    else:
+        mul.inputs[6].default_value = bsdf.inputs["Base Color"].default_value
+    m.link(k, mul.inputs[7])
+    m.link(mul.outputs[2], bsdf.inputs["Base Color"])
+    level = m.node("ShaderNodeMath", (150, -50), operation="MULTIPLY")
+    level.inputs[0].default_value = bsdf.inputs["Specular IOR Level"].default_value
+    m.link(k, level.inputs[1])
+    m.link(level.outputs["Value"], bsdf.inputs["Specular IOR Level"])
     return split
 
 
