@@ -130,6 +130,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             light = bpy.data.objects.get(self.light)
             if light is None:
                 raise BumpKitError(f"no object named {self.light!r} for the light direction")
+        elif self.shadow == "DISC":
+            # The sun finds itself: the scene's first sun (by name) when no light is named.
+            suns = sorted((o for o in context.scene.objects if o.type == "LIGHT" and o.data.type == "SUN"),
+                          key=lambda o: o.name)
+            light = suns[0] if suns else None
         row = techniques.get(self.technique)
         scene = context.scene
         if self.engine == "OSL" and not row.has_osl:

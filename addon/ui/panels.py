@@ -56,6 +56,13 @@ class BumpKitSettings(bpy.types.PropertyGroup):
                               description="Binary refinement steps (relief, distance map)")
     shadow: EnumProperty(name="Shadows", items=SHADOWS, default="NONE",
                          description="Self-shadowing toward the light direction")
+    light: PointerProperty(name="Light", type=bpy.types.Object, poll=lambda _self, obj: obj.type == "LIGHT",
+                           description="Light the shadows follow live (Sun Disc: the scene's sun when empty)")
+    occlusion: EnumProperty(
+        name="World Occlusion", default="NONE",
+        items=(("NONE", "None", "The world lights the relief unoccluded"),
+               ("HEIGHT", "From Height", "Ambient occlusion baked from the height, on the world's light only")),
+        description="Occlusion of the world's light by the relief (marching techniques)")
     hybrid: EnumProperty(name="Map", items=HYBRIDS, default="none",
                          description="Normal map or hybrid map with the height packed in")
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=20.0,
@@ -184,9 +191,18 @@ def draw_bumpkit(layout, context):
     for option in ("steps", "min_steps", "refine_steps", "shadow"):
         if row.uses(option):
             sub.prop(s, option)
+    shadowed = row.uses("shadow") and s.shadow != "NONE"
+    if shadowed:
+        sub.prop(s, "light")
+    if row.marches:
+        sub.prop(s, "occlusion")
     height_name = s.height_image.name if s.height_image else ""
     # What is drawn is what is passed: options the technique does not use stay at the operator's defaults.
     used = {k: getattr(s, k) for k in ("steps", "min_steps", "refine_steps", "shadow") if row.uses(k)}
+    if shadowed and s.light is not None:
+        used["light"] = s.light.name
+    if row.marches:
+        used["occlusion"] = s.occlusion
     _button(box, BUMPKIT_OT_setup_material.bl_idname, "Build Material", "NODE_MATERIAL", mesh or no_height,
             exec_now=True, technique=s.technique, height_image=height_name, height_scale=s.height_scale,
             midlevel=s.midlevel, engine=preferences.get(context).shader_path if row.has_osl else "NODES", **used)

@@ -122,7 +122,8 @@ def test_operator_disc_shadows_and_occlusion_follow_the_sun(clean_blender, tmp_p
     bpy.ops.object.light_add(type="SUN", rotation=(0.5, 0.0, 0.0))
     sun = bpy.context.active_object
     obj, _ = _plane_with_user_material()
-    assert _op(height_image=path, technique="POM", shadow="DISC", occlusion="HEIGHT", light=sun.name) == {"FINISHED"}
+    # No light named: the scene's sun is found and followed.
+    assert _op(height_image=path, technique="POM", shadow="DISC", occlusion="HEIGHT") == {"FINISHED"}
     mat = obj.active_material
     node = materials.parallax_node(mat)
     assert mat["bumpkit_occlusion_image"] in bpy.data.images
