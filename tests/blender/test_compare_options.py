@@ -311,10 +311,10 @@ def test_leftovers_of_a_killed_run_are_removed(maps, tmp_path):
 def test_a_technique_that_breaks_fails_the_run(maps, tmp_path, monkeypatch):
     real = materials.build_material
 
-    def broken(obj, technique, *a, **kw):
-        if technique == "POM":
+    def broken(obj, spec):
+        if spec.technique == "POM":
             raise RuntimeError("a bug in the POM builder")
-        return real(obj, technique, *a, **kw)
+        return real(obj, spec)
 
     monkeypatch.setattr(materials, "build_material", broken)
     before = {k: len(getattr(bpy.data, k)) for k in ("objects", "meshes", "materials", "scenes", "images")}
