@@ -60,13 +60,13 @@ def add_parser(subparsers):
     p.add_argument("--color", metavar="IMAGE", default=None,
                    help="base-colour texture, checked like the height map (default: BumpKit's own UV checker, "
                         "8 x 8 cells, hue by cell, dark cell borders, so any UV shift moves visible edges)")
-    p.add_argument("--shadow", default="none", choices=("none", "hard", "soft", "disc"),
+    p.add_argument("--shadow", default="disc", choices=("none", "hard", "soft", "disc"),
                    help="self-shadowing of the parallax family and PPDM toward the sun; disc: the fraction "
-                        "of the sun's disc (its Angle) seen over the relief, as Cycles shades it (default none)")
+                        "of the sun's disc (its Angle) seen over the relief, as Cycles shades it (default disc)")
     p.add_argument("--shadow-steps", type=int, default=16, help="samples of the march toward the sun (default 16)")
-    p.add_argument("--occlusion", default="none", choices=("none", "height"),
-                   help="the world's light times the ambient occlusion baked from the height, at the marched "
-                        "UV, for the marching techniques (default none)")
+    p.add_argument("--occlusion", default="height", choices=("none", "height"),
+                   help="height: the world's light times the ambient occlusion baked from the height (with one "
+                        "bounce), at the marched UV, for the marching techniques (default height)")
     p.add_argument("--shading", default="lit", choices=("lit", "emission"),
                    help="lit: the materials under a sun and world (default); emission: base colour only, "
                         "which measures where each technique's UV lands")

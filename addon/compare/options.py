@@ -65,9 +65,10 @@ class CompareOptions:
     min_steps: int = 8
     refine_steps: int = 6
     cycles_displacement: bool = True
-    shadow: str = "NONE"
+    # The closest to the Displace plane measured (docs/comparison.md, "Sun-disc shadows"): on by default.
+    shadow: str = "DISC"
     shadow_steps: int = 16
-    occlusion: str = "NONE"
+    occlusion: str = "HEIGHT"
     shading: str = "LIT"
     lighting: str = "BOTH"
     reference_shadows: bool = True
@@ -224,10 +225,8 @@ def command_line(options):
         parts += ["--color", q(options.color_path)]
     if not options.cycles_displacement:
         parts.append("--no-cycles-displacement")
-    if options.shadow != "NONE":
-        parts += ["--shadow", options.shadow.lower(), "--shadow-steps", str(options.shadow_steps)]
-    if options.occlusion != "NONE":
-        parts += ["--occlusion", options.occlusion.lower()]
+    parts += ["--shadow", options.shadow.lower(), "--shadow-steps", str(options.shadow_steps),
+              "--occlusion", options.occlusion.lower()]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
     return " ".join(parts)

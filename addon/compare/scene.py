@@ -179,9 +179,12 @@ def _build(cs, obj, technique, options, name):
     row = techniques.get(technique)
     # Techniques without self-shadowing (CONE) run unshadowed rather than not at all.
     # The scene's sun is the shadows' light: the material follows it (direction, angle, strength) by drivers.
-    shadow = Shadow(options.shadow if row.uses("shadow") else "NONE", steps=options.shadow_steps,
-                    direction=tuple(Vector(SUN_DIRECTION).normalized()), light=cs.sun)
-    lighting = Lighting(occlusion=options.occlusion if row.marches else "NONE")
+    # Emission shading has no light: the sun disc and the world's occlusion (weights on the light) are off there.
+    lit = options.shading != "EMISSION"
+    mode = options.shadow if row.uses("shadow") and (lit or options.shadow != "DISC") else "NONE"
+    shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
+                    light=cs.sun)
+    lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE")
     march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
     spec = MaterialSpec(row.id, cs.height_image, height_scale=options.height_scale, midlevel=options.midlevel,
                         color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow,

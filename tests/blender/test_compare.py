@@ -143,10 +143,10 @@ def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path,
 
     real = materials.build_material
 
-    def refuse_pom(obj, technique, *a, **kw):
-        if technique == "POM":
+    def refuse_pom(obj, spec):
+        if spec.technique == "POM":
             raise BumpKitError("POM is not built yet")
-        return real(obj, technique, *a, **kw)
+        return real(obj, spec)
 
     monkeypatch.setattr(materials, "build_material", refuse_pom)
     cs = compare.build_scene(_options(height_path, tmp_path, techniques=("flat", "pom")))
@@ -403,10 +403,10 @@ def test_cli_exit_1_when_a_technique_is_unavailable(clean_blender, height_path, 
 
     real = materials.build_material
 
-    def refuse_relief(obj, technique, *a, **kw):
-        if technique == "RELIEF":
+    def refuse_relief(obj, spec):
+        if spec.technique == "RELIEF":
             raise BumpKitError("RELIEF is switched off for this test")
-        return real(obj, technique, *a, **kw)
+        return real(obj, spec)
 
     monkeypatch.setattr(materials, "build_material", refuse_relief)
     code = cli_main(["compare", height_path, "--out", str(tmp_path), "--angles", "45", "--techniques",
