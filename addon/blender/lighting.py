@@ -34,7 +34,7 @@ import math
 import bpy
 
 from ..core import ao as core_ao
-from .images import array_to_image, height_of_image
+from .images import array_to_image, height_of_image, set_non_color
 from .nodes import common
 from .nodes.common import TreeBuilder, add_socket
 
@@ -67,6 +67,31 @@ def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=Non
     img = array_to_image(name, occ, float_buffer=True, overwrite=existing is not None)
     img[BAKED_PROP] = height_image.name
     return img
+
+
+def occlusion_read(m, spec, node, texel=None):
+    """The occlusion read at the marched UV (baked from the height with ``texel`` object units per
+    texel, or the given map), or None without an occlusion; records the image on the material."""
+    light = spec.lighting
+    if light.occlusion == "NONE":
+        return None
+    if light.occlusion == "MAP":
+        img = light.occlusion_image
+        set_non_color(img)
+    else:
+        img = occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius)
+    m.mat["bumpkit_occlusion_image"] = img.name
+    ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
+    return m.image(img, node.outputs["UV"], (0, -450), ext).outputs["Color"]
+
+
+def multiply(m, color, factor):
+    """color * factor (a Mix node, RGBA Multiply, factor 1)."""
+    mul = m.node("ShaderNodeMix", (150, 400), data_type="RGBA", blend_type="MULTIPLY")
+    mul.inputs["Factor"].default_value = 1.0
+    m.link(color, mul.inputs[6])
+    m.link(factor, mul.inputs[7])
+    return mul.outputs[2]
 
 
 def ensure_split_group():

@@ -461,7 +461,7 @@ def _surface_chains(m, spec, node, color, occlusion=None):
         else:
             base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
         if spec.lighting.cavity_image is not None:
-            base = _multiply(m, base, lighting.cavity_factor(m, spec.lighting.cavity_image, node.outputs["UV"],
+            base = lighting.multiply(m, base, lighting.cavity_factor(m, spec.lighting.cavity_image, node.outputs["UV"],
                                                              spec.lighting.cavity_strength))
         if spec.shadow.on and not lighting.needs_split(spec):
             mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
@@ -486,30 +486,6 @@ def _surface_chains(m, spec, node, color, occlusion=None):
     return splits
 
 
-def _multiply(m, color, factor):
-    mul = m.node("ShaderNodeMix", (150, 400), data_type="RGBA", blend_type="MULTIPLY")
-    mul.inputs["Factor"].default_value = 1.0
-    m.link(color, mul.inputs[6])
-    m.link(factor, mul.inputs[7])
-    return mul.outputs[2]
-
-
-def _occlusion(m, spec, node, mesh, uv_map):
-    """The occlusion read at the marched UV (an image baked from the height, or the given map), or None."""
-    light = spec.lighting
-    if light.occlusion == "NONE":
-        return None
-    if light.occlusion == "MAP":
-        img = light.occlusion_image
-        set_non_color(img)
-    else:
-        img = lighting.occlusion_image(spec.height_image, spec.height_scale,
-                                       texel_size(mesh, spec.height_image, uv_map), spec.wrap, light.occlusion_radius)
-    m.mat["bumpkit_occlusion_image"] = img.name
-    ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
-    return m.image(img, node.outputs["UV"], (0, -450), ext).outputs["Color"]
-
-
 def _marching(make_node):
     """A builder for a marching family from its node maker."""
     def build(m, obj, spec):
@@ -520,7 +496,8 @@ def _marching(make_node):
         _set_march_inputs(node, spec, size)
         m.link(uv, node.inputs["UV"])
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
-        splits = _surface_chains(m, spec, node, color, _occlusion(m, spec, node, mesh, uv_map))
+        texel = texel_size(mesh, spec.height_image, uv_map) if spec.lighting.occlusion == "HEIGHT" else None
+        splits = _surface_chains(m, spec, node, color, lighting.occlusion_read(m, spec, node, texel))
         driven = lighting.add_drivers(obj, spec, node, splits)
         if driven:
             m.mat["bumpkit_driven"] = ", ".join(driven)
