@@ -2,7 +2,7 @@
 """What a BumpKit material is made of: one frozen spec, checked in one place.
 
 A :class:`MaterialSpec` names the technique (a row of ``techniques.TABLE``),
-the images, the one height scale H and midlevel m, and three nested parts:
+the images, the one height scale H and midlevel m, and four nested parts:
 
 :class:`March`        how the ray marches: steps, min_steps (POM),
                       refine_steps (RELIEF, PPDM), sampling of the height
@@ -10,6 +10,8 @@ the images, the one height scale H and midlevel m, and three nested parts:
 :class:`Shadow`       self-shadowing: mode, steps, softness and the light
                       (a world-space direction, or a light object whose
                       direction the Blender side captures at build time)
+:class:`Lighting`     the world's occlusion, the light split's sun and world
+                      numbers, the cavity image (marching techniques)
 :class:`NormalSource` where the shading normal and frame come from: the
                       height's own slopes, a normal map or a hybrid map (and
                       its channel), the tangent source and its UV map

@@ -9,11 +9,13 @@ its parts and their defaults:
 
     MaterialSpec(technique, height_image, height_scale=0.05, midlevel=1.0,
                  color_image=None, wrap="REPEAT", march=March(), shadow=Shadow(),
-                 normal=NormalSource(), name=None, assign=True)
+                 normal=NormalSource(), lighting=Lighting(), name=None, assign=True)
     March(steps=32, min_steps=8, refine_steps=6, sampling="EXACT",
           engine="NODES" | "OSL", loop=None | "REPEAT" | "UNROLLED")
-    Shadow(mode="NONE" | "HARD" | "SOFT", steps=16, softness=0.1,
-           direction=(0, 0, 1), light=None)        # light: a light object
+    Shadow(mode="NONE" | "HARD" | "SOFT" | "DISC", steps=16, softness=0.1,
+           direction=(0, 0, 1), light=None, sun_angle=0.00918)   # light: followed by drivers
+    Lighting(occlusion="NONE" | "HEIGHT" | "MAP", occlusion_image=None, cavity_image=None, ...)
+                                              # marching techniques: lighting.py (the light split)
     NormalSource(normal_image=None, hybrid_image=None, hybrid_channel=None,
                  tangent_source="MIKKTSPACE" | "ATTRIBUTE", uv_map="")
 
