@@ -9,11 +9,13 @@ its parts and their defaults:
 
     MaterialSpec(technique, height_image, height_scale=0.05, midlevel=1.0,
                  color_image=None, wrap="REPEAT", march=March(), shadow=Shadow(),
-                 normal=NormalSource(), name=None, assign=True)
+                 normal=NormalSource(), lighting=Lighting(), name=None, assign=True)
     March(steps=32, min_steps=8, refine_steps=6, sampling="EXACT",
           engine="NODES" | "OSL", loop=None | "REPEAT" | "UNROLLED")
-    Shadow(mode="NONE" | "HARD" | "SOFT", steps=16, softness=0.1,
-           direction=(0, 0, 1), light=None)        # light: a light object
+    Shadow(mode="NONE" | "HARD" | "SOFT" | "DISC", steps=16, softness=0.1,
+           direction=(0, 0, 1), light=None, sun_angle=0.00918)   # light: followed by drivers
+    Lighting(occlusion="NONE" | "HEIGHT" | "MAP", occlusion_image=None, cavity_image=None, ...)
+                                              # marching techniques: lighting.py (the light split)
     NormalSource(normal_image=None, hybrid_image=None, hybrid_channel=None,
                  tangent_source="MIKKTSPACE" | "ATTRIBUTE", uv_map="")
 
@@ -79,7 +81,7 @@ from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGE
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
-from . import compat, material_sources, osl
+from . import compat, lighting, material_sources, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import parallax as px
@@ -296,7 +298,8 @@ def _resolve(obj, spec):
         channel = "ALPHA" if normal.hybrid_image.alpha_mode == "CHANNEL_PACKED" else "BLUE"
         normal = replace(normal, hybrid_channel=channel)
     if shadow.light is not None:
-        shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
+        # The light stays in the spec: the material follows it through drivers (lighting.add_drivers).
+        shadow = replace(shadow, direction=light_direction_of(shadow.light, obj))
     spec = spec.with_(normal=normal, shadow=shadow)
     if spec.hybrid_height and not spec.row.uses("hybrid_image"):
         # FLAT, BUMP, NORMAL_MAP, the Displace modifier: a plain image of the hybrid's height.
@@ -454,7 +457,7 @@ def _set_march_inputs(node, spec, size):
             sock.default_value = value
 
 
-def _surface_chains(m, spec, node, color):
+def _surface_chains(m, spec, node, color, occlusion=None):
     """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
 
     One surface chain per engine where they need different colour reads: the
@@ -465,6 +468,7 @@ def _surface_chains(m, spec, node, color):
     keeps it. Each engine compiles only its own output.
     """
     exact = spec.march.sampling == "EXACT"
+    splits = []
     chains = [("ALL" if not exact else "CYCLES", m.bsdf, m.out)]
     if exact:
         m.out.target = "CYCLES"
@@ -479,7 +483,10 @@ def _surface_chains(m, spec, node, color):
                                                      mode="EXACT", channel="COLOR")
         else:
             base = m.image(color, node.outputs["UV"], (0, 250)).outputs["Color"]
-        if spec.shadow.on:
+        if spec.lighting.cavity_image is not None:
+            base = lighting.multiply(m, base, lighting.cavity_factor(m, spec.lighting.cavity_image, node.outputs["UV"],
+                                                             spec.lighting.cavity_strength))
+        if spec.shadow.on and not lighting.needs_split(spec):
             mul = m.node("ShaderNodeMix", (150, 250), data_type="RGBA", blend_type="MULTIPLY")
             mul.inputs["Factor"].default_value = 1.0
             m.link(base, mul.inputs[6])
@@ -495,8 +502,11 @@ def _surface_chains(m, spec, node, color):
             m.link(transp.outputs["BSDF"], mix.inputs[1])
             m.link(bsdf.outputs["BSDF"], mix.inputs[2])
             m.link(mix.outputs["Shader"], out.inputs["Surface"])
+        if lighting.needs_split(spec):
+            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusion, base))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
+    return splits
 
 
 def _marching(make_node):
@@ -509,7 +519,11 @@ def _marching(make_node):
         _set_march_inputs(node, spec, size)
         m.link(uv, node.inputs["UV"])
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
-        _surface_chains(m, spec, node, color)
+        texel = texel_size(mesh, spec.height_image, uv_map) if spec.lighting.occlusion == "HEIGHT" else None
+        splits = _surface_chains(m, spec, node, color, lighting.occlusion_read(m, spec, node, texel))
+        driven = lighting.add_drivers(obj, spec, node, splits)
+        if driven:
+            m.mat["bumpkit_driven"] = ", ".join(driven)
         m.mat["bumpkit_uv_size"] = size
     build.__doc__ = make_node.__doc__
     return _building(build)

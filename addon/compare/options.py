@@ -24,7 +24,9 @@ CYCLES_DISPLACEMENT = "cycles_displacement"
 REFERENCES = (GROUND_TRUTH, CYCLES_DISPLACEMENT)
 SURFACES = ("plane", "sphere", "cylinder")
 # Self-shadowing of the parallax family and PPDM toward the scene's sun.
-SHADOWS = ("NONE", "HARD", "SOFT")
+SHADOWS = ("NONE", "HARD", "SOFT", "DISC")
+# Occlusion of the world light for the marching techniques (HEIGHT: baked from the height map).
+OCCLUSIONS = ("NONE", "HEIGHT")
 # LIT: the materials as built (Principled BSDF under the sun and/or world).
 # EMISSION: each material's base colour as emission, so a render shows only
 # where each pixel's UV lands (the UV accuracy of the technique, no shading).
@@ -63,7 +65,10 @@ class CompareOptions:
     min_steps: int = 8
     refine_steps: int = 6
     cycles_displacement: bool = True
-    shadow: str = "NONE"
+    # The closest to the Displace plane measured (docs/comparison.md, "Sun-disc shadows"): on by default.
+    shadow: str = "DISC"
+    shadow_steps: int = 16
+    occlusion: str = "HEIGHT"
     shading: str = "LIT"
     lighting: str = "BOTH"
     reference_shadows: bool = True
@@ -93,7 +98,8 @@ class CompareOptions:
         for t in self.techniques:
             if t not in TECHNIQUES:
                 raise BumpKitError(f"unknown technique {t!r}; use some of {', '.join(TECHNIQUES)}")
-        for value, allowed, what in ((self.shadow, SHADOWS, "shadow"), (self.shading, SHADINGS, "shading"),
+        for value, allowed, what in ((self.shadow, SHADOWS, "shadow"), (self.occlusion, OCCLUSIONS, "occlusion"),
+                                     (self.shading, SHADINGS, "shading"),
                                      (self.surface, SURFACES, "surface"), (self.lighting, LIGHTINGS, "lighting"),
                                      (self.reference_shading, REFERENCE_SHADINGS, "reference shading"),
                                      (self.wrap, WRAPS, "wrap")):
@@ -111,6 +117,8 @@ class CompareOptions:
                                "the plane surface with UV scale 1")
         if not (8 <= self.resolution <= 4096):
             raise BumpKitError(f"resolution {self.resolution} px is outside 8 to 4096")
+        if not (1 <= self.shadow_steps <= 1024):
+            raise BumpKitError(f"shadow steps {self.shadow_steps} is outside 1 to 1024")
         if not (1 <= self.samples <= 4096):
             raise BumpKitError(f"samples {self.samples} is outside 1 to 4096")
         if self.hybrid not in (None, "ALPHA", "BLUE"):
@@ -226,8 +234,8 @@ def command_line(options):
         parts += ["--color", q(options.color_path)]
     if not options.cycles_displacement:
         parts.append("--no-cycles-displacement")
-    if options.shadow != "NONE":
-        parts += ["--shadow", options.shadow.lower()]
+    parts += ["--shadow", options.shadow.lower(), "--shadow-steps", str(options.shadow_steps),
+              "--occlusion", options.occlusion.lower()]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
     if options.hybrid:

@@ -21,7 +21,7 @@ from ..blender import images as bk_images
 from ..blender import material_sources, materials
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
-from ..spec import HYBRID_HEIGHT_CHANNEL, March, MaterialSpec, NormalSource, Shadow
+from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
 
 # Toward-the-sun direction, world space: high and to the side, so that bumps
@@ -180,8 +180,13 @@ def _build(cs, obj, technique, options, name):
     """The comparison's one call of ``materials.build_material``: the spec of ``technique``."""
     row = techniques.get(technique)
     # Techniques without self-shadowing (CONE) run unshadowed rather than not at all.
-    shadow = Shadow(options.shadow if row.uses("shadow") else "NONE",
-                    direction=tuple(Vector(SUN_DIRECTION).normalized()))
+    # The scene's sun is the shadows' light: the material follows it (direction, angle, strength) by drivers.
+    # Emission shading has no light: the sun disc and the world's occlusion (weights on the light) are off there.
+    lit = options.shading != "EMISSION"
+    mode = options.shadow if row.uses("shadow") and (lit or options.shadow != "DISC") else "NONE"
+    shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
+                    light=cs.sun)
+    lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE")
     march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
     height, normal = cs.height_image, NormalSource()
     if cs.hybrid_image is not None and row.uses("hybrid_image"):
@@ -189,7 +194,7 @@ def _build(cs, obj, technique, options, name):
         height, normal = None, NormalSource(hybrid_image=cs.hybrid_image, hybrid_channel=options.hybrid)
     spec = MaterialSpec(row.id, height, height_scale=options.height_scale, midlevel=options.midlevel,
                         color_image=cs.color_image, wrap=options.wrap, march=march, shadow=shadow, name=name,
-                        normal=normal, dicing_rate=options.dicing_rate)
+                        normal=normal, dicing_rate=options.dicing_rate, lighting=lighting)
     return materials.build_material(obj, spec)
 
 
