@@ -21,7 +21,7 @@ the comparison, the Add menu and the demo read the row.
 
 Options a row can use (the operator's and the panel's property names):
 
-steps           linear / sphere-tracing steps (POM: the maximum)
+steps           linear / sphere-tracing steps (POM: the maximum; EXACT: most cells a ray visits)
 min_steps       POM's steps at normal incidence
 refine_steps    bisection steps after the linear search (relief, PPDM)
 shadow          self-shadowing mode and its steps, light and softness
@@ -57,6 +57,7 @@ class Technique:
     marches: bool = False            # shifts the UV by a ray march (parallax family and beyond)
     needs_distance_map: bool = False  # needs a baked distance atlas (PPDM)
     needs_cone_map: bool = False     # needs a baked cone map (CONE)
+    needs_exact_cells: bool = False  # needs a baked cell image (EXACT)
     osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
     osl_shader: str = ""             # shaders/<name>.osl
     reference: str = ""              # numpy reference, "module:function" under addon.core
@@ -110,6 +111,11 @@ TABLE = (
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
               DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine", "normal_image", "hybrid_image"}, marches=True,
               needs_cone_map=True, reference="sphere_trace:cone_step", node_builder="cone:ensure_cone_group"),
+    Technique("EXACT", "Exact (Texel Grid)",
+              "Cell-by-cell traversal with an exact hit on the Displace modifier's triangles (Amanatides and Woo "
+              "1987; Tevs et al. 2008 maximum mipmaps in OSL)",
+              DISTANCE, options=MARCH_OPTIONS - {"shadow"}, marches=True, needs_exact_cells=True, osl=0,
+              osl_shader="bumpkit_exact", reference="exact:exact", node_builder="exact:ensure_exact_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",
               GEOMETRY, add_menu=False, compared=False),

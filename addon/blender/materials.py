@@ -34,6 +34,10 @@ PARALLAX, PARALLAX_LIMITED, RELIEF, POM
                   to Cycles OSL: osl.enable_osl)
 PPDM              as RELIEF; nodes/ppdm.py on a distance atlas of the height
                   (baked when missing); ``engine="OSL"``: shaders/bumpkit_ppdm.osl
+EXACT             ``march=March(steps= (most cells a ray visits), sampling=,
+                  engine=)``, ``wrap``, tangent source, normal/hybrid image;
+                  nodes/exact.py on a cell image (baked when missing) or
+                  shaders/bumpkit_exact.osl; no shadow
 CONE              ``march=March(steps=, sampling=)``, ``wrap``, tangent source;
                   nodes/cone.py on a cone map (baked when missing); no OSL, no
                   shadow, no normal/hybrid image
@@ -77,11 +81,12 @@ from mathutils import Vector
 from .. import techniques
 from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGENT_ATTR
 from ..core.errors import BumpKitError, MeshError
-from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
+from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas, ensure_exact_cells
 from ..spec import March, NormalSource, Shadow
 from . import compat, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
+from .nodes import exact as exact_nodes
 from .nodes import parallax as px
 from .nodes import sampling as sampler
 
@@ -406,6 +411,8 @@ def _distance_node(m, spec, uv, mesh, uv_map):
     wrap = spec.wrap.lower()
     # Measured first: a mesh without the asked-for tangents is refused before any bake.
     size = (1.0, 1.0) if spec.march.use_osl else _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
+    if spec.row.needs_exact_cells:
+        return _exact_node(m, spec, uv, uv_map), size
     if spec.technique == "CONE":
         cone_map, layout = ensure_cone_map(spec.height_image, radius=CONE_RADIUS, wrap=wrap)
         full_precision(cone_map)
@@ -419,6 +426,19 @@ def _distance_node(m, spec, uv, mesh, uv_map):
                                         layout, uv_socket=uv)
         return node, size
     return _group_node(m, ppdm.ensure_ppdm_group(spec, atlas, layout)), size
+
+
+def _exact_node(m, spec, uv, uv_map):
+    """EXACT: the OSL shader on its packed pyramid, or the node group on the baked cell image."""
+    if spec.march.use_osl:
+        return osl.add_exact_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)), uv_socket=uv)
+    cells, layout = ensure_exact_cells(spec.height_image, wrap=spec.wrap.lower())
+    full_precision(cells)
+    m.mat["bumpkit_exact_cells"] = cells.name
+    try:
+        return _group_node(m, exact_nodes.ensure_exact_group(spec, cells, layout))
+    except ValueError as exc:
+        raise BumpKitError(str(exc)) from exc
 
 
 def _set_march_inputs(node, spec, size):

@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""OSL script nodes (Cycles only, CPU or OptiX): the parallax family and PPDM.
+"""OSL script nodes (Cycles only, CPU or OptiX): the parallax family, PPDM and EXACT.
 
-Both script-node adders live here and take the material spec
+Every script-node adder lives here and takes the material spec
 (``addon/spec.py``): :func:`add_parallax_script_node`
-(``shaders/bumpkit_parallax.osl``) and :func:`add_ppdm_script_node`
-(``shaders/bumpkit_ppdm.osl``). The parallax shader (beside the add-on package);
+(``shaders/bumpkit_parallax.osl``), :func:`add_ppdm_script_node`
+(``shaders/bumpkit_ppdm.osl``) and :func:`add_exact_script_node`
+(``shaders/bumpkit_exact.osl``, on the packed grid and maximum mipmap of
+:func:`pyramid_file`). The parallax shader (beside the add-on package);
 its definitions are those of :mod:`addon.core.raymarch`. It is loaded as an
 *internal* text datablock (so nothing is written next to the add-on, which an
 external script's ``.oso`` would be) and compiled through Cycles' own OSL
@@ -27,6 +29,7 @@ image is first written to a float EXR in BumpKit's user folder
 """
 
 import hashlib
+import json
 import os
 
 import bpy
@@ -41,6 +44,7 @@ from ..io.imageio import write_image
 SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shaders")
 PARALLAX_SHADER = "bumpkit_parallax.osl"
 PPDM_SHADER = "bumpkit_ppdm.osl"
+EXACT_SHADER = "bumpkit_exact.osl"
 #: Bumped when the shader's interface changes (text datablock names carry it).
 REVISION = 1
 #: Technique codes of shaders/bumpkit_parallax.osl (the rows' ``osl`` field).
@@ -253,6 +257,73 @@ def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, sce
     i["Tile Height"].default_value = int(layout["tile_height"])
     i["Border"].default_value = int(layout["border"])
     i["Wrap"].default_value = 1 if layout.get("wrap") == "clamp" else 0
+    link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
+    return node
+
+
+def pyramid_file(height, grid="DISPLACE", cells=None, wrap="repeat", folder=None, levels=None):
+    """Write the packed grid and maximum mipmap of ``height`` ((H, W) file order) for the EXACT
+    shader as a one-channel float EXR; return ``(path, layout)`` (:func:`addon.core.exact.pack_pyramid`).
+
+    ``grid`` 'DISPLACE' | 'TEXELS' (:func:`addon.core.exact.make_grid`); the
+    file is named by a hash of its pixels and layout in ``folder`` (default
+    BumpKit's user folder); an existing file of that name is reused, never replaced.
+    """
+    from ..core import exact
+
+    g = exact.make_grid(grid, np.asarray(height, dtype=np.float64), cells, wrap)
+    image, layout = exact.pack_pyramid(g, levels)
+    digest = hashlib.sha1(image.tobytes() + json.dumps(layout, sort_keys=True).encode()).hexdigest()[:16]
+    folder = folder or user_folder()
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, f"exact-pyramid-{digest}.exr")
+    if not os.path.isfile(path):
+        write_image(path, image, bits=32, overwrite=False)
+    return path, layout
+
+
+def add_exact_script_node(tree, spec, *, uv_socket=None, scene=None, pyramid=None, max_iterations=None):
+    """Add a compiled ``bumpkit_exact`` Script node for ``spec`` (technique EXACT) and wire its inputs.
+
+    As :func:`add_parallax_script_node`. ``pyramid``: ``(path, layout)`` from
+    :func:`pyramid_file`; default the Displace surface of ``spec.height_image``
+    (one quad per texel, ``spec.wrap``). ``max_iterations``: the traversal's
+    budget (pyramid nodes and cells; default ``4 * march.steps``, the
+    iterations of a ray that crosses ``march.steps`` cells). Returns the node,
+    with outputs "UV", "Depth", "Mask", "Normal" (the hit triangle's), "Shadow"
+    (1) and "Reads" (texture reads of the march).
+    """
+    spec.check_options()
+    if spec.technique != "EXACT":
+        raise BumpKitError(f"the EXACT shader draws technique EXACT, not {spec.technique!r}")
+    if pyramid is None:
+        if spec.height_image is None:
+            raise BumpKitError("no height image given")
+        from .images import height_from_image
+
+        pyramid = pyramid_file(height_from_image(spec.height_image), wrap=spec.wrap.lower())
+    path, layout = pyramid
+    path = os.path.abspath(bpy.path.abspath(os.fspath(path)))
+    if not os.path.isfile(path):
+        # OSL's texture() would silently read zeros from a missing file.
+        raise BumpKitError(f"{path}: no such pyramid file for the OSL shader")
+    iterations = 4 * int(spec.march.steps) if max_iterations is None else int(max_iterations)
+    if iterations < 1:
+        raise BumpKitError(f"max_iterations must be at least 1, got {iterations}")
+    node = _script_node(tree, "BumpKit OSL EXACT", EXACT_SHADER, scene)
+    i = node.inputs
+    i["Pyramid File"].default_value = path
+    i["Height Scale"].default_value = float(spec.height_scale)
+    i["Midlevel"].default_value = float(spec.midlevel)
+    i["Wrap"].default_value = WRAP_CODES[layout["wrap"]]
+    for socket, value in (("Vertex Cols", layout["vertex_cols"]), ("Vertex Rows", layout["vertex_rows"]),
+                          ("Cells X", layout["cells"][0]), ("Cells Y", layout["cells"][1]),
+                          ("Levels", layout["levels"]), ("Max Iterations", iterations)):
+        i[socket].default_value = int(value)
+    for socket, value in (("Per U", layout["per_uv"][0]), ("Per V", layout["per_uv"][1]),
+                          ("Offset X", layout["offset"][0]), ("Offset Y", layout["offset"][1])):
+        i[socket].default_value = float(value)
+    i["Use Derivatives"].default_value = 1 if osl_tangents(spec.normal) == "DERIVATIVES" else 0
     link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
     return node
 

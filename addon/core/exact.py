@@ -493,3 +493,20 @@ def unpack_pyramid(image, layout):
         out.append(image[row:row + rows, vc:vc + cols].copy())
         row += rows
     return grid, out
+
+
+def gather_cells(grid):
+    """A grid's cells as one RGBA image for the node groups, one texel read per cell.
+
+    Texel ``(row b, col a)`` (file order) holds ``(g00, g10, g01, g11)`` of
+    cell ``(i, j)`` (vertex heights as in the module docstring). Repeat:
+    ``a = i mod cols``, ``b = j mod rows`` (the period). Clamp: cells
+    ``i = -1 .. cols - 1`` at ``a = i + 1`` (likewise ``b``); cells further
+    out equal the nearest stored one (their vertices clamp to the edge), so a
+    reader clamps ``i`` to ``[-1, cols - 1]``. Returns float32 (rows', cols', 4).
+    """
+    rows, cols = grid.vertices.shape
+    first = 0 if grid.wrap == "repeat" else -1
+    i, j = np.meshgrid(np.arange(first, cols), np.arange(first, rows))
+    quads = [grid.vertex(i, j), grid.vertex(i + 1, j), grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)]
+    return np.stack(quads, axis=-1).astype(np.float32)

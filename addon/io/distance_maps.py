@@ -436,3 +436,54 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     image[SOURCE_PROP] = height_image.name
     _store_cache(image, height_hash)
     return image, layout
+
+
+EXACT_PROP = "bumpkit_exact_layout"
+
+
+def ensure_exact_cells(height_image, wrap="repeat", overwrite=False, channel=None):
+    """The cell image of technique EXACT's node group, baked when missing.
+
+    One float RGBA image ``"<height> exact cells"`` (``" clamp"`` for clamp):
+    :func:`addon.core.exact.gather_cells` of the Displace modifier's surface
+    on a plane with one quad per texel (:func:`addon.core.exact.displace_grid`,
+    vertices on the texel corners). Cached like the cone map: reused while the
+    height hashes the same, a foreign image of that name never touched.
+    Returns ``(image, layout)``; the layout holds ``per_uv``, ``offset``,
+    ``wrap``, ``cells`` and ``gather_size`` (columns, rows of the image).
+    """
+    import bpy
+
+    from ..blender.images import height_from_image
+    from ..blender.nodes.ppdm import fit_name
+    from ..core import exact
+
+    if height_image is None:
+        raise BumpKitError("no height image given")
+    name = fit_name(f"{height_image.name} exact cells" + (" clamp" if wrap == "clamp" else ""))
+    existing = bpy.data.images.get(name)
+    layout = None
+    if existing is not None and existing.get(EXACT_PROP):
+        try:
+            layout = json.loads(existing[EXACT_PROP])
+        except (TypeError, ValueError):
+            layout = None
+    options_match = (isinstance(layout, dict) and layout.get("wrap") == wrap
+                     and existing.get(SOURCE_PROP) == height_image.name
+                     and layout.get("channel", "AUTO") == (channel or "AUTO"))
+    height = height_from_image(height_image, channel=channel)
+    height_hash = content_hash(height, kind="exact cells", wrap=wrap, channel=channel)
+    state = _cache_state(existing, options_match, height_hash, overwrite)
+    if state == "reuse":
+        return existing, layout
+    grid = exact.displace_grid(height, None, wrap)
+    quads = exact.gather_cells(grid)
+    layout = {"per_uv": list(grid.per_uv), "offset": list(grid.offset), "wrap": wrap,
+              "cells": list(grid.cells), "gather_size": [int(quads.shape[1]), int(quads.shape[0])],
+              "grid": "DISPLACE", "source": height_image.name, "channel": channel or "AUTO",
+              "content": "per cell: vertex heights (g00, g10, g01, g11), core/exact.py"}
+    image = _gather_image(name, quads, refill=(state == "refill"))
+    image[EXACT_PROP] = json.dumps(layout, sort_keys=True)
+    image[SOURCE_PROP] = height_image.name
+    _store_cache(image, height_hash)
+    return image, layout

@@ -16,7 +16,7 @@ import bpy
 from bpy.props import EnumProperty, StringProperty
 
 from .. import techniques
-from ..blender.nodes import cone, normal_map, parallax, ppdm
+from ..blender.nodes import cone, exact, normal_map, parallax, ppdm
 from ..core.constants import NAME_PREFIX
 from ..core.errors import BumpKitError
 from ..io import distance_maps
@@ -53,6 +53,9 @@ def build_group(kind, height_image=None):
     try:
         if row.family == techniques.PARALLAX:
             return parallax.ensure_parallax_group(spec)
+        if row.needs_exact_cells:
+            cells, layout = distance_maps.ensure_exact_cells(height_image)
+            return exact.ensure_exact_group(spec, cells, layout)
         if row.needs_distance_map:
             atlas, layout = distance_maps.ensure_distance_atlas(height_image)
             return ppdm.ensure_ppdm_group(spec, atlas, layout)

@@ -1,0 +1,215 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Shader node group for EXACT: the first hit with the triangulated height field.
+
+The numpy authority is :func:`addon.core.exact.intersect` with ``levels=0``
+(the plain DDA) and ``max_cells = Steps``: the eye ray visits the grid's cells
+in ray order (Amanatides and Woo 1987) and intersects each cell's two
+triangles, split on Blender's UV diagonal, exactly (``exact._cell_hit``).
+The surface and the grid are those of ``core/exact.py`` (its module
+docstring): vertices with heights ``g``, grid coordinates
+``x = s cx - ox``, ``y = (1 - t) cy - oy``; the ray at descent ``tau``
+(object units below z_top) is at ``x_top + tau dx``, ``y_top + tau dy``.
+
+Cells are read from a gather image (:func:`addon.core.exact.gather_cells`,
+baked by :func:`addon.io.distance_maps.ensure_exact_cells`): one Closest read
+per cell gives its four vertex heights, unfiltered in both engines.
+
+Loop: one cell per iteration, ``Steps`` iterations (a repeat zone whose count
+is the unlinked group input on 5.0+, Cycles runs all of them; a step after the
+hit changes nothing). A ray that spends its cells without a hit ends where it
+left its last cell (above the surface), as the reference's ``max_cells``.
+Give Steps the most cells a ray crosses: ``(|dx| + |dy|) H + 2``
+(:func:`cells_needed`).
+
+No maximum mipmap here (the OSL shader has one): a pyramid level costs a
+second branch in every iteration, and the node graph computes both branches
+every iteration (no branching in SVM or GLSL node code), so it would double
+the body to save iterations that Cycles runs anyway (constant count).
+
+Precision: positions are taken relative to the cell the ray starts in
+(float32 keeps ~1e-5 of a cell over a thousand cells); a point on a cell
+boundary is pushed ``NUDGE`` cells along the ray to pick the cell it enters.
+
+Outputs as every marching group (march.OUTPUTS); the shading normal is the
+height's own (march.shading_normal) or the spec's normal / hybrid map; no
+self-shadowing (Shadow = 1).
+
+Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
+``attr``, ``uv=MAP``, ``clamp``, ``exact``).
+"""
+
+from . import common, march
+from .common import TreeBuilder
+
+VERSION = 1
+REVISION = 1
+#: Most cells a ray may visit (the Steps input's maximum).
+MAX_CELLS = 1024
+#: Grid-space push along the ray at a cell boundary (float32; the OSL shader uses 2e-4).
+NUDGE = 1e-4
+
+CELL_STATE = ("Tau", "Done")
+CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY", "ISD", "SD",
+               "Ztop", "H", "m")
+
+
+def cells_needed(dx, dy, height_scale):
+    """Cells a ray of grid slopes (dx, dy) per unit descent crosses over the depth H (plus its ends)."""
+    return int((abs(dx) + abs(dy)) * float(height_scale)) + 2
+
+
+def _read_cell(b, image, layout, ci, cj):
+    """(g00, g10, g01, g11) of cell (ci, cj) (grid indices, floats) from the gather image."""
+    cols, rows = layout["gather_size"]
+    if layout["wrap"] == "repeat":
+        a = b.math("FLOORED_MODULO", ci, float(cols))
+        c = b.math("FLOORED_MODULO", cj, float(rows))
+    else:
+        a = b.add(b.math("MINIMUM", b.math("MAXIMUM", ci, -1.0), float(cols - 2)), 1.0)
+        c = b.add(b.math("MINIMUM", b.math("MAXIMUM", cj, -1.0), float(rows - 2)), 1.0)
+    u = b.div(b.add(a, 0.5), float(cols))
+    v = b.sub(1.0, b.div(b.add(c, 0.5), float(rows)))  # file row c is Blender row rows - 1 - c
+    tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
+    tex.image = image
+    b.link(b.combine(u, v, 0.0), tex.inputs["Vector"])
+    g00, g10, g01 = b.separate(tex.outputs["Color"])
+    return g00, g10, g01, tex.outputs["Alpha"]
+
+
+def _select(b, f, a, c):
+    """c where f = 1, a where f = 0 (f exactly 0 or 1)."""
+    return march.lerp(b, f, a, c)
+
+
+def _cell_hit(b, o, g, fx0, fy0, lo, hi):
+    """The exact crossing of core.exact._cell_hit in nodes: (hit 0/1, tau)."""
+    g00, g10, g01, g11 = g
+    H, m, dx, dy = o["H"], o["m"], o["DX"], o["DY"]
+    a_u, b_u = b.mul(b.sub(g10, g00), H), b.mul(b.sub(g01, g00), H)
+    c_u = b.sub(b.sub(b.sub(o["Ztop"], b.mul(b.sub(g00, m), H)), b.mul(fx0, a_u)), b.mul(fy0, b_u))
+    k_u = b.add(b.add(1.0, b.mul(dx, a_u)), b.mul(dy, b_u))
+    a_l, b_l = b.mul(b.sub(g01, g11), H), b.mul(b.sub(g10, g11), H)
+    c_l = b.sub(b.sub(b.sub(o["Ztop"], b.mul(b.sub(g11, m), H)), b.mul(b.sub(1.0, fx0), a_l)),
+                b.mul(b.sub(1.0, fy0), b_l))
+    k_l = b.sub(b.sub(1.0, b.mul(dx, a_l)), b.mul(dy, b_l))
+    f0 = b.add(fx0, fy0)
+    # ISD = 1 / (dx + dy), 0 where that is 0: the diagonal then lies at lo (clamped).
+    t_mid = b.math("MINIMUM", b.math("MAXIMUM", b.mul(b.sub(1.0, f0), o["ISD"]), lo), hi)
+
+    def piece(p, q):
+        mid = b.mul(b.add(p, q), 0.5)
+        upper = b.math("LESS_THAN", b.madd(mid, o["SD"], f0), 1.0 + 1e-7)
+        return _select(b, upper, c_l, c_u), _select(b, upper, k_l, k_u)
+
+    def root(c, k, p, q):
+        # Blender's Divide gives 0 for k = 0: clamped to p, as the reference's lo.
+        return b.math("MINIMUM", b.math("MAXIMUM", b.div(c, k), p), q)
+
+    c1, k1 = piece(lo, t_mid)
+    c2, k2 = piece(t_mid, hi)
+    hit1 = b.math("LESS_THAN", b.sub(c1, b.mul(t_mid, k1)), 1e-30)
+    hit2 = b.math("LESS_THAN", b.sub(c2, b.mul(hi, k2)), 1e-30)
+    tau = _select(b, hit1, root(c2, k2, t_mid, hi), root(c1, k1, lo, t_mid))
+    return b.math("MAXIMUM", hit1, hit2), tau
+
+
+def ensure_cell_step_group(cells_image, layout):
+    """One DDA step: state Tau (descent), Done (0/1); constants CELL_CONSTS (see _build)."""
+    name = common.fit_name(f"BumpKit EXACT Cell Step v{VERSION} {{{cells_image.name}}}")
+
+    def build(g):
+        march.step_sockets(g, CELL_STATE, CELL_CONSTS)
+        b = TreeBuilder(g)
+        gi, go = march.io_nodes(b)
+        o = gi.outputs
+        tau = o["Tau"]
+        x = b.madd(tau, o["DX"], o["XL"])
+        y = b.madd(tau, o["DY"], o["YL"])
+        i = b.math("FLOOR", b.add(x, o["SX"]))
+        j = b.math("FLOOR", b.add(y, o["SY"]))
+        # Where the ray leaves cell (i, j): the far side along each axis (BX, BY: 1e30 for a
+        # ray parallel to it, whose IX / IY is 0).
+        leave_x = b.madd(b.sub(b.add(i, o["PX"]), o["XL"]), o["IX"], o["BX"])
+        leave_y = b.madd(b.sub(b.add(j, o["PY"]), o["YL"]), o["IY"], o["BY"])
+        leave = b.math("MINIMUM", b.math("MINIMUM", leave_x, leave_y), o["H"])
+        hi = b.math("MAXIMUM", leave, tau)
+        g4 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
+        hit, th = _cell_hit(b, o, g4, b.sub(o["XL"], i), b.sub(o["YL"], j), tau, hi)
+        # A rounding that keeps the ray in the cell it leaves must not stall it.
+        onward = b.math("MAXIMUM", leave, b.madd(o["H"], 1e-7, tau))
+        nxt = _select(b, o["Done"], _select(b, hit, onward, th), tau)
+        done = b.math("MAXIMUM", b.math("MAXIMUM", o["Done"], hit), b.math("GREATER_THAN", leave, b.sub(o["H"], 1e-30)))
+        b.link(b.math("MINIMUM", nxt, o["H"]), go.inputs["Tau"])
+        b.link(done, go.inputs["Done"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+def group_name(spec, cells_image, loop):
+    tags = [f"unrolled{spec.march.steps}"] if loop == "UNROLLED" else []
+    tags += march.frame_tags(spec.normal, spec.wrap, exact=spec.march.sampling == "EXACT")
+    tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    return march.tagged_name(f"BumpKit EXACT v{VERSION}", tags,
+                             f"{march.image_tag(spec.height_image)} {{{cells_image.name}}}")
+
+
+def ensure_exact_group(spec, cells_image, layout):
+    """Get or build the EXACT group of ``spec`` on ``cells_image, layout``
+    (:func:`addon.io.distance_maps.ensure_exact_cells`; its wrap is the group's).
+
+    Inputs UV, Height Scale, Midlevel, Steps (most cells a ray visits; keep
+    unlinked for Cycles), UV Size; outputs UV, Depth, Normal, Mask, Shadow (1).
+    Raises ValueError for options it cannot build.
+    """
+    loop = march.resolve_loop(spec.march.loop)
+    spec = spec.with_(wrap="CLAMP" if layout["wrap"] == "clamp" else "REPEAT")
+    march.check_choices(spec, loop)
+    if spec.shadow.on:
+        raise ValueError("EXACT has no self-shadowing; set the shadow mode to NONE")
+    if not 1 <= int(spec.march.steps) <= MAX_CELLS:
+        raise ValueError(f"EXACT steps (cells per ray) must be between 1 and {MAX_CELLS}, got {spec.march.steps}")
+    g = common.get_or_create(group_name(spec, cells_image, loop), REVISION,
+                             lambda g: _build(g, spec, cells_image, layout, loop))
+    g["bumpkit_technique"] = "EXACT"
+    g["bumpkit_loop"] = loop
+    return g
+
+
+def _safe_inverse(b, d):
+    """(1 / d, 0 where d = 0), and 1e30 where d = 0 (else 0)."""
+    zero = b.math("COMPARE", d, 0.0, 0.0)
+    return b.div(b.sub(1.0, zero), b.add(d, zero)), b.mul(zero, 1e30)
+
+
+def _build(g, spec, cells_image, layout, loop):
+    steps = int(spec.march.steps)
+    march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"))
+    b, gi, go, H, m, ray, r = march.begin(g, spec)
+    o = gi.outputs
+    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+    z_top, _ = march.z_range(b, H, m)
+    top = b.separate(march.uv_at(b, ray.t0, r, z_top))
+    x_top = b.sub(b.mul(top[0], cx), ox)
+    y_top = b.sub(b.mul(b.sub(1.0, top[1]), cy), oy)
+    dx, dy = b.mul(ray.rs, -cx), b.mul(ray.rt, cy)
+    bx0, by0 = b.math("FLOOR", x_top), b.math("FLOOR", y_top)
+    ix, big_x = _safe_inverse(b, dx)
+    iy, big_y = _safe_inverse(b, dy)
+    sd = b.add(dx, dy)
+    isd, _ = _safe_inverse(b, sd)
+    consts = {"XL": b.sub(x_top, bx0), "YL": b.sub(y_top, by0), "OX": bx0, "OY": by0, "DX": dx, "DY": dy,
+              "IX": ix, "IY": iy, "BX": big_x, "BY": big_y,
+              "PX": b.math("GREATER_THAN", dx, 0.0), "PY": b.math("GREATER_THAN", dy, 0.0),
+              "SX": b.mul(b.math("SIGN", dx), NUDGE), "SY": b.mul(b.math("SIGN", dy), NUDGE),
+              "ISD": isd, "SD": sd, "Ztop": z_top, "H": H, "m": m}
+    b.next_column()
+    step = ensure_cell_step_group(cells_image, layout)
+    # H = 0: nothing to march (Done from the start).
+    init = {"Tau": 0.0, "Done": b.math("LESS_THAN", H, 1e-30)}
+    state = march.run_loop(b, step, CELL_STATE, init, consts, o["Steps"], loop, steps, guard=o["Steps"])
+    z_hit = b.sub(z_top, state["Tau"])
+    uv_hit = march.uv_at(b, ray.t0, r, z_hit)
+    b.next_column()
+    hgroup = march.ensure_height_group(spec.height_image, spec.wrap, spec.march.sampling == "EXACT")
+    normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
+    march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), 1.0)

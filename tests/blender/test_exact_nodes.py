@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The EXACT node group (nodes/exact.py) against core/exact.py per pixel, in Cycles and Eevee.
+
+The reference is :func:`addon.core.exact.intersect` on the same grid (the
+Displace surface of the height, one quad per texel) with the plain DDA
+(``levels=0``) and the group's cell budget (``max_cells = Steps``), marched
+along the camera rays of the test scene (tests/support/parallax_harness.py).
+Pixels off the plane and on depth discontinuities are left out.
+"""
+
+import numpy as np
+import pytest
+
+import bpy
+import parallax_harness as ph
+from relief_maps import scanned, terraces, walls
+from specs import spec
+from addon.blender import materials
+from addon.blender.nodes import common, exact as exn
+from addon.core import exact as ex
+from addon.core import raymarch as rm
+from addon.io import distance_maps
+
+H, M = 0.12, 1.0
+SIZE = 32
+RES = (48, 40)
+
+
+def reference(scene, height, wrap, steps, midlevel=M):
+    uv0, view_ts, hit, _ = scene.rays()
+    h, w = hit.shape
+    uv = np.full((h, w, 2), np.nan)
+    depth = np.full((h, w), np.nan)
+    idx = hit.ravel()
+    grid = ex.displace_grid(height, None, wrap)
+    u0, v = uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx]
+    tau, _ = ex.intersect(grid, H, midlevel, u0, v, levels=0, max_cells=steps)
+    z = (1.0 - midlevel) * H - tau
+    uv.reshape(-1, 2)[idx] = rm.ray_uv(u0, v, z)
+    depth.reshape(-1)[idx] = -z
+    valid = ~ph.discontinuity_mask(uv, uv0, hit) & hit
+    return ph.Reference(uv, depth, np.ones((h, w)), uv0, hit, valid)
+
+
+def group_material(scene, height, tmp_path, wrap="REPEAT", steps=48, loop=None, sampling="EXACT", midlevel=M):
+    img, _ = ph.height_image(height, tmp_path)
+    cells, layout = distance_maps.ensure_exact_cells(img, wrap=wrap.lower())
+    g = exn.ensure_exact_group(spec("EXACT", img, steps=steps, wrap=wrap, loop=loop, sampling=sampling,
+                                    tangent_source="ATTRIBUTE"), cells, layout)
+    mat = bpy.data.materials.new("exact test")
+    nt = mat.node_tree
+    nt.nodes.clear()
+    uvn = nt.nodes.new("ShaderNodeUVMap")
+    node = nt.nodes.new("ShaderNodeGroup")
+    node.node_tree = g
+    nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
+    node.inputs["Height Scale"].default_value = H
+    node.inputs["Midlevel"].default_value = midlevel
+    return mat, node, g
+
+
+def errors(out, ref):
+    ref.valid &= out[..., 3] > 0.999
+    err = np.linalg.norm(out[..., :2] - ref.uv, axis=-1)[ref.valid] * SIZE  # in texels
+    return err
+
+
+@pytest.mark.parametrize("elev", [45.0, 20.0])
+@pytest.mark.parametrize("maker,wrap,tiling,m", [(scanned, "REPEAT", 1, M), (terraces, "REPEAT", 2, M),
+                                                 (walls, "CLAMP", 1, M), (scanned, "REPEAT", 3, 0.5)])
+def test_cycles_group_matches_the_reference(clean_blender, tmp_path, elev, maker, wrap, tiling, m):
+    height = maker(SIZE, 4)
+    scene = ph.build_plane_scene(elev, resolution=RES, uv_repeat=(tiling, tiling))
+    steps = 48 * tiling
+    mat, node, _ = group_material(scene, height, tmp_path, wrap, steps=steps, midlevel=m)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "uv.exr")
+    ref = reference(scene, height, wrap.lower(), steps, m)
+    err = errors(out, ref)
+    ph.save_preview(tmp_path / "exact_nodes.png", np.repeat(np.clip(out[..., :1] % 1, 0, 1), 3, axis=2))
+    print(maker.__name__, wrap, tiling, m, elev, "valid", err.size, "median %.2e p99 %.2e max %.2e texel"
+          % (np.median(err), np.percentile(err, 99), err.max()))
+    assert err.size > 300
+    # float32 node arithmetic and Cycles' sample jitter (as the OSL shader's bounds).
+    assert np.median(err) < 2e-3 * tiling, np.median(err)
+    assert np.mean(err > 0.05) < 0.02, np.mean(err > 0.05)
+    mat2, node2, _ = group_material(scene, height, tmp_path, wrap, steps=steps, midlevel=m)
+    depth = ph.render_emission(scene, mat2, node2.outputs["Depth"], "CYCLES", tmp_path / "d.exr")
+    d_err = np.abs(depth[..., 0] - ref.depth)[ref.valid]
+    assert np.median(d_err) < H * 1e-3
+
+
+def test_eevee_group_matches_the_reference(clean_blender, tmp_path, no_aniso):
+    height = scanned(SIZE, 5)
+    scene = ph.build_plane_scene(25.0, resolution=RES)
+    mat, node, _ = group_material(scene, height, tmp_path, steps=48)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], ph.eevee_engine(), tmp_path / "uv.exr", offset=1.0)
+    ref = reference(scene, height, "repeat", 48)
+    err = errors(out, ref)
+    print("eevee median %.2e p99 %.2e texel" % (np.median(err), np.percentile(err, 99)))
+    assert err.size > 300
+    # Eevee renders half floats: ulp 2^-10 of a UV in [1, 2) = 0.03 texel of 32.
+    assert np.median(err) < 0.03, np.median(err)
+    assert np.mean(err > 0.1) < 0.03, np.mean(err > 0.1)
+
+
+def test_a_small_cell_budget_stops_above_the_surface_like_the_reference(clean_blender, tmp_path):
+    height = walls(SIZE, 2)
+    scene = ph.build_plane_scene(20.0, resolution=(32, 24))
+    mat, node, _ = group_material(scene, height, tmp_path, steps=3)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "uv.exr")
+    ref = reference(scene, height, "repeat", 3)
+    full = reference(scene, height, "repeat", 200)
+    err = errors(out, ref)
+    assert np.median(err) < 2e-3
+    # the budget matters: the full traversal lands elsewhere on many pixels
+    moved = np.linalg.norm(full.uv - ref.uv, axis=-1)[ref.valid] * SIZE
+    assert np.mean(moved > 0.5) > 0.2
+
+
+def test_unrolled_equals_repeat_zone(clean_blender, tmp_path):
+    height = terraces(SIZE, 3)
+    scene = ph.build_plane_scene(30.0, resolution=(32, 24))
+    a_mat, a_node, ga = group_material(scene, height, tmp_path, steps=24, loop="REPEAT")
+    a = ph.render_emission(scene, a_mat, a_node.outputs["UV"], "CYCLES", tmp_path / "a.exr")
+    b_mat, b_node, gb = group_material(scene, height, tmp_path, steps=24, loop="UNROLLED")
+    b = ph.render_emission(scene, b_mat, b_node.outputs["UV"], "CYCLES", tmp_path / "b.exr")
+    cov = (a[..., 3] > 0.999) & (b[..., 3] > 0.999)
+    assert cov.sum() > 300
+    assert np.max(np.abs(a[..., :2] - b[..., :2])[cov]) < 1e-5
+    zones = [n for n in ga.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
+    assert len(zones) == 1 and zones[0].inputs["Iterations"].links[0].from_node.bl_idname == "NodeGroupInput"
+    print("nodes: repeat", exn.march.count_nodes(ga), "unrolled 24", exn.march.count_nodes(gb))
+
+
+def test_material_and_cell_cache(clean_blender, tmp_path):
+    """build_material makes EXACT from the table row; the cell image is reused while the height is the same."""
+    height = scanned(SIZE, 6)
+    scene = ph.build_plane_scene(45.0, resolution=(16, 16))
+    img, _ = ph.height_image(height, tmp_path)
+    mat = materials.build_material(scene.plane, spec("EXACT", img, height_scale=H, steps=40))
+    assert mat["bumpkit_technique"] == "EXACT"
+    cells = bpy.data.images[mat["bumpkit_exact_cells"]]
+    again, layout = distance_maps.ensure_exact_cells(img)
+    assert again == cells and layout["gather_size"] == [SIZE, SIZE]
+    px = np.empty(len(cells.pixels), np.float32)
+    cells.pixels.foreach_get(px)
+    quads = px.reshape(SIZE, SIZE, 4)[::-1]  # Blender rows bottom up -> file order
+    np.testing.assert_allclose(quads, ex.gather_cells(ex.displace_grid(height)), atol=1e-6)
+    node = materials.parallax_node(mat)
+    assert node.inputs["Steps"].default_value == 40
+    with pytest.raises(Exception, match="shadow"):
+        materials.build_material(scene.plane, spec("EXACT", img, shadow="HARD"))
