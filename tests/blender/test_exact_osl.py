@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
-from addon.blender import exact_osl
+from addon.blender import osl
+from addon.spec import March, MaterialSpec, NormalSource
 from addon.core import exact as ex
 from addon.core.errors import BumpKitError
 from relief_maps import scanned, terraces, walls
@@ -30,10 +31,11 @@ def reference(scene, height, H, m, grid):
     return ph.Reference(uv, depth, mask, uv0, hit, valid)
 
 
-def render(scene, tmp_path, path, layout, H, m, name, socket="UV", **kw):
+def render(scene, tmp_path, path, layout, H, m, name, socket="UV"):
     mat = bpy.data.materials.new(name)
-    node = exact_osl.add_exact_script_node(mat.node_tree, path, layout, height_scale=H, midlevel=m,
-                                           scene=scene.scene, **kw)
+    spec = MaterialSpec("EXACT", None, height_scale=H, midlevel=m, march=March(steps=128),
+                        normal=NormalSource(tangent_source="ATTRIBUTE"))
+    node = osl.add_exact_script_node(mat.node_tree, spec, pyramid=(path, layout), scene=scene.scene)
     return ph.render_emission(scene, mat, node.outputs[socket], "CYCLES", tmp_path / f"{name}_{socket}.exr",
                               shading_system=True)
 
@@ -47,7 +49,7 @@ def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, k
     height = maker(32, 2)
     H = 0.12
     scene = ph.build_plane_scene(elev, resolution=RES, uv_repeat=(tiling, tiling))
-    path, layout = exact_osl.pyramid_file(height, kind, wrap=wrap, folder=str(tmp_path))
+    path, layout = osl.pyramid_file(height, kind, wrap=wrap, folder=str(tmp_path))
     grid = ex.make_grid(kind, height, None, wrap)
     ref = reference(scene, height, H, m, grid)
     out = render(scene, tmp_path, path, layout, H, m, f"exact_{kind}")
@@ -73,7 +75,7 @@ def test_osl_exact_pyramid_skips_empty_space(clean_blender, tmp_path):
     height = scanned(64, 3)
     H, m = 0.12, 1.0
     scene = ph.build_plane_scene(15.0, resolution=(32, 24))
-    path, layout = exact_osl.pyramid_file(height, folder=str(tmp_path))
+    path, layout = osl.pyramid_file(height, folder=str(tmp_path))
     plain_layout = dict(layout, levels=0)
     a = render(scene, tmp_path, path, layout, H, m, "pyr", socket="Reads")
     b = render(scene, tmp_path, path, plain_layout, H, m, "plain", socket="Reads")
@@ -88,5 +90,8 @@ def test_osl_exact_pyramid_skips_empty_space(clean_blender, tmp_path):
 
 def test_missing_pyramid_file_is_refused(clean_blender, tmp_path):
     mat = bpy.data.materials.new("x")
+    spec = MaterialSpec("EXACT", None)
     with pytest.raises(BumpKitError, match="no such pyramid file"):
-        exact_osl.add_exact_script_node(mat.node_tree, tmp_path / "none.exr", {})
+        osl.add_exact_script_node(mat.node_tree, spec, pyramid=(tmp_path / "none.exr", {}))
+    with pytest.raises(BumpKitError, match="technique EXACT"):
+        osl.add_exact_script_node(mat.node_tree, MaterialSpec("POM", None), pyramid=(tmp_path / "none.exr", {}))

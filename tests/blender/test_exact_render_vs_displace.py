@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Cycles renders of the hit UV: the Displace plane itself against OSL EXACT, POM and RELIEF.
+"""Cycles renders of the hit UV: the Displace plane itself against EXACT (OSL and node group), POM and RELIEF.
 
 The Displace plane (materials.add_displace_copy, subdivided as the comparison
 does) renders its own interpolated UV, which is the UV of the true hit on the
@@ -16,7 +16,9 @@ import pytest
 import parallax_harness as ph
 from addon.spec import March, MaterialSpec, NormalSource
 from addon import compare
-from addon.blender import exact_osl, materials, osl
+from addon.blender import materials, osl
+from addon.blender.nodes import exact as exact_nodes
+from addon.io import distance_maps
 from addon.core import exact as ex
 from relief_maps import scanned, terraces
 
@@ -56,13 +58,22 @@ def test_exact_lands_where_the_displace_plane_is(clean_blender, tmp_path, maker,
     uv[hit] = ref_uv
     valid = hit & ~ph.discontinuity_mask(uv, uv0, hit) & (truth[..., 3] > 0.999)
 
-    pyr, layout = exact_osl.pyramid_file(h, folder=str(tmp_path))
+    pyr = osl.pyramid_file(h, folder=str(tmp_path))
     rows = {}
-    for tech in ("EXACT", "POM", "RELIEF"):
+    frame = NormalSource(tangent_source="ATTRIBUTE")
+    for tech in ("EXACT", "EXACT_NODES", "POM", "RELIEF"):
         mat = bpy.data.materials.new(tech)
         if tech == "EXACT":
-            node = exact_osl.add_exact_script_node(mat.node_tree, pyr, layout, height_scale=H, midlevel=M,
-                                                   scene=info.scene)
+            spec = MaterialSpec("EXACT", None, height_scale=H, midlevel=M, march=March(steps=128), normal=frame)
+            node = osl.add_exact_script_node(mat.node_tree, spec, pyramid=pyr, scene=info.scene)
+        elif tech == "EXACT_NODES":
+            spec = MaterialSpec("EXACT", image, height_scale=H, midlevel=M, march=March(steps=64), normal=frame)
+            cells, layout = distance_maps.ensure_exact_cells(image)
+            node = mat.node_tree.nodes.new("ShaderNodeGroup")
+            node.node_tree = exact_nodes.ensure_exact_group(spec, cells, layout)
+            mat.node_tree.links.new(mat.node_tree.nodes.new("ShaderNodeUVMap").outputs["UV"], node.inputs["UV"])
+            node.inputs["Height Scale"].default_value = H
+            node.inputs["Midlevel"].default_value = M
         else:
             spec = MaterialSpec(tech, None, height_scale=H, midlevel=M,
                                 march=March(steps=32, min_steps=8, refine_steps=6),
@@ -75,8 +86,9 @@ def test_exact_lands_where_the_displace_plane_is(clean_blender, tmp_path, maker,
         print(f"{maker.__name__} {elev:.0f} deg {tech}: median {rows[tech][0]:.1e} texel, p99 {rows[tech][1]:.1e}, "
               f"> 0.1 texel {rows[tech][2]:.2f} %, > 1 texel {rows[tech][3]:.2f} % ({ok.sum()} px, "
               f"{int(hit.sum() - ok.sum())} excluded)")
-    assert rows["EXACT"][0] < 0.01, rows
-    assert rows["EXACT"][3] < 1.0, rows
-    # Measured: EXACT's median ~5e-6 texel (float32), POM's and RELIEF's 0.009 to 0.08.
-    assert rows["EXACT"][0] < 0.1 * min(rows["POM"][0], rows["RELIEF"][0]), rows
-    assert rows["EXACT"][2] <= min(rows["POM"][2], rows["RELIEF"][2]), rows
+    for tech in ("EXACT", "EXACT_NODES"):
+        assert rows[tech][0] < 0.01, rows
+        assert rows[tech][3] < 1.0, rows
+        # Measured: EXACT's median ~5e-6 texel (float32), POM's and RELIEF's 0.009 to 0.08.
+        assert rows[tech][0] < 0.1 * min(rows["POM"][0], rows["RELIEF"][0]), rows
+        assert rows[tech][2] <= min(rows["POM"][2], rows["RELIEF"][2]), rows
