@@ -1,0 +1,68 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""EXACT reaches every view of the technique table: operator, Add menu, OSL, comparison."""
+
+import json
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+from relief_maps import scanned, terraces
+from addon import techniques
+from addon.blender import materials
+from addon.cli import main as cli_main
+from addon.io import imageio
+from addon.ui import menus
+
+H = 0.08
+
+
+def _plane():
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    return bpy.context.active_object
+
+
+def test_operator_enum_builds_exact_with_nodes_and_osl(clean_blender, tmp_path):
+    items = bpy.ops.bumpkit.setup_material.get_rna_type().properties["technique"].enum_items.keys()
+    assert "EXACT" in items
+    obj = _plane()
+    img, _ = ph.height_image(scanned(32, 1).astype(np.float32), tmp_path)
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="EXACT", height_scale=H,
+                                          steps=20) == {"FINISHED"}
+    mat = obj.active_material
+    assert mat["bumpkit_technique"] == "EXACT"
+    node = materials.parallax_node(mat)
+    assert node.bl_idname == "ShaderNodeGroup" and node.node_tree["bumpkit_technique"] == "EXACT"
+    assert node.inputs["Steps"].default_value == 20
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="EXACT", height_scale=H,
+                                          engine="OSL") == {"FINISHED"}
+    node = materials.parallax_node(obj.active_material)
+    assert node.bl_idname == "ShaderNodeScript"
+    assert {"UV", "Depth", "Normal", "Mask", "Shadow"} <= set(node.outputs.keys())
+    assert bpy.context.scene.cycles.shading_system
+
+
+def test_add_menu_offers_exact(clean_blender, tmp_path):
+    assert "EXACT" in [k for k, *_ in menus.KINDS]
+    img, _ = ph.height_image(terraces(16, 1).astype(np.float32), tmp_path)
+    g = menus.build_group("EXACT", img)
+    assert g["bumpkit_technique"] == "EXACT"
+    assert menus.build_group("EXACT", img) == g  # reused
+    assert techniques.get("exact").key in techniques.keys(compared=True)
+
+
+def test_compare_renders_exact(clean_blender, tmp_path):
+    hp = tmp_path / "terraces.png"
+    imageio.write_image(str(hp), terraces(32, 2), bits=16, overwrite=True)
+    out = tmp_path / "cmp"
+    code = cli_main(["compare", str(hp), "--out", str(out), "--engine", "cycles", "--angles", "45",
+                     "--techniques", "pom,exact", "--shading", "emission", "--height-scale", str(H),
+                     "--resolution", "48", "--samples", "2", "--steps", "64"])
+    assert code == 0
+    with open(os.path.join(out, "metrics.json"), encoding="utf-8") as fh:
+        rows = {r["technique"]: r for r in json.load(fh)["results"]}
+    assert {"exact", "pom", "displace"} <= set(rows)
+    print({k: (r["psnr"], r.get("psnr_inside")) for k, r in rows.items()})
+    assert float(rows["exact"]["psnr"]) > float(rows["pom"]["psnr"]) - 0.5
