@@ -34,3 +34,8 @@ CONE_RADIUS = 32
 
 #: Prefix of every datablock name BumpKit makes (node groups, materials, images).
 NAME_PREFIX = "BumpKit "
+
+#: Float32 exact marchers (EXACT's shader and node group): a point on a cell boundary is pushed
+#: NUDGE cells along the ray to pick the cell it enters; the shader's pyramid has at most MAX_LEVELS.
+NUDGE = 2e-4
+MAX_LEVELS = 16

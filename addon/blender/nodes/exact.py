@@ -38,6 +38,7 @@ Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
 ``attr``, ``uv=MAP``, ``clamp``, ``exact``).
 """
 
+from ...core.constants import NUDGE
 from . import common, march
 from .common import TreeBuilder
 
@@ -45,8 +46,6 @@ VERSION = 1
 REVISION = 1
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
-#: Grid-space push along the ray at a cell boundary (float32; the OSL shader uses 2e-4).
-NUDGE = 1e-4
 
 CELL_STATE = ("Tau", "Done")
 CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY", "ISD", "SD",
