@@ -510,3 +510,21 @@ def gather_cells(grid):
     i, j = np.meshgrid(np.arange(first, cols), np.arange(first, rows))
     quads = [grid.vertex(i, j), grid.vertex(i + 1, j), grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)]
     return np.stack(quads, axis=-1).astype(np.float32)
+
+
+def facet_slopes(grid, s, t):
+    """``(dg/ds, dg/dt)`` of the triangle holding ``(s, t)`` (arrays): the flat-shaded facet's slopes.
+
+    The shading normal of a hit is then ``(S + H g_s N) x (T + H g_t N)``
+    (object space), the face normal of the Displace plane's triangle.
+    """
+    x, y = grid.to_grid(s, t)
+    i = np.floor(x).astype(np.int64)
+    j = np.floor(y).astype(np.int64)
+    g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
+    g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
+    upper = (x - i) + (y - j) <= 1.0
+    gx = np.where(upper, g10 - g00, g11 - g01)
+    gy = np.where(upper, g01 - g00, g11 - g10)
+    cx, cy = grid.per_uv
+    return cx * gx, -cy * gy

@@ -150,3 +150,22 @@ def test_material_and_cell_cache(clean_blender, tmp_path):
     assert node.inputs["Steps"].default_value == 40
     with pytest.raises(Exception, match="shadow"):
         materials.build_material(scene.plane, spec("EXACT", img, shadow="HARD"))
+
+
+@pytest.mark.parametrize("tiling", [1, 2])
+def test_normal_is_the_hit_triangles_face_normal(clean_blender, tmp_path, tiling):
+    height = scanned(SIZE, 8)
+    scene = ph.build_plane_scene(35.0, resolution=RES, uv_repeat=(tiling, tiling))
+    mat, node, _ = group_material(scene, height, tmp_path, steps=64 * tiling)
+    out = ph.render_emission(scene, mat, node.outputs["Normal"], "CYCLES", tmp_path / "n.exr")
+    ref = reference(scene, height, "repeat", 64 * tiling)
+    ref.valid &= out[..., 3] > 0.999
+    gs, gt = ex.facet_slopes(ex.displace_grid(height), ref.uv[..., 0][ref.valid], ref.uv[..., 1][ref.valid])
+    S, T = 2.0 / tiling, 2.0 / tiling  # the plane's object units per UV unit
+    n = np.stack([-H * gs * T, -H * gt * S, np.full(gs.shape, S * T)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    angle = np.degrees(np.arccos(np.clip(np.sum(n * out[..., :3][ref.valid], axis=-1), -1, 1)))
+    print("normal error median %.3f deg, p99 %.3f deg" % (np.median(angle), np.percentile(angle, 99)))
+    assert ref.valid.sum() > 300
+    # pixels whose sample lands on a neighbouring triangle (jitter next to an edge) show its normal
+    assert np.median(angle) < 0.05 and np.mean(angle > 1.0) < 0.05

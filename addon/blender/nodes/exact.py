@@ -30,8 +30,10 @@ Precision: positions are taken relative to the cell the ray starts in
 (float32 keeps ~1e-5 of a cell over a thousand cells); a point on a cell
 boundary is pushed ``NUDGE`` cells along the ray to pick the cell it enters.
 
-Outputs as every marching group (march.OUTPUTS); the shading normal is the
-height's own (march.shading_normal) or the spec's normal / hybrid map; no
+Outputs as every marching group (march.OUTPUTS). The shading normal is the
+hit triangle's face normal (:func:`addon.core.exact.facet_slopes`: the
+Displace plane's flat shading, the comparison's reference on the plane), or
+with a normal / hybrid map the map's (march.shading_normal); no
 self-shadowing (Shadow = 1).
 
 Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
@@ -43,11 +45,11 @@ from . import common, march
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 1
+REVISION = 2
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 
-CELL_STATE = ("Tau", "Done")
+CELL_STATE = ("Tau", "Done", "GX", "GY")
 CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY", "ISD", "SD",
                "Ztop", "H", "m")
 
@@ -113,7 +115,8 @@ def _cell_hit(b, o, g, fx0, fy0, lo, hi):
 
 
 def ensure_cell_step_group(cells_image, layout):
-    """One DDA step: state Tau (descent), Done (0/1); constants CELL_CONSTS (see _build)."""
+    """One DDA step: state Tau (descent), Done (0/1), GX, GY (the hit triangle's slopes in grid
+    units); constants CELL_CONSTS (see _build)."""
     name = common.fit_name(f"BumpKit EXACT Cell Step v{VERSION} {{{cells_image.name}}}")
 
     def build(g):
@@ -138,8 +141,17 @@ def ensure_cell_step_group(cells_image, layout):
         onward = b.math("MAXIMUM", leave, b.madd(o["H"], 1e-7, tau))
         nxt = _select(b, o["Done"], _select(b, hit, onward, th), tau)
         done = b.math("MAXIMUM", b.math("MAXIMUM", o["Done"], hit), b.math("GREATER_THAN", leave, b.sub(o["H"], 1e-30)))
+        # The hit triangle's slopes in grid units (core.exact.facet_slopes), kept from the first hit.
+        fx, fy = b.madd(th, o["DX"], b.sub(o["XL"], i)), b.madd(th, o["DY"], b.sub(o["YL"], j))
+        upper = b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
+        g00, g10, g01, g11 = g4
+        gx = _select(b, upper, b.sub(g11, g01), b.sub(g10, g00))
+        gy = _select(b, upper, b.sub(g11, g10), b.sub(g01, g00))
+        new = b.mul(hit, march.not_(b, o["Done"]))
         b.link(b.math("MINIMUM", nxt, o["H"]), go.inputs["Tau"])
         b.link(done, go.inputs["Done"])
+        b.link(_select(b, new, o["GX"], gx), go.inputs["GX"])
+        b.link(_select(b, new, o["GY"], gy), go.inputs["GY"])
 
     return common.get_or_create(name, REVISION, build)
 
@@ -174,6 +186,16 @@ def ensure_exact_group(spec, cells_image, layout):
     return g
 
 
+def _facet_normal(b, ray, H, gx, gy, cx, cy):
+    """World-space face normal of the hit triangle: (S + H g_s N) x (T + H g_t N) turned toward N,
+    with g_s = cx gx, g_t = -cy gy (core.exact.facet_slopes); the Displace plane's flat shading."""
+    du = b.vadd(ray.S, b.vscale(ray.N, b.mul(H, b.mul(gx, cx))))
+    dv = b.vadd(ray.T, b.vscale(ray.N, b.mul(H, b.mul(gy, -cy))))
+    n = b.cross(du, dv)
+    n = b.normalize(b.vscale(n, b.math("SIGN", b.dot(n, ray.N))))
+    return common.object_to_world_normal(b, n, ray.cols)
+
+
 def _safe_inverse(b, d):
     """(1 / d, 0 where d = 0), and 1e30 where d = 0 (else 0)."""
     zero = b.math("COMPARE", d, 0.0, 0.0)
@@ -204,11 +226,14 @@ def _build(g, spec, cells_image, layout, loop):
     b.next_column()
     step = ensure_cell_step_group(cells_image, layout)
     # H = 0: nothing to march (Done from the start).
-    init = {"Tau": 0.0, "Done": b.math("LESS_THAN", H, 1e-30)}
+    init = {"Tau": 0.0, "Done": b.math("LESS_THAN", H, 1e-30), "GX": 0.0, "GY": 0.0}
     state = march.run_loop(b, step, CELL_STATE, init, consts, o["Steps"], loop, steps, guard=o["Steps"])
     z_hit = b.sub(z_top, state["Tau"])
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
-    hgroup = march.ensure_height_group(spec.height_image, spec.wrap, spec.march.sampling == "EXACT")
-    normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
+    if spec.normal.source == "HEIGHT":
+        normal = _facet_normal(b, ray, H, state["GX"], state["GY"], cx, cy)
+    else:
+        hgroup = march.ensure_height_group(spec.height_image, spec.wrap, spec.march.sampling == "EXACT")
+        normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), 1.0)
