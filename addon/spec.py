@@ -82,11 +82,15 @@ class March:
     sampling: str = "EXACT"
     engine: str = "NODES"
     loop: str = None
+    #: PPDM: > 0 finishes the sphere trace with the exact cell traversal (at most this many
+    #: cells) instead of the bisection (core.sphere_trace ``finish_cells``); 0 = off.
+    finish_cells: int = 0
 
     def check(self):
         _count(self.steps, 1, MAX_STEPS, "steps")
         _count(self.min_steps, 1, MAX_STEPS, "min steps")
         _count(self.refine_steps, 0, MAX_REFINE_STEPS, "refine steps")
+        _count(self.finish_cells, 0, MAX_STEPS, "finish cells")
         _choice(self.sampling, SAMPLINGS, "sampling")
         _choice(self.engine, ENGINES, "engine")
         if self.loop is not None:
@@ -203,6 +207,8 @@ class MaterialSpec:
         self.march.check()
         self.shadow.check()
         self.normal.check()
+        if self.march.finish_cells and not row.uses("finish_cells"):
+            raise BumpKitError(f"{row.id} has no exact finish; set finish cells to 0")
         if self.shadow.on and not row.uses("shadow"):
             raise BumpKitError(f"{row.id} has no self-shadowing; set the shadow mode to NONE")
         if self.march.use_osl:

@@ -24,6 +24,7 @@ Options a row can use (the operator's and the panel's property names):
 steps           linear / sphere-tracing steps (POM: the maximum; EXACT: most cells a ray visits)
 min_steps       POM's steps at normal incidence
 refine_steps    bisection steps after the linear search (relief, PPDM)
+finish_cells    PPDM: the exact cell traversal below the sphere trace's stop (0 = off)
 shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
 wrap            repeat or clamp edges
@@ -105,7 +106,7 @@ TABLE = (
               PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, osl=3,
               osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
     Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
-              DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True,
+              DISTANCE, options=MARCH_OPTIONS | {"refine_steps", "finish_cells"}, marches=True,
               needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",
               node_builder="ppdm:ensure_ppdm_group"),
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",

@@ -202,11 +202,8 @@ def _safe_inverse(b, d):
     return b.div(b.sub(1.0, zero), b.add(d, zero)), b.mul(zero, 1e30)
 
 
-def _build(g, spec, cells_image, layout, loop):
-    steps = int(spec.march.steps)
-    march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"))
-    b, gi, go, H, m, ray, r = march.begin(g, spec)
-    o = gi.outputs
+def ray_consts(b, ray, r, H, m, layout):
+    """The cell steps' constants for the eye ray (CELL_CONSTS) and z_top."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     z_top, _ = march.z_range(b, H, m)
     top = b.separate(march.uv_at(b, ray.t0, r, z_top))
@@ -223,11 +220,55 @@ def _build(g, spec, cells_image, layout, loop):
               "PX": b.math("GREATER_THAN", dx, 0.0), "PY": b.math("GREATER_THAN", dy, 0.0),
               "SX": b.mul(b.math("SIGN", dx), NUDGE), "SY": b.mul(b.math("SIGN", dy), NUDGE),
               "ISD": isd, "SD": sd, "Ztop": z_top, "H": H, "m": m}
-    b.next_column()
+    return consts, z_top
+
+
+def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unrolled):
+    """Run the cell steps from descent ``tau_start``; returns the final state {Tau, Done, GX, GY}."""
     step = ensure_cell_step_group(cells_image, layout)
-    # H = 0: nothing to march (Done from the start).
-    init = {"Tau": 0.0, "Done": b.math("LESS_THAN", H, 1e-30), "GX": 0.0, "GY": 0.0}
-    state = march.run_loop(b, step, CELL_STATE, init, consts, o["Steps"], loop, steps, guard=o["Steps"])
+    init = {"Tau": tau_start, "Done": b.math("LESS_THAN", consts["H"], 1e-30), "GX": 0.0, "GY": 0.0}
+    return march.run_loop(b, step, CELL_STATE, init, consts, count_socket, loop, unrolled, guard=count_socket)
+
+
+def grid_z(b, cells_image, layout, uv, H, m):
+    """(g(uv) - m) H on the triangulated grid (core.exact.Grid.height) from one cell read."""
+    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+    s, t, _ = b.separate(uv)
+    x = b.sub(b.mul(s, cx), ox)
+    y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
+    i, j = b.math("FLOOR", x), b.math("FLOOR", y)
+    fx, fy = b.sub(x, i), b.sub(y, j)
+    g00, g10, g01, g11 = _read_cell(b, cells_image, layout, i, j)
+    upper = b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
+    gu = b.add(b.add(g00, b.mul(fx, b.sub(g10, g00))), b.mul(fy, b.sub(g01, g00)))
+    gl = b.add(b.add(g11, b.mul(b.sub(1.0, fx), b.sub(g01, g11))), b.mul(b.sub(1.0, fy), b.sub(g10, g11)))
+    return b.mul(b.sub(_select(b, upper, gl, gu), m), H)
+
+
+def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loop, unrolled):
+    """The exact finish after another march (core.exact.finish): restart at ``z_stop + back``
+    (``+ 4 back``, then z_top, where that point is inside the relief) and traverse the cells.
+    Returns the hit z."""
+    consts, z_top = ray_consts(b, ray, r, H, m, layout)
+    z0 = b.math("MINIMUM", b.add(z_stop, back), z_top)
+    for wider in (b.mul(back, 4.0), None):
+        inside = march.not_(b, b.math("GREATER_THAN", z0, grid_z(b, cells_image, layout,
+                                                                 march.uv_at(b, ray.t0, r, z0), H, m)))
+        wide = z_top if wider is None else b.math("MINIMUM", b.add(z_stop, wider), z_top)
+        z0 = _select(b, inside, z0, wide)
+    state = traverse(b, cells_image, layout, consts, b.sub(z_top, z0), count_socket, loop, unrolled)
+    return b.sub(z_top, state["Tau"])
+
+
+def _build(g, spec, cells_image, layout, loop):
+    steps = int(spec.march.steps)
+    march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"))
+    b, gi, go, H, m, ray, r = march.begin(g, spec)
+    o = gi.outputs
+    cx, cy = layout["per_uv"]
+    consts, z_top = ray_consts(b, ray, r, H, m, layout)
+    b.next_column()
+    state = traverse(b, cells_image, layout, consts, 0.0, o["Steps"], loop, steps)
     z_hit = b.sub(z_top, state["Tau"])
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()

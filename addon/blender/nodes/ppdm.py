@@ -57,7 +57,9 @@ CONE lives in ``cone.py``; the OSL version of PPDM is
 from ...core.constants import MAX_NAME_BYTES
 from ...core.distance import check_layout
 from ...core.errors import BumpKitError
+from ...core.sphere_trace import FINISH_BACK_SLICES
 from . import common, march
+from . import exact as exact_nodes
 from .common import TreeBuilder
 
 VERSION = 1
@@ -250,6 +252,8 @@ def group_name(spec, atlas_image, loop, filtering="GATHER"):
         tags.append(f"unrolled{spec.march.steps}+{spec.march.refine_steps}")
     tags += march.frame_tags(spec.normal, wrap)
     tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    if spec.march.finish_cells:
+        tags.append("finish" + (f"{spec.march.finish_cells}" if loop == "UNROLLED" else ""))
     tail = f"{march.image_tag(spec.height_image)} {{{atlas_image.name}}}"
     return fit_name(" ".join([f"BumpKit PPDM v{VERSION}"] + tags + [tail]))
 
@@ -267,7 +271,7 @@ def _filtering(atlas_image, filtering):
     return filtering
 
 
-def ensure_ppdm_group(spec, atlas_image, layout, filtering=None):
+def ensure_ppdm_group(spec, atlas_image, layout, filtering=None, cells=None):
     """Get or build the PPDM group of ``spec`` (technique PPDM).
 
     From the spec: ``height_image`` (normal from its slopes, shadow march);
@@ -283,8 +287,13 @@ def ensure_ppdm_group(spec, atlas_image, layout, filtering=None):
     ensure_distance_atlas makes it, else MANUAL), "GATHER" (2 Closest reads
     per step), "MANUAL" (8 Closest reads per step of a grey atlas) or
     "LINEAR" (2 Linear reads; exact in Cycles only). See :data:`FILTERINGS`.
+    ``cells``: ``(image, layout)`` of :func:`addon.io.distance_maps.ensure_exact_cells`, needed
+    with ``spec.march.finish_cells`` > 0: the exact finish (core.sphere_trace, ``finish_cells``)
+    replaces the bisection, and the group gains the input "Finish Cells".
     """
     check_layout(layout)
+    if spec.march.finish_cells and cells is None:
+        raise PPDMOptionError("the exact finish (finish cells > 0) needs the cell image of the height")
     try:
         loop = march.resolve_loop(spec.march.loop)
     except ValueError as exc:
@@ -299,7 +308,7 @@ def ensure_ppdm_group(spec, atlas_image, layout, filtering=None):
         raise PPDMOptionError(f"PPDM steps must be between 1 and {MAX_STEPS[filtering]} with {filtering} "
                               f"filtering (Cycles renders longer loops black), got {steps}")
     g = common.get_or_create(group_name(spec, atlas_image, loop, filtering), REVISION,
-                             lambda g: _build(g, spec, atlas_image, layout, loop, filtering))
+                             lambda g: _build(g, spec, atlas_image, layout, loop, filtering, cells))
     g["bumpkit_technique"] = "PPDM"
     g["bumpkit_loop"] = loop
     return g
@@ -324,7 +333,7 @@ def _refine(b, o, spec, loop, ray, r, hgroup, z_hit, slices):
     return march.lerp(b, ok, z_hit, b.mul(b.add(bs["zA"], bs["zB"]), 0.5))
 
 
-def _build(g, spec, atlas_image, layout, loop, filtering):
+def _build(g, spec, atlas_image, layout, loop, filtering, cells=None):
     m_ = spec.march
     march.add_inputs(g, steps=(m_.steps, MAX_STEPS[filtering], "Sphere-tracing steps; keep unlinked for Cycles"),
                      refine_steps=(m_.refine_steps,
@@ -347,7 +356,14 @@ def _build(g, spec, atlas_image, layout, loop, filtering):
     b.next_column()
     # Exact reads as every other read here (Eevee mipmaps Linear ones).
     hgroup = ensure_exact_height_group(spec.height_image, spec.wrap)
-    z_hit = _refine(b, o, spec, loop, ray, r, hgroup, state["Z"], d)
+    if m_.finish_cells:
+        common.add_socket(g, "Finish Cells", "INPUT", "INT", m_.finish_cells, 1, exact_nodes.MAX_CELLS,
+                          description="Most cells of the exact finish below the trace; keep unlinked for Cycles")
+        back = b.mul(H, FINISH_BACK_SLICES / d)
+        z_hit = exact_nodes.finish(b, cells[0], cells[1], ray, r, H, m, state["Z"], back, o["Finish Cells"], loop,
+                                   m_.finish_cells)
+    else:
+        z_hit = _refine(b, o, spec, loop, ray, r, hgroup, state["Z"], d)
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
