@@ -85,12 +85,18 @@ class March:
     #: PPDM: > 0 finishes the sphere trace with the exact cell traversal (at most this many
     #: cells) instead of the bisection (core.sphere_trace ``finish_cells``); 0 = off.
     finish_cells: int = 0
+    #: RELIEF, POM: > 0 makes each ray's step count follow the texture, one step per
+    #: ``step_texels`` texels crossed, capped by ``steps`` (core.raymarch.texel_steps); 0 = off.
+    step_texels: float = 0.0
 
     def check(self):
         _count(self.steps, 1, MAX_STEPS, "steps")
         _count(self.min_steps, 1, MAX_STEPS, "min steps")
         _count(self.refine_steps, 0, MAX_REFINE_STEPS, "refine steps")
         _count(self.finish_cells, 0, MAX_STEPS, "finish cells")
+        _finite(self.step_texels, "step texels")
+        if self.step_texels < 0.0:
+            raise BumpKitError(f"step texels must be 0 (off) or above, got {self.step_texels!r}")
         _choice(self.sampling, SAMPLINGS, "sampling")
         _choice(self.engine, ENGINES, "engine")
         if self.loop is not None:
@@ -207,6 +213,10 @@ class MaterialSpec:
         self.march.check()
         self.shadow.check()
         self.normal.check()
+        if self.march.step_texels and not row.uses("step_texels"):
+            raise BumpKitError(f"{row.id} has no steps that follow the texture; set step texels to 0")
+        if self.march.use_osl and self.march.finish_cells:
+            raise BumpKitError("the exact finish of PPDM runs in the node groups; use engine NODES or finish cells 0")
         if self.march.finish_cells and not row.uses("finish_cells"):
             raise BumpKitError(f"{row.id} has no exact finish; set finish cells to 0")
         if self.shadow.on and not row.uses("shadow"):

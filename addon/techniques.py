@@ -24,6 +24,7 @@ Options a row can use (the operator's and the panel's property names):
 steps           linear / sphere-tracing steps (POM: the maximum; EXACT: most cells a ray visits)
 min_steps       POM's steps at normal incidence
 refine_steps    bisection steps after the linear search (relief, PPDM)
+step_texels     RELIEF, POM: steps that follow the texture (texels per step, 0 = off)
 finish_cells    PPDM: the exact cell traversal below the sphere trace's stop (0 = off)
 shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
@@ -99,11 +100,11 @@ TABLE = (
               PARALLAX, options=MARCH_OPTIONS - {"steps"}, marches=True, osl=1, osl_shader="bumpkit_parallax",
               reference="raymarch:parallax_limited", node_builder="parallax:ensure_parallax_group"),
     Technique("RELIEF", "Relief Mapping", "Policarpo et al. 2005: linear search, then binary refinement",
-              PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, osl=2,
+              PARALLAX, options=MARCH_OPTIONS | {"refine_steps", "step_texels"}, marches=True, osl=2,
               osl_shader="bumpkit_parallax", reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
     Technique("POM", "Parallax Occlusion",
               "Tatarchuk 2006: linear search with view-dependent steps, then interpolation",
-              PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, osl=3,
+              PARALLAX, options=MARCH_OPTIONS | {"min_steps", "step_texels"}, marches=True, osl=3,
               osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
     Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
               DISTANCE, options=MARCH_OPTIONS | {"refine_steps", "finish_cells"}, marches=True,

@@ -422,8 +422,6 @@ def _distance_node(m, spec, uv, mesh, uv_map):
     full_precision(atlas)
     m.mat["bumpkit_atlas"] = atlas.name
     if spec.march.use_osl:
-        if spec.march.finish_cells:
-            raise BumpKitError("the exact finish of PPDM runs in the node groups; use engine NODES or finish cells 0")
         node = osl.add_ppdm_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)), atlas,
                                         layout, uv_socket=uv)
         return node, size
@@ -451,7 +449,7 @@ def _set_march_inputs(node, spec, size):
     values = {"Height Scale": float(spec.height_scale), "Midlevel": float(spec.midlevel),
               "Steps": spec.march.steps, "Min Steps": spec.march.min_steps,
               "Refine Steps": spec.march.refine_steps, "UV Size": (size[0], size[1], 0.0),
-              "Finish Cells": spec.march.finish_cells,
+              "Finish Cells": spec.march.finish_cells, "Step Texels": float(spec.march.step_texels),
               "Shadow Steps": spec.shadow.steps, "Light Direction": tuple(spec.shadow.direction),
               "Shadow Softness": float(spec.shadow.softness)}
     for key, value in values.items():

@@ -226,6 +226,7 @@ def add_parallax_script_node(tree, spec, *, height_file=None, uv_socket=None, sc
     _set_common_inputs(node, spec, height_file)
     node.inputs["Technique"].default_value = TECHNIQUE_CODES[spec.technique]
     node.inputs["Min Steps"].default_value = int(spec.march.min_steps)
+    node.inputs["Step Texels"].default_value = float(spec.march.step_texels)
     node.inputs["Wrap"].default_value = WRAP_CODES[spec.wrap]
     link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
     return node

@@ -208,6 +208,8 @@ def group_name(spec, loop=None):
         tags.append(f"unrolled{m.steps}" + (f"+{m.refine_steps}" if spec.row.uses("refine_steps") else ""))
     tags += march.frame_tags(spec.normal, spec.wrap, exact=(m.sampling == "EXACT"))
     tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    if m.step_texels:
+        tags.append("texels")
     # Fitted to 63 bytes (Blender 4.x) stably: get-or-create finds it again.
     return march.tagged_name(f"BumpKit {spec.technique} v{VERSION}", tags, march.image_tag(spec.height_image))
 
@@ -235,12 +237,27 @@ def ensure_parallax_group(spec):
     return g
 
 
+def _texel_steps(b, o, spec, ray):
+    """Steps that follow the texture (core.raymarch.texel_steps): one per Step Texels texels that the
+    ray crosses over the depth H along its longer axis, between 1 (RELIEF) or Min Steps (POM) and
+    Steps. In Cycles the loop still runs Steps times; the linear step masks those past the count."""
+    w, h = spec.height_image.size
+    H = o["Height Scale"]
+    crossed = b.math("MAXIMUM", b.mul(b.math("ABSOLUTE", ray.rs), b.mul(H, float(max(w, 1)))),
+                     b.mul(b.math("ABSOLUTE", ray.rt), b.mul(H, float(max(h, 1)))))
+    n = b.math("CEIL", b.sub(b.div(crossed, o["Step Texels"]), 1e-6))
+    low = o["Min Steps"] if spec.technique == "POM" else 1.0
+    return b.math("MINIMUM", b.math("MAXIMUM", n, b.math("MAXIMUM", low, 1.0)), o["Steps"])
+
+
 def _linear_search(b, o, spec, loop, ray, r, z_top, z_bottom, exact):
     """RELIEF / POM: the linear search (sample 0 outside the loop, 1..Steps inside); returns its state."""
     image, m = spec.height_image, spec.march
     H, mid = o["Height Scale"], o["Midlevel"]
     t0 = ray.t0
-    if spec.technique == "RELIEF":
+    if m.step_texels:
+        n_steps = _texel_steps(b, o, spec, ray)
+    elif spec.technique == "RELIEF":
         n_steps = o["Steps"]
     else:
         cos_t = b.math("ABSOLUTE", b.dot(ray.e_obj, ray.N))
@@ -295,6 +312,9 @@ def _build(g, spec, loop):
                      min_steps=m.min_steps if t.uses("min_steps") else None,
                      refine_steps=(m.refine_steps, "Bisection steps") if t.uses("refine_steps") else None,
                      shadow=spec.shadow if spec.shadow.on else None)
+    if m.step_texels:
+        common.add_socket(g, "Step Texels", "INPUT", "FLOAT", float(m.step_texels), 1e-3,
+                          description="Texels per step: the step count follows the texture, capped by Steps")
     exact = m.sampling == "EXACT"
     image = spec.height_image
     b, gi, go, H, mid, ray, r = march.begin(g, spec)
