@@ -75,6 +75,12 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     steps: bpy.props.IntProperty(name="Steps", default=32, min=1, max=1024, description="Linear steps (POM: maximum)")
     min_steps: bpy.props.IntProperty(name="Min Steps", default=8, min=1, max=1024, description="POM: steps at normal incidence")
     refine_steps: bpy.props.IntProperty(name="Refine Steps", default=6, min=0, max=64, description="Relief, PPDM: bisection steps")
+    finish_cells: bpy.props.IntProperty(
+        name="Exact Finish Cells", default=0, min=0, max=1024,
+        description="PPDM: finish the sphere trace on the Displace surface's triangles, at most this many cells (0: off)")
+    step_texels: bpy.props.FloatProperty(
+        name="Texels per Step", default=0.0, min=0.0, soft_max=8.0,
+        description="Relief, POM: step count follows the texels the ray crosses, capped by Steps (0: off)")
     shadow: bpy.props.EnumProperty(name="Self-Shadowing", items=SHADOWS, default="NONE")
     shadow_steps: bpy.props.IntProperty(name="Shadow Steps", default=16, min=1, max=1024)
     shadow_softness: bpy.props.FloatProperty(name="Shadow Softness", default=0.1, min=1e-4, max=10.0)
@@ -131,7 +137,9 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel, color_image=color,
             wrap=self.wrap,
             march=March(steps=self.steps, min_steps=self.min_steps, refine_steps=self.refine_steps,
-                        sampling=self.sampling, engine="OSL" if use_osl else "NODES"),
+                        sampling=self.sampling, engine="OSL" if use_osl else "NODES",
+                        finish_cells=self.finish_cells if row.uses("finish_cells") and not use_osl else 0,
+                        step_texels=self.step_texels if row.uses("step_texels") else 0.0),
             # Options the technique does not use stay at their defaults (the dialog hides them).
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
                           direction=tuple(self.light_direction), light=light),
@@ -157,7 +165,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         for option in ("normal_image", "hybrid_image"):
             if row.uses(option):
                 layout.prop_search(self, option, bpy.data, "images")
-        for option in ("steps", "min_steps", "refine_steps"):
+        for option in ("steps", "min_steps", "refine_steps", "finish_cells", "step_texels"):
             if row.uses(option):
                 layout.prop(self, option)
         if row.uses("shadow"):

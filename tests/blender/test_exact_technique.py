@@ -66,3 +66,17 @@ def test_compare_renders_exact(clean_blender, tmp_path):
     assert {"exact", "pom", "displace"} <= set(rows)
     print({k: (r["psnr"], r.get("psnr_inside")) for k, r in rows.items()})
     assert float(rows["exact"]["psnr"]) > float(rows["pom"]["psnr"]) - 0.5
+
+
+def test_operator_passes_finish_cells_and_step_texels(clean_blender, tmp_path):
+    obj = _plane()
+    img, _ = ph.height_image(terraces(16, 4).astype(np.float32), tmp_path)
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="PPDM", height_scale=H, steps=8,
+                                          finish_cells=10) == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).inputs["Finish Cells"].default_value == 10
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="POM", height_scale=H,
+                                          step_texels=0.5) == {"FINISHED"}
+    assert materials.parallax_node(obj.active_material).inputs["Step Texels"].default_value == pytest.approx(0.5)
+    # options a technique does not use stay off
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="CONE", height_scale=H,
+                                          step_texels=0.5, finish_cells=3) == {"FINISHED"}
