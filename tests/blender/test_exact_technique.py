@@ -80,3 +80,33 @@ def test_operator_passes_finish_cells_and_step_texels(clean_blender, tmp_path):
     # options a technique does not use stay off
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="CONE", height_scale=H,
                                           step_texels=0.5, finish_cells=3) == {"FINISHED"}
+
+
+def test_lit_material_with_many_cells_compiles_in_cycles(clean_blender, tmp_path):
+    """The whole lit material (colour, facet normal, BSDF) with 96 cells fits Cycles' SVM stack:
+    a shader that does not renders black or pink; here it renders like POM under the same sun."""
+    sc = ph.build_plane_scene(35.0, resolution=(32, 32))
+    img, _ = ph.height_image(scanned(32, 2).astype(np.float32), tmp_path)
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sc.scene.collection.objects.link(sun)
+    sc.scene.render.engine = "CYCLES"
+    sc.scene.cycles.samples = 4
+    sc.scene.render.image_settings.file_format = "OPEN_EXR"
+    shots = {}
+    for tech, steps in (("POM", 64), ("EXACT", 96)):
+        sc.plane.data.materials.clear()
+        materials.build_material(sc.plane, materials_spec(tech, img, steps))
+        sc.scene.render.filepath = str(tmp_path / f"{tech}.exr")
+        bpy.ops.render.render(write_still=True)
+        shots[tech] = imageio.read_image(str(tmp_path / f"{tech}.exr")).pixels[..., :3]
+    on = shots["POM"].sum(axis=-1) > 0.05
+    assert on.mean() > 0.3
+    diff = np.abs(shots["EXACT"] - shots["POM"])[on]
+    print("lit EXACT vs POM mean abs diff %.4f" % diff.mean())
+    assert diff.mean() < 0.05
+
+
+def materials_spec(tech, img, steps):
+    from addon.spec import March, MaterialSpec
+
+    return MaterialSpec(tech, img, height_scale=H, march=March(steps=steps, min_steps=16))

@@ -45,11 +45,11 @@ from . import common, march
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 2
+REVISION = 3
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 
-CELL_STATE = ("Tau", "Done", "GX", "GY")
+CELL_STATE = ("Tau", "Done")
 CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY", "ISD", "SD",
                "Ztop", "H", "m")
 
@@ -115,8 +115,12 @@ def _cell_hit(b, o, g, fx0, fy0, lo, hi):
 
 
 def ensure_cell_step_group(cells_image, layout):
-    """One DDA step: state Tau (descent), Done (0/1), GX, GY (the hit triangle's slopes in grid
-    units); constants CELL_CONSTS (see _build)."""
+    """One DDA step: state Tau (descent), Done (0/1); constants CELL_CONSTS (see _build).
+
+    Only Tau and Done are carried: Cycles computes, sweep by sweep, every node whose inputs are
+    ready, so a value that the next step does not need (the hit triangle's slopes, carried as
+    state) keeps each step's cell read alive and overflows the SVM stack past ~16 steps
+    (measured, bpy 5.0.1); the slopes are read once after the loop instead (:func:`facet_normal`)."""
     name = common.fit_name(f"BumpKit EXACT Cell Step v{VERSION} {{{cells_image.name}}}")
 
     def build(g):
@@ -141,17 +145,8 @@ def ensure_cell_step_group(cells_image, layout):
         onward = b.math("MAXIMUM", leave, b.madd(o["H"], 1e-7, tau))
         nxt = _select(b, o["Done"], _select(b, hit, onward, th), tau)
         done = b.math("MAXIMUM", b.math("MAXIMUM", o["Done"], hit), b.math("GREATER_THAN", leave, b.sub(o["H"], 1e-30)))
-        # The hit triangle's slopes in grid units (core.exact.facet_slopes), kept from the first hit.
-        fx, fy = b.madd(th, o["DX"], b.sub(o["XL"], i)), b.madd(th, o["DY"], b.sub(o["YL"], j))
-        upper = b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
-        g00, g10, g01, g11 = g4
-        gx = _select(b, upper, b.sub(g11, g01), b.sub(g10, g00))
-        gy = _select(b, upper, b.sub(g11, g10), b.sub(g01, g00))
-        new = b.mul(hit, march.not_(b, o["Done"]))
         b.link(b.math("MINIMUM", nxt, o["H"]), go.inputs["Tau"])
         b.link(done, go.inputs["Done"])
-        b.link(_select(b, new, o["GX"], gx), go.inputs["GX"])
-        b.link(_select(b, new, o["GY"], gy), go.inputs["GY"])
 
     return common.get_or_create(name, REVISION, build)
 
@@ -186,9 +181,19 @@ def ensure_exact_group(spec, cells_image, layout):
     return g
 
 
-def _facet_normal(b, ray, H, gx, gy, cx, cy):
-    """World-space face normal of the hit triangle: (S + H g_s N) x (T + H g_t N) turned toward N,
-    with g_s = cx gx, g_t = -cy gy (core.exact.facet_slopes); the Displace plane's flat shading."""
+def facet_normal(b, cells_image, layout, consts, tau, ray, H):
+    """World-space face normal of the triangle hit at descent ``tau``: (S + H g_s N) x (T + H g_t N)
+    turned toward N, g_s = cx gx, g_t = -cy gy (core.exact.facet_slopes); the Displace plane's flat
+    shading. One cell read at the hit, pushed NUDGE back along the ray into the cell it was found in."""
+    (cx, cy) = layout["per_uv"]
+    o = consts
+    x = b.sub(b.madd(tau, o["DX"], o["XL"]), o["SX"])
+    y = b.sub(b.madd(tau, o["DY"], o["YL"]), o["SY"])
+    i, j = b.math("FLOOR", x), b.math("FLOOR", y)
+    g00, g10, g01, g11 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
+    upper = b.math("LESS_THAN", b.add(b.sub(x, i), b.sub(y, j)), 1.0 + 1e-7)
+    gx = _select(b, upper, b.sub(g11, g01), b.sub(g10, g00))
+    gy = _select(b, upper, b.sub(g11, g10), b.sub(g01, g00))
     du = b.vadd(ray.S, b.vscale(ray.N, b.mul(H, b.mul(gx, cx))))
     dv = b.vadd(ray.T, b.vscale(ray.N, b.mul(H, b.mul(gy, -cy))))
     n = b.cross(du, dv)
@@ -226,7 +231,7 @@ def ray_consts(b, ray, r, H, m, layout):
 def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unrolled):
     """Run the cell steps from descent ``tau_start``; returns the final state {Tau, Done, GX, GY}."""
     step = ensure_cell_step_group(cells_image, layout)
-    init = {"Tau": tau_start, "Done": b.math("LESS_THAN", consts["H"], 1e-30), "GX": 0.0, "GY": 0.0}
+    init = {"Tau": tau_start, "Done": b.math("LESS_THAN", consts["H"], 1e-30)}
     return march.run_loop(b, step, CELL_STATE, init, consts, count_socket, loop, unrolled, guard=count_socket)
 
 
@@ -265,7 +270,6 @@ def _build(g, spec, cells_image, layout, loop):
     march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"))
     b, gi, go, H, m, ray, r = march.begin(g, spec)
     o = gi.outputs
-    cx, cy = layout["per_uv"]
     consts, z_top = ray_consts(b, ray, r, H, m, layout)
     b.next_column()
     state = traverse(b, cells_image, layout, consts, 0.0, o["Steps"], loop, steps)
@@ -273,7 +277,7 @@ def _build(g, spec, cells_image, layout, loop):
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     if spec.normal.source == "HEIGHT":
-        normal = _facet_normal(b, ray, H, state["GX"], state["GY"], cx, cy)
+        normal = facet_normal(b, cells_image, layout, consts, state["Tau"], ray, H)
     else:
         hgroup = march.ensure_height_group(spec.height_image, spec.wrap, spec.march.sampling == "EXACT")
         normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
