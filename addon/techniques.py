@@ -21,9 +21,11 @@ the comparison, the Add menu and the demo read the row.
 
 Options a row can use (the operator's and the panel's property names):
 
-steps           linear / sphere-tracing steps (POM: the maximum)
+steps           linear / sphere-tracing steps (POM: the maximum; EXACT: most cells a ray visits)
 min_steps       POM's steps at normal incidence
 refine_steps    bisection steps after the linear search (relief, PPDM)
+step_texels     RELIEF, POM: steps that follow the texture (texels per step, 0 = off)
+finish_cells    PPDM: the exact cell traversal below the sphere trace's stop (0 = off)
 shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
 wrap            repeat or clamp edges
@@ -58,6 +60,7 @@ class Technique:
     marches: bool = False            # shifts the UV by a ray march (parallax family and beyond)
     needs_distance_map: bool = False  # needs a baked distance atlas (PPDM)
     needs_cone_map: bool = False     # needs a baked cone map (CONE)
+    needs_exact_cells: bool = False  # needs a baked cell image (EXACT)
     osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
     osl_shader: str = ""             # shaders/<name>.osl
     reference: str = ""              # numpy reference, "module:function" under addon.core
@@ -100,19 +103,24 @@ TABLE = (
               PARALLAX, options=MARCH_OPTIONS - {"steps"}, marches=True, osl=1, osl_shader="bumpkit_parallax",
               reference="raymarch:parallax_limited", node_builder="parallax:ensure_parallax_group"),
     Technique("RELIEF", "Relief Mapping", "Policarpo et al. 2005: linear search, then binary refinement",
-              PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, osl=2,
+              PARALLAX, options=MARCH_OPTIONS | {"refine_steps", "step_texels"}, marches=True, osl=2,
               osl_shader="bumpkit_parallax", reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
     Technique("POM", "Parallax Occlusion",
               "Tatarchuk 2006: linear search with view-dependent steps, then interpolation",
-              PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, osl=3,
+              PARALLAX, options=MARCH_OPTIONS | {"min_steps", "step_texels"}, marches=True, osl=3,
               osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
     Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
-              DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True,
+              DISTANCE, options=MARCH_OPTIONS | {"refine_steps", "finish_cells"}, marches=True,
               needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",
               node_builder="ppdm:ensure_ppdm_group"),
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
               DISTANCE, options=MARCH_OPTIONS - {"shadow", "engine", "normal_image"}, marches=True,
               needs_cone_map=True, reference="sphere_trace:cone_step", node_builder="cone:ensure_cone_group"),
+    Technique("EXACT", "Exact (Texel Grid)",
+              "Cell-by-cell traversal with an exact hit on the Displace modifier's triangles (Amanatides and Woo "
+              "1987; Tevs et al. 2008 maximum mipmaps in OSL)",
+              DISTANCE, options=MARCH_OPTIONS - {"shadow"}, marches=True, needs_exact_cells=True, osl=0,
+              osl_shader="bumpkit_exact", reference="exact:exact", node_builder="exact:ensure_exact_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",
               GEOMETRY, add_menu=False, compared=False),

@@ -35,7 +35,7 @@ CONE_RADIUS = 32
 #: Prefix of every datablock name BumpKit makes (node groups, materials, images).
 NAME_PREFIX = "BumpKit "
 
-#: The texel-exact marcher's OSL shader (float32): a point on a cell boundary is
+#: The texel-exact marchers in float32 (the OSL shader and the EXACT node group): a point on a cell boundary is
 #: nudged this far (in cells) along the ray to pick the cell it enters; the
 #: numpy reference (float64) uses 1e-9.
 CELL_NUDGE_F32 = 2e-4

@@ -493,3 +493,38 @@ def unpack_pyramid(image, layout):
         out.append(image[row:row + rows, vc:vc + cols].copy())
         row += rows
     return grid, out
+
+
+def gather_cells(grid):
+    """A grid's cells as one RGBA image for the node groups, one texel read per cell.
+
+    Texel ``(row b, col a)`` (file order) holds ``(g00, g10, g01, g11)`` of
+    cell ``(i, j)`` (vertex heights as in the module docstring). Repeat:
+    ``a = i mod cols``, ``b = j mod rows`` (the period). Clamp: cells
+    ``i = -1 .. cols - 1`` at ``a = i + 1`` (likewise ``b``); cells further
+    out equal the nearest stored one (their vertices clamp to the edge), so a
+    reader clamps ``i`` to ``[-1, cols - 1]``. Returns float32 (rows', cols', 4).
+    """
+    rows, cols = grid.vertices.shape
+    first = 0 if grid.wrap == "repeat" else -1
+    i, j = np.meshgrid(np.arange(first, cols), np.arange(first, rows))
+    quads = [grid.vertex(i, j), grid.vertex(i + 1, j), grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)]
+    return np.stack(quads, axis=-1).astype(np.float32)
+
+
+def facet_slopes(grid, s, t):
+    """``(dg/ds, dg/dt)`` of the triangle holding ``(s, t)`` (arrays): the flat-shaded facet's slopes.
+
+    The shading normal of a hit is then ``(S + H g_s N) x (T + H g_t N)``
+    (object space), the face normal of the Displace plane's triangle.
+    """
+    x, y = grid.to_grid(s, t)
+    i = np.floor(x).astype(np.int64)
+    j = np.floor(y).astype(np.int64)
+    g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
+    g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
+    upper = (x - i) + (y - j) <= 1.0
+    gx = np.where(upper, g10 - g00, g11 - g01)
+    gy = np.where(upper, g01 - g00, g11 - g10)
+    cx, cy = grid.per_uv
+    return cx * gx, -cy * gy
