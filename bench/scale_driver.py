@@ -40,6 +40,8 @@ from addon.blender import materials  # noqa: E402
 from addon.blender.images import load_image  # noqa: E402
 from addon.io.distance_maps import ensure_cone_map, ensure_distance_atlas  # noqa: E402
 from addon.io.imageio import write_image  # noqa: E402
+from addon.blender import osl  # noqa: E402
+from addon.spec import March, MaterialSpec  # noqa: E402
 
 GEOMETRY = "DISPLACE_MODIFIER"
 HEIGHT_NAME = "bench_height"
@@ -117,19 +119,30 @@ def displace_levels(size, tiling):
 
 
 def build_object(cfg, plane, image):
-    """The one object to render: (object, material). Every builder call of the benchmarks is here."""
+    """The one object to render: (object, material). Every builder call of the benchmarks is here.
+
+    ``cfg['march_engine']`` (default the spec's) is the March engine: NODES, OSL or AUTO;
+    OSL switches the scene to Cycles' OSL shading system on the CPU first.
+    """
     technique = cfg["technique"]
     height_scale, midlevel = float(cfg["height_scale"]), float(cfg["midlevel"])
     if technique == GEOMETRY:
         obj = materials.add_displace_copy(plane, image, height_scale=height_scale, midlevel=midlevel,
                                           subdivisions=displace_levels(image.size[0], cfg["tiling"]))
-        mat = materials.build_material(obj, "FLAT", image, height_scale=height_scale, midlevel=midlevel)
+        mat = materials.build_material(obj, MaterialSpec("FLAT", image, height_scale=height_scale,
+                                                         midlevel=midlevel))
         plane.hide_render = True
         return obj, mat
-    mat = materials.build_material(plane, technique, image, height_scale=height_scale, midlevel=midlevel,
-                                   steps=int(cfg["steps"]), min_steps=int(cfg["min_steps"]),
-                                   refine_steps=int(cfg["refine_steps"]))
-    return plane, mat
+    row = techniques.get(technique)
+    engine = cfg.get("march_engine") or March().engine
+    if not row.uses("engine"):
+        engine = "NODES"
+    if cfg.get("scene_osl"):
+        osl.enable_osl(bpy.context.scene)
+    march = March(steps=int(cfg["steps"]), min_steps=int(cfg["min_steps"]),
+                  refine_steps=int(cfg["refine_steps"]), engine=engine)
+    spec = MaterialSpec(technique, image, height_scale=height_scale, midlevel=midlevel, march=march)
+    return plane, materials.build_material(plane, spec)
 
 
 def _images_of(tree, seen):
