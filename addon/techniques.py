@@ -28,7 +28,8 @@ shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
 wrap            repeat or clamp edges
 sampling        exact (Eevee) or linear height reads
-engine          node groups or OSL
+engine          node groups, OSL or automatic (``osl_faster`` rows use OSL
+                in scenes that render with Cycles' OSL on the CPU)
 normal_image    a tangent-space normal map for shading
 hybrid_image    a hybrid normal + height map for shading
 """
@@ -59,6 +60,7 @@ class Technique:
     needs_cone_map: bool = False     # needs a baked cone map (CONE)
     osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
     osl_shader: str = ""             # shaders/<name>.osl
+    osl_faster: bool = False         # its OSL branch measured faster than its node groups on the CPU
     reference: str = ""              # numpy reference, "module:function" under addon.core
     node_builder: str = ""           # node group builder, "module:function" under addon.blender.nodes
     add_menu: bool = True            # offered in the Shader Editor's Add > BumpKit menu
@@ -98,11 +100,11 @@ TABLE = (
               reference="raymarch:parallax_limited", node_builder="parallax:ensure_parallax_group"),
     Technique("RELIEF", "Relief Mapping", "Policarpo et al. 2005: linear search, then binary refinement",
               PARALLAX, options=MARCH_OPTIONS | {"refine_steps"}, marches=True, osl=2,
-              osl_shader="bumpkit_parallax", reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
+              osl_shader="bumpkit_parallax", osl_faster=True, reference="raymarch:relief", node_builder="parallax:ensure_parallax_group"),
     Technique("POM", "Parallax Occlusion",
               "Tatarchuk 2006: linear search with view-dependent steps, then interpolation",
               PARALLAX, options=MARCH_OPTIONS | {"min_steps"}, marches=True, osl=3,
-              osl_shader="bumpkit_parallax", reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
+              osl_shader="bumpkit_parallax", osl_faster=True, reference="raymarch:pom", node_builder="parallax:ensure_parallax_group"),
     Technique("PPDM", "Distance-Map Displacement", "Donnelly 2005: sphere tracing through a baked distance volume",
               DISTANCE, options=MARCH_OPTIONS | {"refine_steps"}, marches=True,
               needs_distance_map=True, osl=0, osl_shader="bumpkit_ppdm", reference="sphere_trace:sphere_trace",

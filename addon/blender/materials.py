@@ -11,7 +11,7 @@ its parts and their defaults:
                  color_image=None, wrap="REPEAT", march=March(), shadow=Shadow(),
                  normal=NormalSource(), name=None, assign=True)
     March(steps=32, min_steps=8, refine_steps=6, sampling="EXACT",
-          engine="NODES" | "OSL", loop=None | "REPEAT" | "UNROLLED")
+          engine="NODES" | "OSL" | "AUTO", loop=None | "REPEAT" | "UNROLLED")
     Shadow(mode="NONE" | "HARD" | "SOFT", steps=16, softness=0.1,
            direction=(0, 0, 1), light=None)        # light: a light object
     NormalSource(normal_image=None, hybrid_image=None, hybrid_channel=None,
@@ -40,6 +40,16 @@ CONE              ``march=March(steps=, sampling=)``, ``wrap``, tangent source;
 DISPLACE_MODIFIER :func:`add_displace_copy` (a subdivided copy of the object
                   with Blender's Displace modifier) carrying a FLAT material;
                   the copy's name is in ``material["bumpkit_displace_object"]``
+
+Engines: a marching material has one technique node per Material Output
+target (``engines.engine_specs``): Cycles' output samples heights with one
+Linear read (exact there; EXACT's four Closest reads cost Cycles about 2x)
+or runs the OSL script; Eevee's output keeps the exact reads, always with
+node groups (Eevee cannot run OSL). ``March(engine="AUTO")`` takes OSL for
+Cycles only where the row says it is faster on the CPU (RELIEF, POM) and the
+scene already renders with Cycles' OSL on the CPU (``engines.auto_engine``);
+it never switches the scene. The engine built is ``material["bumpkit_engine"]``.
+:func:`parallax_node` ``(material, engine)`` finds the node an engine renders.
 
 The dispatcher checks the spec, the object and the height image (every
 technique refuses a height image with NaN or infinite pixels), fills in what
@@ -79,7 +89,7 @@ from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGE
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas
 from ..spec import March, NormalSource, Shadow
-from . import compat, osl
+from . import compat, engines, osl
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import parallax as px
@@ -297,7 +307,10 @@ def _resolve(obj, spec):
         normal = replace(normal, hybrid_channel=channel)
     if shadow.light is not None:
         shadow = replace(shadow, direction=light_direction_of(shadow.light, obj), light=None)
-    return spec.with_(normal=normal, shadow=shadow)
+    march = spec.march
+    if march.engine == "AUTO":
+        march = replace(march, engine=engines.auto_engine(spec, bpy.context.scene))
+    return spec.with_(normal=normal, shadow=shadow, march=march)
 
 
 def build_material(obj, spec):
@@ -433,19 +446,21 @@ def _set_march_inputs(node, spec, size):
             sock.default_value = value
 
 
-def _surface_chains(m, spec, node, color):
+def _surface_chains(m, spec, nodes, color):
     """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
 
-    One surface chain per engine where they need different colour reads: the
-    marched UV jumps between neighbouring pixels, so Eevee's mipmapped Linear
-    read picks a coarse level there (grey speckles along every step edge) and
-    needs the exact bilinear read; Cycles' Linear read has no mipmaps, and for
-    an sRGB image it differs from a mix of decoded Closest reads, so Cycles
-    keeps it. Each engine compiles only its own output.
+    ``nodes``: ``{target: technique node}`` (``engine_specs``' targets). One
+    surface chain per Material Output target (ALL, or CYCLES and EEVEE). The
+    colour read differs per engine too: the marched UV jumps between
+    neighbouring pixels, so Eevee's mipmapped Linear read picks a coarse level
+    there (grey speckles along every step edge) and needs the exact bilinear
+    read; Cycles' Linear read has no mipmaps, and for an sRGB image it differs
+    from a mix of decoded Closest reads, so Cycles keeps it. Each engine
+    compiles only its own output.
     """
     exact = spec.march.sampling == "EXACT"
-    chains = [("ALL" if not exact else "CYCLES", m.bsdf, m.out)]
-    if exact:
+    chains = [(target, m.bsdf, m.out) for target in nodes if target != "EEVEE"]
+    if "EEVEE" in nodes:
         m.out.target = "CYCLES"
         bsdf_e = m.node("ShaderNodeBsdfPrincipled", (300, -500))
         out_e = m.node("ShaderNodeOutputMaterial", (600, -500))
@@ -453,7 +468,8 @@ def _surface_chains(m, spec, node, color):
         m.link(bsdf_e.outputs["BSDF"], out_e.inputs["Surface"])
         chains.append(("EEVEE", bsdf_e, out_e))
     for target, bsdf, out in chains:
-        if target == "EEVEE":
+        node = nodes[target]
+        if target == "EEVEE" and exact:
             base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
                                                      mode="EXACT", channel="COLOR")
         else:
@@ -479,17 +495,23 @@ def _surface_chains(m, spec, node, color):
 
 
 def _marching(make_node):
-    """A builder for a marching family from its node maker."""
+    """A builder for a marching family from its node maker: one technique node per engine target."""
     def build(m, obj, spec):
         mesh = obj.data
         uv_map, uv = _uv_node(m, mesh)
-        node, size = make_node(m, spec, uv, mesh, uv_map)
-        node.label = f"BumpKit {spec.technique}"
-        _set_march_inputs(node, spec, size)
-        m.link(uv, node.inputs["UV"])
+        nodes = {}
+        for k, (target, tspec) in enumerate(engines.engine_specs(spec)):
+            node, size = make_node(m, tspec, uv, mesh, uv_map)
+            node.label = f"BumpKit {spec.technique}" + (engines.EEVEE_LABEL if target == "EEVEE" else "")
+            node.location = (-500, -600 * k)
+            _set_march_inputs(node, tspec, size)
+            m.link(uv, node.inputs["UV"])
+            nodes[target] = node
+            if target != "EEVEE":
+                m.mat["bumpkit_uv_size"] = size
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
-        _surface_chains(m, spec, node, color)
-        m.mat["bumpkit_uv_size"] = size
+        _surface_chains(m, spec, nodes, color)
+        m.mat["bumpkit_engine"] = spec.march.engine
     build.__doc__ = make_node.__doc__
     return _building(build)
 
@@ -502,12 +524,14 @@ _FAMILIES = {
 }
 
 
-def parallax_node(material):
-    """The BumpKit technique node (group or script) of a material built here, or None."""
-    for node in material.node_tree.nodes:
-        if node.label.startswith("BumpKit "):
+def parallax_node(material, engine="CYCLES"):
+    """The BumpKit technique node (group or script) of a material built here that ``engine``
+    ("CYCLES" or "EEVEE") renders, or None. Materials with one node serve both engines with it."""
+    found = [n for n in material.node_tree.nodes if n.label.startswith("BumpKit ")]
+    for node in found:
+        if node.label.endswith(engines.EEVEE_LABEL) == (engine == "EEVEE"):
             return node
-    return None
+    return found[0] if found else None
 
 
 # ---------------------------------------------------------------------------

@@ -8,9 +8,13 @@ The light for self-shadowing is a light object (its direction is captured
 now: a sun's -Z axis, otherwise from the object's origin to the light) or a
 world-space direction.
 
-Engine: AUTO uses the node groups (they run in Eevee and Cycles) unless the
-scene already renders with Cycles' OSL shading system; OSL switches the
-scene to Cycles with OSL; NODES forces the node groups. OSL covers the
+Engine: AUTO builds Cycles' output with the OSL script where the technique
+is measured faster that way on the CPU (RELIEF, POM) and the scene already
+renders with Cycles' OSL shading system on the CPU, with node groups
+otherwise (``materials.auto_engine``); it never switches the scene, and
+reports when a switch would speed the technique up. OSL switches the scene
+to Cycles with OSL; NODES forces the node groups. Eevee's output always
+uses node groups. OSL covers the
 techniques whose row has an OSL branch (``techniques.osl_ids()``).
 
 The technique enum and the options drawn for each technique come from the
@@ -28,7 +32,8 @@ from ..core.errors import BumpKitError
 from ..spec import March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
 
-_ENGINES = [("AUTO", "Auto", "Node groups, or OSL when the scene uses Cycles' OSL shading system"),
+_ENGINES = [("AUTO", "Auto", "OSL for Relief and POM when the scene renders with Cycles' OSL on the CPU, "
+                             "node groups otherwise (never switches the scene)"),
             ("NODES", "Nodes", "Node groups (Eevee and Cycles)"),
             ("OSL", "OSL", "OSL script (Cycles with Open Shading Language; switches the scene)")]
 _TANGENTS = [("MIKKTSPACE", "MikkTSpace", "Blender's tangents of the UV map, scaled by the measured UV size"),
@@ -125,13 +130,13 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         scene = context.scene
         if self.engine == "OSL" and not row.has_osl:
             raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {self.technique}")
-        use_osl = row.has_osl and (self.engine == "OSL" or (
-            self.engine == "AUTO" and scene.render.engine == "CYCLES" and scene.cycles.shading_system))
+        use_osl = row.has_osl and self.engine == "OSL"
+        engine = "OSL" if use_osl else ("AUTO" if self.engine == "AUTO" and row.has_osl else "NODES")
         spec = MaterialSpec(
             self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel, color_image=color,
             wrap=self.wrap,
             march=March(steps=self.steps, min_steps=self.min_steps, refine_steps=self.refine_steps,
-                        sampling=self.sampling, engine="OSL" if use_osl else "NODES"),
+                        sampling=self.sampling, engine=engine),
             # Options the technique does not use stay at their defaults (the dialog hides them).
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
                           direction=tuple(self.light_direction), light=light),
@@ -143,6 +148,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             from ..blender import osl
 
             osl.enable_osl(scene)
+        elif self.engine == "AUTO" and row.osl_faster and mat.get("bumpkit_engine") == "NODES":
+            # AUTO never switches the scene (every other material would run through OSL too).
+            self.report({"INFO"}, f"{row.label} renders faster with OSL on the CPU: set Render > Shading "
+                                  "System to Open Shading Language (and the device to CPU), then add it again "
+                                  "with Engine Auto or OSL")
         return mat
 
     def draw(self, context):
