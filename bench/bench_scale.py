@@ -58,6 +58,10 @@ def parse_args(argv):
     p.add_argument("--skip-unmatched", action="store_true",
                    help="do not render techniques where the Displace plane is skipped")
     p.add_argument("--timeout", type=int, default=3600, help="seconds per render process")
+    p.add_argument("--engine", default="NODES", choices=("NODES", "AUTO", "OSL"),
+                   help="the techniques' March engine (default NODES)")
+    p.add_argument("--osl-scene", action="store_true",
+                   help="render the techniques with Cycles' OSL shading system (the Displace plane stays SVM)")
     args = p.parse_args(argv)
     if args.quick:
         args.tiling, args.sizes, args.techniques = "1,4", "512", "POM,CONE"
@@ -71,7 +75,8 @@ def _cfg(args, folder, blend, size, tiling, technique):
     return {"technique": technique, "size": size, "tiling": tiling, "folder": folder, "blend": blend,
             "engine": "CYCLES", "resolution": args.resolution, "samples": args.samples,
             "height_scale": args.height_scale, "midlevel": 1.0, "steps": args.steps,
-            "min_steps": args.min_steps, "refine_steps": args.refine_steps, "repeat": args.repeat}
+            "min_steps": args.min_steps, "refine_steps": args.refine_steps, "repeat": args.repeat,
+            "march_engine": args.engine, "scene_osl": args.osl_scene and technique != sc.GEOMETRY}
 
 
 def run(args):
@@ -136,7 +141,8 @@ def markdown(args, rows, bakes, info):
     lines = [f"Measured {info['date_utc']} on {info['cores']} x {info['cpu']}, {info['memory_gb']} GB "
              f"(load average {info['load_start']} at the start, {info['load_end']} at the end). Cycles CPU, "
              f"{args.resolution} px, {args.samples} samples, H = {args.height_scale}, steps {args.steps} "
-             f"(POM {args.min_steps}..{args.steps}, refine {args.refine_steps}); one process per render.\n\n",
+             f"(POM {args.min_steps}..{args.steps}, refine {args.refine_steps}); engine {args.engine}"
+             f"{', techniques in an OSL scene' if args.osl_scene else ''}; one process per render.\n\n",
              "Render time (best of the timed renders after a warm-up) as a multiple of the Displace plane's; "
              "the Displace column gives its vertices, seconds and process peak; in brackets the same ratio "
              "of CPU seconds (all render threads), less sensitive to other jobs on the machine.\n\n", head, rule]
