@@ -46,8 +46,8 @@ from .core.errors import BumpKitError, check_choice
 LOOPS = ("REPEAT", "UNROLLED")
 SAMPLINGS = ("EXACT", "LINEAR")
 #: NODES: node groups; OSL: the OSL script for Cycles (Eevee's output keeps node groups);
-#: AUTO: OSL for Cycles where the technique's row says OSL is faster on the CPU and the scene
-#: already renders with Cycles' OSL shading system on the CPU, node groups otherwise
+#: AUTO: OSL for Cycles where the technique has an OSL branch and the scene already renders
+#: with Cycles' OSL shading system on the CPU, node groups otherwise
 #: (``addon.blender.materials.auto_engine`` decides; it never switches the scene).
 ENGINES = ("NODES", "OSL", "AUTO")
 SHADOW_MODES = ("NONE", "HARD", "SOFT")

@@ -28,8 +28,8 @@ shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
 wrap            repeat or clamp edges
 sampling        exact (Eevee) or linear height reads
-engine          node groups, OSL or automatic (``osl_faster`` rows use OSL
-                in scenes that render with Cycles' OSL on the CPU)
+engine          node groups, OSL or automatic (OSL in scenes that render with
+                Cycles' OSL on the CPU; ``osl_faster`` rows get the switch suggested)
 normal_image    a tangent-space normal map for shading
 hybrid_image    a hybrid normal + height map for shading
 """
@@ -60,7 +60,7 @@ class Technique:
     needs_cone_map: bool = False     # needs a baked cone map (CONE)
     osl: int = -1                    # technique code in its OSL shader, -1: no OSL branch
     osl_shader: str = ""             # shaders/<name>.osl
-    osl_faster: bool = False         # its OSL branch measured faster than its node groups on the CPU
+    osl_faster: bool = False         # its OSL script (OSL scene) measured faster than its node groups (SVM)
     reference: str = ""              # numpy reference, "module:function" under addon.core
     node_builder: str = ""           # node group builder, "module:function" under addon.blender.nodes
     add_menu: bool = True            # offered in the Shader Editor's Add > BumpKit menu

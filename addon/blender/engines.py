@@ -45,16 +45,18 @@ def scene_runs_osl(scene):
 def auto_engine(spec, scene):
     """What ``March(engine="AUTO")`` builds for Cycles' output: "OSL" or "NODES".
 
-    OSL where the technique's row has ``osl_faster`` (its OSL branch measured
-    faster than its node groups on the CPU: true loops that stop at the hit),
-    the spec needs nothing the shader lacks (a normal or hybrid image), and
-    ``scene`` already renders with Cycles' OSL on the CPU. Everywhere else
-    (SVM, a GPU device, Eevee) the node groups: the scene is never switched
-    here, since OSL would make every other material of it run through OSL
-    too (the operator suggests the switch in its report instead). Eevee's
-    output always uses node groups (``engine_specs``).
+    OSL where the technique has an OSL branch, the spec needs nothing the
+    shader lacks (a normal or hybrid image), and ``scene`` already renders
+    with Cycles' OSL shading system on the CPU: there node groups would run
+    through OSL too, node by node, and the script's true loops stop at the
+    hit. Everywhere else (SVM, a GPU device, Eevee) the node groups. The
+    scene is never switched here, since OSL makes every other material of it
+    run through OSL as well; for the rows with ``osl_faster`` (the OSL script
+    in an OSL scene measured faster than the node groups under SVM: RELIEF,
+    POM) the operator suggests the switch in its report. Eevee's output
+    always uses node groups (``engine_specs``).
     """
     row = spec.row
-    if row.has_osl and row.osl_faster and spec.normal.image is None and scene_runs_osl(scene):
+    if row.has_osl and spec.normal.image is None and scene_runs_osl(scene):
         return "OSL"
     return "NODES"

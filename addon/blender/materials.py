@@ -46,9 +46,9 @@ target (``engines.engine_specs``): Cycles' output samples heights with one
 Linear read (exact there; EXACT's four Closest reads cost Cycles about 2x)
 or runs the OSL script; Eevee's output keeps the exact reads, always with
 node groups (Eevee cannot run OSL). ``March(engine="AUTO")`` takes OSL for
-Cycles only where the row says it is faster on the CPU (RELIEF, POM) and the
-scene already renders with Cycles' OSL on the CPU (``engines.auto_engine``);
-it never switches the scene. The engine built is ``material["bumpkit_engine"]``.
+Cycles where the technique has an OSL branch and the scene already renders
+with Cycles' OSL on the CPU (``engines.auto_engine``); it never switches the
+scene. The engine built is ``material["bumpkit_engine"]``.
 :func:`parallax_node` ``(material, engine)`` finds the node an engine renders.
 
 The dispatcher checks the spec, the object and the height image (every

@@ -9,10 +9,10 @@ now: a sun's -Z axis, otherwise from the object's origin to the light) or a
 world-space direction.
 
 Engine: AUTO builds Cycles' output with the OSL script where the technique
-is measured faster that way on the CPU (RELIEF, POM) and the scene already
-renders with Cycles' OSL shading system on the CPU, with node groups
-otherwise (``materials.auto_engine``); it never switches the scene, and
-reports when a switch would speed the technique up. OSL switches the scene
+has one and the scene already renders with Cycles' OSL shading system on
+the CPU, with node groups otherwise (``engines.auto_engine``); it never
+switches the scene, and reports when a switch would speed the technique up
+(the rows with ``osl_faster``: RELIEF, POM). OSL switches the scene
 to Cycles with OSL; NODES forces the node groups. Eevee's output always
 uses node groups. OSL covers the
 techniques whose row has an OSL branch (``techniques.osl_ids()``).
@@ -32,8 +32,8 @@ from ..core.errors import BumpKitError
 from ..spec import March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
 
-_ENGINES = [("AUTO", "Auto", "OSL for Relief and POM when the scene renders with Cycles' OSL on the CPU, "
-                             "node groups otherwise (never switches the scene)"),
+_ENGINES = [("AUTO", "Auto", "OSL when the scene renders with Cycles' OSL on the CPU, node groups "
+                             "otherwise (never switches the scene; suggests it where OSL is faster)"),
             ("NODES", "Nodes", "Node groups (Eevee and Cycles)"),
             ("OSL", "OSL", "OSL script (Cycles with Open Shading Language; switches the scene)")]
 _TANGENTS = [("MIKKTSPACE", "MikkTSpace", "Blender's tangents of the UV map, scaled by the measured UV size"),

@@ -108,12 +108,13 @@ def test_auto_engine_follows_the_scene_without_switching_it(clean_blender, tmp_p
     for tech in ("PARALLAX", "RELIEF", "POM", "PPDM", "CONE"):
         assert _auto(sc, tech, img)[0] == "NODES", tech
     assert not scene.cycles.shading_system
-    # OSL on the CPU: the script for the rows measured faster (RELIEF, POM) only.
+    # OSL on the CPU: the script for every technique with an OSL branch (node groups would run
+    # through OSL too); CONE has none.
     ph.configure_engine(scene, "CYCLES", shading_system=True)
     scene.cycles.device = "CPU"
     got = {tech: _auto(sc, tech, img)[0] for tech in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM", "CONE")}
-    assert got == {"PARALLAX": "NODES", "PARALLAX_LIMITED": "NODES", "RELIEF": "OSL", "POM": "OSL",
-                   "PPDM": "NODES", "CONE": "NODES"}
+    assert got == {"PARALLAX": "OSL", "PARALLAX_LIMITED": "OSL", "RELIEF": "OSL", "POM": "OSL",
+                   "PPDM": "OSL", "CONE": "NODES"}
     engine, mat = _auto(sc, "POM", img)
     assert materials.parallax_node(mat, "CYCLES").bl_idname == "ShaderNodeScript"
     eev = materials.parallax_node(mat, "EEVEE")
@@ -128,7 +129,7 @@ def test_auto_engine_follows_the_scene_without_switching_it(clean_blender, tmp_p
 
 def test_auto_engine_without_a_scene_or_with_a_normal_map():
     class Row:
-        has_osl, osl_faster = True, True
+        has_osl = True
 
     class Spec:
         row = Row()
@@ -138,7 +139,7 @@ def test_auto_engine_without_a_scene_or_with_a_normal_map():
 
     assert engines.auto_engine(Spec, None) == "NODES"
     Spec.normal.image = None
-    assert engines.auto_engine(Spec, None) == "NODES"
+    assert engines.auto_engine(Spec, None) == "NODES"  # no scene: nothing renders with OSL
 
 
 def test_operator_auto_reports_instead_of_switching(clean_blender, tmp_path):
@@ -151,6 +152,9 @@ def test_operator_auto_reports_instead_of_switching(clean_blender, tmp_path):
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="POM", engine="AUTO") == {"FINISHED"}
     assert obj.active_material["bumpkit_engine"] == "NODES"
     assert not scene.cycles.shading_system
+    # PARALLAX has no measured OSL gain: no hint either way, node groups.
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="PARALLAX", engine="AUTO") == {"FINISHED"}
+    assert obj.active_material["bumpkit_engine"] == "NODES" and not scene.cycles.shading_system
     scene.cycles.shading_system = True
     scene.cycles.device = "CPU"
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="RELIEF", engine="AUTO") == {"FINISHED"}
