@@ -378,12 +378,13 @@ def test_sphere_and_cylinder_render_cleanly(clean_blender, tmp_path, engine, no_
                 for o in (sph, cyl)]
         # UV output as emission: every covered pixel finite and inside the shifted range
         for mat in mats:
-            node = materials.parallax_node(mat)
             nt = mat.node_tree
-            emit = nt.nodes.new("ShaderNodeEmission")
-            nt.links.new(node.outputs["UV"], emit.inputs["Color"])
-            for out in (n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial"):
-                nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])  # one per engine
+            for out in [n for n in nt.nodes if n.bl_idname == "ShaderNodeOutputMaterial"]:
+                # One technique node per engine output: each output shows its own node's UV.
+                node = materials.parallax_node(mat, "EEVEE" if out.target == "EEVEE" else "CYCLES")
+                emit = nt.nodes.new("ShaderNodeEmission")
+                nt.links.new(node.outputs["UV"], emit.inputs["Color"])
+                nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
         scene.render.image_settings.file_format = "OPEN_EXR"
         scene.render.image_settings.color_depth = "32"
         scene.render.filepath = os.fspath(tmp_path / f"{tech}.exr")
