@@ -11,7 +11,7 @@ its parts and their defaults:
                  color_image=None, wrap="REPEAT", march=March(), shadow=Shadow(),
                  normal=NormalSource(), lighting=Lighting(), name=None, assign=True)
     March(steps=32, min_steps=8, refine_steps=6, sampling="EXACT",
-          engine="NODES" | "OSL", loop=None | "REPEAT" | "UNROLLED")
+          engine="NODES" | "OSL" | "AUTO", loop=None | "REPEAT" | "UNROLLED")
     Shadow(mode="NONE" | "HARD" | "SOFT" | "DISC", steps=16, softness=0.1,
            direction=(0, 0, 1), light=None, sun_angle=0.00918)   # light: followed by drivers
     Lighting(occlusion="NONE" | "HEIGHT" | "MAP", occlusion_image=None, cavity_image=None, ...)
@@ -64,13 +64,19 @@ image rather than on a copy, which would break the image's links.
 Every material records ``bumpkit_technique``, ``bumpkit_height_scale`` and
 ``bumpkit_midlevel`` as custom properties.
 
-UV Size: the parallax groups scale unit tangent frames by the object units
-per UV unit along s and t. :func:`uv_size` measures it on the mesh (the
-area-weighted mean of |dP/ds| and |dP/dt| over its triangles); it is exact
-for UV maps with a uniform scale (planes, cylinders, boxes) and an average
-elsewhere (a UV sphere's |dP/ds| shrinks toward the poles). Texture-space
-attributes (``tangent_source='ATTRIBUTE'`` after the tangent operator's
-texture-space mode) carry the exact per-corner lengths and use (1, 1).
+UV Size (object units per UV unit) and texel sizes are measured in
+:mod:`.uv_measure`.
+
+Engines: a marching material has one technique node per Material Output
+target (``engines.engine_specs``): Cycles' output samples heights with one
+Linear read (exact there; EXACT's four Closest reads cost Cycles about 2x)
+or runs the OSL script; Eevee's output keeps the exact reads, always with
+node groups (Eevee cannot run OSL). ``March(engine="AUTO")`` takes OSL for
+Cycles where the technique has an OSL branch and the scene already renders
+with Cycles' OSL on the CPU and the spec needs nothing the shader lacks
+(``engines.auto_engine``); it never switches the scene. The engine built is
+``material["bumpkit_engine"]``. :func:`parallax_node` ``(material, engine)``
+finds the node an engine renders.
 """
 
 import math
@@ -81,11 +87,12 @@ import numpy as np
 from mathutils import Vector
 
 from .. import techniques
-from ..core.constants import BITANGENT_ATTR, CONE_RADIUS, DISTANCE_SLICES, TANGENT_ATTR
+from ..core.constants import CONE_RADIUS, DISTANCE_SLICES
 from ..core.errors import BumpKitError, MeshError
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas, ensure_exact_cells
 from ..spec import March, NormalSource, Shadow
-from . import compat, lighting, material_sources, osl
+from . import compat, engines, lighting, material_sources, osl
+from .uv_measure import attribute_lengths, frame_uv_size, texel_size, uv_name, uv_size  # noqa: F401 - public here too (adaptive, material_sources, compare)
 from .images import array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import exact as exact_nodes
@@ -98,96 +105,6 @@ OSL_TECHNIQUES = techniques.osl_ids()
 GRID_NAME = "BumpKit UV Grid"
 BAKED_PROP = "bumpkit_baked_from"
 MAX_SUBDIV_LEVELS = 8
-
-
-# ---------------------------------------------------------------------------
-# mesh measurements
-# ---------------------------------------------------------------------------
-def _uv_name(mesh):
-    layers = mesh.uv_layers
-    if len(layers) == 0:
-        raise MeshError(f"mesh '{mesh.name}' has no UV map: add one (UV > Unwrap) first")
-    for layer in layers:
-        if layer.active_render:
-            return layer.name
-    return layers.active.name if layers.active else layers[0].name
-
-
-def _triangles(mesh, uv_map):
-    """Positions (n, 3, 3) and UVs (n, 3, 2) of the mesh's loop triangles."""
-    mesh.calc_loop_triangles()
-    nt = len(mesh.loop_triangles)
-    if nt == 0:
-        raise MeshError(f"mesh '{mesh.name}' has no faces")
-    loops = np.empty(nt * 3, np.int32)
-    mesh.loop_triangles.foreach_get("loops", loops)
-    verts = np.empty(len(mesh.loops), np.int32)
-    mesh.loops.foreach_get("vertex_index", verts)
-    co = np.empty(len(mesh.vertices) * 3, np.float32)
-    mesh.vertices.foreach_get("co", co)
-    uv = np.empty(len(mesh.loops) * 2, np.float32)
-    mesh.uv_layers[uv_map].data.foreach_get("uv", uv)
-    p = co.reshape(-1, 3)[verts[loops]].reshape(nt, 3, 3).astype(np.float64)
-    t = uv.reshape(-1, 2)[loops].reshape(nt, 3, 2).astype(np.float64)
-    return p, t
-
-
-def uv_size(mesh, uv_map=None):
-    """Object units per UV unit along s and t: ``(|S|, |T|)`` area-weighted means.
-
-    Per triangle, S and T solve ``dP = S ds + T dt`` on two edges (Lengyel
-    2001); triangles with a degenerate UV area are left out.
-    """
-    p, t = _triangles(mesh, uv_map or _uv_name(mesh))
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    ok = np.abs(det) > 1e-12
-    if not ok.any():
-        raise MeshError(f"mesh '{mesh.name}': every face has a zero UV area")
-    r = 1.0 / det[ok]
-    S = (e1[ok] * d2[ok, 1:2] - e2[ok] * d1[ok, 1:2]) * r[:, None]
-    T = (e2[ok] * d1[ok, 0:1] - e1[ok] * d2[ok, 0:1]) * r[:, None]
-    area = 0.5 * np.linalg.norm(np.cross(e1[ok], e2[ok]), axis=1)
-    w = area / area.sum() if area.sum() > 0 else np.full(area.shape, 1.0 / area.size)
-    return float(np.sum(np.linalg.norm(S, axis=1) * w)), float(np.sum(np.linalg.norm(T, axis=1) * w))
-
-
-def _attribute_lengths(mesh):
-    """Mean lengths of the stored tangent attributes, or None when missing."""
-    out = []
-    for name in (TANGENT_ATTR, BITANGENT_ATTR):
-        attr = mesh.attributes.get(name)
-        if attr is None or attr.domain != "CORNER" or attr.data_type != "FLOAT_VECTOR":
-            return None
-        buf = np.empty(len(mesh.loops) * 3, np.float32)
-        attr.data.foreach_get("vector", buf)
-        out.append(float(np.linalg.norm(buf.reshape(-1, 3), axis=1).mean()))
-    return out
-
-
-def _frame_uv_size(mesh, uv_map, tangent_source):
-    if tangent_source == "ATTRIBUTE":
-        lengths = _attribute_lengths(mesh)
-        if lengths is None:
-            raise MeshError(
-                f"mesh '{mesh.name}' has no '{TANGENT_ATTR}' / '{BITANGENT_ATTR}' corner attributes: "
-                "run BumpKit > Compute Tangents first, or use the MikkTSpace tangent source")
-        su, sv = uv_size(mesh, uv_map)
-        # Unit vectors are the tangent-space mode: scale them like MikkTSpace's.
-        if abs(lengths[0] - 1.0) < 1e-3 and abs(lengths[1] - 1.0) < 1e-3:
-            return su, sv
-        return 1.0, 1.0
-    return uv_size(mesh, uv_map)
-
-
-def texel_size(mesh, image, uv_map=None):
-    """Object units one texel of ``image`` spans: sqrt(|S|/W * |T|/H) (one number for k = H / texel)."""
-    su, sv = uv_size(mesh, uv_map)
-    w, h = image.size
-    if w == 0 or h == 0:
-        raise BumpKitError(f"image {image.name!r} has no pixels")
-    return math.sqrt((su / w) * (sv / h))
 
 
 # ---------------------------------------------------------------------------
@@ -254,7 +171,7 @@ class _Mat:
 def _check_object(obj):
     if obj is None or obj.type != "MESH":
         raise MeshError(f"{'no object' if obj is None else repr(obj.name)}: BumpKit materials need a mesh object")
-    _uv_name(obj.data)
+    uv_name(obj.data)
 
 
 def _check_height(image, channel=None):
@@ -305,7 +222,10 @@ def _resolve(obj, spec):
     if shadow.light is not None:
         # The light stays in the spec: the material follows it through drivers (lighting.add_drivers).
         shadow = replace(shadow, direction=light_direction_of(shadow.light, obj))
-    spec = spec.with_(normal=normal, shadow=shadow)
+    march = spec.march
+    if march.engine == "AUTO":
+        march = replace(march, engine=engines.auto_engine(spec, bpy.context.scene))
+    spec = spec.with_(normal=normal, shadow=shadow, march=march)
     if spec.hybrid_height and not spec.row.uses("hybrid_image"):
         # FLAT, BUMP, NORMAL_MAP, the Displace modifier: a plain image of the hybrid's height.
         return spec.with_(height_image=material_sources.hybrid_height_image(normal.hybrid_image,
@@ -372,7 +292,7 @@ def _building(build):
 
 
 def _uv_node(m, mesh):
-    uv_map = _uv_name(mesh)
+    uv_map = uv_name(mesh)
     return uv_map, m.node("ShaderNodeUVMap", (-900, 0), uv_map=uv_map).outputs["UV"]
 
 
@@ -424,7 +344,7 @@ def _parallax_node(m, spec, uv, mesh, uv_map):
     if spec.march.use_osl:
         return osl.add_parallax_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)),
                                             uv_socket=uv), (1.0, 1.0)
-    size = _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
+    size = frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
     return _group_node(m, px.ensure_parallax_group(spec)), size
 
 
@@ -432,7 +352,7 @@ def _distance_node(m, spec, uv, mesh, uv_map):
     """PPDM (group or OSL, on a distance atlas) or CONE (group, on a cone map), baked when missing."""
     wrap = spec.wrap.lower()
     # Measured first: a mesh without the asked-for tangents is refused before any bake.
-    size = (1.0, 1.0) if spec.march.use_osl else _frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
+    size = (1.0, 1.0) if spec.march.use_osl else frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
     if spec.row.needs_exact_cells:
         return _exact_node(m, spec, uv, uv_map), size
     if spec.technique == "CONE":
@@ -483,20 +403,22 @@ def _set_march_inputs(node, spec, size):
             sock.default_value = value
 
 
-def _surface_chains(m, spec, node, color, occlusion=None):
+def _surface_chains(m, spec, nodes, color, occlusions):
     """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
 
-    One surface chain per engine where they need different colour reads: the
-    marched UV jumps between neighbouring pixels, so Eevee's mipmapped Linear
-    read picks a coarse level there (grey speckles along every step edge) and
-    needs the exact bilinear read; Cycles' Linear read has no mipmaps, and for
-    an sRGB image it differs from a mix of decoded Closest reads, so Cycles
-    keeps it. Each engine compiles only its own output.
+    ``nodes``: ``{target: technique node}`` (``engine_specs``' targets). One
+    surface chain per Material Output target (ALL, or CYCLES and EEVEE). The
+    colour read differs per engine too: the marched UV jumps between
+    neighbouring pixels, so Eevee's mipmapped Linear read picks a coarse level
+    there (grey speckles along every step edge) and needs the exact bilinear
+    read; Cycles' Linear read has no mipmaps, and for an sRGB image it differs
+    from a mix of decoded Closest reads, so Cycles keeps it. Each engine
+    compiles only its own output.
     """
     exact = spec.march.sampling == "EXACT"
     splits = []
-    chains = [("ALL" if not exact else "CYCLES", m.bsdf, m.out)]
-    if exact:
+    chains = [(target, m.bsdf, m.out) for target in nodes if target != "EEVEE"]
+    if "EEVEE" in nodes:
         m.out.target = "CYCLES"
         bsdf_e = m.node("ShaderNodeBsdfPrincipled", (300, -500))
         out_e = m.node("ShaderNodeOutputMaterial", (600, -500))
@@ -504,7 +426,8 @@ def _surface_chains(m, spec, node, color, occlusion=None):
         m.link(bsdf_e.outputs["BSDF"], out_e.inputs["Surface"])
         chains.append(("EEVEE", bsdf_e, out_e))
     for target, bsdf, out in chains:
-        if target == "EEVEE":
+        node = nodes[target]
+        if target == "EEVEE" and exact:
             base, _alpha = sampler.add_bilinear_node(m.nt, color, node.outputs["UV"], wrap="REPEAT",
                                                      mode="EXACT", channel="COLOR")
         else:
@@ -529,28 +452,37 @@ def _surface_chains(m, spec, node, color, occlusion=None):
             m.link(bsdf.outputs["BSDF"], mix.inputs[2])
             m.link(mix.outputs["Shader"], out.inputs["Surface"])
         if lighting.needs_split(spec):
-            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusion, base))
+            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusions[target], base))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
     return splits
 
 
 def _marching(make_node):
-    """A builder for a marching family from its node maker."""
+    """A builder for a marching family from its node maker: one technique node per engine target."""
     def build(m, obj, spec):
         mesh = obj.data
         uv_map, uv = _uv_node(m, mesh)
-        node, size = make_node(m, spec, uv, mesh, uv_map)
-        node.label = f"BumpKit {spec.technique}"
-        _set_march_inputs(node, spec, size)
-        m.link(uv, node.inputs["UV"])
+        nodes = {}
+        for k, (target, tspec) in enumerate(engines.engine_specs(spec)):
+            node, size = make_node(m, tspec, uv, mesh, uv_map)
+            node.label = f"BumpKit {spec.technique}" + (engines.EEVEE_LABEL if target == "EEVEE" else "")
+            node.location = (-500, -600 * k)
+            _set_march_inputs(node, tspec, size)
+            m.link(uv, node.inputs["UV"])
+            nodes[target] = node
+            if target != "EEVEE":
+                m.mat["bumpkit_uv_size"] = size
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
         texel = texel_size(mesh, spec.height_image, uv_map) if spec.lighting.occlusion == "HEIGHT" else None
-        splits = _surface_chains(m, spec, node, color, lighting.occlusion_read(m, spec, node, texel))
-        driven = lighting.add_drivers(obj, spec, node, splits)
+        occlusions = {target: lighting.occlusion_read(m, spec, node, texel) for target, node in nodes.items()}
+        splits = _surface_chains(m, spec, nodes, color, occlusions)
+        driven = set()
+        for k, node in enumerate(nodes.values()):  # the split nodes are driven once
+            driven.update(lighting.add_drivers(obj, spec, node, splits if k == 0 else []))
         if driven:
-            m.mat["bumpkit_driven"] = ", ".join(driven)
-        m.mat["bumpkit_uv_size"] = size
+            m.mat["bumpkit_driven"] = ", ".join(sorted(driven))
+        m.mat["bumpkit_engine"] = spec.march.engine
     build.__doc__ = make_node.__doc__
     return _building(build)
 
@@ -563,12 +495,14 @@ _FAMILIES = {
 }
 
 
-def parallax_node(material):
-    """The BumpKit technique node (group or script) of a material built here, or None."""
-    for node in material.node_tree.nodes:
-        if node.label.startswith("BumpKit "):
+def parallax_node(material, engine="CYCLES"):
+    """The BumpKit technique node (group or script) of a material built here that ``engine``
+    ("CYCLES" or "EEVEE") renders, or None. Materials with one node serve both engines with it."""
+    found = [n for n in material.node_tree.nodes if n.label.startswith("BumpKit ")]
+    for node in found:
+        if node.label.endswith(engines.EEVEE_LABEL) == (engine == "EEVEE"):
             return node
-    return None
+    return found[0] if found else None
 
 
 # ---------------------------------------------------------------------------
@@ -576,7 +510,7 @@ def parallax_node(material):
 # ---------------------------------------------------------------------------
 def subdivision_levels(mesh, image, uv_map=None):
     """Simple-subdivision levels giving at least one quad per height texel on every face."""
-    uv_map = uv_map or _uv_name(mesh)
+    uv_map = uv_map or uv_name(mesh)
     n = len(mesh.loops)
     uv = np.empty(n * 2, np.float32)
     mesh.uv_layers[uv_map].data.foreach_get("uv", uv)
@@ -605,7 +539,7 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
         raise MeshError("the Displace ground truth needs a mesh object")
     if height_image is None:
         raise BumpKitError("no height image given")
-    uv_map = _uv_name(obj.data)
+    uv_map = uv_name(obj.data)
     set_non_color(height_image)
     copy = obj.copy()
     copy.data = obj.data.copy()
@@ -637,4 +571,4 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
 
 
 #: Shared with ``adaptive.py`` and ``material_sources.py`` (the builders that live beside this module).
-uv_name, attribute_lengths, group_node, material_name, record = _uv_name, _attribute_lengths, _group_node, _name, _record
+group_node, material_name, record = _group_node, _name, _record

@@ -11,9 +11,13 @@ addon/blender/lighting.py), or a fixed world-space direction. Occlusion
 FROM HEIGHT bakes the relief's ambient occlusion and applies it to the
 world's light only; a cavity image darkens the base colour.
 
-Engine: AUTO uses the node groups (they run in Eevee and Cycles) unless the
-scene already renders with Cycles' OSL shading system; OSL switches the
-scene to Cycles with OSL; NODES forces the node groups. OSL covers the
+Engine: AUTO builds Cycles' output with the OSL script where the technique
+has one and the scene already renders with Cycles' OSL shading system on
+the CPU, with node groups otherwise (``engines.auto_engine``); it never
+switches the scene, and reports when a switch would speed the technique up
+(the rows with ``osl_faster``: RELIEF, POM). OSL switches the scene
+to Cycles with OSL; NODES forces the node groups. Eevee's output always
+uses node groups. OSL covers the
 techniques whose row has an OSL branch (``techniques.osl_ids()``).
 
 The technique enum and the options drawn for each technique come from the
@@ -31,7 +35,8 @@ from ..core.errors import BumpKitError
 from ..spec import Lighting, March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
 
-_ENGINES = [("AUTO", "Auto", "Node groups, or OSL when the scene uses Cycles' OSL shading system"),
+_ENGINES = [("AUTO", "Auto", "OSL when the scene renders with Cycles' OSL on the CPU, node groups "
+                             "otherwise (never switches the scene; suggests it where OSL is faster)"),
             ("NODES", "Nodes", "Node groups (Eevee and Cycles)"),
             ("OSL", "OSL", "OSL script (Cycles with Open Shading Language; switches the scene)")]
 _TANGENTS = [("MIKKTSPACE", "MikkTSpace", "Blender's tangents of the UV map, scaled by the measured UV size"),
@@ -151,16 +156,17 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         scene = context.scene
         if self.engine == "OSL" and not row.has_osl:
             raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {self.technique}")
-        node_only = self.shadow == "DISC" or self.occlusion != "NONE"  # built in the node groups only
-        use_osl = row.has_osl and (self.engine == "OSL" or (
-            self.engine == "AUTO" and not node_only and scene.render.engine == "CYCLES"
-            and scene.cycles.shading_system))
+        # Built in the node groups only: the sun disc, the world's occlusion, PPDM's exact finish.
+        node_only = (self.shadow == "DISC" or self.occlusion != "NONE"
+                     or (row.uses("finish_cells") and self.finish_cells > 0))
+        use_osl = row.has_osl and self.engine == "OSL"
+        engine = "OSL" if use_osl else ("AUTO" if self.engine == "AUTO" and row.has_osl and not node_only else "NODES")
         cavity = _image(self.cavity_image, "cavity", False)
         spec = MaterialSpec(
             self.technique, height, height_scale=self.height_scale, midlevel=self.midlevel, color_image=color,
             wrap=self.wrap,
             march=March(steps=self.steps, min_steps=self.min_steps, refine_steps=self.refine_steps,
-                        sampling=self.sampling, engine="OSL" if use_osl else "NODES",
+                        sampling=self.sampling, engine=engine,
                         finish_cells=self.finish_cells if row.uses("finish_cells") and not use_osl else 0,
                         step_texels=self.step_texels if row.uses("step_texels") else 0.0),
             # Options the technique does not use stay at their defaults (the dialog hides them).
@@ -177,6 +183,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             from ..blender import osl
 
             osl.enable_osl(scene)
+        elif self.engine == "AUTO" and row.osl_faster and mat.get("bumpkit_engine") == "NODES":
+            # AUTO never switches the scene (every other material would run through OSL too).
+            self.report({"INFO"}, f"{row.label} renders faster with OSL on the CPU: set Render > Shading "
+                                  "System to Open Shading Language (and the device to CPU), then add it again "
+                                  "with Engine Auto or OSL")
         return mat
 
     def draw(self, context):
