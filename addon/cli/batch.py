@@ -45,9 +45,9 @@ def run_batch(command, args, plan, bake_one, complete=None):
     try:
         pairs, options = plan(args)
         check_no_self_overwrite(pairs)
+        distributed = farm.wanted(args)  # impossible farm options are refused before anything is made
         out_dir = getattr(args, "out_dir", None)
         problem = prepare_out_dir(out_dir) if out_dir else None
-        distributed = farm.wanted(args)
     except UsageError as exc:
         print(f"bumpkit {command}: error: {exc}", file=sys.stderr)
         return 2

@@ -167,6 +167,10 @@ def run(command, args, pairs, options, bake_one, complete=None, progress=print):
         with stop_on_signals():
             if getattr(args, "scheduler", None) or getattr(args, "workers", None):
                 _run_on_cluster(args, pairs, options, bake_one, complete, dup, tally)
+                # Every task has ended: what a killed attempt left beside an output goes.
+                from ..io.atomic import remove_temporaries_of
+
+                remove_temporaries_of(dst for _src, dst in pairs)
             else:
                 for i, (src, dst) in enumerate(pairs):
                     if i in dup:

@@ -140,6 +140,33 @@ def remove_stale(folder):
     return removed
 
 
+def remove_temporaries_of(paths):
+    """Remove every BumpKit temporary of the outputs ``paths``, whatever process wrote it.
+
+    For a batch that has finished: no task of it writes any more, so a
+    temporary left beside one of its outputs belongs to an attempt that died
+    (a worker killed on another machine, whose PID means nothing here).
+    Returns the names removed."""
+    removed = []
+    by_folder = {}
+    for path in paths:
+        folder, name = os.path.split(os.path.abspath(os.fspath(path)))
+        by_folder.setdefault(folder, set()).add(name)
+    for folder, names in by_folder.items():
+        try:
+            listed = os.listdir(folder)
+        except OSError:
+            continue
+        prefixes = {f".{n}{TMP_TAG}" for n in names}
+        prefixes |= {f".{hashlib.sha1(os.fsencode(n)).hexdigest()[:16]}{TMP_TAG}" for n in names}
+        for entry in listed:
+            if _TMP_RE.match(entry) and any(entry.startswith(p) for p in prefixes):
+                with contextlib.suppress(FileNotFoundError, PermissionError):
+                    os.unlink(os.path.join(folder, entry))
+                    removed.append(entry)
+    return removed
+
+
 _PRIVATE_FOLDERS = {}
 
 

@@ -196,7 +196,8 @@ def test_a_worker_killed_mid_batch_loses_nothing(tmp_path):
     assert proc.returncode == 0, err
     assert "24 of 24 baked, 0 failed" in out
     # nothing lost, nothing partial: every output there, byte for byte the local bake
-    finals = [f for f in os.listdir(tmp_path / "farm") if not f.startswith(".bumpkit-")]
+    # Nothing partial stays behind either: the killed attempt's temporary is removed at the end.
+    finals = os.listdir(tmp_path / "farm")
     assert sorted(finals) == sorted(os.listdir(tmp_path / "ref"))
     for f in finals:
         assert (tmp_path / "farm" / f).read_bytes() == (tmp_path / "ref" / f).read_bytes(), f

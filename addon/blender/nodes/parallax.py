@@ -79,7 +79,7 @@ the square of the steps: over a minute at 1024 on this machine).
 
 from ... import techniques
 from ...spec import SHADOW_MODES
-from . import common, march
+from . import common, march, shadow
 from .common import TreeBuilder
 from .march import count_nodes, ensure_height_group, lerp, not_, surface_z, uv_at  # noqa: F401 - re-exported
 
@@ -326,6 +326,6 @@ def _build(g, spec, loop):
     z_hit, uv_hit = _hit(b, o, spec, loop, ray, r, hgroup, exact)
     b.next_column()
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, image, spec.normal, spec.wrap)
-    lit = march.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
+    lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
                              spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)

@@ -58,7 +58,7 @@ from ...core.constants import MAX_NAME_BYTES
 from ...core.distance import check_layout
 from ...core.errors import BumpKitError
 from ...core.sphere_trace import FINISH_BACK_SLICES
-from . import common, march
+from . import common, march, shadow
 from . import exact as exact_nodes
 from .common import TreeBuilder
 
@@ -367,6 +367,6 @@ def _build(g, spec, atlas_image, layout, loop, filtering, cells=None):
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
-    lit = march.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
+    lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
                              exact=True, channel=spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)

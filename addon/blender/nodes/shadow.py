@@ -1,0 +1,169 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The marching skeleton's shadow march: from the hit toward the light, hard,
+soft (Tatarchuk's penumbra estimate) or the sun's disc (the visible fraction
+of a disc of the sun's angular diameter above the relief's horizon,
+:mod:`addon.core.sunlight`). Used by the parallax family and PPDM through
+:func:`shadow_march`; the step groups are versioned like every group.
+"""
+
+import math
+
+from ...core.constants import MIN_VZ, SHADOW_BIAS
+from ...core.sunlight import MIN_RADIUS, MIN_TAN
+from . import common
+from .common import TreeBuilder
+from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, image_tag, io_nodes, lerp,
+                    not_, run_loop, step_sockets, surface_z, to_texture, transform)
+
+
+SHADOW_STATE = ("I", "Occ")
+
+
+def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, channel=None):
+    """One step of the march from the hit toward the light (raymarch.shadow).
+
+    State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
+    Sample ``j = I + 1`` (1..N) at ``z_j = Z + Step`` (= Z0 + j * Step up to
+    rounding) and ``uv_j = UV + DUV`` with ``DUV = Step * L`` (L = L.xy / L.z);
+    ``e_j = (z_surface - z_j) / H``. HARD: Occ = max(Occ, e_j > bias).
+    SOFT: Occ = max(Occ, (e_j - bias) * (1 - (j - 1) / N) / Softness).
+    Samples past N change nothing (the unrolled variant's clamp). Inputs UV0,
+    Z0 and L are the march's start and direction (run_loop derives the
+    state's start and DUV from them when not given).
+    """
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + channel_tag(channel)
+    kind = "Soft" if soft else "Hard"
+    name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}"
+    hgroup = ensure_height_group(image, wrap, exact, channel)
+
+    def build(g):
+        step_sockets(g, SHADOW_STATE + MARCH_STATE, ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness"),
+                     vectors=("UV", "UV0", "L", "DUV"))
+        b = TreeBuilder(g)
+        gi, go = io_nodes(b)
+        o = gi.outputs
+        j = b.add(o["I"], 1.0)
+        active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
+        # Stops once fully shadowed (Occ >= 1 clips to 0 light whatever
+        # follows); advancing through Occ ties each step to the previous
+        # one, which keeps Cycles compiling step by step.
+        go_on = b.math("LESS_THAN", o["Occ"], 1.0)
+        z = b.add(o["Z"], b.mul(o["Step"], go_on))
+        uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
+        zs = surface_z(b, hgroup, uv, o["H"], o["m"])
+        # H = 0 would divide by zero; raymarch uses 1 then (e is 0 anyway).
+        scale = b.add(o["H"], b.math("COMPARE", o["H"], 0.0, 0.0))
+        e = b.div(b.sub(zs, z), scale)
+        if soft:
+            w = b.sub(1.0, b.div(b.sub(j, 1.0), o["N"]))
+            occ = b.div(b.mul(b.sub(e, SHADOW_BIAS), w), o["Softness"])
+        else:
+            occ = b.math("GREATER_THAN", e, SHADOW_BIAS)
+        occ = b.mul(occ, active)
+        b.link(j, go.inputs["I"])
+        b.link(b.math("MAXIMUM", o["Occ"], occ), go.inputs["Occ"])
+        b.link(z, go.inputs["Z"])
+        b.link(uv, go.inputs["UV"])
+
+    return common.get_or_create(common.fit_name(name), REVISION, build)
+
+
+def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, channel=None):
+    """1 = lit: the march toward the light from the surface at the hit UV (raymarch.shadow,
+    start='SURFACE'); 1.0 without shadows. The light direction goes world -> object ->
+    texture space like the eye vector."""
+    if not shadow.on:
+        return 1.0
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    l_obj = b.normalize(transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
+    ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
+    if shadow.mode == "DISC":
+        return disc_shadow_march(b, gi, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact)
+    lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
+    lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    # Start ON the surface at the hit UV: a start below it (parallax's z_hit
+    # belongs to the unshifted UV; a sphere trace stops up to half a slice off)
+    # shadows the point itself, one above it misses the walls next to it.
+    z_light = surface_z(b, hgroup, uv_hit, H, m)
+    sstep = b.div(b.sub(z_top, z_light), sn)
+    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel)
+    sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
+               "Softness": o["Shadow Softness"]}
+    ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)
+    facing = b.math("GREATER_THAN", lz, 0.0)
+    return b.mul(facing, not_(b, b.math("MINIMUM", b.math("MAXIMUM", ss["Occ"], 0.0), 1.0)))
+
+
+DISC_STATE = ("I", "Best")
+
+
+def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False):
+    """One sample of the horizon toward the sun (core/sunlight.sun_shadow).
+
+    State: I, Best (the largest rise / distance so far, start -1e6) and UV
+    (start UV0). Sample ``j = I + 1`` at ``uv_j = UV + DUV`` (``DUV`` = UV per
+    step along the sun's azimuth), horizontal distance ``j D``:
+    ``Best = max(Best, (z_surface(uv_j) - Z0) / (j D))``. Samples past N change
+    nothing; once Best reaches TanTop (the tangent of the disc's top edge) the
+    point is fully shadowed and the march stops moving.
+    """
+    tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
+    name = f"BumpKit Disc Shadow Step v{VERSION}{tag} {image_tag(image)}"
+    hgroup = ensure_height_group(image, wrap, exact)
+
+    def build(g):
+        step_sockets(g, DISC_STATE + ("UV",), ("UV0", "DUV", "Z0", "D", "N", "H", "m", "TanTop"),
+                     vectors=("UV", "UV0", "DUV"))
+        b = TreeBuilder(g)
+        gi, go = io_nodes(b)
+        o = gi.outputs
+        j = b.add(o["I"], 1.0)
+        active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
+        go_on = b.mul(b.math("LESS_THAN", o["Best"], o["TanTop"]), active)
+        uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
+        rise = b.sub(surface_z(b, hgroup, uv, o["H"], o["m"]), o["Z0"])
+        tan = b.div(rise, b.math("MAXIMUM", b.mul(j, o["D"]), 1e-12))
+        best = lerp(b, go_on, o["Best"], b.math("MAXIMUM", o["Best"], tan))
+        b.link(j, go.inputs["I"])
+        b.link(best, go.inputs["Best"])
+        b.link(uv, go.inputs["UV"])
+
+    return common.get_or_create(common.fit_name(name), REVISION, build)
+
+
+def disc_fraction(b, x, r):
+    """Visible fraction of a disc of radius r whose centre is x above a straight horizon."""
+    u = b.math("MAXIMUM", b.math("MINIMUM", b.div(x, r), 1.0), -1.0)
+    seg = b.add(b.mul(u, b.math("SQRT", b.sub(1.0, b.mul(u, u)))), b.math("ARCSINE", u))
+    return b.madd(seg, 1.0 / math.pi, 0.5)
+
+
+def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact):
+    """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
+    against the disc of the Sun Angle input (core/sunlight.sun_shadow, same samples)."""
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    ls, lt, lz = light_ts
+    theta = b.math("ARCSINE", b.math("MAXIMUM", b.math("MINIMUM", lz, 1.0), -1.0))
+    r = b.math("MAXIMUM", b.mul(o["Sun Angle"], 0.5), MIN_RADIUS)
+    tan_low = b.math("MAXIMUM", b.math("TANGENT", b.math("MINIMUM", b.sub(theta, r), 0.5 * math.pi - 1e-6)), MIN_TAN)
+    tan_top = b.math("TANGENT", b.math("MINIMUM", b.add(theta, r), 0.5 * math.pi - 1e-6))
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    z0 = surface_z(b, hgroup, uv_hit, H, m)
+    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
+    tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
+    per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
+    duv = b.vscale(b.combine(ls, lt, 0.0), b.mul(per_unit, dist))
+    group = ensure_disc_shadow_step_group(height_image, wrap, exact)
+    consts = {"UV0": uv_hit, "DUV": duv, "Z0": z0, "D": dist, "N": sn, "H": H, "m": m, "TanTop": tan_top}
+    st = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"], loop,
+                  shadow.steps)
+    alpha = b.math("ARCTANGENT", st["Best"])
+    lit = disc_fraction(b, b.sub(theta, alpha), r)
+    return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
