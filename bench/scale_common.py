@@ -31,7 +31,9 @@ GB_PER_VERTEX = 0.72e-6
 
 
 def marching_ids():
-    return techniques.ids(marches=True)
+    """Every technique measured against the Displace plane: the marching ones, and the other
+    geometry (Cycles' adaptive subdivision with material displacement)."""
+    return tuple(t.id for t in techniques.TABLE if t.marches or (t.family == techniques.GEOMETRY and t.id != GEOMETRY))
 
 
 def displace_vertices(size, tiling):

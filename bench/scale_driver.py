@@ -134,6 +134,10 @@ def build_object(cfg, plane, image):
         plane.hide_render = True
         return obj, mat
     row = techniques.get(technique)
+    if row.family == techniques.GEOMETRY:  # DISPLACE_ADAPTIVE: Cycles dices the plane at render time
+        spec = MaterialSpec(technique, image, height_scale=height_scale, midlevel=midlevel,
+                            dicing_rate=float(cfg.get("dicing_rate", 1.0)))
+        return plane, materials.build_material(plane, spec)
     engine = cfg.get("march_engine") or March().engine
     if not row.uses("engine"):
         engine = "NODES"

@@ -31,7 +31,7 @@ def uv_name(mesh):
 
 def triangles(mesh, uv_map):
     """Positions (n, 3, 3) and UVs (n, 3, 2) of the mesh's loop triangles."""
-    mesh.calc_looptriangles()
+    mesh.calc_loop_triangles()
     nt = len(mesh.loop_triangles)
     if nt == 0:
         raise MeshError(f"mesh '{mesh.name}' has no faces")

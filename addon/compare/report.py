@@ -21,7 +21,7 @@ import numpy as np
 
 from ..core import sheets
 from ..core.errors import BumpKitError, OutputExistsError
-from ..io import imageio
+from ..io import atomic, imageio
 from .options import angle_label, columns, reference_shading
 from .scoring import INSIDE_RADIUS
 
@@ -236,11 +236,6 @@ def metrics_markdown(options, rows, build, startup, unavailable, command):
     return "\n".join(lines)
 
 
-def _write_text(path, text):
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(text)
-
-
 def sheet_layout(options):
     """Row keys ``(engine, angle)``, their labels, and the columns (ground truth first) of both sheets."""
     cols = columns(options)
@@ -281,9 +276,11 @@ def write_results(options, staging, rows, pixels, errors, info, command, label):
     imageio.write_image(staging.path("contact_sheet.png"), np.clip(contact, 0, 1), bits=8, overwrite=True)
     imageio.write_image(staging.path("error_sheet.png"), np.clip(error, 0, 1), bits=8, overwrite=True)
     doc = metrics_document(options, rows)
-    _write_text(staging.path("metrics.md"), metrics_markdown(options, rows, build, startup, unavailable, command))
+    # Verified like every output (read back before its rename: a full disk is an error, never a short file).
+    atomic.write_text(staging.path("metrics.md"), metrics_markdown(options, rows, build, startup, unavailable, command),
+                      overwrite=True)
     # metrics.json last: its presence under the final name means the set is complete.
-    _write_text(staging.path("metrics.json"), json.dumps(doc, indent=2) + "\n")
+    atomic.write_text(staging.path("metrics.json"), json.dumps(doc, indent=2) + "\n", overwrite=True)
     staging.commit(options.overwrite)
     out = options.out_dir
     return CompareResult(document=doc, rows=rows, unavailable=dict(unavailable), out_dir=out,
