@@ -34,6 +34,7 @@ import addon  # noqa: E402
 from addon import techniques  # noqa: E402
 from addon.blender import materials  # noqa: E402
 from addon.blender.nodes import parallax as px  # noqa: E402
+import specs  # noqa: E402
 from specs import group_spec, spec  # noqa: E402
 
 QUICK = "--quick" in sys.argv
@@ -127,16 +128,7 @@ def steps_sweep(folder):
     for tech in SEARCHING:
         g = px.ensure_parallax_group(group_spec(tech, img, tangent_source="ATTRIBUTE"))
         for n in (4, 8, 16, 32, 64, 128):
-            mat = bpy.data.materials.new("sweep")
-            nt = mat.node_tree
-            nt.nodes.clear()
-            uvn = nt.nodes.new("ShaderNodeUVMap")
-            node = nt.nodes.new("ShaderNodeGroup")
-            node.node_tree = g
-            nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
-            node.inputs["Height Scale"].default_value = H
-            node.inputs["Midlevel"].default_value = M
-            node.inputs["Steps"].default_value = n
+            mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": M, "Steps": n}, "sweep")
             if tech == "POM":
                 node.inputs["Min Steps"].default_value = max(1, n // 4)
             t0 = time.perf_counter()

@@ -7,10 +7,10 @@ Cycles bakes AO with that AO distance. Batches, summary and exit codes as
 every bake.
 """
 
-import argparse
 
-from ..core import ao, heightmap
+from ..core import ao
 from .batch import UsageError, run_batch
+from .parsers import add_channel, add_wrap, command_parser
 from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
 
 SUFFIX = "_ao"
@@ -22,29 +22,24 @@ examples:
   bake-ao height.png -o ao.png --height-scale 0.05 --texel-size 0.002 --radius 0.1 --directions 32
   bake-ao *.png --out-dir maps --height-scale 0.02 --texel-size 0.004 --bits 16
 white = open sky (1), black = closed (0); cosine-weighted about the relief's normal.
-exit status: 0 all inputs baked, 1 any input failed, 2 usage error
 """
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser(
-        "bake-ao", help="bake ambient occlusion maps from height maps",
-        description="Bake ambient occlusion from height maps: per texel, the cosine-weighted "
+    p = command_parser(
+        subparsers, "bake-ao", "bake ambient occlusion maps from height maps",
+        "Bake ambient occlusion from height maps: per texel, the cosine-weighted "
                     "fraction of the hemisphere around the relief's normal not blocked by the "
                     "relief within --radius (horizon-based over --directions azimuths, a max "
-                    "pyramid for far samples). Matches Cycles' AO bake with AO distance = radius.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
+                    "pyramid for far samples). Matches Cycles' AO bake with AO distance = radius.", EPILOG)
     add_output_args(p, SUFFIX, DEFAULT_BITS)
     add_physical_args(p, required=True)
     p.add_argument("--radius", type=float, default=None, metavar="R",
                    help=f"AO distance in object units (default {ao.DEFAULT_RADIUS_TEXELS:g} texels)")
     p.add_argument("--directions", type=int, default=16, metavar="N",
                    help="azimuths sampled, even (default 16)")
-    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
-                   help="edges: repeat (the relief tiles, default) or clamp (the edge texel extends)")
-    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
-                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    add_wrap(p, "edges: repeat (the relief tiles, default) or clamp (the edge texel extends)")
+    add_channel(p)
     p.set_defaults(func=run, _parser=p)
     return p
 

@@ -9,8 +9,8 @@ Batches, summary and exit codes as every bake.
 
 import argparse
 
-from ..core import heightmap
 from .batch import UsageError, run_batch
+from .parsers import add_channel, add_wrap, command_parser
 from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
 
 SUFFIX = "_curvature"
@@ -22,7 +22,6 @@ examples:
   bake-curvature height.png -o cavity.png --height-scale 0.05 --texel-size 0.002 --blur 0,2,8
   bake-curvature *.png --out-dir maps --height-scale 0.05 --texel-size 0.002 --range 50
 kappa = mean curvature (k1 + k2) / 2, positive on bumps: a sphere cap of radius R gives 1/R.
-exit status: 0 all inputs baked, 1 any input failed, 2 usage error
 """
 
 
@@ -37,13 +36,11 @@ def _blurs(text):
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser(
-        "bake-curvature", help="bake signed mean-curvature (cavity) maps from height maps",
-        description="Bake the signed mean curvature of the relief z = H h (object units) as an "
+    p = command_parser(
+        subparsers, "bake-curvature", "bake signed mean-curvature (cavity) maps from height maps",
+        "Bake the signed mean curvature of the relief z = H h (object units) as an "
                     "image: convex bright, concave dark, 0.5 flat; 0.5 + 0.5 * clip(kappa / K, -1, 1). "
-                    "Several --blur radii give the mean of the scales, each divided by its K.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
+                    "Several --blur radii give the mean of the scales, each divided by its K.", EPILOG)
     add_output_args(p, SUFFIX, DEFAULT_BITS)
     add_physical_args(p, required=True)
     p.add_argument("--blur", type=_blurs, default=[0.0], metavar="S[,S...]",
@@ -51,10 +48,8 @@ def add_parser(subparsers):
     p.add_argument("--range", dest="curvature_range", type=float, default=None, metavar="K",
                    help="curvature (object units^-1) that maps to white; default: per scale, "
                         "the 99th percentile of |kappa| (written in the header)")
-    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
-                   help="edges: repeat (tiling, default) or clamp")
-    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
-                   help="height from one channel (default: single channel, or Rec.709 luminance)")
+    add_wrap(p)
+    add_channel(p)
     p.set_defaults(func=run, _parser=p)
     return p
 

@@ -13,11 +13,11 @@ Progress goes to stderr, the summary to stdout. Each output gets a sidecar
 metadata.
 """
 
-import argparse
 import os
 
 from . import farm
 from .bake_normal import FORMAT_BITS, format_of
+from .parsers import add_batch_options, add_channel, add_outputs, add_wrap, command_parser
 from .batch import UsageError, run_batch
 
 EPILOG = """\
@@ -25,41 +25,26 @@ examples:
   bake-distance height.png -o height_distance.png
   bake-distance height.png -o dist.exr --slices 32 --size 256
   bake-distance *.png --out-dir maps --bits 8
-exit status: 0 all inputs baked, 1 any input failed, 2 usage error
 """
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser(
-        "bake-distance",
-        help="bake distance-map atlases (per-pixel displacement) from height maps",
-        description="Bake the distance volume of each height map (Danielsson's Euclidean distance "
+    p = command_parser(
+        subparsers, "bake-distance", "bake distance-map atlases (per-pixel displacement) from height maps",
+        "Bake the distance volume of each height map (Danielsson's Euclidean distance "
                     "transform; W x H x D voxels, solid below the relief) into a 2D atlas of D slices "
                     "side by side, distance / D in [0, 1], with the layout in the file's metadata and "
-                    "a sidecar JSON (docs/conventions.md).",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
-    out = p.add_mutually_exclusive_group(required=True)
-    out.add_argument("-o", "--output", metavar="OUT",
-                     help="output file for a single input; the format follows the extension")
-    out.add_argument("--out-dir", metavar="DIR", help="write <stem>_distance.<ext> into DIR")
-    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
-                   help="file format with --out-dir (default png)")
+                    "a sidecar JSON (docs/conventions.md).", EPILOG)
+    add_outputs(p, "write <stem>_distance.<ext> into DIR", FORMAT_BITS)
     p.add_argument("--slices", type=int, default=16, metavar="D", help="depth slices D (default 16)")
     p.add_argument("--size", type=int, default=None, metavar="W",
                    help="resample the height map to W x W texels first (default: its own size, "
                         "shrunk to at most 512 a side; finer volumes follow narrow grooves better)")
     p.add_argument("--bits", type=int, choices=(8, 16, 32), default=None,
                    help="8 or 16-bit integer, or 32 float (default 16; 32 for EXR; 16 in EXR = half)")
-    p.add_argument("--wrap", default="repeat", choices=("repeat", "clamp"),
-                   help="edges: repeat (tiling, default: distances see across the edges) or clamp")
-    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
-                   help="height from one channel (default: single channel, or Rec.709 luminance)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs and sidecars")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-    farm.add_options(p)
+    add_wrap(p, "edges: repeat (tiling, default: distances see across the edges) or clamp")
+    add_channel(p)
+    add_batch_options(p, "replace existing outputs and sidecars")
     p.set_defaults(func=run, _parser=p)
     return p
 

@@ -7,10 +7,10 @@ bake-normal started from, up to a constant. Batches, summary and exit codes as
 every bake: 0 all succeeded, 1 any failed, 2 usage error.
 """
 
-import argparse
 
 from ..core import heightmap, integrate
 from .batch import UsageError, run_batch
+from .parsers import add_wrap, command_parser
 from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
 
 SUFFIX = "_height"
@@ -24,28 +24,24 @@ examples:
 the stored height: the lowest texel is 0 and the scale is kept (--fit offset), so the
 map is used with the height scale printed and written in its header (bumpkit:height_scale);
 it is divided by its range only when that exceeds 1; --fit stretch always fills [0, 1].
-exit status: 0 all inputs baked, 1 any input failed, 2 usage error
 """
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser(
-        "bake-height",
-        help="integrate normal maps back into height maps",
-        description="Integrate tangent-space normal maps (or hybrid maps) into height maps: the "
+    p = command_parser(
+        subparsers, "bake-height", "integrate normal maps back into height maps",
+        "Integrate tangent-space normal maps (or hybrid maps) into height maps: the "
                     "least-squares height whose slopes, taken with --method and --wrap, are the "
                     "map's (Fourier solve for repeat edges, cosine (Neumann) solve for clamp). "
                     "The depth of the relief is printed and written in the file's header.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("inputs", nargs="+", metavar="NORMAL", help="normal or hybrid map(s): PNG, TIFF or EXR")
+        EPILOG, inputs=("NORMAL", "normal or hybrid map(s)"))
     add_output_args(p, SUFFIX, DEFAULT_BITS)
     p.add_argument("--method", choices=heightmap.METHODS, default="central",
                    help="the slope estimate the map was baked with (default central)")
     p.add_argument("--strength", type=float, default=None, metavar="K",
                    help="the bake's strength k (default 1); or give --height-scale and --texel-size")
     add_physical_args(p, required=False)
-    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
-                   help="edges: repeat (tiling, Fourier solve; default) or clamp (free edges)")
+    add_wrap(p, "edges: repeat (tiling, Fourier solve; default) or clamp (free edges)")
     p.add_argument("--invert", action="store_true", help="the map was baked from a depth map")
     p.add_argument("--convention", choices=heightmap.CONVENTIONS, default="opengl",
                    help="opengl (Blender, default) or directx (G flipped)")

@@ -7,12 +7,11 @@ when any failed, 2 for a usage error (nothing is read or written then).
 Progress goes to stderr, the summary to stdout.
 """
 
-import argparse
 import math
 import os
 
 from ..core import heightmap
-from . import farm
+from .parsers import add_batch_options, add_channel, add_outputs, add_wrap, command_parser
 from .batch import UsageError, run_batch
 
 # Bit depths each output format can store (32 = float; 16 in EXR = half).
@@ -24,28 +23,16 @@ examples:
   bake-normal height.png -o normal.png --strength 4
   bake-normal height.png -o normal.png --height-scale 0.05 --texel-size 0.002 --bits 16
   bake-normal *.png --out-dir maps --hybrid alpha --format tif --bits 16
-exit status: 0 all inputs baked, 1 any input failed, 2 usage error
 """
 
 
 def add_parser(subparsers):
-    p = subparsers.add_parser(
-        "bake-normal",
-        help="bake normal or hybrid maps from height maps",
-        description="Bake normal maps (or hybrid maps: normal + height) from height maps. "
+    p = command_parser(
+        subparsers, "bake-normal", "bake normal or hybrid maps from height maps",
+        "Bake normal maps (or hybrid maps: normal + height) from height maps. "
                     "Slopes, encoding and orientation follow docs/conventions.md: "
-                    "n = normalize(-k*b_s, -k*b_t, 1), stored as (n+1)/2 in integer files.",
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    p.add_argument("inputs", nargs="+", metavar="HEIGHT", help="height map(s): PNG, TIFF or EXR")
-    out = p.add_mutually_exclusive_group(required=True)
-    out.add_argument("-o", "--output", metavar="OUT",
-                     help="output file for a single input; the format follows the extension")
-    out.add_argument("--out-dir", metavar="DIR",
-                     help="write <stem>_normal.<ext> (or <stem>_hybrid.<ext>) into DIR")
-    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
-                   help="file format with --out-dir (default png)")
+                    "n = normalize(-k*b_s, -k*b_t, 1), stored as (n+1)/2 in integer files.", EPILOG)
+    add_outputs(p, "write <stem>_normal.<ext> (or <stem>_hybrid.<ext>) into DIR", FORMAT_BITS)
     p.add_argument("--method", choices=heightmap.METHODS, default="central",
                    help="slope estimate (default central)")
     p.add_argument("--strength", type=float, default=None, metavar="K",
@@ -54,8 +41,7 @@ def add_parser(subparsers):
                    help="object units of a height difference of 1 (with --texel-size: k = H / X)")
     p.add_argument("--texel-size", type=float, default=None, metavar="X",
                    help="object units that one texel spans")
-    p.add_argument("--wrap", choices=heightmap.WRAPS, default="repeat",
-                   help="edges: repeat (tiling, default) or clamp")
+    add_wrap(p)
     p.add_argument("--invert", action="store_true", help="the input is a depth map (flip slopes)")
     p.add_argument("--convention", choices=heightmap.CONVENTIONS, default="opengl",
                    help="opengl (Blender, default) or directx (G flipped)")
@@ -63,11 +49,8 @@ def add_parser(subparsers):
                    help="alpha: RGB normal + A height; blue: RG normal + B height")
     p.add_argument("--bits", type=int, choices=heightmap.BITS, default=None,
                    help="8 or 16-bit integer, or 32 float (default 8; 32 for EXR; 16 in EXR = half)")
-    p.add_argument("--channel", choices=("R", "G", "B", "A"), type=str.upper, default=None,
-                   help="height from one channel (default: single channel, or Rec.709 luminance)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-    farm.add_options(p)
+    add_channel(p)
+    add_batch_options(p)
     p.set_defaults(func=run, _parser=p)
     return p
 

@@ -10,23 +10,16 @@ import math
 import os
 
 from .bake_normal import EXTENSIONS, FORMAT_BITS
-from . import farm
+from .parsers import add_batch_options, add_outputs
 from .batch import UsageError
 
 
 def add_output_args(p, suffix, default_bits):
     """-o/--out-dir, --format, --bits, --overwrite, -q."""
-    out = p.add_mutually_exclusive_group(required=True)
-    out.add_argument("-o", "--output", metavar="OUT",
-                     help="output file for a single input; the format follows the extension")
-    out.add_argument("--out-dir", metavar="DIR", help=f"write <stem>{suffix}.<ext> into DIR")
-    p.add_argument("--format", choices=sorted(FORMAT_BITS), default=None,
-                   help="file format with --out-dir (default png)")
+    add_outputs(p, f"write <stem>{suffix}.<ext> into DIR", FORMAT_BITS)
     p.add_argument("--bits", type=int, choices=(8, 16, 32), default=None,
                    help=f"8 or 16-bit integer, or 32 float (default {default_bits}; 32 for EXR; 16 in EXR = half)")
-    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
-    farm.add_options(p)
+    add_batch_options(p)
 
 
 def add_physical_args(p, required):

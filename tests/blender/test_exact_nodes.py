@@ -14,6 +14,7 @@ import pytest
 import bpy
 import parallax_harness as ph
 from relief_maps import scanned, terraces, walls
+import specs
 from specs import spec
 from addon.blender import materials
 from addon.blender.nodes import common, exact as exn
@@ -47,15 +48,7 @@ def group_material(scene, height, tmp_path, wrap="REPEAT", steps=48, loop=None, 
     cells, layout = distance_maps.ensure_exact_cells(img, wrap=wrap.lower())
     g = exn.ensure_exact_group(spec("EXACT", img, steps=steps, wrap=wrap, loop=loop, sampling=sampling,
                                     tangent_source="ATTRIBUTE"), cells, layout)
-    mat = bpy.data.materials.new("exact test")
-    nt = mat.node_tree
-    nt.nodes.clear()
-    uvn = nt.nodes.new("ShaderNodeUVMap")
-    node = nt.nodes.new("ShaderNodeGroup")
-    node.node_tree = g
-    nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
-    node.inputs["Height Scale"].default_value = H
-    node.inputs["Midlevel"].default_value = midlevel
+    mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": midlevel}, "exact test")
     return mat, node, g
 
 

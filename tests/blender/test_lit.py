@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
+import specs
 from addon.blender import lighting, materials
 from addon.blender.nodes import parallax as px
 from addon.core import raymarch, sunlight
@@ -37,16 +38,7 @@ def _spec(img, mode="DISC", sun_angle=0.2, **kw):
 
 
 def _material(group, inputs):
-    mat = bpy.data.materials.new("BumpKit test")
-    nt = mat.node_tree
-    nt.nodes.clear()
-    uvn = nt.nodes.new("ShaderNodeUVMap")
-    node = nt.nodes.new("ShaderNodeGroup")
-    node.node_tree = group
-    nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
-    for k, v in {"Height Scale": H, "Midlevel": M, **inputs}.items():
-        node.inputs[k].default_value = v
-    return mat, node
+    return specs.group_material(group, {"Height Scale": H, "Midlevel": M, **inputs})
 
 
 @pytest.mark.parametrize("sun_angle", [0.01, 0.25])

@@ -62,3 +62,20 @@ def break_technique(monkeypatch, technique, error):
         return real(obj, spec)
 
     monkeypatch.setattr(materials, "build_material", build)
+
+
+def group_material(group, inputs, name="BumpKit test"):
+    """A new material holding one node of ``group`` fed by the active UV map, with the
+    given input values; returns ``(material, node)`` (the render harness wires its output)."""
+    import bpy
+
+    mat = bpy.data.materials.new(name)
+    nt = mat.node_tree
+    nt.nodes.clear()
+    uvn = nt.nodes.new("ShaderNodeUVMap")
+    node = nt.nodes.new("ShaderNodeGroup")
+    node.node_tree = group
+    nt.links.new(uvn.outputs["UV"], node.inputs["UV"])
+    for key, value in inputs.items():
+        node.inputs[key].default_value = value
+    return mat, node
