@@ -12,7 +12,7 @@ import pytest
 
 import parallax_harness as ph
 from specs import spec
-from addon.blender import engines, materials
+from addon.blender import engines, materials, osl
 from addon.spec import March
 
 H, M = 0.15, 1.0
@@ -127,19 +127,19 @@ def test_auto_engine_follows_the_scene_without_switching_it(clean_blender, tmp_p
     assert _auto(sc, "RELIEF", img)[0] == "NODES"
 
 
-def test_auto_engine_without_a_scene_or_with_a_normal_map():
-    class Row:
-        has_osl = True
+def test_auto_engine_without_a_scene_or_with_a_normal_map(clean_blender):
+    from addon.spec import Lighting, MaterialSpec, NormalSource, Shadow
 
-    class Spec:
-        row = Row()
-
-        class normal:
-            image = object()
-
-    assert engines.auto_engine(Spec, None) == "NODES"
-    Spec.normal.image = None
-    assert engines.auto_engine(Spec, None) == "NODES"  # no scene: nothing renders with OSL
+    osl_scene = bpy.context.scene
+    osl.enable_osl(osl_scene)
+    plain = MaterialSpec("POM", None, march=March(engine="AUTO"))
+    assert engines.auto_engine(plain, osl_scene) == "OSL"
+    assert engines.auto_engine(plain, None) == "NODES"  # no scene: nothing renders with OSL
+    # What only the node groups have keeps the node groups, OSL scene or not.
+    for spec in (plain.with_(normal=NormalSource(normal_image=object())),
+                 plain.with_(shadow=Shadow("DISC")),
+                 plain.with_(lighting=Lighting(occlusion="HEIGHT"))):
+        assert engines.auto_engine(spec, osl_scene) == "NODES"
 
 
 def test_operator_auto_reports_instead_of_switching(clean_blender, tmp_path):
