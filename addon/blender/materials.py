@@ -451,7 +451,10 @@ def _surface_chains(m, spec, nodes, color, occlusions):
             m.link(transp.outputs["BSDF"], mix.inputs[1])
             m.link(bsdf.outputs["BSDF"], mix.inputs[2])
             m.link(mix.outputs["Shader"], out.inputs["Surface"])
-        if lighting.needs_split(spec):
+        if lighting.needs_split(spec) and target != "EEVEE":
+            # The split's weight is measured against Cycles' lighting (one sun, a uniform world,
+            # no light from below the polygon); Eevee's own world and shadows are not that, and it
+            # scored 2.5 to 4 dB lower inside with it (make demo), so its output shades plainly.
             splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusions[target], base))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
