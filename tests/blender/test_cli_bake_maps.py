@@ -12,7 +12,7 @@ from addon.cli import main
 from addon.core import ao, curvature, heightmap as hm
 from addon.io import imageio
 
-from conftest import ROOT
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from bake_relief import sharp_steps, smooth_noise
 
 PHYS = ["--height-scale", "0.05", "--texel-size", "0.01"]

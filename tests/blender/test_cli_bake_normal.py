@@ -16,7 +16,7 @@ from addon.io import imageio
 from addon.cli import main
 from addon.core import heightmap as hm
 
-from conftest import ROOT
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def ramp(bits=16, size=(20, 24)):
