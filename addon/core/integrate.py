@@ -38,6 +38,9 @@ highest to 1. The depth ``height_scale * range`` is the relief's depth (object
 units with a height scale, texels with a bare strength).
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .errors import BumpKitError, InvalidImageError
@@ -290,6 +293,74 @@ def _inverse_transfer(method, wy, wx, damping):
     return np.reciprocal(lam, out=lam)
 
 
+# Row blocks of about this many elements: a block's temporaries stay small
+# (no 100 MB intermediate arrays, no page faults on fresh memory) and the
+# blocks go to worker threads (numpy's FFT and ufuncs release the GIL).
+_BLOCK_ELEMENTS = 1 << 19
+
+
+def _row_blocks(rows, cols):
+    step = max(1, _BLOCK_ELEMENTS // max(cols, 1))
+    return [slice(i, min(i + step, rows)) for i in range(0, rows, step)]
+
+
+def _in_blocks(job, blocks):
+    """Run ``job(block)`` for every block, on the machine's cores."""
+    workers = min(len(blocks), os.cpu_count() or 1, 8)
+    if workers <= 1:
+        for block in blocks:
+            job(block)
+        return
+    with ThreadPoolExecutor(workers) as pool:
+        for _ in pool.map(job, blocks):
+            pass
+
+
+def _rowwise(transform, x):
+    """``transform(x[rows], 1)`` (:func:`_dct` or :func:`_idct` along each row) block by block."""
+    out = np.empty(x.shape, np.float64)
+
+    def job(rows):
+        out[rows] = transform(x[rows], 1)
+
+    _in_blocks(job, _row_blocks(*x.shape))
+    return out
+
+
+def _transposed(x):
+    """A C-contiguous copy of ``x.T``, in column stripes."""
+    out = np.empty(x.shape[::-1], x.dtype)
+
+    def job(cols):
+        out[cols] = x[:, cols].T
+
+    _in_blocks(job, _row_blocks(x.shape[1], x.shape[0]))
+    return out
+
+
+def _solve_clamped(div, method, damping):
+    """The Neumann solve: 2-D DCT-II of ``div``, division by the transfer function, inverse.
+
+    Every transform runs along contiguous rows: the DCT over rows, a blocked
+    transpose, the DCT over the former columns, the division (the transfer
+    function is symmetric in s and t, so the transposed layout takes it with
+    its arguments in row, column order), and back the same way.
+    """
+    h, w = div.shape
+    coef = _transposed(_rowwise(_dct, div))         # (w, h): rows are s frequencies
+    coef = _rowwise(_dct, coef)
+    ws = np.pi * np.arange(w) / w
+    wt = np.pi * np.arange(h) / h
+
+    def divide(rows):
+        coef[rows] *= _inverse_transfer(method, ws[rows], wt, damping)
+
+    _in_blocks(divide, _row_blocks(w, h))
+    height = _transposed(_rowwise(_idct, coef))
+    del coef
+    return _rowwise(_idct, height)
+
+
 def integrate_slopes(bs, bt, method="central", wrap="repeat", damping=None):
     """Least-squares height ``(H, W)`` float64 (mean zero) of per-texel slopes.
 
@@ -314,11 +385,8 @@ def integrate_slopes(bs, bt, method="central", wrap="repeat", damping=None):
         spec = np.fft.ifft(spec, axis=0)
         height = np.fft.irfft(spec, n=w, axis=1)
     else:
-        coef = _dct(_dct(div, 1), 0)
+        height = _solve_clamped(div, method, damping)
         del div
-        coef *= _inverse_transfer(method, np.pi * np.arange(h) / h, np.pi * np.arange(w) / w, damping)
-        height = _idct(_idct(coef, 0), 1)
-        del coef
     # The mean's frequency is 0 above: the result has mean zero already.
     return height
 

@@ -66,6 +66,24 @@ def test_clamp_solve_is_least_squares():
         assert np.sum((gs2 - bs) ** 2) + np.sum((gt2 - bt) ** 2) > base
 
 
+@pytest.mark.parametrize("shape", [(24, 20), (13, 31)])
+def test_clamp_solve_in_many_blocks_is_the_same_least_squares(monkeypatch, shape):
+    # Blocks of a few rows, handed to worker threads, on non-square maps (odd and
+    # even sides): the same solution as one block, and it satisfies the normal equations.
+    rng = np.random.default_rng(2)
+    bs, bt = rng.normal(size=(2,) + shape).astype(np.float32)
+    whole = {m: ig.integrate_slopes(bs, bt, m, "clamp", damping=0.0) for m in hm.METHODS}
+    monkeypatch.setattr(ig, "_BLOCK_ELEMENTS", 40)
+    assert len(ig._row_blocks(*shape)) > 4
+    for method in hm.METHODS:
+        g = ig.integrate_slopes(bs, bt, method, "clamp", damping=0.0)
+        assert np.abs(g - whole[method]).max() <= 1e-12 * np.abs(whole[method]).max()
+        gs, gt = hm.slopes(g.astype(np.float32), method=method, wrap="clamp")
+        resid = ig.divergence(gs - bs, gt - bt, method, "clamp")
+        # (float32 slopes of g: rounding of about 1e-7 relative, amplified by the solve)
+        assert np.abs(resid).max() < 1e-3 * np.abs(ig.divergence(bs, bt, method, "clamp")).max()
+
+
 def test_noise_does_not_blow_up():
     # Non-integrable noise on the slopes of a smooth map: the error stays of
     # the order of the noise (least squares drops the curl part).
