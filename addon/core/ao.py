@@ -37,7 +37,19 @@ relief's maximum over a window of ``2^L`` texels (``2^L <= s``) centred on it,
 so that a thin ridge between two far samples still blocks (a max pyramid kept
 at full resolution, so that every read is a shifted view of one padded array,
 bilinear between texels). The cost grows with the logarithm of the radius.
+The relief itself (level 0) is read on the Displace grid's triangles (each
+texel quad split from (row + 1, col) to (row, col + 1), as core/exact.py).
+
+A texel is the mean over its footprint (:data:`FOOTPRINT`, the centres of
+its four quarters), each point with the smooth normal mixed there and its
+own horizon: Cycles' bake jitters every sample over the texel (the texel
+centre's barycentric coordinates, mirrored back into its triangle), so a
+baked texel is an area average, not the value at the vertex (measured
+against 1024-sample bakes, 48^2: +3 to +5 dB on smooth, scanned-like and
+per-texel noise relief over the vertex alone). The four points share the
+slices (point j takes every fourth), so the cost is that of one point.
 Edges: ``repeat`` (the relief tiles) or ``clamp`` (the edge texel extends).
+Row blocks run on the machine's cores (core/parallel.py).
 """
 
 import math
@@ -46,12 +58,18 @@ import numpy as np
 
 from .errors import BumpKitError
 from .heightmap import finite_height
+from .parallel import in_blocks
 
 WRAPS = ("repeat", "clamp")
 DEFAULT_RADIUS_TEXELS = 16.0
 _DENSE = 4        # every texel up to this distance
 _GROWTH = 1.3     # then each sample 30 % farther than the last
 _BLOCK_TEXELS = 1 << 15
+# Where a texel is evaluated, in texels from its centre (rows, columns): the
+# centres of its four quarters. Cycles' bake jitters each sample over the
+# texel (the barycentric coordinates of the texel centre, mirrored back into
+# its triangle), so a baked texel is the occlusion averaged over its area.
+FOOTPRINT = ((-0.25, -0.25), (-0.25, 0.25), (0.25, -0.25), (0.25, 0.25))
 
 
 def sample_distances(radius_texels):
@@ -99,6 +117,19 @@ def _shifted(maxima, level, rows, w, margin, dy, dx):
     iy, ix = math.floor(y), math.floor(x)
     fy, fx = np.float32(y - iy), np.float32(x - ix)
     r0, c0 = margin + iy + rows[0], margin + ix
+    if level == 0:
+        # The relief itself: the Displace grid's triangles (each quad split from
+        # (row + 1, col) to (row, col + 1), core/exact.py), linear on the one
+        # triangle that holds the offset; fx, fy are the same for every texel.
+        if fx + fy <= 1.0:
+            g00 = m[r0:r0 + h, c0:c0 + w]
+            out = g00 + fx * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - g00)
+            out += fy * (m[r0 + 1:r0 + 1 + h, c0:c0 + w] - g00)
+        else:
+            g11 = m[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w]
+            out = g11 + (np.float32(1.0) - fx) * (m[r0 + 1:r0 + 1 + h, c0:c0 + w] - g11)
+            out += (np.float32(1.0) - fy) * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - g11)
+        return out
     top = m[r0:r0 + h, c0:c0 + w]
     out = top + fx * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
     bot = m[r0 + 1:r0 + 1 + h, c0:c0 + w]
@@ -130,20 +161,37 @@ def relief_normals(z, wrap):
     return nx * inv, ny * inv, nz * inv
 
 
-def _horizon(maxima, margin, z, rows, phi, dist, levels, radius):
-    """Largest elevation tangent toward azimuth ``phi`` of the texels of ``z``
-    (the block of rows ``rows``; -inf where nothing is in range)."""
-    best = np.full(z.shape, -np.inf, np.float32)
+def _horizon(maxima, margin, z0, rows, phi, dist, levels, radius, origin=(0.0, 0.0)):
+    """Largest elevation tangent toward azimuth ``phi`` seen from the points
+    ``origin`` (row, column offsets in texels) away from the texels of the rows
+    ``rows``, whose relief heights are ``z0`` (-inf where nothing is in range)."""
+    best = np.full(z0.shape, -np.inf, np.float32)
     cy, cx = math.sin(phi), math.cos(phi)
+    oy, ox = origin
     for r, level in zip(dist, levels):
-        dz = _shifted(maxima, level, rows, z.shape[1], margin, r * cy, r * cx)
-        dz -= z
+        dz = _shifted(maxima, level, rows, z0.shape[1], margin, oy + r * cy, ox + r * cx)
+        dz -= z0
         dz *= np.float32(1.0 / r)
         # A ray at elevation e passes this sample at distance r / cos(e): it is
         # blocked only while that is within the radius, tan(e) <= sqrt(R^2 - r^2) / r.
         np.minimum(dz, np.float32(math.sqrt(max(radius * radius - r * r, 0.0)) / r), out=dz)
         np.maximum(best, dz, out=best)
     return best
+
+
+def _normals_at(padded, margin, rows, w, oy, ox):
+    """The smooth normal at (row + oy, col + ox): the vertex normals mixed bilinearly, unit length."""
+    iy, ix = math.floor(oy), math.floor(ox)
+    fy, fx = np.float32(oy - iy), np.float32(ox - ix)
+    r0, c0 = margin + iy + rows[0], margin + ix
+    h = rows[1] - rows[0]
+    out = []
+    for a in padded:
+        top = a[r0:r0 + h, c0:c0 + w] * (1 - fx) + a[r0:r0 + h, c0 + 1:c0 + 1 + w] * fx
+        bot = a[r0 + 1:r0 + 1 + h, c0:c0 + w] * (1 - fx) + a[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] * fx
+        out.append(top * (1 - fy) + bot * fy)
+    inv = np.float32(1.0) / np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2])
+    return out[0] * inv, out[1] * inv, out[2] * inv
 
 
 def _slice_integral(h1, h2, gamma, length):
@@ -195,30 +243,43 @@ def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=
     if r_tex < 1.0:
         raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")
     z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
-    nx, ny, nz = relief_normals(z, wrap)
+    mode = "wrap" if wrap == "repeat" else "edge"
     dist, levels = sample_distances(r_tex)
     top = max(levels)
-    margin = int(math.ceil(r_tex)) + (1 << top) + 2
+    margin = int(math.ceil(r_tex)) + (1 << top) + 3
     maxima = window_maxima(z, top, margin, wrap)
+    normals = [np.pad(a, margin, mode=mode) for a in relief_normals(z, wrap)]
     total = np.zeros(z.shape, np.float32)
     slices = int(directions) // 2
     # Blocks of rows small enough that every pass of a sample stays in the
-    # cache (measured 2.5x faster at 1024^2 than whole-image passes).
+    # cache (measured 2.5x faster at 1024^2 than whole-image passes), on the
+    # machine's cores.
     step = max(1, _BLOCK_TEXELS // z.shape[1])
-    for r0 in range(0, z.shape[0], step):
+    # The points share the slices (measured within 0.2 dB of every point taking every
+    # slice, at the cost of one point): point j takes every share-th slice.
+    share = math.gcd(slices, len(FOOTPRINT))
+    per_point = slices // share
+
+    def block(r0):
         rows = (r0, min(z.shape[0], r0 + step))
-        zb = z[rows[0]:rows[1]]
-        for k in range(slices):
-            phi = math.pi * (k + 0.5) / slices
-            up = _horizon(maxima, margin, zb, rows, phi, dist, levels, r_tex)
-            down = _horizon(maxima, margin, zb, rows, phi + math.pi, dist, levels, r_tex)
-            # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side -(pi/2 - elevation).
-            h2 = np.float32(0.5 * math.pi) - np.arctan(up)
-            h1 = np.arctan(down) - np.float32(0.5 * math.pi)
-            bx, by, bz = nx[rows[0]:rows[1]], ny[rows[0]:rows[1]], nz[rows[0]:rows[1]]
-            nd = bx * np.float32(math.cos(phi)) + by * np.float32(math.sin(phi))
-            gamma = np.arctan2(nd, bz)
-            length = np.sqrt(nd * nd + bz * bz)
-            total[rows[0]:rows[1]] += _slice_integral(h1, h2, gamma, length)
-    total *= np.float32(1.0 / slices)
+        w = z.shape[1]
+        acc = np.zeros((rows[1] - rows[0], w), np.float32)
+        for j, (oy, ox) in enumerate(FOOTPRINT):
+            z0 = _shifted(maxima, 0, rows, w, margin, oy, ox)
+            bx, by, bz = _normals_at(normals, margin, rows, w, oy, ox)
+            for k in range(per_point):
+                phi = math.pi * (k * share + (j % share) + 0.5) / slices
+                up = _horizon(maxima, margin, z0, rows, phi, dist, levels, r_tex, (oy, ox))
+                down = _horizon(maxima, margin, z0, rows, phi + math.pi, dist, levels, r_tex, (oy, ox))
+                # Horizon angles from the zenith: +side h2 = pi/2 - elevation, -side -(pi/2 - elevation).
+                h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+                h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+                nd = bx * np.float32(math.cos(phi)) + by * np.float32(math.sin(phi))
+                gamma = np.arctan2(nd, bz)
+                length = np.sqrt(nd * nd + bz * bz)
+                acc += _slice_integral(h1, h2, gamma, length)
+        total[rows[0]:rows[1]] = acc
+
+    in_blocks(block, range(0, z.shape[0], step))
+    total *= np.float32(1.0 / (per_point * len(FOOTPRINT)))
     return np.clip(total, 0.0, 1.0).astype(np.float32)

@@ -38,13 +38,11 @@ highest to 1. The depth ``height_scale * range`` is the relief's depth (object
 units with a height scale, texels with a bare strength).
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from .errors import BumpKitError, InvalidImageError
 from .heightmap import CONVENTIONS, HYBRIDS, METHODS, WRAPS, decode_hybrid, decode_normal_map
+from .parallel import in_blocks
 
 FITS = ("offset", "stretch")
 # Tikhonov damping per method, relative to the squared transfer function of
@@ -295,25 +293,13 @@ def _inverse_transfer(method, wy, wx, damping):
 
 # Row blocks of about this many elements: a block's temporaries stay small
 # (no 100 MB intermediate arrays, no page faults on fresh memory) and the
-# blocks go to worker threads (numpy's FFT and ufuncs release the GIL).
+# blocks go to worker threads (core/parallel.py).
 _BLOCK_ELEMENTS = 1 << 19
 
 
 def _row_blocks(rows, cols):
     step = max(1, _BLOCK_ELEMENTS // max(cols, 1))
     return [slice(i, min(i + step, rows)) for i in range(0, rows, step)]
-
-
-def _in_blocks(job, blocks):
-    """Run ``job(block)`` for every block, on the machine's cores."""
-    workers = min(len(blocks), os.cpu_count() or 1, 8)
-    if workers <= 1:
-        for block in blocks:
-            job(block)
-        return
-    with ThreadPoolExecutor(workers) as pool:
-        for _ in pool.map(job, blocks):
-            pass
 
 
 def _rowwise(transform, x):
@@ -323,7 +309,7 @@ def _rowwise(transform, x):
     def job(rows):
         out[rows] = transform(x[rows], 1)
 
-    _in_blocks(job, _row_blocks(*x.shape))
+    in_blocks(job, _row_blocks(*x.shape))
     return out
 
 
@@ -334,7 +320,7 @@ def _transposed(x):
     def job(cols):
         out[cols] = x[:, cols].T
 
-    _in_blocks(job, _row_blocks(x.shape[1], x.shape[0]))
+    in_blocks(job, _row_blocks(x.shape[1], x.shape[0]))
     return out
 
 
@@ -355,7 +341,7 @@ def _solve_clamped(div, method, damping):
     def divide(rows):
         coef[rows] *= _inverse_transfer(method, ws[rows], wt, damping)
 
-    _in_blocks(divide, _row_blocks(w, h))
+    in_blocks(divide, _row_blocks(w, h))
     height = _transposed(_rowwise(_idct, coef))
     del coef
     return _rowwise(_idct, height)

@@ -47,7 +47,8 @@ def test_matches_brute_force(wrap, maker, scale):
     h = maker(n, seed=7)
     got = ao.ambient_occlusion(h, scale, 1.0 / n, radius=6.0 / n, directions=16, wrap=wrap)
     normals = ao.relief_normals(h * (scale * n), wrap)
-    ref = brute_force_ao(h, scale, 1.0 / n, 6.0 / n, wrap, rings=8, sectors=32, step=0.3, normals=normals)
+    ref = brute_force_ao(h, scale, 1.0 / n, 6.0 / n, wrap, rings=8, sectors=32, step=0.3, normals=normals,
+                         footprint=ao.FOOTPRINT)
     assert ref.mean() < 0.97  # the relief does occlude
     assert psnr(got, ref) > 30.0
 

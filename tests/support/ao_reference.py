@@ -2,9 +2,11 @@
 """Brute-force ambient occlusion of a height field, the reference of core/ao.
 
 Rays are drawn on a fixed stratified grid of the cosine-weighted hemisphere
-around each texel's normal (central differences) and marched in small steps
-through the bilinear relief; a ray is blocked when it passes under the relief
-closer than the radius. Slow (vectorised over texels only): for small maps.
+around each texel's normal (central differences, or the normals given) and
+marched in small steps through the relief (bilinear, or with a footprint the
+Displace grid's triangles from each footprint point); a ray is blocked when
+it passes under the relief closer than the radius. Slow (vectorised over
+texels only): for small maps.
 """
 
 import math
@@ -27,14 +29,55 @@ def _bilinear(z, y, x, wrap):
     return top * (1 - fy) + bot * fy
 
 
+def _triangles(z, y, x, wrap):
+    """The relief of the Displace grid: each cell split from (row + 1, col) to
+    (row, col + 1), linear on each triangle (as core/exact.py states it)."""
+    h, w = z.shape
+    y0 = np.floor(y).astype(np.int64)
+    x0 = np.floor(x).astype(np.int64)
+    fy, fx = y - y0, x - x0
+    if wrap == "repeat":
+        ya, yb, xa, xb = y0 % h, (y0 + 1) % h, x0 % w, (x0 + 1) % w
+    else:
+        ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
+        xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
+    g00, g10, g01, g11 = z[ya, xa], z[ya, xb], z[yb, xa], z[yb, xb]
+    low = g00 + fx * (g10 - g00) + fy * (g01 - g00)
+    high = g11 + (1 - fx) * (g01 - g11) + (1 - fy) * (g10 - g11)
+    return np.where(fx + fy <= 1.0, low, high)
+
+
 def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25,
-                   normals=None):
+                   normals=None, footprint=None):
     """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel.
 
     ``normals``: ``(n_x, n_y, n_z)`` arrays to weight by (default: central differences).
+    ``footprint``: (row, column) offsets in texels; then each texel is the mean
+    over rays from those points on the triangle relief (:func:`_triangles`),
+    weighted about the normals mixed bilinearly there; default: from the texel
+    centre over the bilinear relief.
     """
+    if footprint is not None:
+        if normals is None:
+            raise ValueError("a footprint needs the vertex normals")
+        out = np.zeros(np.shape(height))
+        for oy, ox in footprint:
+            out += _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step, normals, (oy, ox))
+        return out / len(footprint)
+    return _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step, normals, None)
+
+
+def _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step, normals, origin):
     z = np.asarray(height, np.float64) * height_scale / texel_size
     r_tex = radius / texel_size
+    rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
+    relief = _bilinear
+    if origin is not None:
+        rows += origin[0]
+        cols += origin[1]
+        relief = _triangles
+        normals = [_bilinear(np.asarray(c, np.float64), rows, cols, wrap) for c in normals]
+    z0 = relief(z, rows, cols, wrap) if origin is not None else z
     if normals is None:
         mode = "wrap" if wrap == "repeat" else "edge"
         p = np.pad(z, 1, mode=mode)
@@ -49,7 +92,6 @@ def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", ring
     t = np.cross(n, a)
     t /= np.linalg.norm(t, axis=-1, keepdims=True)
     b = np.cross(n, t)
-    rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
     visible = np.zeros(z.shape)
     for i in range(rings):
         # cosine-weighted: sin(theta)^2 uniform in [0, 1)
@@ -63,8 +105,8 @@ def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", ring
             while dist <= r_tex:
                 px = cols + d[..., 0] * dist
                 py = rows + d[..., 1] * dist
-                pz = z + d[..., 2] * dist
-                blocked |= _bilinear(z, py, px, wrap) > pz + 1e-9
+                pz = z0 + d[..., 2] * dist
+                blocked |= relief(z, py, px, wrap) > pz + 1e-9
                 dist += step
             visible += ~blocked
     return visible / (rings * sectors)
