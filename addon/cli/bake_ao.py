@@ -11,7 +11,7 @@ every bake.
 from ..core import ao
 from .batch import UsageError, run_batch
 from .parsers import add_channel, add_wrap, command_parser
-from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
+from .map_args import add_output_args, add_physical_args, check_finite, plan_physical, result_line
 
 SUFFIX = "_ao"
 DEFAULT_BITS = 8
@@ -52,11 +52,7 @@ def plan(args):
         raise UsageError(f"--directions must be an even number of at least 2 (got {args.directions})")
     if args.radius is not None and args.radius < args.texel_size:
         raise UsageError(f"--radius {args.radius} is under one texel ({args.texel_size})")
-    pairs, bits = plan_outputs(args, SUFFIX, DEFAULT_BITS)
-    options = dict(height_scale=args.height_scale, texel_size=args.texel_size, radius=args.radius,
-                   directions=args.directions, wrap=args.wrap, channel=args.channel, bits=bits,
-                   overwrite=args.overwrite)
-    return pairs, options
+    return plan_physical(args, SUFFIX, DEFAULT_BITS, dict(radius=args.radius, directions=args.directions))
 
 
 def bake(src, dst, options):
@@ -64,8 +60,7 @@ def bake(src, dst, options):
     from ..io.bake_maps import bake_ao_file
 
     info = bake_ao_file(src, dst, **options)
-    w, h = info["size"]
-    return f"{w}x{h}, radius {info['radius']:.6g}, mean AO {info['mean']:.3f}, {info['seconds']:.2f} s"
+    return result_line(info, f"radius {info['radius']:.6g}, mean AO {info['mean']:.3f}")
 
 
 def run(args):

@@ -11,7 +11,7 @@ import argparse
 
 from .batch import UsageError, run_batch
 from .parsers import add_channel, add_wrap, command_parser
-from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
+from .map_args import add_output_args, add_physical_args, check_finite, plan_physical, result_line
 
 SUFFIX = "_curvature"
 DEFAULT_BITS = 8
@@ -61,11 +61,8 @@ def plan(args):
     for s in args.blur:
         if not s >= 0 or s == float("inf"):
             raise UsageError(f"--blur radii must be non-negative finite numbers (got {s})")
-    pairs, bits = plan_outputs(args, SUFFIX, DEFAULT_BITS)
-    options = dict(height_scale=args.height_scale, texel_size=args.texel_size, sigmas=tuple(args.blur),
-                   curvature_range=args.curvature_range, wrap=args.wrap, channel=args.channel, bits=bits,
-                   overwrite=args.overwrite)
-    return pairs, options
+    return plan_physical(args, SUFFIX, DEFAULT_BITS,
+                         dict(sigmas=tuple(args.blur), curvature_range=args.curvature_range))
 
 
 def bake(src, dst, options):
@@ -73,9 +70,8 @@ def bake(src, dst, options):
     from ..io.bake_maps import bake_curvature_file
 
     info = bake_curvature_file(src, dst, **options)
-    w, h = info["size"]
     ranges = ", ".join(f"{k:.4g}" for k in info["ranges"])
-    return f"{w}x{h}, K = {ranges} per object unit, {info['seconds']:.2f} s"
+    return result_line(info, f"K = {ranges} per object unit")
 
 
 def run(args):

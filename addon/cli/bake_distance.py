@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Command ``bake-distance``: height maps to distance-map atlases (PPDM), many at a time.
 
-Same rules as ``bake-normal`` (addon/cli/bake_normal.py, whose argument
-parsing this reuses): each input is baked on its own, a bad one is reported
+Same rules as ``bake-normal`` (outputs planned by addon/cli/map_args.py,
+as there): each input is baked on its own, a bad one is reported
 and the rest go on; exit status 0 when every input succeeded, 1 when any
 failed, 2 for a usage error (nothing is read or written then). ``-o`` takes
 one input; ``--out-dir`` (created if missing) names each output
@@ -16,9 +16,9 @@ metadata.
 import os
 
 from . import farm
-from .bake_normal import FORMAT_BITS, format_of
 from .parsers import add_batch_options, add_channel, add_outputs, add_wrap, command_parser
 from .batch import UsageError, run_batch
+from .map_args import FORMAT_BITS, plan_outputs
 
 EPILOG = """\
 examples:
@@ -63,18 +63,7 @@ def plan(args):
         raise UsageError(f"--slices must be between 1 and 256 (got {args.slices})")
     if args.size is not None and args.size < 1:
         raise UsageError(f"--size must be positive (got {args.size})")
-    fmt = format_of(args.output) if args.output else (args.format or "png")
-    bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 16)
-    if bits not in FORMAT_BITS[fmt]:
-        allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
-        raise UsageError(f"{fmt} cannot store --bits {bits} (allowed: {allowed})")
-    if args.output:
-        pairs = [(args.inputs[0], args.output)]
-    else:
-        pairs = []
-        for path in args.inputs:
-            stem = os.path.splitext(os.path.basename(path))[0]
-            pairs.append((path, os.path.join(args.out_dir, f"{stem}_distance.{fmt}")))
+    pairs, bits = plan_outputs(args, "_distance", 16)
     options = dict(slices=args.slices, size=args.size, bits=bits, overwrite=args.overwrite,
                    channel=args.channel, wrap=args.wrap)
     return pairs, options

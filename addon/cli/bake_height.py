@@ -11,7 +11,7 @@ every bake: 0 all succeeded, 1 any failed, 2 usage error.
 from ..core import heightmap, integrate
 from .batch import UsageError, run_batch
 from .parsers import add_wrap, command_parser
-from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs
+from .map_args import add_output_args, add_physical_args, check_finite, plan_outputs, result_line
 
 SUFFIX = "_height"
 DEFAULT_BITS = 16
@@ -73,9 +73,8 @@ def bake(src, dst, options):
     from ..io.bake_maps import bake_height_file
 
     info = bake_height_file(src, dst, **options)
-    w, h = info["size"]
-    return (f"{w}x{h}, depth {info['depth']:.6g} {info['units']}, use height scale "
-            f"{info['use_height_scale']:.6g}, {info['seconds']:.2f} s")
+    return result_line(info, f"depth {info['depth']:.6g} {info['units']}, use height scale "
+                             f"{info['use_height_scale']:.6g}")
 
 
 def run(args):

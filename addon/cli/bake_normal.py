@@ -8,15 +8,12 @@ Progress goes to stderr, the summary to stdout.
 """
 
 import math
-import os
 
 from ..core import heightmap
 from .parsers import add_batch_options, add_channel, add_outputs, add_wrap, command_parser
 from .batch import UsageError, run_batch
+from .map_args import FORMAT_BITS, plan_outputs, result_line
 
-# Bit depths each output format can store (32 = float; 16 in EXR = half).
-FORMAT_BITS = {"png": (8, 16), "tif": (8, 16, 32), "exr": (16, 32)}
-EXTENSIONS = {".png": "png", ".tif": "tif", ".tiff": "tif", ".exr": "exr"}
 
 EPILOG = """\
 examples:
@@ -55,14 +52,6 @@ def add_parser(subparsers):
     return p
 
 
-def format_of(path):
-    ext = os.path.splitext(path)[1].lower()
-    fmt = EXTENSIONS.get(ext)
-    if fmt is None:
-        raise UsageError(f"{path}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr")
-    return fmt
-
-
 def plan(args):
     """Check the arguments and list ``(input, output)`` pairs; raises UsageError.
 
@@ -85,19 +74,7 @@ def plan(args):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
-    fmt = format_of(args.output) if args.output else (args.format or "png")
-    bits = args.bits if args.bits is not None else (32 if fmt == "exr" else 8)
-    if bits not in FORMAT_BITS[fmt]:
-        allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
-        raise UsageError(f"{fmt} cannot store --bits {bits} (allowed: {allowed})")
-    if args.output:
-        pairs = [(args.inputs[0], args.output)]
-    else:
-        suffix = "_hybrid" if args.hybrid != "none" else "_normal"
-        pairs = []
-        for path in args.inputs:
-            stem = os.path.splitext(os.path.basename(path))[0]
-            pairs.append((path, os.path.join(args.out_dir, f"{stem}{suffix}.{fmt}")))
+    pairs, bits = plan_outputs(args, "_hybrid" if args.hybrid != "none" else "_normal", 8)
     options = dict(method=args.method, wrap=args.wrap, invert=args.invert,
                    convention=args.convention, hybrid=args.hybrid, bits=bits,
                    channel=args.channel, overwrite=args.overwrite, strength=args.strength,
@@ -111,7 +88,6 @@ def run(args):
 
     def bake(src, dst, options):
         info = bake_normal_file(src, dst, **options)
-        w, h = info["size"]
-        return f"{w}x{h}, k = {info['strength']:g}, {info['seconds']:.2f} s"
+        return result_line(info, f"k = {info['strength']:g}")
 
     return run_batch("bake-normal", args, plan, bake)

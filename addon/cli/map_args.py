@@ -1,17 +1,30 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Arguments and planning shared by bake-height, bake-ao and bake-curvature.
+"""Arguments and planning shared by the baking commands.
 
-Outputs, formats and bit depths work as in bake-normal: ``-o`` for one input
-or ``--out-dir`` for many (``<stem><suffix>.<format>``), PNG 8/16, TIFF
+Outputs, formats and bit depths work the same in every bake: ``-o`` for one
+input or ``--out-dir`` for many (``<stem><suffix>.<format>``), PNG 8/16, TIFF
 8/16/32, EXR 16/32; ``--overwrite`` to replace; ``-q`` for no progress.
+bake-height, bake-ao and bake-curvature also share their parser arguments.
 """
 
 import math
 import os
 
-from .bake_normal import EXTENSIONS, FORMAT_BITS
 from .parsers import add_batch_options, add_outputs
 from .batch import UsageError
+
+# Bit depths each output format can store (32 = float; 16 in EXR = half).
+FORMAT_BITS = {"png": (8, 16), "tif": (8, 16, 32), "exr": (16, 32)}
+EXTENSIONS = {".png": "png", ".tif": "tif", ".tiff": "tif", ".exr": "exr"}
+
+
+def format_of(path):
+    """The output format of ``path`` by its extension; raises UsageError for any other."""
+    ext = os.path.splitext(path)[1].lower()
+    fmt = EXTENSIONS.get(ext)
+    if fmt is None:
+        raise UsageError(f"{path}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr")
+    return fmt
 
 
 def add_output_args(p, suffix, default_bits):
@@ -45,13 +58,7 @@ def plan_outputs(args, suffix, default_bits):
         raise UsageError(f"-o takes exactly one input ({len(args.inputs)} given); use --out-dir for many")
     if args.output and args.format:
         raise UsageError("--format is for --out-dir; with -o the format follows the extension")
-    if args.output:
-        ext = os.path.splitext(args.output)[1].lower()
-        fmt = EXTENSIONS.get(ext)
-        if fmt is None:
-            raise UsageError(f"{args.output}: cannot write {ext or '(no extension)'}; use .png, .tif or .exr")
-    else:
-        fmt = args.format or "png"
+    fmt = format_of(args.output) if args.output else (args.format or "png")
     bits = args.bits if args.bits is not None else (32 if fmt == "exr" else default_bits)
     if bits not in FORMAT_BITS[fmt]:
         allowed = ", ".join(str(b) for b in FORMAT_BITS[fmt])
@@ -63,3 +70,23 @@ def plan_outputs(args, suffix, default_bits):
         stem = os.path.splitext(os.path.basename(path))[0]
         pairs.append((path, os.path.join(args.out_dir, f"{stem}{suffix}.{fmt}")))
     return pairs, bits
+
+
+def plan_physical(args, suffix, default_bits, specific):
+    """``(pairs, options)`` of a bake from H and X (bake-ao, bake-curvature); raises UsageError.
+
+    options: the keyword arguments of its file bake, ``specific`` (a dict)
+    between the height scale and texel size and the wrap, channel, bit depth
+    and overwrite that every such bake takes.
+    """
+    pairs, bits = plan_outputs(args, suffix, default_bits)
+    options = dict(height_scale=args.height_scale, texel_size=args.texel_size)
+    options.update(specific)
+    options.update(wrap=args.wrap, channel=args.channel, bits=bits, overwrite=args.overwrite)
+    return pairs, options
+
+
+def result_line(info, detail):
+    """A file bake's one-line result: ``"WxH, <detail>, S.SS s"`` from its info dict."""
+    w, h = info["size"]
+    return f"{w}x{h}, {detail}, {info['seconds']:.2f} s"

@@ -25,21 +25,44 @@ def eevee_engine_id():
     return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
 
 
-def configure_render(scene, engine, resolution, samples):
-    """Deterministic, small, transparent renders to 8-bit RGBA PNG."""
+def standard_film(scene, width, height):
+    """``width`` x ``height`` pixels at 100 %, transparent film (alpha = coverage) and
+    the Standard view transform with no look, exposure 0 and gamma 1."""
     r = scene.render
-    r.resolution_x = r.resolution_y = int(resolution)
+    r.resolution_x = int(width)
+    r.resolution_y = int(height)
     r.resolution_percentage = 100
     r.film_transparent = True
-    r.use_persistent_data = False
-    r.image_settings.file_format = "PNG"
-    r.image_settings.color_mode = "RGBA"
-    r.image_settings.color_depth = "8"
     vs = scene.view_settings
     vs.view_transform = "Standard"
     vs.look = "None"
     vs.exposure = 0.0
     vs.gamma = 1.0
+
+
+def exact_cycles(scene):
+    """Cycles for exactness renders: CPU, one sample through a 0.01 px box filter
+    (within about 0.05 px of the pixel centres), no adaptive sampling, no denoiser,
+    no bounces."""
+    scene.render.engine = "CYCLES"
+    cy = scene.cycles
+    cy.device = "CPU"
+    cy.samples = 1
+    cy.use_adaptive_sampling = False
+    cy.use_denoising = False
+    cy.pixel_filter_type = "BOX"
+    cy.filter_width = 0.01
+    cy.max_bounces = 0
+
+
+def configure_render(scene, engine, resolution, samples):
+    """Deterministic, small, transparent renders to 8-bit RGBA PNG."""
+    standard_film(scene, resolution, resolution)
+    r = scene.render
+    r.use_persistent_data = False
+    r.image_settings.file_format = "PNG"
+    r.image_settings.color_mode = "RGBA"
+    r.image_settings.color_depth = "8"
     scene.display_settings.display_device = "sRGB"
     if engine == "cycles":
         r.engine = "CYCLES"

@@ -43,12 +43,14 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from ..blender import compat
 from ..blender import images as bk_images
 from ..blender import materials
 from ..blender import mesh as mesh_glue
 from ..blender.nodes import normal_map
 from ..core.errors import BumpKitError, ImageReadError, OutputExistsError
 from ..io import atomic, imageio
+from .render import exact_cycles, standard_film
 from . import scene as _scene
 
 METHODS = mesh_glue.METHODS
@@ -158,9 +160,7 @@ def _camera(scene, kind):
 # materials: every surface emits its world-space shading normal as (n + 1) / 2
 # ---------------------------------------------------------------------------
 def _emit_normal(name, normal_of):
-    mat = bpy.data.materials.new(name)
-    if mat.node_tree is None:
-        mat.use_nodes = True
+    mat = compat.new_material(name)
     tree = mat.node_tree
     tree.nodes.clear()
     enc = tree.nodes.new("ShaderNodeVectorMath")
@@ -209,22 +209,10 @@ def _assign(obj, mat):
 # renders and scores
 # ---------------------------------------------------------------------------
 def _configure(scene, resolution):
-    r = scene.render
-    r.engine = "CYCLES"
-    r.resolution_x = r.resolution_y = int(resolution)
-    r.resolution_percentage = 100
-    r.film_transparent = True
-    r.image_settings.file_format = "OPEN_EXR"
-    r.image_settings.color_depth = "32"
-    scene.view_settings.view_transform = "Standard"
-    cy = scene.cycles
-    cy.device = "CPU"
-    cy.samples = 1
-    cy.use_adaptive_sampling = False
-    cy.use_denoising = False
-    cy.pixel_filter_type = "BOX"
-    cy.filter_width = 0.01
-    cy.max_bounces = 0
+    standard_film(scene, resolution, resolution)
+    exact_cycles(scene)
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
 
 
 def _render(scene, show, objects, path):

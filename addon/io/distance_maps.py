@@ -330,6 +330,48 @@ def _store_cache(image, height_hash):
         pass
 
 
+def _stored_json(image, prop):
+    """The JSON value in ``image[prop]``, or None (no image, no such property, not JSON)."""
+    text = image.get(prop) if image is not None else None
+    if not text:
+        return None
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def _get_or_bake(height_image, name, prop, read, matches, hash_options, bake, overwrite):
+    """The cached gather image ``name`` made from ``height_image``, baked when missing or stale.
+
+    ``read(existing)`` gives the layout stored on the image of that name (None:
+    none or unreadable), ``matches(existing, layout)`` whether it was made with
+    these options for this height image; the height (``hash_options["channel"]``)
+    hashes with ``hash_options``. ``bake(height) -> (quads, layout)`` makes the
+    RGBA gather pixels and the layout stored as JSON in ``image[prop]``.
+    Reused, refilled or new as :func:`_cache_state` says; a foreign image of
+    that name is never touched. Returns ``(image, layout)``.
+    """
+    import bpy
+
+    from ..blender.images import height_from_image
+
+    existing = bpy.data.images.get(name)
+    layout = read(existing)
+    options_match = matches(existing, layout)
+    height = height_from_image(height_image, channel=hash_options["channel"])
+    height_hash = content_hash(height, **hash_options)
+    state = _cache_state(existing, options_match, height_hash, overwrite)
+    if state == "reuse":
+        return existing, layout
+    quads, layout = bake(height)
+    image = _gather_image(name, quads, refill=(state == "refill"))
+    image[prop] = json.dumps(layout, sort_keys=True)
+    image[SOURCE_PROP] = height_image.name
+    _store_cache(image, height_hash)
+    return image, layout
+
+
 def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", overwrite=False, channel=None):
     """The distance atlas of a Blender height image, baked when missing.
 
@@ -347,10 +389,6 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
     RGBA "gather" packed (core.distance.gather_quads; R is the atlas itself,
     alpha mode Channel Packed) and packed into the .blend.
     """
-    import bpy
-
-    from ..blender.images import height_from_image
-
     if height_image is None:
         raise BumpKitError("no height image given")
     w, h = height_image.size
@@ -358,31 +396,23 @@ def ensure_distance_atlas(height_image, slices=16, size=None, wrap="repeat", ove
         size = None
     tile = fit_size(h, w, int(slices), size)
     name = atlas_name(height_image, slices, None if size is None else tile)
-    existing = bpy.data.images.get(name)
-    layout = image_layout(existing)
-    options_match = (
-        layout is not None
-        and layout["slices"] == int(slices)
-        and (layout["tile_height"], layout["tile_width"]) == tuple(tile)
-        and layout.get("wrap") == wrap
-        and layout.get("channel", "AUTO") == (channel or "AUTO")
-        and existing.get(SOURCE_PROP) == height_image.name
-    )
-    height = height_from_image(height_image, channel=channel)
-    height_hash = content_hash(height, slices=int(slices), tile=list(tile), wrap=wrap, channel=channel)
-    state = _cache_state(existing, options_match, height_hash, overwrite)
-    if state == "reuse":
-        return existing, layout
-    atlas, layout = bake_atlas(height, slices, tile, wrap)
-    layout = dict(layout, source=height_image.name, channel=channel or "AUTO")
-    # RGBA gather packing: the shader reads a bilinear footprint in one
-    # Closest lookup (R stays the plain atlas; see core.distance.gather_quads).
-    quads = core.gather_quads(atlas)
-    image = _gather_image(name, quads, refill=(state == "refill"))
-    image[LAYOUT_PROP] = core.layout_to_json(layout)
-    image[SOURCE_PROP] = height_image.name
-    _store_cache(image, height_hash)
-    return image, layout
+
+    def matches(existing, layout):
+        return (layout is not None
+                and layout["slices"] == int(slices)
+                and (layout["tile_height"], layout["tile_width"]) == tuple(tile)
+                and layout.get("wrap") == wrap
+                and layout.get("channel", "AUTO") == (channel or "AUTO")
+                and existing.get(SOURCE_PROP) == height_image.name)
+
+    def bake(height):
+        atlas, layout = bake_atlas(height, slices, tile, wrap)
+        # RGBA gather packing: the shader reads a bilinear footprint in one
+        # Closest lookup (R stays the plain atlas; see core.distance.gather_quads).
+        return core.gather_quads(atlas), dict(layout, source=height_image.name, channel=channel or "AUTO")
+
+    return _get_or_bake(height_image, name, LAYOUT_PROP, image_layout, matches,
+                        dict(slices=int(slices), tile=list(tile), wrap=wrap, channel=channel), bake, overwrite)
 
 
 CONE_PROP = "bumpkit_cone_layout"
@@ -398,44 +428,31 @@ def ensure_cone_map(height_image, radius=32, wrap="repeat", overwrite=False, cha
     A matching image is reused; a foreign image of that name is never
     touched. Returns ``(image, layout)``.
     """
-    import bpy
-
-    from ..blender.images import height_from_image
-
     if height_image is None:
         raise BumpKitError("no height image given")
     from ..blender.nodes.ppdm import fit_name
 
     name = fit_name(f"{height_image.name} cone R{int(radius)}")
-    existing = bpy.data.images.get(name)
-    layout = None
-    if existing is not None and existing.get(CONE_PROP):
+
+    def matches(existing, layout):
         try:
-            layout = json.loads(existing[CONE_PROP])
-        except (TypeError, ValueError):
-            layout = None
-    try:
-        options_match = (isinstance(layout, dict) and layout.get("wrap") == wrap
-                         and existing.get(SOURCE_PROP) == height_image.name
-                         and layout.get("channel", "AUTO") == (channel or "AUTO")
-                         and (layout["tile_height"], layout["tile_width"]) == tuple(height_image.size)[::-1])
-    except KeyError:
-        options_match = False
-    height = height_from_image(height_image, channel=channel)
-    height_hash = content_hash(height, radius=int(radius), wrap=wrap, channel=channel)
-    state = _cache_state(existing, options_match, height_hash, overwrite)
-    if state == "reuse":
-        return existing, layout
-    cones = core.cone_ratios(height, radius=radius, wrap=wrap)
-    atlas, layout = core.pack_atlas(np.stack([height, cones]), wrap=wrap)
-    layout = dict(layout, content="tile 0: height h, tile 1: cone ratio (texels per unit h)", radius=int(radius),
-                  normalisation="none (float)", source=height_image.name, channel=channel or "AUTO")
-    quads = core.gather_quads(atlas)
-    image = _gather_image(name, quads, refill=(state == "refill"))
-    image[CONE_PROP] = json.dumps(layout, sort_keys=True)
-    image[SOURCE_PROP] = height_image.name
-    _store_cache(image, height_hash)
-    return image, layout
+            return (isinstance(layout, dict) and layout.get("wrap") == wrap
+                    and existing.get(SOURCE_PROP) == height_image.name
+                    and layout.get("channel", "AUTO") == (channel or "AUTO")
+                    and (layout["tile_height"], layout["tile_width"]) == tuple(height_image.size)[::-1])
+        except KeyError:
+            return False
+
+    def bake(height):
+        cones = core.cone_ratios(height, radius=radius, wrap=wrap)
+        atlas, layout = core.pack_atlas(np.stack([height, cones]), wrap=wrap)
+        layout = dict(layout, content="tile 0: height h, tile 1: cone ratio (texels per unit h)",
+                      radius=int(radius), normalisation="none (float)", source=height_image.name,
+                      channel=channel or "AUTO")
+        return core.gather_quads(atlas), layout
+
+    return _get_or_bake(height_image, name, CONE_PROP, lambda image: _stored_json(image, CONE_PROP), matches,
+                        dict(radius=int(radius), wrap=wrap, channel=channel), bake, overwrite)
 
 
 EXACT_PROP = "bumpkit_exact_layout"
@@ -452,38 +469,26 @@ def ensure_exact_cells(height_image, wrap="repeat", overwrite=False, channel=Non
     Returns ``(image, layout)``; the layout holds ``per_uv``, ``offset``,
     ``wrap``, ``cells`` and ``gather_size`` (columns, rows of the image).
     """
-    import bpy
-
-    from ..blender.images import height_from_image
     from ..blender.nodes.ppdm import fit_name
     from ..core import exact
 
     if height_image is None:
         raise BumpKitError("no height image given")
     name = fit_name(f"{height_image.name} exact cells" + (" clamp" if wrap == "clamp" else ""))
-    existing = bpy.data.images.get(name)
-    layout = None
-    if existing is not None and existing.get(EXACT_PROP):
-        try:
-            layout = json.loads(existing[EXACT_PROP])
-        except (TypeError, ValueError):
-            layout = None
-    options_match = (isinstance(layout, dict) and layout.get("wrap") == wrap
-                     and existing.get(SOURCE_PROP) == height_image.name
-                     and layout.get("channel", "AUTO") == (channel or "AUTO"))
-    height = height_from_image(height_image, channel=channel)
-    height_hash = content_hash(height, kind="exact cells", wrap=wrap, channel=channel)
-    state = _cache_state(existing, options_match, height_hash, overwrite)
-    if state == "reuse":
-        return existing, layout
-    grid = exact.displace_grid(height, None, wrap)
-    quads = exact.gather_cells(grid)
-    layout = {"per_uv": list(grid.per_uv), "offset": list(grid.offset), "wrap": wrap,
-              "cells": list(grid.cells), "gather_size": [int(quads.shape[1]), int(quads.shape[0])],
-              "grid": "DISPLACE", "source": height_image.name, "channel": channel or "AUTO",
-              "content": "per cell: vertex heights (g00, g10, g01, g11), core/exact.py"}
-    image = _gather_image(name, quads, refill=(state == "refill"))
-    image[EXACT_PROP] = json.dumps(layout, sort_keys=True)
-    image[SOURCE_PROP] = height_image.name
-    _store_cache(image, height_hash)
-    return image, layout
+
+    def matches(existing, layout):
+        return (isinstance(layout, dict) and layout.get("wrap") == wrap
+                and existing.get(SOURCE_PROP) == height_image.name
+                and layout.get("channel", "AUTO") == (channel or "AUTO"))
+
+    def bake(height):
+        grid = exact.displace_grid(height, None, wrap)
+        quads = exact.gather_cells(grid)
+        layout = {"per_uv": list(grid.per_uv), "offset": list(grid.offset), "wrap": wrap,
+                  "cells": list(grid.cells), "gather_size": [int(quads.shape[1]), int(quads.shape[0])],
+                  "grid": "DISPLACE", "source": height_image.name, "channel": channel or "AUTO",
+                  "content": "per cell: vertex heights (g00, g10, g01, g11), core/exact.py"}
+        return quads, layout
+
+    return _get_or_bake(height_image, name, EXACT_PROP, lambda image: _stored_json(image, EXACT_PROP), matches,
+                        dict(kind="exact cells", wrap=wrap, channel=channel), bake, overwrite)

@@ -67,14 +67,12 @@ from mathutils import Matrix, Vector
 from addon.core import raymarch
 from addon.io.imageio import read_image, write_image
 from addon.blender.images import load_image
+from addon.compare import render as compare_render
 
 PLANE_NAME = "BumpKitPlane"
 
-
-def eevee_engine():
-    """Eevee's engine id in this Blender ('BLENDER_EEVEE_NEXT' on 4.2-4.5, 'BLENDER_EEVEE' on 5.0)."""
-    ids = [item.identifier for item in bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items]
-    return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in ids else "BLENDER_EEVEE"
+#: Eevee's engine id in this Blender ('BLENDER_EEVEE_NEXT' on 4.2-4.5, 'BLENDER_EEVEE' on 5.0).
+eevee_engine = compare_render.eevee_engine_id
 
 
 @dataclass(eq=False)
@@ -155,13 +153,7 @@ def build_plane_scene(elevation_deg=45.0, azimuth_deg=20.0, resolution=(48, 48),
     cam.rotation_euler = (-offset).to_track_quat("-Z", "Y").to_euler()
     scene.camera = cam
 
-    scene.render.resolution_x, scene.render.resolution_y = resolution
-    scene.render.resolution_percentage = 100
-    scene.render.film_transparent = True
-    scene.view_settings.view_transform = "Standard"
-    scene.view_settings.look = "None"
-    scene.view_settings.exposure = 0.0
-    scene.view_settings.gamma = 1.0
+    compare_render.standard_film(scene, *resolution)
     # A black world: emission is then the only light (5.0 worlds always have nodes).
     world = bpy.data.worlds.new("BumpKitWorld")
     world.color = (0.0, 0.0, 0.0)
@@ -237,16 +229,8 @@ def render_emission(scene_info, material, socket, engine, path, shading_system=F
 def configure_engine(scene, engine, shading_system=False):
     """Engine settings for exactness renders (see the module docstring)."""
     if engine == "CYCLES":
-        scene.render.engine = "CYCLES"
-        cy = scene.cycles
-        cy.device = "CPU"
-        cy.samples = 1
-        cy.use_adaptive_sampling = False
-        cy.use_denoising = False
-        cy.pixel_filter_type = "BOX"
-        cy.filter_width = 0.01
-        cy.max_bounces = 0
-        cy.shading_system = bool(shading_system)
+        compare_render.exact_cycles(scene)
+        scene.cycles.shading_system = bool(shading_system)
     else:
         scene.render.engine = eevee_engine()
         scene.eevee.taa_render_samples = 1

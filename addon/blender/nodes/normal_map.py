@@ -83,16 +83,22 @@ TEXTURE_GROUP = "BumpKit Normal Map (Texture Space) v1"
 REVISION = 5
 
 
-def _interface(group):
+def map_inputs(group, strength_hint="0: the mesh's normal, 1: the map's normal, above 1: steeper",
+               size_hint="Physical bake: object units the whole map spanned along s and t "
+                         "(texel size times width and height); 0: slopes as stored"):
+    """The inputs ``Color``, ``Strength``, ``Hybrid Blue`` and ``Baked Size`` that
+    :func:`decode_inputs` reads (also the first inputs of the lighting group)."""
     common.add_socket(group, "Color", "INPUT", "COLOR", default=(0.5, 0.5, 1.0, 1.0),
                       description="Normal map colour, sampled as Non-Color data")
     common.add_socket(group, "Strength", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=10.0,
-                      description="0: the mesh's normal, 1: the map's normal, above 1: steeper")
+                      description=strength_hint)
     common.add_socket(group, "Hybrid Blue", "INPUT", "FLOAT", default=0.0, min_value=0.0, max_value=1.0,
                       description="1: blue hybrid map (B holds height, n_z rebuilt from R and G)")
-    common.add_socket(group, "Baked Size", "INPUT", "VECTOR", default=(0.0, 0.0, 0.0),
-                      description="Physical bake: object units the whole map spanned along s and t "
-                                  "(texel size times width and height); 0: slopes as stored")
+    common.add_socket(group, "Baked Size", "INPUT", "VECTOR", default=(0.0, 0.0, 0.0), description=size_hint)
+
+
+def _interface(group):
+    map_inputs(group)
     common.add_socket(group, "Alpha", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=1.0,
                       description="Alpha of an alpha hybrid map (Channel Packed): its height")
     common.add_socket(group, "Normal", "OUTPUT", "VECTOR", description="World-space shading normal")
@@ -144,8 +150,12 @@ def _tangent_factors(b, baked_size):
     return tuple(out)
 
 
-def _decode(b, gin, factors):
-    return decode_map(b, gin.outputs["Color"], gin.outputs["Strength"], gin.outputs["Hybrid Blue"], *factors)
+def decode_inputs(b, gin, factors):
+    """:func:`decode_map` of a group input with :func:`map_inputs`, the slopes
+    rescaled by ``factors(b, baked_size)`` (:func:`texture_factors` or the
+    tangent-space ones); returns (x, y, z, B) as sockets."""
+    scale = factors(b, gin.outputs["Baked Size"])
+    return decode_map(b, gin.outputs["Color"], gin.outputs["Strength"], gin.outputs["Hybrid Blue"], *scale)
 
 
 def _front_normal(b):
@@ -184,7 +194,7 @@ def _build(group, factors, frame_normal):
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    x, y, z, blue = _decode(b, gin, factors(b, gin.outputs["Baked Size"]))
+    x, y, z, blue = decode_inputs(b, gin, factors)
     height = b.mix_float(gin.outputs["Hybrid Blue"], gin.outputs["Alpha"], blue)
     b.next_column()
     S = attribute(b, TANGENT_ATTR)

@@ -34,14 +34,8 @@ REVISION = 1
 
 
 def _interface(group):
-    common.add_socket(group, "Color", "INPUT", "COLOR", default=(0.5, 0.5, 1.0, 1.0),
-                      description="Normal map colour, sampled as Non-Color data")
-    common.add_socket(group, "Strength", "INPUT", "FLOAT", default=1.0, min_value=0.0, max_value=10.0,
-                      description="As the Normal Map groups: 0 the mesh's normal, 1 the map's")
-    common.add_socket(group, "Hybrid Blue", "INPUT", "FLOAT", default=0.0, min_value=0.0, max_value=1.0,
-                      description="1: blue hybrid map (B holds height, n_z rebuilt from R and G)")
-    common.add_socket(group, "Baked Size", "INPUT", "VECTOR", default=(0.0, 0.0, 0.0),
-                      description="Physical bake: object units the map spanned along s and t; 0: as stored")
+    normal_map.map_inputs(group, strength_hint="As the Normal Map groups: 0 the mesh's normal, 1 the map's",
+                          size_hint="Physical bake: object units the map spanned along s and t; 0: as stored")
     common.add_socket(group, "Light Direction", "INPUT", "VECTOR", default=(0.0, 0.0, 1.0),
                       description="World-space direction toward the light")
     common.add_socket(group, "Shininess", "INPUT", "FLOAT", default=32.0, min_value=0.0, max_value=1000.0,
@@ -97,9 +91,7 @@ def _build(group):
     b = common.TreeBuilder(group)
     gin = b.node("NodeGroupInput")
     b.next_column()
-    factors = normal_map.texture_factors(b, gin.outputs["Baked Size"])
-    x, y, z, _ = normal_map.decode_map(b, gin.outputs["Color"], gin.outputs["Strength"],
-                                       gin.outputs["Hybrid Blue"], *factors)
+    x, y, z, _ = normal_map.decode_inputs(b, gin, normal_map.texture_factors)
     n_tex = b.combine(x, y, z)
     b.next_column()
     S = _to_world(b, normal_map.attribute(b, normal_map.TANGENT_ATTR))
