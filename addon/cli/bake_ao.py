@@ -45,9 +45,7 @@ def add_parser(subparsers):
 
 
 def plan(args):
-    check_finite(args, ("height_scale", "texel_size", "radius"))
-    if args.radius is not None and not args.radius > 0:
-        raise UsageError(f"--radius must be positive (got {args.radius})")
+    check_finite(args, ("height_scale", "texel_size", "radius"), positive={"radius": "--radius"})
     if args.directions < 2 or args.directions % 2:
         raise UsageError(f"--directions must be an even number of at least 2 (got {args.directions})")
     if args.radius is not None and args.radius < args.texel_size:

@@ -55,9 +55,7 @@ def add_parser(subparsers):
 
 
 def plan(args):
-    check_finite(args, ("height_scale", "texel_size", "curvature_range"))
-    if args.curvature_range is not None and not args.curvature_range > 0:
-        raise UsageError(f"--range must be positive (got {args.curvature_range})")
+    check_finite(args, ("height_scale", "texel_size", "curvature_range"), positive={"curvature_range": "--range"})
     for s in args.blur:
         if not s >= 0 or s == float("inf"):
             raise UsageError(f"--blur radii must be non-negative finite numbers (got {s})")

@@ -43,13 +43,19 @@ def add_physical_args(p, required):
                    help="object units that one texel spans")
 
 
-def check_finite(args, names):
+def check_finite(args, names, positive=None):
+    """Refuse a non-finite value of ``names`` (argument names), then a texel size
+    that is not positive, then a given value of ``positive`` ({name: flag}) that is not."""
     for name in names:
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
             raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
     if getattr(args, "texel_size", None) is not None and not args.texel_size > 0:
         raise UsageError(f"--texel-size must be positive (got {args.texel_size})")
+    for name, flag in (positive or {}).items():
+        value = getattr(args, name)
+        if value is not None and not value > 0:
+            raise UsageError(f"{flag} must be positive (got {value})")
 
 
 def plan_outputs(args, suffix, default_bits):

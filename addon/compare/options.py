@@ -11,7 +11,7 @@ import shlex
 from dataclasses import dataclass
 
 from .. import techniques as _techniques
-from ..core.errors import BumpKitError, ImageReadError, InvalidImageError, OutputExistsError
+from ..core.errors import BumpKitError, ImageReadError, InvalidImageError, OutputExistsError, check_choices
 from ..core.image import check_finite, normalize_pixels
 from ..io import imageio
 
@@ -95,9 +95,7 @@ class CompareOptions:
                 raise BumpKitError(f"view angle {a} is not an elevation in (0, 90] degrees")
         if len(set(self.angles)) != len(self.angles):
             raise BumpKitError(f"view angles repeat: {list(self.angles)}")
-        for t in self.techniques:
-            if t not in TECHNIQUES:
-                raise BumpKitError(f"unknown technique {t!r}; use some of {', '.join(TECHNIQUES)}")
+        check_choices(self.techniques, TECHNIQUES, "technique")
         for value, allowed, what in ((self.shadow, SHADOWS, "shadow"), (self.occlusion, OCCLUSIONS, "occlusion"),
                                      (self.shading, SHADINGS, "shading"),
                                      (self.surface, SURFACES, "surface"), (self.lighting, LIGHTINGS, "lighting"),

@@ -48,7 +48,7 @@ from ..blender import images as bk_images
 from ..blender import materials
 from ..blender import mesh as mesh_glue
 from ..blender.nodes import normal_map
-from ..core.errors import BumpKitError, ImageReadError, OutputExistsError
+from ..core.errors import BumpKitError, ImageReadError, OutputExistsError, check_choices
 from ..io import atomic, imageio
 from .render import exact_cycles, standard_film
 from . import scene as _scene
@@ -78,12 +78,8 @@ class TangentOptions:
     def check(self):
         if not self.methods:
             raise BumpKitError("--tangents: no method given")
-        for m in self.methods:
-            if m not in METHODS:
-                raise BumpKitError(f"unknown tangent method {m!r}; use some of {', '.join(METHODS)}")
-        for m in self.meshes:
-            if m not in MESHES:
-                raise BumpKitError(f"unknown mesh {m!r}; use some of {', '.join(MESHES)}")
+        check_choices(self.methods, METHODS, "tangent method")
+        check_choices(self.meshes, MESHES, "mesh")
         if not (math.isfinite(self.height_scale) and self.height_scale > 0.0):
             raise BumpKitError(f"height scale {self.height_scale} must be a finite number > 0")
         if not 16 <= self.resolution <= 2048:

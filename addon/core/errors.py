@@ -53,3 +53,11 @@ def check_choice(value, allowed, what, error=BumpKitError):
     if value not in allowed:
         raise error(f"unknown {what} {value!r}; use one of {', '.join(str(a) for a in allowed)}")
     return value
+
+
+def check_choices(values, allowed, what, error=BumpKitError):
+    """Raise ``error`` "unknown WHAT 'value'; use some of A, B" for the first of ``values`` not in ``allowed``."""
+    for value in values:
+        if value not in allowed:
+            raise error(f"unknown {what} {value!r}; use some of {', '.join(str(a) for a in allowed)}")
+    return values
