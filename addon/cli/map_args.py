@@ -45,11 +45,13 @@ def add_physical_args(p, required):
 
 def check_finite(args, names, positive=None):
     """Refuse a non-finite value of ``names`` (argument names), then a texel size
-    that is not positive, then a given value of ``positive`` ({name: flag}) that is not."""
+    that is not positive, then a given value of ``positive`` ({name: flag}) that is not.
+    Messages name the flag: ``positive``'s where it gives one, else the name's dashed form."""
+    flags = dict(positive or {})
     for name in names:
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
-            raise UsageError(f"--{name.replace('_', '-')} must be a finite number")
+            raise UsageError(f"{flags.get(name, '--' + name.replace('_', '-'))} must be a finite number")
     if getattr(args, "texel_size", None) is not None and not args.texel_size > 0:
         raise UsageError(f"--texel-size must be positive (got {args.texel_size})")
     for name, flag in (positive or {}).items():

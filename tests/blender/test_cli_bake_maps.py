@@ -121,6 +121,13 @@ def test_usage_errors_are_2(tmp_path, argv):
     assert not (tmp_path / "a.png").exists()
 
 
+@pytest.mark.parametrize("flag", ["--range", "--height-scale"])
+def test_non_finite_values_name_their_flag(tmp_path, capsys, flag):
+    argv = ["bake-curvature", str(tmp_path / "X"), "-o", str(tmp_path / "a.png"), *PHYS, flag, "nan"]
+    assert main(argv) == 2
+    assert f"{flag} must be a finite number" in capsys.readouterr().err
+
+
 def test_output_replacing_its_input_is_refused(height_file):
     assert main(["bake-ao", str(height_file), "-o", str(height_file), *PHYS, "--overwrite", "-q"]) == 2  # refused before any work (docs/cli.md: a run that would eat its own input)
     assert read(height_file).pixels.dtype == np.uint16
