@@ -28,16 +28,9 @@ def psnr(a, b):
 SAMPLES = 1024
 
 
-def psnr_noise_free(ours, baked, samples=SAMPLES):
-    """PSNR against the noise-free bake: each Cycles AO sample is a 0/1 visibility, so the
-    bake's own noise variance p (1 - p) / S is taken out of the mean squared error."""
-    p = baked.astype(np.float64)
-    mse = float(np.mean((ours - baked) ** 2)) - float(np.mean(p * (1 - p))) / samples
-    return -10.0 * math.log10(max(mse, 1e-12))
-
-
-# Measured (clean PSNR, 48 x 48, radius 6 texels, 1024 samples): smooth noise 36.2, scanned-like
-# relief 32.6, terraces 31.8, thin walls 27.1, per-texel white noise 22.9 dB. The last two are
+# Measured (48 x 48, radius 6 texels, against the 1024-sample bake, whose own noise would
+# limit the PSNR to about 40 dB): smooth noise 34.5, scanned-like relief 31.4, terraces 30.9,
+# thin walls 26.6, per-texel white noise 22.6 dB. The last two are
 # where the horizon model and the texel mesh part: walls one texel wide and slopes of several
 # texels' height per texel, whose faceted fans the four footprint points only approximate.
 # The orientation check needs structure: white noise flipped is as far from the bake (4.0 dB
@@ -56,7 +49,7 @@ def test_ao_matches_cycles_bake(clean_blender, maker, height_scale, goal, bias, 
     ours = ao.ambient_occlusion(h, height_scale, texel, radius=radius, directions=16)
     inner = (slice(1, -1), slice(1, -1))
     assert baked[inner].mean() < 0.97  # the relief does occlude
-    assert psnr_noise_free(ours[inner], baked[inner]) >= goal
+    assert psnr(ours[inner], baked[inner]) >= goal
     assert abs(float((ours - baked)[inner].mean())) < bias
     # Orientation: the same map flipped upside down is clearly worse.
     assert psnr(ours[::-1][inner], baked[inner]) < psnr(ours[inner], baked[inner]) - flip_loss
