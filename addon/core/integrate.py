@@ -302,9 +302,12 @@ def _row_blocks(rows, cols):
     return [slice(i, min(i + step, rows)) for i in range(0, rows, step)]
 
 
-def _rowwise(transform, x):
-    """``transform(x[rows], 1)`` (:func:`_dct` or :func:`_idct` along each row) block by block."""
-    out = np.empty(x.shape, np.float64)
+def _rowwise(transform, x, out=None):
+    """``transform(x[rows], 1)`` (:func:`_dct` or :func:`_idct` along each row) block by
+    block, into ``out`` (a new float64 array by default; ``x`` itself works: each block
+    is read whole before it is written)."""
+    if out is None:
+        out = np.empty(x.shape, np.float64)
 
     def job(rows):
         out[rows] = transform(x[rows], 1)
@@ -313,9 +316,9 @@ def _rowwise(transform, x):
     return out
 
 
-def _transposed(x):
-    """A C-contiguous copy of ``x.T``, in column stripes."""
-    out = np.empty(x.shape[::-1], x.dtype)
+def _transposed(x, out=None):
+    """A C-contiguous copy of ``x.T`` (into ``out``, of ``x.size`` elements, when given), in column stripes."""
+    out = np.empty(x.shape[::-1], x.dtype) if out is None else out.reshape(x.shape[::-1])
 
     def job(cols):
         out[cols] = x[:, cols].T
@@ -330,21 +333,25 @@ def _solve_clamped(div, method, damping):
     Every transform runs along contiguous rows: the DCT over rows, a blocked
     transpose, the DCT over the former columns, the division (the transfer
     function is symmetric in s and t, so the transposed layout takes it with
-    its arguments in row, column order), and back the same way.
+    its arguments in row, column order), and back the same way. Two full-size
+    float64 buffers in all (fresh memory costs page faults: a cold 4096^2 solve
+    took 3.1 s with a new array per pass, against 1.1 s warm).
     """
     h, w = div.shape
-    coef = _transposed(_rowwise(_dct, div))         # (w, h): rows are s frequencies
-    coef = _rowwise(_dct, coef)
+    rows = _rowwise(_dct, div)                      # (h, w)
+    coef = _transposed(rows)                        # (w, h): rows are s frequencies
+    _rowwise(_dct, coef, out=coef)
     ws = np.pi * np.arange(w) / w
     wt = np.pi * np.arange(h) / h
 
-    def divide(rows):
-        coef[rows] *= _inverse_transfer(method, ws[rows], wt, damping)
+    def divide(block):
+        coef[block] *= _inverse_transfer(method, ws[block], wt, damping)
 
     in_blocks(divide, _row_blocks(w, h))
-    height = _transposed(_rowwise(_idct, coef))
+    _rowwise(_idct, coef, out=coef)
+    height = _transposed(coef, out=rows)            # back to (h, w), in the first buffer
     del coef
-    return _rowwise(_idct, height)
+    return _rowwise(_idct, height, out=height)
 
 
 def integrate_slopes(bs, bt, method="central", wrap="repeat", damping=None):
@@ -389,13 +396,14 @@ def fit_height(height, fit="offset"):
         raise BumpKitError(f"unknown fit {fit!r}; use one of {', '.join(FITS)}")
     lo = float(height.min())
     span = float(height.max()) - lo
-    out = np.subtract(height, lo, dtype=np.float64)
+    # Straight to float32 (what is stored): the difference is exact to float32 rounding.
+    out = np.subtract(height, lo, dtype=np.float32)
     scale = 1.0
     if span > 0.0 and (fit == "stretch" or span > 1.0):
         scale = span
-        out /= span
+        out /= np.float32(span)
     np.clip(out, 0.0, 1.0, out=out)
-    return out.astype(np.float32), scale, span
+    return out, scale, span
 
 
 def decode_normals(pixels, convention="opengl", hybrid="none"):
