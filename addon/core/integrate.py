@@ -401,7 +401,7 @@ def fit_height(height, fit="offset"):
     scale = 1.0
     if span > 0.0 and (fit == "stretch" or span > 1.0):
         scale = span
-        out /= np.float32(span)
+        out /= out.max()  # the float32 span: the highest texel lands on exactly 1
     np.clip(out, 0.0, 1.0, out=out)
     return out, scale, span
 
