@@ -18,7 +18,8 @@ from mathutils import Matrix, Vector
 
 from .. import techniques
 from ..blender import images as bk_images
-from ..blender import material_sources, materials
+from ..blender import material_sources, materials, uv_measure
+from ..blender.nodes.exact import MAX_CELLS
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
@@ -176,6 +177,19 @@ def camera_matrix(target, normal, toward, elevation, distance):
     return mat
 
 
+def exact_cells(obj, image, options):
+    """EXACT's cell budget: at least ``--steps``, and every cell the rays of the lowest
+    camera can cross (the descent over H spans H / tan(elevation) object units; a
+    diagonal ray visits up to sqrt(2) cells per texel of travel), at most the group's
+    MAX_CELLS. In Cycles the node group runs its constant count, so fewer cells would
+    leave the rays into deep grooves unfinished (measured on samples/bricks.png at 30
+    deg, emission: 26.9 dB inside with 32 cells, exact with 128)."""
+    texel = uv_measure.texel_size(obj.data, image)
+    travel = options.height_scale / math.tan(math.radians(min(options.angles))) / texel
+    need = math.ceil(math.sqrt(2.0) * travel) + 2
+    return int(min(max(int(options.steps), need), MAX_CELLS))
+
+
 def _build(cs, obj, technique, options, name):
     """The comparison's one call of ``materials.build_material``: the spec of ``technique``."""
     row = techniques.get(technique)
@@ -187,7 +201,8 @@ def _build(cs, obj, technique, options, name):
     shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
                     light=cs.sun)
     lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE")
-    march = March(steps=options.steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
+    steps = exact_cells(obj, cs.height_image or cs.hybrid_image, options) if row.id == "EXACT" else options.steps
+    march = March(steps=steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
     height, normal = cs.height_image, NormalSource()
     if cs.hybrid_image is not None and row.uses("hybrid_image"):
         # The one texture: the marching techniques read the hybrid's height and shade with its normal.

@@ -421,3 +421,38 @@ def test_cone_in_the_comparison(clean_blender, height_path, tmp_path):
     assert os.path.isfile(os.path.join(tmp_path, compare.render_name("cycles", 30, "cone")))
     assert rows["cone"]["psnr"] > rows["flat"]["psnr"] + 1.0, rows
     assert rows["cone"]["ssim"] > rows["flat"]["ssim"]
+
+
+# ---------------------------------------------------------------------------
+# EXACT's cell budget follows the texture
+# ---------------------------------------------------------------------------
+def _deep_tiles(path, n=128):
+    """Tiles with full-length grooves along both axes: a ray down a groove crosses more
+    cells than the default 32 at 30 deg before it reaches the groove's floor."""
+    yy, xx = np.mgrid[0:n, 0:n]
+    mortar = ((yy % 32) < 6) | ((xx % 32) < 6)
+    rng = np.random.default_rng(4)
+    tiles = 0.5 + 0.5 * rng.random((n // 32 + 1, n // 32 + 1))[yy // 32, xx // 32]
+    imageio.write_image(path, np.where(mortar, 0.0, tiles), bits=16, overwrite=True)
+    return str(path)
+
+
+def test_exact_budget_covers_the_lowest_camera(clean_blender, tmp_path, monkeypatch):
+    path = _deep_tiles(tmp_path / "deep.png")
+    opts = _options(path, tmp_path / "a", angles=(30,), techniques=("exact",), height_scale=0.3,
+                    resolution=48, samples=1, shading="EMISSION", cycles_displacement=False)
+    cs = compare.build_scene(opts)
+    # 2 x 2 plane, 128 texels: H / tan(30 deg) = 33.3 texels of travel, sqrt(2) cells per texel.
+    assert compare.scene.exact_cells(cs.objects["exact"], cs.height_image, opts) == math.ceil(
+        math.sqrt(2) * 0.3 / math.tan(math.radians(30)) / (2 / 128)) + 2
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    good = compare.run_comparison(opts)
+    inside = {r["technique"]: float(r["psnr_inside"]) for r in good.document["results"]}
+    assert inside["exact"] >= 45.0
+    # The same with the old fixed 32 cells leaves the far grooves unfinished.
+    monkeypatch.setattr(compare.scene, "exact_cells", lambda obj, image, options: 32)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    short = compare.run_comparison(_options(path, tmp_path / "b", angles=(30,), techniques=("exact",),
+                                            height_scale=0.3, resolution=48, samples=1, shading="EMISSION",
+                                            cycles_displacement=False))
+    assert {r["technique"]: float(r["psnr_inside"]) for r in short.document["results"]}["exact"] < inside["exact"] - 10.0
