@@ -14,7 +14,9 @@ path, which needs ``oslquery`` importable (inside Blender it is; with the bpy
 wheel the project's ``.pth`` puts Blender's bundled site-packages on the path).
 
 Sockets of the Script node (names as the node groups of addon/nodes/parallax.py):
-inputs "Height File" (string, a path), "Technique" (int: 0 PARALLAX,
+inputs "Height File" (string, a path), "Slope File" (string: the height's
+per-texel slopes, :func:`slope_file_for_osl`), "Slope Scale" and "Slope Offset"
+(where that file is read: ``(s, t) * scale + offset``), "Technique" (int: 0 PARALLAX,
 1 PARALLAX_LIMITED, 2 RELIEF, 3 POM), "UV", "Tangent", "Bitangent" (object
 space S = dP/ds, T = dP/dt with lengths), "Use Derivatives" (int: 1 = solve S,
 T from the screen-space derivatives of P and UV instead), "Height Scale",
@@ -46,7 +48,9 @@ PARALLAX_SHADER = "bumpkit_parallax.osl"
 PPDM_SHADER = "bumpkit_ppdm.osl"
 EXACT_SHADER = "bumpkit_exact.osl"
 #: Bumped when the shader's interface changes (text datablock names carry it).
-REVISION = 1
+REVISION = 2
+#: Bumped when the slope file's contents change for the same height file.
+SLOPE_FILE_VERSION = 1
 #: Technique codes of shaders/bumpkit_parallax.osl (the rows' ``osl`` field).
 TECHNIQUE_CODES = techniques.osl_codes("bumpkit_parallax")
 SHADOW_CODES = {"NONE": 0, "HARD": 1, "SOFT": 2}
@@ -136,6 +140,63 @@ def image_file_for_osl(image, folder=None):
     return out
 
 
+def slope_file_for_osl(height_file, wrap="repeat", folder=None):
+    """The 2-channel float32 EXR of the height's per-texel slopes that the shaders read
+    for the shading normal (:mod:`addon.core.slopes`); returns ``(path, transform)``.
+
+    ``height_file`` is read as OSL's texture() reads it: integer codes divided
+    by their largest value, alpha associated as OpenImageIO's texture system
+    does, one or two channels give channel 0, three or more the Rec.709
+    luminance of RGB (the shader's ``rgb`` branch). ``transform`` is
+    :func:`addon.core.slopes.slope_transform` (``scale_s, offset_s, scale_t,
+    offset_t``). The file goes to ``folder`` (default BumpKit's user folder),
+    named by a digest of the height file's path, modification time and size
+    and of ``wrap``; an existing file of that name is reused.
+    """
+    from ..core.constants import REC709
+    from ..core.image import check_finite, normalize_pixels
+    from ..core.slopes import central_slopes, slope_transform
+    from ..io.imageio import read_image
+
+    wrap = wrap.lower()
+    height_file = os.path.abspath(os.fspath(height_file))
+    if not os.path.isfile(height_file):
+        raise BumpKitError(f"{height_file}: no such height file for the OSL shader")
+    info = os.stat(height_file)
+    key = f"{SLOPE_FILE_VERSION}|{height_file}|{info.st_mtime_ns}|{info.st_size}|{wrap}"
+    digest = hashlib.sha1(key.encode("utf-8")).hexdigest()[:16]
+    folder = folder or user_folder()
+    os.makedirs(folder, exist_ok=True)
+    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in os.path.basename(height_file))[:48]
+    out = os.path.join(folder, f"slopes-{stem}-{digest}.exr")
+    if not os.path.isfile(out):
+        data = read_image(height_file, unassociated_alpha=False)
+        values = normalize_pixels(data.pixels)
+        check_finite(values, height_file)
+        if values.shape[2] >= 3:
+            height = values[:, :, :3].astype(np.float64) @ np.asarray(REC709, dtype=np.float64)
+        else:
+            height = values[:, :, 0].astype(np.float64)
+        d_s, d_t = central_slopes(height, wrap)
+        write_image(out, np.stack([d_s, d_t], axis=2).astype(np.float32), bits=32, overwrite=False)
+    return out, slope_transform(_image_size(height_file), wrap)
+
+
+def _image_size(path):
+    """``(rows, cols)`` from a file's header (nothing else is read)."""
+    from ..io import imageio
+
+    io = imageio.oiio()
+    inp = io.ImageInput.open(os.fspath(path))
+    if inp is None:
+        raise BumpKitError(f"{path}: cannot open image ({io.geterror()})")
+    try:
+        spec = inp.spec()
+        return spec.height, spec.width
+    finally:
+        inp.close()
+
+
 def _without_alpha(path):
     """True for a file BumpKit reads whose header has one or three channels."""
     from ..io import imageio
@@ -183,10 +244,14 @@ def _script_node(tree, name, shader, scene):
     return node
 
 
-def _set_common_inputs(node, spec, height_file):
-    """The inputs both shaders share: height, H, m, steps, shadow, frame."""
+def _set_common_inputs(node, spec, height_file, wrap):
+    """The inputs both shaders share: height and its slopes, H, m, steps, shadow, frame."""
     inputs = node.inputs
     inputs["Height File"].default_value = str(height_file)
+    slope_file, (a_s, b_s, a_t, b_t) = slope_file_for_osl(height_file, wrap)
+    inputs["Slope File"].default_value = slope_file
+    inputs["Slope Scale"].default_value = (a_s, a_t, 0.0)
+    inputs["Slope Offset"].default_value = (b_s, b_t, 0.0)
     inputs["Height Scale"].default_value = float(spec.height_scale)
     inputs["Midlevel"].default_value = float(spec.midlevel)
     inputs["Steps"].default_value = int(spec.march.steps)
@@ -223,7 +288,7 @@ def add_parallax_script_node(tree, spec, *, height_file=None, uv_socket=None, sc
         raise BumpKitError(f"unknown technique {spec.technique!r}; OSL offers {sorted(TECHNIQUE_CODES)}")
     height_file = _height_file(spec, height_file)
     node = _script_node(tree, f"BumpKit OSL {spec.technique}", PARALLAX_SHADER, scene)
-    _set_common_inputs(node, spec, height_file)
+    _set_common_inputs(node, spec, height_file, spec.wrap)
     node.inputs["Technique"].default_value = TECHNIQUE_CODES[spec.technique]
     node.inputs["Min Steps"].default_value = int(spec.march.min_steps)
     node.inputs["Step Texels"].default_value = float(spec.march.step_texels)
@@ -248,9 +313,9 @@ def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, sce
     spec.check_options()
     check_layout(layout)
     atlas_file = atlas_file or image_file_for_osl(atlas_image)
-    height_file = height_file or image_file_for_osl(spec.height_image)
+    height_file = _height_file(spec, height_file)
     node = _script_node(tree, "BumpKit OSL PPDM", PPDM_SHADER, scene)
-    _set_common_inputs(node, spec, height_file)
+    _set_common_inputs(node, spec, height_file, "clamp" if layout.get("wrap") == "clamp" else "repeat")
     i = node.inputs
     i["Atlas File"].default_value = str(atlas_file)
     i["Slices"].default_value = int(layout["slices"])

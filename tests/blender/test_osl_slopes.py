@@ -1,0 +1,111 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The OSL shaders' shading normal (one read of the slope file) against raymarch.surface_normal.
+
+Each render gives the shader's own hit UV and its normal from the same shading
+points (same seed, one sample); the reference normal is the four-read central
+difference of :func:`addon.core.raymarch.surface_normal` at that UV, so the
+check isolates the slope read from the march.
+"""
+
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+from specs import spec
+import parallax_harness as ph
+from addon.blender import osl
+from addon.core import raymarch as rm
+from addon.core.constants import REC709
+from addon.core.errors import BumpKitError
+from addon.io.imageio import write_image
+
+RES = (72, 60)
+# Measured: largest angle error 7.6e-6 rad, median 3.4e-7 (float32 shader arithmetic and texture weights);
+# sampling the clamp image without its ring gives 0.65 rad at the borders of these maps.
+ANGLE_MAX = 5e-5
+ANGLE_MEDIAN = 5e-6
+
+
+def _noise_steps(rows, cols, seed):
+    """Noise plus sharp steps in s and t, touching the borders: not a map of the repository."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:rows, 0:cols]
+    h = 0.35 * rng.uniform(0.0, 1.0, (rows, cols))
+    h += np.where(x < cols // 3, 0.5, 0.0) + np.where((y > rows // 2) & (x > cols // 2), 0.15, 0.0)
+    h[:, -1] = 1.0
+    return np.clip(h, 0.0, 1.0)
+
+
+def _render(scene, technique, height_file, wrap, tmp_path, name, H=0.15):
+    mat = bpy.data.materials.new(name)
+    node = osl.add_parallax_script_node(
+        mat.node_tree, spec(technique, None, tangent_source="ATTRIBUTE", height_scale=H, midlevel=1.0, steps=24,
+                            wrap=wrap), height_file=height_file, scene=scene.scene)
+    uv = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / f"{name}_uv.exr",
+                            shading_system=True)
+    normal = ph.render_emission(scene, mat, node.outputs["Normal"], "CYCLES", tmp_path / f"{name}_n.exr",
+                                shading_system=True)
+    return uv, normal, node
+
+
+def _angles(height, H, scene, uv, normal, wrap):
+    covered = (uv[..., 3] > 0.999) & (normal[..., 3] > 0.999)
+    ref = rm.surface_normal(height, H, uv[covered][:, :2], scene.S, scene.T, scene.N, wrap=wrap)
+    got = normal[covered][:, :3].astype(np.float64)
+    got /= np.linalg.norm(got, axis=1, keepdims=True)
+    cos = np.clip(np.sum(got * ref, axis=1), -1.0, 1.0)
+    return np.arccos(cos), uv[covered][:, :2], ref
+
+
+def test_pom_normal_repeat(clean_blender, tmp_path):
+    height = _noise_steps(40, 48, seed=11)
+    scene = ph.build_plane_scene(45.0, azimuth_deg=25.0, resolution=RES, uv_repeat=(1.5, 1.25))
+    _, path = ph.height_image(height, tmp_path)
+    uv, normal, node = _render(scene, "POM", path, "REPEAT", tmp_path, "rep")
+    angle, hit_uv, ref = _angles(height, 0.15, scene, uv, normal, "repeat")
+    assert angle.size > 0.5 * RES[0] * RES[1]
+    assert np.any(hit_uv > 1.0) and np.any(hit_uv < 0.0)  # the hit UVs cross the tile borders
+    assert np.percentile(np.degrees(np.arccos(ref[:, 2])), 90) > 20.0  # steep normals, not a flat map
+    assert np.max(angle) < ANGLE_MAX and np.median(angle) < ANGLE_MEDIAN, (np.max(angle), np.median(angle))
+    assert os.path.dirname(node.inputs["Slope File"].default_value) != os.fspath(tmp_path)
+
+
+def test_pom_normal_clamp_rgb_file(clean_blender, tmp_path):
+    """Clamp with a 16-bit RGB PNG (the height is its Rec.709 luminance), UVs near every border."""
+    rows, cols = 20, 24  # big texels: many pixels within half a texel of a border
+    rng = np.random.default_rng(4)
+    lum = _noise_steps(rows, cols, seed=7)
+    tint = rng.uniform(-0.08, 0.08, (rows, cols, 3))
+    tint -= (tint @ np.asarray(REC709))[..., None]  # colours whose luminance is the height
+    rgb = np.clip(lum[..., None] + tint, 0.0, 1.0)
+    codes = np.round(rgb * 65535.0).astype(np.uint16)
+    path = os.fspath(tmp_path / "height_rgb.png")
+    write_image(path, codes, bits=16)
+    height = (codes.astype(np.float64) / 65535.0) @ np.asarray(REC709)
+    assert np.abs(height - codes[..., 0] / 65535.0).max() > 0.02  # channel 0 alone would differ
+    scene = ph.build_plane_scene(50.0, azimuth_deg=-30.0, resolution=RES, size=(2.0, 2.0))
+    uv, normal, _ = _render(scene, "POM", path, "CLAMP", tmp_path, "clamp")
+    angle, hit_uv, _ = _angles(height, 0.15, scene, uv, normal, "clamp")
+    half = 0.5 / np.array([cols, rows])
+    border = np.any((np.abs(hit_uv) < half) | (np.abs(hit_uv - 1.0) < half), axis=1)
+    assert border.sum() > 20, border.sum()
+    assert np.max(angle) < ANGLE_MAX and np.median(angle) < ANGLE_MEDIAN, (np.max(angle), np.median(angle))
+    assert np.max(angle[border]) < ANGLE_MAX
+
+
+def test_slope_file_reused_and_private(clean_blender, tmp_path):
+    height = _noise_steps(8, 10, seed=1)
+    _, path = ph.height_image(height, tmp_path)
+    first, transform = osl.slope_file_for_osl(path, "clamp")
+    assert os.path.dirname(first) == os.path.abspath(osl.user_folder())
+    assert transform == pytest.approx((10 / 12, 1 / 12, 8 / 10, 1 / 10))
+    mtime = os.stat(first).st_mtime_ns
+    again, _ = osl.slope_file_for_osl(path, "CLAMP")
+    assert again == first and os.stat(again).st_mtime_ns == mtime
+    repeat, transform = osl.slope_file_for_osl(path, "repeat")
+    assert repeat != first and transform == (1.0, 0.0, 1.0, 0.0)
+    assert sorted(os.listdir(tmp_path)) == ["height.exr"]  # nothing written beside the user's file
+    with pytest.raises(BumpKitError, match="no such height file"):
+        osl.slope_file_for_osl(tmp_path / "missing.exr", "repeat")
