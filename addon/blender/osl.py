@@ -140,14 +140,15 @@ def image_file_for_osl(image, folder=None):
     return out
 
 
-def slope_file_for_osl(height_file, wrap="repeat", folder=None):
+def slope_file_for_osl(height_file, wrap="repeat", folder=None, luminance=True):
     """The 2-channel float32 EXR of the height's per-texel slopes that the shaders read
     for the shading normal (:mod:`addon.core.slopes`); returns ``(path, transform)``.
 
     ``height_file`` is read as OSL's texture() reads it: integer codes divided
     by their largest value, alpha associated as OpenImageIO's texture system
     does, one or two channels give channel 0, three or more the Rec.709
-    luminance of RGB (the shader's ``rgb`` branch). ``transform`` is
+    luminance of RGB (the parallax shader's ``rgb`` branch; ``luminance=False``:
+    channel 0, as the PPDM shader reads its height). ``transform`` is
     :func:`addon.core.slopes.slope_transform` (``scale_s, offset_s, scale_t,
     offset_t``). The file goes to ``folder`` (default BumpKit's user folder),
     named by a digest of the height file's path, modification time and size
@@ -163,7 +164,7 @@ def slope_file_for_osl(height_file, wrap="repeat", folder=None):
     if not os.path.isfile(height_file):
         raise BumpKitError(f"{height_file}: no such height file for the OSL shader")
     info = os.stat(height_file)
-    key = f"{SLOPE_FILE_VERSION}|{height_file}|{info.st_mtime_ns}|{info.st_size}|{wrap}"
+    key = f"{SLOPE_FILE_VERSION}|{height_file}|{info.st_mtime_ns}|{info.st_size}|{wrap}|{bool(luminance)}"
     digest = hashlib.sha1(key.encode("utf-8")).hexdigest()[:16]
     folder = folder or user_folder()
     os.makedirs(folder, exist_ok=True)
@@ -173,7 +174,7 @@ def slope_file_for_osl(height_file, wrap="repeat", folder=None):
         data = read_image(height_file, unassociated_alpha=False)
         values = normalize_pixels(data.pixels)
         check_finite(values, height_file)
-        if values.shape[2] >= 3:
+        if luminance and values.shape[2] >= 3:
             height = values[:, :, :3].astype(np.float64) @ np.asarray(REC709, dtype=np.float64)
         else:
             height = values[:, :, 0].astype(np.float64)
@@ -244,11 +245,11 @@ def _script_node(tree, name, shader, scene):
     return node
 
 
-def _set_common_inputs(node, spec, height_file, wrap):
+def _set_common_inputs(node, spec, height_file, wrap, luminance):
     """The inputs both shaders share: height and its slopes, H, m, steps, shadow, frame."""
     inputs = node.inputs
     inputs["Height File"].default_value = str(height_file)
-    slope_file, (a_s, b_s, a_t, b_t) = slope_file_for_osl(height_file, wrap)
+    slope_file, (a_s, b_s, a_t, b_t) = slope_file_for_osl(height_file, wrap, luminance=luminance)
     inputs["Slope File"].default_value = slope_file
     inputs["Slope Scale"].default_value = (a_s, a_t, 0.0)
     inputs["Slope Offset"].default_value = (b_s, b_t, 0.0)
@@ -288,7 +289,7 @@ def add_parallax_script_node(tree, spec, *, height_file=None, uv_socket=None, sc
         raise BumpKitError(f"unknown technique {spec.technique!r}; OSL offers {sorted(TECHNIQUE_CODES)}")
     height_file = _height_file(spec, height_file)
     node = _script_node(tree, f"BumpKit OSL {spec.technique}", PARALLAX_SHADER, scene)
-    _set_common_inputs(node, spec, height_file, spec.wrap)
+    _set_common_inputs(node, spec, height_file, spec.wrap, luminance=True)
     node.inputs["Technique"].default_value = TECHNIQUE_CODES[spec.technique]
     node.inputs["Min Steps"].default_value = int(spec.march.min_steps)
     node.inputs["Step Texels"].default_value = float(spec.march.step_texels)
@@ -315,7 +316,9 @@ def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, sce
     atlas_file = atlas_file or image_file_for_osl(atlas_image)
     height_file = _height_file(spec, height_file)
     node = _script_node(tree, "BumpKit OSL PPDM", PPDM_SHADER, scene)
-    _set_common_inputs(node, spec, height_file, "clamp" if layout.get("wrap") == "clamp" else "repeat")
+    # The PPDM shader reads channel 0 of the height file (its refinement too).
+    _set_common_inputs(node, spec, height_file, "clamp" if layout.get("wrap") == "clamp" else "repeat",
+                       luminance=False)
     i = node.inputs
     i["Atlas File"].default_value = str(atlas_file)
     i["Slices"].default_value = int(layout["slices"])

@@ -109,3 +109,25 @@ def test_slope_file_reused_and_private(clean_blender, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["height.exr"]  # nothing written beside the user's file
     with pytest.raises(BumpKitError, match="no such height file"):
         osl.slope_file_for_osl(tmp_path / "missing.exr", "repeat")
+
+
+@pytest.mark.parametrize("wrap", ["repeat", "clamp"])
+def test_ppdm_normal(clean_blender, tmp_path, wrap):
+    """The PPDM shader's normal reads the same slope file (its height: channel 0 of the file)."""
+    from addon.io import distance_maps
+
+    height = _noise_steps(32, 32, seed=21)
+    scene = ph.build_plane_scene(45.0, azimuth_deg=15.0, resolution=RES)
+    img, path = ph.height_image(height, tmp_path)
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=8, wrap=wrap)
+    mat = bpy.data.materials.new("ppdm")
+    node = osl.add_ppdm_script_node(mat.node_tree, spec("PPDM", img, height_scale=0.15, steps=12,
+                                                        tangent_source="ATTRIBUTE", wrap=wrap.upper()),
+                                    atlas, layout, scene=scene.scene, height_file=path)
+    uv = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "p_uv.exr", shading_system=True)
+    normal = ph.render_emission(scene, mat, node.outputs["Normal"], "CYCLES", tmp_path / "p_n.exr",
+                                shading_system=True)
+    angle, _, ref = _angles(height, 0.15, scene, uv, normal, wrap)
+    assert angle.size > 0.5 * RES[0] * RES[1]
+    assert np.percentile(np.degrees(np.arccos(ref[:, 2])), 90) > 20.0
+    assert np.max(angle) < ANGLE_MAX and np.median(angle) < ANGLE_MEDIAN, (np.max(angle), np.median(angle))
