@@ -71,10 +71,15 @@ def integrate_part(args, res):
     t_fft, _ = best_of(lambda: fft_round_trip(h), args.repeat)
     res["fft_round_trip_s"] = t_fft
     for wrap in heightmap.WRAPS:
+        t0 = time.perf_counter()
+        integrate.height_from_normals(enc, strength=8.0, wrap=wrap)
+        first = time.perf_counter() - t0
         t, _ = best_of(lambda: integrate.height_from_normals(enc, strength=8.0, wrap=wrap), args.repeat)
+        res[f"integrate_{wrap}_first_s"] = first
         res[f"integrate_{wrap}_s"] = t
         res[f"integrate_{wrap}_vs_fft"] = t / t_fft
-        print(f"integrate {wrap} {n}^2: {t:.2f} s = {t / t_fft:.2f}x numpy FFT round trip ({t_fft:.2f} s)")
+        print(f"integrate {wrap} {n}^2: {t:.2f} s = {t / t_fft:.2f}x numpy FFT round trip ({t_fft:.2f} s); "
+              f"first call {first:.2f} s")
     del enc
     res["round_trip_rmse_1024_16bit"] = round_trip_errors(1024)
     print("round trip RMSE (height range 1):", res["round_trip_rmse_1024_16bit"])
