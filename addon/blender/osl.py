@@ -147,8 +147,8 @@ def slope_file_for_osl(height_file, wrap="repeat", folder=None, luminance=True):
     ``height_file`` is read as OSL's texture() reads it: integer codes divided
     by their largest value, alpha associated as OpenImageIO's texture system
     does, one or two channels give channel 0, three or more the Rec.709
-    luminance of RGB (the parallax shader's ``rgb`` branch; ``luminance=False``:
-    channel 0, as the PPDM shader reads its height). ``transform`` is
+    luminance of RGB (the shaders' ``rgb`` branch; ``luminance=False``: channel
+    0 always). ``transform`` is
     :func:`addon.core.slopes.slope_transform` (``scale_s, offset_s, scale_t,
     offset_t``). The file goes to ``folder`` (default BumpKit's user folder),
     named by a digest of the height file's path, modification time and size
@@ -316,9 +316,9 @@ def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, sce
     atlas_file = atlas_file or image_file_for_osl(atlas_image)
     height_file = _height_file(spec, height_file)
     node = _script_node(tree, "BumpKit OSL PPDM", PPDM_SHADER, scene)
-    # The PPDM shader reads channel 0 of the height file (its refinement too).
+    # The PPDM shader reads the height as the parallax shader does (RGB: Rec.709 luminance).
     _set_common_inputs(node, spec, height_file, "clamp" if layout.get("wrap") == "clamp" else "repeat",
-                       luminance=False)
+                       luminance=True)
     i = node.inputs
     i["Atlas File"].default_value = str(atlas_file)
     i["Slices"].default_value = int(layout["slices"])

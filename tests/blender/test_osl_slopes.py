@@ -113,7 +113,7 @@ def test_slope_file_reused_and_private(clean_blender, tmp_path):
 
 @pytest.mark.parametrize("wrap", ["repeat", "clamp"])
 def test_ppdm_normal(clean_blender, tmp_path, wrap):
-    """The PPDM shader's normal reads the same slope file (its height: channel 0 of the file)."""
+    """The PPDM shader's normal reads the same slope file."""
     from addon.io import distance_maps
 
     height = _noise_steps(32, 32, seed=21)
@@ -131,3 +131,42 @@ def test_ppdm_normal(clean_blender, tmp_path, wrap):
     assert angle.size > 0.5 * RES[0] * RES[1]
     assert np.percentile(np.degrees(np.arccos(ref[:, 2])), 90) > 20.0
     assert np.max(angle) < ANGLE_MAX and np.median(angle) < ANGLE_MEDIAN, (np.max(angle), np.median(angle))
+
+
+def test_ppdm_reads_the_luminance_of_an_rgb_height(clean_blender, tmp_path):
+    """PPDM's march and refinement read an RGB height file as its Rec.709 luminance (conventions):
+    the refined hit lies on the luminance relief, not on channel 0's."""
+    from addon.core.texture import sample_bilinear
+    from addon.io import distance_maps
+
+    rows = cols = 32
+    rng = np.random.default_rng(9)
+    lum = _noise_steps(rows, cols, seed=11)
+    tint = rng.uniform(-0.1, 0.1, (rows, cols, 3))
+    tint -= (tint @ np.asarray(REC709))[..., None]
+    codes = np.round(np.clip(lum[..., None] + tint, 0.0, 1.0) * 65535.0).astype(np.uint16)
+    path = os.fspath(tmp_path / "ppdm_rgb.png")
+    write_image(path, codes, bits=16)
+    height = (codes.astype(np.float64) / 65535.0) @ np.asarray(REC709)
+    red = codes[..., 0] / 65535.0
+    img = bpy.data.images.load(path)
+    img.colorspace_settings.name = "Non-Color"
+    H = 0.15
+    scene = ph.build_plane_scene(50.0, azimuth_deg=25.0, resolution=(48, 40))
+    atlas, layout = distance_maps.ensure_distance_atlas(img, slices=8, wrap="repeat")
+    mat = bpy.data.materials.new("ppdm_rgb")
+    node = osl.add_ppdm_script_node(mat.node_tree, spec("PPDM", img, height_scale=H, steps=16, refine_steps=8,
+                                                        tangent_source="ATTRIBUTE"),
+                                    atlas, layout, scene=scene.scene, height_file=path)
+    uv = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "q_uv.exr", shading_system=True)
+    depth = ph.render_emission(scene, mat, node.outputs["Depth"], "CYCLES", tmp_path / "q_d.exr",
+                               shading_system=True)
+    covered = (uv[..., 3] > 0.999) & (depth[..., 3] > 0.999)
+    s, t = uv[covered][:, 0], uv[covered][:, 1]
+    z_hit = -depth[covered][:, 0].astype(np.float64)
+    on_lum = np.abs(z_hit - (sample_bilinear(height, s, t, "repeat") - 1.0) * H)
+    on_red = np.abs(z_hit - (sample_bilinear(red, s, t, "repeat") - 1.0) * H)
+    assert covered.sum() > 500
+    # Refinement: 8 bisections of H / 8 leave H / 2048; steep steps make a few pixels worse.
+    assert np.median(on_lum) < 1e-3 * H, np.median(on_lum)
+    assert np.median(on_red) > 5 * np.median(on_lum)
