@@ -17,6 +17,7 @@ from ..core.errors import BumpKitError
 from ..io import imageio
 from .options import angle_label, columns, render_name
 from .report import signals_deferred
+from .scene import set_exact_cells
 
 
 def eevee_engine_id():
@@ -183,6 +184,8 @@ def iter_renders(cs, options, staging):
                 path = staging.path(render_name(engine, angle, tech))
                 # Announce before rendering, so a progress display names the render under way.
                 yield 0.05 + 0.85 * done / total, f"rendering {engine} {angle_label(angle)} deg {tech}"
+                if tech == "exact":
+                    set_exact_cells(cs, options, angle)  # the cells this camera's rays can cross
                 seconds, peak = render_one(cs, engine, angle, tech, path)
                 done += 1
                 pixels[engine, angle, tech] = read_rgba(path)

@@ -177,17 +177,50 @@ def camera_matrix(target, normal, toward, elevation, distance):
     return mat
 
 
-def exact_cells(obj, image, options):
-    """EXACT's cell budget: at least ``--steps``, and every cell the rays of the lowest
-    camera can cross (the descent over H spans H / tan(elevation) object units; a
-    diagonal ray visits up to sqrt(2) cells per texel of travel), at most the group's
-    MAX_CELLS. In Cycles the node group runs its constant count, so fewer cells would
-    leave the rays into deep grooves unfinished (measured on samples/bricks.png at 30
-    deg, emission: 26.9 dB inside with 32 cells, exact with 128)."""
+def lowest_elevation(cs, options, angle):
+    """Degrees: the lowest elevation of the camera at ``angle`` over the surface. On the
+    plane, the least over its corners (a perspective camera sees the far edge lower than
+    the look-at point: 10 to 15 degrees lower here); on the sphere and cylinder, whose
+    limbs go to 0, the camera's own elevation."""
+    if options.surface != "plane":
+        return float(angle)
+    cam = cs.cameras[angle].matrix_world.translation
+    mw = cs.surface.matrix_world
+    normal = (mw.to_3x3() @ Vector(VIEW["plane"][1])).normalized()
+    low = 90.0
+    for v in cs.surface.data.vertices:
+        to_cam = (cam - mw @ v.co).normalized()
+        low = min(low, math.degrees(math.asin(max(-1.0, min(1.0, to_cam.dot(normal))))))
+    return max(low, 1.0)
+
+
+def exact_cells(obj, image, options, elevation):
+    """EXACT's cell budget for rays ``elevation`` degrees above the surface: at least
+    ``--steps``, and every cell such a ray can cross (the descent over H spans
+    H / tan(elevation) object units; a diagonal ray visits up to sqrt(2) cells per texel
+    of travel), at most the group's MAX_CELLS. In Cycles the node group runs its
+    constant count, so fewer cells would leave the rays into deep grooves unfinished
+    (measured on samples/bricks.png at 30 deg, emission: 26.9 dB inside with 32 cells,
+    exact with 128). The material is built for the lowest of all cameras;
+    :func:`set_exact_cells` sets each camera's own count before its render."""
     texel = uv_measure.texel_size(obj.data, image)
-    travel = options.height_scale / math.tan(math.radians(min(options.angles))) / texel
+    travel = options.height_scale / math.tan(math.radians(elevation)) / texel
     need = math.ceil(math.sqrt(2.0) * travel) + 2
     return int(min(max(int(options.steps), need), MAX_CELLS))
+
+
+def set_exact_cells(cs, options, angle):
+    """Set the EXACT material's cell count (its groups' unlinked Steps, a constant for
+    Cycles) to what the camera at ``angle`` needs; returns it (None without EXACT)."""
+    obj = cs.objects.get("exact")
+    if obj is None or obj.active_material is None:
+        return None
+    cells = exact_cells(obj, cs.height_image or cs.hybrid_image, options, lowest_elevation(cs, options, angle))
+    for node in obj.active_material.node_tree.nodes:
+        tree = getattr(node, "node_tree", None)
+        if tree is not None and tree.get("bumpkit_technique") == "EXACT" and "Steps" in node.inputs:
+            node.inputs["Steps"].default_value = cells
+    return cells
 
 
 def _build(cs, obj, technique, options, name):
@@ -201,7 +234,10 @@ def _build(cs, obj, technique, options, name):
     shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
                     light=cs.sun)
     lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE")
-    steps = exact_cells(obj, cs.height_image or cs.hybrid_image, options) if row.id == "EXACT" else options.steps
+    steps = options.steps
+    if row.id == "EXACT":
+        lowest = min(lowest_elevation(cs, options, a) for a in options.angles)
+        steps = exact_cells(obj, cs.height_image or cs.hybrid_image, options, lowest)
     march = March(steps=steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
     height, normal = cs.height_image, NormalSource()
     if cs.hybrid_image is not None and row.uses("hybrid_image"):

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Comparison renders: scene builder, a tiny end-to-end run, reruns, outputs, CLI, operator."""
 
+import dataclasses
 import json
 import math
 import os
@@ -442,15 +443,29 @@ def test_exact_budget_covers_the_lowest_camera(clean_blender, tmp_path, monkeypa
     opts = _options(path, tmp_path / "a", angles=(30,), techniques=("exact",), height_scale=0.3,
                     resolution=48, samples=1, shading="EMISSION", cycles_displacement=False)
     cs = compare.build_scene(opts)
-    # 2 x 2 plane, 128 texels: H / tan(30 deg) = 33.3 texels of travel, sqrt(2) cells per texel.
-    assert compare.scene.exact_cells(cs.objects["exact"], cs.height_image, opts) == math.ceil(
-        math.sqrt(2) * 0.3 / math.tan(math.radians(30)) / (2 / 128)) + 2
+    scene_mod = compare.scene
+    # The perspective camera sees the plane's far edge lower than its look-at point.
+    low = scene_mod.lowest_elevation(cs, opts, 30)
+    assert 15.0 < low < 30.0
+    # 2 x 2 plane, 128 texels: H / tan(elevation) texels of travel, sqrt(2) cells per texel.
+    want = math.ceil(math.sqrt(2) * 0.3 / math.tan(math.radians(low)) / (2 / 128)) + 2
+    assert scene_mod.exact_cells(cs.objects["exact"], cs.height_image, opts, low) == want
+
+    def steps():
+        return {n.inputs["Steps"].default_value for n in cs.objects["exact"].active_material.node_tree.nodes
+                if getattr(n, "node_tree", None) is not None and n.node_tree.get("bumpkit_technique") == "EXACT"}
+
+    assert steps() == {want}  # built for the lowest camera
+    # A camera higher up needs fewer cells (floored at --steps); set before its render.
+    low_floor = dataclasses.replace(opts, steps=4)
+    assert scene_mod.set_exact_cells(cs, low_floor, 30) == want and steps() == {want}
+    assert scene_mod.exact_cells(cs.objects["exact"], cs.height_image, low_floor, 80.0) < 10
     bpy.ops.wm.read_factory_settings(use_empty=True)
     good = compare.run_comparison(opts)
     inside = {r["technique"]: float(r["psnr_inside"]) for r in good.document["results"]}
     assert inside["exact"] >= 45.0
     # The same with the old fixed 32 cells leaves the far grooves unfinished.
-    monkeypatch.setattr(compare.scene, "exact_cells", lambda obj, image, options: 32)
+    monkeypatch.setattr(compare.scene, "exact_cells", lambda obj, image, options, angle=None: 32)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     short = compare.run_comparison(_options(path, tmp_path / "b", angles=(30,), techniques=("exact",),
                                             height_scale=0.3, resolution=48, samples=1, shading="EMISSION",
