@@ -14,34 +14,30 @@ import math
 import numpy as np
 
 
-def _bilinear(z, y, x, wrap):
+def _cell(z, y, x, wrap):
+    """The four corner heights of the cell holding (y, x) (rows, columns) and the offsets in it."""
     h, w = z.shape
     y0 = np.floor(y).astype(np.int64)
     x0 = np.floor(x).astype(np.int64)
-    fy, fx = y - y0, x - x0
     if wrap == "repeat":
         ya, yb, xa, xb = y0 % h, (y0 + 1) % h, x0 % w, (x0 + 1) % w
     else:
         ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
         xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    top = z[ya, xa] * (1 - fx) + z[ya, xb] * fx
-    bot = z[yb, xa] * (1 - fx) + z[yb, xb] * fx
+    return z[ya, xa], z[ya, xb], z[yb, xa], z[yb, xb], y - y0, x - x0
+
+
+def _bilinear(z, y, x, wrap):
+    g00, g10, g01, g11, fy, fx = _cell(z, y, x, wrap)
+    top = g00 * (1 - fx) + g10 * fx
+    bot = g01 * (1 - fx) + g11 * fx
     return top * (1 - fy) + bot * fy
 
 
 def _triangles(z, y, x, wrap):
     """The relief of the Displace grid: each cell split from (row + 1, col) to
     (row, col + 1), linear on each triangle (as core/exact.py states it)."""
-    h, w = z.shape
-    y0 = np.floor(y).astype(np.int64)
-    x0 = np.floor(x).astype(np.int64)
-    fy, fx = y - y0, x - x0
-    if wrap == "repeat":
-        ya, yb, xa, xb = y0 % h, (y0 + 1) % h, x0 % w, (x0 + 1) % w
-    else:
-        ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-        xa, xb = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    g00, g10, g01, g11 = z[ya, xa], z[ya, xb], z[yb, xa], z[yb, xb]
+    g00, g10, g01, g11, fy, fx = _cell(z, y, x, wrap)
     low = g00 + fx * (g10 - g00) + fy * (g01 - g00)
     high = g11 + (1 - fx) * (g01 - g11) + (1 - fy) * (g10 - g11)
     return np.where(fx + fy <= 1.0, low, high)
