@@ -31,6 +31,9 @@ MAX_NAME_FREE = MAX_NAME_BYTES - 4
 DISTANCE_SLICES = 16
 #: Cone-map radius (texels) searched for each texel's widest empty cone.
 CONE_RADIUS = 32
+#: CONE's early exit in OSL (core.sphere_trace.cone_step ``exit_tolerance``): a ray stops once a step
+#: moves it by ``|du| (g + 1)`` below this, i.e. within 1e-4 H of the relief and 1e-4 texel across.
+CONE_EXIT = 1e-4
 
 #: Prefix of every datablock name BumpKit makes (node groups, materials, images).
 NAME_PREFIX = "BumpKit "

@@ -195,8 +195,69 @@ def min_corners(image, s, t, wrap="repeat"):
     return np.minimum(np.minimum(img[ya, xa], img[ya, xb]), np.minimum(img[yb, xa], img[yb, xb]))
 
 
+def min_corner_image(cones, wrap="repeat"):
+    """The image whose one Closest read gives :func:`min_corners` (the OSL shader's cone read).
+
+    ``M[i, j]`` is the smallest of the four texels of the bilinear footprint
+    whose top-left texel is ``(i, j)`` (file order, neighbours per ``wrap``).
+    A footprint starts at texel ``(floor(y), floor(x))`` of
+    :func:`addon.core.texture.uv_to_texel`, i.e. half a texel before the
+    point, so the read happens at ``(s, t)`` moved by half a texel: one
+    Closest read (OpenImageIO picks texel ``floor(u * width)``) at
+    :func:`min_corner_uv` returns ``min_corners`` exactly.
+
+    ``'repeat'``: ``M`` is ``(rows, cols)``, read with periodic wrap.
+    ``'clamp'``: a footprint may start one texel before the image (index -1,
+    whose clamped texels are the edge's alone), so ``M`` is
+    ``(rows + 1, cols + 1)``, its index ``k`` holding the footprint that
+    starts at ``k - 1``; read with clamp (a footprint beyond the far edge is
+    the edge texel, which the last entry holds).
+
+    cones (rows, cols) -> (M float32, transform ``(scale_s, offset_s, scale_t,
+    offset_t)`` for :func:`min_corner_uv`).
+    """
+    c = np.asarray(cones, dtype=np.float64)
+    if c.ndim != 2 or min(c.shape) < 1:
+        raise ValueError(f"cones must be (rows, cols), got shape {c.shape}")
+    rows, cols = c.shape
+    if wrap == "repeat":
+        p = np.pad(c, ((0, 1), (0, 1)), mode="wrap")
+        a_s, b_s, a_t, b_t = 1.0, -0.5 / cols, 1.0, 0.5 / rows
+    elif wrap == "clamp":
+        p = np.pad(c, 1, mode="edge")
+        a_s, b_s = cols / (cols + 1.0), 0.5 / (cols + 1.0)
+        a_t, b_t = rows / (rows + 1.0), 0.5 / (rows + 1.0)
+    else:
+        raise ValueError(f"unknown wrap mode {wrap!r}; use 'repeat' or 'clamp'")
+    m = np.minimum(np.minimum(p[:-1, :-1], p[:-1, 1:]), np.minimum(p[1:, :-1], p[1:, 1:]))
+    return np.ascontiguousarray(m, dtype=np.float32), (a_s, b_s, a_t, b_t)
+
+
+def min_corner_uv(s, t, transform):
+    """Where the shader reads :func:`min_corner_image` for the height's ``(s, t)``: ``(s', t')``
+    in Blender's coordinates (the shader reads OpenImageIO's ``1 - t'``).
+
+    Repeat: ``s' = s - 1 / (2 W)``, ``t' = t + 1 / (2 H)`` (``t`` grows upward, rows downward).
+    Clamp: ``s' = (s W + 1/2) / (W + 1)``, ``t' = (t H + 1/2) / (H + 1)``: texel ``floor(x) + 1`` of the
+    one-larger image.
+    """
+    a_s, b_s, a_t, b_t = transform
+    return np.asarray(s, dtype=np.float64) * a_s + b_s, np.asarray(t, dtype=np.float64) * a_t + b_t
+
+
+def closest_read(image, s, t, wrap="repeat"):
+    """OpenImageIO's Closest lookup as the OSL shaders make it: texel ``floor(u * W)``, row
+    ``floor((1 - t) * H)`` (file order), wrapped. image (rows, cols); s, t (n,) -> (n,)."""
+    from .texture import wrap_index
+
+    rows, cols = image.shape
+    col = wrap_index(np.floor(np.asarray(s, dtype=np.float64) * cols).astype(np.int64), cols, wrap)
+    row = wrap_index(np.floor((1.0 - np.asarray(t, dtype=np.float64)) * rows).astype(np.int64), rows, wrap)
+    return np.asarray(image, dtype=np.float64)[row, col]
+
+
 def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wrap="repeat", refine_steps=0,
-              slices=16):
+              slices=16, exit_tolerance=0.0):
     """Reference cone stepping (Dummer 2006) with the same ray geometry.
 
     In level units ``u = z / H + m`` (0 deepest, 1 top) the ray moves
@@ -209,6 +270,15 @@ def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wra
     ray that stays inside the empty cone (negative below the surface, which
     backs the ray out). ``steps`` iterations, then ``refine_steps``
     bisection steps within ``H / slices`` as PPDM's :func:`refine`.
+
+    ``exit_tolerance`` > 0 stops a ray early, as the OSL shader does
+    (:data:`addon.core.constants.CONE_EXIT`): once a step moves it by
+    ``|du| (g + 1) < exit_tolerance``. Every cone ratio is at least 1 texel
+    per unit height (a higher texel is at least 1 texel away and at most 1
+    higher) and ``c / (g + c)`` grows with ``c``, so ``|du| >= |u - h| / (g + 1)``:
+    the stop means the ray lies within ``exit_tolerance`` (a fraction of H)
+    of the relief at its point and moved less than ``exit_tolerance`` texels
+    across. 0: the fixed count, no early exit.
 
     height, cones (rows, cols) file order; uv0 (n, 2); view_ts (n, 3).
     Returns uv (n, 2), depth (n,), mask (n,).
@@ -224,12 +294,17 @@ def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wra
     z_top = (1.0 - midlevel) * height_scale
     z_bottom = -midlevel * height_scale
     u = np.ones(uv0.shape[0])
+    moving = np.ones(uv0.shape[0], dtype=bool)
     for _ in range(int(steps)):
         z = (u - midlevel) * height_scale
         uv = ray_uv(uv0, view_ts, z)
         hp = sample_bilinear(height, uv[:, 0], uv[:, 1], wrap)
         c = min_corners(cones, uv[:, 0], uv[:, 1], wrap)
-        u = np.clip(u - c * (u - hp) / (g + c), 0.0, 1.0)
+        u_next = np.clip(u - c * (u - hp) / (g + c), 0.0, 1.0)
+        if exit_tolerance > 0.0:
+            u_next = np.where(moving, u_next, u)
+            moving &= np.abs(u_next - u) * (g + 1.0) >= exit_tolerance
+        u = u_next
     z = np.clip((u - midlevel) * height_scale, z_bottom, z_top)
     if int(refine_steps) > 0:
         z = refine(height, height_scale, midlevel, uv0, view_ts, z, slices, refine_steps, wrap)
