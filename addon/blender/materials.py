@@ -41,8 +41,9 @@ EXACT             ``march=March(steps= (most cells a ray visits), sampling=,
                   nodes/exact.py on a cell image (baked when missing) or
                   shaders/bumpkit_exact.osl; no shadow
 CONE              ``march=March(steps=, sampling=)``, ``wrap``, tangent source;
-                  nodes/cone.py on a cone map (baked when missing); no OSL, no
-                  shadow, no normal/hybrid image
+                  nodes/cone.py on a cone map (baked when missing), or with
+                  ``engine="OSL"`` shaders/bumpkit_cone.osl; no shadow, no
+                  normal/hybrid image
 DISPLACE_MODIFIER :func:`add_displace_copy` (a subdivided copy of the object
                   with Blender's Displace modifier) carrying a FLAT material;
                   the copy's name is in ``material["bumpkit_displace_object"]``
@@ -100,7 +101,7 @@ from .nodes import parallax as px
 from .nodes import sampling as sampler
 
 TECHNIQUES = techniques.IDS
-#: Techniques with an OSL shader (shaders/): the parallax family and PPDM.
+#: Techniques with an OSL shader (shaders/): the parallax family, PPDM, CONE and EXACT.
 OSL_TECHNIQUES = techniques.osl_ids()
 GRID_NAME = "BumpKit UV Grid"
 BAKED_PROP = "bumpkit_baked_from"
@@ -349,7 +350,7 @@ def _parallax_node(m, spec, uv, mesh, uv_map):
 
 
 def _distance_node(m, spec, uv, mesh, uv_map):
-    """PPDM (group or OSL, on a distance atlas) or CONE (group, on a cone map), baked when missing."""
+    """PPDM (group or OSL, on a distance atlas) or CONE (group or OSL, on a cone map), baked when missing."""
     wrap = spec.wrap.lower()
     # Measured first: a mesh without the asked-for tangents is refused before any bake.
     size = (1.0, 1.0) if spec.march.use_osl else frame_uv_size(mesh, uv_map, spec.normal.tangent_source)
@@ -360,6 +361,9 @@ def _distance_node(m, spec, uv, mesh, uv_map):
                                            channel=spec.height_channel)
         full_precision(cone_map)
         m.mat["bumpkit_cone_map"] = cone_map.name
+        if spec.march.use_osl:
+            return osl.add_cone_script_node(m.nt, spec.with_(normal=replace(spec.normal, uv_map=uv_map)), cone_map,
+                                            layout, uv_socket=uv), size
         return _group_node(m, cone.ensure_cone_group(spec, cone_map, layout)), size
     atlas, layout = ensure_distance_atlas(spec.height_image, slices=DISTANCE_SLICES, wrap=wrap,
                                           channel=spec.height_channel)
@@ -393,7 +397,7 @@ def _exact_node(m, spec, uv, uv_map):
 def _set_march_inputs(node, spec, size):
     values = {"Height Scale": float(spec.height_scale), "Midlevel": float(spec.midlevel),
               "Steps": spec.march.steps, "Min Steps": spec.march.min_steps,
-              "Refine Steps": spec.march.refine_steps, "UV Size": (size[0], size[1], 0.0),
+              "Refine Steps": spec.march.refine_steps if spec.row.uses("refine_steps") else 0, "UV Size": (size[0], size[1], 0.0),
               "Finish Cells": spec.march.finish_cells, "Step Texels": float(spec.march.step_texels),
               "Shadow Steps": spec.shadow.steps, "Light Direction": tuple(spec.shadow.direction),
               "Shadow Softness": float(spec.shadow.softness)}

@@ -1,10 +1,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""OSL script nodes (Cycles only, CPU or OptiX): the parallax family, PPDM and EXACT.
+"""OSL script nodes (Cycles only, CPU or OptiX): the parallax family, PPDM, CONE and EXACT.
 
 Every script-node adder lives here and takes the material spec
 (``addon/spec.py``): :func:`add_parallax_script_node`
 (``shaders/bumpkit_parallax.osl``), :func:`add_ppdm_script_node`
-(``shaders/bumpkit_ppdm.osl``) and :func:`add_exact_script_node`
+(``shaders/bumpkit_ppdm.osl``), :func:`add_cone_script_node`
+(``shaders/bumpkit_cone.osl``, on the min-corner cone image of
+:func:`cone_file_for_osl`) and :func:`add_exact_script_node`
 (``shaders/bumpkit_exact.osl``, on the packed grid and maximum mipmap of
 :func:`pyramid_file`). The parallax shader (beside the add-on package);
 its definitions are those of :mod:`addon.core.raymarch`. It is loaded as an
@@ -47,6 +49,7 @@ SHADER_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.pat
 PARALLAX_SHADER = "bumpkit_parallax.osl"
 PPDM_SHADER = "bumpkit_ppdm.osl"
 EXACT_SHADER = "bumpkit_exact.osl"
+CONE_SHADER = "bumpkit_cone.osl"
 #: Bumped when the shader's interface changes (text datablock names carry it).
 REVISION = 2
 #: Bumped when the slope file's contents change for the same height file.
@@ -326,6 +329,78 @@ def add_ppdm_script_node(tree, spec, atlas_image, layout, *, uv_socket=None, sce
     i["Tile Height"].default_value = int(layout["tile_height"])
     i["Border"].default_value = int(layout["border"])
     i["Wrap"].default_value = 1 if layout.get("wrap") == "clamp" else 0
+    link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
+    return node
+
+
+def cone_file_for_osl(cone_image, layout, folder=None):
+    """The min-corner image of a cone map (:func:`addon.core.sphere_trace.min_corner_image`) that the
+    CONE shader reads with one Closest lookup per step; returns ``(path, transform)``.
+
+    ``cone_image, layout`` from :func:`addon.io.distance_maps.ensure_cone_map`
+    (tile 1 holds the cone ratios; the wrap is the layout's). A one-channel
+    float32 EXR in ``folder`` (default BumpKit's user folder), named by a
+    digest of its pixels and wrap; an existing file of that name is reused,
+    never replaced.
+    """
+    from ..core.distance import check_layout, unpack_atlas
+    from ..core.sphere_trace import min_corner_image
+    from .images import image_to_array
+
+    check_layout(layout)
+    if layout["slices"] != 2:
+        raise BumpKitError(f"image {cone_image.name!r} is not a two-tile cone map (layout has "
+                           f"{layout['slices']} tiles)")
+    wrap = "clamp" if layout.get("wrap") == "clamp" else "repeat"
+    cones = unpack_atlas(image_to_array(cone_image)[:, :, 0], layout)[1]
+    image, transform = min_corner_image(cones, wrap)
+    digest = hashlib.sha1(image.tobytes() + f"|{image.shape}|{wrap}".encode()).hexdigest()[:16]
+    folder = folder or user_folder()
+    os.makedirs(folder, exist_ok=True)
+    path = os.path.join(folder, f"cone-corners-{digest}.exr")
+    if not os.path.isfile(path):
+        write_image(path, image, bits=32, overwrite=False)
+    return path, transform
+
+
+def add_cone_script_node(tree, spec, cone_image, layout, *, uv_socket=None, scene=None, height_file=None):
+    """Add a compiled ``bumpkit_cone`` Script node for ``spec`` (technique CONE) and wire its inputs.
+
+    As :func:`add_ppdm_script_node`, on ``cone_image, layout`` from
+    :func:`addon.io.distance_maps.ensure_cone_map` (the wrap is the layout's;
+    the shader reads the min-corner image of :func:`cone_file_for_osl`).
+    "Refine Steps" is 0 as the node groups' (the row has no refinement
+    option); "Slices" sets the bisection's slab H / Slices when it is raised.
+    Returns the node, with outputs "UV", "Depth", "Normal", "Mask", "Shadow"
+    (1) and "Iterations" (the cone steps each ray took before its exit).
+    """
+    from ..core.constants import DISTANCE_SLICES
+
+    spec.check_options()
+    if spec.technique != "CONE":
+        raise BumpKitError(f"the CONE shader draws technique CONE, not {spec.technique!r}")
+    cone_file, (a_s, b_s, a_t, b_t) = cone_file_for_osl(cone_image, layout)
+    height_file = _height_file(spec, height_file)
+    wrap = "clamp" if layout.get("wrap") == "clamp" else "repeat"
+    node = _script_node(tree, "BumpKit OSL CONE", CONE_SHADER, scene)
+    i = node.inputs
+    i["Height File"].default_value = str(height_file)
+    i["Cone File"].default_value = cone_file
+    i["Cone Scale"].default_value = (a_s, a_t, 0.0)
+    i["Cone Offset"].default_value = (b_s, b_t, 0.0)
+    slope_file, (sa_s, sb_s, sa_t, sb_t) = slope_file_for_osl(height_file, wrap, luminance=True)
+    i["Slope File"].default_value = slope_file
+    i["Slope Scale"].default_value = (sa_s, sa_t, 0.0)
+    i["Slope Offset"].default_value = (sb_s, sb_t, 0.0)
+    i["Height Scale"].default_value = float(spec.height_scale)
+    i["Midlevel"].default_value = float(spec.midlevel)
+    i["Steps"].default_value = int(spec.march.steps)
+    i["Refine Steps"].default_value = int(spec.march.refine_steps) if spec.row.uses("refine_steps") else 0
+    i["Slices"].default_value = int(DISTANCE_SLICES)
+    i["Tile Width"].default_value = int(layout["tile_width"])
+    i["Tile Height"].default_value = int(layout["tile_height"])
+    i["Wrap"].default_value = WRAP_CODES[wrap]
+    i["Use Derivatives"].default_value = 1 if osl_tangents(spec.normal) == "DERIVATIVES" else 0
     link_frame_inputs(tree, node, uv_socket, spec.normal.uv_map, osl_tangents(spec.normal))
     return node
 

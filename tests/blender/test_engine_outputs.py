@@ -109,12 +109,17 @@ def test_auto_engine_follows_the_scene_without_switching_it(clean_blender, tmp_p
         assert _auto(sc, tech, img)[0] == "NODES", tech
     assert not scene.cycles.shading_system
     # OSL on the CPU: the script for every technique with an OSL branch (node groups would run
-    # through OSL too); CONE has none.
+    # through OSL too), CONE's included.
     ph.configure_engine(scene, "CYCLES", shading_system=True)
     scene.cycles.device = "CPU"
     got = {tech: _auto(sc, tech, img)[0] for tech in ("PARALLAX", "PARALLAX_LIMITED", "RELIEF", "POM", "PPDM", "CONE")}
     assert got == {"PARALLAX": "OSL", "PARALLAX_LIMITED": "OSL", "RELIEF": "OSL", "POM": "OSL",
-                   "PPDM": "OSL", "CONE": "NODES"}
+                   "PPDM": "OSL", "CONE": "OSL"}
+    engine, mat = _auto(sc, "CONE", img)
+    node = materials.parallax_node(mat, "CYCLES")
+    assert node.bl_idname == "ShaderNodeScript" and node.script.name.startswith(osl.CONE_SHADER)
+    assert node.inputs["Refine Steps"].default_value == 0  # CONE has no refinement option: as its groups
+    assert materials.parallax_node(mat, "EEVEE").bl_idname == "ShaderNodeGroup"
     engine, mat = _auto(sc, "POM", img)
     assert materials.parallax_node(mat, "CYCLES").bl_idname == "ShaderNodeScript"
     eev = materials.parallax_node(mat, "EEVEE")

@@ -279,17 +279,22 @@ def test_cone_material(clean_blender, tmp_path):
     assert _group_node(mat2, "BumpKit CONE v1").node_tree == node.node_tree
     assert {im for im in set(bpy.data.images) - before if im.name != materials.GRID_NAME} == baked
     assert obj.data.materials[0] == user
-    # No OSL shader, no self-shadowing: refused, nothing half-built left.
+    # No self-shadowing: refused, nothing half-built left.
     n = len(bpy.data.materials)
-    with pytest.raises(BumpKitError, match="OSL offers"):
-        materials.build_material(obj, spec("CONE", img, use_osl=True))
     with pytest.raises(BumpKitError, match="no self-shadowing"):
         materials.build_material(obj, spec("CONE", img, shadow="HARD"))
     assert len(bpy.data.materials) == n
+    # OSL: the script node on the same cone map (Cycles' output; Eevee's keeps the group).
+    mat3 = materials.build_material(obj, spec("CONE", img, height_scale=H, midlevel=M, steps=12, use_osl=True))
+    script = materials.parallax_node(mat3, "CYCLES")
+    assert script.bl_idname == "ShaderNodeScript" and script.inputs["Steps"].default_value == 12
+    assert mat3["bumpkit_cone_map"] == cone.name and mat3["bumpkit_engine"] == "OSL"
+    assert materials.parallax_node(mat3, "EEVEE").node_tree == node.node_tree
     bpy.context.view_layer.objects.active = obj
-    assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
     assert _op(height_image=img.name, technique="CONE", height_scale=H, midlevel=M, steps=8) == {"FINISHED"}
     assert obj.active_material["bumpkit_technique"] == "CONE"
+    assert _op(height_image=img.name, technique="CONE", engine="OSL", steps=8) == {"FINISHED"}
+    assert obj.active_material["bumpkit_engine"] == "OSL" and bpy.context.scene.cycles.shading_system
 
 
 @pytest.mark.parametrize("tangents", ["ATTRIBUTE", "MIKKTSPACE"])

@@ -176,7 +176,8 @@ def test_spec_checks_everything():
 def test_spec_refuses_what_the_technique_does_not_have():
     img = object()
     with pytest.raises(BumpKitError, match="OSL offers"):
-        S.MaterialSpec("CONE", img, march=S.March(engine="OSL")).check()
+        S.MaterialSpec("NORMAL_MAP", img, march=S.March(engine="OSL")).check()
+    S.MaterialSpec("CONE", img, march=S.March(engine="OSL")).check()
     with pytest.raises(BumpKitError, match="no self-shadowing"):
         S.MaterialSpec("CONE", img, shadow=S.Shadow("HARD")).check()
     with pytest.raises(BumpKitError, match="normal"):
