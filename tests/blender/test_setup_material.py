@@ -10,7 +10,7 @@ import pytest
 
 from specs import spec
 import parallax_harness as ph
-from addon.blender import materials
+from addon.blender import materials, osl
 from addon.core import heightmap
 from addon.blender.nodes import parallax as px
 
@@ -440,10 +440,13 @@ def test_operator_auto_uses_osl_for_ppdm_in_an_osl_scene(clean_blender, tmp_path
     scene.cycles.shading_system = True
     assert _op(height_image=img.name, technique="PPDM", engine="AUTO", steps=8) == {"FINISHED"}
     assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeScript"
-    # CONE has no OSL shader: AUTO keeps its node group, OSL is refused
+    # CONE has its OSL shader too: AUTO takes it in this scene; Eevee's output keeps the group
     assert _op(height_image=img.name, technique="CONE", engine="AUTO", steps=8) == {"FINISHED"}
-    assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeGroup"
-    assert _op(height_image=img.name, technique="CONE", engine="OSL") == {"CANCELLED"}
+    node = materials.parallax_node(obj.active_material, "CYCLES")
+    assert node.bl_idname == "ShaderNodeScript" and node.script.name.startswith(osl.CONE_SHADER)
+    assert materials.parallax_node(obj.active_material, "EEVEE").bl_idname == "ShaderNodeGroup"
+    # A normal map has no place in the shader: the operator refuses OSL for it, as for every technique
+    assert _op(height_image=img.name, technique="NORMAL_MAP", engine="OSL") == {"CANCELLED"}
 
 
 # -- every technique refuses what the command line refuses ------------------------
