@@ -35,7 +35,7 @@ Example::
 :meth:`MaterialSpec.check` raises :class:`addon.core.errors.BumpKitError`
 with a message naming what is wrong (unknown technique or mode, non-finite H
 or m, step counts out of range, a zero or non-finite light direction, an
-option the technique does not have such as OSL for CONE) and returns the spec.
+option the technique does not have such as self-shadowing for CONE) and returns the spec.
 """
 
 import math

@@ -119,8 +119,8 @@ TABLE = (
               node_builder="ppdm:ensure_ppdm_group"),
     Technique("CONE", "Relaxed Cone Stepping", "Dummer 2006: cone steps on a baked cone map",
               DISTANCE, options=MARCH_OPTIONS - {"shadow", "normal_image"}, marches=True,
-              needs_cone_map=True, osl=0, osl_shader="bumpkit_cone", reference="sphere_trace:cone_step",
-              node_builder="cone:ensure_cone_group"),
+              needs_cone_map=True, osl=0, osl_shader="bumpkit_cone", osl_faster=True,
+              reference="sphere_trace:cone_step", node_builder="cone:ensure_cone_group"),
     Technique("EXACT", "Exact (Texel Grid)",
               "Cell-by-cell traversal with an exact hit on the Displace modifier's triangles (Amanatides and Woo "
               "1987; Tevs et al. 2008 maximum mipmaps in OSL)",

@@ -53,7 +53,7 @@ def auto_engine(spec, scene):
     scene is never switched here, since OSL makes every other material of it
     run through OSL as well; for the rows with ``osl_faster`` (the OSL script
     in an OSL scene measured faster than the node groups under SVM: RELIEF,
-    POM) the operator suggests the switch in its report. Eevee's output
+    POM, CONE) the operator suggests the switch in its report. Eevee's output
     always uses node groups (``engine_specs``).
     """
     row = spec.row

@@ -277,8 +277,12 @@ def cone_step(height, cones, height_scale, midlevel, uv0, view_ts, steps=16, wra
     per unit height (a higher texel is at least 1 texel away and at most 1
     higher) and ``c / (g + c)`` grows with ``c``, so ``|du| >= |u - h| / (g + 1)``:
     the stop means the ray lies within ``exit_tolerance`` (a fraction of H)
-    of the relief at its point and moved less than ``exit_tolerance`` texels
-    across. 0: the fixed count, no early exit.
+    above the relief at its point and moved less than ``exit_tolerance``
+    texels across. Near a hit the remaining steps add little (measured:
+    at most 4e-4 texel at 1e-4); a ray that skims an edge closer than that
+    stops on it instead of passing over (at 1e-3, 512 bricks at 4x tiling
+    and 45 deg, some rays stopped 10 texels short). 0: the fixed count, no
+    early exit.
 
     height, cones (rows, cols) file order; uv0 (n, 2); view_ts (n, 3).
     Returns uv (n, 2), depth (n,), mask (n,).

@@ -15,7 +15,7 @@ Engine: AUTO builds Cycles' output with the OSL script where the technique
 has one and the scene already renders with Cycles' OSL shading system on
 the CPU, with node groups otherwise (``engines.auto_engine``); it never
 switches the scene, and reports when a switch would speed the technique up
-(the rows with ``osl_faster``: RELIEF, POM). OSL switches the scene
+(the rows with ``osl_faster``: RELIEF, POM, CONE). OSL switches the scene
 to Cycles with OSL; NODES forces the node groups. Eevee's output always
 uses node groups. OSL covers the
 techniques whose row has an OSL branch (``techniques.osl_ids()``).
