@@ -397,7 +397,9 @@ def _exact_node(m, spec, uv, uv_map):
 def _set_march_inputs(node, spec, size):
     values = {"Height Scale": float(spec.height_scale), "Midlevel": float(spec.midlevel),
               "Steps": spec.march.steps, "Min Steps": spec.march.min_steps,
-              "Refine Steps": spec.march.refine_steps if spec.row.uses("refine_steps") else 0, "UV Size": (size[0], size[1], 0.0),
+              # only rows with the refine_steps option refine (CONE's script has the input: 0, as its groups)
+              "Refine Steps": spec.march.refine_steps if spec.row.uses("refine_steps") else 0,
+              "UV Size": (size[0], size[1], 0.0),
               "Finish Cells": spec.march.finish_cells, "Step Texels": float(spec.march.step_texels),
               "Shadow Steps": spec.shadow.steps, "Light Direction": tuple(spec.shadow.direction),
               "Shadow Softness": float(spec.shadow.softness)}
