@@ -133,14 +133,26 @@ def image_file_for_osl(image, folder=None):
     from .images import image_to_array
 
     pixels = image_to_array(image)  # (H, W, 4) file order
-    digest = hashlib.sha1(np.ascontiguousarray(pixels).tobytes()).hexdigest()[:16]
+    return _cached_exr(folder, _file_stem(image.name), pixels[:, :, :3])
+
+
+def _cached_exr(folder, prefix, pixels, key=""):
+    """A float32 EXR of ``pixels`` in ``folder`` (default BumpKit's user folder), named
+    ``PREFIX-<digest of the pixels, their shape and key>.exr``; an existing one is reused,
+    never replaced. Returns its path."""
+    pixels = np.ascontiguousarray(pixels)
+    digest = hashlib.sha1(pixels.tobytes() + f"|{pixels.shape}|{key}".encode("utf-8")).hexdigest()[:16]
     folder = folder or user_folder()
     os.makedirs(folder, exist_ok=True)
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in image.name)[:48]
-    out = os.path.join(folder, f"{safe}-{digest}.exr")
-    if not os.path.isfile(out):
-        write_image(out, pixels[:, :, :3], bits=32, overwrite=False)
-    return out
+    path = os.path.join(folder, f"{prefix}-{digest}.exr")
+    if not os.path.isfile(path):
+        write_image(path, pixels, bits=32, overwrite=False)
+    return path
+
+
+def _file_stem(name):
+    """``name`` as a safe file-name part: letters, digits and ``-_.`` kept, the rest ``_``, 48 at most."""
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:48]
 
 
 def slope_file_for_osl(height_file, wrap="repeat", folder=None, luminance=True):
@@ -171,8 +183,7 @@ def slope_file_for_osl(height_file, wrap="repeat", folder=None, luminance=True):
     digest = hashlib.sha1(key.encode("utf-8")).hexdigest()[:16]
     folder = folder or user_folder()
     os.makedirs(folder, exist_ok=True)
-    stem = "".join(c if c.isalnum() or c in "-_." else "_" for c in os.path.basename(height_file))[:48]
-    out = os.path.join(folder, f"slopes-{stem}-{digest}.exr")
+    out = os.path.join(folder, f"slopes-{_file_stem(os.path.basename(height_file))}-{digest}.exr")
     if not os.path.isfile(out):
         data = read_image(height_file, unassociated_alpha=False)
         values = normalize_pixels(data.pixels)
@@ -248,14 +259,24 @@ def _script_node(tree, name, shader, scene):
     return node
 
 
+def _set_file(inputs, name, path, transform):
+    """``NAME File`` and the read's ``NAME Scale`` / ``NAME Offset`` (``scale_s, offset_s, scale_t, offset_t``)."""
+    a_s, b_s, a_t, b_t = transform
+    inputs[f"{name} File"].default_value = str(path)
+    inputs[f"{name} Scale"].default_value = (a_s, a_t, 0.0)
+    inputs[f"{name} Offset"].default_value = (b_s, b_t, 0.0)
+
+
+def _set_height_files(inputs, height_file, wrap, luminance=True):
+    """The height file and the slope file of its shading normal (:func:`slope_file_for_osl`)."""
+    inputs["Height File"].default_value = str(height_file)
+    _set_file(inputs, "Slope", *slope_file_for_osl(height_file, wrap, luminance=luminance))
+
+
 def _set_common_inputs(node, spec, height_file, wrap, luminance):
     """The inputs both shaders share: height and its slopes, H, m, steps, shadow, frame."""
     inputs = node.inputs
-    inputs["Height File"].default_value = str(height_file)
-    slope_file, (a_s, b_s, a_t, b_t) = slope_file_for_osl(height_file, wrap, luminance=luminance)
-    inputs["Slope File"].default_value = slope_file
-    inputs["Slope Scale"].default_value = (a_s, a_t, 0.0)
-    inputs["Slope Offset"].default_value = (b_s, b_t, 0.0)
+    _set_height_files(inputs, height_file, wrap, luminance)
     inputs["Height Scale"].default_value = float(spec.height_scale)
     inputs["Midlevel"].default_value = float(spec.midlevel)
     inputs["Steps"].default_value = int(spec.march.steps)
@@ -354,13 +375,7 @@ def cone_file_for_osl(cone_image, layout, folder=None):
     wrap = "clamp" if layout.get("wrap") == "clamp" else "repeat"
     cones = unpack_atlas(image_to_array(cone_image)[:, :, 0], layout)[1]
     image, transform = min_corner_image(cones, wrap)
-    digest = hashlib.sha1(image.tobytes() + f"|{image.shape}|{wrap}".encode()).hexdigest()[:16]
-    folder = folder or user_folder()
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, f"cone-corners-{digest}.exr")
-    if not os.path.isfile(path):
-        write_image(path, image, bits=32, overwrite=False)
-    return path, transform
+    return _cached_exr(folder, "cone-corners", image, wrap), transform
 
 
 def add_cone_script_node(tree, spec, cone_image, layout, *, uv_socket=None, scene=None, height_file=None):
@@ -379,19 +394,13 @@ def add_cone_script_node(tree, spec, cone_image, layout, *, uv_socket=None, scen
     spec.check_options()
     if spec.technique != "CONE":
         raise BumpKitError(f"the CONE shader draws technique CONE, not {spec.technique!r}")
-    cone_file, (a_s, b_s, a_t, b_t) = cone_file_for_osl(cone_image, layout)
+    cone = cone_file_for_osl(cone_image, layout)
     height_file = _height_file(spec, height_file)
     wrap = "clamp" if layout.get("wrap") == "clamp" else "repeat"
     node = _script_node(tree, "BumpKit OSL CONE", CONE_SHADER, scene)
     i = node.inputs
-    i["Height File"].default_value = str(height_file)
-    i["Cone File"].default_value = cone_file
-    i["Cone Scale"].default_value = (a_s, a_t, 0.0)
-    i["Cone Offset"].default_value = (b_s, b_t, 0.0)
-    slope_file, (sa_s, sb_s, sa_t, sb_t) = slope_file_for_osl(height_file, wrap, luminance=True)
-    i["Slope File"].default_value = slope_file
-    i["Slope Scale"].default_value = (sa_s, sa_t, 0.0)
-    i["Slope Offset"].default_value = (sb_s, sb_t, 0.0)
+    _set_file(i, "Cone", *cone)
+    _set_height_files(i, height_file, wrap)
     i["Height Scale"].default_value = float(spec.height_scale)
     i["Midlevel"].default_value = float(spec.midlevel)
     i["Steps"].default_value = int(spec.march.steps)
@@ -417,13 +426,7 @@ def pyramid_file(height, grid="DISPLACE", cells=None, wrap="repeat", folder=None
 
     g = exact.make_grid(grid, np.asarray(height, dtype=np.float64), cells, wrap)
     image, layout = exact.pack_pyramid(g, levels)
-    digest = hashlib.sha1(image.tobytes() + json.dumps(layout, sort_keys=True).encode()).hexdigest()[:16]
-    folder = folder or user_folder()
-    os.makedirs(folder, exist_ok=True)
-    path = os.path.join(folder, f"exact-pyramid-{digest}.exr")
-    if not os.path.isfile(path):
-        write_image(path, image, bits=32, overwrite=False)
-    return path, layout
+    return _cached_exr(folder, "exact-pyramid", image, json.dumps(layout, sort_keys=True)), layout
 
 
 def add_exact_script_node(tree, spec, *, uv_socket=None, scene=None, pyramid=None, max_iterations=None):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import parallax_harness as ph
+from relief_maps import noise_steps
 from specs import spec
 from addon.blender import materials, osl
 from addon.blender.images import image_to_array
@@ -43,16 +44,6 @@ UV_P99_REFINED = 2e-3
 ANGLE_MAX = 5e-5
 
 
-def _noise_steps(rows, cols, seed):
-    """Noise plus sharp steps in s and t, touching the borders: not a map of the repository."""
-    rng = np.random.default_rng(seed)
-    y, x = np.mgrid[0:rows, 0:cols]
-    h = 0.35 * rng.uniform(0.0, 1.0, (rows, cols))
-    h += np.where(x < cols // 3, 0.5, 0.0) + np.where((y > rows // 2) & (x > cols // 2), 0.15, 0.0)
-    h[:, -1] = 1.0
-    return np.clip(h, 0.0, 1.0)
-
-
 def _walls(rows, cols):
     """One-texel walls both ways over a gentle slope: the rays a large step would tunnel through."""
     y, x = np.mgrid[0:rows, 0:cols]
@@ -62,9 +53,9 @@ def _walls(rows, cols):
     return h
 
 
-CASES = {"noise-repeat": (_noise_steps(40, 48, 11), "REPEAT", (1.5, 1.25), 40.0),
+CASES = {"noise-repeat": (noise_steps(40, 48, 11), "REPEAT", (1.5, 1.25), 40.0),
          "walls-clamp": (_walls(36, 44), "CLAMP", (1.0, 1.0), 30.0),
-         "rgb-repeat": (_noise_steps(30, 36, 5), "REPEAT", (1.0, 1.5), 50.0)}
+         "rgb-repeat": (noise_steps(30, 36, 5), "REPEAT", (1.0, 1.5), 50.0)}
 
 
 def _rgb_file(lum, folder):

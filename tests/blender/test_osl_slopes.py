@@ -15,6 +15,7 @@ import pytest
 
 from specs import spec
 import parallax_harness as ph
+from relief_maps import noise_steps
 from addon.blender import osl
 from addon.core import raymarch as rm
 from addon.core.constants import REC709
@@ -26,16 +27,6 @@ RES = (72, 60)
 # sampling the clamp image without its ring gives 0.65 rad at the borders of these maps.
 ANGLE_MAX = 5e-5
 ANGLE_MEDIAN = 5e-6
-
-
-def _noise_steps(rows, cols, seed):
-    """Noise plus sharp steps in s and t, touching the borders: not a map of the repository."""
-    rng = np.random.default_rng(seed)
-    y, x = np.mgrid[0:rows, 0:cols]
-    h = 0.35 * rng.uniform(0.0, 1.0, (rows, cols))
-    h += np.where(x < cols // 3, 0.5, 0.0) + np.where((y > rows // 2) & (x > cols // 2), 0.15, 0.0)
-    h[:, -1] = 1.0
-    return np.clip(h, 0.0, 1.0)
 
 
 def _render(scene, technique, height_file, wrap, tmp_path, name, H=0.15):
@@ -60,7 +51,7 @@ def _angles(height, H, scene, uv, normal, wrap):
 
 
 def test_pom_normal_repeat(clean_blender, tmp_path):
-    height = _noise_steps(40, 48, seed=11)
+    height = noise_steps(40, 48, seed=11)
     scene = ph.build_plane_scene(45.0, azimuth_deg=25.0, resolution=RES, uv_repeat=(1.5, 1.25))
     _, path = ph.height_image(height, tmp_path)
     uv, normal, node = _render(scene, "POM", path, "REPEAT", tmp_path, "rep")
@@ -76,7 +67,7 @@ def test_pom_normal_clamp_rgb_file(clean_blender, tmp_path):
     """Clamp with a 16-bit RGB PNG (the height is its Rec.709 luminance), UVs near every border."""
     rows, cols = 20, 24  # big texels: many pixels within half a texel of a border
     rng = np.random.default_rng(4)
-    lum = _noise_steps(rows, cols, seed=7)
+    lum = noise_steps(rows, cols, seed=7)
     tint = rng.uniform(-0.08, 0.08, (rows, cols, 3))
     tint -= (tint @ np.asarray(REC709))[..., None]  # colours whose luminance is the height
     rgb = np.clip(lum[..., None] + tint, 0.0, 1.0)
@@ -96,7 +87,7 @@ def test_pom_normal_clamp_rgb_file(clean_blender, tmp_path):
 
 
 def test_slope_file_reused_and_private(clean_blender, tmp_path):
-    height = _noise_steps(8, 10, seed=1)
+    height = noise_steps(8, 10, seed=1)
     _, path = ph.height_image(height, tmp_path)
     first, transform = osl.slope_file_for_osl(path, "clamp")
     assert os.path.dirname(first) == os.path.abspath(osl.user_folder())
@@ -116,7 +107,7 @@ def test_ppdm_normal(clean_blender, tmp_path, wrap):
     """The PPDM shader's normal reads the same slope file."""
     from addon.io import distance_maps
 
-    height = _noise_steps(32, 32, seed=21)
+    height = noise_steps(32, 32, seed=21)
     scene = ph.build_plane_scene(45.0, azimuth_deg=15.0, resolution=RES)
     img, path = ph.height_image(height, tmp_path)
     atlas, layout = distance_maps.ensure_distance_atlas(img, slices=8, wrap=wrap)
@@ -141,7 +132,7 @@ def test_ppdm_reads_the_luminance_of_an_rgb_height(clean_blender, tmp_path):
 
     rows = cols = 32
     rng = np.random.default_rng(9)
-    lum = _noise_steps(rows, cols, seed=11)
+    lum = noise_steps(rows, cols, seed=11)
     tint = rng.uniform(-0.1, 0.1, (rows, cols, 3))
     tint -= (tint @ np.asarray(REC709))[..., None]
     codes = np.round(np.clip(lum[..., None] + tint, 0.0, 1.0) * 65535.0).astype(np.uint16)

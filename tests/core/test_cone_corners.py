@@ -4,6 +4,7 @@ and the early exit leaves the fixed-count cone steps where they were (to a state
 
 import numpy as np
 import pytest
+from relief_maps import noise_steps
 
 from addon.core import distance as dist
 from addon.core import raymarch as rm
@@ -15,15 +16,6 @@ from addon.core.sphere_trace import closest_read, cone_step, min_corner_image, m
 #: geometric convergence the skipped steps would have added.
 EXIT_TEXELS_MAX = 1e-3
 EXIT_TEXELS_P99 = 3e-4
-
-
-def _noise_steps(rows, cols, seed):
-    """Noise plus sharp steps: not a map of the repository."""
-    rng = np.random.default_rng(seed)
-    y, x = np.mgrid[0:rows, 0:cols]
-    h = 0.35 * rng.uniform(0.0, 1.0, (rows, cols))
-    h += np.where(x < cols // 3, 0.5, 0.0) + np.where((y > rows // 2) & (x > cols // 2), 0.15, 0.0)
-    return np.clip(h, 0.0, 1.0)
 
 
 def _walls(rows, cols):
@@ -84,7 +76,7 @@ def test_the_clamp_image_covers_the_ring_beyond_the_edges():
 @pytest.mark.parametrize("wrap", ["repeat", "clamp"])
 @pytest.mark.parametrize("kind", ["noise", "walls"])
 def test_early_exit_keeps_the_hit(wrap, kind):
-    h = _noise_steps(40, 48, 3) if kind == "noise" else _walls(48, 40)
+    h = noise_steps(40, 48, 3, top_column=False) if kind == "noise" else _walls(48, 40)
     cones = dist.cone_ratios(h, 32, wrap=wrap)
     assert cones.min() >= 1.0  # the bound the exit's argument rests on (heights in [0, 1])
     rng = np.random.default_rng(5)

@@ -5,7 +5,8 @@ Each ``maker(size, seed)`` returns a ``(size, size)`` float64 map in [0, 1],
 file row order: ``noise`` (white noise), ``terraces`` (random plateaus with
 vertical jumps every 4 texels), ``walls`` (thin walls one texel wide on a low
 floor), ``scanned`` (scanned-like relief: four octaves of smooth noise with a
-1/f spectrum plus fine grain).
+1/f spectrum plus fine grain). :func:`noise_steps` makes rectangular maps of
+noise with sharp steps for the shader tests.
 """
 
 import numpy as np
@@ -44,3 +45,15 @@ def scanned(size, seed):
 
 
 MAPS = {"noise": noise, "terraces": terraces, "walls": walls, "scanned": scanned}
+
+
+def noise_steps(rows, cols, seed, top_column=True):
+    """Noise plus sharp steps in s and t, touching the borders (``top_column``: the last
+    column at 1), ``(rows, cols)`` in [0, 1]."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0:rows, 0:cols]
+    h = 0.35 * rng.uniform(0.0, 1.0, (rows, cols))
+    h += np.where(x < cols // 3, 0.5, 0.0) + np.where((y > rows // 2) & (x > cols // 2), 0.15, 0.0)
+    if top_column:
+        h[:, -1] = 1.0
+    return np.clip(h, 0.0, 1.0)
