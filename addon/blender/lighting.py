@@ -33,19 +33,33 @@ import math
 
 import bpy
 
+import numpy as np
+
 from ..core import ao as core_ao
-from .images import array_to_image, height_of_image, set_non_color
+from ..core import bounce as core_bounce
+from ..core.raymarch import view_to_texture
+from ..core.texture import sample_bilinear
+from .images import array_to_image, height_of_image, image_to_array, set_non_color
+from .uv_measure import planar_frame
 from .nodes import common
 from .nodes.common import TreeBuilder, add_socket
 
 BAKED_PROP = "bumpkit_baked_from"
-SPLIT_VERSION = 1
-SPLIT_REVISION = 3
+SPLIT_VERSION = 2
+SPLIT_REVISION = 1
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
 #: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
 RADIUS_PER_HEIGHT = 8.0
 AO_DIRECTIONS = 16
+#: Gathers of the relief's own light (core/bounce.py): the second adds light bounced twice.
+BOUNCES = 2
+#: Azimuths of the bounce gather: on samples/bricks.png at 30 deg (96 px, 64 samples) 4, 8 and 16
+#: score within 0.1 dB of each other; 8 keeps a margin for relief that is not axis-aligned.
+BOUNCE_DIRECTIONS = 8
+#: The bounce images' largest side: a larger map is averaged down by powers of two first
+#: (core/bounce.coarse); a 512 x 512 bake takes about 5 s on two cores.
+BOUNCE_MAX_SIZE = 512
 
 
 def needs_split(spec):
@@ -53,9 +67,14 @@ def needs_split(spec):
     return spec.shadow.mode == "DISC" or spec.lighting.splits
 
 
+def occlusion_radius(height_scale, texel, radius=None):
+    """The occlusion (and bounce) radius in object units: ``radius``, else 8 H, at least 2 texels."""
+    return float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
+
+
 def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None):
     """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused."""
-    radius = float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
+    radius = occlusion_radius(height_scale, texel, radius)
     name = common.fit_name(f"{height_image.name} AO H={height_scale:.6g} r={radius:.6g}"
                            + (" clamp" if wrap == "CLAMP" else ""))
     existing = bpy.data.images.get(name)
@@ -67,6 +86,103 @@ def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=Non
     img = array_to_image(name, occ, float_buffer=True, overwrite=existing is not None)
     img[BAKED_PROP] = height_image.name
     return img
+
+
+def _srgb_to_linear(c):
+    c = np.asarray(c, np.float32)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def albedo_on_texels(color, shape, wrap="REPEAT"):
+    """The base colour, linear RGB, at the height map's texel centres ``(H, W, 3)``: an image read
+    bilinearly there (sRGB byte images decoded), or one RGBA colour."""
+    if not hasattr(color, "pixels"):
+        return np.broadcast_to(np.asarray(tuple(color)[:3], np.float32), tuple(shape) + (3,))
+    rgba = image_to_array(color)[..., :3]
+    if not color.is_float and color.colorspace_settings.name in ("sRGB", "sRGB EOTF"):
+        rgba = _srgb_to_linear(rgba)
+    rows, cols = shape
+    t, s = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    return sample_bilinear(rgba, (s + 0.5) / cols, 1.0 - (t + 0.5) / rows,
+                           "repeat" if wrap == "REPEAT" else "clamp").astype(np.float32)
+
+
+def _current_matrix(obj):
+    """The object's world matrix as it is now: ``matrix_world`` is only brought up to date by a
+    depsgraph update, so an object just made or moved by a script still shows the old one; without
+    a parent or constraints the world matrix is the basis."""
+    if obj.parent is None and len(obj.constraints) == 0:
+        return obj.matrix_basis
+    return obj.matrix_world
+
+
+def light_in_texture_space(obj, spec, frame):
+    """``(light_ts, sun_angle)``: toward the spec's light (its object now, else the spec's direction)
+    in the texture space of the planar ``frame`` (S, T, N) of ``obj``; None when it cannot be told."""
+    light = spec.shadow.light
+    sun_angle = float(spec.shadow.sun_angle)
+    if light is not None and light.type == "LIGHT" and light.data.type == "SUN":
+        world = np.array(_current_matrix(light).col[2][:3], np.float64)
+        sun_angle = float(light.data.angle)
+    elif light is not None:
+        world = np.array(_current_matrix(light).translation - _current_matrix(obj).translation, np.float64)
+    else:
+        world = np.asarray(spec.shadow.direction, np.float64)
+    m3 = np.array(_current_matrix(obj).to_3x3(), np.float64)
+    if abs(np.linalg.det(m3)) < 1e-20 or not np.linalg.norm(world) > 0.0:
+        return None
+    local = np.linalg.solve(m3, world)
+    S, T, N = frame
+    return view_to_texture(local, S, T, N)[0], sun_angle
+
+
+def bounce_images(obj, spec, texel, color, uv_map=None):
+    """``(sun, world)``: float images of the light the relief bounces onto itself (core/bounce.py),
+    per unit sun strength and world radiance, baked once per light direction and reused; None where
+    the surface is not one flat, evenly mapped plane (a curved surface sees the sun at a different
+    angle on every texel), or the light is unknown: the split then takes its one-bounce estimate."""
+    frame = planar_frame(obj.data, uv_map)
+    if frame is None:
+        return None
+    found = light_in_texture_space(obj, spec, frame)
+    if found is None:
+        return None
+    light_ts, sun_angle = found
+    height_image = spec.height_image
+    radius = occlusion_radius(spec.height_scale, texel, spec.lighting.occlusion_radius)
+    color_name = color.name if hasattr(color, "name") else "rgb" + ",".join(f"{c:.4g}" for c in tuple(color)[:3])
+    key = (f"H={spec.height_scale:.6g} m={spec.midlevel:.6g} r={radius:.6g} t={texel:.6g} "
+           f"l={light_ts[0]:.4g},{light_ts[1]:.4g},{light_ts[2]:.4g} a={sun_angle:.4g} c={color_name}"
+           + (" clamp" if spec.wrap == "CLAMP" else ""))
+    names = [common.fit_name(f"{height_image.name} bounce {part} {key}") for part in ("sun", "world")]
+    found = [bpy.data.images.get(n) for n in names]
+    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
+        return tuple(found)
+    height, _ = height_of_image(height_image)
+    height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel))
+    albedo = albedo_on_texels(color, height.shape, spec.wrap)
+    occlusion = None
+    if factor == 1:
+        # The world's light on the relief is its occlusion, baked already for the split (same radius).
+        occ = occlusion_image(height_image, spec.height_scale, texel, spec.wrap, spec.lighting.occlusion_radius)
+        occlusion = image_to_array(occ)[..., 0]
+    parts = core_bounce.bounce_light(height, float(spec.height_scale), float(texel) * factor, albedo, light_ts,
+                                     sun_angle, radius, BOUNCE_DIRECTIONS, spec.wrap.lower(), float(spec.midlevel),
+                                     BOUNCES, occlusion=occlusion)
+    out = []
+    for name, existing, part in zip(names, found, parts):
+        img = array_to_image(name, part, float_buffer=True, overwrite=existing is not None)
+        img[BAKED_PROP] = height_image.name
+        out.append(img)
+    return tuple(out)
+
+
+def bounce_reads(m, spec, node, images):
+    """The two bounce images read at the marched UV: ``(sun, world)`` colour sockets."""
+    ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
+    m.mat["bumpkit_bounce_images"] = ", ".join(img.name for img in images)
+    return tuple(m.image(img, node.outputs["UV"], (0, -650 - 200 * k), ext).outputs["Color"]
+                 for k, img in enumerate(images))
 
 
 def occlusion_read(m, spec, node, texel=None):
@@ -95,7 +211,8 @@ def multiply(m, color, factor):
 
 
 def ensure_split_group():
-    """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo -> Weight."""
+    """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo,
+    Bounce Sun, Bounce World -> Weight (a colour: the bounced light carries its neighbours' colour)."""
     name = f"BumpKit Light Split v{SPLIT_VERSION}"
 
     def build(g):
@@ -104,7 +221,14 @@ def ensure_split_group():
                                     ("World Radiance", "FLOAT", 0.0)):
             add_socket(g, sock, "INPUT", kind, default)
         add_socket(g, "Albedo", "INPUT", "FLOAT", 0.0)
+        add_socket(g, "Bounce Sun", "INPUT", "COLOR", (0.0, 0.0, 0.0, 1.0))
+        add_socket(g, "Bounce World", "INPUT", "COLOR", (0.0, 0.0, 0.0, 1.0))
+        add_socket(g, "Reflection", "INPUT", "FLOAT", 1.0)
+        add_socket(g, "Roughness", "INPUT", "FLOAT", 0.5)
+        add_socket(g, "F0", "INPUT", "FLOAT", 0.04)
         add_socket(g, "Weight", "OUTPUT", "FLOAT")
+        add_socket(g, "Bounce", "OUTPUT", "COLOR")
+        add_socket(g, "Glossy", "OUTPUT", "COLOR")
         b = TreeBuilder(g)
         gi, go = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
         o = gi.outputs
@@ -118,8 +242,8 @@ def ensure_split_group():
         geo = b.node("ShaderNodeNewGeometry")
         cos_b = b.dot(b.normalize(o["Normal"]), geo.outputs["True Normal"])
         total = b.add(sun, b.mul(world, b.madd(cos_b, 0.5, 0.5)))
-        # One bounce: the hidden sky shows relief lit by the sun on open ground (the polygon's own
-        # normal) and the world (core/sunlight.light_weight).
+        # One bounce without the baked gather: the hidden sky shows relief lit by the sun on open
+        # ground (the polygon's own normal) and the world (core/sunlight.light_weight).
         cos_g = b.math("MAXIMUM", b.dot(geo.outputs["True Normal"], l_dir), 0.0)
         ground = b.mul(b.mul(o["Sun Strength"], cos_g), 1.0 / math.pi)
         bounce = b.mul(b.mul(b.sub(1.0, o["Occlusion"]), o["Albedo"]), b.add(ground, world))
@@ -127,12 +251,33 @@ def ensure_split_group():
         none = b.math("LESS_THAN", total, 1e-12)
         k = b.div(b.add(lit, none), b.add(total, none))
         b.link(k, go.inputs["Weight"])
+        # The gathered bounce (core/bounce.py), per unit sun strength and world radiance, in colour:
+        # irradiance over pi, which times the albedo is the radiance it adds (an emission).
+        gathered = b.vadd(b.vscale(o["Bounce Sun"], o["Sun Strength"]), b.vscale(o["Bounce World"], world))
+        b.link(gathered, go.inputs["Bounce"])
+        # The glossy lobe's share that meets the relief (1 - Reflection) mirrors the relief's own
+        # radiance, on average the gathered light over the occluded share (1 - A) of the hemisphere,
+        # times the specular's directional albedo (Karis 2014's fit for GGX with Schlick's Fresnel).
+        n_v = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), geo.outputs["Incoming"]), 0.0)
+        rough = o["Roughness"]
+        rx = b.sub(1.0, rough)
+        a004 = b.madd(b.math("MINIMUM", b.mul(rx, rx), b.math("POWER", 2.0, b.mul(n_v, -9.28))), rx,
+                      b.madd(rough, -0.0275, 0.0425))
+        scale = b.madd(a004, -1.04, b.madd(rough, -0.572, 1.04))
+        bias = b.madd(a004, 1.04, b.madd(rough, 0.022, -0.04))
+        albedo_spec = b.madd(o["F0"], scale, bias)
+        hidden = b.sub(1.0, b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0))
+        relief = b.vscale(gathered, b.div(1.0, b.math("MAXIMUM", b.sub(1.0, o["Occlusion"]), 0.02)))
+        b.link(b.vscale(relief, b.mul(albedo_spec, hidden)), go.inputs["Glossy"])
 
     return common.get_or_create(name, SPLIT_REVISION, build)
 
 
-def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None):
-    """Weigh ``bsdf`` by the light split: its base colour and specular level times k; returns the split node."""
+def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None, bounce_sockets=None):
+    """Weigh ``bsdf`` by the light split: its base colour and specular level times k; returns the split node.
+
+    ``bounce_sockets``: the gathered bounce (sun, world) read at the marched UV; without them
+    the split takes the one-bounce estimate from ``albedo_socket``."""
     split = m.node("ShaderNodeGroup", (150, -150))
     split.node_tree = ensure_split_group()
     split.label = "BumpKit Light Split"
@@ -140,7 +285,10 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     m.link(tech_node.outputs["Normal"], split.inputs["Normal"])
     if occlusion_socket is not None:
         m.link(occlusion_socket, split.inputs["Occlusion"])
-    if albedo_socket is not None and spec.lighting.bounce:
+    if bounce_sockets is not None and spec.lighting.bounce:
+        m.link(bounce_sockets[0], split.inputs["Bounce Sun"])
+        m.link(bounce_sockets[1], split.inputs["Bounce World"])
+    elif albedo_socket is not None and spec.lighting.bounce:
         luma = m.node("ShaderNodeRGBToBW", (0, -300))
         m.link(albedo_socket, luma.inputs["Color"])
         m.link(luma.outputs["Val"], split.inputs["Albedo"])
@@ -152,11 +300,12 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     # Level (F0 scales with it): one closure, where mixing the BSDF against nothing twice (a Mix
     # Shader clamps its factor to 1) evaluated it twice.
     k = split.outputs["Weight"]
-    base_link = bsdf.inputs["Base Color"].links[0] if bsdf.inputs["Base Color"].is_linked else None
+    # The socket, not the link: relinking Base Color below frees the link.
+    base_from = bsdf.inputs["Base Color"].links[0].from_socket if bsdf.inputs["Base Color"].is_linked else None
     mul = m.node("ShaderNodeMix", (150, 100), data_type="RGBA", blend_type="MULTIPLY")
     mul.inputs["Factor"].default_value = 1.0
-    if base_link is not None:
-        m.link(base_link.from_socket, mul.inputs[6])
+    if base_from is not None:
+        m.link(base_from, mul.inputs[6])
     else:
         mul.inputs[6].default_value = bsdf.inputs["Base Color"].default_value
     m.link(k, mul.inputs[7])
@@ -164,6 +313,31 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     level = m.node("ShaderNodeMath", (150, -50), operation="MULTIPLY")
     level.inputs[0].default_value = bsdf.inputs["Specular IOR Level"].default_value
     m.link(k, level.inputs[1])
+    if bounce_sockets is not None and spec.lighting.bounce:
+        # The relief's own light is added, not weighed: a weight scales only what the flat polygon
+        # receives, and a face turned from the sun receives nothing of it (k would be 0 / 0), while
+        # its neighbours light it. Added as the BSDF's emission it is also free of sampling noise.
+        glow = m.node("ShaderNodeMix", (150, -250), data_type="RGBA", blend_type="MULTIPLY")
+        glow.inputs["Factor"].default_value = 1.0
+        if base_from is not None:
+            m.link(base_from, glow.inputs[6])
+        else:
+            glow.inputs[6].default_value = mul.inputs[6].default_value
+        m.link(split.outputs["Bounce"], glow.inputs[7])
+        if "Reflection" in tech_node.outputs:
+            m.link(tech_node.outputs["Reflection"], split.inputs["Reflection"])
+            split.inputs["Roughness"].default_value = bsdf.inputs["Roughness"].default_value
+            ior = bsdf.inputs["IOR"].default_value
+            split.inputs["F0"].default_value = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level.inputs[0].default_value
+            both = m.node("ShaderNodeVectorMath", (300, -250), operation="ADD")
+            m.link(glow.outputs[2], both.inputs[0])
+            m.link(split.outputs["Glossy"], both.inputs[1])
+            m.link(both.outputs["Vector"], bsdf.inputs["Emission Color"])
+        else:
+            m.link(glow.outputs[2], bsdf.inputs["Emission Color"])
+        bsdf.inputs["Emission Strength"].default_value = 1.0
+        # The flat plane cannot light itself: no light samples on its emission.
+        m.mat.cycles.emission_sampling = "NONE"
     m.link(level.outputs["Value"], bsdf.inputs["Specular IOR Level"])
     return split
 

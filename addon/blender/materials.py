@@ -409,8 +409,10 @@ def _set_march_inputs(node, spec, size):
             sock.default_value = value
 
 
-def _surface_chains(m, spec, nodes, color, occlusions):
+def _surface_chains(m, spec, nodes, color, occlusions, bounces=None):
     """Colour at the marched UV, the group's normal, shadow and clamp mask into the BSDF(s).
+
+    ``bounces``: the relief's own bounced light (lighting.bounce_images) for the light split, or None.
 
     ``nodes``: ``{target: technique node}`` (``engine_specs``' targets). One
     surface chain per Material Output target (ALL, or CYCLES and EEVEE). The
@@ -461,7 +463,8 @@ def _surface_chains(m, spec, nodes, color, occlusions):
             # The split's weight is measured against Cycles' lighting (one sun, a uniform world,
             # no light from below the polygon); Eevee's own world and shadows are not that, and it
             # scored 2.5 to 4 dB lower inside with it (make demo), so its output shades plainly.
-            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusions[target], base))
+            reads = lighting.bounce_reads(m, spec, node, bounces) if bounces is not None else None
+            splits.append(lighting.weigh_closure(m, spec, node, bsdf, occlusions[target], base, reads))
     if spec.wrap == "CLAMP":
         compat.set_dithered(m.mat)
     return splits
@@ -485,7 +488,10 @@ def _marching(make_node):
         color = spec.color_image if spec.color_image is not None else uv_grid_image()
         texel = texel_size(mesh, spec.height_image, uv_map) if spec.lighting.occlusion == "HEIGHT" else None
         occlusions = {target: lighting.occlusion_read(m, spec, node, texel) for target, node in nodes.items()}
-        splits = _surface_chains(m, spec, nodes, color, occlusions)
+        bounces = None
+        if lighting.needs_split(spec) and spec.lighting.bounce and texel is not None:
+            bounces = lighting.bounce_images(obj, spec, texel, color, uv_map)
+        splits = _surface_chains(m, spec, nodes, color, occlusions, bounces)
         driven = set()
         for k, node in enumerate(nodes.values()):  # the split nodes are driven once
             driven.update(lighting.add_drivers(obj, spec, node, splits if k == 0 else []))

@@ -104,3 +104,35 @@ def texel_size(mesh, image, uv_map=None):
     if w == 0 or h == 0:
         raise BumpKitError(f"image {image.name!r} has no pixels")
     return math.sqrt((su / w) * (sv / h))
+
+
+def planar_frame(mesh, uv_map=None, tolerance_deg=1.0):
+    """``(S, T, N)`` object space, area-weighted means over the triangles, when the mesh is one flat
+    plane mapped with one linear UV frame (every triangle's S, T and normal within ``tolerance_deg``
+    of the means); None otherwise (curved, folded or unevenly mapped)."""
+    p, t = triangles(mesh, uv_map or uv_name(mesh))
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    cross = np.cross(e1, e2)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    ok = (np.abs(det) > 1e-12) & (area > 0.0)
+    if not ok.any():
+        return None
+    r = 1.0 / det[ok]
+    S = (e1[ok] * d2[ok, 1:2] - e2[ok] * d1[ok, 1:2]) * r[:, None]
+    T = (e2[ok] * d1[ok, 0:1] - e1[ok] * d2[ok, 0:1]) * r[:, None]
+    N = cross[ok] / (2.0 * area[ok, None])
+    w = area[ok] / area[ok].sum()
+    cos_tol = math.cos(math.radians(tolerance_deg))
+    means = []
+    for v in (S, T, N):
+        m = (v * w[:, None]).sum(axis=0)
+        norm = np.linalg.norm(m)
+        if norm == 0.0:
+            return None
+        lengths = np.linalg.norm(v, axis=1)
+        if np.any((v @ (m / norm)) < cos_tol * lengths) or np.any(np.abs(lengths - norm) > 0.02 * norm):
+            return None
+        means.append(m)
+    return tuple(means)

@@ -220,6 +220,12 @@ def frame_tags(normal, wrap, exact=False):
                                 ("clamp", wrap == "CLAMP"), ("exact", exact)) if on]
 
 
+def reflects(spec):
+    """Whether the group also gives the glossy lobe's view of the sky ("Reflection"): with the sun's
+    disc and the relief's own light (the light split's glossy term, blender/lighting.py)."""
+    return spec.shadow.mode == "DISC" and spec.lighting.bounce and spec.lighting.occlusion != "NONE"
+
+
 def shading_tags(normal, shadow, loop):
     """Name tags of the shading normal and the shadow: ``hybrid_alpha=IMG``, ``shadow-hard16``."""
     tags = []

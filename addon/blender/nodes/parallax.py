@@ -210,6 +210,8 @@ def group_name(spec, loop=None):
     tags += march.shading_tags(spec.normal, spec.shadow, loop)
     if m.step_texels:
         tags.append("texels")
+    if march.reflects(spec):
+        tags.append("refl")
     # Fitted to 63 bytes (Blender 4.x) stably: get-or-create finds it again.
     return march.tagged_name(f"BumpKit {spec.technique} v{VERSION}", tags, march.image_tag(spec.height_image))
 
@@ -329,3 +331,7 @@ def _build(g, spec, loop):
     lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
                              spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
+    if march.reflects(spec):
+        common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
+        b.link(shadow.reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop,
+                                            exact, normal), go.inputs["Reflection"])

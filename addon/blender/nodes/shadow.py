@@ -142,14 +142,14 @@ def disc_fraction(b, x, r):
     return b.madd(seg, 1.0 / math.pi, 0.5)
 
 
-def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact):
+def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, angle=None):
     """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
-    against the disc of the Sun Angle input (core/sunlight.sun_shadow, same samples)."""
+    against the disc of the Sun Angle input, or of ``angle`` (core/sunlight.sun_shadow, same samples)."""
     o = gi.outputs
     H, m = o["Height Scale"], o["Midlevel"]
     ls, lt, lz = light_ts
     theta = b.math("ARCSINE", b.math("MAXIMUM", b.math("MINIMUM", lz, 1.0), -1.0))
-    r = b.math("MAXIMUM", b.mul(o["Sun Angle"], 0.5), MIN_RADIUS)
+    r = b.math("MAXIMUM", b.mul(o["Sun Angle"] if angle is None else angle, 0.5), MIN_RADIUS)
     tan_low = b.math("MAXIMUM", b.math("TANGENT", b.math("MINIMUM", b.sub(theta, r), 0.5 * math.pi - 1e-6)), MIN_TAN)
     tan_top = b.math("TANGENT", b.math("MINIMUM", b.add(theta, r), 0.5 * math.pi - 1e-6))
     sn = o["Shadow Steps"]
@@ -167,3 +167,23 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     alpha = b.math("ARCTANGENT", st["Best"])
     lit = disc_fraction(b, b.sub(theta, alpha), r)
     return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
+
+
+#: The angular diameter (radians) of the disc that stands for a glossy lobe in
+#: :func:`reflection_visibility`: GGX of roughness 0.5 (Blender's default) spreads
+#: its reflection about 30 degrees around the mirror direction.
+LOBE_ANGLE = 1.0
+
+
+def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, normal):
+    """The visible fraction of a disc of :data:`LOBE_ANGLE` around the mirror reflection of the
+    eye about the world-space shading ``normal``, over the relief's horizon from the hit: the
+    share of the glossy lobe that sees the sky (the rest sees the relief). The same disc march
+    as the sun's shadow (:func:`disc_shadow_march`)."""
+    eye = ray.geo.outputs["Incoming"]
+    n = b.normalize(normal)
+    refl = b.vsub(b.vscale(n, b.mul(b.dot(n, eye), 2.0)), eye)
+    r_obj = b.normalize(transform(b, refl, "VECTOR", "WORLD", "OBJECT"))
+    r_ts = to_texture(b, r_obj, ray.S, ray.T, ray.N)
+    return disc_shadow_march(b, gi, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
+                             angle=LOBE_ANGLE)

@@ -1,0 +1,223 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Light bounced between the faces of a height field: a gather over its horizons.
+
+A marched surface is one flat polygon to the renderer: nothing on it can
+light anything else on it. The displaced relief it imitates lights itself:
+the sun on one brick's flank lights the mortar beside it. This module bakes
+that light, per texel, from the same slices as the ambient occlusion of
+core/ao.py.
+
+In a slice toward azimuth ``phi`` the rays below the horizon hit the relief.
+Walking outward over the horizon samples ``r_1 < r_2 < ...`` with the running
+maximum ``m_k`` of the elevation tangents, the rays between ``atan(m_{k-1})``
+and ``atan(m_k)`` are the ones the sample ``k`` stops first (a ray at
+elevation ``e`` meets the relief at the first sample whose tangent exceeds
+``tan e``). Their cosine-weighted share of the hemisphere around the normal
+is ``G(h(m_{k-1})) - G(h(m_k))``, with ``h = pi/2 - atan(m)`` the angle from
+the zenith and ``G`` the one-sided slice integral of core/ao.py
+(``G(h) = |n_p| / 4 (-cos(2h - g) + cos g + 2 h sin g)``, ``h`` clipped to
+the normal's hemisphere). What they bring is the radiance the relief leaves
+there, read at the sample:
+
+    B(x) = 2 / D * sum over the D directions, sum over k of dG_k * L_out(y_k)
+
+in the units of core/sunlight.light_weight (irradiance over pi, where the
+sun's direct term is ``E cos / pi``). A Lambertian relief of albedo ``rho``
+leaves
+
+    L_out(y) = rho(y) * (E max(0, n(y) . l) S(y) / pi + W A(y) + B(y))
+
+with ``S`` the visible fraction of the sun disc (core/sunlight.sun_shadow
+from the texel centre), ``A`` the ambient occlusion (core/ao.py) and ``B``
+the bounce itself: :func:`bounce_light` gathers ``bounces`` times, each pass
+lit by the one before (the first by the direct light alone). ``B`` is linear
+in the sun's strength ``E`` and the world's radiance ``W``, so it comes in
+two parts, per unit of each: a material scales them by the live strength and
+radiance; only the sun's *direction* is baked in.
+
+This is the one-sided version of the screen-space directional occlusion of
+Ritschel et al. 2009 ("Approximating dynamic global illumination in image
+space"), exact in a height field up to the sampling of the slices, because
+there nothing below the horizon escapes.
+"""
+
+import math
+
+import numpy as np
+
+from .ao import (ambient_occlusion, check_options, relief_normals, sample_distances, window_maxima, _shifted,
+                 DEFAULT_RADIUS_TEXELS)
+from .errors import BumpKitError
+from .heightmap import finite_height
+from .parallel import in_blocks
+from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
+
+_BLOCK_TEXELS = 1 << 14
+
+
+def _read(padded, margin, rows, w, dy, dx):
+    """``padded`` (rows, columns, channels) read bilinearly at (row + dy, col + dx) for the rows ``rows``."""
+    h = rows[1] - rows[0]
+    iy, ix = math.floor(dy), math.floor(dx)
+    fy, fx = np.float32(dy - iy), np.float32(dx - ix)
+    r0, c0 = margin + iy + rows[0], margin + ix
+    top = padded[r0:r0 + h, c0:c0 + w]
+    out = top + fx * (padded[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
+    bot = padded[r0 + 1:r0 + 1 + h, c0:c0 + w]
+    bot = bot + fx * (padded[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] - bot)
+    out += fy * (bot - out)
+    return out
+
+
+def _side_integral(m, nd, nz, floor):
+    """One side of a slice, visible from the zenith down to the elevation tangent ``m``: core/ao.py's
+    ``G(h)`` with ``h = pi/2 - atan(m)``, written in the normal's components in the slice (``nd``
+    along it, ``nz`` up; ``g = atan2(nd, nz)``) so that one arctangent is left. ``floor`` =
+    ``-nd / nz``: below it the rays leave the normal's hemisphere (``h`` clipped to ``g + pi/2``)."""
+    m = np.maximum(m, floor)
+    a = np.arctan(m)
+    inv = np.float32(1.0) / (np.float32(1.0) + m * m)
+    cos2a = (np.float32(1.0) - m * m) * inv
+    sin2a = np.float32(2.0) * m * inv
+    return np.float32(0.25) * ((cos2a + np.float32(1.0)) * nz - sin2a * nd + (np.float32(math.pi) - 2.0 * a) * nd)
+
+
+def gather(z, radiance, texel_radius, directions=8, wrap="repeat"):
+    """``(H, W, C)``: the radiance ``(H, W, C)`` of the relief ``z`` (texel units) gathered at every
+    texel over the rays its horizons stop (see the module docstring)."""
+    z = np.asarray(z, np.float32)
+    radiance = np.asarray(radiance, np.float32)
+    mode = "wrap" if wrap == "repeat" else "edge"
+    dist, levels = sample_distances(texel_radius)
+    top = max(levels)
+    margin = int(math.ceil(texel_radius)) + (1 << top) + 3
+    maxima = window_maxima(z, top, margin, wrap)
+    normals = [np.pad(a, margin, mode=mode) for a in relief_normals(z, wrap)]
+    light = np.pad(radiance, ((margin, margin), (margin, margin), (0, 0)), mode=mode)
+    out = np.zeros(radiance.shape, np.float32)
+    step = max(1, _BLOCK_TEXELS // z.shape[1])
+    caps = [np.float32(math.sqrt(max(texel_radius * texel_radius - r * r, 0.0)) / r) for r in dist]
+
+    def block(r0):
+        rows = (r0, min(z.shape[0], r0 + step))
+        h, w = rows[1] - rows[0], z.shape[1]
+        z0 = maxima[0][margin + rows[0]:margin + rows[1], margin:margin + w]
+        nx, ny, nz = (a[margin + rows[0]:margin + rows[1], margin:margin + w] for a in normals)
+        acc = np.zeros((h, w, radiance.shape[2]), np.float32)
+        for d in range(int(directions)):
+            phi = 2.0 * math.pi * (d + 0.5) / directions
+            cy, cx = math.sin(phi), math.cos(phi)
+            nd = nx * np.float32(cx) + ny * np.float32(cy)
+            floor = -nd / nz
+            best = np.full((h, w), -np.inf, np.float32)
+            before = _side_integral(best, nd, nz, floor)
+            for r, level, cap in zip(dist, levels, caps):
+                slope = _shifted(maxima, level, rows, w, margin, r * cy, r * cx)
+                slope -= z0
+                slope *= np.float32(1.0 / r)
+                np.minimum(slope, cap, out=slope)
+                np.maximum(best, slope, out=best)
+                after = _side_integral(best, nd, nz, floor)
+                share = before - after
+                if np.any(share > 0.0):
+                    acc += np.maximum(share, 0.0)[..., None] * _read(light, margin, rows, w, r * cy, r * cx)
+                before = after
+        out[rows[0]:rows[1]] = acc * np.float32(2.0 / directions)
+
+    in_blocks(block, range(0, z.shape[0], step))
+    return out
+
+
+def coarse(height, max_size, max_factor=None):
+    """``(height, factor)``: the map averaged over blocks of ``factor`` x ``factor`` texels (the
+    smallest power of two that brings both sides to ``max_size`` or under; the sides must divide),
+    or the map itself with factor 1. The relief's own light spreads over its radius (8 H), so a
+    coarser grid keeps it while the gather's cost falls with the texel count. ``max_factor``: the
+    largest factor allowed (keep the radius over a few coarse texels)."""
+    h = np.asarray(height, np.float32)
+    factor = 1
+    while (max(h.shape) / factor > max_size and all(n % (2 * factor) == 0 for n in h.shape)
+           and (max_factor is None or 2 * factor <= max_factor)):
+        factor *= 2
+    if factor == 1:
+        return h, 1
+    rows, cols = h.shape
+    return h.reshape(rows // factor, factor, cols // factor, factor).mean(axis=(1, 3)), factor
+
+
+def texel_light(light_ts, shape, texel_size):
+    """The unit light vector along (columns, rows, height in texels) of the array from a texture-space
+    ``light_ts`` (ds, dt in UV units, dz in object units; rows run down the image, against t)."""
+    h, w = shape
+    v = np.array([light_ts[0] * w * texel_size, -light_ts[1] * h * texel_size, light_ts[2]], np.float64)
+    n = np.linalg.norm(v)
+    if not math.isfinite(n) or n == 0.0:
+        raise BumpKitError(f"light direction {tuple(light_ts)} is not a direction")
+    return v / n
+
+
+def direct_light(height, height_scale, texel_size, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
+                 wrap="repeat", midlevel=1.0, shadow_steps=16, occlusion=None):
+    """``(sun, world)`` ``(H, W)``: the direct light on the relief at the texel centres, per unit sun
+    strength (``max(0, n . l) S / pi``) and per unit world radiance (the ambient occlusion, baked
+    here with 16 directions unless ``occlusion`` gives it)."""
+    height = finite_height(height)
+    z = np.asarray(height, np.float32) * np.float32(height_scale / texel_size)
+    nx, ny, nz = relief_normals(z, wrap)
+    lx, ly, lz = texel_light(light_ts, height.shape, texel_size)
+    cos_l = np.maximum(nx * np.float32(lx) + ny * np.float32(ly) + nz * np.float32(lz), 0.0)
+    rows, cols = height.shape
+    t, s = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    uv = np.stack([(s + 0.5) / cols, 1.0 - (t + 0.5) / rows], axis=-1).reshape(-1, 2)
+    light = np.broadcast_to(np.asarray(light_ts, np.float64), uv.shape[:1] + (3,))
+    if lz <= 0.0:
+        sun = np.zeros(height.shape, np.float32)
+    else:
+        seen = sun_shadow(height, height_scale, midlevel, uv, light, sun_angle, shadow_steps, wrap)
+        sun = (cos_l * seen.reshape(height.shape) / math.pi).astype(np.float32)
+    if occlusion is None:
+        world = ambient_occlusion(height, height_scale, texel_size, radius, 16, wrap)
+    else:
+        world = np.asarray(occlusion, np.float32)
+        if world.shape != height.shape:
+            raise BumpKitError(f"occlusion {world.shape} does not match the height {height.shape}")
+    return sun, world
+
+
+def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
+                 directions=8, wrap="repeat", midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None):
+    """``(sun, world)``, each ``(H, W, 3)`` float32: the light bounced off the relief onto each texel,
+    per unit sun strength and per unit world radiance, in the units of core/sunlight.light_weight.
+
+    Parameters
+    ----------
+    height : (H, W) in [0, 1], file row order; height_scale : H, object units.
+    texel_size : object units one texel spans.
+    albedo : (H, W, 3) linear RGB on the height's texels (or (3,) for one colour).
+    light_ts : (3,) toward the sun in texture space (ds, dt, dz), as core/raymarch.view_to_texture gives.
+    sun_angle : the sun's angular diameter (radians).
+    radius : how far the relief lights itself (object units; default 16 texels), the AO radius.
+    directions : azimuths of the gather (the relief's own light is smooth: 8 score as 16).
+    bounces : gathers, each lit by the one before (at least 1).
+    occlusion : the relief's ambient occlusion (core/ao.py, the same radius) if baked already.
+    """
+    radius = None if radius is None else float(radius)
+    check_options(height_scale, texel_size, radius, directions, wrap)
+    if int(bounces) != bounces or bounces < 1:
+        raise BumpKitError(f"bounces must be a whole number of at least 1 (got {bounces})")
+    height = finite_height(height)
+    albedo = np.broadcast_to(np.asarray(albedo, np.float32), height.shape + (3,))
+    if not np.all(np.isfinite(albedo)):
+        raise BumpKitError("albedo has non-finite values")
+    r_tex = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(texel_size)
+    if r_tex < 1.0:
+        raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can bounce")
+    sun, world = direct_light(height, height_scale, texel_size, light_ts, sun_angle, radius, wrap, midlevel,
+                              shadow_steps, occlusion)
+    z = np.asarray(height, np.float32) * np.float32(height_scale / texel_size)
+    direct = np.concatenate([albedo * sun[..., None], albedo * world[..., None]], axis=-1)
+    radiance = direct
+    for _ in range(int(bounces)):
+        got = gather(z, radiance, r_tex, directions, wrap)
+        radiance = direct + np.concatenate([albedo, albedo], axis=-1) * got
+    return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])
