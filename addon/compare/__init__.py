@@ -75,8 +75,8 @@ def _scene_and_renders(options, staging):
         cs = _scene.build_scene(options)
         for tech, why in cs.unavailable.items():
             yield 0.05, f"technique {tech} unavailable: {why}"
-        rows, pixels, startup = yield from render.iter_renders(cs, options, staging)
-        return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable))
+        rows, pixels, startup, floors = yield from render.iter_renders(cs, options, staging)
+        return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors)
     finally:
         if not options.keep_scene:
             with report.signals_deferred():

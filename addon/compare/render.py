@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.errors import BumpKitError
 from ..io import imageio
-from .options import angle_label, columns, render_name
+from .options import GROUND_TRUTH, angle_label, columns, render_name
 from .report import signals_deferred
 from .scene import set_exact_cells
 
@@ -159,12 +159,18 @@ def iter_renders(cs, options, staging):
 
     Each render goes to ``staging.path(final name)``. Returns (through
     ``StopIteration.value`` / ``yield from``) the rows, the pixels
-    ``{(engine, angle, technique): (H, W, 4) float}`` and the untimed
-    start-up seconds.
+    ``{(engine, angle, technique): (H, W, 4) float}``, the untimed
+    start-up seconds and the noise floors ``{(engine, angle): PSNR inside}``.
+
+    The noise floor (Cycles): the Displace plane rendered once more with
+    another seed (:data:`NOISE_SEED`), scored against its render: what real
+    geometry scores at these samples; a technique within it cannot be told
+    apart from the geometry by these renders.
     """
     rows = []
     pixels = {}
     startup = {}
+    floors = {}
     cols = columns(options)
     todo = {e: [t for t in cols[e] if t in cs.objects] for e in options.engines}
     total = max(1, sum(len(t) * len(options.angles) for t in todo.values()))
@@ -192,4 +198,28 @@ def iter_renders(cs, options, staging):
                 rows.append({"technique": tech, "engine": engine, "angle": angle,
                              "render_seconds": seconds, "peak_memory_mb": peak,
                              "vertices": cs.vertices.get(tech)})
-    return rows, pixels, startup
+                if tech == GROUND_TRUTH and engine == "cycles":
+                    yield 0.05 + 0.85 * done / total, f"rendering {engine} {angle_label(angle)} deg {tech}, seed {NOISE_SEED}"
+                    floors[engine, angle] = noise_floor(cs, engine, angle, pixels[engine, angle, tech],
+                                                        staging.scratch(f"noise-{engine}-{angle_label(angle)}.png"))
+    return rows, pixels, startup, floors
+
+
+#: The seed of the Displace plane's second render (the noise floor); the timed renders use seed 0.
+NOISE_SEED = 1
+
+
+def noise_floor(cs, engine, angle, reference, path):
+    """PSNR inside of the Displace plane rendered with :data:`NOISE_SEED` against ``reference``."""
+    from .scoring import scores
+
+    scene = cs.scene
+    scene.cycles.seed = NOISE_SEED
+    try:
+        render_one(cs, engine, angle, GROUND_TRUTH, path)
+        again = read_rgba(path)
+    finally:
+        scene.cycles.seed = 0
+        if os.path.exists(path):
+            os.unlink(path)
+    return scores(again, reference)["psnr_inside"]

@@ -192,8 +192,9 @@ def _fmt(v, digits):
     return f"{v:.{digits}f}"
 
 
-def metrics_markdown(options, rows, build, startup, unavailable, command):
-    """The readable table (``metrics.md``)."""
+def metrics_markdown(options, rows, build, startup, unavailable, command, floors=None):
+    """The readable table (``metrics.md``); ``floors``: ``{(engine, angle): PSNR inside}`` of the
+    Displace plane rendered again with another seed (render.noise_floor)."""
     lines = [
         "# BumpKit comparison against the Displace modifier",
         "",
@@ -221,6 +222,13 @@ def metrics_markdown(options, rows, build, startup, unavailable, command):
             f"{_fmt(r['ssim'], 4)} | {_fmt(r['rmse'], 4)} | {_fmt(r['psnr_inside'], 2)} | "
             f"{_fmt(r['ssim_inside'], 4)} | {_fmt(r['render_seconds'], 2)} | "
             f"{_fmt(r['peak_memory_mb'], 0)} | {r['vertices'] if r['vertices'] is not None else '-'} |")
+    if floors:
+        lines += ["", "Noise floor: the Displace plane rendered again with another seed, against its own render "
+                  "(PSNR inside). Real geometry scores this at these samples; a technique near or above it "
+                  "cannot be told apart from the geometry here (more samples lift it).", ""]
+        for engine in dict.fromkeys(e for e, _ in floors):
+            shown = ", ".join(f"{angle_label(a)} deg {_fmt(v, 2)} dB" for (e, a), v in floors.items() if e == engine)
+            lines.append(f"- {engine}: {shown}")
     lines += ["", "Shader build time (the Python build of each material and its node groups; GPU/OSL "
               "compiles happen inside the first render of each technique and count in its render time):",
               "", "| technique | build s |", "|---|---:|"]
@@ -262,14 +270,17 @@ class CompareResult:
     error_sheet: str
     metrics_json: str
     metrics_md: str
+    #: ``{(engine, angle): PSNR inside}``: the Displace plane again with another seed (Cycles).
+    noise_floor: dict = None
 
 
 def write_results(options, staging, rows, pixels, errors, info, command, label):
     """Sheets and metrics into ``staging``, then the whole set renamed into place; returns a CompareResult.
 
-    ``info`` is ``(build seconds, start-up seconds, unavailable)``; ``label`` draws sheet text.
+    ``info`` is ``(build seconds, start-up seconds, unavailable, noise floors)``; ``label`` draws
+    sheet text.
     """
-    build, startup, unavailable = info
+    build, startup, unavailable, floors = info
     row_keys, row_labels, cols = sheet_layout(options)
     contact = sheets.contact_sheet(_by_row(pixels), row_keys, row_labels, cols, options.resolution, label)
     error = sheets.error_sheet(_by_row(errors), row_keys, row_labels, cols, options.resolution, label)
@@ -277,7 +288,8 @@ def write_results(options, staging, rows, pixels, errors, info, command, label):
     imageio.write_image(staging.path("error_sheet.png"), np.clip(error, 0, 1), bits=8, overwrite=True)
     doc = metrics_document(options, rows)
     # Verified like every output (read back before its rename: a full disk is an error, never a short file).
-    atomic.write_text(staging.path("metrics.md"), metrics_markdown(options, rows, build, startup, unavailable, command),
+    atomic.write_text(staging.path("metrics.md"), metrics_markdown(options, rows, build, startup, unavailable, command,
+                                                                     floors),
                       overwrite=True)
     # metrics.json last: its presence under the final name means the set is complete.
     atomic.write_text(staging.path("metrics.json"), json.dumps(doc, indent=2) + "\n", overwrite=True)
@@ -286,4 +298,5 @@ def write_results(options, staging, rows, pixels, errors, info, command, label):
     return CompareResult(document=doc, rows=rows, unavailable=dict(unavailable), out_dir=out,
                          contact_sheet=os.path.join(out, "contact_sheet.png"),
                          error_sheet=os.path.join(out, "error_sheet.png"),
-                         metrics_json=os.path.join(out, "metrics.json"), metrics_md=os.path.join(out, "metrics.md"))
+                         metrics_json=os.path.join(out, "metrics.json"), metrics_md=os.path.join(out, "metrics.md"),
+                         noise_floor=dict(floors))

@@ -183,6 +183,13 @@ def test_outputs_exist_and_json_schema(runs):
         assert row["peak_memory_mb"] is None or row["peak_memory_mb"] > 10
     md = open(os.path.join(out, "metrics.md"), encoding="utf-8").read()
     assert md.count("| cycles |") == len(doc["results"])
+    # The noise floor: the Displace plane again with another seed, at every angle, finite (not the
+    # same render twice) and reported with the result.
+    floor_line = next(line for line in md.splitlines() if line.startswith("- cycles: "))
+    assert floor_line.count(" deg ") == len(ANGLES)
+    floors = runs["first"].noise_floor
+    assert sorted(a for _e, a in floors) == sorted(ANGLES)
+    assert all(math.isfinite(v) and v > 10.0 for v in floors.values())
     assert "python -m addon compare" in md
 
 
