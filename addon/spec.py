@@ -299,6 +299,8 @@ class MaterialSpec:
             raise BumpKitError(f"{row.id} does not march: occlusion and cavity maps are for the marching techniques")
         if self.march.use_osl and (self.shadow.mode == "DISC" or self.lighting.splits):
             raise BumpKitError("DISC shadows and occlusion are built in the node groups; use engine NODES")
+        if self.march.use_osl and self.shadow.on and row.id == "EXACT":
+            raise BumpKitError("EXACT's self-shadowing is built in the node groups; use engine NODES")
         if self.march.use_osl:
             if not row.has_osl:
                 raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {row.id}; use the node groups")

@@ -124,7 +124,7 @@ TABLE = (
     Technique("EXACT", "Exact (Texel Grid)",
               "Cell-by-cell traversal with an exact hit on the Displace modifier's triangles (Amanatides and Woo "
               "1987; Tevs et al. 2008 maximum mipmaps in OSL)",
-              DISTANCE, options=MARCH_OPTIONS - {"shadow"}, marches=True, needs_exact_cells=True, osl=0,
+              DISTANCE, options=MARCH_OPTIONS, marches=True, needs_exact_cells=True, osl=0,
               osl_shader="bumpkit_exact", reference="exact:exact", node_builder="exact:ensure_exact_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",

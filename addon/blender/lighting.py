@@ -37,6 +37,7 @@ import numpy as np
 
 from ..core import ao as core_ao
 from ..core import bounce as core_bounce
+from ..core.errors import ImageReadError
 from ..core.raymarch import view_to_texture
 from ..core.texture import sample_bilinear
 from .images import array_to_image, height_of_image, image_to_array, set_non_color
@@ -101,6 +102,8 @@ def albedo_on_texels(color, shape, wrap="REPEAT"):
     rgba = image_to_array(color)[..., :3]
     if not color.is_float and color.colorspace_settings.name in ("sRGB", "sRGB EOTF"):
         rgba = _srgb_to_linear(rgba)
+    # A float image may hold anything: light is reflected, never made (albedo in [0, 1], NaN as black).
+    rgba = np.clip(np.nan_to_num(rgba, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
     rows, cols = shape
     t, s = np.mgrid[0:rows, 0:cols].astype(np.float64)
     return sample_bilinear(rgba, (s + 0.5) / cols, 1.0 - (t + 0.5) / rows,
@@ -160,7 +163,10 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
         return tuple(found)
     height, _ = height_of_image(height_image)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel))
-    albedo = albedo_on_texels(color, height.shape, spec.wrap)
+    try:
+        albedo = albedo_on_texels(color, height.shape, spec.wrap)
+    except ImageReadError:
+        return None  # a colour image without pixels renders pink anyway; the split keeps its estimate
     occlusion = None
     if factor == 1:
         # The world's light on the relief is its occlusion, baked already for the split (same radius).

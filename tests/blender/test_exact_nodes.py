@@ -162,3 +162,32 @@ def test_normal_is_the_hit_triangles_face_normal(clean_blender, tmp_path, tiling
     assert ref.valid.sum() > 300
     # pixels whose sample lands on a neighbouring triangle (jitter next to an edge) show its normal
     assert np.median(angle) < 0.05 and np.mean(angle > 1.0) < 0.05
+
+
+@pytest.mark.parametrize("maker", [terraces, walls])
+def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker):
+    """EXACT's sun-disc shadow: core/sunlight.sun_shadow from the reference's exact hits."""
+    from addon.core import sunlight
+    from addon.spec import Shadow
+
+    height = maker(SIZE, 6)
+    scene = ph.build_plane_scene(40.0, resolution=RES)
+    img, _ = ph.height_image(height, tmp_path)
+    cells, layout = distance_maps.ensure_exact_cells(img, wrap="repeat")
+    angle = 0.15
+    sp = spec("EXACT", img, steps=64, tangent_source="ATTRIBUTE").with_(shadow=Shadow("DISC", steps=24,
+                                                                                      sun_angle=angle))
+    g = exn.ensure_exact_group(sp, cells, layout)
+    light = np.array([0.8, -0.3, 0.5])
+    light /= np.linalg.norm(light)
+    mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": M, "Light Direction": tuple(light),
+                                         "Shadow Steps": 24, "Sun Angle": angle}, "exact shadow")
+    out = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "shadow.exr")
+    ref = reference(scene, height, "repeat", 64)
+    valid = ref.valid & (out[..., 3] > 0.999)
+    l_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
+    lit = sunlight.sun_shadow(height, H, M, ref.uv[valid], np.repeat(l_ts, valid.sum(), 0), sun_angle=angle,
+                              steps=24)
+    assert 0.1 < lit.mean() < 0.95
+    diff = np.abs(out[..., 0][valid] - lit)
+    assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.03, (np.median(diff), np.mean(diff > 0.05))

@@ -41,7 +41,7 @@ Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
 """
 
 from ...core.constants import CELL_NUDGE_F32
-from . import common, march
+from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
@@ -155,6 +155,8 @@ def group_name(spec, cells_image, loop):
     tags = [f"unrolled{spec.march.steps}"] if loop == "UNROLLED" else []
     tags += march.frame_tags(spec.normal, spec.wrap, exact=spec.march.sampling == "EXACT")
     tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    if march.reflects(spec):
+        tags.append("refl")
     return march.tagged_name(f"BumpKit EXACT v{VERSION}", tags,
                              f"{march.image_tag(spec.height_image)} {{{cells_image.name}}}")
 
@@ -170,8 +172,6 @@ def ensure_exact_group(spec, cells_image, layout):
     loop = march.resolve_loop(spec.march.loop)
     spec = spec.with_(wrap="CLAMP" if layout["wrap"] == "clamp" else "REPEAT")
     march.check_choices(spec, loop)
-    if spec.shadow.on:
-        raise ValueError("EXACT has no self-shadowing; set the shadow mode to NONE")
     if not 1 <= int(spec.march.steps) <= MAX_CELLS:
         raise ValueError(f"EXACT steps (cells per ray) must be between 1 and {MAX_CELLS}, got {spec.march.steps}")
     g = common.get_or_create(group_name(spec, cells_image, loop), REVISION,
@@ -267,7 +267,8 @@ def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loo
 
 def _build(g, spec, cells_image, layout, loop):
     steps = int(spec.march.steps)
-    march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"))
+    march.add_inputs(g, steps=(steps, MAX_CELLS, "Most cells a ray visits; keep unlinked for Cycles"),
+                     shadow=spec.shadow if spec.shadow.on else None)
     b, gi, go, H, m, ray, r = march.begin(g, spec)
     o = gi.outputs
     consts, z_top = ray_consts(b, ray, r, H, m, layout)
@@ -276,9 +277,23 @@ def _build(g, spec, cells_image, layout, loop):
     z_hit = b.sub(z_top, state["Tau"])
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
+    sampling = spec.march.sampling == "EXACT"
+    hgroup = None
     if spec.normal.source == "HEIGHT":
         normal = facet_normal(b, cells_image, layout, consts, state["Tau"], ray, H)
     else:
-        hgroup = march.ensure_height_group(spec.height_image, spec.wrap, spec.march.sampling == "EXACT")
+        hgroup = march.ensure_height_group(spec.height_image, spec.wrap, sampling)
         normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
-    march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), 1.0)
+    lit = 1.0
+    if spec.shadow.on or march.reflects(spec):
+        # The marches toward the sun and the glossy lobe start on the relief at the exact hit; they
+        # read the height as the parallax family does (bilinear, core/sunlight.sun_shadow).
+        hgroup = hgroup or march.ensure_height_group(spec.height_image, spec.wrap, sampling)
+    if spec.shadow.on:
+        lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
+                                  sampling)
+    march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
+    if march.reflects(spec):
+        common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
+        b.link(shadow.reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap,
+                                            spec.shadow, loop, sampling, normal), go.inputs["Reflection"])

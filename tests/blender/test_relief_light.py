@@ -1,0 +1,124 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The relief's own light in the materials (blender/lighting.py): the gathered bounce images, the
+glossy lobe's view of the relief, and what they do to a lit render against the Displace plane.
+
+The render check runs the comparison (Cycles, the sun alone, the relief's bounces on in the
+reference) on generated maps no parameter was tuned on, once as built and once with the gathered
+light taken out (the split's former one-bounce estimate): the Displace plane lights itself, and
+the materials must now come measurably closer to it.
+"""
+
+import bpy
+import numpy as np
+import pytest
+
+import parallax_harness as ph
+import relief_maps
+from addon import compare
+from addon.blender import lighting, materials
+from addon.blender.nodes import march
+from addon.io import imageio
+from addon.spec import Lighting, March, MaterialSpec, Shadow
+
+
+def _scene_with_sun(rotation=(0.6, 0.2, 0.3)):
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    bpy.context.scene.collection.objects.link(sun)
+    sun.rotation_euler = rotation
+    world = bpy.data.worlds.new("W")
+    if world.node_tree is None:
+        world.use_nodes = True
+    bpy.context.scene.world = world
+    return sun
+
+
+def _spec(img, sun, color=None):
+    return MaterialSpec("POM", img, height_scale=0.1, midlevel=1.0, color_image=color,
+                        march=March(steps=16, min_steps=4, sampling="LINEAR"),
+                        shadow=Shadow("DISC", steps=16, light=sun), lighting=Lighting(occlusion="HEIGHT"))
+
+
+def _images(mat):
+    return [bpy.data.images[n] for n in mat["bumpkit_bounce_images"].split(", ")]
+
+
+def test_plane_gets_bounce_images_once_per_light(clean_blender, tmp_path):
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    plane = bpy.context.active_object
+    sun = _scene_with_sun()
+    img, _ = ph.height_image(relief_maps.terraces(32, 3).astype(np.float32), tmp_path)
+    mat = materials.build_material(plane, _spec(img, sun))
+    sun_img, world_img = _images(mat)
+    assert sun_img[lighting.BAKED_PROP] == img.name and world_img[lighting.BAKED_PROP] == img.name
+    assert np.asarray(sun_img.pixels[:]).max() > 0.0
+    bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    assert bsdf.inputs["Emission Color"].is_linked and bsdf.inputs["Emission Strength"].default_value == 1.0
+    assert mat.cycles.emission_sampling == "NONE"
+    split = next(n for n in mat.node_tree.nodes if n.label == "BumpKit Light Split")
+    assert split.inputs["Bounce Sun"].is_linked and split.inputs["Reflection"].is_linked
+    assert not split.inputs["Albedo"].is_linked
+    # The same light again: the same images, nothing new baked.
+    count = len(bpy.data.images)
+    mat2 = materials.build_material(plane, _spec(img, sun))
+    assert _images(mat2) == [sun_img, world_img] and len(bpy.data.images) == count
+    # The sun turned: its own images (the bounce holds the direction); the world's part is the same light.
+    sun.rotation_euler = (-0.7, 0.1, 0.0)
+    mat3 = materials.build_material(plane, _spec(img, sun))
+    assert _images(mat3)[0] != sun_img
+
+
+def test_curved_surfaces_and_broken_colours_keep_the_estimate(clean_blender, tmp_path):
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0)
+    sphere = bpy.context.active_object
+    sun = _scene_with_sun()
+    img, _ = ph.height_image(relief_maps.terraces(32, 3).astype(np.float32), tmp_path)
+    mat = materials.build_material(sphere, _spec(img, sun))
+    assert "bumpkit_bounce_images" not in mat
+    split = next(n for n in mat.node_tree.nodes if n.label == "BumpKit Light Split")
+    assert split.inputs["Albedo"].is_linked and not split.inputs["Bounce Sun"].is_linked
+    # A colour image whose file is gone: the material is still built, with the estimate.
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    plane = bpy.context.active_object
+    gone = bpy.data.images.load(str(tmp_path / "height.exr"))
+    gone.filepath = str(tmp_path / "missing.png")
+    gone.reload()
+    mat2 = materials.build_material(plane, _spec(img, sun, color=gone))
+    assert "bumpkit_bounce_images" not in mat2
+
+
+def test_glossy_reflection_output_only_with_the_split():
+    class Spec:
+        def __init__(self, mode, occlusion, bounce=True):
+            self.shadow = Shadow(mode)
+            self.lighting = Lighting(occlusion=occlusion, bounce=bounce)
+    assert march.reflects(Spec("DISC", "HEIGHT"))
+    assert not march.reflects(Spec("HARD", "HEIGHT"))
+    assert not march.reflects(Spec("DISC", "NONE"))
+    assert not march.reflects(Spec("DISC", "HEIGHT", bounce=False))
+
+
+def _sun_only(height_path, out, technique):
+    options = compare.CompareOptions(height_path=height_path, out_dir=str(out), angles=(60, 30),
+                                     techniques=(technique,), height_scale=0.1, resolution=64, samples=64,
+                                     lighting="SUN", cycles_displacement=False)
+    rows = compare.run_comparison(options).rows
+    return {r["angle"]: r["psnr_inside"] for r in rows if r["technique"] == technique}
+
+
+# Measured (128 x 128, seed 11, H = 0.1 on a 2 x 2 plane, 64 px, 64 samples), PSNR inside at 60 / 30
+# degrees with the gathered light and without: terraces (POM) 29.9 / 29.3 against 27.8 / 28.1;
+# scanned-like relief (EXACT) 51.9 / 49.4 against 53.1 / 49.6: smooth relief has little light of its
+# own to gather, and there the gather costs up to 1.2 dB at a level above 49 dB.
+@pytest.mark.parametrize("maker,technique,gain", [(relief_maps.terraces, "pom", 0.8),
+                                                  (relief_maps.scanned, "exact", -1.5)])
+def test_the_relief_lights_itself_as_the_displace_plane_does(clean_blender, tmp_path, monkeypatch, maker,
+                                                              technique, gain):
+    path = str(tmp_path / "map.png")
+    imageio.write_image(path, np.round(maker(128, 11) * 65535).astype(np.uint16), bits=16, overwrite=True)
+    with_light = _sun_only(path, tmp_path / "with", technique)
+    monkeypatch.setattr(lighting, "bounce_images", lambda *a, **k: None)
+    monkeypatch.setattr(march, "reflects", lambda spec: False)
+    without = _sun_only(path, tmp_path / "without", technique)
+    print(technique, "with", with_light, "without", without)
+    for angle in with_light:
+        assert with_light[angle] >= without[angle] + gain, (angle, with_light, without)
