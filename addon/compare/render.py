@@ -163,9 +163,10 @@ def iter_renders(cs, options, staging):
     start-up seconds and the noise floors ``{(engine, angle): PSNR inside}``.
 
     The noise floor (Cycles): the Displace plane rendered once more with
-    another seed (:data:`NOISE_SEED`), scored against its render: what real
-    geometry scores at these samples; a technique within it cannot be told
-    apart from the geometry by these renders.
+    another seed (:data:`NOISE_SEED`), scored against its render: how far the
+    reference's own sampling noise reaches. The timed renders share seed 0,
+    so part of a technique's noise cancels against the reference's and it can
+    score above the floor.
     """
     rows = []
     pixels = {}

@@ -224,8 +224,9 @@ def metrics_markdown(options, rows, build, startup, unavailable, command, floors
             f"{_fmt(r['peak_memory_mb'], 0)} | {r['vertices'] if r['vertices'] is not None else '-'} |")
     if floors:
         lines += ["", "Noise floor: the Displace plane rendered again with another seed, against its own render "
-                  "(PSNR inside). Real geometry scores this at these samples; a technique near or above it "
-                  "cannot be told apart from the geometry here (more samples lift it).", ""]
+                  "(PSNR inside): how far the reference's own sampling noise reaches at these samples. Every "
+                  "render here shares the reference's seed, so part of a technique's noise cancels and it can "
+                  "score above this; a score near it says more samples are needed to tell more.", ""]
         for engine in dict.fromkeys(e for e, _ in floors):
             shown = ", ".join(f"{angle_label(a)} deg {_fmt(v, 2)} dB" for (e, a), v in floors.items() if e == engine)
             lines.append(f"- {engine}: {shown}")

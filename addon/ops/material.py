@@ -102,6 +102,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         name="World Occlusion", default="NONE",
         items=[("NONE", "None", "The world lights the relief unoccluded"),
                ("HEIGHT", "From Height", "Ambient occlusion baked from the height, on the world's light only")])
+    relief_light: bpy.props.BoolProperty(
+        name="Relief's Own Light", default=True,
+        description="With Sun Disc shadows and World Occlusion: bake the light the relief bounces onto itself "
+                    "(for the sun's direction now; build again after turning the sun) and mirror it in the glossy "
+                    "reflection; off: a one-bounce estimate")
     cavity_image: bpy.props.StringProperty(name="Cavity", description="Cavity map (0.5 flat, dark concave): darkens the base colour")
     cavity_strength: bpy.props.FloatProperty(name="Cavity Strength", default=1.0, min=0.0, max=1.0)
     light_direction: bpy.props.FloatVectorProperty(name="Light Direction", size=3, default=(0.0, 0.0, 1.0),
@@ -173,7 +178,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
                           direction=tuple(self.light_direction), light=light),
             lighting=Lighting(occlusion=self.occlusion if row.marches else "NONE",
-                              cavity_image=cavity if row.marches else None, cavity_strength=self.cavity_strength),
+                              cavity_image=cavity if row.marches else None, cavity_strength=self.cavity_strength,
+                              bounce=self.relief_light),
             normal=NormalSource(normal_image=normal if row.uses("normal_image") else None,
                                 hybrid_image=hybrid if row.uses("hybrid_image") or height is None else None,
                                 hybrid_channel=None if self.hybrid_channel == "AUTO" else self.hybrid_channel,
@@ -218,6 +224,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
                     layout.prop(self, "shadow_softness")
         if row.marches:
             layout.prop(self, "occlusion")
+            if self.occlusion != "NONE":
+                layout.prop(self, "relief_light")
             layout.prop_search(self, "cavity_image", bpy.data, "images")
             if self.cavity_image:
                 layout.prop(self, "cavity_strength")

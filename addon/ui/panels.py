@@ -69,6 +69,9 @@ class BumpKitSettings(bpy.types.PropertyGroup):
         items=(("NONE", "None", "The world lights the relief unoccluded"),
                ("HEIGHT", "From Height", "Ambient occlusion baked from the height, on the world's light only")),
         description="Occlusion of the world's light by the relief (marching techniques)")
+    relief_light: BoolProperty(name="Relief's Own Light", default=True,
+                               description="With World Occlusion: bake the light the relief bounces onto itself "
+                                           "(for the sun's direction now) and its glossy reflection")
     hybrid: EnumProperty(name="Map", items=HYBRIDS, default="none",
                          description="Normal map or hybrid map with the height packed in")
     strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=20.0,
@@ -203,6 +206,8 @@ def draw_bumpkit(layout, context):
         sub.prop(s, "light")
     if row.marches:
         sub.prop(s, "occlusion")
+        if s.occlusion != "NONE":
+            sub.prop(s, "relief_light")
     height_name = s.height_image.name if s.height_image else ""
     # What is drawn is what is passed: options the technique does not use stay at the operator's defaults.
     used = {k: getattr(s, k) for k in ("steps", "min_steps", "refine_steps", "shadow") if row.uses(k)}
@@ -213,6 +218,7 @@ def draw_bumpkit(layout, context):
         used["light"] = s.light.name
     if row.marches:
         used["occlusion"] = s.occlusion
+        used["relief_light"] = s.relief_light
     _button(box, BUMPKIT_OT_setup_material.bl_idname, "Build Material", "NODE_MATERIAL", mesh or no_height,
             exec_now=True, technique=s.technique, height_image=height_name if s.image_kind == "HEIGHT" else "",
             height_scale=s.height_scale,

@@ -141,8 +141,11 @@ def test_material_and_cell_cache(clean_blender, tmp_path):
     np.testing.assert_allclose(quads, ex.gather_cells(ex.displace_grid(height)), atol=1e-6)
     node = materials.parallax_node(mat)
     assert node.inputs["Steps"].default_value == 40
-    with pytest.raises(Exception, match="shadow"):
-        materials.build_material(scene.plane, spec("EXACT", img, shadow="HARD"))
+    # Self-shadowing from the exact hit is built in the node groups (its OSL shader has none).
+    shadowed = materials.parallax_node(materials.build_material(scene.plane, spec("EXACT", img, shadow="HARD")))
+    assert "Light Direction" in shadowed.inputs and "shadow-hard" in shadowed.node_tree.name
+    with pytest.raises(Exception, match="node groups"):
+        materials.build_material(scene.plane, spec("EXACT", img, shadow="HARD", use_osl=True))
 
 
 @pytest.mark.parametrize("tiling", [1, 2])

@@ -130,6 +130,11 @@ def test_operator_disc_shadows_and_occlusion_follow_the_sun(clean_blender, tmp_p
     sun.data.angle = 0.3
     bpy.context.view_layer.update()
     assert node.inputs["Sun Angle"].default_value == pytest.approx(0.3, abs=1e-6)
+    # The relief's own light: baked for the sun found (on by default), or left out when asked.
+    assert len(mat["bumpkit_bounce_images"].split(", ")) == 2
+    assert _op(height_image=path, technique="POM", shadow="DISC", occlusion="HEIGHT", relief_light=False) == {"FINISHED"}
+    assert "bumpkit_bounce_images" not in obj.active_material
+    assert "Reflection" not in materials.parallax_node(obj.active_material).outputs
 
 
 def test_same_height_everywhere(clean_blender, tmp_path):
