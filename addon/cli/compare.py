@@ -68,6 +68,10 @@ def add_parser(subparsers):
     p.add_argument("--occlusion", default="height", choices=("none", "height"),
                    help="height: the world's light times the ambient occlusion baked from the height (with one "
                         "bounce), at the marched UV, for the marching techniques (default height)")
+    p.add_argument("--relief-light", default="on", choices=("on", "off"),
+                   help="with --shadow disc and --occlusion height: the light the relief bounces onto itself, "
+                        "gathered from its horizons, and its glossy reflection (default on); off: the relief adds "
+                        "no light of its own")
     p.add_argument("--shading", default="lit", choices=("lit", "emission"),
                    help="lit: the materials under a sun and world (default); emission: base colour only, "
                         "which measures where each technique's UV lands")
@@ -166,7 +170,7 @@ def run(args):
         shading=args.shading.upper(), lighting=args.lighting.upper(),
         reference_shadows=args.reference_shadows == "on", reference_shading=args.reference_shading.upper(),
         wrap=args.wrap.upper(), hybrid=args.hybrid.upper() if args.hybrid else None,
-        dicing_rate=args.dicing_rate,
+        dicing_rate=args.dicing_rate, relief_light=args.relief_light == "on",
         progress=compare.stderr_progress,
     )
     try:

@@ -69,6 +69,8 @@ class CompareOptions:
     shadow: str = "DISC"
     shadow_steps: int = 16
     occlusion: str = "HEIGHT"
+    #: The relief's own light (bounce and glossy, blender/lighting.py) with DISC and HEIGHT.
+    relief_light: bool = True
     shading: str = "LIT"
     lighting: str = "BOTH"
     reference_shadows: bool = True
@@ -234,6 +236,8 @@ def command_line(options):
         parts.append("--no-cycles-displacement")
     parts += ["--shadow", options.shadow.lower(), "--shadow-steps", str(options.shadow_steps),
               "--occlusion", options.occlusion.lower()]
+    if not options.relief_light:
+        parts += ["--relief-light", "off"]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
     if options.hybrid:

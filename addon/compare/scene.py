@@ -233,7 +233,7 @@ def _build(cs, obj, technique, options, name):
     mode = options.shadow if row.uses("shadow") and (lit or options.shadow != "DISC") else "NONE"
     shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
                     light=cs.sun)
-    lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE")
+    lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE", bounce=options.relief_light)
     steps = options.steps
     if row.id == "EXACT":
         lowest = min(lowest_elevation(cs, options, a) for a in options.angles)

@@ -106,7 +106,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         name="Relief's Own Light", default=True,
         description="With Sun Disc shadows and World Occlusion: bake the light the relief bounces onto itself "
                     "(for the sun's direction now; build again after turning the sun) and mirror it in the glossy "
-                    "reflection; off: a one-bounce estimate")
+                    "reflection; off: the relief adds no light of its own (no bake)")
     cavity_image: bpy.props.StringProperty(name="Cavity", description="Cavity map (0.5 flat, dark concave): darkens the base colour")
     cavity_strength: bpy.props.FloatProperty(name="Cavity Strength", default=1.0, min=0.0, max=1.0)
     light_direction: bpy.props.FloatVectorProperty(name="Light Direction", size=3, default=(0.0, 0.0, 1.0),

@@ -333,10 +333,12 @@ def test_new_options_round_trip_through_the_command_line(maps, tmp_path):
     from addon.cli import build_parser
 
     opts = _opts(maps["bricks"], tmp_path, lighting="SUN", reference_shadows=False, reference_shading="SMOOTH",
-                 wrap="CLAMP")
+                 wrap="CLAMP", relief_light=False)
     args = build_parser().parse_args(shlex.split(compare.command_line(opts))[3:])
-    assert (args.lighting, args.reference_shadows, args.reference_shading, args.wrap) == (
-        "sun", "off", "smooth", "clamp")
+    assert (args.lighting, args.reference_shadows, args.reference_shading, args.wrap, args.relief_light) == (
+        "sun", "off", "smooth", "clamp", "off")
+    # The default leaves the flag out: earlier command lines stay as they were.
+    assert "--relief-light" not in compare.command_line(_opts(maps["bricks"], tmp_path))
     code = cli_main(["compare", maps["bricks"], "--out", str(tmp_path / "bad"), "--wrap", "clamp",
                      "--uv-scale", "2"])
     assert code == 2 and not (tmp_path / "bad").exists()
