@@ -209,6 +209,18 @@ def _slice_integral(h1, h2, gamma, length):
     return a
 
 
+def slice_setup(z, radius_texels, wrap):
+    """``(distances, levels, margin, maxima, normals)`` for the horizon slices of the relief ``z``
+    (texel units): the samples, the margin every read stays within, the padded window maxima and
+    the padded vertex normals."""
+    dist, levels = sample_distances(radius_texels)
+    top = max(levels)
+    margin = int(math.ceil(radius_texels)) + (1 << top) + 3
+    mode = "wrap" if wrap == "repeat" else "edge"
+    normals = [np.pad(a, margin, mode=mode) for a in relief_normals(z, wrap)]
+    return dist, levels, margin, window_maxima(z, top, margin, wrap), normals
+
+
 def check_options(height_scale, texel_size, radius, directions, wrap):
     """Raise BumpKitError naming the first bad option."""
     for name, value in (("height scale", height_scale), ("texel size", texel_size)):
@@ -243,12 +255,7 @@ def ambient_occlusion(height, height_scale, texel_size, radius=None, directions=
     if r_tex < 1.0:
         raise BumpKitError(f"radius {radius} is under one texel ({texel_size}); nothing can occlude")
     z = (np.asarray(height, np.float32) * np.float32(height_scale / texel_size)).astype(np.float32)
-    mode = "wrap" if wrap == "repeat" else "edge"
-    dist, levels = sample_distances(r_tex)
-    top = max(levels)
-    margin = int(math.ceil(r_tex)) + (1 << top) + 3
-    maxima = window_maxima(z, top, margin, wrap)
-    normals = [np.pad(a, margin, mode=mode) for a in relief_normals(z, wrap)]
+    dist, levels, margin, maxima, normals = slice_setup(z, r_tex, wrap)
     total = np.zeros(z.shape, np.float32)
     slices = int(directions) // 2
     # Blocks of rows small enough that every pass of a sample stays in the

@@ -45,8 +45,7 @@ import math
 
 import numpy as np
 
-from .ao import (ambient_occlusion, check_options, relief_normals, sample_distances, window_maxima, _shifted,
-                 DEFAULT_RADIUS_TEXELS)
+from .ao import DEFAULT_RADIUS_TEXELS, _shifted, ambient_occlusion, check_options, relief_normals, slice_setup
 from .errors import BumpKitError
 from .heightmap import finite_height
 from .parallel import in_blocks
@@ -87,13 +86,8 @@ def gather(z, radiance, texel_radius, directions=8, wrap="repeat"):
     texel over the rays its horizons stop (see the module docstring)."""
     z = np.asarray(z, np.float32)
     radiance = np.asarray(radiance, np.float32)
-    mode = "wrap" if wrap == "repeat" else "edge"
-    dist, levels = sample_distances(texel_radius)
-    top = max(levels)
-    margin = int(math.ceil(texel_radius)) + (1 << top) + 3
-    maxima = window_maxima(z, top, margin, wrap)
-    normals = [np.pad(a, margin, mode=mode) for a in relief_normals(z, wrap)]
-    light = np.pad(radiance, ((margin, margin), (margin, margin), (0, 0)), mode=mode)
+    dist, levels, margin, maxima, normals = slice_setup(z, texel_radius, wrap)
+    light = np.pad(radiance, ((margin, margin), (margin, margin), (0, 0)), mode="wrap" if wrap == "repeat" else "edge")
     out = np.zeros(radiance.shape, np.float32)
     step = max(1, _BLOCK_TEXELS // z.shape[1])
     caps = [np.float32(math.sqrt(max(texel_radius * texel_radius - r * r, 0.0)) / r) for r in dist]

@@ -38,15 +38,25 @@ def _spec(img, sun, color=None):
                         shadow=Shadow("DISC", steps=16, light=sun), lighting=Lighting(occlusion="HEIGHT"))
 
 
+def _object_sun_height(add_mesh, tmp_path):
+    """A new mesh object (``add_mesh``: a bpy.ops.mesh operator), a sun, and a terraces height image."""
+    add_mesh()
+    obj = bpy.context.active_object
+    sun = _scene_with_sun()
+    img, _ = ph.height_image(relief_maps.terraces(32, 3).astype(np.float32), tmp_path)
+    return obj, sun, img
+
+
+def _split(mat):
+    return next(n for n in mat.node_tree.nodes if n.label == "BumpKit Light Split")
+
+
 def _images(mat):
     return [bpy.data.images[n] for n in mat["bumpkit_bounce_images"].split(", ")]
 
 
 def test_plane_gets_bounce_images_once_per_light(clean_blender, tmp_path):
-    bpy.ops.mesh.primitive_plane_add(size=2.0)
-    plane = bpy.context.active_object
-    sun = _scene_with_sun()
-    img, _ = ph.height_image(relief_maps.terraces(32, 3).astype(np.float32), tmp_path)
+    plane, sun, img = _object_sun_height(lambda: bpy.ops.mesh.primitive_plane_add(size=2.0), tmp_path)
     mat = materials.build_material(plane, _spec(img, sun))
     sun_img, world_img = _images(mat)
     assert sun_img[lighting.BAKED_PROP] == img.name and world_img[lighting.BAKED_PROP] == img.name
@@ -54,7 +64,7 @@ def test_plane_gets_bounce_images_once_per_light(clean_blender, tmp_path):
     bsdf = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
     assert bsdf.inputs["Emission Color"].is_linked and bsdf.inputs["Emission Strength"].default_value == 1.0
     assert mat.cycles.emission_sampling == "NONE"
-    split = next(n for n in mat.node_tree.nodes if n.label == "BumpKit Light Split")
+    split = _split(mat)
     assert split.inputs["Bounce Sun"].is_linked and split.inputs["Reflection"].is_linked
     assert not split.inputs["Albedo"].is_linked
     # The same light again: the same images, nothing new baked.
@@ -68,13 +78,10 @@ def test_plane_gets_bounce_images_once_per_light(clean_blender, tmp_path):
 
 
 def test_curved_surfaces_and_broken_colours_keep_the_estimate(clean_blender, tmp_path):
-    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0)
-    sphere = bpy.context.active_object
-    sun = _scene_with_sun()
-    img, _ = ph.height_image(relief_maps.terraces(32, 3).astype(np.float32), tmp_path)
+    sphere, sun, img = _object_sun_height(lambda: bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0), tmp_path)
     mat = materials.build_material(sphere, _spec(img, sun))
     assert "bumpkit_bounce_images" not in mat
-    split = next(n for n in mat.node_tree.nodes if n.label == "BumpKit Light Split")
+    split = _split(mat)
     assert split.inputs["Albedo"].is_linked and not split.inputs["Bounce Sun"].is_linked
     # A colour image whose file is gone: the material is still built, with the estimate.
     bpy.ops.mesh.primitive_plane_add(size=2.0)

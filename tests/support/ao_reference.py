@@ -43,6 +43,15 @@ def _triangles(z, y, x, wrap):
     return np.where(fx + fy <= 1.0, low, high)
 
 
+def normal_frames(n):
+    """``(n, t, b)``: the unit normals and an orthonormal frame around each."""
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    a = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t, axis=-1, keepdims=True)
+    return n, t, np.cross(n, t)
+
+
 def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25,
                    normals=None, footprint=None):
     """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel.
@@ -82,12 +91,7 @@ def _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step,
         n = np.stack([-gx, -gy, np.ones_like(z)], axis=-1)
     else:
         n = np.stack([np.asarray(c, np.float64) for c in normals], axis=-1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    # An orthonormal frame around each normal.
-    a = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-    t = np.cross(n, a)
-    t /= np.linalg.norm(t, axis=-1, keepdims=True)
-    b = np.cross(n, t)
+    n, t, b = normal_frames(n)
     visible = np.zeros(z.shape)
     for i in range(rings):
         # cosine-weighted: sin(theta)^2 uniform in [0, 1)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from tests.support.ao_reference import _bilinear, _triangles
+from ao_reference import _bilinear, _triangles, normal_frames
 
 
 def brute_force_gather(z, radiance, normals, radius_texels, wrap="repeat", rings=12, sectors=48, step=0.25):
@@ -21,12 +21,7 @@ def brute_force_gather(z, radiance, normals, radius_texels, wrap="repeat", rings
     z = np.asarray(z, np.float64)
     radiance = np.asarray(radiance, np.float64)
     rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
-    n = np.stack([np.asarray(c, np.float64) for c in normals], axis=-1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    a = np.where(np.abs(n[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-    t = np.cross(n, a)
-    t /= np.linalg.norm(t, axis=-1, keepdims=True)
-    b = np.cross(n, t)
+    n, t, b = normal_frames(np.stack([np.asarray(c, np.float64) for c in normals], axis=-1))
     out = np.zeros(z.shape + radiance.shape[2:])
     channels = [radiance[..., c] for c in range(radiance.shape[2])]
     for i in range(rings):

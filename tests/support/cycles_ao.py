@@ -52,6 +52,28 @@ def _mesh_object(name, pos, uv, quads):
     return obj
 
 
+def displaced_relief(name, height, height_scale, texel_size, margin):
+    """The grid of :func:`_grid` with the Displace modifier (Z, UV, the height with Closest sampling
+    and Repeat, strength H, mid level 0): every texel-centre vertex at z = H h."""
+    n = height.shape[0]
+    himg = images.array_to_image(f"{name}_height", height, float_buffer=True, overwrite=True)
+    tex = bpy.data.textures.new(f"{name}_height", "IMAGE")
+    tex.image = himg
+    tex.extension = "REPEAT"
+    tex.use_interpolation = False
+    if hasattr(tex, "use_mipmap"):
+        tex.use_mipmap = False
+    obj = _mesh_object(f"{name}_relief", *_grid(n, margin, texel_size))
+    disp = obj.modifiers.new("Displace", "DISPLACE")
+    disp.texture = tex
+    disp.direction = "Z"
+    disp.texture_coords = "UV"
+    disp.uv_layer = "UVMap"
+    disp.strength = float(height_scale)
+    disp.mid_level = 0.0
+    return obj
+
+
 def cycles_ao(height, height_scale, texel_size, radius, samples=64, margin=None, threads=0):
     """Cycles' AO bake of the displaced relief, float32 (H, W) in file row order.
 
@@ -78,21 +100,7 @@ def cycles_ao(height, height_scale, texel_size, radius, samples=64, margin=None,
         scene.world = bpy.data.worlds.new("World")
     scene.world.light_settings.distance = float(radius)
 
-    himg = images.array_to_image("bumpkit_ao_height", height, float_buffer=True, overwrite=True)
-    tex = bpy.data.textures.new("bumpkit_ao_height", "IMAGE")
-    tex.image = himg
-    tex.extension = "REPEAT"
-    tex.use_interpolation = False
-    if hasattr(tex, "use_mipmap"):
-        tex.use_mipmap = False
-    obj = _mesh_object("bumpkit_ao_relief", *_grid(n, margin, texel_size))
-    disp = obj.modifiers.new("Displace", "DISPLACE")
-    disp.texture = tex
-    disp.direction = "Z"
-    disp.texture_coords = "UV"
-    disp.uv_layer = "UVMap"
-    disp.strength = float(height_scale)
-    disp.mid_level = 0.0
+    obj = displaced_relief("bumpkit_ao", height, height_scale, texel_size, margin)
 
     # z check on the evaluated mesh (texel-centre vertices inside the tile).
     deps = bpy.context.evaluated_depsgraph_get()

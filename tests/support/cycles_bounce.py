@@ -16,7 +16,7 @@ import numpy as np
 from mathutils import Vector
 
 from addon.blender import images
-from cycles_ao import _grid, _mesh_object
+from cycles_ao import displaced_relief
 
 
 def cycles_bounce(height, height_scale, texel_size, albedo, light, strength=1.0, sun_angle=0.00918, samples=256,
@@ -47,19 +47,7 @@ def cycles_bounce(height, height_scale, texel_size, albedo, light, strength=1.0,
     sun.rotation_euler = Vector(light).normalized().to_track_quat("Z", "Y").to_euler()
     scene.collection.objects.link(sun)
 
-    himg = images.array_to_image("bumpkit_bounce_height", height, float_buffer=True, overwrite=True)
-    tex = bpy.data.textures.new("bumpkit_bounce_height", "IMAGE")
-    tex.image = himg
-    tex.extension = "REPEAT"
-    tex.use_interpolation = False
-    obj = _mesh_object("bumpkit_bounce_relief", *_grid(n, margin, texel_size))
-    disp = obj.modifiers.new("Displace", "DISPLACE")
-    disp.texture = tex
-    disp.direction = "Z"
-    disp.texture_coords = "UV"
-    disp.uv_layer = "UVMap"
-    disp.strength = float(height_scale)
-    disp.mid_level = 0.0
+    obj = displaced_relief("bumpkit_bounce", height, height_scale, texel_size, margin)
 
     target = bpy.data.images.new("bumpkit_bounce_bake", n, n, float_buffer=True)
     images.set_non_color(target)
