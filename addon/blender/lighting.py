@@ -162,7 +162,8 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
         return tuple(found)
     height, _ = height_of_image(height_image)
-    height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel))
+    height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
+                                        wrap=spec.wrap.lower())
     try:
         albedo = albedo_on_texels(color, height.shape, spec.wrap)
     except ImageReadError:

@@ -50,6 +50,7 @@ from .errors import BumpKitError
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
+from .texture import sample_bilinear, texel_centres_uv
 
 _BLOCK_TEXELS = 1 << 14
 
@@ -122,21 +123,46 @@ def gather(z, radiance, texel_radius, directions=8, wrap="repeat"):
     return out
 
 
-def coarse(height, max_size, max_factor=None):
-    """``(height, factor)``: the map averaged over blocks of ``factor`` x ``factor`` texels (the
-    smallest power of two that brings both sides to ``max_size`` or under; the sides must divide),
-    or the map itself with factor 1. The relief's own light spreads over its radius (8 H), so a
-    coarser grid keeps it while the gather's cost falls with the texel count. ``max_factor``: the
-    largest factor allowed (keep the radius over a few coarse texels)."""
+def _box(a, k, axis, wrap):
+    """Mean over ``k`` neighbours along ``axis`` (centred; repeat or clamp at the edges)."""
+    if k <= 1:
+        return a
+    lo, hi = k // 2, k - 1 - k // 2
+    pad = [(0, 0)] * a.ndim
+    pad[axis] = (lo + 1, hi)
+    c = np.cumsum(np.pad(a, pad, mode="wrap" if wrap == "repeat" else "edge"), axis=axis, dtype=np.float64)
+    n = a.shape[axis]
+    upper = np.take(c, np.arange(k, k + n), axis=axis)
+    lower = np.take(c, np.arange(0, n), axis=axis)
+    return ((upper - lower) / k).astype(np.float32)
+
+
+def coarse(height, max_size, max_factor=None, wrap="repeat"):
+    """``(height, factor)``: the map brought to ``max_size`` texels or under on its longer side,
+    ``factor`` the coarse texel's size in texels (1: the map itself). Sides that halve evenly are
+    averaged over blocks of a power of two; others are box filtered by the factor and resampled at
+    the coarse texel centres. The relief's own light spreads over its radius (8 H), so a coarser
+    grid keeps it while the gather's cost falls with the texel count. ``max_factor``: the largest
+    factor allowed (keep the radius over a few coarse texels)."""
     h = np.asarray(height, np.float32)
+    limit = float("inf") if max_factor is None else float(max_factor)
     factor = 1
     while (max(h.shape) / factor > max_size and all(n % (2 * factor) == 0 for n in h.shape)
-           and (max_factor is None or 2 * factor <= max_factor)):
+           and 2 * factor <= limit):
         factor *= 2
-    if factor == 1:
-        return h, 1
-    rows, cols = h.shape
-    return h.reshape(rows // factor, factor, cols // factor, factor).mean(axis=(1, 3)), factor
+    if factor > 1:
+        rows, cols = h.shape
+        h = h.reshape(rows // factor, factor, cols // factor, factor).mean(axis=(1, 3))
+    rest = min(max(h.shape) / max_size, limit / factor)
+    if rest <= 1.0:
+        return h, factor
+    # Sides that do not halve: a box of the remaining factor, then bilinear reads at the coarse centres.
+    k = int(math.ceil(rest))
+    rows, cols = (max(1, int(math.ceil(n / rest))) for n in h.shape)
+    smooth = _box(_box(h, k, 0, wrap), k, 1, wrap)
+    s, t = texel_centres_uv(cols, rows)
+    out = sample_bilinear(smooth, s, t, wrap).astype(np.float32)
+    return out, factor * 0.5 * (h.shape[0] / rows + h.shape[1] / cols)
 
 
 def texel_light(light_ts, shape, texel_size):

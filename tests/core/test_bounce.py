@@ -136,7 +136,16 @@ def test_coarse_averages_blocks_within_limits():
     assert f == 4 and c.shape == (2, 2) and c[0, 0] == np.mean(h[:4, :4])
     assert bounce.coarse(h, 2, max_factor=2)[1] == 2
     assert bounce.coarse(h, 8)[1] == 1
-    assert bounce.coarse(np.zeros((6, 9)), 2)[1] == 1   # the sides must divide
+    # Sides that do not halve: box filtered and resampled to the size asked, the mean kept.
+    rng = np.random.default_rng(2)
+    odd = rng.random((1023, 771)).astype(np.float32)
+    c, f = bounce.coarse(odd, 512)
+    assert max(c.shape) <= 512 and c.shape == (512, 386) and 1.99 < f < 2.01
+    assert abs(float(c.mean() - odd.mean())) < 2e-3 and c.std() < odd.std()
+    ramp = np.tile(np.linspace(0.0, 1.0, 999), (999, 1))
+    c, f = bounce.coarse(ramp, 100, wrap="clamp")
+    assert c.shape == (100, 100) and np.allclose(c[0, 5:-5], np.linspace(0, 1, 100)[5:-5], atol=0.02)
+    assert bounce.coarse(odd, 512, max_factor=1.5)[0].shape == (682, 514)
 
 
 def test_bad_options_are_named():
