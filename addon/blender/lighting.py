@@ -37,7 +37,7 @@ import numpy as np
 
 from ..core import ao as core_ao
 from ..core import bounce as core_bounce
-from ..core.errors import ImageReadError
+from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
 from ..core.texture import sample_bilinear
 from .images import array_to_image, height_of_image, image_to_array, set_non_color
@@ -161,6 +161,9 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     found = [bpy.data.images.get(n) for n in names]
     if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
         return tuple(found)
+    for existing in found:
+        if existing is not None and existing.get(BAKED_PROP) is None:
+            raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
     height, _ = height_of_image(height_image)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
                                         wrap=spec.wrap.lower())

@@ -75,6 +75,12 @@ def test_plane_gets_bounce_images_once_per_light(clean_blender, tmp_path):
     sun.rotation_euler = (-0.7, 0.1, 0.0)
     mat3 = materials.build_material(plane, _spec(img, sun))
     assert _images(mat3)[0] != sun_img
+    # A user's image under a bake's name is never replaced: the build stops and says so.
+    mine = _images(mat3)[1]
+    del mine[lighting.BAKED_PROP]
+    with pytest.raises(Exception, match="not a BumpKit bake"):
+        materials.build_material(plane, _spec(img, sun))
+    assert lighting.BAKED_PROP not in mine
 
 
 def test_curved_surfaces_and_broken_colours_keep_the_estimate(clean_blender, tmp_path):
