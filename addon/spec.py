@@ -171,8 +171,12 @@ class Lighting:
     the light object's Strength and the scene world's Background through
     drivers. ``cavity_image`` (0.5 flat, darker concave) darkens the base
     colour and specular by ``cavity_strength``: a look, not light (not used
-    by the comparison). ``bounce``: the hidden sky shows relief of the
-    base colour's albedo lit by the sun and world (one bounce), not black.
+    by the comparison). ``bounce``: the relief's own light: on a flat,
+    evenly mapped surface the light its faces bounce onto each other,
+    gathered from the height (core/bounce.py, baked for the sun's direction
+    at build time) and added as emission, plus the glossy lobe's view of the
+    relief; elsewhere the hidden sky shows relief of the base colour's
+    albedo lit by the sun and world (one bounce). False: neither.
     """
 
     occlusion: str = "NONE"

@@ -21,6 +21,17 @@ BSDF's base colour (Cycles does not clamp it, so k may exceed 1) and its
 Specular IOR Level (F0 scales with it): diffuse and specular scale alike up
 to the specular's Fresnel shape, in one closure.
 
+The relief's own light (split v2, :func:`bounce_images`): on a flat, evenly
+mapped surface the (1 - A) rho term gives way to the light the relief's
+faces send each other, gathered from the height (core/bounce.py) per unit
+sun strength and world radiance, in colour, and added as the BSDF's emission
+(albedo times it): a weight scales only what the flat polygon receives, and
+a face turned from the sun receives nothing. The glossy lobe's hidden share
+(the group's Reflection output, a sun-disc march toward the mirrored eye)
+mirrors the relief's mean radiance B / (1 - A), times the specular's
+directional albedo (Karis 2014's fit for GGX with Schlick's Fresnel), also
+as emission.
+
 Drivers (:func:`add_drivers`): with a light object the material follows the
 light live: Light Direction (a sun's +Z axis; any other light from the
 object's origin to it), Sun Angle (a sun's Angle) and Sun Strength (a sun's

@@ -66,8 +66,8 @@ def add_parser(subparsers):
                         "of the sun's disc (its Angle) seen over the relief, as Cycles shades it (default disc)")
     p.add_argument("--shadow-steps", type=int, default=16, help="samples of the march toward the sun (default 16)")
     p.add_argument("--occlusion", default="height", choices=("none", "height"),
-                   help="height: the world's light times the ambient occlusion baked from the height (with one "
-                        "bounce), at the marched UV, for the marching techniques (default height)")
+                   help="height: the world's light times the ambient occlusion baked from the height, at the "
+                        "marched UV, for the marching techniques (default height); see --relief-light")
     p.add_argument("--relief-light", default="on", choices=("on", "off"),
                    help="with --shadow disc and --occlusion height: the light the relief bounces onto itself, "
                         "gathered from its horizons, and its glossy reflection (default on); off: the relief adds "
