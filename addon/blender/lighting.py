@@ -50,7 +50,7 @@ from ..core import ao as core_ao
 from ..core import bounce as core_bounce
 from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
-from ..core.texture import sample_bilinear
+from ..core.texture import sample_bilinear, texel_centres_uv
 from .images import array_to_image, height_of_image, image_to_array, set_non_color
 from .uv_measure import planar_frame
 from .nodes import common
@@ -116,9 +116,8 @@ def albedo_on_texels(color, shape, wrap="REPEAT"):
     # A float image may hold anything: light is reflected, never made (albedo in [0, 1], NaN as black).
     rgba = np.clip(np.nan_to_num(rgba, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
     rows, cols = shape
-    t, s = np.mgrid[0:rows, 0:cols].astype(np.float64)
-    return sample_bilinear(rgba, (s + 0.5) / cols, 1.0 - (t + 0.5) / rows,
-                           "repeat" if wrap == "REPEAT" else "clamp").astype(np.float32)
+    s, t = texel_centres_uv(cols, rows)
+    return sample_bilinear(rgba, s, t, "repeat" if wrap == "REPEAT" else "clamp").astype(np.float32)
 
 
 def _current_matrix(obj):

@@ -48,23 +48,30 @@ def triangles(mesh, uv_map):
     return p, t
 
 
+def _triangle_frames(mesh, uv_map=None):
+    """``(S, T, cross)`` per loop triangle with a UV area: ``dP = S ds + T dt`` on two edges
+    (Lengyel 2001) and the cross product of those edges (twice the area, along the normal)."""
+    p, t = triangles(mesh, uv_map or uv_name(mesh))
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    ok = np.abs(det) > 1e-12
+    r = 1.0 / det[ok]
+    S = (e1[ok] * d2[ok, 1:2] - e2[ok] * d1[ok, 1:2]) * r[:, None]
+    T = (e2[ok] * d1[ok, 0:1] - e1[ok] * d2[ok, 0:1]) * r[:, None]
+    return S, T, np.cross(e1[ok], e2[ok])
+
+
 def uv_size(mesh, uv_map=None):
     """Object units per UV unit along s and t: ``(|S|, |T|)`` area-weighted means.
 
     Per triangle, S and T solve ``dP = S ds + T dt`` on two edges (Lengyel
     2001); triangles with a degenerate UV area are left out.
     """
-    p, t = triangles(mesh, uv_map or uv_name(mesh))
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    ok = np.abs(det) > 1e-12
-    if not ok.any():
+    S, T, cross = _triangle_frames(mesh, uv_map)
+    if S.shape[0] == 0:
         raise MeshError(f"mesh '{mesh.name}': every face has a zero UV area")
-    r = 1.0 / det[ok]
-    S = (e1[ok] * d2[ok, 1:2] - e2[ok] * d1[ok, 1:2]) * r[:, None]
-    T = (e2[ok] * d1[ok, 0:1] - e1[ok] * d2[ok, 0:1]) * r[:, None]
-    area = 0.5 * np.linalg.norm(np.cross(e1[ok], e2[ok]), axis=1)
+    area = 0.5 * np.linalg.norm(cross, axis=1)
     w = area / area.sum() if area.sum() > 0 else np.full(area.shape, 1.0 / area.size)
     return float(np.sum(np.linalg.norm(S, axis=1) * w)), float(np.sum(np.linalg.norm(T, axis=1) * w))
 
@@ -110,18 +117,12 @@ def planar_frame(mesh, uv_map=None, tolerance_deg=1.0):
     """``(S, T, N)`` object space, area-weighted means over the triangles, when the mesh is one flat
     plane mapped with one linear UV frame (every triangle's S, T and normal within ``tolerance_deg``
     of the means); None otherwise (curved, folded or unevenly mapped)."""
-    p, t = triangles(mesh, uv_map or uv_name(mesh))
-    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
-    d1, d2 = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
-    det = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    cross = np.cross(e1, e2)
+    S, T, cross = _triangle_frames(mesh, uv_map)
     area = 0.5 * np.linalg.norm(cross, axis=1)
-    ok = (np.abs(det) > 1e-12) & (area > 0.0)
+    ok = area > 0.0
     if not ok.any():
         return None
-    r = 1.0 / det[ok]
-    S = (e1[ok] * d2[ok, 1:2] - e2[ok] * d1[ok, 1:2]) * r[:, None]
-    T = (e2[ok] * d1[ok, 0:1] - e1[ok] * d2[ok, 0:1]) * r[:, None]
+    S, T = S[ok], T[ok]
     N = cross[ok] / (2.0 * area[ok, None])
     w = area[ok] / area[ok].sum()
     cos_tol = math.cos(math.radians(tolerance_deg))

@@ -18,6 +18,7 @@ from ..io import imageio
 from .options import GROUND_TRUTH, angle_label, columns, render_name
 from .report import signals_deferred
 from .scene import set_exact_cells
+from .scoring import scores
 
 
 def eevee_engine_id():
@@ -212,8 +213,6 @@ NOISE_SEED = 1
 
 def noise_floor(cs, engine, angle, reference, path):
     """PSNR inside of the Displace plane rendered with :data:`NOISE_SEED` against ``reference``."""
-    from .scoring import scores
-
     scene = cs.scene
     scene.cycles.seed = NOISE_SEED
     try:

@@ -130,6 +130,13 @@ def _shifted(maxima, level, rows, w, margin, dy, dx):
             out = g11 + (np.float32(1.0) - fx) * (m[r0 + 1:r0 + 1 + h, c0:c0 + w] - g11)
             out += (np.float32(1.0) - fy) * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - g11)
         return out
+    return bilinear_view(m, r0, c0, h, w, fx, fy)
+
+
+def bilinear_view(m, r0, c0, h, w, fx, fy):
+    """``m`` (rows, columns[, channels]) read bilinearly, ``h x w`` texels from padded index (r0, c0)
+    shifted by (fy, fx) in [0, 1): four views of one array, no gathers."""
+    fx, fy = np.float32(fx), np.float32(fy)
     top = m[r0:r0 + h, c0:c0 + w]
     out = top + fx * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
     bot = m[r0 + 1:r0 + 1 + h, c0:c0 + w]

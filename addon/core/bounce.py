@@ -45,7 +45,8 @@ import math
 
 import numpy as np
 
-from .ao import DEFAULT_RADIUS_TEXELS, _shifted, ambient_occlusion, check_options, relief_normals, slice_setup
+from .ao import (DEFAULT_RADIUS_TEXELS, _shifted, ambient_occlusion, bilinear_view, check_options, relief_normals,
+                 slice_setup)
 from .errors import BumpKitError
 from .heightmap import finite_height
 from .parallel import in_blocks
@@ -57,16 +58,8 @@ _BLOCK_TEXELS = 1 << 14
 
 def _read(padded, margin, rows, w, dy, dx):
     """``padded`` (rows, columns, channels) read bilinearly at (row + dy, col + dx) for the rows ``rows``."""
-    h = rows[1] - rows[0]
     iy, ix = math.floor(dy), math.floor(dx)
-    fy, fx = np.float32(dy - iy), np.float32(dx - ix)
-    r0, c0 = margin + iy + rows[0], margin + ix
-    top = padded[r0:r0 + h, c0:c0 + w]
-    out = top + fx * (padded[r0:r0 + h, c0 + 1:c0 + 1 + w] - top)
-    bot = padded[r0 + 1:r0 + 1 + h, c0:c0 + w]
-    bot = bot + fx * (padded[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w] - bot)
-    out += fy * (bot - out)
-    return out
+    return bilinear_view(padded, margin + iy + rows[0], margin + ix, rows[1] - rows[0], w, dx - ix, dy - iy)
 
 
 def _side_integral(m, nd, nz, floor):
@@ -82,12 +75,13 @@ def _side_integral(m, nd, nz, floor):
     return np.float32(0.25) * ((cos2a + np.float32(1.0)) * nz - sin2a * nd + (np.float32(math.pi) - 2.0 * a) * nd)
 
 
-def gather(z, radiance, texel_radius, directions=8, wrap="repeat"):
+def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None):
     """``(H, W, C)``: the radiance ``(H, W, C)`` of the relief ``z`` (texel units) gathered at every
-    texel over the rays its horizons stop (see the module docstring)."""
+    texel over the rays its horizons stop (see the module docstring). ``setup``: core/ao.slice_setup
+    of the same relief and radius, when several gathers share it."""
     z = np.asarray(z, np.float32)
     radiance = np.asarray(radiance, np.float32)
-    dist, levels, margin, maxima, normals = slice_setup(z, texel_radius, wrap)
+    dist, levels, margin, maxima, normals = setup or slice_setup(z, texel_radius, wrap)
     light = np.pad(radiance, ((margin, margin), (margin, margin), (0, 0)), mode="wrap" if wrap == "repeat" else "edge")
     out = np.zeros(radiance.shape, np.float32)
     step = max(1, _BLOCK_TEXELS // z.shape[1])
@@ -187,8 +181,7 @@ def direct_light(height, height_scale, texel_size, light_ts, sun_angle=DEFAULT_S
     lx, ly, lz = texel_light(light_ts, height.shape, texel_size)
     cos_l = np.maximum(nx * np.float32(lx) + ny * np.float32(ly) + nz * np.float32(lz), 0.0)
     rows, cols = height.shape
-    t, s = np.mgrid[0:rows, 0:cols].astype(np.float64)
-    uv = np.stack([(s + 0.5) / cols, 1.0 - (t + 0.5) / rows], axis=-1).reshape(-1, 2)
+    uv = np.stack(texel_centres_uv(cols, rows), axis=-1).reshape(-1, 2)
     light = np.broadcast_to(np.asarray(light_ts, np.float64), uv.shape[:1] + (3,))
     if lz <= 0.0:
         sun = np.zeros(height.shape, np.float32)
@@ -237,7 +230,8 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     z = np.asarray(height, np.float32) * np.float32(height_scale / texel_size)
     direct = np.concatenate([albedo * sun[..., None], albedo * world[..., None]], axis=-1)
     radiance = direct
+    setup = slice_setup(z, r_tex, wrap)
     for _ in range(int(bounces)):
-        got = gather(z, radiance, r_tex, directions, wrap)
+        got = gather(z, radiance, r_tex, directions, wrap, setup)
         radiance = direct + np.concatenate([albedo, albedo], axis=-1) * got
     return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])

@@ -154,9 +154,7 @@ def ensure_cell_step_group(cells_image, layout):
 def group_name(spec, cells_image, loop):
     tags = [f"unrolled{spec.march.steps}"] if loop == "UNROLLED" else []
     tags += march.frame_tags(spec.normal, spec.wrap, exact=spec.march.sampling == "EXACT")
-    tags += march.shading_tags(spec.normal, spec.shadow, loop)
-    if march.reflects(spec):
-        tags.append("refl")
+    tags += march.shading_tags(spec.normal, spec.shadow, loop, march.reflects(spec))
     return march.tagged_name(f"BumpKit EXACT v{VERSION}", tags,
                              f"{march.image_tag(spec.height_image)} {{{cells_image.name}}}")
 
@@ -293,7 +291,4 @@ def _build(g, spec, cells_image, layout, loop):
         lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
                                   sampling)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
-    if march.reflects(spec):
-        common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
-        b.link(shadow.reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap,
-                                            spec.shadow, loop, sampling, normal), go.inputs["Reflection"])
+    shadow.add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal)

@@ -226,13 +226,16 @@ def reflects(spec):
     return spec.shadow.mode == "DISC" and spec.lighting.bounce and spec.lighting.occlusion != "NONE"
 
 
-def shading_tags(normal, shadow, loop):
-    """Name tags of the shading normal and the shadow: ``hybrid_alpha=IMG``, ``shadow-hard16``."""
+def shading_tags(normal, shadow, loop, reflection=False):
+    """Name tags of the shading normal, the shadow and the glossy march (``reflection``, a
+    :func:`reflects` spec): ``hybrid_alpha=IMG``, ``shadow-hard16``, ``refl``."""
     tags = []
     if normal.source != "HEIGHT":
         tags.append(f"{normal.source.lower()}={normal.image.name}")
     if shadow.on:
         tags.append(f"shadow-{shadow.mode.lower()}" + (f"{shadow.steps}" if loop == "UNROLLED" else ""))
+    if reflection:
+        tags.append("refl")
     return tags
 
 

@@ -207,11 +207,9 @@ def group_name(spec, loop=None):
     if loop == "UNROLLED" and spec.row.uses("steps"):  # the searching techniques
         tags.append(f"unrolled{m.steps}" + (f"+{m.refine_steps}" if spec.row.uses("refine_steps") else ""))
     tags += march.frame_tags(spec.normal, spec.wrap, exact=(m.sampling == "EXACT"))
-    tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    tags += march.shading_tags(spec.normal, spec.shadow, loop, march.reflects(spec))
     if m.step_texels:
         tags.append("texels")
-    if march.reflects(spec):
-        tags.append("refl")
     # Fitted to 63 bytes (Blender 4.x) stably: get-or-create finds it again.
     return march.tagged_name(f"BumpKit {spec.technique} v{VERSION}", tags, march.image_tag(spec.height_image))
 
@@ -331,7 +329,4 @@ def _build(g, spec, loop):
     lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
                              spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
-    if march.reflects(spec):
-        common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
-        b.link(shadow.reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop,
-                                            exact, normal), go.inputs["Reflection"])
+    shadow.add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, exact, normal)

@@ -251,11 +251,9 @@ def group_name(spec, atlas_image, loop, filtering="GATHER"):
     if loop == "UNROLLED":
         tags.append(f"unrolled{spec.march.steps}+{spec.march.refine_steps}")
     tags += march.frame_tags(spec.normal, wrap)
-    tags += march.shading_tags(spec.normal, spec.shadow, loop)
+    tags += march.shading_tags(spec.normal, spec.shadow, loop, march.reflects(spec))
     if spec.march.finish_cells:
         tags.append("finish" + (f"{spec.march.finish_cells}" if loop == "UNROLLED" else ""))
-    if march.reflects(spec):
-        tags.append("refl")
     tail = f"{march.image_tag(spec.height_image)} {{{atlas_image.name}}}"
     return fit_name(" ".join([f"BumpKit PPDM v{VERSION}"] + tags + [tail]))
 
@@ -372,7 +370,4 @@ def _build(g, spec, atlas_image, layout, loop, filtering, cells=None):
     lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
                              exact=True, channel=spec.height_channel)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
-    if march.reflects(spec):
-        common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
-        b.link(shadow.reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap,
-                                            spec.shadow, loop, True, normal), go.inputs["Reflection"])
+    shadow.add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, spec.height_image, loop, True, normal)

@@ -10,7 +10,7 @@ import math
 
 from ...core.constants import MIN_VZ, SHADOW_BIAS
 from ...core.sunlight import MIN_RADIUS, MIN_TAN
-from . import common
+from . import common, march
 from .common import TreeBuilder
 from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, image_tag, io_nodes, lerp,
                     not_, run_loop, step_sockets, surface_z, to_texture, transform)
@@ -187,3 +187,13 @@ def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap,
     r_ts = to_texture(b, r_obj, ray.S, ray.T, ray.N)
     return disc_shadow_march(b, gi, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
                              angle=LOBE_ANGLE)
+
+
+def add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, exact, normal):
+    """The "Reflection" output (:func:`reflection_visibility`) of a marching group whose spec has the
+    light split's glossy term (march.reflects); nothing otherwise."""
+    if not march.reflects(spec):
+        return
+    common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
+    b.link(reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
+                                 normal), go.inputs["Reflection"])
