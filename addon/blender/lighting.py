@@ -16,7 +16,11 @@ factor), A the occlusion of the world (baked from the height by core/ao.py,
 or a given map, read at the marched UV), E the sun's Strength, W the world's
 radiance, cos_l from the marched shading normal, rho the base colour's
 luminance (one bounce), b the shading normal's tilt from the polygon's (the
-polygon's closure gets no light from under its own plane). k multiplies the
+polygon's closure gets no light from under its own plane). The denominator,
+what the closure receives, also carries Cycles' bump terminator term, which
+fades the light on a tilted normal (core/sunlight.terminator_term: a tilt of
+40 degrees loses 10 % of a uniform sky): ``E cos_l G / pi + W F(b)``, the
+group built for this Blender's term (:func:`terminator_model`). k multiplies the
 BSDF's base colour (Cycles does not clamp it, so k may exceed 1) and its
 Specular IOR Level (F0 scales with it): diffuse and specular scale alike up
 to the specular's Fresnel shape, in one closure.
@@ -48,6 +52,7 @@ import numpy as np
 
 from ..core import ao as core_ao
 from ..core import bounce as core_bounce
+from ..core import sunlight as core_sunlight
 from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
 from ..core.texture import sample_bilinear, texel_centres_uv
@@ -58,7 +63,10 @@ from .nodes.common import TreeBuilder, add_socket
 
 BAKED_PROP = "bumpkit_baked_from"
 SPLIT_VERSION = 2
-SPLIT_REVISION = 1
+SPLIT_REVISION = 2
+#: The first Blender whose Cycles fades a tilted normal's light by the GGX shadowing.
+TERMINATOR_GGX_FROM = (4, 5, 0)
+TERMINATOR_TABLE_LABEL = "BumpKit Terminator World Factor"
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
 #: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
@@ -230,10 +238,64 @@ def multiply(m, color, factor):
     return mul.outputs[2]
 
 
-def ensure_split_group():
+def terminator_model(version=None):
+    """Cycles' bump terminator term in this Blender (core/sunlight.TERMINATOR_MODELS): the GGX
+    shadowing from 4.5 on, the cubic before (measured on 4.2.23, 4.3.0, 4.4.0, 4.5.15 and 5.0.1:
+    tests/blender/test_terminator.py)."""
+    version = tuple(bpy.app.version if version is None else version)
+    return "GGX" if version >= TERMINATOR_GGX_FROM else "CUBIC"
+
+
+def terminator_fade(b, smooth_normal, normal, l_dir, cos_l, model):
+    """Nodes of core/sunlight.terminator_term: the fade of the sun on a closure of ``normal``
+    (``cos_l`` = its max(0, n . l)) tilted from ``smooth_normal``; 0 under the smooth surface."""
+    n = b.normalize(normal)
+    cos_s = b.dot(smooth_normal, l_dir)
+    cos_d = b.math("MAXIMUM", b.dot(smooth_normal, n), 1e-6)
+    if model == "GGX":
+        a2 = b.math("MINIMUM", b.mul(b.div(b.sub(1.0, b.mul(cos_d, cos_d)), b.mul(cos_d, cos_d)), 0.125), 1.0)
+        c2 = b.math("MAXIMUM", b.mul(cos_s, cos_s), 1e-12)
+        root = b.math("SQRT", b.add(1.0, b.mul(a2, b.div(b.sub(1.0, c2), c2))))
+        fade = b.div(2.0, b.add(1.0, root))
+    else:
+        x = b.math("MINIMUM", b.math("MAXIMUM", b.div(cos_s, b.math("MAXIMUM", b.mul(cos_l, cos_d), 1e-12)), 0.0),
+                   1.0)
+        fade = b.sub(b.madd(x, x, x), b.mul(b.mul(x, x), x))
+    return b.mul(fade, b.math("GREATER_THAN", cos_s, 0.0))
+
+
+def _world_factor(b, smooth_normal, normal, model):
+    """Nodes of core/sunlight.terminator_world_factor: the table image read at cos d (linear, its
+    entries at texel centres)."""
+    size = core_sunlight.WORLD_TABLE_SIZE
+    cos_d = b.math("MINIMUM", b.math("MAXIMUM", b.dot(smooth_normal, b.normalize(normal)), 0.0), 1.0)
+    tex = b.node("ShaderNodeTexImage", interpolation="Linear", extension="EXTEND")
+    tex.image = terminator_table_image(model)
+    tex.label = TERMINATOR_TABLE_LABEL
+    b.link(b.combine(b.madd(cos_d, (size - 1.0) / size, 0.5 / size), 0.5, 0.0), tex.inputs["Vector"])
+    return tex.outputs["Color"]
+
+
+def terminator_table_image(model):
+    """The float image of core/sunlight.world_factor_table for ``model`` (made once, packed)."""
+    name = f"BumpKit Terminator World {model}"
+    img = bpy.data.images.get(name)
+    if img is not None and img.get(BAKED_PROP) == TERMINATOR_TABLE_LABEL:
+        return img
+    if img is not None:
+        raise BumpKitError(f"image {name!r} exists and is not a BumpKit table; rename it")
+    img = array_to_image(name, core_sunlight.world_factor_table(model)[None, :].astype(np.float32),
+                         float_buffer=True)
+    img[BAKED_PROP] = TERMINATOR_TABLE_LABEL
+    return img
+
+
+def ensure_split_group(model=None):
     """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo,
-    Bounce Sun, Bounce World -> Weight (a colour: the bounced light carries its neighbours' colour)."""
-    name = f"BumpKit Light Split v{SPLIT_VERSION}"
+    Bounce Sun, Bounce World -> Weight (a colour: the bounced light carries its neighbours' colour).
+    ``model``: the bump terminator term it divides out (default: this Blender's)."""
+    model = terminator_model() if model is None else model
+    name = f"BumpKit Light Split v{SPLIT_VERSION} {model.lower()}"
 
     def build(g):
         for sock, kind, default in (("Shadow", "FLOAT", 1.0), ("Occlusion", "FLOAT", 1.0), ("Normal", "VECTOR", None),
@@ -256,12 +318,13 @@ def ensure_split_group():
         cos_l = b.math("MAXIMUM", b.dot(b.normalize(o["Normal"]), l_dir), 0.0)
         sun = b.mul(b.mul(o["Sun Strength"], cos_l), 1.0 / math.pi)
         world = o["World Radiance"]
-        # What the flat polygon's closure gets from a uniform world: a reflection closure takes no light
-        # from under the polygon's own plane (Cycles), so a shading normal tilted by beta from it sees
-        # (1 + cos beta) / 2 of the sky (the view factor of a tilted plane).
+        # What the flat polygon's closure gets: a reflection closure takes no light from under the
+        # polygon's own plane (Cycles), so a shading normal tilted by d from it sees (1 + cos d) / 2 of
+        # a uniform sky, and Cycles' bump terminator term fades both lights further on a tilted normal
+        # (core/sunlight.terminator_term).
         geo = b.node("ShaderNodeNewGeometry")
-        cos_b = b.dot(b.normalize(o["Normal"]), geo.outputs["True Normal"])
-        total = b.add(sun, b.mul(world, b.madd(cos_b, 0.5, 0.5)))
+        total = b.add(b.mul(sun, terminator_fade(b, geo.outputs["Normal"], o["Normal"], l_dir, cos_l, model)),
+                      b.mul(world, _world_factor(b, geo.outputs["Normal"], o["Normal"], model)))
         # One bounce without the baked gather: the hidden sky shows relief lit by the sun on open
         # ground (the polygon's own normal) and the world (core/sunlight.light_weight).
         cos_g = b.math("MAXIMUM", b.dot(geo.outputs["True Normal"], l_dir), 0.0)
@@ -290,7 +353,11 @@ def ensure_split_group():
         relief = b.vscale(gathered, b.div(1.0, b.math("MAXIMUM", b.sub(1.0, o["Occlusion"]), 0.02)))
         b.link(b.vscale(relief, b.mul(albedo_spec, hidden)), go.inputs["Glossy"])
 
-    return common.get_or_create(name, SPLIT_REVISION, build)
+    group = common.get_or_create(name, SPLIT_REVISION, build)
+    for node in group.nodes:
+        if node.label == TERMINATOR_TABLE_LABEL and node.image is None:
+            node.image = terminator_table_image(model)  # removed by hand: made again
+    return group
 
 
 def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None, bounce_sockets=None):

@@ -44,6 +44,23 @@ light from under the polygon's own plane, so a shading normal tilted by
 ``b`` sees ``(1 + cos b) / 2`` of a uniform sky. It is exact for a Lambertian
 surface under one sun and a uniform world up to the bounce estimate, and
 weighs the specular part as the diffuse one (docs/comparison.md).
+
+The bump terminator (:func:`terminator_term`): Cycles fades the light on a
+diffuse closure whose normal ``n`` is tilted by ``d`` from the smooth normal
+``N`` (the interpolated normal, here the polygon's), so that bumps do not
+light up past the terminator. Measured against renders of a flat plane with a
+constant tilted normal (tests/blender/test_terminator.py), from Blender 4.5 it
+is the GGX shadowing of Conty Estevez, Lecocq and Stein, "A Microfacet-Based
+Shadowing Function to Solve the Bump Terminator Problem" (Ray Tracing Gems,
+2019, ch. 12): ``G = 2 / (1 + sqrt(1 + a^2 tan^2 t))`` with ``cos t = N . l``
+and ``a^2 = min(1, tan^2 d / 8)``; in 4.2 the cubic of Chiang, Li and Burley,
+"Taming the Shadow Terminator" (SIGGRAPH 2019 talk): ``g = (N . l) / ((n . l)
+(N . n))``, ``G = g + g^2 - g^3`` for ``0 <= g < 1``. Either way the closure's
+light is ``E cos_l G / pi`` from the sun and ``W F(d)`` from a uniform world,
+``F`` (:func:`terminator_world_factor`) the integral of ``max(0, n . w) G``
+over the sky above the polygon, over pi (``(1 + cos d) / 2`` without the
+term). The reference (the Displace modifier's real relief) has no tilted
+normal and no term, so the weight divides it out.
 """
 
 import math
@@ -117,8 +134,85 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     return np.where(theta + r > 0.0, lit, 0.0)
 
 
+#: Cycles' bump terminator terms (module docstring): NONE, GGX (Blender 4.5 on), CUBIC (4.2).
+TERMINATOR_MODELS = ("NONE", "GGX", "CUBIC")
+#: Entries of the world-factor table over cos d in [0, 1]: linear between them it is within 1.3e-3
+#: of the integral (the largest gaps: GGX's kink at tan^2 d = 8, the cubic's near cos d = 1).
+WORLD_TABLE_SIZE = 257
+#: Quadrature of the table: polar x azimuth cells over the sky above the polygon.
+_TABLE_GRID = (256, 256)
+
+
+def _check_terminator(model):
+    if model not in TERMINATOR_MODELS:
+        raise ValueError(f"unknown terminator model {model!r}; one of {', '.join(TERMINATOR_MODELS)}")
+
+
+def terminator_term(cos_smooth_light, cos_shading_light, cos_tilt, model="GGX"):
+    """Cycles' fade ``G`` of the light on a diffuse closure with a tilted normal (module docstring).
+
+    ``cos_smooth_light`` = N . l (the smooth normal), ``cos_shading_light`` = n . l (the closure's),
+    ``cos_tilt`` = N . n. 0 where the light is under the smooth surface or behind ``n``; 1 for
+    ``model="NONE"`` on the lit side. Arrays broadcast."""
+    _check_terminator(model)
+    cs = np.asarray(cos_smooth_light, np.float64)
+    cn = np.asarray(cos_shading_light, np.float64)
+    cd = np.clip(np.asarray(cos_tilt, np.float64), 1e-6, 1.0)
+    valid = (cs > 0.0) & (cn > 0.0)
+    if model == "NONE":
+        g = np.ones(np.broadcast(cs, cn, cd).shape)
+    elif model == "GGX":
+        a2 = np.minimum(0.125 * (1.0 - cd * cd) / (cd * cd), 1.0)
+        c2 = np.maximum(cs * cs, 1e-12)
+        g = 2.0 / (1.0 + np.sqrt(1.0 + a2 * (1.0 - c2) / c2))
+    else:
+        x = np.clip(cs / np.maximum(cn * cd, 1e-12), 0.0, 1.0)
+        g = np.where(x >= 1.0, 1.0, x + x * x - x * x * x)
+    return np.where(valid, g, 0.0)
+
+
+_WORLD_TABLES = {}
+
+
+def world_factor_table(model="GGX"):
+    """``F`` of :func:`terminator_world_factor` at ``cos d = i / (WORLD_TABLE_SIZE - 1)``: the
+    midpoint quadrature of ``max(0, n . w) G(w) / pi`` over the sky above the polygon (a 256 x 256
+    grid of polar and azimuth cells, the azimuth over half the circle: the integrand is symmetric
+    about the plane of N and n; within 6e-4 of a 512 x 512 grid). Computed once per model (about 0.15 s)."""
+    _check_terminator(model)
+    table = _WORLD_TABLES.get(model)
+    if table is None:
+        nt, nphi = _TABLE_GRID
+        t = (np.arange(nt) + 0.5) * (0.5 * math.pi / nt)
+        phi = (np.arange(nphi) + 0.5) * (math.pi / nphi)
+        sin_t, cos_t = np.sin(t)[:, None], np.cos(t)[:, None]
+        weight = 2.0 * sin_t * (0.5 * math.pi / nt) * (math.pi / nphi) / math.pi
+        table = np.empty(WORLD_TABLE_SIZE)
+        for i, cd in enumerate(np.linspace(0.0, 1.0, WORLD_TABLE_SIZE)):
+            sd = math.sqrt(max(0.0, 1.0 - cd * cd))
+            cn = cd * cos_t + sd * sin_t * np.cos(phi)[None, :]
+            g = terminator_term(cos_t, cn, cd, model)
+            table[i] = float((np.maximum(cn, 0.0) * g * weight).sum())
+        table[-1] = 1.0  # no tilt: the whole sky, no fade (the quadrature's 1 to 1e-5)
+        _WORLD_TABLES[model] = table
+    return table
+
+
+def terminator_world_factor(cos_tilt, model="GGX"):
+    """What a uniform world of radiance 1 gives the closure of a normal tilted by ``d`` from the
+    polygon's (``cos_tilt`` = cos d), as radiance over albedo: ``(1 + cos d) / 2`` for NONE, less
+    with the terminator's fade (module docstring); from :func:`world_factor_table`, linear between
+    its entries."""
+    c = np.clip(np.asarray(cos_tilt, np.float64), 0.0, 1.0)
+    if model == "NONE":
+        _check_terminator(model)
+        return (1.0 + c) / 2.0
+    table = world_factor_table(model)
+    return np.interp(c, np.linspace(0.0, 1.0, table.size), table)
+
+
 def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance, albedo=0.0, cos_ground=0.0,
-                 cos_tilt=1.0):
+                 cos_tilt=1.0, terminator="NONE", cos_smooth=None):
     """The closure factor k of the module docstring (arrays broadcast); 1 where nothing lights.
 
     ``albedo`` > 0 adds one bounce: the part of the sky the relief hides (1 - A) shows relief
@@ -127,12 +221,21 @@ def light_weight(shadow, occlusion, cos_light, sun_strength, world_radiance, alb
     ``cos_tilt``: the cosine between the shading normal and the polygon's; the flat polygon's
     closure takes no light from under its own plane (Cycles), so it gets ``W (1 + cos_tilt) / 2``
     from the world (the sky view factor of a plane tilted by that angle), and k divides by that.
+    ``terminator``: Cycles' bump terminator model (:data:`TERMINATOR_MODELS`); the closure then
+    gets ``E cos_l G / pi`` from the sun (``cos_smooth`` = N . l, default ``cos_ground``) and
+    ``W F(d)`` from the world (:func:`terminator_term`, :func:`terminator_world_factor`).
     """
-    sun = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_light, np.float64), 0.0) / math.pi
+    cos_l = np.maximum(np.asarray(cos_light, np.float64), 0.0)
+    sun = np.asarray(sun_strength, np.float64) * cos_l / math.pi
     world = np.asarray(world_radiance, np.float64)
     ground = np.asarray(sun_strength, np.float64) * np.maximum(np.asarray(cos_ground, np.float64), 0.0) / math.pi
     occ = np.asarray(occlusion, np.float64)
     bounce = (1.0 - occ) * np.asarray(albedo, np.float64) * (ground + world)
-    total = sun + world * (1.0 + np.asarray(cos_tilt, np.float64)) / 2.0
-    k = (np.asarray(shadow) * sun + occ * world + bounce) / np.where(total > 0.0, total, 1.0)
-    return np.where(total > 0.0, k, 1.0)
+    if terminator == "NONE":
+        received = sun + world * (1.0 + np.asarray(cos_tilt, np.float64)) / 2.0
+    else:
+        smooth = cos_ground if cos_smooth is None else cos_smooth
+        fade = terminator_term(smooth, cos_l, cos_tilt, terminator)
+        received = sun * fade + world * terminator_world_factor(cos_tilt, terminator)
+    k = (np.asarray(shadow) * sun + occ * world + bounce) / np.where(received > 0.0, received, 1.0)
+    return np.where(received > 0.0, k, 1.0)

@@ -147,7 +147,7 @@ def test_split_weight_renders_the_lambertian_split(clean_blender, tmp_path):
         cos_l = float(np.dot(n, l) / np.linalg.norm(n) / np.linalg.norm(l))
         # The plane faces +Z (object = world): the bounce's open ground sees the sun at l.z.
         want = float(sunlight.light_weight(shadow, occ, cos_l, e, w, albedo=albedo, cos_ground=l[2] / np.linalg.norm(l),
-                                           cos_tilt=n[2] / np.linalg.norm(n)))
+                                           cos_tilt=n[2] / np.linalg.norm(n), terminator=lighting.terminator_model()))
         assert np.allclose(out, want, rtol=2e-3, atol=2e-3), (out.mean(), want)
 
 
