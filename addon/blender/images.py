@@ -114,6 +114,8 @@ def array_to_image(name, pixels, float_buffer=False, non_color=True, alpha_mode=
     float_buffer : bool
         32-bit float pixels instead of 8-bit.
     alpha_mode : None or a Blender alpha mode ('CHANNEL_PACKED' for hybrid maps).
+
+    The image is packed (:func:`keep_with_file`), so it is saved with the .blend.
     """
     pixels = np.asarray(pixels, dtype=np.float32)
     if pixels.ndim == 2:
@@ -146,7 +148,18 @@ def array_to_image(name, pixels, float_buffer=False, non_color=True, alpha_mode=
         image.alpha_mode = alpha_mode
     image.pixels.foreach_set(np.ascontiguousarray(to_blender_rows(rgba)).ravel())
     image.update()
+    keep_with_file(image)
     return image
+
+
+def keep_with_file(image):
+    """Pack ``image``'s pixels into the .blend (again, after a refill): a generated image's pixels
+    are not saved with the file, so a bake would come back black when the file is opened again.
+    Float images pack as OpenEXR (32-bit), byte images as PNG; both keep the values exactly."""
+    try:
+        image.pack()
+    except RuntimeError:
+        pass  # nothing to pack (no pixels): the image is used as it is
 
 
 def load_image(path, non_color=True, check_existing=True, alpha_mode=None):

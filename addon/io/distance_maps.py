@@ -322,12 +322,7 @@ def _cache_state(existing, options_match, height_hash, overwrite):
 def _store_cache(image, height_hash):
     image[HASH_PROP] = height_hash
     image[PIXELS_PROP] = content_hash(_image_values(image))
-    image[GATHER_PROP] = 1
-    # Kept with the .blend: a generated image is lost on save otherwise.
-    try:
-        image.pack()
-    except RuntimeError:
-        pass
+    image[GATHER_PROP] = 1  # packed by array_to_image: kept with the .blend
 
 
 def _stored_json(image, prop):

@@ -135,3 +135,35 @@ def test_the_relief_lights_itself_as_the_displace_plane_does(clean_blender, tmp_
     print(technique, "with", with_light, "without", without)
     for angle in with_light:
         assert with_light[angle] >= without[angle] + gain, (angle, with_light, without)
+
+
+def _baked_images(mat):
+    """The images BumpKit made for ``mat`` (read by its nodes and its node groups')."""
+    found, trees = {}, [mat.node_tree]
+    while trees:
+        tree = trees.pop()
+        for node in tree.nodes:
+            if node.bl_idname == "ShaderNodeGroup" and node.node_tree is not None:
+                trees.append(node.node_tree)
+            image = getattr(node, "image", None)
+            if image is not None and image.get(lighting.BAKED_PROP) is not None:
+                found[image.name] = np.array(image.pixels[:], np.float32)
+    return found
+
+
+def test_baked_images_come_back_with_the_file(clean_blender, tmp_path):
+    """Occlusion, bounce and terminator images are packed: saved and opened again, every pixel is
+    the same (a generated image's pixels are not saved with a .blend: they came back black)."""
+    plane, sun, img = _object_sun_height(lambda: bpy.ops.mesh.primitive_plane_add(size=2.0), tmp_path)
+    mat = materials.build_material(plane, _spec(img, sun))
+    mat_name = mat.name
+    before = _baked_images(mat)
+    assert len(before) >= 4  # AO, two bounce parts, the terminator table
+    assert all(px.max() > 0.0 for px in before.values())
+    path = str(tmp_path / "lit.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    after = _baked_images(bpy.data.materials[mat_name])
+    assert sorted(after) == sorted(before)
+    for name, px in before.items():
+        assert np.allclose(after[name], px, rtol=0.0, atol=1e-6), name
