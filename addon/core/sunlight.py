@@ -94,8 +94,11 @@ def sun_geometry(light_z, sun_angle):
 
 
 def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAULT_SUN_ANGLE, steps=16,
-               wrap="repeat"):
+               wrap="repeat", grid=None):
     """Visible fraction of the sun's disc at the relief over ``uv_hit`` (see the module docstring).
+
+    ``grid``: a :class:`core.exact.Grid`: the relief is then its triangles (the Displace plane's,
+    where EXACT's hits lie), read at the start and at every sample, instead of the bilinear height.
 
     Parameters
     ----------
@@ -115,7 +118,13 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
         raise ValueError("the sun shadow needs steps >= 1")
     steps = int(steps)
     theta, r, tan_low = sun_geometry(light_ts[:, 2], sun_angle)
-    z0 = surface_z(height, uv_hit, height_scale, midlevel, wrap)
+    if grid is None:
+        def relief_z(uv):
+            return surface_z(height, uv, height_scale, midlevel, wrap)
+    else:
+        def relief_z(uv):
+            return (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
+    z0 = relief_z(uv_hit)
     z_top = (1.0 - midlevel) * height_scale
     # Horizontal object units per step; UV per horizontal unit along the sun's azimuth.
     dist = np.maximum(z_top - z0, 0.0) / steps / tan_low
@@ -125,7 +134,7 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     for j in range(1, steps + 1):
         d = j * dist
         uv = uv_hit + d[:, None] * per_unit
-        rise = surface_z(height, uv, height_scale, midlevel, wrap) - z0
+        rise = relief_z(uv) - z0
         best = np.maximum(best, rise / np.maximum(d, 1e-12))
     alpha = np.arctan(np.maximum(best, -1e12))
     # Nothing above the start (a flat top, or no room to march): the polygon's own plane.

@@ -169,7 +169,9 @@ def test_normal_is_the_hit_triangles_face_normal(clean_blender, tmp_path, tiling
 
 @pytest.mark.parametrize("maker", [terraces, walls])
 def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker):
-    """EXACT's sun-disc shadow: core/sunlight.sun_shadow from the reference's exact hits."""
+    """EXACT's sun-disc shadow: core/sunlight.sun_shadow from the reference's exact hits, on the
+    Displace grid's triangles (the bilinear relief would shadow the hits on thin walls' sides)."""
+    from addon.core import exact as core_exact
     from addon.core import sunlight
     from addon.spec import Shadow
 
@@ -189,8 +191,14 @@ def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker):
     ref = reference(scene, height, "repeat", 64)
     valid = ref.valid & (out[..., 3] > 0.999)
     l_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
+    grid = core_exact.displace_grid(height, wrap="repeat")
     lit = sunlight.sun_shadow(height, H, M, ref.uv[valid], np.repeat(l_ts, valid.sum(), 0), sun_angle=angle,
-                              steps=24)
+                              steps=24, grid=grid)
     assert 0.1 < lit.mean() < 0.95
     diff = np.abs(out[..., 0][valid] - lit)
-    assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.03, (np.median(diff), np.mean(diff > 0.05))
+    bilinear = sunlight.sun_shadow(height, H, M, ref.uv[valid], np.repeat(l_ts, valid.sum(), 0), sun_angle=angle,
+                                   steps=24)
+    # Off by more than 0.05 where a sample falls on the other side of a step's edge in float32: 3.1 %
+    # on terraces, none on walls; the bilinear relief is off on 14 % of both.
+    assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.04, (np.median(diff), np.mean(diff > 0.05))
+    assert np.mean(np.abs(out[..., 0][valid] - bilinear) > 0.05) > 0.08

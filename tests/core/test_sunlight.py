@@ -87,3 +87,34 @@ def test_light_weight_is_the_split_of_a_lambertian_surface():
     assert sunlight.light_weight(0.3, 0.9, 0.7, 2.0, 0.0) == pytest.approx(0.3)
     assert sunlight.light_weight(0.3, 0.9, -0.2, 2.0, 0.5) == pytest.approx(0.9)  # sun behind: world only
     assert sunlight.light_weight(0.3, 0.9, 0.0, 0.0, 0.0) == 1.0
+
+
+def test_shadow_on_the_displace_triangles_against_a_ray_march():
+    """``grid=``: the relief is the Displace grid's triangles, start and samples alike. Against hard
+    shadow rays marched finely over the same triangles, on thin walls (one texel wide, 0.9 high):
+    the hit point's own triangle must not shadow it, as a bilinear start below it does (measured: 99.4 %
+    of the points agree with the rays, 85.3 % with the bilinear relief)."""
+    import relief_maps
+    from addon.core import exact
+
+    height = relief_maps.walls(48, 4)
+    H, m = 0.06, 1.0
+    grid = exact.displace_grid(height, wrap="repeat")
+    rng = np.random.default_rng(2)
+    uv = rng.random((3000, 2))
+    l_obj = np.array([0.1, 0.8, 0.22])  # low, across the walls (rows of the map)
+    S, T, N = (2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 1.0)
+    l_ts = np.repeat(raymarch.view_to_texture(l_obj, S, T, N), len(uv), 0)
+    z0 = (grid.height(uv[:, 0], uv[:, 1]) - m) * H
+    blocked = np.zeros(len(uv), bool)
+    z_top = (1.0 - m) * H
+    for u in np.linspace(1e-4, (z_top - z0.min()) / l_ts[0, 2], 4000):
+        p = uv + u * l_ts[:, :2]
+        z = z0 + u * l_ts[:, 2]
+        blocked |= ((grid.height(p[:, 0], p[:, 1]) - m) * H > z + 1e-7) & (z < z_top)
+    lit = sunlight.sun_shadow(height, H, m, uv, l_ts, sun_angle=1e-4, steps=64, grid=grid)
+    bilinear = sunlight.sun_shadow(height, H, m, uv, l_ts, sun_angle=1e-4, steps=64)
+    agree = np.mean((lit > 0.5) == ~blocked)
+    assert 0.1 < blocked.mean() < 0.9
+    assert agree > 0.97, agree
+    assert np.mean((bilinear > 0.5) == ~blocked) < agree - 0.03

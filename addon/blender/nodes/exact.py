@@ -45,7 +45,7 @@ from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 3
+REVISION = 4
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 
@@ -233,8 +233,8 @@ def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unro
     return march.run_loop(b, step, CELL_STATE, init, consts, count_socket, loop, unrolled, guard=count_socket)
 
 
-def grid_z(b, cells_image, layout, uv, H, m):
-    """(g(uv) - m) H on the triangulated grid (core.exact.Grid.height) from one cell read."""
+def grid_height(b, cells_image, layout, uv):
+    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     s, t, _ = b.separate(uv)
     x = b.sub(b.mul(s, cx), ox)
@@ -245,7 +245,29 @@ def grid_z(b, cells_image, layout, uv, H, m):
     upper = b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
     gu = b.add(b.add(g00, b.mul(fx, b.sub(g10, g00))), b.mul(fy, b.sub(g01, g00)))
     gl = b.add(b.add(g11, b.mul(b.sub(1.0, fx), b.sub(g01, g11))), b.mul(b.sub(1.0, fy), b.sub(g10, g11)))
-    return b.mul(b.sub(_select(b, upper, gl, gu), m), H)
+    return _select(b, upper, gl, gu)
+
+
+def grid_z(b, cells_image, layout, uv, H, m):
+    """(g(uv) - m) H on the triangulated grid."""
+    return b.mul(b.sub(grid_height(b, cells_image, layout, uv), m), H)
+
+
+def ensure_grid_height_group(cells_image, layout):
+    """Height sampler group on the triangles (input UV, output Height, as march.ensure_height_group):
+    the surface EXACT's hits lie on, for the marches toward the sun and the glossy lobe that start
+    there (a bilinear read differs from the triangles by up to a quarter of a texel's rise, and a
+    start under the bilinear surface shadows the point itself: thin walls lost their lit sides)."""
+    name = common.fit_name(f"BumpKit EXACT Grid Height v{VERSION} {{{cells_image.name}}}")
+
+    def build(g):
+        common.add_socket(g, "UV", "INPUT", "VECTOR")
+        common.add_socket(g, "Height", "OUTPUT", "FLOAT")
+        b = TreeBuilder(g)
+        gi, go = march.io_nodes(b)
+        b.link(grid_height(b, cells_image, layout, gi.outputs["UV"]), go.inputs["Height"])
+
+    return common.get_or_create(name, REVISION, build)
 
 
 def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loop, unrolled):
@@ -276,19 +298,17 @@ def _build(g, spec, cells_image, layout, loop):
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     sampling = spec.march.sampling == "EXACT"
-    hgroup = None
     if spec.normal.source == "HEIGHT":
         normal = facet_normal(b, cells_image, layout, consts, state["Tau"], ray, H)
     else:
         hgroup = march.ensure_height_group(spec.height_image, spec.wrap, sampling)
         normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
     lit = 1.0
-    if spec.shadow.on or march.reflects(spec):
-        # The marches toward the sun and the glossy lobe start on the relief at the exact hit; they
-        # read the height as the parallax family does (bilinear, core/sunlight.sun_shadow).
-        hgroup = hgroup or march.ensure_height_group(spec.height_image, spec.wrap, sampling)
+    # The marches toward the sun and the glossy lobe start at the exact hit and read the relief on
+    # the same triangles (core/sunlight.sun_shadow with the grid).
+    relief = ensure_grid_height_group(cells_image, layout) if spec.shadow.on or march.reflects(spec) else None
     if spec.shadow.on:
-        lit = shadow.shadow_march(b, gi, ray, hgroup, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
+        lit = shadow.shadow_march(b, gi, ray, relief, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
                                   sampling)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
-    shadow.add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal)
+    shadow.add_reflection(g, b, gi, go, ray, relief, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal)

@@ -19,7 +19,7 @@ from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_g
 SHADOW_STATE = ("I", "Occ")
 
 
-def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, channel=None):
+def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, channel=None, hgroup=None):
     """One step of the march from the hit toward the light (raymarch.shadow).
 
     State: I, Occ, and Z / UV (the previous sample; start at Z0 / UV0).
@@ -31,10 +31,10 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, chan
     Z0 and L are the march's start and direction (run_loop derives the
     state's start and DUV from them when not given).
     """
+    hgroup, read = _step_height_group(image, wrap, exact, channel, hgroup)
     tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + channel_tag(channel)
     kind = "Soft" if soft else "Hard"
-    name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}"
-    hgroup = ensure_height_group(image, wrap, exact, channel)
+    name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}{read}"
 
     def build(g):
         step_sockets(g, SHADOW_STATE + MARCH_STATE, ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness"),
@@ -90,7 +90,8 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     # shadows the point itself, one above it misses the walls next to it.
     z_light = surface_z(b, hgroup, uv_hit, H, m)
     sstep = b.div(b.sub(z_top, z_light), sn)
-    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel)
+    sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel,
+                                      hgroup=hgroup)
     sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
                "Softness": o["Shadow Softness"]}
     ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)
@@ -101,7 +102,16 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
 DISC_STATE = ("I", "Best")
 
 
-def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False):
+def _step_height_group(image, wrap, exact, channel, hgroup):
+    """``(height group, name tag)`` of a step group: ``hgroup`` where given (EXACT's triangles),
+    else the image's bilinear read; the tag names a height group that is not the image's own."""
+    own = ensure_height_group(image, wrap, exact, channel)
+    if hgroup is None or hgroup == own:
+        return own, ""
+    return hgroup, f" {{{hgroup.name}}}"
+
+
+def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False, hgroup=None):
     """One sample of the horizon toward the sun (core/sunlight.sun_shadow).
 
     State: I, Best (the largest rise / distance so far, start -1e6) and UV
@@ -111,9 +121,9 @@ def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False):
     nothing; once Best reaches TanTop (the tangent of the disc's top edge) the
     point is fully shadowed and the march stops moving.
     """
+    hgroup, read = _step_height_group(image, wrap, exact, None, hgroup)
     tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
-    name = f"BumpKit Disc Shadow Step v{VERSION}{tag} {image_tag(image)}"
-    hgroup = ensure_height_group(image, wrap, exact)
+    name = f"BumpKit Disc Shadow Step v{VERSION}{tag} {image_tag(image)}{read}"
 
     def build(g):
         step_sockets(g, DISC_STATE + ("UV",), ("UV0", "DUV", "Z0", "D", "N", "H", "m", "TanTop"),
@@ -160,7 +170,7 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
     per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
     duv = b.vscale(b.combine(ls, lt, 0.0), b.mul(per_unit, dist))
-    group = ensure_disc_shadow_step_group(height_image, wrap, exact)
+    group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
     consts = {"UV0": uv_hit, "DUV": duv, "Z0": z0, "D": dist, "N": sn, "H": H, "m": m, "TanTop": tan_top}
     st = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"], loop,
                   shadow.steps)
