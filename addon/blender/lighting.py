@@ -52,6 +52,7 @@ import numpy as np
 
 from ..core import ao as core_ao
 from ..core import bounce as core_bounce
+from ..core import specular as core_specular
 from ..core import sunlight as core_sunlight
 from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
@@ -63,10 +64,13 @@ from .nodes.common import TreeBuilder, add_socket
 
 BAKED_PROP = "bumpkit_baked_from"
 SPLIT_VERSION = 2
-SPLIT_REVISION = 2
+SPLIT_REVISION = 3
 #: The first Blender whose Cycles fades a tilted normal's light by the GGX shadowing.
 TERMINATOR_GGX_FROM = (4, 5, 0)
 TERMINATOR_TABLE_LABEL = "BumpKit Terminator World Factor"
+#: The split's inputs for core/specular.exponent_fit: the view's cubic, then the mirror's.
+EXPONENT_SOCKETS = ("View Exponent 3", "View Exponent 2", "View Exponent 1", "View Exponent 0",
+                    "Half Exponent 3", "Half Exponent 2", "Half Exponent 1", "Half Exponent 0")
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
 #: Default occlusion radius in units of H: a ray 7 degrees above the horizon rises H in 8 H.
@@ -308,9 +312,12 @@ def ensure_split_group(model=None):
         add_socket(g, "Reflection", "INPUT", "FLOAT", 1.0)
         add_socket(g, "Roughness", "INPUT", "FLOAT", 0.5)
         add_socket(g, "F0", "INPUT", "FLOAT", 0.04)
+        for name in EXPONENT_SOCKETS:
+            add_socket(g, name, "INPUT", "FLOAT", 1.0 if name.endswith("0") else 0.0)
         add_socket(g, "Weight", "OUTPUT", "FLOAT")
         add_socket(g, "Bounce", "OUTPUT", "COLOR")
         add_socket(g, "Glossy", "OUTPUT", "COLOR")
+        add_socket(g, "Specular", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = b.node("NodeGroupInput"), b.node("NodeGroupOutput")
         o = gi.outputs
@@ -352,6 +359,7 @@ def ensure_split_group(model=None):
         hidden = b.sub(1.0, b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0))
         relief = b.vscale(gathered, b.div(1.0, b.math("MAXIMUM", b.sub(1.0, o["Occlusion"]), 0.02)))
         b.link(b.vscale(relief, b.mul(albedo_spec, hidden)), go.inputs["Glossy"])
+        b.link(_specular_factor(b, o, geo, l_dir, cos_l, n_v, albedo_spec, world), go.inputs["Specular"])
 
     group = common.get_or_create(name, SPLIT_REVISION, build)
     for node in group.nodes:
@@ -360,8 +368,50 @@ def ensure_split_group(model=None):
     return group
 
 
+def _cubic(b, c, x):
+    """c[0] x^3 + c[1] x^2 + c[2] x + c[3] (sockets or numbers)."""
+    return b.madd(b.madd(b.madd(c[0], x, c[1]), x, c[2]), x, c[3])
+
+
+def _specular_factor(b, o, geo, l_dir, cos_l, n_v, albedo_spec, world):
+    """The Specular IOR Level factor of the split (core/specular.py): the lobe's light from the sun
+    (a GGX highlight, Schlick's Fresnel) and from the world (its directional albedo) dimmed by the
+    sun's Shadow and by the Reflection visibility, ``k_s = (S a + R b) / (a + b)``, turned into a
+    factor on F0 by ``k_s ^ (1 / p)``: p the exponents' mix, of the view for the world's light and
+    of a mirror at the half vector for the sun's."""
+    n = b.normalize(o["Normal"])
+    v = geo.outputs["Incoming"]
+    alpha = b.mul(o["Roughness"], o["Roughness"])
+    a2 = b.math("MAXIMUM", b.mul(alpha, alpha), 1e-8)
+    h = b.normalize(b.vadd(l_dir, v))
+    n_h = b.math("MAXIMUM", b.dot(n, h), 0.0)
+    v_h = b.math("MAXIMUM", b.dot(v, h), 0.0)
+    mu = b.math("MAXIMUM", n_v, 1e-4)
+    d = b.div(a2, b.mul(math.pi, b.math("POWER", b.madd(b.mul(n_h, n_h), b.sub(a2, 1.0), 1.0), 2.0)))
+
+    def g1(c):
+        c = b.math("MAXIMUM", c, 1e-4)
+        c2 = b.mul(c, c)
+        return b.div(2.0, b.add(1.0, b.math("SQRT", b.add(1.0, b.mul(a2, b.div(b.sub(1.0, c2), c2))))))
+
+    schlick = b.madd(b.sub(1.0, o["F0"]), b.math("POWER", b.sub(1.0, v_h), 5.0), o["F0"])
+    lit = b.math("GREATER_THAN", cos_l, 0.0)
+    sun = b.mul(b.div(b.mul(b.mul(b.mul(d, g1(mu)), g1(cos_l)), schlick), b.mul(4.0, mu)),
+                b.mul(o["Sun Strength"], lit))
+    sky = b.mul(world, albedo_spec)
+    visible = b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0)
+    total = b.math("MAXIMUM", b.add(sun, sky), 1e-12)
+    k_s = b.div(b.add(b.mul(o["Shadow"], sun), b.mul(visible, sky)), total)
+    p_view = _cubic(b, [o[name] for name in EXPONENT_SOCKETS[:4]], mu)
+    p_half = _cubic(b, [o[name] for name in EXPONENT_SOCKETS[4:]], v_h)
+    p = b.math("MAXIMUM", b.div(b.add(b.mul(sun, p_half), b.mul(sky, p_view)), total), core_specular.MIN_EXPONENT)
+    none = b.math("LESS_THAN", b.add(sun, sky), 1e-12)
+    return b.add(b.math("POWER", b.math("MAXIMUM", k_s, 0.0), b.div(1.0, p)), none)
+
+
 def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None, bounce_sockets=None):
-    """Weigh ``bsdf`` by the light split: its base colour and specular level times k; returns the split node.
+    """Weigh ``bsdf`` by the light split: its base colour times k, its specular level times the
+    split's Specular factor; returns the split node.
 
     ``bounce_sockets``: the gathered bounce (sun, world) read at the marched UV; without them
     the split takes the one-bounce estimate from ``albedo_socket``."""
@@ -383,9 +433,9 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     lighting = spec.lighting
     split.inputs["Sun Strength"].default_value = 1.0 if lighting.sun_strength is None else lighting.sun_strength
     split.inputs["World Radiance"].default_value = 0.0 if lighting.world_radiance is None else lighting.world_radiance
-    # k on the base colour (diffuse, no clamp in Cycles: k may exceed 1) and on the Specular IOR
-    # Level (F0 scales with it): one closure, where mixing the BSDF against nothing twice (a Mix
-    # Shader clamps its factor to 1) evaluated it twice.
+    # k on the base colour (diffuse, no clamp in Cycles: k may exceed 1), the Specular factor on
+    # the Specular IOR Level: one closure, where mixing the BSDF against nothing twice (a Mix Shader
+    # clamps its factor to 1) evaluated it twice.
     k = split.outputs["Weight"]
     # The socket, not the link: relinking Base Color below frees the link.
     base_from = bsdf.inputs["Base Color"].links[0].from_socket if bsdf.inputs["Base Color"].is_linked else None
@@ -397,9 +447,24 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
         mul.inputs[6].default_value = bsdf.inputs["Base Color"].default_value
     m.link(k, mul.inputs[7])
     m.link(mul.outputs[2], bsdf.inputs["Base Color"])
+    # The specular's own factor on the level (core/specular.py): dimmed by the sun's shadow and
+    # the lobe's visible share, through the Fresnel curve of the scaled F0.
     level = m.node("ShaderNodeMath", (150, -50), operation="MULTIPLY")
     level.inputs[0].default_value = bsdf.inputs["Specular IOR Level"].default_value
-    m.link(k, level.inputs[1])
+    m.link(split.outputs["Specular"], level.inputs[1])
+    rough = float(bsdf.inputs["Roughness"].default_value)
+    ior = float(bsdf.inputs["IOR"].default_value)
+    f0 = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level.inputs[0].default_value
+    split.inputs["Roughness"].default_value = rough
+    split.inputs["F0"].default_value = f0
+    if f0 > 0.0:
+        coefficients = core_specular.exponent_fit(rough, f0) + core_specular.exponent_fit(0.0, f0)
+        for name, c in zip(EXPONENT_SOCKETS, coefficients):
+            split.inputs[name].default_value = c
+    if "Reflection" in tech_node.outputs:
+        m.link(tech_node.outputs["Reflection"], split.inputs["Reflection"])
+    elif occlusion_socket is not None:
+        m.link(occlusion_socket, split.inputs["Reflection"])  # the lobe's view of the sky, roughly
     if bounce_sockets is not None and spec.lighting.bounce:
         # The relief's own light is added, not weighed: a weight scales only what the flat polygon
         # receives, and a face turned from the sun receives nothing of it (k would be 0 / 0), while
@@ -412,10 +477,6 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
             glow.inputs[6].default_value = mul.inputs[6].default_value
         m.link(split.outputs["Bounce"], glow.inputs[7])
         if "Reflection" in tech_node.outputs:
-            m.link(tech_node.outputs["Reflection"], split.inputs["Reflection"])
-            split.inputs["Roughness"].default_value = bsdf.inputs["Roughness"].default_value
-            ior = bsdf.inputs["IOR"].default_value
-            split.inputs["F0"].default_value = ((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level.inputs[0].default_value
             both = m.node("ShaderNodeVectorMath", (300, -250), operation="ADD")
             m.link(glow.outputs[2], both.inputs[0])
             m.link(split.outputs["Glossy"], both.inputs[1])

@@ -1,0 +1,99 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""How a dielectric specular lobe answers a scaled Fresnel: the numpy side of the split's specular weight.
+
+The light split (blender/lighting.py) can only dim the Principled BSDF's specular through its
+Specular IOR Level, which scales the reflectance at normal incidence, F0, and sets the IOR from
+it; the Fresnel curve of that IOR then rises toward 1 at grazing angles for any IOR above 1. So
+scaling F0 by ``x`` scales the lobe's light by much less than ``x`` at grazing views: for GGX of
+roughness 0.5 seen 65 degrees from the normal, F0 times 0.25 keeps about 0.53 of the reflection.
+Over the range that matters it is close to a power law,
+
+    E(mu; x F0) / E(mu; F0) ~ x ^ p(mu),
+
+with ``E`` the lobe's directional albedo at ``mu = n . v`` (GGX with Smith shadowing and the
+dielectric Fresnel of the IOR, single scattering), and ``p`` between about 0.25 at grazing views
+and 1 at normal incidence; the exponent of a mirror (roughness 0) at the half vector's angle
+serves the sun's highlight. To dim the lobe by ``k`` the split sets the level's factor to
+``k ^ (1 / p)``. :func:`exponent_fit` gives ``p`` as a cubic in ``mu`` for one roughness and F0
+(within 0.01 of the quadrature), whose coefficients the split group takes as inputs.
+"""
+
+import math
+
+import numpy as np
+
+#: Stratified microfacet samples per side of the directional-albedo quadrature.
+_SAMPLES = 96
+#: The view cosines the exponent is fitted over.
+_MUS = np.linspace(0.05, 1.0, 24)
+#: The F0 scale the exponent is measured at (the middle of the range the weights take).
+_PROBE = 0.5
+#: Smallest exponent the split uses (a view along the surface: the Fresnel is 1 for any F0).
+MIN_EXPONENT = 0.05
+
+
+def ior_of_f0(f0):
+    """The IOR whose normal-incidence reflectance is ``f0`` (``((n - 1) / (n + 1))^2 = f0``)."""
+    r = np.sqrt(np.clip(np.asarray(f0, np.float64), 0.0, 0.999999))
+    return (1.0 + r) / (1.0 - r)
+
+
+def dielectric_fresnel(cos_i, ior):
+    """Unpolarised Fresnel reflectance of a dielectric of ``ior`` (> 1) at incidence cosine ``cos_i``."""
+    c = np.clip(np.asarray(cos_i, np.float64), 1e-6, 1.0)
+    n = np.asarray(ior, np.float64)
+    cos_t = np.sqrt(np.maximum(1.0 - (1.0 - c * c) / (n * n), 0.0))
+    rs = (c - n * cos_t) / (c + n * cos_t)
+    rp = (n * c - cos_t) / (n * c + cos_t)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+def ggx_albedo(mu, f0, roughness):
+    """Directional albedo of a GGX lobe (alpha = roughness^2, Smith shadowing, the dielectric
+    Fresnel of ``f0``'s IOR) seen at ``mu = n . v`` (array): stratified sampling of the
+    microfacet normals by ``D cos``."""
+    alpha = max(float(roughness) ** 2, 1e-4)
+    mu = np.atleast_1d(np.asarray(mu, np.float64))[:, None]
+    u = (np.arange(_SAMPLES) + 0.5) / _SAMPLES
+    u1, u2 = (a.ravel()[None, :] for a in np.meshgrid(u, u, indexing="ij"))
+    tan2 = alpha * alpha * u1 / (1.0 - u1)
+    cos_m = 1.0 / np.sqrt(1.0 + tan2)
+    sin_m = np.sqrt(1.0 - cos_m * cos_m)
+    phi = 2.0 * math.pi * u2
+    sin_v = np.sqrt(np.maximum(1.0 - mu * mu, 0.0))
+    v_m = sin_v * sin_m * np.cos(phi) + mu * cos_m
+    n_l = 2.0 * v_m * cos_m - mu
+
+    def g1(c):
+        c = np.clip(c, 1e-6, 1.0)
+        return 2.0 / (1.0 + np.sqrt(1.0 + alpha * alpha * (1.0 - c * c) / (c * c)))
+
+    ok = (n_l > 0.0) & (v_m > 0.0)
+    w = dielectric_fresnel(v_m, ior_of_f0(f0)) * g1(mu) * g1(n_l) * v_m / (mu * cos_m)
+    return np.where(ok, w, 0.0).mean(axis=1)
+
+
+def level_exponent(mu, roughness, f0):
+    """``p(mu)`` of the module docstring: ``log(E(mu; F0 / 2) / E(mu; F0)) / log(1 / 2)``."""
+    full = ggx_albedo(mu, f0, roughness)
+    half = ggx_albedo(mu, _PROBE * f0, roughness)
+    return np.log(np.maximum(half, 1e-30) / np.maximum(full, 1e-30)) / math.log(_PROBE)
+
+
+_FITS = {}
+
+
+def exponent_fit(roughness, f0):
+    """Cubic coefficients ``(c3, c2, c1, c0)`` of ``p(mu)`` for one roughness and F0 (cached)."""
+    key = (round(float(roughness), 4), round(float(f0), 5))
+    fit = _FITS.get(key)
+    if fit is None:
+        fit = tuple(float(c) for c in np.polyfit(_MUS, level_exponent(_MUS, *key), 3))
+        _FITS[key] = fit
+    return fit
+
+
+def level_factor(k, mu, roughness, f0):
+    """The Specular IOR Level factor that dims the lobe seen at ``mu`` by ``k``: ``k ^ (1 / p)``."""
+    p = np.maximum(np.polyval(exponent_fit(roughness, f0), np.asarray(mu, np.float64)), MIN_EXPONENT)
+    return np.power(np.clip(np.asarray(k, np.float64), 0.0, None), 1.0 / p)
