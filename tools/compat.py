@@ -13,7 +13,9 @@ them). Version 5.0 runs in the main ``.venv``. Each then runs
 ``tests/blender/test_compat.py`` (registration, node groups on the unrolled and, on
 5.0, repeat-zone paths, one tiny Cycles render per technique, the zip built,
 installed and removed by that version's own extension system; ``--eevee`` adds
-an Eevee render of POM, about a minute per version through software OpenGL).
+an Eevee render of POM, about a minute per version through software OpenGL),
+``tests/blender/test_terminator.py`` and ``tests/blender/test_specular_weight.py``
+(how this version's Cycles lights a closure, which the light split divides out).
 Prints one summary
 line per version; exit status 0 when every version passed, 1 otherwise.
 ``make test-compat`` runs this.
@@ -36,6 +38,9 @@ REQUIREMENTS = {
     "4.5": ["bpy==4.5.15", "numpy==1.26.4", "pytest"],
 }
 STAMP = ".bumpkit-compat-installed"
+#: Run on every version: the Blender-facing core, and how this version's Cycles lights a closure
+#: (the bump terminator term changed in 4.5; the light split follows it).
+COMPAT_TESTS = ("test_compat.py", "test_terminator.py", "test_specular_weight.py")
 
 
 def _python_for_venvs():
@@ -78,10 +83,10 @@ def setup(version, log=print):
 
 
 def run_tests(version, py, pytest_args=()):
-    """Run tests/blender/test_compat.py with ``py``; returns (rc, seconds, last line of output)."""
+    """Run COMPAT_TESTS with ``py``; returns (rc, seconds, last line of output)."""
     t0 = time.perf_counter()
-    proc = subprocess.run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                           os.path.join("tests", "blender", "test_compat.py")] + list(pytest_args),
+    proc = subprocess.run([py, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
+                          + [os.path.join("tests", "blender", name) for name in COMPAT_TESTS] + list(pytest_args),
                           cwd=ROOT, capture_output=True, text=True)
     sys.stdout.write(proc.stdout)
     sys.stderr.write(proc.stderr)

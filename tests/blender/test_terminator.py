@@ -12,85 +12,35 @@ of the sky) is 10 % off at a tilt of 40 degrees, so each check can fail.
 
 import math
 
-import bpy
 import numpy as np
 import pytest
 
+import flat_plane
 from addon.blender import lighting
 from addon.core import sunlight
 
 ALBEDO = 0.5
-SAMPLES = 256
 
 
 def _scene(sun_dir=None, sun_strength=0.0, world=0.0):
-    scene = bpy.context.scene
-    mesh = bpy.data.meshes.new("Tilt")
-    mesh.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [(0, 1, 2, 3)])
-    plane = bpy.data.objects.new("Tilt", mesh)
-    scene.collection.objects.link(plane)
-    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
-    cam.data.type = "ORTHO"
-    cam.data.ortho_scale = 0.5
-    cam.location = (0.0, 0.0, 3.0)
-    scene.collection.objects.link(cam)
-    scene.camera = cam
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = SAMPLES
-    scene.cycles.use_denoising = False
-    scene.cycles.seed = 5
-    scene.render.resolution_x = scene.render.resolution_y = 8
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    scene.view_settings.view_transform = "Standard"
-    w = bpy.data.worlds.new("Grey")
-    w.use_nodes = True
-    bg = next(n for n in w.node_tree.nodes if n.bl_idname == "ShaderNodeBackground")
-    bg.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    bg.inputs["Strength"].default_value = world
-    scene.world = w
-    if sun_dir is not None:
-        from mathutils import Vector
-
-        sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-        sun.data.energy = sun_strength
-        sun.data.angle = 0.0
-        sun.rotation_euler = Vector(sun_dir).normalized().to_track_quat("Z", "Y").to_euler()
-        scene.collection.objects.link(sun)
-    return scene, plane
+    return flat_plane.scene(sun_dir, sun_strength, world)
 
 
 def _material(plane, normal, weight=None):
     """A Principled BSDF without specular (IOR 1), albedo ALBEDO (times ``weight``'s output)."""
-    mat = bpy.data.materials.new("Tilt")
-    mat.use_nodes = True
-    nt = mat.node_tree
-    bsdf = next(n for n in nt.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
-    bsdf.inputs["IOR"].default_value = 1.0
-    bsdf.inputs["Base Color"].default_value = (ALBEDO, ALBEDO, ALBEDO, 1.0)
-    n = nt.nodes.new("ShaderNodeCombineXYZ")
-    for i in range(3):
-        n.inputs[i].default_value = normal[i]
-    nt.links.new(n.outputs[0], bsdf.inputs["Normal"])
+    mat, bsdf = flat_plane.principled(plane, normal, ALBEDO)
     if weight is not None:
+        nt = mat.node_tree
         mul = nt.nodes.new("ShaderNodeMath")
         mul.operation = "MULTIPLY"
         mul.inputs[1].default_value = ALBEDO
         nt.links.new(weight(nt).outputs["Weight"], mul.inputs[0])
         nt.links.new(mul.outputs[0], bsdf.inputs["Base Color"])
-    plane.data.materials.append(mat)
     return mat
 
 
 def _render(scene, tmp_path):
-    path = str(tmp_path / "tilt.exr")
-    scene.render.filepath = path
-    bpy.ops.render.render(write_still=True)
-    img = bpy.data.images.load(path)
-    px = np.empty(len(img.pixels), np.float32)
-    img.pixels.foreach_get(px)
-    bpy.data.images.remove(img)
-    return float(px.reshape(-1, 4)[:, 0].mean())
+    return flat_plane.render_mean(scene, tmp_path)
 
 
 def _tilted(deg):
