@@ -27,12 +27,8 @@ def _spec_render(tmp_path, view_deg, level, sun_dir=None, sun=0.0, world=0.0, we
     mat, bsdf = flat_plane.principled(plane, albedo=0.0, ior=1.5, roughness=ROUGHNESS)
     bsdf.inputs["Specular IOR Level"].default_value = level
     if weight is not None:
-        nt = mat.node_tree
-        mul = nt.nodes.new("ShaderNodeMath")
-        mul.operation = "MULTIPLY"
-        mul.inputs[1].default_value = level
-        nt.links.new(weight(nt).outputs["Specular"], mul.inputs[0])
-        nt.links.new(mul.outputs[0], bsdf.inputs["Specular IOR Level"])
+        flat_plane.scale_input(mat, bsdf.inputs["Specular IOR Level"], weight(mat.node_tree).outputs["Specular"],
+                               level)
     return flat_plane.render_mean(sc, tmp_path)
 
 

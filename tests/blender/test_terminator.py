@@ -30,12 +30,7 @@ def _material(plane, normal, weight=None):
     """A Principled BSDF without specular (IOR 1), albedo ALBEDO (times ``weight``'s output)."""
     mat, bsdf = flat_plane.principled(plane, normal, ALBEDO)
     if weight is not None:
-        nt = mat.node_tree
-        mul = nt.nodes.new("ShaderNodeMath")
-        mul.operation = "MULTIPLY"
-        mul.inputs[1].default_value = ALBEDO
-        nt.links.new(weight(nt).outputs["Weight"], mul.inputs[0])
-        nt.links.new(mul.outputs[0], bsdf.inputs["Base Color"])
+        flat_plane.scale_input(mat, bsdf.inputs["Base Color"], weight(mat.node_tree).outputs["Weight"], ALBEDO)
     return mat
 
 

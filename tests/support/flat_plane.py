@@ -70,6 +70,16 @@ def principled(plane, normal=(0.0, 0.0, 1.0), albedo=0.5, ior=1.0, roughness=0.5
     return mat, bsdf
 
 
+def scale_input(mat, socket, factor, value):
+    """Link ``value`` times the output ``factor`` (a socket of ``mat``'s tree) into ``socket``."""
+    nt = mat.node_tree
+    mul = nt.nodes.new("ShaderNodeMath")
+    mul.operation = "MULTIPLY"
+    mul.inputs[1].default_value = value
+    nt.links.new(factor, mul.inputs[0])
+    nt.links.new(mul.outputs[0], socket)
+
+
 def render_mean(sc, tmp_path):
     """The mean red value of a render (the scenes are grey)."""
     path = str(tmp_path / "flat.exr")
