@@ -115,3 +115,24 @@ def test_split_weight_gives_lambertian_light_on_a_tilted_normal(clean_blender, t
     got = _render(scene, tmp_path)
     want = ALBEDO * (shadow * strength * max(0.0, float(n @ l)) / math.pi + occ * world)
     assert got == pytest.approx(want, rel=0.015), (got, want)
+
+
+def test_table_image_is_never_a_users_and_comes_back_when_removed(clean_blender):
+    import bpy
+
+    from addon.core.errors import BumpKitError
+
+    model = lighting.terminator_model()
+    mine = bpy.data.images.new(f"BumpKit Terminator World {model}", 4, 4)
+    with pytest.raises(BumpKitError, match="not a BumpKit table"):
+        lighting.ensure_split_group()
+    assert lighting.BAKED_PROP not in mine
+    mine.name = "mine"
+    group = lighting.ensure_split_group()
+    node = next(n for n in group.nodes if n.label == lighting.TERMINATOR_TABLE_LABEL)
+    table = node.image
+    assert table.size[0] == sunlight.WORLD_TABLE_SIZE and table.packed_file is not None
+    bpy.data.images.remove(table)  # removed by hand: the next build makes it again
+    group = lighting.ensure_split_group()
+    node = next(n for n in group.nodes if n.label == lighting.TERMINATOR_TABLE_LABEL)
+    assert node.image is not None and node.image.name == f"BumpKit Terminator World {model}"
