@@ -229,7 +229,13 @@ def user_folder():
         return folder
     from ..io.atomic import private_temp_folder
 
-    return private_temp_folder("osl")  # per user and per process: nobody else can plant a file there
+    # Per user and per process: nobody else can plant a file there. Removed at exit unless this
+    # session saved (or opened) a .blend, whose OSL nodes may point at the files.
+    return private_temp_folder("osl", at_exit="remove_unless", keep_if=_blend_has_a_file)
+
+
+def _blend_has_a_file():
+    return bool(bpy.data.filepath)
 
 
 def osl_tangents(normal):

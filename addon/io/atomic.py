@@ -21,11 +21,13 @@ its replacement was verified. Temporaries left by a killed run (whose PID is
 dead) are removed by the next write into that folder.
 """
 
+import atexit
 import contextlib
 import errno
 import hashlib
 import os
 import re
+import shutil
 import signal
 import tempfile
 import threading
@@ -168,18 +170,44 @@ def remove_temporaries_of(paths):
 
 
 _PRIVATE_FOLDERS = {}
+#: What happens to a private temporary folder when the process exits.
+AT_EXIT = ("remove", "remove_unless", "keep_if_used")
 
 
-def private_temp_folder(purpose):
+def private_temp_folder(purpose, at_exit="remove", keep_if=None):
     """A temporary folder of this user and this process only (mode 0700, made
     by ``mkstemp``'s rules: never an existing folder or a link someone else
-    put there), one per ``purpose``, kept for the process's life."""
-    folder = _PRIVATE_FOLDERS.get(purpose)
-    if folder is None or not os.path.isdir(folder):
+    put there), one per ``purpose``, kept for the process's life.
+
+    ``at_exit`` (fixed by the first call for a purpose): ``"remove"`` the folder and everything in
+    it when the process exits (scratch files: a thousand headless runs left a thousand folders in
+    /tmp); ``"remove_unless"`` likewise unless ``keep_if()`` is true then (files that a saved
+    .blend may point at); ``"keep_if_used"`` keeps it unless it is still empty (a user's outputs).
+    """
+    if at_exit not in AT_EXIT:
+        raise ValueError(f"unknown at_exit {at_exit!r}; one of {', '.join(AT_EXIT)}")
+    entry = _PRIVATE_FOLDERS.get(purpose)
+    if entry is None or not os.path.isdir(entry[0]):
         uid = os.getuid() if hasattr(os, "getuid") else "user"
         folder = tempfile.mkdtemp(prefix=f"bumpkit-{purpose}-{uid}-{os.getpid()}-")
-        _PRIVATE_FOLDERS[purpose] = folder
-    return folder
+        if not _PRIVATE_FOLDERS:
+            atexit.register(_clean_private_folders)
+        entry = _PRIVATE_FOLDERS[purpose] = (folder, at_exit, keep_if, os.getpid())
+    return entry[0]
+
+
+def _clean_private_folders():
+    """At exit: each private folder as its ``at_exit`` says; a failure keeps the folder."""
+    for folder, at_exit, keep_if, pid in list(_PRIVATE_FOLDERS.values()):
+        if os.getpid() != pid:
+            continue  # a forked child: the folder is its parent's
+        try:
+            if at_exit == "keep_if_used":
+                os.rmdir(folder)  # only when empty
+            elif at_exit == "remove" or not (keep_if is not None and keep_if()):
+                shutil.rmtree(folder)
+        except Exception:  # noqa: BLE001 - at exit nothing may raise; the folder then stays
+            pass
 
 
 def current_umask():

@@ -35,7 +35,8 @@ def default_output_folder():
         return folder
     from ..io.atomic import private_temp_folder
 
-    return private_temp_folder("bakes")  # per user and per process, never a shared /tmp/bumpkit
+    # Per user and per process, never a shared /tmp/bumpkit; kept at exit once it holds a bake.
+    return private_temp_folder("bakes", at_exit="keep_if_used")
 
 
 class BUMPKIT_AP_preferences(bpy.types.AddonPreferences):

@@ -113,3 +113,35 @@ def test_private_temp_folders():
     from addon.blender import osl
 
     assert osl.user_folder() == folder
+
+
+def test_private_temp_folders_go_at_exit_unless_kept(tmp_path):
+    """Scratch folders are removed when the process exits (a thousand headless runs left a
+    thousand folders in /tmp); a bakes folder stays once it holds a file; an OSL folder stays when
+    the session has a saved .blend, whose nodes may point at its files."""
+    import subprocess
+    import sys
+
+    script = (
+        "import json, os, sys\n"
+        "from addon.io import atomic\n"
+        "kept = sys.argv[1] == 'saved'\n"
+        "a = atomic.private_temp_folder('scratch')\n"
+        "open(os.path.join(a, 'x.exr'), 'w').close()\n"
+        "b = atomic.private_temp_folder('outputs', at_exit='keep_if_used')\n"
+        "open(os.path.join(b, 'bake.png'), 'w').close()\n"
+        "c = atomic.private_temp_folder('empty', at_exit='keep_if_used')\n"
+        "d = atomic.private_temp_folder('osl', at_exit='remove_unless', keep_if=lambda: kept)\n"
+        "open(os.path.join(d, 'h.exr'), 'w').close()\n"
+        "print(json.dumps([a, b, c, d]))\n")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    for mode in ("unsaved", "saved"):
+        proc = subprocess.run([sys.executable, "-c", script, mode], cwd=root, capture_output=True, text=True,
+                              env=dict(os.environ, TMPDIR=str(tmp_path)), check=True)
+        a, b, c, d = json.loads(proc.stdout)
+        assert all(p.startswith(str(tmp_path)) for p in (a, b, c, d))
+        assert not os.path.exists(a) and not os.path.exists(c)
+        assert os.path.isfile(os.path.join(b, "bake.png"))
+        assert os.path.isdir(d) == (mode == "saved")
+    with pytest.raises(ValueError, match="at_exit"):
+        atomic.private_temp_folder("x", at_exit="sometimes")
