@@ -21,9 +21,11 @@ what the closure receives, also carries Cycles' bump terminator term, which
 fades the light on a tilted normal (core/sunlight.terminator_term: a tilt of
 40 degrees loses 10 % of a uniform sky): ``E cos_l G / pi + W F(b)``, the
 group built for this Blender's term (:func:`terminator_model`). k multiplies the
-BSDF's base colour (Cycles does not clamp it, so k may exceed 1) and its
-Specular IOR Level (F0 scales with it): diffuse and specular scale alike up
-to the specular's Fresnel shape, in one closure.
+BSDF's base colour (Cycles does not clamp it, so k may exceed 1). The specular
+has its own factor on the Specular IOR Level (the group's Specular output,
+core/specular.py): its sun light times the shadow and its sky light times the
+lobe's visible share, through the Fresnel curve of the scaled F0 (scaling F0
+by x dims a grazing lobe by only about x^p, p down to 0.26).
 
 The relief's own light (split v2, :func:`bounce_images`): on a flat, evenly
 mapped surface the (1 - A) rho term gives way to the light the relief's
@@ -296,8 +298,10 @@ def terminator_table_image(model):
 
 def ensure_split_group(model=None):
     """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo,
-    Bounce Sun, Bounce World -> Weight (a colour: the bounced light carries its neighbours' colour).
-    ``model``: the bump terminator term it divides out (default: this Blender's)."""
+    Bounce Sun, Bounce World, Reflection, Roughness, F0, the EXPONENT_SOCKETS -> Weight (on the
+    base colour), Bounce and Glossy (colours: the relief's light, added as emission), Specular (on
+    the Specular IOR Level). ``model``: the bump terminator term it divides out (default: this
+    Blender's)."""
     model = terminator_model() if model is None else model
     name = f"BumpKit Light Split v{SPLIT_VERSION} {model.lower()}"
 

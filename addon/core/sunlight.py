@@ -42,8 +42,8 @@ ground, ``cos_g = max(0, N_polygon . l)``, and by the world). The denominator
 is the light the flat polygon's closure gets: a reflection closure takes no
 light from under the polygon's own plane, so a shading normal tilted by
 ``b`` sees ``(1 + cos b) / 2`` of a uniform sky. It is exact for a Lambertian
-surface under one sun and a uniform world up to the bounce estimate, and
-weighs the specular part as the diffuse one (docs/comparison.md).
+surface under one sun and a uniform world up to the bounce estimate; the
+specular gets a factor of its own (core/specular.py, docs/comparison.md).
 
 The bump terminator (:func:`terminator_term`): Cycles fades the light on a
 diffuse closure whose normal ``n`` is tilted by ``d`` from the smooth normal

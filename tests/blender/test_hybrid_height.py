@@ -180,3 +180,23 @@ def test_panel_builds_from_a_hybrid_alone(clean_blender):
     s.image_kind = "HEIGHT"
     values = [e for e in tp._draw() if e[0] == "operator" and e[1] == "bumpkit.setup_material"][0][4]
     assert values["height_image"] == "hyb" and "hybrid_image" not in values
+
+
+@pytest.mark.parametrize("channel", ["ALPHA", "BLUE"])
+def test_hybrid_disc_shadow_reads_the_height_channel(clean_blender, tmp_path, channel):
+    """The sun-disc march of a hybrid alone samples the hybrid's height channel, as the height
+    path does (its samples read the luminance of the normal's colours before)."""
+    sc = ph.build_plane_scene(elevation_deg=40.0, resolution=(32, 32))
+    h = _relief()
+    himg, _ = ph.height_image(h, tmp_path)
+    hyb = _hybrid(h, channel, tmp_path)
+    common = dict(height_scale=0.2, steps=24, shadow="DISC", light_direction=(0.9, 0.3, 0.12))
+    ref = materials.build_material(sc.plane, spec("POM", himg, **common))
+    got = materials.build_material(sc.plane, spec("POM", None, hybrid_image=hyb, hybrid_mode=channel, **common))
+    shadows = []
+    for mat, tag in ((ref, "ref"), (got, "got")):
+        node = materials.parallax_node(mat)
+        shadows.append(ph.render_emission(sc, mat, node.outputs["Shadow"], "CYCLES", tmp_path / f"{tag}_s.exr"))
+    cover = (shadows[0][..., 3] > 0.999) & (shadows[1][..., 3] > 0.999)
+    assert cover.sum() > 300 and 0.05 < shadows[0][..., 0][cover].mean() < 0.95
+    assert np.max(np.abs(shadows[1][..., 0][cover] - shadows[0][..., 0][cover])) < 1e-4

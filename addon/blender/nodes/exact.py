@@ -33,8 +33,10 @@ boundary is pushed ``CELL_NUDGE_F32`` cells along the ray to pick the cell it en
 Outputs as every marching group (march.OUTPUTS). The shading normal is the
 hit triangle's face normal (:func:`addon.core.exact.facet_slopes`: the
 Displace plane's flat shading, the comparison's reference on the plane), or
-with a normal / hybrid map the map's (march.shading_normal); no
-self-shadowing (Shadow = 1).
+with a normal / hybrid map the map's (march.shading_normal). Shadow: the
+march toward the sun (sun disc, hard or soft, as the parallax family's) and
+the Reflection output's march toward the mirrored eye start at the exact hit
+and read the relief on the same triangles (:func:`ensure_grid_height_group`).
 
 Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
 ``attr``, ``uv=MAP``, ``clamp``, ``exact``).
