@@ -214,7 +214,6 @@ def terminator_world_factor(cos_tilt, model="GGX"):
     its entries."""
     c = np.clip(np.asarray(cos_tilt, np.float64), 0.0, 1.0)
     if model == "NONE":
-        _check_terminator(model)
         return (1.0 + c) / 2.0
     table = world_factor_table(model)
     return np.interp(c, np.linspace(0.0, 1.0, table.size), table)
