@@ -99,6 +99,10 @@ def height_from_image(image, channel=None, source=None):
     return height_from_pixels(pixels, channel=channel, name=f"image {image.name!r}")
 
 
+#: Custom property of an image BumpKit baked: what it was baked from (a user's image has none).
+BAKED_PROP = "bumpkit_baked_from"
+
+
 def array_to_image(name, pixels, float_buffer=False, non_color=True, alpha_mode=None, overwrite=False):
     """Create (or, with ``overwrite``, refill) a Blender image from an array.
 

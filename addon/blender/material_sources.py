@@ -12,7 +12,7 @@ import bpy
 from ..core.constants import BITANGENT_ATTR, TANGENT_ATTR
 from ..core.errors import BumpKitError, MeshError
 from . import materials
-from .images import array_to_image, height_of_image
+from .images import BAKED_PROP, array_to_image, height_of_image
 from .nodes import normal_map
 
 
@@ -25,13 +25,13 @@ def hybrid_height_image(hybrid_image, channel):
     """
     name = f"{hybrid_image.name} height {channel}"
     existing = bpy.data.images.get(name)
-    if existing is not None and existing.get(materials.BAKED_PROP) == f"{hybrid_image.name} {channel}":
+    if existing is not None and existing.get(BAKED_PROP) == f"{hybrid_image.name} {channel}":
         return existing
     if existing is not None:
         raise BumpKitError(f"image {name!r} exists and is not BumpKit's height of {hybrid_image.name!r}; rename it")
     height, _ = height_of_image(hybrid_image, channel=channel)
     img = array_to_image(name, height, float_buffer=True)
-    img[materials.BAKED_PROP] = f"{hybrid_image.name} {channel}"
+    img[BAKED_PROP] = f"{hybrid_image.name} {channel}"
     return img
 
 

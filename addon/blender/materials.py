@@ -94,7 +94,7 @@ from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas, ensure_ex
 from ..spec import March, NormalSource, Shadow
 from . import compat, engines, lighting, material_sources, osl
 from .uv_measure import attribute_lengths, frame_uv_size, texel_size, uv_name, uv_size  # noqa: F401 - public here too (adaptive, material_sources, compare)
-from .images import array_to_image, check_finite_height, height_of_image, set_non_color
+from .images import BAKED_PROP, array_to_image, check_finite_height, height_of_image, set_non_color
 from .nodes import cone, ppdm
 from .nodes import exact as exact_nodes
 from .nodes import parallax as px
@@ -104,7 +104,6 @@ TECHNIQUES = techniques.IDS
 #: Techniques with an OSL shader (shaders/): the parallax family, PPDM, CONE and EXACT.
 OSL_TECHNIQUES = techniques.osl_ids()
 GRID_NAME = "BumpKit UV Grid"
-BAKED_PROP = "bumpkit_baked_from"
 MAX_SUBDIV_LEVELS = 8
 
 

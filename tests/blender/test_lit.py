@@ -15,6 +15,7 @@ import pytest
 import parallax_harness as ph
 import specs
 from addon.blender import lighting, materials
+from addon.blender.nodes import light_split
 from addon.blender.nodes import parallax as px
 from addon.core import raymarch, sunlight
 from addon.spec import Lighting, March, MaterialSpec, NormalSource, Shadow
@@ -131,7 +132,7 @@ def test_split_weight_renders_the_lambertian_split(clean_blender, tmp_path):
     rng = np.random.default_rng(3)
     cases = [(rng.random(), rng.random(), rng.normal(size=3), rng.normal(size=3), 4 * rng.random(), rng.random(),
               rng.random() * (i % 2)) for i in range(6)]
-    group = lighting.ensure_split_group()
+    group = light_split.ensure_split_group()
     for shadow, occ, n, l, e, w, albedo in cases:
         mat = bpy.data.materials.new("split")
         nt = mat.node_tree
@@ -147,7 +148,7 @@ def test_split_weight_renders_the_lambertian_split(clean_blender, tmp_path):
         cos_l = float(np.dot(n, l) / np.linalg.norm(n) / np.linalg.norm(l))
         # The plane faces +Z (object = world): the bounce's open ground sees the sun at l.z.
         want = float(sunlight.light_weight(shadow, occ, cos_l, e, w, albedo=albedo, cos_ground=l[2] / np.linalg.norm(l),
-                                           cos_tilt=n[2] / np.linalg.norm(n), terminator=lighting.terminator_model()))
+                                           cos_tilt=n[2] / np.linalg.norm(n), terminator=light_split.terminator_model()))
         assert np.allclose(out, want, rtol=2e-3, atol=2e-3), (out.mean(), want)
 
 

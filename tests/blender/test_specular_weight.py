@@ -15,6 +15,7 @@ import pytest
 
 import flat_plane
 from addon.blender import lighting
+from addon.blender.nodes import light_split
 from addon.core import specular
 
 LEVEL = 0.5
@@ -66,9 +67,9 @@ def test_split_specular_gives_the_shadowed_and_hidden_lobe(clean_blender, tmp_pa
 
     def weight(nt):
         node = nt.nodes.new("ShaderNodeGroup")
-        node.node_tree = lighting.ensure_split_group()
+        node.node_tree = light_split.ensure_split_group()
         coefficients = specular.exponent_fit(ROUGHNESS, F0) + specular.exponent_fit(0.0, F0)
-        for name, c in zip(lighting.EXPONENT_SOCKETS, coefficients):
+        for name, c in zip(light_split.EXPONENT_SOCKETS, coefficients):
             node.inputs[name].default_value = c
         for key, value in (("Shadow", shadow), ("Reflection", reflection), ("Light Direction", sun_dir),
                            ("Sun Strength", strength), ("World Radiance", world), ("Roughness", ROUGHNESS),

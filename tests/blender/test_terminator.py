@@ -17,6 +17,7 @@ import pytest
 
 import flat_plane
 from addon.blender import lighting
+from addon.blender.nodes import light_split
 from addon.core import sunlight
 
 ALBEDO = 0.5
@@ -48,7 +49,7 @@ def test_world_through_a_tilted_normal(clean_blender, tmp_path, tilt):
     scene, plane = _scene(world=1.0)
     _material(plane, _tilted(tilt))
     got = _render(scene, tmp_path) / ALBEDO
-    model = lighting.terminator_model()
+    model = light_split.terminator_model()
     want = float(sunlight.terminator_world_factor(math.cos(math.radians(tilt)), model))
     assert got == pytest.approx(want, rel=0.01, abs=0.003), (model, got, want)
     # Not the sky view factor alone: the fade is what the split must divide out.
@@ -64,7 +65,7 @@ def test_sun_through_a_tilted_normal(clean_blender, tmp_path, elevation):
     n = np.array(_tilted(40.0))
     _material(plane, tuple(n))
     got = _render(scene, tmp_path) / ALBEDO
-    fade = float(sunlight.terminator_term(l[2], float(n @ l), n[2], lighting.terminator_model()))
+    fade = float(sunlight.terminator_term(l[2], float(n @ l), n[2], light_split.terminator_model()))
     assert got == pytest.approx(max(0.0, float(n @ l)) * fade, rel=0.01, abs=0.003)
 
 
@@ -105,7 +106,7 @@ def test_split_weight_gives_lambertian_light_on_a_tilted_normal(clean_blender, t
 
     def weight(nt):
         node = nt.nodes.new("ShaderNodeGroup")
-        node.node_tree = lighting.ensure_split_group()
+        node.node_tree = light_split.ensure_split_group()
         for k, v in (("Shadow", shadow), ("Occlusion", occ), ("Normal", tuple(n)), ("Light Direction", tuple(l)),
                      ("Sun Strength", strength), ("World Radiance", world)):
             node.inputs[k].default_value = v
@@ -122,17 +123,17 @@ def test_table_image_is_never_a_users_and_comes_back_when_removed(clean_blender)
 
     from addon.core.errors import BumpKitError
 
-    model = lighting.terminator_model()
+    model = light_split.terminator_model()
     mine = bpy.data.images.new(f"BumpKit Terminator World {model}", 4, 4)
     with pytest.raises(BumpKitError, match="not a BumpKit table"):
-        lighting.ensure_split_group()
+        light_split.ensure_split_group()
     assert lighting.BAKED_PROP not in mine
     mine.name = "mine"
-    group = lighting.ensure_split_group()
-    node = next(n for n in group.nodes if n.label == lighting.TERMINATOR_TABLE_LABEL)
+    group = light_split.ensure_split_group()
+    node = next(n for n in group.nodes if n.label == light_split.TERMINATOR_TABLE_LABEL)
     table = node.image
     assert table.size[0] == sunlight.WORLD_TABLE_SIZE and table.packed_file is not None
     bpy.data.images.remove(table)  # removed by hand: the next build makes it again
-    group = lighting.ensure_split_group()
-    node = next(n for n in group.nodes if n.label == lighting.TERMINATOR_TABLE_LABEL)
+    group = light_split.ensure_split_group()
+    node = next(n for n in group.nodes if n.label == light_split.TERMINATOR_TABLE_LABEL)
     assert node.image is not None and node.image.name == f"BumpKit Terminator World {model}"
