@@ -52,13 +52,17 @@ import numpy as np
 
 from ..core import ao as core_ao
 from ..core import bounce as core_bounce
+from ..core import exact as core_exact
+from ..core import facets as core_facets
 from ..core import specular as core_specular
 from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
 from ..core.texture import sample_bilinear, texel_centres_uv
 from .images import BAKED_PROP, array_to_image, height_of_image, image_to_array, set_non_color
 from .uv_measure import planar_frame
+from ..io.distance_maps import ensure_exact_cells
 from .nodes import common
+from .nodes import exact as exact_nodes
 from .nodes.light_split import EXPONENT_SOCKETS, ensure_split_group
 
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
@@ -86,18 +90,41 @@ def occlusion_radius(height_scale, texel, radius=None):
     return float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
 
 
-def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None):
-    """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused."""
+def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
+    """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused;
+    ``channel``: a hybrid map's height channel ('A' / 'B'), None for a height map."""
     radius = occlusion_radius(height_scale, texel, radius)
     name = common.fit_name(f"{height_image.name} AO H={height_scale:.6g} r={radius:.6g}"
-                           + (" clamp" if wrap == "CLAMP" else ""))
+                           + (" clamp" if wrap == "CLAMP" else "") + (f" {channel}" if channel else ""))
     existing = bpy.data.images.get(name)
     if existing is not None and existing.get(BAKED_PROP) == height_image.name:
         return existing
-    height, _ = height_of_image(height_image)
+    height, _ = height_of_image(height_image, channel=channel)
     occ = core_ao.ambient_occlusion(height, float(height_scale), float(texel), radius=radius,
                                     directions=AO_DIRECTIONS, wrap=wrap.lower())
     img = array_to_image(name, occ, float_buffer=True, overwrite=existing is not None)
+    img[BAKED_PROP] = height_image.name
+    return img
+
+
+def facet_occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
+    """EXACT's occlusion per hit triangle (core/facets.py) of the Displace grid its cells image holds
+    (io/distance_maps.ensure_exact_cells: one cell per texel), in the cells' gather layout: red the
+    upper triangle's, green the lower's. Baked once and reused."""
+    radius = occlusion_radius(height_scale, texel, radius)
+    name = common.fit_name(f"{height_image.name} facet AO H={height_scale:.6g} r={radius:.6g}"
+                           + (" clamp" if wrap == "CLAMP" else "") + (f" {channel}" if channel else ""))
+    existing = bpy.data.images.get(name)
+    if existing is not None and existing.get(BAKED_PROP) == height_image.name:
+        return existing
+    if existing is not None and existing.get(BAKED_PROP) is None:
+        raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
+    height, _ = height_of_image(height_image, channel=channel)
+    grid = core_exact.displace_grid(height, None, wrap.lower())
+    occ = core_facets.facet_occlusion(grid.vertices, float(height_scale), float(texel), radius=radius,
+                                      directions=AO_DIRECTIONS, wrap=wrap.lower())
+    rgb = np.concatenate([occ, np.zeros(occ.shape[:2] + (1,), np.float32)], axis=-1)
+    img = array_to_image(name, rgb, float_buffer=True, overwrite=existing is not None)
     img[BAKED_PROP] = height_image.name
     return img
 
@@ -107,16 +134,21 @@ def _srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
+def albedo_image(color):
+    """The colour image's pixels as linear RGB albedo ``(H, W, 3)`` in [0, 1] (sRGB byte images decoded)."""
+    rgba = image_to_array(color)[..., :3]
+    if not color.is_float and color.colorspace_settings.name in ("sRGB", "sRGB EOTF"):
+        rgba = _srgb_to_linear(rgba)
+    # A float image may hold anything: light is reflected, never made (albedo in [0, 1], NaN as black).
+    return np.clip(np.nan_to_num(rgba, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+
+
 def albedo_on_texels(color, shape, wrap="REPEAT"):
     """The base colour, linear RGB, at the height map's texel centres ``(H, W, 3)``: an image read
     bilinearly there (sRGB byte images decoded), or one RGBA colour."""
     if not hasattr(color, "pixels"):
         return np.broadcast_to(np.asarray(tuple(color)[:3], np.float32), tuple(shape) + (3,))
-    rgba = image_to_array(color)[..., :3]
-    if not color.is_float and color.colorspace_settings.name in ("sRGB", "sRGB EOTF"):
-        rgba = _srgb_to_linear(rgba)
-    # A float image may hold anything: light is reflected, never made (albedo in [0, 1], NaN as black).
-    rgba = np.clip(np.nan_to_num(rgba, nan=0.0, posinf=1.0, neginf=0.0), 0.0, 1.0)
+    rgba = albedo_image(color)
     rows, cols = shape
     s, t = texel_centres_uv(cols, rows)
     return sample_bilinear(rgba, s, t, "repeat" if wrap == "REPEAT" else "clamp").astype(np.float32)
@@ -176,7 +208,9 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     for existing in found:
         if existing is not None and existing.get(BAKED_PROP) is None:
             raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
-    height, _ = height_of_image(height_image)
+    height, _ = height_of_image(height_image, channel=spec.height_channel)
+    if spec.row.needs_exact_cells and max(height.shape) <= BOUNCE_MAX_SIZE:
+        return _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius, key)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
                                         wrap=spec.wrap.lower())
     try:
@@ -186,7 +220,8 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     occlusion = None
     if factor == 1:
         # The world's light on the relief is its occlusion, baked already for the split (same radius).
-        occ = occlusion_image(height_image, spec.height_scale, texel, spec.wrap, spec.lighting.occlusion_radius)
+        occ = occlusion_image(height_image, spec.height_scale, texel, spec.wrap, spec.lighting.occlusion_radius,
+                              spec.height_channel)
         occlusion = image_to_array(occ)[..., 0]
     parts = core_bounce.bounce_light(height, float(spec.height_scale), float(texel) * factor, albedo, light_ts,
                                      sun_angle, radius, BOUNCE_DIRECTIONS, spec.wrap.lower(), float(spec.midlevel),
@@ -199,10 +234,54 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     return tuple(out)
 
 
+def _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius, key):
+    """EXACT's bounce per hit triangle (core/facets.facet_bounce): four float images in the cells'
+    gather layout, sun upper, sun lower, world upper, world lower; None as :func:`bounce_images`."""
+    height_image = spec.height_image
+    names = [common.fit_name(f"{height_image.name} facet bounce {part} {key}")
+             for part in ("sun upper", "sun lower", "world upper", "world lower")]
+    found = [bpy.data.images.get(n) for n in names]
+    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
+        return tuple(found)
+    for existing in found:
+        if existing is not None and existing.get(BAKED_PROP) is None:
+            raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
+    if hasattr(color, "pixels"):
+        try:
+            albedo = albedo_image(color)
+        except ImageReadError:
+            return None
+    else:
+        albedo = np.asarray(tuple(color)[:3], np.float32)
+    wrap = spec.wrap.lower()
+    grid = core_exact.displace_grid(height, None, wrap)
+    occ = image_to_array(facet_occlusion_image(height_image, spec.height_scale, texel, spec.wrap,
+                                               spec.lighting.occlusion_radius, spec.height_channel))[..., :2]
+    sun, world = core_facets.facet_bounce(grid, height, float(spec.height_scale), float(texel), albedo, light_ts,
+                                          sun_angle, radius, BOUNCE_DIRECTIONS, float(spec.midlevel), BOUNCES,
+                                          occlusion=occ)
+    out = []
+    for name, existing, part in zip(names, found, (sun[0], sun[1], world[0], world[1])):
+        img = array_to_image(name, part, float_buffer=True, overwrite=existing is not None)
+        img[BAKED_PROP] = height_image.name
+        out.append(img)
+    return tuple(out)
+
+
 def bounce_reads(m, spec, node, images):
-    """The two bounce images read at the marched UV: ``(sun, world)`` colour sockets."""
+    """The bounce images read at the marched UV: ``(sun, world)`` colour sockets (EXACT's four
+    per-triangle images through two facet reads)."""
     ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
     m.mat["bumpkit_bounce_images"] = ", ".join(img.name for img in images)
+    if len(images) == 4:
+        _, layout = ensure_exact_cells(spec.height_image, wrap=spec.wrap.lower(), channel=spec.height_channel)
+        out = []
+        for k, pair in enumerate((images[:2], images[2:])):
+            read = m.node("ShaderNodeGroup", (0, -650 - 200 * k))
+            read.node_tree = exact_nodes.ensure_facet_read_group(pair, layout)
+            m.link(node.outputs["UV"], read.inputs["UV"])
+            out.append(read.outputs["Color"])
+        return tuple(out)
     return tuple(m.image(img, node.outputs["UV"], (0, -650 - 200 * k), ext).outputs["Color"]
                  for k, img in enumerate(images))
 
@@ -216,8 +295,20 @@ def occlusion_read(m, spec, node, texel=None):
     if light.occlusion == "MAP":
         img = light.occlusion_image
         set_non_color(img)
+    elif spec.row.needs_exact_cells:
+        # EXACT shades its hit with the triangle's face normal: the occlusion about that normal,
+        # per triangle, read at the cell it hit.
+        img = facet_occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius,
+                                    spec.height_channel)
+        m.mat["bumpkit_occlusion_image"] = img.name
+        _, layout = ensure_exact_cells(spec.height_image, wrap=spec.wrap.lower(), channel=spec.height_channel)
+        read = m.node("ShaderNodeGroup", (0, -450))
+        read.node_tree = exact_nodes.ensure_facet_read_group([img], layout)
+        m.link(node.outputs["UV"], read.inputs["UV"])
+        return read.outputs["Value"]
     else:
-        img = occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius)
+        img = occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius,
+                              spec.height_channel)
     m.mat["bumpkit_occlusion_image"] = img.name
     ext = "REPEAT" if spec.wrap == "REPEAT" else "EXTEND"
     return m.image(img, node.outputs["UV"], (0, -450), ext).outputs["Color"]

@@ -255,6 +255,53 @@ def grid_z(b, cells_image, layout, uv, H, m):
     return b.mul(b.sub(grid_height(b, cells_image, layout, uv), m), H)
 
 
+def _facet_cell(b, layout, uv):
+    """``(i, j, upper)``: the cell holding ``uv`` (grid indices) and 1 on its upper triangle."""
+    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+    s, t, _ = b.separate(uv)
+    x = b.sub(b.mul(s, cx), ox)
+    y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
+    i, j = b.math("FLOOR", x), b.math("FLOOR", y)
+    return i, j, b.math("LESS_THAN", b.add(b.sub(x, i), b.sub(y, j)), 1.0 + 1e-7)
+
+
+def facet_read(b, image, layout, uv):
+    """The value of the triangle holding ``uv`` from a per-cell image in the cells' gather layout
+    (core/facets.py: red the upper triangle's, green the lower's): one Closest read."""
+    i, j, upper = _facet_cell(b, layout, uv)
+    upper_value, lower_value, _, _ = _read_cell(b, image, layout, i, j)
+    return _select(b, upper, lower_value, upper_value)
+
+
+def facet_color_read(b, upper_image, lower_image, layout, uv):
+    """The colour of the triangle holding ``uv``: the upper triangles' image or the lower's, each per
+    cell in the cells' gather layout (one Closest read of each)."""
+    i, j, upper = _facet_cell(b, layout, uv)
+    colours = [b.combine(*_read_cell(b, img, layout, i, j)[:3]) for img in (upper_image, lower_image)]
+    return b.mix_vector(upper, colours[1], colours[0])
+
+
+def ensure_facet_read_group(images, layout):
+    """Group (input UV, output Value, or Color for two images): the value per hit triangle of one
+    image (:func:`facet_read`; EXACT's occlusion, blender/lighting.facet_occlusion_image) or the
+    colour of two (:func:`facet_color_read`; its bounced light)."""
+    images = tuple(images)
+    name = common.fit_name(f"BumpKit EXACT Facet Read v{VERSION} {{{', '.join(img.name for img in images)}}}")
+
+    def build(g):
+        common.add_socket(g, "UV", "INPUT", "VECTOR")
+        b = TreeBuilder(g)
+        gi, go = march.io_nodes(b)
+        if len(images) == 1:
+            common.add_socket(g, "Value", "OUTPUT", "FLOAT")
+            b.link(facet_read(b, images[0], layout, gi.outputs["UV"]), go.inputs["Value"])
+        else:
+            common.add_socket(g, "Color", "OUTPUT", "COLOR")
+            b.link(facet_color_read(b, images[0], images[1], layout, gi.outputs["UV"]), go.inputs["Color"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
 def ensure_grid_height_group(cells_image, layout):
     """Height sampler group on the triangles (input UV, output Height, as march.ensure_height_group):
     the surface EXACT's hits lie on, for the marches toward the sun and the glossy lobe that start

@@ -1,0 +1,267 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Occlusion of the world per facet of the Displace grid: the light EXACT's hit triangles see.
+
+EXACT hits the triangles of the Displace modifier's surface (core/exact.py:
+vertices on the texel corners, each cell split on Blender's UV diagonal) and
+shades with the hit triangle's face normal, as the flat-shaded Displace plane
+does. The world's light on that triangle is the cosine-weighted part of the
+sky about its *face* normal that the relief leaves open, from a point on the
+triangle:
+
+    A_f = (1 / pi) * integral over the hemisphere of V(p, w) max(0, n_f . w) dw,
+
+averaged over the triangle. core/ao.py bakes the same integral per texel
+about the smooth normal of the grid through the texel centres, which is what
+POM and relief shade on. Where the relief rises several texels per texel the
+two differ most: beside a one-texel wall the smooth normal leans away from
+the wall, each floor triangle faces straight up, and each side of the wall
+faces the floor across it.
+
+Per cell there are two values, one per triangle (``upper``: ``fx + fy <= 1``,
+holding vertices ``g00, g10, g01``; ``lower``: the other), laid out as
+core/exact.gather_cells lays out the cells, so a node group reads both with
+one Closest read of the cell it hit and keeps the one of its triangle.
+
+Each triangle's value is a quadrature over its area: the three points at
+barycentric ``(2/3, 1/6, 1/6)`` and its permutations (exact for quadratics
+on a triangle; Strang and Fix 1973), the slices of the horizon integral
+(core/ao.py, after Jimenez et al. 2016) dealt among them in turn, so that the
+cost is one point's per triangle. The horizons are read on the same
+triangles (core/ao.py's level 0) with the same window maxima and radius.
+"""
+
+import math
+
+import numpy as np
+
+from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, check_options, window_maxima
+from .bounce import _side_integral, texel_light
+from .errors import BumpKitError
+from .heightmap import finite_height
+from .parallel import in_blocks
+from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
+from .texture import sample_bilinear
+
+_BLOCK_TEXELS = 1 << 15
+_DENSE = 6        # every half cell up to this distance
+_GROWTH = 1.3     # then each sample 30 % farther than the last, as core/ao.py
+#: Quadrature points (row, column offsets from the cell's vertex ``g00``) per triangle.
+UPPER_POINTS = ((1.0 / 6.0, 1.0 / 6.0), (1.0 / 6.0, 2.0 / 3.0), (2.0 / 3.0, 1.0 / 6.0))
+LOWER_POINTS = tuple((1.0 - y, 1.0 - x) for y, x in UPPER_POINTS)
+
+
+def sample_distances(radius_cells):
+    """``(distances, levels)`` of the horizon samples (cells) and their maxima levels: core/ao.py's,
+    with every half cell up to :data:`_DENSE` cells. On the Displace grid a one-texel wall is a
+    plateau one cell wide, which whole-cell samples can pass on its slopes (measured on 24^2 walls
+    and white noise against core/ao's distances, brute-force rays as the reference: the facets'
+    mean bias +0.021 and +0.017 with whole cells, +0.015 and +0.006 with halves)."""
+    r_max = float(radius_cells)
+    dist = [0.5 * k for k in range(1, 2 * _DENSE + 1) if 0.5 * k < r_max]
+    while dist and dist[-1] * _GROWTH < r_max:
+        dist.append(dist[-1] * _GROWTH)
+    dist.append(r_max)
+    levels, prev = [], 0.0
+    for r in dist:
+        levels.append(max(0, int(math.floor(math.log2(max(1.0, r - prev))))))
+        prev = r
+    return dist, levels
+
+
+def facet_normals(p):
+    """``((nx, ny, nz) upper, (nx, ny, nz) lower)`` of every cell of the padded vertex heights ``p``
+    (cell units, ``(rows, columns)``; a cell's origin is its vertex ``g00``; the last row and
+    column have no cell and come out flat), along columns, rows and height."""
+    g00 = p[:-1, :-1]
+    g10, g01, g11 = p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    out = []
+    for qx, qy in ((g10 - g00, g01 - g00), (g11 - g01, g11 - g10)):
+        inv = np.float32(1.0) / np.sqrt(np.float32(1.0) + qx * qx + qy * qy)
+        out.append(tuple(np.pad(a, ((0, 1), (0, 1)), mode="edge") for a in (-qx * inv, -qy * inv, inv)))
+    return tuple(out)
+
+
+def cell_heights(vertices, wrap):
+    """The vertex heights whose cells are the gather layout's (core/exact.gather_cells): the grid
+    itself for ``repeat``, one edge row and column put in front for ``clamp`` (cell ``-1``)."""
+    v = np.asarray(vertices, np.float32)
+    return v if wrap == "repeat" else np.pad(v, ((1, 0), (1, 0)), mode="edge")
+
+
+def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=16, wrap="repeat"):
+    """``(rows', cols', 2)`` float32 in [0, 1]: the occlusion of each cell's upper and lower
+    triangle (1 = open), in core/exact.gather_cells' layout.
+
+    Parameters
+    ----------
+    vertices : the Displace grid's vertex heights ``g`` (core/exact.Grid.vertices), file row order.
+    height_scale : H, object units of a height difference of 1.
+    cell_size : object units one cell spans.
+    radius : the occlusion's distance in object units (default 16 cells).
+    directions : azimuths sampled (even; opposite pairs make one slice).
+    wrap : "repeat" | "clamp" (the grid's).
+    """
+    radius = None if radius is None else float(radius)
+    check_options(height_scale, cell_size, radius, directions, wrap)
+    g = finite_height(np.asarray(vertices, np.float32))
+    r_tex = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(cell_size)
+    if r_tex < 1.0:
+        raise BumpKitError(f"radius {radius} is under one cell ({cell_size}); nothing can occlude")
+    z = cell_heights(g, wrap) * np.float32(height_scale / cell_size)
+    dist, levels, margin, maxima, normals = _setup(z, r_tex, wrap)
+    slices = int(directions) // 2
+    out = np.zeros(z.shape + (2,), np.float32)
+    step = max(1, _BLOCK_TEXELS // z.shape[1])
+
+    def block(r0):
+        rows = (r0, min(z.shape[0], r0 + step))
+        w = z.shape[1]
+        win = (slice(margin + rows[0], margin + rows[1]), slice(margin, margin + w))
+        for tri, points in enumerate((UPPER_POINTS, LOWER_POINTS)):
+            nx, ny, nz = (a[win] for a in normals[tri])
+            acc = np.zeros((rows[1] - rows[0], w), np.float32)
+            for k in range(slices):
+                oy, ox = points[k % len(points)]
+                z0 = _shifted(maxima, 0, rows, w, margin, oy, ox)
+                phi = math.pi * (k + 0.5) / slices
+                up = _horizon(maxima, margin, z0, rows, phi, dist, levels, r_tex, (oy, ox))
+                down = _horizon(maxima, margin, z0, rows, phi + math.pi, dist, levels, r_tex, (oy, ox))
+                h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+                h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+                nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
+                acc += _slice_integral(h1, h2, np.arctan2(nd, nz), np.sqrt(nd * nd + nz * nz))
+            out[rows[0]:rows[1], :, tri] = acc * np.float32(1.0 / slices)
+
+    in_blocks(block, range(0, z.shape[0], step))
+    return np.clip(out, 0.0, 1.0)
+
+
+def _setup(z, r_cells, wrap):
+    dist, levels = sample_distances(r_cells)
+    margin = int(math.ceil(r_cells)) + (1 << max(levels)) + 3
+    maxima = window_maxima(z, max(levels), margin, wrap)
+    return dist, levels, margin, maxima, facet_normals(maxima[0])
+
+
+def _triangle_view(padded, margin, rows, w, dy, dx):
+    """Per-triangle values ``padded`` ``(2, rows, columns, C)`` read at (row + dy, col + dx) of every
+    cell of the rows ``rows``: the triangle that holds the offset (the same for every cell), a view."""
+    iy, ix = math.floor(dy), math.floor(dx)
+    tri = 0 if (dy - iy) + (dx - ix) <= 1.0 else 1
+    r0, c0 = margin + iy + rows[0], margin + ix
+    return padded[tri, r0:r0 + rows[1] - rows[0], c0:c0 + w]
+
+
+def facet_gather(setup, radiance, r_cells, directions, wrap):
+    """``(2, rows', cols', C)``: the radiance ``(2, rows', cols', C)`` that the relief's triangles send
+    (constant per triangle) gathered on each triangle over the rays its horizons stop, about its face
+    normal: core/bounce.gather on the Displace grid's triangles (the quadrature points of
+    :func:`facet_occlusion`, the directions dealt among them)."""
+    dist, levels, margin, maxima, normals = setup
+    mode = "wrap" if wrap == "repeat" else "edge"
+    light = np.pad(np.asarray(radiance, np.float32), ((0, 0), (margin, margin), (margin, margin), (0, 0)), mode=mode)
+    shape = radiance.shape[1:3]
+    out = np.zeros(radiance.shape, np.float32)
+    step = max(1, (_BLOCK_TEXELS // 2) // shape[1])
+    caps = [np.float32(math.sqrt(max(r_cells * r_cells - r * r, 0.0)) / r) for r in dist]
+
+    def block(r0):
+        rows = (r0, min(shape[0], r0 + step))
+        w = shape[1]
+        win = (slice(margin + rows[0], margin + rows[1]), slice(margin, margin + w))
+        for tri, points in enumerate((UPPER_POINTS, LOWER_POINTS)):
+            nx, ny, nz = (a[win] for a in normals[tri])
+            acc = np.zeros((rows[1] - rows[0], w, radiance.shape[3]), np.float32)
+            for d in range(int(directions)):
+                oy, ox = points[d % len(points)]
+                z0 = _shifted(maxima, 0, rows, w, margin, oy, ox)
+                phi = 2.0 * math.pi * (d + 0.5) / directions
+                cy, cx = math.sin(phi), math.cos(phi)
+                nd = nx * np.float32(cx) + ny * np.float32(cy)
+                floor = -nd / nz
+                best = np.full(z0.shape, -np.inf, np.float32)
+                before = _side_integral(best, nd, nz, floor)
+                for r, level, cap in zip(dist, levels, caps):
+                    slope = _shifted(maxima, level, rows, w, margin, oy + r * cy, ox + r * cx)
+                    slope -= z0
+                    slope *= np.float32(1.0 / r)
+                    np.minimum(slope, cap, out=slope)
+                    np.maximum(best, slope, out=best)
+                    after = _side_integral(best, nd, nz, floor)
+                    share = np.maximum(before - after, 0.0)
+                    if np.any(share > 0.0):
+                        acc += share[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy, ox + r * cx)
+                    before = after
+            out[tri, rows[0]:rows[1]] = acc * np.float32(2.0 / directions)
+
+    in_blocks(block, range(0, shape[0], step))
+    return out
+
+
+def centroid_uv(shape, grid):
+    """``(2, rows', cols', 2)``: the UV of each cell's upper and lower triangle's centroid (cells in
+    the gather layout of ``grid``, core/exact.Grid)."""
+    rows, cols = shape
+    first = 0 if grid.wrap == "repeat" else -1
+    j, i = np.mgrid[first:first + rows, first:first + cols].astype(np.float64)
+    (cx, cy), (ox, oy) = grid.per_uv, grid.offset
+    out = []
+    for f in (1.0 / 3.0, 2.0 / 3.0):
+        out.append(np.stack([(i + f + ox) / cx, 1.0 - (j + f + oy) / cy], axis=-1))
+    return np.stack(out)
+
+
+def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
+                 directions=8, midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None):
+    """``(sun, world)``, each ``(2, rows', cols', 3)`` float32: core/bounce.bounce_light per triangle of
+    the Displace grid ``grid`` (core/exact.displace_grid of ``height``), in the cells' gather layout.
+
+    Each triangle sends ``rho (E max(0, n_f . l) S / pi + W A_f + B)``: ``n_f`` its face normal,
+    ``S`` the sun disc's visible part at its centroid on the triangles (core/sunlight.sun_shadow
+    with the grid), ``A_f`` :func:`facet_occlusion` (``occlusion`` if baked already), ``rho``
+    ``albedo`` ``(rows, cols, 3)`` linear (the colour image, read bilinearly at the centroid) or
+    ``(3,)``; and gathers about its face normal (:func:`facet_gather`). Other parameters as
+    core/bounce.bounce_light.
+    """
+    radius = None if radius is None else float(radius)
+    wrap = grid.wrap
+    check_options(height_scale, cell_size, radius, directions, wrap)
+    if int(bounces) != bounces or bounces < 1:
+        raise BumpKitError(f"bounces must be a whole number of at least 1 (got {bounces})")
+    r_cells = DEFAULT_RADIUS_TEXELS if radius is None else radius / float(cell_size)
+    if r_cells < 1.0:
+        raise BumpKitError(f"radius {radius} is under one cell ({cell_size}); nothing can bounce")
+    z = cell_heights(finite_height(np.asarray(grid.vertices, np.float32)), wrap) * np.float32(height_scale / cell_size)
+    uv = centroid_uv(z.shape, grid)
+    albedo = np.asarray(albedo, np.float32)
+    if albedo.ndim == 1:
+        rho = np.broadcast_to(albedo[:3], uv.shape[:3] + (3,))
+    else:
+        rho = sample_bilinear(albedo, uv[..., 0], uv[..., 1], wrap).astype(np.float32)
+    if not np.all(np.isfinite(rho)):
+        raise BumpKitError("albedo has non-finite values")
+    setup = _setup(z, r_cells, wrap)
+    lx, ly, lz = texel_light(light_ts, z.shape, cell_size)
+    margin = setup[2]
+    inner = (slice(margin, margin + z.shape[0]), slice(margin, margin + z.shape[1]))
+    cos_l = np.stack([np.maximum(n[0][inner] * np.float32(lx) + n[1][inner] * np.float32(ly)
+                                 + n[2][inner] * np.float32(lz), 0.0) for n in setup[4]])
+    if lz <= 0.0:
+        sun = np.zeros(cos_l.shape, np.float32)
+    else:
+        flat = uv.reshape(-1, 2)
+        light = np.broadcast_to(np.asarray(light_ts, np.float64), flat.shape[:1] + (3,))
+        seen = sun_shadow(height, height_scale, midlevel, flat, light, sun_angle, shadow_steps, wrap, grid=grid)
+        sun = (cos_l * seen.reshape(cos_l.shape) / math.pi).astype(np.float32)
+    if occlusion is None:
+        occlusion = facet_occlusion(grid.vertices, height_scale, cell_size, radius, 16, wrap)
+    world = np.moveaxis(np.asarray(occlusion, np.float32), -1, 0)
+    if world.shape != sun.shape:
+        raise BumpKitError(f"occlusion {world.shape} does not match the cells {sun.shape}")
+    direct = np.concatenate([rho * sun[..., None], rho * world[..., None]], axis=-1)
+    radiance = direct
+    both = np.concatenate([rho, rho], axis=-1)
+    for _ in range(int(bounces)):
+        got = facet_gather(setup, radiance, r_cells, directions, wrap)
+        radiance = direct + both * got
+    return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])
