@@ -107,6 +107,15 @@ def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=Non
     return img
 
 
+def per_triangle(spec):
+    """Whether the material's occlusion and bounce are per hit triangle (core/facets.py): EXACT,
+    whose hits lie on the Displace grid's triangles and shade with their face normals. Measured in
+    the comparison (walls, 256 px, H = 0.08, Cycles, 160 px, 128 samples, 45 degrees), PSNR inside
+    against the texel occlusion and bounce: the world alone 35.7 -> 37.3 dB, the sun alone 33.1 ->
+    38.1, both 34.1 -> 38.8."""
+    return bool(spec.row.needs_exact_cells)
+
+
 def facet_occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
     """EXACT's occlusion per hit triangle (core/facets.py) of the Displace grid its cells image holds
     (io/distance_maps.ensure_exact_cells: one cell per texel), in the cells' gather layout: red the
@@ -209,7 +218,7 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
         if existing is not None and existing.get(BAKED_PROP) is None:
             raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
     height, _ = height_of_image(height_image, channel=spec.height_channel)
-    if spec.row.needs_exact_cells and max(height.shape) <= BOUNCE_MAX_SIZE:
+    if per_triangle(spec) and max(height.shape) <= BOUNCE_MAX_SIZE:
         return _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius, key)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
                                         wrap=spec.wrap.lower())
@@ -295,7 +304,7 @@ def occlusion_read(m, spec, node, texel=None):
     if light.occlusion == "MAP":
         img = light.occlusion_image
         set_non_color(img)
-    elif spec.row.needs_exact_cells:
+    elif per_triangle(spec):
         # EXACT shades its hit with the triangle's face normal: the occlusion about that normal,
         # per triangle, read at the cell it hit.
         img = facet_occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius,

@@ -112,45 +112,70 @@ def _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step,
     return visible / (rings * sectors)
 
 
+
 #: Points of a triangle for :func:`brute_force_facets` (barycentric, a grid of six; not the
 #: quadrature of core/facets.py).
 FACET_BARYCENTRIC = ((4, 1, 1), (1, 4, 1), (1, 1, 4), (2.5, 2.5, 1), (2.5, 1, 2.5), (1, 2.5, 2.5))
 
 
-def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat", rings=10, sectors=40, step=0.2):
-    """``(rows, cols, 2)``: the occlusion of each cell's upper and lower triangle of the Displace grid
-    (``vertices``: the grid's heights; the upper triangle holds g00, g10, g01), by marching
-    cosine-distributed rays about the triangle's face normal from six points on it over the
-    triangle relief. Cells are indexed by their vertex g00 (repeat wrap: every vertex)."""
+def _triangle_of(values, y, x, wrap):
+    """Per-triangle ``values`` ``(2, rows, cols, C)`` at (y, x): the triangle that holds the point."""
+    n_rows, n_cols = values.shape[1:3]
+    y0 = np.floor(y).astype(np.int64)
+    x0 = np.floor(x).astype(np.int64)
+    tri = ((y - y0) + (x - x0) > 1.0).astype(np.int64)
+    if wrap == "repeat":
+        y0, x0 = y0 % n_rows, x0 % n_cols
+    else:
+        y0, x0 = np.clip(y0, 0, n_rows - 1), np.clip(x0, 0, n_cols - 1)
+    return values[tri, y0, x0]
+
+
+def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat", radiance=None, rings=10,
+                       sectors=40, step=0.2):
+    """Each cell's upper and lower triangle of the Displace grid (``vertices``: its heights; the upper
+    triangle holds g00, g10, g01; cells indexed by their vertex g00, repeat wrap), by marching
+    cosine-distributed rays about the triangle's face normal from six points on it over the triangle
+    relief: ``(rows, cols, 2)`` occlusion (the share of rays that leave within the radius), or with
+    ``radiance`` ``(2, rows, cols, C)`` (constant per triangle) ``(2, rows, cols, C)``: the mean
+    radiance the rays bring from the triangle they first pass under."""
     z = np.asarray(vertices, np.float64) * height_scale / cell_size
     r_tex = radius / cell_size
     rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
     g00, g10, g01, g11, _, _ = _cell(z, rows, cols, wrap)
-    out = np.zeros(z.shape + (2,))
+    if radiance is None:
+        out = np.zeros(z.shape + (2,))
+    else:
+        radiance = np.asarray(radiance, np.float64)
+        out = np.zeros(radiance.shape)
+    count = rings * sectors * len(FACET_BARYCENTRIC)
     for tri in (0, 1):
-        # Corners (row, col offsets) and slopes of the triangle.
         corners = ((0, 0), (0, 1), (1, 0)) if tri == 0 else ((1, 1), (1, 0), (0, 1))
         qx, qy = (g10 - g00, g01 - g00) if tri == 0 else (g11 - g01, g11 - g10)
         n, t, b = normal_frames(np.stack([-qx, -qy, np.ones_like(z)], axis=-1))
         for weights in FACET_BARYCENTRIC:
             w = np.asarray(weights, np.float64) / sum(weights)
-            oy = sum(wk * c[0] for wk, c in zip(w, corners))
-            ox = sum(wk * c[1] for wk, c in zip(w, corners))
-            py0, px0 = rows + oy, cols + ox
+            py0 = rows + sum(wk * c[0] for wk, c in zip(w, corners))
+            px0 = cols + sum(wk * c[1] for wk, c in zip(w, corners))
             z0 = _triangles(z, py0, px0, wrap)
-            visible = np.zeros(z.shape)
             for i in range(rings):
                 s = math.sqrt((i + 0.5) / rings)
                 c = math.sqrt(1.0 - s * s)
                 for j in range(sectors):
                     ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
                     d = t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c
-                    blocked = np.zeros(z.shape, bool)
+                    hit = np.zeros(z.shape, bool)
+                    got = None if radiance is None else np.zeros(radiance.shape[1:])
                     dist = step
                     while dist <= r_tex:
-                        blocked |= _triangles(z, py0 + d[..., 1] * dist, px0 + d[..., 0] * dist, wrap) > \
-                            z0 + d[..., 2] * dist + 1e-9
+                        py, px = py0 + d[..., 1] * dist, px0 + d[..., 0] * dist
+                        new = ~hit & (_triangles(z, py, px, wrap) > z0 + d[..., 2] * dist + 1e-9)
+                        if got is not None and np.any(new):
+                            got[new] = _triangle_of(radiance, py[new], px[new], wrap)
+                        hit |= new
                         dist += step
-                    visible += ~blocked
-            out[..., tri] += visible / (rings * sectors * len(FACET_BARYCENTRIC))
-    return out
+                    if radiance is None:
+                        out[..., tri] += ~hit
+                    else:
+                        out[tri] += got
+    return out / count

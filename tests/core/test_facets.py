@@ -1,0 +1,117 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""core/facets against rays marched from the Displace grid's triangles about their face normals."""
+
+import math
+
+import numpy as np
+import pytest
+
+from addon.core import ao, exact, facets
+from addon.core.errors import BumpKitError
+from addon.core.texture import sample_bilinear
+
+from ao_reference import brute_force_facets
+from relief_maps import noise, scanned, terraces, walls
+
+N = 16
+H_CELLS = 6.0   # the relief rises up to six cells per unit height, as at H = 0.08 on a 2 x 2 plane at 128 px
+RADIUS = 16.0
+
+
+def _grid(maker, seed=3, wrap="repeat"):
+    return exact.displace_grid(maker(N, seed), wrap=wrap)
+
+
+def _texel_occlusion_at_centroids(height, grid):
+    """core/ao's texel occlusion read bilinearly at each triangle's centroid: what EXACT took before."""
+    occ = ao.ambient_occlusion(height, H_CELLS, 1.0, RADIUS, 16)
+    uv = facets.centroid_uv(grid.vertices.shape, grid)
+    return np.moveaxis(sample_bilinear(occ, uv[..., 0], uv[..., 1], "repeat"), 0, -1)
+
+
+@pytest.mark.parametrize("maker,goal", [(walls, 0.025), (noise, 0.03), (terraces, 0.02), (scanned, 0.015)])
+def test_occlusion_matches_rays_from_each_triangle(maker, goal):
+    """Measured mean absolute error 0.016 to 0.022 against the rays on walls, white noise and terraces,
+    0.01 on scanned-like relief; the texel occlusion at the centroids is 3 to 7 times further off."""
+    height = maker(N, 3)
+    grid = exact.displace_grid(height)
+    got = facets.facet_occlusion(grid.vertices, H_CELLS, 1.0, RADIUS, 16)
+    ref = brute_force_facets(grid.vertices, H_CELLS, 1.0, RADIUS, rings=6, sectors=24, step=0.25)
+    assert got.shape == (N, N, 2) and 0.2 < ref.mean() < 0.95
+    err = np.abs(got - ref).mean()
+    assert err < goal, err
+    texel = np.abs(_texel_occlusion_at_centroids(height, grid) - ref).mean()
+    if maker is not scanned:
+        assert texel > 2.5 * err, (texel, err)
+
+
+def test_flat_and_tilted_grids_are_open_and_clamp_has_the_border_cells():
+    flat = facets.facet_occlusion(np.zeros((8, 8)), 1.0, 1.0, 4.0)
+    assert flat.shape == (8, 8, 2) and np.all(flat == 1.0)
+    ramp = np.tile(np.linspace(0, 1, 24), (24, 1))
+    tilted = facets.facet_occlusion(ramp, 12.0, 1.0, 6.0, wrap="clamp")
+    # The gather layout of clamp: cells -1 .. n - 1 (core/exact.gather_cells).
+    assert tilted.shape == (25, 25, 2)
+    assert np.abs(tilted[8:-8, 8:-8] - 1.0).max() < 2e-3
+    # A triangle facing a wall sees less sky than one facing away from it.
+    h = np.zeros((16, 16))
+    h[:, 8] = 1.0
+    occ = facets.facet_occlusion(exact.displace_grid(h).vertices, 8.0, 1.0, 12.0)
+    assert occ[4, 8, 0] > 0.9  # the plateau's top, in the gather layout's cell 8
+    assert occ[4, 5, 0] < occ[4, 2, 0] - 0.05  # the floor nearer the wall
+
+
+def test_gather_matches_rays_from_each_triangle():
+    """The light the triangles send each other, constant per triangle, against rays from the
+    triangles: measured within 7 % (RMS over the mean), and a gather about the texel's smooth normal
+    read at the centroids is further off."""
+    height = walls(N, 4)
+    grid = exact.displace_grid(height)
+    z = grid.vertices * H_CELLS
+    rng = np.random.default_rng(1)
+    radiance = rng.uniform(0.0, 1.0, (2, N, N, 2)).astype(np.float32)
+    radiance[..., 1] = 1.0  # a uniform sender: the gather is the occluded share
+    setup = facets._setup(z.astype(np.float32), RADIUS, "repeat")
+    got = facets.facet_gather(setup, radiance, RADIUS, 16, "repeat")
+    ref = brute_force_facets(grid.vertices, H_CELLS, 1.0, RADIUS, radiance=radiance, rings=6, sectors=24, step=0.25)
+    occ = facets.facet_occlusion(grid.vertices, H_CELLS, 1.0, RADIUS, 16)
+    assert ref[..., 0].mean() > 0.05
+    rel = np.sqrt(np.mean((got - ref) ** 2)) / ref.mean()
+    print("gather RMS / mean %.3f" % rel)
+    assert rel < 0.12, rel
+    assert abs(got[..., 0].mean() - ref[..., 0].mean()) < 0.05 * ref[..., 0].mean()
+    # Uniform radiance: what is not open is hidden by the relief (up to the two quadratures).
+    assert np.abs(got[..., 1] - (1.0 - np.moveaxis(occ, -1, 0))).mean() < 0.03
+    # The same gather with the senders' radiance moved by three cells is clearly off.
+    moved = facets.facet_gather(setup, np.roll(radiance, 3, axis=2), RADIUS, 16, "repeat")
+    err = np.sqrt(np.mean((got[..., 0] - ref[..., 0]) ** 2))
+    assert np.sqrt(np.mean((moved[..., 0] - ref[..., 0]) ** 2)) > 1.5 * err
+
+
+def test_bounce_is_linear_in_the_light_and_sun_below_the_horizon_gives_none():
+    height = terraces(N, 2)
+    grid = exact.displace_grid(height)
+    args = (grid, height, 0.1, 1.0 / N)
+    sun, world = facets.facet_bounce(*args, np.array([0.5, 0.5, 0.5]), (0.2, 0.1, 0.5), radius=0.3)
+    assert sun.shape == world.shape == (2, N, N, 3)
+    assert sun.mean() > 0.0 and world.mean() > 0.0
+    below, world2 = facets.facet_bounce(*args, np.array([0.5, 0.5, 0.5]), (0.2, 0.1, -0.5), radius=0.3)
+    assert np.all(below == 0.0)
+    np.testing.assert_allclose(world2, world, rtol=1e-5)
+    # One bounce is linear in the albedo; colour channels stay apart.
+    one, _ = facets.facet_bounce(*args, np.array([0.2, 0.4, 0.0]), (0.2, 0.1, 0.5), radius=0.3, bounces=1)
+    half, _ = facets.facet_bounce(*args, np.array([0.1, 0.2, 0.0]), (0.2, 0.1, 0.5), radius=0.3, bounces=1)
+    np.testing.assert_allclose(one, 2.0 * half, rtol=1e-4, atol=1e-7)
+    assert np.all(one[..., 2] == 0.0)
+
+
+def test_bad_options_are_named():
+    g = np.zeros((8, 8))
+    with pytest.raises(BumpKitError, match="radius"):
+        facets.facet_occlusion(g, 1.0, 1.0, 0.5)
+    with pytest.raises(BumpKitError, match="directions"):
+        facets.facet_occlusion(g, 1.0, 1.0, 4.0, directions=3)
+    with pytest.raises(BumpKitError, match="bounces"):
+        facets.facet_bounce(exact.displace_grid(g), g, 1.0, 1.0, np.ones(3), (0, 0, 1), radius=4.0, bounces=0)
+    with pytest.raises(BumpKitError, match="not finite|finite"):
+        facets.facet_occlusion(np.full((8, 8), np.nan), 1.0, 1.0, 4.0)
