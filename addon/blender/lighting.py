@@ -90,21 +90,30 @@ def occlusion_radius(height_scale, texel, radius=None):
     return float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
 
 
-def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
-    """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused;
-    ``channel``: a hybrid map's height channel ('A' / 'B'), None for a height map."""
+def _occlusion_bake(kind, bake, height_image, height_scale, texel, wrap, radius, channel):
+    """The occlusion image ``"NAME {kind} H=... r=..."`` of ``height_image``, baked by
+    ``bake(height, radius)`` (float pixels) once and reused; a user's image of that name is refused."""
     radius = occlusion_radius(height_scale, texel, radius)
-    name = common.fit_name(f"{height_image.name} AO H={height_scale:.6g} r={radius:.6g}"
+    name = common.fit_name(f"{height_image.name} {kind} H={height_scale:.6g} r={radius:.6g}"
                            + (" clamp" if wrap == "CLAMP" else "") + (f" {channel}" if channel else ""))
     existing = bpy.data.images.get(name)
     if existing is not None and existing.get(BAKED_PROP) == height_image.name:
         return existing
+    if existing is not None and existing.get(BAKED_PROP) is None:
+        raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
     height, _ = height_of_image(height_image, channel=channel)
-    occ = core_ao.ambient_occlusion(height, float(height_scale), float(texel), radius=radius,
-                                    directions=AO_DIRECTIONS, wrap=wrap.lower())
-    img = array_to_image(name, occ, float_buffer=True, overwrite=existing is not None)
+    img = array_to_image(name, bake(height, radius), float_buffer=True, overwrite=existing is not None)
     img[BAKED_PROP] = height_image.name
     return img
+
+
+def occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
+    """The ambient-occlusion image of ``height_image`` (core/ao.py), baked once and reused;
+    ``channel``: a hybrid map's height channel ('A' / 'B'), None for a height map."""
+    def bake(height, r):
+        return core_ao.ambient_occlusion(height, float(height_scale), float(texel), radius=r,
+                                         directions=AO_DIRECTIONS, wrap=wrap.lower())
+    return _occlusion_bake("AO", bake, height_image, height_scale, texel, wrap, radius, channel)
 
 
 def per_triangle(spec):
@@ -120,22 +129,12 @@ def facet_occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radi
     """EXACT's occlusion per hit triangle (core/facets.py) of the Displace grid its cells image holds
     (io/distance_maps.ensure_exact_cells: one cell per texel), in the cells' gather layout: red the
     upper triangle's, green the lower's. Baked once and reused."""
-    radius = occlusion_radius(height_scale, texel, radius)
-    name = common.fit_name(f"{height_image.name} facet AO H={height_scale:.6g} r={radius:.6g}"
-                           + (" clamp" if wrap == "CLAMP" else "") + (f" {channel}" if channel else ""))
-    existing = bpy.data.images.get(name)
-    if existing is not None and existing.get(BAKED_PROP) == height_image.name:
-        return existing
-    if existing is not None and existing.get(BAKED_PROP) is None:
-        raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
-    height, _ = height_of_image(height_image, channel=channel)
-    grid = core_exact.displace_grid(height, None, wrap.lower())
-    occ = core_facets.facet_occlusion(grid.vertices, float(height_scale), float(texel), radius=radius,
-                                      directions=AO_DIRECTIONS, wrap=wrap.lower())
-    rgb = np.concatenate([occ, np.zeros(occ.shape[:2] + (1,), np.float32)], axis=-1)
-    img = array_to_image(name, rgb, float_buffer=True, overwrite=existing is not None)
-    img[BAKED_PROP] = height_image.name
-    return img
+    def bake(height, r):
+        grid = core_exact.displace_grid(height, None, wrap.lower())
+        occ = core_facets.facet_occlusion(grid.vertices, float(height_scale), float(texel), radius=r,
+                                          directions=AO_DIRECTIONS, wrap=wrap.lower())
+        return np.concatenate([occ, np.zeros(occ.shape[:2] + (1,), np.float32)], axis=-1)
+    return _occlusion_bake("facet AO", bake, height_image, height_scale, texel, wrap, radius, channel)
 
 
 def _srgb_to_linear(c):

@@ -72,10 +72,12 @@ _BLOCK_TEXELS = 1 << 15
 FOOTPRINT = ((-0.25, -0.25), (-0.25, 0.25), (0.25, -0.25), (0.25, 0.25))
 
 
-def sample_distances(radius_texels):
-    """``(distances, levels)``: the horizon samples in texels and their pyramid levels."""
+def sample_distances(radius_texels, dense=_DENSE, spacing=1.0):
+    """``(distances, levels)``: the horizon samples in texels and their pyramid levels (half a
+    texel, then every ``spacing`` texels up to ``dense``, then 30 % apart)."""
     r_max = float(radius_texels)
-    dist = [0.5] + [float(r) for r in range(1, _DENSE + 1) if r < r_max]
+    near = {0.5} | {spacing * k for k in range(1, int(round(dense / spacing)) + 1)}
+    dist = [float(r) for r in sorted(near) if r < r_max]
     while dist and dist[-1] * _GROWTH < r_max:
         dist.append(dist[-1] * _GROWTH)
     dist.append(r_max)

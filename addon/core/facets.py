@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, check_options, window_maxima
+from .ao import sample_distances as ao_distances
 from .bounce import _side_integral, texel_light
 from .errors import BumpKitError
 from .heightmap import finite_height
@@ -43,8 +44,7 @@ from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
 from .texture import sample_bilinear
 
 _BLOCK_TEXELS = 1 << 15
-_DENSE = 6        # every half cell up to this distance
-_GROWTH = 1.3     # then each sample 30 % farther than the last, as core/ao.py
+_DENSE = 6        # every half cell up to this distance, then 30 % apart as core/ao.py
 #: Quadrature points (row, column offsets from the cell's vertex ``g00``) per triangle.
 UPPER_POINTS = ((1.0 / 6.0, 1.0 / 6.0), (1.0 / 6.0, 2.0 / 3.0), (2.0 / 3.0, 1.0 / 6.0))
 LOWER_POINTS = tuple((1.0 - y, 1.0 - x) for y, x in UPPER_POINTS)
@@ -56,16 +56,7 @@ def sample_distances(radius_cells):
     plateau one cell wide, which whole-cell samples can pass on its slopes (measured on 24^2 walls
     and white noise against core/ao's distances, brute-force rays as the reference: the facets'
     mean bias +0.021 and +0.017 with whole cells, +0.015 and +0.006 with halves)."""
-    r_max = float(radius_cells)
-    dist = [0.5 * k for k in range(1, 2 * _DENSE + 1) if 0.5 * k < r_max]
-    while dist and dist[-1] * _GROWTH < r_max:
-        dist.append(dist[-1] * _GROWTH)
-    dist.append(r_max)
-    levels, prev = [], 0.0
-    for r in dist:
-        levels.append(max(0, int(math.floor(math.log2(max(1.0, r - prev))))))
-        prev = r
-    return dist, levels
+    return ao_distances(radius_cells, dense=_DENSE, spacing=0.5)
 
 
 def facet_normals(p):

@@ -63,8 +63,8 @@ def test_flat_and_tilted_grids_are_open_and_clamp_has_the_border_cells():
 
 def test_gather_matches_rays_from_each_triangle():
     """The light the triangles send each other, constant per triangle, against rays from the
-    triangles: measured within 7 % (RMS over the mean), and a gather about the texel's smooth normal
-    read at the centroids is further off."""
+    triangles: measured 7.6 % RMS of the mean on thin walls; the senders moved by three cells are
+    clearly further off."""
     height = walls(N, 4)
     grid = exact.displace_grid(height)
     z = grid.vertices * H_CELLS

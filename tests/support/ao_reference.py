@@ -52,6 +52,17 @@ def normal_frames(n):
     return n, t, np.cross(n, t)
 
 
+def cosine_rays(n, t, b, rings, sectors):
+    """The ``rings x sectors`` directions of a fixed stratified cosine-weighted hemisphere about the
+    unit normals ``n`` (frames ``t``, ``b``): ``sin(theta)^2`` uniform in [0, 1)."""
+    for i in range(rings):
+        s = math.sqrt((i + 0.5) / rings)
+        c = math.sqrt(1.0 - s * s)
+        for j in range(sectors):
+            ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
+            yield t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c
+
+
 def brute_force_ao(height, height_scale, texel_size, radius, wrap="repeat", rings=12, sectors=48, step=0.25,
                    normals=None, footprint=None):
     """AO ``(H, W)`` float64 by marching ``rings x sectors`` cosine-distributed rays per texel.
@@ -93,22 +104,16 @@ def _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step,
         n = np.stack([np.asarray(c, np.float64) for c in normals], axis=-1)
     n, t, b = normal_frames(n)
     visible = np.zeros(z.shape)
-    for i in range(rings):
-        # cosine-weighted: sin(theta)^2 uniform in [0, 1)
-        s = math.sqrt((i + 0.5) / rings)
-        c = math.sqrt(1.0 - s * s)
-        for j in range(sectors):
-            ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
-            d = (t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c)
-            blocked = np.zeros(z.shape, bool)
-            dist = step
-            while dist <= r_tex:
-                px = cols + d[..., 0] * dist
-                py = rows + d[..., 1] * dist
-                pz = z0 + d[..., 2] * dist
-                blocked |= relief(z, py, px, wrap) > pz + 1e-9
-                dist += step
-            visible += ~blocked
+    for d in cosine_rays(n, t, b, rings, sectors):
+        blocked = np.zeros(z.shape, bool)
+        dist = step
+        while dist <= r_tex:
+            px = cols + d[..., 0] * dist
+            py = rows + d[..., 1] * dist
+            pz = z0 + d[..., 2] * dist
+            blocked |= relief(z, py, px, wrap) > pz + 1e-9
+            dist += step
+        visible += ~blocked
     return visible / (rings * sectors)
 
 
@@ -158,24 +163,19 @@ def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat",
             py0 = rows + sum(wk * c[0] for wk, c in zip(w, corners))
             px0 = cols + sum(wk * c[1] for wk, c in zip(w, corners))
             z0 = _triangles(z, py0, px0, wrap)
-            for i in range(rings):
-                s = math.sqrt((i + 0.5) / rings)
-                c = math.sqrt(1.0 - s * s)
-                for j in range(sectors):
-                    ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
-                    d = t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c
-                    hit = np.zeros(z.shape, bool)
-                    got = None if radiance is None else np.zeros(radiance.shape[1:])
-                    dist = step
-                    while dist <= r_tex:
-                        py, px = py0 + d[..., 1] * dist, px0 + d[..., 0] * dist
-                        new = ~hit & (_triangles(z, py, px, wrap) > z0 + d[..., 2] * dist + 1e-9)
-                        if got is not None and np.any(new):
-                            got[new] = _triangle_of(radiance, py[new], px[new], wrap)
-                        hit |= new
-                        dist += step
-                    if radiance is None:
-                        out[..., tri] += ~hit
-                    else:
-                        out[tri] += got
+            for d in cosine_rays(n, t, b, rings, sectors):
+                hit = np.zeros(z.shape, bool)
+                got = None if radiance is None else np.zeros(radiance.shape[1:])
+                dist = step
+                while dist <= r_tex:
+                    py, px = py0 + d[..., 1] * dist, px0 + d[..., 0] * dist
+                    new = ~hit & (_triangles(z, py, px, wrap) > z0 + d[..., 2] * dist + 1e-9)
+                    if got is not None and np.any(new):
+                        got[new] = _triangle_of(radiance, py[new], px[new], wrap)
+                    hit |= new
+                    dist += step
+                if radiance is None:
+                    out[..., tri] += ~hit
+                else:
+                    out[tri] += got
     return out / count

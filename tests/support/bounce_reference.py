@@ -9,11 +9,9 @@ there (bilinear between texel centres). The mean over the rays is the
 gathered light in irradiance-over-pi units. Slow: for small maps.
 """
 
-import math
-
 import numpy as np
 
-from ao_reference import _bilinear, _triangles, normal_frames
+from ao_reference import _bilinear, _triangles, cosine_rays, normal_frames
 
 
 def brute_force_gather(z, radiance, normals, radius_texels, wrap="repeat", rings=12, sectors=48, step=0.25):
@@ -24,23 +22,18 @@ def brute_force_gather(z, radiance, normals, radius_texels, wrap="repeat", rings
     n, t, b = normal_frames(np.stack([np.asarray(c, np.float64) for c in normals], axis=-1))
     out = np.zeros(z.shape + radiance.shape[2:])
     channels = [radiance[..., c] for c in range(radiance.shape[2])]
-    for i in range(rings):
-        s = math.sqrt((i + 0.5) / rings)
-        c = math.sqrt(1.0 - s * s)
-        for j in range(sectors):
-            ph = 2 * math.pi * (j + 0.5 * (i % 2)) / sectors
-            d = t * (s * math.cos(ph)) + b * (s * math.sin(ph)) + n * c
-            hit = np.zeros(z.shape, bool)
-            got = np.zeros(out.shape)
-            dist = step
-            while dist <= radius_texels:
-                py = rows + d[..., 1] * dist
-                px = cols + d[..., 0] * dist
-                new = (~hit) & (_triangles(z, py, px, wrap) > z + d[..., 2] * dist + 1e-9)
-                if np.any(new):
-                    for k, ch in enumerate(channels):
-                        got[..., k] = np.where(new, _bilinear(ch, py, px, wrap), got[..., k])
-                    hit |= new
-                dist += step
-            out += got
+    for d in cosine_rays(n, t, b, rings, sectors):
+        hit = np.zeros(z.shape, bool)
+        got = np.zeros(out.shape)
+        dist = step
+        while dist <= radius_texels:
+            py = rows + d[..., 1] * dist
+            px = cols + d[..., 0] * dist
+            new = (~hit) & (_triangles(z, py, px, wrap) > z + d[..., 2] * dist + 1e-9)
+            if np.any(new):
+                for k, ch in enumerate(channels):
+                    got[..., k] = np.where(new, _bilinear(ch, py, px, wrap), got[..., k])
+                hit |= new
+            dist += step
+        out += got
     return out / (rings * sectors)
