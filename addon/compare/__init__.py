@@ -68,7 +68,7 @@ def _say(options, message):
 
 
 def _scene_and_renders(options, staging):
-    """Generator: the scene and every render; returns (rows, pixels, (build, startup, unavailable))."""
+    """Generator: the scene and every render; returns (rows, pixels, (build, startup, unavailable, floors, notes))."""
     before = _scene.snapshot()
     try:
         yield 0.0, "building the scene"
@@ -76,7 +76,7 @@ def _scene_and_renders(options, staging):
         for tech, why in cs.unavailable.items():
             yield 0.05, f"technique {tech} unavailable: {why}"
         rows, pixels, startup, floors = yield from render.iter_renders(cs, options, staging)
-        return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors)
+        return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors, list(cs.notes))
     finally:
         if not options.keep_scene:
             with report.signals_deferred():

@@ -192,9 +192,10 @@ def _fmt(v, digits):
     return f"{v:.{digits}f}"
 
 
-def metrics_markdown(options, rows, build, startup, unavailable, command, floors=None):
+def metrics_markdown(options, rows, build, startup, unavailable, command, floors=None, notes=None):
     """The readable table (``metrics.md``); ``floors``: ``{(engine, angle): PSNR inside}`` of the
-    Displace plane rendered again with another seed (render.noise_floor)."""
+    Displace plane rendered again with another seed (render.noise_floor); ``notes``: lines on what
+    the scores mean for this map (compare/scene.py)."""
     lines = [
         "# BumpKit comparison against the Displace modifier",
         "",
@@ -230,6 +231,8 @@ def metrics_markdown(options, rows, build, startup, unavailable, command, floors
         for engine in dict.fromkeys(e for e, _ in floors):
             shown = ", ".join(f"{angle_label(a)} deg {_fmt(v, 2)} dB" for (e, a), v in floors.items() if e == engine)
             lines.append(f"- {engine}: {shown}")
+    for note in notes or ():
+        lines += ["", note]
     lines += ["", "Shader build time (the Python build of each material and its node groups; GPU/OSL "
               "compiles happen inside the first render of each technique and count in its render time):",
               "", "| technique | build s |", "|---|---:|"]
@@ -278,10 +281,10 @@ class CompareResult:
 def write_results(options, staging, rows, pixels, errors, info, command, label):
     """Sheets and metrics into ``staging``, then the whole set renamed into place; returns a CompareResult.
 
-    ``info`` is ``(build seconds, start-up seconds, unavailable, noise floors)``; ``label`` draws
+    ``info`` is ``(build seconds, start-up seconds, unavailable, noise floors, notes)``; ``label`` draws
     sheet text.
     """
-    build, startup, unavailable, floors = info
+    build, startup, unavailable, floors, notes = info
     row_keys, row_labels, cols = sheet_layout(options)
     contact = sheets.contact_sheet(_by_row(pixels), row_keys, row_labels, cols, options.resolution, label)
     error = sheets.error_sheet(_by_row(errors), row_keys, row_labels, cols, options.resolution, label)
@@ -290,7 +293,7 @@ def write_results(options, staging, rows, pixels, errors, info, command, label):
     doc = metrics_document(options, rows)
     # Verified like every output (read back before its rename: a full disk is an error, never a short file).
     atomic.write_text(staging.path("metrics.md"), metrics_markdown(options, rows, build, startup, unavailable, command,
-                                                                     floors),
+                                                                     floors, notes),
                       overwrite=True)
     # metrics.json last: its presence under the final name means the set is complete.
     atomic.write_text(staging.path("metrics.json"), json.dumps(doc, indent=2) + "\n", overwrite=True)

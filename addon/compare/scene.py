@@ -61,6 +61,8 @@ class CompareScene:
     vertices: dict = field(default_factory=dict)
     #: The hybrid map the comparison runs from (``options.hybrid``); ``height_image`` is then its height.
     hybrid_image: object = None
+    #: Lines for metrics.md about what the scores mean here (:func:`other_diagonal_share`).
+    notes: list = field(default_factory=list)
 
 
 def snapshot():
@@ -415,7 +417,38 @@ def build_scene(options):
             for mat in obj.data.materials:
                 emission_only(mat)
     cs.vertices = evaluated_vertices(scene, cs.objects)
+    if "exact" in options.techniques and GROUND_TRUTH in cs.objects:
+        share = other_diagonal_share(scene, cs.objects[GROUND_TRUTH])
+        if share > 0.0:
+            cs.notes.append(f"EXACT: Blender splits {100.0 * share:.1f} % of the Displace plane's quads on their "
+                            "other diagonal (where the first diagonal's two triangles face more than 90 degrees "
+                            "apart, core/exact.split_flips); EXACT's triangles always take the UV diagonal, so "
+                            "its hits differ from the plane's in those cells.")
     return cs
+
+
+def other_diagonal_share(scene, obj):
+    """The share of ``obj``'s evaluated quads that Blender tessellates on the diagonal from their
+    second corner to their fourth (not the first to the third)."""
+    with bpy.context.temp_override(scene=scene, view_layer=scene.view_layers[0]):
+        mesh = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        tris = mesh.loop_triangles
+        n = len(tris)
+        if n == 0:
+            return 0.0
+        loops = np.empty(3 * n, np.int64)
+        tris.foreach_get("loops", loops)
+        poly = np.empty(n, np.int64)
+        tris.foreach_get("polygon_index", poly)
+        starts = np.empty(len(mesh.polygons), np.int64)
+        mesh.polygons.foreach_get("loop_start", starts)
+        totals = np.empty(len(mesh.polygons), np.int64)
+        mesh.polygons.foreach_get("loop_total", totals)
+    rel = loops.reshape(n, 3) - starts[poly][:, None]
+    quad = totals[poly] == 4
+    other = quad & ~(np.any(rel == 0, axis=1) & np.any(rel == 2, axis=1))
+    quads = int(np.count_nonzero(totals == 4))
+    return 0.0 if quads == 0 else len(np.unique(poly[other])) / quads
 
 
 def emission_only(mat):

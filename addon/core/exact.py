@@ -512,6 +512,31 @@ def gather_cells(grid):
     return np.stack(quads, axis=-1).astype(np.float32)
 
 
+def split_flips(grid, height_scale, uv_size):
+    """``(rows, cols)`` bool: the cells whose quad Blender splits on the *other* diagonal, from
+    ``(i, j)`` to ``(i + 1, j + 1)``, once displaced (cell ``(i, j)`` at ``[j, i]``; for clamp
+    the cells between the grid's vertices).
+
+    Blender tessellates a quad on its first diagonal, here the UV diagonal of the module docstring,
+    unless the two triangles that makes face more than 90 degrees apart (measured on the comparison's
+    Displace plane in 5.0: the rule agrees with every one of 65536 quads of a 256 px white-noise map
+    at H = 0.08 on a 2 x 2 plane, of which Blender split 11.9 % on the other diagonal). With
+    object-space slopes ``a = H cx / S``, ``b = H cy / T`` per unit height (``uv_size = (S, T)``,
+    object units per UV unit), the two face normals' dot product is
+    ``1 + a^2 (g10 - g00)(g11 - g01) + b^2 (g01 - g00)(g11 - g10)``; the quad flips where it is < 0.
+    This module's triangles (and EXACT's) always take the UV diagonal; they differ from the
+    Displace plane in the flipped cells.
+    """
+    rows, cols = grid.vertices.shape
+    n_i, n_j = (cols, rows) if grid.wrap == "repeat" else (max(cols - 1, 1), max(rows - 1, 1))
+    i, j = np.meshgrid(np.arange(n_i), np.arange(n_j))
+    g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
+    g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
+    a = float(height_scale) * grid.per_uv[0] / float(uv_size[0])
+    b = float(height_scale) * grid.per_uv[1] / float(uv_size[1])
+    return 1.0 + a * a * (g10 - g00) * (g11 - g01) + b * b * (g01 - g00) * (g11 - g10) < 0.0
+
+
 def facet_slopes(grid, s, t):
     """``(dg/ds, dg/dt)`` of the triangle holding ``(s, t)`` (arrays): the flat-shaded facet's slopes.
 

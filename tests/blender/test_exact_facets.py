@@ -159,3 +159,46 @@ def test_exact_lit_per_triangle_comes_closer_to_the_displace_plane(clean_blender
     per_texel = _both(path, tmp_path / "texels")
     print("EXACT lit, walls: per triangle %.2f dB, per texel %.2f dB" % (per_triangle, per_texel))
     assert per_triangle >= per_texel + 2.0
+
+
+@pytest.mark.parametrize("maker,flipped", [(relief_maps.noise, True), (relief_maps.walls, False)])
+def test_split_flips_are_blenders_own_tessellation(clean_blender, tmp_path, maker, flipped):
+    """core/exact.split_flips against the loop triangles of the comparison's Displace plane, quad for
+    quad (white noise: some quads fold; thin walls: none), and the comparison says so."""
+    from addon.compare import options as compare_options
+    from addon.compare import scene as compare_scene
+    n = 64
+    path = str(tmp_path / "map.png")
+    height = np.round(maker(n, 5) * 65535) / 65535
+    imageio.write_image(path, np.round(height * 65535).astype(np.uint16), bits=16, overwrite=True)
+    opts = compare_options.CompareOptions(height_path=path, out_dir=str(tmp_path / "out"), angles=(45,),
+                                          techniques=("exact",), height_scale=0.3, resolution=16, samples=1,
+                                          cycles_displacement=False)
+    cs = compare_scene.build_scene(opts)
+    gt = cs.objects[compare_options.GROUND_TRUTH]
+    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
+        mesh = gt.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        uv = np.empty(2 * len(mesh.loops))
+        mesh.uv_layers.active.data.foreach_get("uv", uv)
+        starts = np.empty(len(mesh.polygons), np.int64)
+        mesh.polygons.foreach_get("loop_start", starts)
+        tris = mesh.loop_triangles
+        loops = np.empty(3 * len(tris), np.int64)
+        tris.foreach_get("loops", loops)
+        poly = np.empty(len(tris), np.int64)
+        tris.foreach_get("polygon_index", poly)
+    uv = uv.reshape(-1, 2)
+    rel = loops.reshape(-1, 3) - starts[poly][:, None]
+    blender = np.zeros(len(starts), bool)
+    blender[poly[~(np.any(rel == 0, axis=1) & np.any(rel == 2, axis=1))]] = True
+    # Each quad's cell from its first corner, the (s0, t0) corner: grid vertex (i, j + 1).
+    s0, t0 = uv[starts, 0], uv[starts, 1]
+    i = np.round(s0 * n).astype(int)
+    j = np.round((1.0 - t0) * n).astype(int) - 1
+    grid = ex.displace_grid(height)
+    rule = ex.split_flips(grid, 0.3, (2.0, 2.0))
+    assert len(starts) == n * n
+    np.testing.assert_array_equal(rule[j, i], blender)
+    assert (blender.mean() > 0.02) == flipped
+    assert compare_scene.other_diagonal_share(cs.scene, gt) == pytest.approx(blender.mean())
+    assert bool(cs.notes) == flipped
