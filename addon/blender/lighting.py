@@ -58,9 +58,9 @@ from ..core import specular as core_specular
 from ..core.errors import BumpKitError, ImageReadError
 from ..core.raymarch import view_to_texture
 from ..core.texture import sample_bilinear, texel_centres_uv
+from ..io.distance_maps import ensure_exact_cells
 from .images import BAKED_PROP, array_to_image, height_of_image, image_to_array, set_non_color
 from .uv_measure import planar_frame
-from ..io.distance_maps import ensure_exact_cells
 from .nodes import common
 from .nodes import exact as exact_nodes
 from .nodes.light_split import EXPONENT_SOCKETS, ensure_split_group
@@ -208,7 +208,9 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     color_name = color.name if hasattr(color, "name") else "rgb" + ",".join(f"{c:.4g}" for c in tuple(color)[:3])
     key = (f"H={spec.height_scale:.6g} m={spec.midlevel:.6g} r={radius:.6g} t={texel:.6g} "
            f"l={light_ts[0]:.4g},{light_ts[1]:.4g},{light_ts[2]:.4g} a={sun_angle:.4g} c={color_name}"
-           + (" clamp" if spec.wrap == "CLAMP" else ""))
+           + (" clamp" if spec.wrap == "CLAMP" else "") + (f" {spec.height_channel}" if spec.height_channel else ""))
+    if per_triangle(spec) and max(height_image.size) <= BOUNCE_MAX_SIZE:
+        return _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key)
     names = [common.fit_name(f"{height_image.name} bounce {part} {key}") for part in ("sun", "world")]
     found = [bpy.data.images.get(n) for n in names]
     if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
@@ -217,8 +219,6 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
         if existing is not None and existing.get(BAKED_PROP) is None:
             raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
     height, _ = height_of_image(height_image, channel=spec.height_channel)
-    if per_triangle(spec) and max(height.shape) <= BOUNCE_MAX_SIZE:
-        return _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius, key)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
                                         wrap=spec.wrap.lower())
     try:
@@ -242,7 +242,7 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     return tuple(out)
 
 
-def _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius, key):
+def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
     """EXACT's bounce per hit triangle (core/facets.facet_bounce): four float images in the cells'
     gather layout, sun upper, sun lower, world upper, world lower; None as :func:`bounce_images`."""
     height_image = spec.height_image
@@ -262,6 +262,7 @@ def _facet_bounce_images(spec, texel, color, height, light_ts, sun_angle, radius
     else:
         albedo = np.asarray(tuple(color)[:3], np.float32)
     wrap = spec.wrap.lower()
+    height, _ = height_of_image(height_image, channel=spec.height_channel)
     grid = core_exact.displace_grid(height, None, wrap)
     occ = image_to_array(facet_occlusion_image(height_image, spec.height_scale, texel, spec.wrap,
                                                spec.lighting.occlusion_radius, spec.height_channel))[..., :2]

@@ -117,6 +117,11 @@ def test_exact_material_bakes_per_triangle_and_pom_per_texel(clean_blender, tmp_
     assert sum("Facet Read" in name for name in groups) == 3  # the occlusion and the two bounce parts
     pom = materials.build_material(plane, _lit_spec(img, sun, "POM"))
     assert "facet" not in pom["bumpkit_occlusion_image"] and len(pom["bumpkit_bounce_images"].split(", ")) == 2
+    # Built again after POM's texel bakes of the same height and light: its own images, reused.
+    count = len(bpy.data.images)
+    again = materials.build_material(plane, _lit_spec(img, sun))
+    assert [bpy.data.images[n] for n in again["bumpkit_bounce_images"].split(", ")] == bounce
+    assert again["bumpkit_occlusion_image"] == occ.name and len(bpy.data.images) == count
 
 
 def test_a_hybrid_maps_occlusion_reads_its_height_channel(clean_blender, tmp_path):
