@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Occlusion of the world per facet of the Displace grid: the light EXACT's hit triangles see.
+"""Occlusion and bounced light per triangle of the Displace grid: the light EXACT's hit triangles see.
 
 EXACT hits the triangles of the Displace modifier's surface (core/exact.py:
 vertices on the texel corners, each cell split on Blender's UV diagonal) and
@@ -28,6 +28,14 @@ on a triangle; Strang and Fix 1973), the slices of the horizon integral
 (core/ao.py, after Jimenez et al. 2016) dealt among them in turn, so that the
 cost is one point's per triangle. The horizons are read on the same
 triangles (core/ao.py's level 0) with the same window maxima and radius.
+
+The bounce (:func:`facet_bounce`) is core/bounce.py's gather on the same
+triangles: each sends the light it gets with its own face normal, sun-disc
+shadow and occlusion, and gathers about its own face normal.
+
+Every cell is split on the UV diagonal, as core/exact.py's; Blender splits a
+few strongly folded quads on the other one (core/exact.split_flips), and
+there these values are those of EXACT's triangles, not of the plane's.
 """
 
 import math
@@ -128,6 +136,8 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
 
 
 def _setup(z, r_cells, wrap):
+    """``(distances, levels, margin, maxima, normals)`` of the relief ``z`` (cell units): the horizon
+    samples, the margin every read stays within, the padded window maxima, the padded face normals."""
     dist, levels = sample_distances(r_cells)
     margin = int(math.ceil(r_cells)) + (1 << max(levels)) + 3
     maxima = window_maxima(z, max(levels), margin, wrap)
