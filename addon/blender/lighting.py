@@ -211,13 +211,9 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
            + (" clamp" if spec.wrap == "CLAMP" else "") + (f" {spec.height_channel}" if spec.height_channel else ""))
     if per_triangle(spec) and max(height_image.size) <= BOUNCE_MAX_SIZE:
         return _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key)
-    names = [common.fit_name(f"{height_image.name} bounce {part} {key}") for part in ("sun", "world")]
-    found = [bpy.data.images.get(n) for n in names]
-    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
-        return tuple(found)
-    for existing in found:
-        if existing is not None and existing.get(BAKED_PROP) is None:
-            raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
+    names, found, done = _baked_images(height_image, "bounce", ("sun", "world"), key)
+    if done:
+        return found
     height, _ = height_of_image(height_image, channel=spec.height_channel)
     height, factor = core_bounce.coarse(height, BOUNCE_MAX_SIZE, max_factor=radius / (4.0 * texel),
                                         wrap=spec.wrap.lower())
@@ -242,18 +238,28 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     return tuple(out)
 
 
+def _baked_images(height_image, kind, parts, key):
+    """``(names, found, done)`` of the bakes ``"NAME {kind} {part} {key}"``: ``found`` the images of
+    those names (None where missing), ``done`` whether all are BumpKit's bakes of this height (then
+    ``found`` is a tuple to reuse). A user's image under one of the names is refused."""
+    names = [common.fit_name(f"{height_image.name} {kind} {part} {key}") for part in parts]
+    found = [bpy.data.images.get(n) for n in names]
+    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
+        return names, tuple(found), True
+    for existing in found:
+        if existing is not None and existing.get(BAKED_PROP) is None:
+            raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
+    return names, found, False
+
+
 def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
     """EXACT's bounce per hit triangle (core/facets.facet_bounce): four float images in the cells'
     gather layout, sun upper, sun lower, world upper, world lower; None as :func:`bounce_images`."""
     height_image = spec.height_image
-    names = [common.fit_name(f"{height_image.name} facet bounce {part} {key}")
-             for part in ("sun upper", "sun lower", "world upper", "world lower")]
-    found = [bpy.data.images.get(n) for n in names]
-    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
-        return tuple(found)
-    for existing in found:
-        if existing is not None and existing.get(BAKED_PROP) is None:
-            raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
+    names, found, done = _baked_images(height_image, "facet bounce",
+                                       ("sun upper", "sun lower", "world upper", "world lower"), key)
+    if done:
+        return found
     if hasattr(color, "pixels"):
         try:
             albedo = albedo_image(color)
