@@ -207,3 +207,25 @@ def test_split_flips_are_blenders_own_tessellation(clean_blender, tmp_path, make
     assert (blender.mean() > 0.02) == flipped
     assert compare_scene.other_diagonal_share(cs.scene, gt) == pytest.approx(blender.mean())
     assert bool(cs.notes) == flipped
+
+
+def test_a_users_image_under_a_facet_bake_name_is_refused(clean_blender, tmp_path):
+    """An image of the user's under the per-triangle occlusion's or bounce's name is never replaced:
+    the build stops and names it."""
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    plane = bpy.context.active_object
+    sun = _sun()
+    height = relief_maps.walls(32, 3).astype(np.float32)
+    img, _ = ph.height_image(height, tmp_path)
+    mat = materials.build_material(plane, _lit_spec(img, sun))
+    names = [mat["bumpkit_occlusion_image"], mat["bumpkit_bounce_images"].split(", ")[1]]
+    for name in names:
+        for existing in list(bpy.data.images):
+            if existing.get(lighting.BAKED_PROP) is not None:
+                bpy.data.images.remove(existing)
+        mine = bpy.data.images.new(name, 4, 4)
+        mine.pixels[:] = [0.25] * 64
+        with pytest.raises(Exception, match="not a BumpKit bake"):
+            materials.build_material(plane, _lit_spec(img, sun))
+        assert np.allclose(np.array(mine.pixels[:]), 0.25, atol=1.0 / 255) and lighting.BAKED_PROP not in mine
+        bpy.data.images.remove(mine)
