@@ -527,9 +527,7 @@ def split_flips(grid, height_scale, uv_size):
     This module's triangles (and EXACT's) always take the UV diagonal; they differ from the
     Displace plane in the flipped cells.
     """
-    rows, cols = grid.vertices.shape
-    n_i, n_j = (cols, rows) if grid.wrap == "repeat" else (max(cols - 1, 1), max(rows - 1, 1))
-    i, j = np.meshgrid(np.arange(n_i), np.arange(n_j))
+    i, j = np.meshgrid(*(np.arange(n) for n in grid.cells))
     g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
     g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
     a = float(height_scale) * grid.per_uv[0] / float(uv_size[0])

@@ -98,13 +98,18 @@ def _sun():
     return sun
 
 
-def test_exact_material_bakes_per_triangle_and_pom_per_texel(clean_blender, tmp_path):
+def _lit_walls(tmp_path):
+    """A plane, a sun, a 32 px walls height image and the lit EXACT material built on them."""
     bpy.ops.mesh.primitive_plane_add(size=2.0)
     plane = bpy.context.active_object
     sun = _sun()
     height = relief_maps.walls(32, 3).astype(np.float32)
     img, _ = ph.height_image(height, tmp_path)
-    mat = materials.build_material(plane, _lit_spec(img, sun))
+    return plane, sun, height, img, materials.build_material(plane, _lit_spec(img, sun))
+
+
+def test_exact_material_bakes_per_triangle_and_pom_per_texel(clean_blender, tmp_path):
+    plane, sun, height, img, mat = _lit_walls(tmp_path)
     occ = bpy.data.images[mat["bumpkit_occlusion_image"]]
     assert "facet AO" in occ.name and occ[lighting.BAKED_PROP] == img.name
     grid = ex.displace_grid(height)
@@ -212,12 +217,7 @@ def test_split_flips_are_blenders_own_tessellation(clean_blender, tmp_path, make
 def test_a_users_image_under_a_facet_bake_name_is_refused(clean_blender, tmp_path):
     """An image of the user's under the per-triangle occlusion's or bounce's name is never replaced:
     the build stops and names it."""
-    bpy.ops.mesh.primitive_plane_add(size=2.0)
-    plane = bpy.context.active_object
-    sun = _sun()
-    height = relief_maps.walls(32, 3).astype(np.float32)
-    img, _ = ph.height_image(height, tmp_path)
-    mat = materials.build_material(plane, _lit_spec(img, sun))
+    plane, sun, height, img, mat = _lit_walls(tmp_path)
     names = [mat["bumpkit_occlusion_image"], mat["bumpkit_bounce_images"].split(", ")[1]]
     for name in names:
         for existing in list(bpy.data.images):

@@ -235,16 +235,22 @@ def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unro
     return march.run_loop(b, step, CELL_STATE, init, consts, count_socket, loop, unrolled, guard=count_socket)
 
 
-def grid_height(b, cells_image, layout, uv):
-    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read."""
+def _cell_at(b, layout, uv):
+    """``(i, j, fx, fy, upper)``: the cell holding ``uv`` (grid indices), the offsets in it and 1 on
+    its upper triangle (``fx + fy <= 1``, core/exact.py)."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     s, t, _ = b.separate(uv)
     x = b.sub(b.mul(s, cx), ox)
     y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
     i, j = b.math("FLOOR", x), b.math("FLOOR", y)
     fx, fy = b.sub(x, i), b.sub(y, j)
+    return i, j, fx, fy, b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
+
+
+def grid_height(b, cells_image, layout, uv):
+    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read."""
+    i, j, fx, fy, upper = _cell_at(b, layout, uv)
     g00, g10, g01, g11 = _read_cell(b, cells_image, layout, i, j)
-    upper = b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
     gu = b.add(b.add(g00, b.mul(fx, b.sub(g10, g00))), b.mul(fy, b.sub(g01, g00)))
     gl = b.add(b.add(g11, b.mul(b.sub(1.0, fx), b.sub(g01, g11))), b.mul(b.sub(1.0, fy), b.sub(g10, g11)))
     return _select(b, upper, gl, gu)
@@ -255,20 +261,10 @@ def grid_z(b, cells_image, layout, uv, H, m):
     return b.mul(b.sub(grid_height(b, cells_image, layout, uv), m), H)
 
 
-def _facet_cell(b, layout, uv):
-    """``(i, j, upper)``: the cell holding ``uv`` (grid indices) and 1 on its upper triangle."""
-    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
-    s, t, _ = b.separate(uv)
-    x = b.sub(b.mul(s, cx), ox)
-    y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
-    i, j = b.math("FLOOR", x), b.math("FLOOR", y)
-    return i, j, b.math("LESS_THAN", b.add(b.sub(x, i), b.sub(y, j)), 1.0 + 1e-7)
-
-
 def facet_read(b, image, layout, uv):
     """The value of the triangle holding ``uv`` from a per-cell image in the cells' gather layout
     (core/facets.py: red the upper triangle's, green the lower's): one Closest read."""
-    i, j, upper = _facet_cell(b, layout, uv)
+    i, j, _, _, upper = _cell_at(b, layout, uv)
     upper_value, lower_value, _, _ = _read_cell(b, image, layout, i, j)
     return _select(b, upper, lower_value, upper_value)
 
@@ -276,7 +272,7 @@ def facet_read(b, image, layout, uv):
 def facet_color_read(b, upper_image, lower_image, layout, uv):
     """The colour of the triangle holding ``uv``: the upper triangles' image or the lower's, each per
     cell in the cells' gather layout (one Closest read of each)."""
-    i, j, upper = _facet_cell(b, layout, uv)
+    i, j, _, _, upper = _cell_at(b, layout, uv)
     colours = [b.combine(*_read_cell(b, img, layout, i, j)[:3]) for img in (upper_image, lower_image)]
     return b.mix_vector(upper, colours[1], colours[0])
 
