@@ -18,12 +18,21 @@ coordinates of a texture coordinate ``(s, t)`` are::
 ``[i, i+1] x [j, j+1]`` is split by the diagonal from its lower-left corner
 (in UV: smallest s, smallest t; grid ``(i, j+1)``) to its upper-right
 ``(i+1, j)``, the split Blender's loop triangles of the subdivided comparison
-plane use (measured: every triangle holds the UV diagonal (s0, t0)-(s1, t1)).
+plane use on a flat or gently displaced plane (measured: every triangle holds
+the UV diagonal (s0, t0)-(s1, t1)).
 With ``fx = x - i``, ``fy = y - j`` and vertex heights ``g00 = g[j, i]``,
 ``g10 = g[j, i+1]``, ``g01 = g[j+1, i]``, ``g11 = g[j+1, i+1]``::
 
     fx + fy <= 1:  g = g00 + fx (g10 - g00) + fy (g01 - g00)
     fx + fy >= 1:  g = g11 + (1 - fx) (g01 - g11) + (1 - fy) (g10 - g11)
+
+Once displaced, Blender splits a quad whose two triangles would face more
+than 90 degrees apart on the other diagonal, ``(i, j)`` to ``(i+1, j+1)``
+(:meth:`Grid.flips`; it depends on the height scale and the plane's size, so
+a grid follows it once given them, :func:`blender_split`)::
+
+    fx <= fy:  g = g00 + fx (g11 - g01) + fy (g01 - g00)
+    fx >= fy:  g = g00 + fx (g10 - g00) + fy (g11 - g10)
 
 and the relief is ``z = (g - m) * H`` (conventions.md). Vertex indices wrap
 (``'repeat'``: modulo the vertex count, which is then the period) or clamp
@@ -69,7 +78,7 @@ without one (only by rounding: every height is >= 0) ends there.
 Outputs per ray as the other marchers: hit UV, ``depth = -z``, ``mask``.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -81,6 +90,23 @@ GRIDS = ("TEXELS", "DISPLACE")
 NUDGE = 1e-9
 
 
+def cell_planes(g00, g10, g01, g11, flip):
+    """``((alpha, P, Q) first, (alpha, P, Q) second)``: the two triangles of cells as planes
+    ``g = alpha + fx P + fy Q`` (arrays; ``flip`` bool, the cells Blender splits on the other
+    diagonal). UV diagonal (``fx + fy = 1``): first holds ``g00, g10, g01``, second ``g10, g01, g11``.
+    Other diagonal (``fx = fy``): first ``fx <= fy`` holds ``g00, g01, g11``, second ``g00, g10, g11``."""
+    px0, px1 = g10 - g00, g11 - g01
+    qy0, qy1 = g01 - g00, g11 - g10
+    first = (g00, np.where(flip, px1, px0), qy0)
+    second = (np.where(flip, g00, g01 + g10 - g11), np.where(flip, px0, px1), qy1)
+    return first, second
+
+
+def on_first(fx, fy, flip):
+    """True where ``(fx, fy)`` in a cell lies on its first triangle (:func:`cell_planes`)."""
+    return np.where(flip, fx <= fy, fx + fy <= 1.0)
+
+
 @dataclass(frozen=True)
 class Grid:
     """Vertex heights and their placement in UV (see the module docstring).
@@ -89,12 +115,16 @@ class Grid:
     per_uv : (cx, cy) vertices per UV unit along s and t (the period for repeat)
     offset : (ox, oy) grid coordinates of UV (0, 1)
     wrap : 'repeat' | 'clamp'
+    fold : None (every cell on the UV diagonal) or ``(a2, b2)``, the squared object-space rise
+        per unit height along x and y, ``(H cx / S)^2`` and ``(H cy / T)^2``: each cell is then
+        split as Blender splits the displaced quad (:meth:`flips`, :func:`blender_split`)
     """
 
     vertices: np.ndarray
     per_uv: tuple
     offset: tuple
     wrap: str
+    fold: tuple = None
 
     @property
     def cells(self):
@@ -117,17 +147,54 @@ class Grid:
             return self.vertices[np.mod(j, rows), np.mod(i, cols)]
         return self.vertices[np.clip(j, 0, rows - 1), np.clip(i, 0, cols - 1)]
 
-    def height(self, s, t):
-        """The triangulated surface's height ``g`` at ``(s, t)`` (arrays)."""
+    def corners(self, i, j):
+        """``(g00, g10, g01, g11)`` of cells ``(i, j)`` (integer arrays)."""
+        return self.vertex(i, j), self.vertex(i + 1, j), self.vertex(i, j + 1), self.vertex(i + 1, j + 1)
+
+    def flips(self, i, j, corners=None):
+        """True for the cells ``(i, j)`` split on the other diagonal, ``(i, j)`` to ``(i + 1, j + 1)``.
+
+        Blender tessellates a quad on its first diagonal, the UV diagonal here, unless the two
+        triangles that makes face more than 90 degrees apart (measured on the comparison's Displace
+        plane in 5.0, every one of 65536 quads of a 256 px white-noise map at H = 0.08 on a 2 x 2
+        plane; 11.9 % took the other diagonal). With ``fold = (a2, b2)`` the two face normals' dot
+        product is, up to a positive factor, ``1 + a2 (g10 - g00)(g11 - g01) + b2 (g01 - g00)(g11 - g10)``;
+        the cell flips where it is < 0. Border cells of a clamped grid are flat across and never do.
+        """
+        g00, g10, g01, g11 = self.corners(i, j) if corners is None else corners
+        if self.fold is None:
+            return np.zeros(np.shape(g00), dtype=bool)
+        a2, b2 = self.fold
+        return 1.0 + a2 * (g10 - g00) * (g11 - g01) + b2 * (g01 - g00) * (g11 - g10) < 0.0
+
+    def locate(self, s, t):
+        """``(i, j, fx, fy, corners, flip, first)`` of the cell and triangle holding ``(s, t)``."""
         x, y = self.to_grid(s, t)
         i = np.floor(x).astype(np.int64)
         j = np.floor(y).astype(np.int64)
         fx, fy = x - i, y - j
-        g00, g10 = self.vertex(i, j), self.vertex(i + 1, j)
-        g01, g11 = self.vertex(i, j + 1), self.vertex(i + 1, j + 1)
-        upper = g00 + fx * (g10 - g00) + fy * (g01 - g00)
-        lower = g11 + (1.0 - fx) * (g01 - g11) + (1.0 - fy) * (g10 - g11)
-        return np.where(fx + fy <= 1.0, upper, lower)
+        corners = self.corners(i, j)
+        flip = self.flips(i, j, corners)
+        return i, j, fx, fy, corners, flip, on_first(fx, fy, flip)
+
+    def height(self, s, t):
+        """The triangulated surface's height ``g`` at ``(s, t)`` (arrays)."""
+        _, _, fx, fy, corners, flip, first = self.locate(s, t)
+        (a1, p1, q1), (a2, p2, q2) = cell_planes(*corners, flip)
+        return np.where(first, a1 + fx * p1 + fy * q1, a2 + fx * p2 + fy * q2)
+
+
+def blender_split(grid, height_scale, uv_size):
+    """``grid`` with its cells split as Blender splits the displaced quads (:meth:`Grid.flips`):
+    ``uv_size = (S, T)`` object units per UV unit, ``height_scale`` H. ``uv_size`` None: unchanged."""
+    if uv_size is None:
+        return grid
+    S, T = (float(v) for v in uv_size)
+    if not (S > 0.0 and T > 0.0):
+        raise ValueError(f"uv_size must be positive, got {uv_size}")
+    a = float(height_scale) * grid.per_uv[0] / S
+    b = float(height_scale) * grid.per_uv[1] / T
+    return replace(grid, fold=(a * a, b * b))
 
 
 def _check_wrap(wrap):
@@ -249,33 +316,31 @@ def _cell_hit(grid, ci, cj, ray, H, m, tau_lo, tau_hi):
     """Exact first crossing of the ray with cell ``(ci, cj)``'s two triangles.
 
     ``ray = (x_top, y_top, dx, dy, z_top)``; ``[tau_lo, tau_hi]`` the ray's
-    span in the cell. Returns ``hit (n,) bool, tau (n,)``. The diagonal
-    ``fx + fy = 1`` splits the span in at most two pieces, each inside one
-    triangle where ``z_ray - z_surface = c - tau * k`` is linear.
+    span in the cell. Returns ``hit (n,) bool, tau (n,)``. The cell's diagonal
+    (``fx + fy = 1``, or ``fx = fy`` where the cell flips, :meth:`Grid.flips`)
+    splits the span in at most two pieces, each inside one triangle where
+    ``z_ray - z_surface = c - tau * k`` is linear.
     """
     x0, y0, dx, dy, z_top = ray
     fx0, fy0 = x0 - ci, y0 - cj
-    g00, g10 = grid.vertex(ci, cj), grid.vertex(ci + 1, cj)
-    g01, g11 = grid.vertex(ci, cj + 1), grid.vertex(ci + 1, cj + 1)
-    # Upper triangle (fx + fy <= 1): z = (g00 + fx A + fy B - m) H.
-    a_u, b_u = (g10 - g00) * H, (g01 - g00) * H
-    c_u = z_top - (g00 - m) * H - fx0 * a_u - fy0 * b_u
-    k_u = 1.0 + dx * a_u + dy * b_u
-    # Lower triangle: z = (g11 + (1 - fx) C + (1 - fy) D - m) H.
-    a_l, b_l = (g01 - g11) * H, (g10 - g11) * H
-    c_l = z_top - (g11 - m) * H - (1.0 - fx0) * a_l - (1.0 - fy0) * b_l
-    k_l = 1.0 - dx * a_l - dy * b_l
-    s = dx + dy
+    corners = grid.corners(ci, cj)
+    flip = grid.flips(ci, cj, corners)
+    # The diagonal fx + sigma fy = kappa; a triangle g = alpha + fx P + fy Q gives
+    # c = z_top - (alpha - m) H - fx0 P H - fy0 Q H and k = 1 + (dx P + dy Q) H.
+    sigma = np.where(flip, -1.0, 1.0)
+    kappa = np.where(flip, 0.0, 1.0)
+    lines = []
+    for alpha, p, q in cell_planes(*corners, flip):
+        lines.append((z_top - (alpha - m) * H - (fx0 * p + fy0 * q) * H, 1.0 + (dx * p + dy * q) * H))
+    s = dx + sigma * dy
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_diag = np.where(s != 0.0, (1.0 - fx0 - fy0) / np.where(s != 0.0, s, 1.0), tau_lo)
+        t_diag = np.where(s != 0.0, (kappa - fx0 - sigma * fy0) / np.where(s != 0.0, s, 1.0), tau_lo)
     t_mid = np.clip(t_diag, tau_lo, tau_hi)
 
     def piece(lo, hi):
         mid = 0.5 * (lo + hi)
-        upper = (fx0 + mid * dx) + (fy0 + mid * dy) <= 1.0
-        c = np.where(upper, c_u, c_l)
-        k = np.where(upper, k_u, k_l)
-        return c, k
+        first = (fx0 + mid * dx) + sigma * (fy0 + mid * dy) <= kappa
+        return np.where(first, lines[0][0], lines[1][0]), np.where(first, lines[0][1], lines[1][1])
 
     c1, k1 = piece(tau_lo, t_mid)
     c2, k2 = piece(t_mid, tau_hi)
@@ -393,7 +458,7 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
 
 
 def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",
-           max_cells=None):
+           max_cells=None, uv_size=None):
     """Exact search after another march: :func:`intersect` from above ``z_stop``.
 
     The ray restarts at ``z = min(z_stop + back, z_top)``, a point the other
@@ -405,10 +470,11 @@ def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="rep
     too, to ``z_top`` (two more height reads in a shader).
 
     height (H, W) file order; uv0 (n, 2); view_ts (n, 3); z_stop (n,); back
-    float >= 0 (object units); grid 'DISPLACE' | 'TEXELS' | :class:`Grid`.
-    Returns the hit z (n,).
+    float >= 0 (object units); grid 'DISPLACE' | 'TEXELS' | :class:`Grid`; uv_size (S, T) to split
+    the cells as Blender does (:func:`blender_split`). Returns the hit z (n,).
     """
     g = grid if isinstance(grid, Grid) else make_grid(grid, height, None, wrap)
+    g = blender_split(g, height_scale, uv_size)
     uv0, view_ts = as_rays(uv0, view_ts)
     z_top = (1.0 - midlevel) * height_scale
     z_stop = np.asarray(z_stop, dtype=np.float64)
@@ -421,7 +487,8 @@ def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="rep
     return z_top - tau
 
 
-def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DISPLACE", cells=None, levels=None):
+def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DISPLACE", cells=None, levels=None,
+          uv_size=None):
     """Technique EXACT: the first hit with the triangulated height field.
 
     Parameters
@@ -434,6 +501,9 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
         or 'TEXELS' (:func:`texel_grid`); or a :class:`Grid`
     cells : (nx, ny) cells per UV unit for 'DISPLACE' (default the image size)
     levels : pyramid levels (None: all; 0: plain DDA)
+    uv_size : None (every cell split on the UV diagonal) or ``(S, T)`` object
+        units per UV unit: cells split as Blender splits the displaced quads
+        (:func:`blender_split`), the Displace plane's own triangles
 
     Returns
     -------
@@ -442,6 +512,7 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     height = check_relief(height, height_scale, midlevel, wrap)
     uv0, view_ts = as_rays(uv0, view_ts)
     g = grid if isinstance(grid, Grid) else make_grid(grid, height, cells, wrap)
+    g = blender_split(g, height_scale, uv_size)
     tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, levels)
     z = (1.0 - midlevel) * height_scale - tau
     uv = ray_uv(uv0, view_ts, z)
@@ -513,26 +584,11 @@ def gather_cells(grid):
 
 
 def split_flips(grid, height_scale, uv_size):
-    """``(rows, cols)`` bool: the cells whose quad Blender splits on the *other* diagonal, from
-    ``(i, j)`` to ``(i + 1, j + 1)``, once displaced (cell ``(i, j)`` at ``[j, i]``; for clamp
-    the cells between the grid's vertices).
-
-    Blender tessellates a quad on its first diagonal, here the UV diagonal of the module docstring,
-    unless the two triangles that makes face more than 90 degrees apart (measured on the comparison's
-    Displace plane in 5.0: the rule agrees with every one of 65536 quads of a 256 px white-noise map
-    at H = 0.08 on a 2 x 2 plane, of which Blender split 11.9 % on the other diagonal). With
-    object-space slopes ``a = H cx / S``, ``b = H cy / T`` per unit height (``uv_size = (S, T)``,
-    object units per UV unit), the two face normals' dot product is
-    ``1 + a^2 (g10 - g00)(g11 - g01) + b^2 (g01 - g00)(g11 - g10)``; the quad flips where it is < 0.
-    This module's triangles (and EXACT's) always take the UV diagonal; they differ from the
-    Displace plane in the flipped cells.
-    """
+    """``(rows, cols)`` bool: the cells whose quad Blender splits on the *other* diagonal once
+    displaced (:meth:`Grid.flips` of :func:`blender_split`; cell ``(i, j)`` at ``[j, i]``; for
+    clamp the cells between the grid's vertices)."""
     i, j = np.meshgrid(*(np.arange(n) for n in grid.cells))
-    g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
-    g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
-    a = float(height_scale) * grid.per_uv[0] / float(uv_size[0])
-    b = float(height_scale) * grid.per_uv[1] / float(uv_size[1])
-    return 1.0 + a * a * (g10 - g00) * (g11 - g01) + b * b * (g01 - g00) * (g11 - g10) < 0.0
+    return blender_split(grid, height_scale, uv_size).flips(i, j)
 
 
 def facet_slopes(grid, s, t):
@@ -541,13 +597,7 @@ def facet_slopes(grid, s, t):
     The shading normal of a hit is then ``(S + H g_s N) x (T + H g_t N)``
     (object space), the face normal of the Displace plane's triangle.
     """
-    x, y = grid.to_grid(s, t)
-    i = np.floor(x).astype(np.int64)
-    j = np.floor(y).astype(np.int64)
-    g00, g10 = grid.vertex(i, j), grid.vertex(i + 1, j)
-    g01, g11 = grid.vertex(i, j + 1), grid.vertex(i + 1, j + 1)
-    upper = (x - i) + (y - j) <= 1.0
-    gx = np.where(upper, g10 - g00, g11 - g01)
-    gy = np.where(upper, g01 - g00, g11 - g10)
+    _, _, _, _, corners, flip, first = grid.locate(s, t)
+    (_, p1, q1), (_, p2, q2) = cell_planes(*corners, flip)
     cx, cy = grid.per_uv
-    return cx * gx, -cy * gy
+    return cx * np.where(first, p1, p2), -cy * np.where(first, q1, q2)

@@ -49,7 +49,11 @@ def brute_force(grid, H, m, uv0, view_ts):
     p10 = np.stack([ci + 1, cj, z(ci + 1, cj)], 1).astype(float)
     p01 = np.stack([ci, cj + 1, z(ci, cj + 1)], 1).astype(float)
     p11 = np.stack([ci + 1, cj + 1, z(ci + 1, cj + 1)], 1).astype(float)
-    tris = np.concatenate([np.stack([p00, p10, p01], 1), np.stack([p11, p01, p10], 1)])  # (k, 3, 3)
+    # Each cell's two triangles: on the UV diagonal, or on the other one where the grid flips it.
+    flip = grid.flips(ci, cj)[:, None, None]
+    first = np.where(flip, np.stack([p00, p01, p11], 1), np.stack([p00, p10, p01], 1))
+    second = np.where(flip, np.stack([p00, p10, p11], 1), np.stack([p11, p01, p10], 1))
+    tris = np.concatenate([first, second])  # (k, 3, 3)
     origin = np.stack([x0, y0, np.full_like(x0, z_top)], 1)
     direction = np.stack([dx, dy, -np.ones_like(dx)], 1)
     best = np.full(len(x0), H)
@@ -113,6 +117,50 @@ def test_exact_equals_brute_force(kind, angle, wrap):
         err = np.abs(tau - ref)
         # Rays through a shared edge or vertex can pick either triangle: same tau.
         assert err.max() < 1e-9 * H, (kind, angle, wrap, err.max())
+
+
+@pytest.mark.parametrize("angle", ANGLES)
+@pytest.mark.parametrize("wrap", ["repeat", "clamp"])
+def test_exact_equals_brute_force_on_blenders_split(angle, wrap):
+    """With the plane's size given, cells that fold are split on the other diagonal, as Blender
+    splits the displaced quads; the march still finds the first triangle hit."""
+    h = noise_map(8, seed=angle + 20)
+    H, m = 3.0, 0.8
+    for grid in (ex.texel_grid(h, wrap), ex.displace_grid(h, (8, 8), wrap)):
+        split = ex.blender_split(grid, H, (2.0, 2.0))
+        flips = ex.split_flips(grid, H, (2.0, 2.0))
+        assert flips.mean() > 0.05, flips.mean()
+        uv0, v = rays(300, angle, seed=angle + 7)
+        tau, _ = ex.intersect(split, H, m, uv0, v)
+        ref = brute_force(split, H, m, uv0, v)
+        assert np.abs(tau - ref).max() < 1e-9 * H
+        # The UV-diagonal surface is another surface: some rays hit it elsewhere.
+        assert np.abs(ex.intersect(grid, H, m, uv0, v)[0] - ref).max() > 1e-3 * H
+
+
+def test_blender_split_surface_is_continuous_and_keeps_the_vertices():
+    h = noise_map(8, 9)
+    grid = ex.blender_split(ex.displace_grid(h, (8, 8)), 1.5, (2.0, 2.0))
+    assert ex.split_flips(grid, 1.5, (2.0, 2.0)).any()
+    i, j = np.meshgrid(np.arange(8), np.arange(8))
+    s, t = i / 8.0, 1.0 - j / 8.0
+    np.testing.assert_allclose(grid.height(s + 1e-13, t - 1e-13), grid.vertices, atol=1e-9)
+    # Across every cell edge the two sides agree (both triangles are planes through the edge's ends).
+    r = np.random.default_rng(4).random((2, 500))
+    for along_s in (True, False):
+        s0 = np.where(along_s, r[0], np.floor(r[0] * 8) / 8)
+        t0 = np.where(along_s, np.floor(r[1] * 8) / 8, r[1])
+        e = 1e-10
+        a = grid.height(s0 - (0 if along_s else e), t0 - (e if along_s else 0))
+        b = grid.height(s0 + (0 if along_s else e), t0 + (e if along_s else 0))
+        np.testing.assert_allclose(a, b, atol=1e-8)
+    # The diagonal is the other one: its midpoint is the mean of g00 and g11 there.
+    flips = ex.split_flips(grid, 1.5, (2.0, 2.0))
+    jj, ii = np.nonzero(flips)
+    mid = grid.height((ii + 0.5) / 8.0, 1.0 - (jj + 0.5) / 8.0)
+    np.testing.assert_allclose(mid, 0.5 * (grid.vertex(ii, jj) + grid.vertex(ii + 1, jj + 1)), atol=1e-12)
+    with pytest.raises(ValueError, match="uv_size"):
+        ex.blender_split(grid, 1.0, (0.0, 2.0))
 
 
 @pytest.mark.parametrize("angle", ANGLES)
