@@ -283,6 +283,12 @@ def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
     return tuple(out)
 
 
+def _link_facet(m, node, read):
+    """A facet read at the EXACT node's hit: its UV and the triangle it hit in that cell."""
+    m.link(node.outputs["UV"], read.inputs["UV"])
+    m.link(node.outputs["Facet"], read.inputs["Facet"])
+
+
 def bounce_reads(m, spec, node, images):
     """The bounce images read at the marched UV: ``(sun, world)`` colour sockets (EXACT's four
     per-triangle images through two facet reads)."""
@@ -294,7 +300,7 @@ def bounce_reads(m, spec, node, images):
         for k, pair in enumerate((images[:2], images[2:])):
             read = m.node("ShaderNodeGroup", (0, -650 - 200 * k))
             read.node_tree = exact_nodes.ensure_facet_read_group(pair, layout)
-            m.link(node.outputs["UV"], read.inputs["UV"])
+            _link_facet(m, node, read)
             out.append(read.outputs["Color"])
         return tuple(out)
     return tuple(m.image(img, node.outputs["UV"], (0, -650 - 200 * k), ext).outputs["Color"]
@@ -319,7 +325,7 @@ def occlusion_read(m, spec, node, texel=None):
         _, layout = ensure_exact_cells(spec.height_image, wrap=spec.wrap.lower(), channel=spec.height_channel)
         read = m.node("ShaderNodeGroup", (0, -450))
         read.node_tree = exact_nodes.ensure_facet_read_group([img], layout)
-        m.link(node.outputs["UV"], read.inputs["UV"])
+        _link_facet(m, node, read)
         return read.outputs["Value"]
     else:
         img = occlusion_image(spec.height_image, spec.height_scale, texel, spec.wrap, light.occlusion_radius,

@@ -108,10 +108,12 @@ def window_maxima(z, levels, margin, wrap="repeat"):
     return out
 
 
-def _shifted(maxima, level, rows, w, margin, dy, dx):
+def _shifted(maxima, level, rows, w, margin, dy, dx, flips=None):
     """The level-``level`` maxima read bilinearly at the window centred on
     (row + dy, col + dx) of every texel of the rows ``rows = (start, end)``: four
-    views of the padded map, no gathers."""
+    views of the padded map, no gathers. ``flips``: None, or the padded cells
+    (bool, as ``maxima[0]``) that level 0 splits on the other diagonal
+    (core/exact.Grid.flips)."""
     h = rows[1] - rows[0]
     m = maxima[level]
     half = 0.5 * ((1 << level) - 1)
@@ -131,6 +133,18 @@ def _shifted(maxima, level, rows, w, margin, dy, dx):
             g11 = m[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w]
             out = g11 + (np.float32(1.0) - fx) * (m[r0 + 1:r0 + 1 + h, c0:c0 + w] - g11)
             out += (np.float32(1.0) - fy) * (m[r0:r0 + h, c0 + 1:c0 + 1 + w] - g11)
+        if flips is not None:
+            flipped = flips[r0:r0 + h, c0:c0 + w]
+            if flipped.any():
+                g00 = m[r0:r0 + h, c0:c0 + w]
+                g11 = m[r0 + 1:r0 + 1 + h, c0 + 1:c0 + 1 + w]
+                if fx <= fy:  # the other diagonal's triangle (g00, g01, g11)
+                    g01 = m[r0 + 1:r0 + 1 + h, c0:c0 + w]
+                    other = g00 + fx * (g11 - g01) + fy * (g01 - g00)
+                else:         # (g00, g10, g11)
+                    g10 = m[r0:r0 + h, c0 + 1:c0 + 1 + w]
+                    other = g00 + fx * (g10 - g00) + fy * (g11 - g10)
+                out = np.where(flipped, other, out)
         return out
     return bilinear_view(m, r0, c0, h, w, fx, fy)
 
@@ -170,15 +184,16 @@ def relief_normals(z, wrap):
     return nx * inv, ny * inv, nz * inv
 
 
-def _horizon(maxima, margin, z0, rows, phi, dist, levels, radius, origin=(0.0, 0.0)):
+def _horizon(maxima, margin, z0, rows, phi, dist, levels, radius, origin=(0.0, 0.0), flips=None):
     """Largest elevation tangent toward azimuth ``phi`` seen from the points
     ``origin`` (row, column offsets in texels) away from the texels of the rows
-    ``rows``, whose relief heights are ``z0`` (-inf where nothing is in range)."""
+    ``rows``, whose relief heights are ``z0`` (-inf where nothing is in range);
+    ``flips`` as :func:`_shifted`'s."""
     best = np.full(z0.shape, -np.inf, np.float32)
     cy, cx = math.sin(phi), math.cos(phi)
     oy, ox = origin
     for r, level in zip(dist, levels):
-        dz = _shifted(maxima, level, rows, z0.shape[1], margin, oy + r * cy, ox + r * cx)
+        dz = _shifted(maxima, level, rows, z0.shape[1], margin, oy + r * cy, ox + r * cx, flips)
         dz -= z0
         dz *= np.float32(1.0 / r)
         # A ray at elevation e passes this sample at distance r / cos(e): it is

@@ -17,10 +17,12 @@ two differ most: beside a one-texel wall the smooth normal leans away from
 the wall, each floor triangle faces straight up, and each side of the wall
 faces the floor across it.
 
-Per cell there are two values, one per triangle (``upper``: ``fx + fy <= 1``,
-holding vertices ``g00, g10, g01``; ``lower``: the other), laid out as
-core/exact.gather_cells lays out the cells, so a node group reads both with
-one Closest read of the cell it hit and keeps the one of its triangle.
+Per cell there are two values, one per triangle (``first`` and ``second`` of
+core/exact.cell_planes: on the UV diagonal ``fx + fy <= 1``, holding vertices
+``g00, g10, g01``, and the other; on the other diagonal ``fx <= fy`` and
+``fx >= fy``), laid out as core/exact.gather_cells lays out the cells, so a
+node group reads both with one Closest read of the cell it hit and keeps the
+one of its triangle.
 
 Each triangle's value is a quadrature over its area: the three points at
 barycentric ``(2/3, 1/6, 1/6)`` and its permutations (exact for quadratics
@@ -33,9 +35,12 @@ The bounce (:func:`facet_bounce`) is core/bounce.py's gather on the same
 triangles: each sends the light it gets with its own face normal, sun-disc
 shadow and occlusion, and gathers about its own face normal.
 
-Every cell is split on the UV diagonal, as core/exact.py's; Blender splits a
-few strongly folded quads on the other one (core/exact.split_flips), and
-there these values are those of EXACT's triangles, not of the plane's.
+Every cell is split as Blender splits the displaced quad (core/exact.Grid.flips:
+the UV diagonal, or the other one where the quad folds), as EXACT's march. In
+the relief's cell units ``z = g H / cell`` a cell flips where
+``1 + (z10 - z00)(z11 - z01) + (z01 - z00)(z11 - z10) < 0``. Where any cell
+flips, the per-point passes run twice (the points of either split) and each
+cell keeps its own.
 """
 
 import math
@@ -46,6 +51,7 @@ from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, chec
 from .ao import sample_distances as ao_distances
 from .bounce import _side_integral, texel_light
 from .errors import BumpKitError
+from .exact import blender_split
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
@@ -56,6 +62,11 @@ _DENSE = 6        # every half cell up to this distance, then 30 % apart as core
 #: Quadrature points (row, column offsets from the cell's vertex ``g00``) per triangle.
 UPPER_POINTS = ((1.0 / 6.0, 1.0 / 6.0), (1.0 / 6.0, 2.0 / 3.0), (2.0 / 3.0, 1.0 / 6.0))
 LOWER_POINTS = tuple((1.0 - y, 1.0 - x) for y, x in UPPER_POINTS)
+#: The same on the other diagonal: first ``fx <= fy`` (g00, g01, g11), second ``fx >= fy`` (g00, g10, g11).
+FLIPPED_FIRST_POINTS = ((1.0 / 3.0, 1.0 / 6.0), (5.0 / 6.0, 1.0 / 6.0), (5.0 / 6.0, 2.0 / 3.0))
+FLIPPED_SECOND_POINTS = tuple((x, y) for y, x in FLIPPED_FIRST_POINTS)
+#: Per split (UV diagonal, other diagonal), the points of the first and the second triangle.
+POINTS = ((UPPER_POINTS, LOWER_POINTS), (FLIPPED_FIRST_POINTS, FLIPPED_SECOND_POINTS))
 
 
 def sample_distances(radius_cells):
@@ -67,17 +78,44 @@ def sample_distances(radius_cells):
     return ao_distances(radius_cells, dense=_DENSE, spacing=0.5)
 
 
-def facet_normals(p):
-    """``((nx, ny, nz) upper, (nx, ny, nz) lower)`` of every cell of the padded vertex heights ``p``
-    (cell units, ``(rows, columns)``; a cell's origin is its vertex ``g00``; the last row and
-    column have no cell and come out flat), along columns, rows and height."""
+def cell_flips(p):
+    """``(rows, columns)`` bool: the cells of the padded vertex heights ``p`` (cell units) that
+    Blender splits on the other diagonal (core/exact.Grid.flips; the last row and column: False)."""
     g00 = p[:-1, :-1]
     g10, g01, g11 = p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    flips = 1.0 + (g10 - g00) * (g11 - g01) + (g01 - g00) * (g11 - g10) < 0.0
+    return np.pad(flips, ((0, 1), (0, 1)), mode="constant")
+
+
+def facet_normals(p, flips=None):
+    """``((nx, ny, nz) first, (nx, ny, nz) second)`` of every cell of the padded vertex heights ``p``
+    (cell units, ``(rows, columns)``; a cell's origin is its vertex ``g00``; the last row and
+    column have no cell and come out flat), along columns, rows and height; cells split as
+    ``flips`` says (:func:`cell_flips`; None: all on the UV diagonal)."""
+    g00 = p[:-1, :-1]
+    g10, g01, g11 = p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    px0, px1, qy0, qy1 = g10 - g00, g11 - g01, g01 - g00, g11 - g10
+    flip = np.zeros(g00.shape, bool) if flips is None else flips[:-1, :-1]
     out = []
-    for qx, qy in ((g10 - g00, g01 - g00), (g11 - g01, g11 - g10)):
+    for qx, qy in ((np.where(flip, px1, px0), qy0), (np.where(flip, px0, px1), qy1)):
         inv = np.float32(1.0) / np.sqrt(np.float32(1.0) + qx * qx + qy * qy)
         out.append(tuple(np.pad(a, ((0, 1), (0, 1)), mode="edge") for a in (-qx * inv, -qy * inv, inv)))
     return tuple(out)
+
+
+def _splits(flips, win):
+    """``(split indices to run, the window's flipped cells or None)``: both splits where a cell of
+    the window flips, else the UV diagonal alone."""
+    inner = flips[win]
+    return ((0, 1), inner) if inner.any() else ((0,), None)
+
+
+def _keep(parts, inner):
+    """Per cell the pass of its own split (``parts`` per split index, :func:`_splits`)."""
+    if inner is None:
+        return parts[0]
+    mask = inner if parts[0].ndim == inner.ndim else inner[..., None]
+    return np.where(mask, parts[1], parts[0])
 
 
 def cell_heights(vertices, wrap):
@@ -107,7 +145,7 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
     if r_tex < 1.0:
         raise BumpKitError(f"radius {radius} is under one cell ({cell_size}); nothing can occlude")
     z = cell_heights(g, wrap) * np.float32(height_scale / cell_size)
-    dist, levels, margin, maxima, normals = _setup(z, r_tex, wrap)
+    dist, levels, margin, maxima, normals, flips = _setup(z, r_tex, wrap)
     slices = int(directions) // 2
     out = np.zeros(z.shape + (2,), np.float32)
     step = max(1, _BLOCK_TEXELS // z.shape[1])
@@ -116,41 +154,57 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
         rows = (r0, min(z.shape[0], r0 + step))
         w = z.shape[1]
         win = (slice(margin + rows[0], margin + rows[1]), slice(margin, margin + w))
-        for tri, points in enumerate((UPPER_POINTS, LOWER_POINTS)):
+        splits, inner = _splits(flips, win)
+        for tri in (0, 1):
             nx, ny, nz = (a[win] for a in normals[tri])
-            acc = np.zeros((rows[1] - rows[0], w), np.float32)
-            for k in range(slices):
-                oy, ox = points[k % len(points)]
-                z0 = _shifted(maxima, 0, rows, w, margin, oy, ox)
-                phi = math.pi * (k + 0.5) / slices
-                up = _horizon(maxima, margin, z0, rows, phi, dist, levels, r_tex, (oy, ox))
-                down = _horizon(maxima, margin, z0, rows, phi + math.pi, dist, levels, r_tex, (oy, ox))
-                h2 = np.float32(0.5 * math.pi) - np.arctan(up)
-                h1 = np.arctan(down) - np.float32(0.5 * math.pi)
-                nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
-                acc += _slice_integral(h1, h2, np.arctan2(nd, nz), np.sqrt(nd * nd + nz * nz))
-            out[rows[0]:rows[1], :, tri] = acc * np.float32(1.0 / slices)
+            parts = {}
+            for split in splits:
+                points = POINTS[split][tri]
+                acc = np.zeros((rows[1] - rows[0], w), np.float32)
+                for k in range(slices):
+                    oy, ox = points[k % len(points)]
+                    z0 = _shifted(maxima, 0, rows, w, margin, oy, ox, flips)
+                    phi = math.pi * (k + 0.5) / slices
+                    up = _horizon(maxima, margin, z0, rows, phi, dist, levels, r_tex, (oy, ox), flips)
+                    down = _horizon(maxima, margin, z0, rows, phi + math.pi, dist, levels, r_tex, (oy, ox), flips)
+                    h2 = np.float32(0.5 * math.pi) - np.arctan(up)
+                    h1 = np.arctan(down) - np.float32(0.5 * math.pi)
+                    nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
+                    acc += _slice_integral(h1, h2, np.arctan2(nd, nz), np.sqrt(nd * nd + nz * nz))
+                parts[split] = acc
+            out[rows[0]:rows[1], :, tri] = _keep(parts, inner) * np.float32(1.0 / slices)
 
     in_blocks(block, range(0, z.shape[0], step))
     return np.clip(out, 0.0, 1.0)
 
 
 def _setup(z, r_cells, wrap):
-    """``(distances, levels, margin, maxima, normals)`` of the relief ``z`` (cell units): the horizon
-    samples, the margin every read stays within, the padded window maxima, the padded face normals."""
+    """``(distances, levels, margin, maxima, normals, flips)`` of the relief ``z`` (cell units): the
+    horizon samples, the margin every read stays within, the padded window maxima, the padded face
+    normals and the padded cells on the other diagonal."""
     dist, levels = sample_distances(r_cells)
     margin = int(math.ceil(r_cells)) + (1 << max(levels)) + 3
     maxima = window_maxima(z, max(levels), margin, wrap)
-    return dist, levels, margin, maxima, facet_normals(maxima[0])
+    flips = cell_flips(maxima[0])
+    return dist, levels, margin, maxima, facet_normals(maxima[0], flips), flips
 
 
-def _triangle_view(padded, margin, rows, w, dy, dx):
+def _triangle_view(padded, margin, rows, w, dy, dx, flips):
     """Per-triangle values ``padded`` ``(2, rows, columns, C)`` read at (row + dy, col + dx) of every
-    cell of the rows ``rows``: the triangle that holds the offset (the same for every cell), a view."""
+    cell of the rows ``rows``: the triangle that holds the offset (a view where every cell read
+    takes the same, else the pick per cell by its split, ``flips`` padded as ``padded``)."""
     iy, ix = math.floor(dy), math.floor(dx)
-    tri = 0 if (dy - iy) + (dx - ix) <= 1.0 else 1
+    fy, fx = dy - iy, dx - ix
+    tri = 0 if fx + fy <= 1.0 else 1
+    other = 0 if fx <= fy else 1
     r0, c0 = margin + iy + rows[0], margin + ix
-    return padded[tri, r0:r0 + rows[1] - rows[0], c0:c0 + w]
+    view = padded[tri, r0:r0 + rows[1] - rows[0], c0:c0 + w]
+    if other == tri:
+        return view
+    flipped = flips[r0:r0 + rows[1] - rows[0], c0:c0 + w]
+    if not flipped.any():
+        return view
+    return np.where(flipped[..., None], padded[other, r0:r0 + rows[1] - rows[0], c0:c0 + w], view)
 
 
 def facet_gather(setup, radiance, r_cells, directions, wrap):
@@ -158,7 +212,7 @@ def facet_gather(setup, radiance, r_cells, directions, wrap):
     (constant per triangle) gathered on each triangle over the rays its horizons stop, about its face
     normal: core/bounce.gather on the Displace grid's triangles (the quadrature points of
     :func:`facet_occlusion`, the directions dealt among them)."""
-    dist, levels, margin, maxima, normals = setup
+    dist, levels, margin, maxima, normals, flips = setup
     mode = "wrap" if wrap == "repeat" else "edge"
     light = np.pad(np.asarray(radiance, np.float32), ((0, 0), (margin, margin), (margin, margin), (0, 0)), mode=mode)
     shape = radiance.shape[1:3]
@@ -170,45 +224,53 @@ def facet_gather(setup, radiance, r_cells, directions, wrap):
         rows = (r0, min(shape[0], r0 + step))
         w = shape[1]
         win = (slice(margin + rows[0], margin + rows[1]), slice(margin, margin + w))
-        for tri, points in enumerate((UPPER_POINTS, LOWER_POINTS)):
+        splits, inner = _splits(flips, win)
+        for tri in (0, 1):
             nx, ny, nz = (a[win] for a in normals[tri])
-            acc = np.zeros((rows[1] - rows[0], w, radiance.shape[3]), np.float32)
-            for d in range(int(directions)):
-                oy, ox = points[d % len(points)]
-                z0 = _shifted(maxima, 0, rows, w, margin, oy, ox)
-                phi = 2.0 * math.pi * (d + 0.5) / directions
-                cy, cx = math.sin(phi), math.cos(phi)
-                nd = nx * np.float32(cx) + ny * np.float32(cy)
-                floor = -nd / nz
-                best = np.full(z0.shape, -np.inf, np.float32)
-                before = _side_integral(best, nd, nz, floor)
-                for r, level, cap in zip(dist, levels, caps):
-                    slope = _shifted(maxima, level, rows, w, margin, oy + r * cy, ox + r * cx)
-                    slope -= z0
-                    slope *= np.float32(1.0 / r)
-                    np.minimum(slope, cap, out=slope)
-                    np.maximum(best, slope, out=best)
-                    after = _side_integral(best, nd, nz, floor)
-                    share = np.maximum(before - after, 0.0)
-                    if np.any(share > 0.0):
-                        acc += share[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy, ox + r * cx)
-                    before = after
-            out[tri, rows[0]:rows[1]] = acc * np.float32(2.0 / directions)
+            parts = {}
+            for split in splits:
+                points = POINTS[split][tri]
+                acc = np.zeros((rows[1] - rows[0], w, radiance.shape[3]), np.float32)
+                for d in range(int(directions)):
+                    oy, ox = points[d % len(points)]
+                    z0 = _shifted(maxima, 0, rows, w, margin, oy, ox, flips)
+                    phi = 2.0 * math.pi * (d + 0.5) / directions
+                    cy, cx = math.sin(phi), math.cos(phi)
+                    nd = nx * np.float32(cx) + ny * np.float32(cy)
+                    floor = -nd / nz
+                    best = np.full(z0.shape, -np.inf, np.float32)
+                    before = _side_integral(best, nd, nz, floor)
+                    for r, level, cap in zip(dist, levels, caps):
+                        slope = _shifted(maxima, level, rows, w, margin, oy + r * cy, ox + r * cx, flips)
+                        slope -= z0
+                        slope *= np.float32(1.0 / r)
+                        np.minimum(slope, cap, out=slope)
+                        np.maximum(best, slope, out=best)
+                        after = _side_integral(best, nd, nz, floor)
+                        share = np.maximum(before - after, 0.0)
+                        if np.any(share > 0.0):
+                            acc += share[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy,
+                                                                     ox + r * cx, flips)
+                        before = after
+                parts[split] = acc
+            out[tri, rows[0]:rows[1]] = _keep(parts, inner) * np.float32(2.0 / directions)
 
     in_blocks(block, range(0, shape[0], step))
     return out
 
 
-def centroid_uv(shape, grid):
-    """``(2, rows', cols', 2)``: the UV of each cell's upper and lower triangle's centroid (cells in
-    the gather layout of ``grid``, core/exact.Grid)."""
+def centroid_uv(shape, grid, flips=None):
+    """``(2, rows', cols', 2)``: the UV of each cell's first and second triangle's centroid (cells in
+    the gather layout of ``grid``, core/exact.Grid; ``flips`` ``(rows', cols')`` the cells on the
+    other diagonal, None: none)."""
     rows, cols = shape
     first = 0 if grid.wrap == "repeat" else -1
     j, i = np.mgrid[first:first + rows, first:first + cols].astype(np.float64)
     (cx, cy), (ox, oy) = grid.per_uv, grid.offset
+    flip = np.zeros(shape, bool) if flips is None else np.asarray(flips, bool)
     out = []
-    for f in (1.0 / 3.0, 2.0 / 3.0):
-        out.append(np.stack([(i + f + ox) / cx, 1.0 - (j + f + oy) / cy], axis=-1))
+    for fx, fy in ((1.0 / 3.0, np.where(flip, 2.0 / 3.0, 1.0 / 3.0)), (2.0 / 3.0, np.where(flip, 1.0 / 3.0, 2.0 / 3.0))):
+        out.append(np.stack([(i + fx + ox) / cx, 1.0 - (j + fy + oy) / cy], axis=-1))
     return np.stack(out)
 
 
@@ -233,7 +295,12 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     if r_cells < 1.0:
         raise BumpKitError(f"radius {radius} is under one cell ({cell_size}); nothing can bounce")
     z = cell_heights(finite_height(np.asarray(grid.vertices, np.float32)), wrap) * np.float32(height_scale / cell_size)
-    uv = centroid_uv(z.shape, grid)
+    setup = _setup(z, r_cells, wrap)
+    margin = setup[2]
+    inner = (slice(margin, margin + z.shape[0]), slice(margin, margin + z.shape[1]))
+    uv = centroid_uv(z.shape, grid, setup[5][inner])
+    # The sun's shadow on the same triangles, split as Blender splits them.
+    grid = blender_split(grid, height_scale, (cell_size * grid.per_uv[0], cell_size * grid.per_uv[1]))
     albedo = np.asarray(albedo, np.float32)
     if albedo.ndim == 1:
         rho = np.broadcast_to(albedo[:3], uv.shape[:3] + (3,))
@@ -241,10 +308,7 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
         rho = sample_bilinear(albedo, uv[..., 0], uv[..., 1], wrap).astype(np.float32)
     if not np.all(np.isfinite(rho)):
         raise BumpKitError("albedo has non-finite values")
-    setup = _setup(z, r_cells, wrap)
     lx, ly, lz = texel_light(light_ts, z.shape, cell_size)
-    margin = setup[2]
-    inner = (slice(margin, margin + z.shape[0]), slice(margin, margin + z.shape[1]))
     cos_l = np.stack([np.maximum(n[0][inner] * np.float32(lx) + n[1][inner] * np.float32(ly)
                                  + n[2][inner] * np.float32(lz), 0.0) for n in setup[4]])
     if lz <= 0.0:

@@ -115,3 +115,40 @@ def test_bad_options_are_named():
         facets.facet_bounce(exact.displace_grid(g), g, 1.0, 1.0, np.ones(3), (0, 0, 1), radius=4.0, bounces=0)
     with pytest.raises(BumpKitError, match="not finite|finite"):
         facets.facet_occlusion(np.full((8, 8), np.nan), 1.0, 1.0, 4.0)
+
+
+def test_cells_blender_splits_on_the_other_diagonal_get_their_own_triangles(monkeypatch):
+    """White noise rising twelve cells per unit height: 11 % of the cells fold, and Blender splits
+    them on the other diagonal (core/exact.Grid.flips). Against rays from those triangles the
+    occlusion there is off by 0.022 on average (measured; 0.11 with every cell on the UV diagonal,
+    the former bake), the gather of a random sender by 23 % RMS of the mean (47 % before; 13 % on
+    the other cells, a hard sender at this rise)."""
+    hc = 12.0
+    grid = exact.displace_grid(noise(N, 5))
+    z = (grid.vertices * hc).astype(np.float32)
+    flips = facets.cell_flips(np.pad(z, ((0, 1), (0, 1)), mode="wrap"))[:-1, :-1]
+    np.testing.assert_array_equal(flips, exact.split_flips(grid, hc, (N, N)))
+    assert 0.05 < flips.mean() < 0.3
+    ref = brute_force_facets(grid.vertices, hc, 1.0, RADIUS, rings=6, sectors=24, step=0.25)
+    rng = np.random.default_rng(2)
+    radiance = rng.uniform(0.0, 1.0, (2, N, N, 1)).astype(np.float32)
+    ref_g = brute_force_facets(grid.vertices, hc, 1.0, RADIUS, radiance=radiance, rings=6, sectors=24, step=0.25)
+
+    def errors():
+        occ = facets.facet_occlusion(grid.vertices, hc, 1.0, RADIUS, 16)
+        gathered = facets.facet_gather(facets._setup(z, RADIUS, "repeat"), radiance, RADIUS, 16, "repeat")
+        return (np.abs(occ - ref)[flips].mean(),
+                np.sqrt(np.mean((gathered - ref_g)[:, flips] ** 2)) / ref_g.mean(), occ)
+
+    occ_err, gather_err, occ = errors()
+    assert occ_err < 0.04 and gather_err < 0.3, (occ_err, gather_err)
+    # A flipped cell's first triangle is the one that holds g01 (fx <= fy), not the UV diagonal's.
+    assert np.abs(occ[..., 0] - ref[..., 0])[flips].mean() < 0.5 * np.abs(occ[..., 0] - ref[..., 1])[flips].mean()
+    # Every cell on the UV diagonal (the former bake) is far further off there.
+    monkeypatch.setattr(facets, "cell_flips", lambda p: np.zeros(p.shape, bool))
+    plain_occ, plain_gather, _ = errors()
+    assert occ_err < 0.4 * plain_occ and gather_err < 0.7 * plain_gather, (plain_occ, plain_gather)
+    # Each centroid lies on its own triangle of the split grid.
+    uv = facets.centroid_uv((N, N), grid, flips)
+    first = exact.blender_split(grid, hc, (N, N)).locate(uv[..., 0], uv[..., 1])[-1]
+    assert np.all(first[0]) and not np.any(first[1])

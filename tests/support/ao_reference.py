@@ -34,13 +34,49 @@ def _bilinear(z, y, x, wrap):
     return top * (1 - fy) + bot * fy
 
 
-def _triangles(z, y, x, wrap):
+def _triangles(z, y, x, wrap, split=False):
     """The relief of the Displace grid: each cell split from (row + 1, col) to
-    (row, col + 1), linear on each triangle (as core/exact.py states it)."""
+    (row, col + 1), linear on each triangle (as core/exact.py states it); with
+    ``split``, cells whose two triangles face more than 90 degrees apart split
+    on the other diagonal, as Blender splits the displaced quads."""
     g00, g10, g01, g11, fy, fx = _cell(z, y, x, wrap)
     low = g00 + fx * (g10 - g00) + fy * (g01 - g00)
     high = g11 + (1 - fx) * (g01 - g11) + (1 - fy) * (g10 - g11)
-    return np.where(fx + fy <= 1.0, low, high)
+    out = np.where(fx + fy <= 1.0, low, high)
+    if split:
+        heights = {(0, 0): g00, (0, 1): g10, (1, 0): g01, (1, 1): g11}
+        flip = folds(g00, g10, g01, g11)
+        first = _plane(heights, CORNERS[True, 0], fy, fx)
+        second = _plane(heights, CORNERS[True, 1], fy, fx)
+        out = np.where(flip, np.where(fx <= fy, first, second), out)
+    return out
+
+
+#: The corners (row, column offsets in the cell) of each triangle: ``CORNERS[flipped, triangle]``.
+CORNERS = {(False, 0): ((0, 0), (0, 1), (1, 0)), (False, 1): ((1, 1), (1, 0), (0, 1)),
+           (True, 0): ((0, 0), (1, 0), (1, 1)), (True, 1): ((0, 0), (0, 1), (1, 1))}
+
+
+def folds(g00, g10, g01, g11):
+    """True where the cell's two triangles on the UV diagonal face more than 90 degrees apart (their
+    face normals' dot product, from cross products of their edges, is negative); heights in cell units."""
+    one = np.ones_like(g00)
+    zero = np.zeros_like(g00)
+    e1 = np.stack([one, zero, g10 - g00], -1)    # (0, 0) -> (0, 1): along x
+    e2 = np.stack([zero, one, g01 - g00], -1)    # (0, 0) -> (1, 0): along y
+    f1 = np.stack([-one, zero, g01 - g11], -1)   # (1, 1) -> (1, 0)
+    f2 = np.stack([zero, -one, g10 - g11], -1)   # (1, 1) -> (0, 1)
+    return np.einsum("...c,...c->...", np.cross(e1, e2), np.cross(f1, f2)) < 0.0
+
+
+def _plane(heights, corners, fy, fx):
+    """The plane through a triangle's three corners (``heights`` per corner) at (fy, fx): barycentric
+    weights by Cramer's rule, extrapolated outside the triangle."""
+    (ay, ax), (by, bx), (cy, cx) = corners
+    det = (by - ay) * (cx - ax) - (bx - ax) * (cy - ay)
+    wb = ((fy - ay) * (cx - ax) - (fx - ax) * (cy - ay)) / det
+    wc = ((by - ay) * (fx - ax) - (bx - ax) * (fy - ay)) / det
+    return (1 - wb - wc) * heights[corners[0]] + wb * heights[corners[1]] + wc * heights[corners[2]]
 
 
 def normal_frames(n):
@@ -123,12 +159,14 @@ def _march(height, height_scale, texel_size, radius, wrap, rings, sectors, step,
 FACET_BARYCENTRIC = ((4, 1, 1), (1, 4, 1), (1, 1, 4), (2.5, 2.5, 1), (2.5, 1, 2.5), (1, 2.5, 2.5))
 
 
-def _triangle_of(values, y, x, wrap):
-    """Per-triangle ``values`` ``(2, rows, cols, C)`` at (y, x): the triangle that holds the point."""
+def _triangle_of(values, y, x, wrap, z):
+    """Per-triangle ``values`` ``(2, rows, cols, C)`` at (y, x): the triangle of the relief ``z``
+    (cell units, split as Blender splits it) that holds the point."""
     n_rows, n_cols = values.shape[1:3]
     y0 = np.floor(y).astype(np.int64)
     x0 = np.floor(x).astype(np.int64)
-    tri = ((y - y0) + (x - x0) > 1.0).astype(np.int64)
+    g00, g10, g01, g11, fy, fx = _cell(z, y, x, wrap)
+    tri = np.where(folds(g00, g10, g01, g11), fx > fy, fy + fx > 1.0).astype(np.int64)
     if wrap == "repeat":
         y0, x0 = y0 % n_rows, x0 % n_cols
     else:
@@ -138,8 +176,9 @@ def _triangle_of(values, y, x, wrap):
 
 def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat", radiance=None, rings=10,
                        sectors=40, step=0.2):
-    """Each cell's upper and lower triangle of the Displace grid (``vertices``: its heights; the upper
-    triangle holds g00, g10, g01; cells indexed by their vertex g00, repeat wrap), by marching
+    """Each cell's first and second triangle of the Displace grid (``vertices``: its heights; cells
+    split as Blender splits the displaced quads, :func:`folds`, :data:`CORNERS`; on the UV diagonal
+    the first holds g00, g10, g01; cells indexed by their vertex g00, repeat wrap), by marching
     cosine-distributed rays about the triangle's face normal from six points on it over the triangle
     relief: ``(rows, cols, 2)`` occlusion (the share of rays that leave within the radius), or with
     ``radiance`` ``(2, rows, cols, C)`` (constant per triangle) ``(2, rows, cols, C)``: the mean
@@ -148,6 +187,8 @@ def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat",
     r_tex = radius / cell_size
     rows, cols = np.mgrid[0:z.shape[0], 0:z.shape[1]].astype(np.float64)
     g00, g10, g01, g11, _, _ = _cell(z, rows, cols, wrap)
+    flip = folds(g00, g10, g01, g11)
+    heights = {(0, 0): g00, (0, 1): g10, (1, 0): g01, (1, 1): g11}
     if radiance is None:
         out = np.zeros(z.shape + (2,))
     else:
@@ -155,23 +196,28 @@ def brute_force_facets(vertices, height_scale, cell_size, radius, wrap="repeat",
         out = np.zeros(radiance.shape)
     count = rings * sectors * len(FACET_BARYCENTRIC)
     for tri in (0, 1):
-        corners = ((0, 0), (0, 1), (1, 0)) if tri == 0 else ((1, 1), (1, 0), (0, 1))
-        qx, qy = (g10 - g00, g01 - g00) if tri == 0 else (g11 - g01, g11 - g10)
-        n, t, b = normal_frames(np.stack([-qx, -qy, np.ones_like(z)], axis=-1))
+        plain, other = CORNERS[False, tri], CORNERS[True, tri]
+        slopes = []
+        for dy, dx in ((0, 1), (1, 0)):
+            slopes.append(np.where(flip, _plane(heights, other, dy, dx) - _plane(heights, other, 0, 0),
+                                   _plane(heights, plain, dy, dx) - _plane(heights, plain, 0, 0)))
+        n, t, b = normal_frames(np.stack([-slopes[0], -slopes[1], np.ones_like(z)], axis=-1))
         for weights in FACET_BARYCENTRIC:
             w = np.asarray(weights, np.float64) / sum(weights)
-            py0 = rows + sum(wk * c[0] for wk, c in zip(w, corners))
-            px0 = cols + sum(wk * c[1] for wk, c in zip(w, corners))
-            z0 = _triangles(z, py0, px0, wrap)
+            py0 = rows + np.where(flip, sum(wk * c[0] for wk, c in zip(w, other)),
+                                  sum(wk * c[0] for wk, c in zip(w, plain)))
+            px0 = cols + np.where(flip, sum(wk * c[1] for wk, c in zip(w, other)),
+                                  sum(wk * c[1] for wk, c in zip(w, plain)))
+            z0 = _triangles(z, py0, px0, wrap, split=True)
             for d in cosine_rays(n, t, b, rings, sectors):
                 hit = np.zeros(z.shape, bool)
                 got = None if radiance is None else np.zeros(radiance.shape[1:])
                 dist = step
                 while dist <= r_tex:
                     py, px = py0 + d[..., 1] * dist, px0 + d[..., 0] * dist
-                    new = ~hit & (_triangles(z, py, px, wrap) > z0 + d[..., 2] * dist + 1e-9)
+                    new = ~hit & (_triangles(z, py, px, wrap, split=True) > z0 + d[..., 2] * dist + 1e-9)
                     if got is not None and np.any(new):
-                        got[new] = _triangle_of(radiance, py[new], px[new], wrap)
+                        got[new] = _triangle_of(radiance, py[new], px[new], wrap, z)
                     hit |= new
                     dist += step
                 if radiance is None:

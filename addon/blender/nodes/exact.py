@@ -47,13 +47,13 @@ from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 4
+REVISION = 5
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 
 CELL_STATE = ("Tau", "Done")
-CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY", "ISD", "SD",
-               "Ztop", "H", "m")
+CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY",
+               "ISD", "NSD", "ISM", "NSM", "A2", "B2", "ZM", "NH", "Ztop", "H", "m")
 
 
 def cells_needed(dx, dy, height_scale):
@@ -84,25 +84,51 @@ def _select(b, f, a, c):
     return march.lerp(b, f, a, c)
 
 
-def _cell_hit(b, o, g, fx0, fy0, lo, hi):
-    """The exact crossing of core.exact._cell_hit in nodes: (hit 0/1, tau)."""
+def _flip(b, diffs, a2, b2):
+    """1 where the cell folds and Blender splits it on the other diagonal (core.exact.Grid.flips)."""
+    px0, px1, qy0, qy1 = diffs
+    dot = b.madd(b.mul(qy0, qy1), b2, b.madd(b.mul(px0, px1), a2, 1.0))
+    return b.math("LESS_THAN", dot, 0.0)
+
+
+def _cell_planes(b, g, a2, b2):
+    """``(flip, first, second)``: the cell's split and its triangles as ``(alpha, P, Q)`` with
+    ``g = alpha + fx P + fy Q`` (core.exact.cell_planes)."""
     g00, g10, g01, g11 = g
-    H, m, dx, dy = o["H"], o["m"], o["DX"], o["DY"]
-    a_u, b_u = b.mul(b.sub(g10, g00), H), b.mul(b.sub(g01, g00), H)
-    c_u = b.sub(b.sub(b.sub(o["Ztop"], b.mul(b.sub(g00, m), H)), b.mul(fx0, a_u)), b.mul(fy0, b_u))
-    k_u = b.add(b.add(1.0, b.mul(dx, a_u)), b.mul(dy, b_u))
-    a_l, b_l = b.mul(b.sub(g01, g11), H), b.mul(b.sub(g10, g11), H)
-    c_l = b.sub(b.sub(b.sub(o["Ztop"], b.mul(b.sub(g11, m), H)), b.mul(b.sub(1.0, fx0), a_l)),
-                b.mul(b.sub(1.0, fy0), b_l))
-    k_l = b.sub(b.sub(1.0, b.mul(dx, a_l)), b.mul(dy, b_l))
-    f0 = b.add(fx0, fy0)
-    # ISD = 1 / (dx + dy), 0 where that is 0: the diagonal then lies at lo (clamped).
-    t_mid = b.math("MINIMUM", b.math("MAXIMUM", b.mul(b.sub(1.0, f0), o["ISD"]), lo), hi)
+    diffs = px0, px1, qy0, qy1 = b.sub(g10, g00), b.sub(g11, g01), b.sub(g01, g00), b.sub(g11, g10)
+    flip = _flip(b, diffs, a2, b2)
+    first = (g00, _select(b, flip, px0, px1), qy0)
+    second = (_select(b, flip, b.sub(b.add(g01, g10), g11), g00), _select(b, flip, px1, px0), qy1)
+    return flip, first, second
+
+
+def _on_first(b, fx, fy, flip):
+    """1 on the cell's first triangle (core.exact.on_first), with the node groups' 1e-7 tolerance."""
+    return _select(b, flip, b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7),
+                   b.math("LESS_THAN", b.sub(fx, fy), 1e-7))
+
+
+def _cell_hit(b, o, g, fx0, fy0, lo, hi):
+    """The exact crossing of core.exact._cell_hit in nodes: (hit 0/1, tau). The cell's diagonal is
+    ``fx + fy = 1``, or ``fx = fy`` where it folds (A2, B2: the fold of core.exact.blender_split)."""
+    flip, *planes = _cell_planes(b, g, o["A2"], o["B2"])
+    dx, dy = o["DX"], o["DY"]
+    lines = []
+    for alpha, p, q in planes:
+        # c = z_top + m H - (alpha + fx0 P + fy0 Q) H, k = 1 + (dx P + dy Q) H.
+        c = b.madd(b.add(alpha, b.madd(fx0, p, b.mul(fy0, q))), o["NH"], o["ZM"])
+        k = b.madd(b.madd(dy, q, b.mul(dx, p)), o["H"], 1.0)
+        lines.append((c, k))
+    # The diagonal at tau: num - tau * (dx + sigma dy) = 0, num = kappa - fx0 - sigma fy0; ISD / ISM
+    # the inverse of dx + dy / dx - dy, 0 where that is 0: the diagonal then lies at lo (clamped).
+    num = _select(b, flip, b.sub(1.0, b.add(fx0, fy0)), b.sub(fy0, fx0))
+    nslope = _select(b, flip, o["NSD"], o["NSM"])
+    t_mid = b.math("MINIMUM", b.math("MAXIMUM", b.mul(num, _select(b, flip, o["ISD"], o["ISM"])), lo), hi)
 
     def piece(p, q):
         mid = b.mul(b.add(p, q), 0.5)
-        upper = b.math("LESS_THAN", b.madd(mid, o["SD"], f0), 1.0 + 1e-7)
-        return _select(b, upper, c_l, c_u), _select(b, upper, k_l, k_u)
+        first = b.math("GREATER_THAN", b.madd(mid, nslope, num), -1e-7)
+        return _select(b, first, lines[1][0], lines[0][0]), _select(b, first, lines[1][1], lines[0][1])
 
     def root(c, k, p, q):
         # Blender's Divide gives 0 for k = 0: clamped to p, as the reference's lo.
@@ -166,7 +192,8 @@ def ensure_exact_group(spec, cells_image, layout):
     (:func:`addon.io.distance_maps.ensure_exact_cells`; its wrap is the group's).
 
     Inputs UV, Height Scale, Midlevel, Steps (most cells a ray visits; keep
-    unlinked for Cycles), UV Size; outputs UV, Depth, Normal, Mask, Shadow (1).
+    unlinked for Cycles), UV Size; outputs UV, Depth, Normal, Mask, Shadow (1), Facet (1 on the
+    hit cell's first triangle, for the per-triangle reads, :func:`ensure_facet_read_group`).
     Raises ValueError for options it cannot build.
     """
     loop = march.resolve_loop(spec.march.loop)
@@ -181,24 +208,41 @@ def ensure_exact_group(spec, cells_image, layout):
     return g
 
 
-def facet_normal(b, cells_image, layout, consts, tau, ray, H):
-    """World-space face normal of the triangle hit at descent ``tau``: (S + H g_s N) x (T + H g_t N)
-    turned toward N, g_s = cx gx, g_t = -cy gy (core.exact.facet_slopes); the Displace plane's flat
-    shading. One cell read at the hit, pushed CELL_NUDGE_F32 back along the ray into the cell it was found in."""
-    (cx, cy) = layout["per_uv"]
+def hit_triangle(b, cells_image, layout, consts, tau):
+    """``(first, gx, gy)`` of the triangle hit at descent ``tau``: 1 on its cell's first triangle
+    (core.exact.on_first; the facet images' red) and its slopes in grid units. One cell read at the
+    hit, pushed CELL_NUDGE_F32 back along the ray into the cell it was found in."""
     o = consts
     x = b.sub(b.madd(tau, o["DX"], o["XL"]), o["SX"])
     y = b.sub(b.madd(tau, o["DY"], o["YL"]), o["SY"])
     i, j = b.math("FLOOR", x), b.math("FLOOR", y)
-    g00, g10, g01, g11 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
-    upper = b.math("LESS_THAN", b.add(b.sub(x, i), b.sub(y, j)), 1.0 + 1e-7)
-    gx = _select(b, upper, b.sub(g11, g01), b.sub(g10, g00))
-    gy = _select(b, upper, b.sub(g11, g10), b.sub(g01, g00))
+    g = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
+    flip, (_, p1, q1), (_, p2, q2) = _cell_planes(b, g, o["A2"], o["B2"])
+    first = _on_first(b, b.sub(x, i), b.sub(y, j), flip)
+    return first, _select(b, first, p2, p1), _select(b, first, q2, q1)
+
+
+def facet_normal(b, layout, slopes, ray, H):
+    """World-space face normal of the hit triangle of grid slopes ``(gx, gy)``:
+    (S + H g_s N) x (T + H g_t N) turned toward N, g_s = cx gx, g_t = -cy gy
+    (core.exact.facet_slopes); the Displace plane's flat shading."""
+    (cx, cy) = layout["per_uv"]
+    gx, gy = slopes
     du = b.vadd(ray.S, b.vscale(ray.N, b.mul(H, b.mul(gx, cx))))
     dv = b.vadd(ray.T, b.vscale(ray.N, b.mul(H, b.mul(gy, -cy))))
     n = b.cross(du, dv)
     n = b.normalize(b.vscale(n, b.math("SIGN", b.dot(n, ray.N))))
     return common.object_to_world_normal(b, n, ray.cols)
+
+
+def _fold(b, layout, fold):
+    """``(a2, b2)`` of the grid for a march.fold_vector socket (0, 0 for None: the UV diagonal)."""
+    if fold is None:
+        return 0.0, 0.0
+    (cx, cy) = layout["per_uv"]
+    fs, ft, _ = b.separate(fold)
+    a, c = b.mul(fs, cx), b.mul(ft, cy)
+    return b.mul(a, a), b.mul(c, c)
 
 
 def _safe_inverse(b, d):
@@ -208,7 +252,8 @@ def _safe_inverse(b, d):
 
 
 def ray_consts(b, ray, r, H, m, layout):
-    """The cell steps' constants for the eye ray (CELL_CONSTS) and z_top."""
+    """The cell steps' constants for the eye ray (CELL_CONSTS) and z_top; the cells split as
+    Blender splits the displaced quads (A2, B2 from the frame's lengths, march.fold_vector)."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     z_top, _ = march.z_range(b, H, m)
     top = b.separate(march.uv_at(b, ray.t0, r, z_top))
@@ -218,13 +263,16 @@ def ray_consts(b, ray, r, H, m, layout):
     bx0, by0 = b.math("FLOOR", x_top), b.math("FLOOR", y_top)
     ix, big_x = _safe_inverse(b, dx)
     iy, big_y = _safe_inverse(b, dy)
-    sd = b.add(dx, dy)
+    sd, sm = b.add(dx, dy), b.sub(dx, dy)
     isd, _ = _safe_inverse(b, sd)
+    ism, _ = _safe_inverse(b, sm)
+    a2, b2 = _fold(b, layout, march.fold_vector(b, ray, H))
     consts = {"XL": b.sub(x_top, bx0), "YL": b.sub(y_top, by0), "OX": bx0, "OY": by0, "DX": dx, "DY": dy,
               "IX": ix, "IY": iy, "BX": big_x, "BY": big_y,
               "PX": b.math("GREATER_THAN", dx, 0.0), "PY": b.math("GREATER_THAN", dy, 0.0),
               "SX": b.mul(b.math("SIGN", dx), CELL_NUDGE_F32), "SY": b.mul(b.math("SIGN", dy), CELL_NUDGE_F32),
-              "ISD": isd, "SD": sd, "Ztop": z_top, "H": H, "m": m}
+              "ISD": isd, "NSD": b.mul(sd, -1.0), "ISM": ism, "NSM": b.mul(sm, -1.0), "A2": a2, "B2": b2,
+              "ZM": b.madd(m, H, z_top), "NH": b.mul(H, -1.0), "Ztop": z_top, "H": H, "m": m}
     return consts, z_top
 
 
@@ -236,83 +284,94 @@ def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unro
 
 
 def _cell_at(b, layout, uv):
-    """``(i, j, fx, fy, upper)``: the cell holding ``uv`` (grid indices), the offsets in it and 1 on
-    its upper triangle (``fx + fy <= 1``, core/exact.py)."""
+    """``(i, j, fx, fy)``: the cell holding ``uv`` (grid indices) and the offsets in it."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     s, t, _ = b.separate(uv)
     x = b.sub(b.mul(s, cx), ox)
     y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
     i, j = b.math("FLOOR", x), b.math("FLOOR", y)
-    fx, fy = b.sub(x, i), b.sub(y, j)
-    return i, j, fx, fy, b.math("LESS_THAN", b.add(fx, fy), 1.0 + 1e-7)
+    return i, j, b.sub(x, i), b.sub(y, j)
 
 
-def grid_height(b, cells_image, layout, uv):
-    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read."""
-    i, j, fx, fy, upper = _cell_at(b, layout, uv)
-    g00, g10, g01, g11 = _read_cell(b, cells_image, layout, i, j)
-    gu = b.add(b.add(g00, b.mul(fx, b.sub(g10, g00))), b.mul(fy, b.sub(g01, g00)))
-    gl = b.add(b.add(g11, b.mul(b.sub(1.0, fx), b.sub(g01, g11))), b.mul(b.sub(1.0, fy), b.sub(g10, g11)))
-    return _select(b, upper, gl, gu)
+def grid_height(b, cells_image, layout, uv, fold=(0.0, 0.0)):
+    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read; ``fold`` the
+    grid's ``(a2, b2)`` (:func:`_fold`; zeros: every cell on the UV diagonal)."""
+    i, j, fx, fy = _cell_at(b, layout, uv)
+    g = _read_cell(b, cells_image, layout, i, j)
+    flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g, *fold)
+    first = _on_first(b, fx, fy, flip)
+    g1 = b.madd(fy, q1, b.madd(fx, p1, a1))
+    g2 = b.madd(fy, q2, b.madd(fx, p2, a2))
+    return _select(b, first, g2, g1)
 
 
-def grid_z(b, cells_image, layout, uv, H, m):
+def grid_z(b, cells_image, layout, uv, H, m, fold=(0.0, 0.0)):
     """(g(uv) - m) H on the triangulated grid."""
-    return b.mul(b.sub(grid_height(b, cells_image, layout, uv), m), H)
+    return b.mul(b.sub(grid_height(b, cells_image, layout, uv, fold), m), H)
 
 
-def facet_read(b, image, layout, uv):
-    """The value of the triangle holding ``uv`` from a per-cell image in the cells' gather layout
-    (core/facets.py: red the upper triangle's, green the lower's): one Closest read."""
-    i, j, _, _, upper = _cell_at(b, layout, uv)
-    upper_value, lower_value, _, _ = _read_cell(b, image, layout, i, j)
-    return _select(b, upper, lower_value, upper_value)
+def facet_read(b, image, layout, uv, first):
+    """The value of the hit triangle (``first``: 1 on its cell's first triangle, :func:`hit_triangle`)
+    from a per-cell image in the cells' gather layout (core/facets.py: red the first triangle's,
+    green the second's): one Closest read of the cell holding ``uv``."""
+    i, j, _, _ = _cell_at(b, layout, uv)
+    first_value, second_value, _, _ = _read_cell(b, image, layout, i, j)
+    return _select(b, first, second_value, first_value)
 
 
-def facet_color_read(b, upper_image, lower_image, layout, uv):
-    """The colour of the triangle holding ``uv``: the upper triangles' image or the lower's, each per
-    cell in the cells' gather layout (one Closest read of each)."""
-    i, j, _, _, upper = _cell_at(b, layout, uv)
-    colours = [b.combine(*_read_cell(b, img, layout, i, j)[:3]) for img in (upper_image, lower_image)]
-    return b.mix_vector(upper, colours[1], colours[0])
+def facet_color_read(b, first_image, second_image, layout, uv, first):
+    """The colour of the hit triangle: the first triangles' image or the second's, each per cell in
+    the cells' gather layout (one Closest read of each)."""
+    i, j, _, _ = _cell_at(b, layout, uv)
+    colours = [b.combine(*_read_cell(b, img, layout, i, j)[:3]) for img in (first_image, second_image)]
+    return b.mix_vector(first, colours[1], colours[0])
 
 
 def ensure_facet_read_group(images, layout):
-    """Group (input UV, output Value, or Color for two images): the value per hit triangle of one
-    image (:func:`facet_read`; EXACT's occlusion, blender/lighting.facet_occlusion_image) or the
-    colour of two (:func:`facet_color_read`; its bounced light)."""
+    """Group (inputs UV and Facet, the EXACT group's outputs; output Value, or Color for two images):
+    the value per hit triangle of one image (:func:`facet_read`; EXACT's occlusion,
+    blender/lighting.facet_occlusion_image) or the colour of two (:func:`facet_color_read`; its
+    bounced light)."""
     images = tuple(images)
     name = common.fit_name(f"BumpKit EXACT Facet Read v{VERSION} {{{', '.join(img.name for img in images)}}}")
 
     def build(g):
         common.add_socket(g, "UV", "INPUT", "VECTOR")
+        common.add_socket(g, "Facet", "INPUT", "FLOAT", 1.0)
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
+        uv, first = gi.outputs["UV"], gi.outputs["Facet"]
         if len(images) == 1:
             common.add_socket(g, "Value", "OUTPUT", "FLOAT")
-            b.link(facet_read(b, images[0], layout, gi.outputs["UV"]), go.inputs["Value"])
+            b.link(facet_read(b, images[0], layout, uv, first), go.inputs["Value"])
         else:
             common.add_socket(g, "Color", "OUTPUT", "COLOR")
-            b.link(facet_color_read(b, images[0], images[1], layout, gi.outputs["UV"]), go.inputs["Color"])
+            b.link(facet_color_read(b, images[0], images[1], layout, uv, first), go.inputs["Color"])
 
     return common.get_or_create(name, REVISION, build)
 
 
 def ensure_grid_height_group(cells_image, layout):
-    """Height sampler group on the triangles (input UV, output Height, as march.ensure_height_group):
-    the surface EXACT's hits lie on, for the marches toward the sun and the glossy lobe that start
-    there (a bilinear read differs from the triangles by up to a quarter of a texel's rise, and a
-    start under the bilinear surface shadows the point itself: thin walls lost their lit sides)."""
+    """Height sampler group on the triangles (inputs UV and Fold, march.fold_vector; output Height,
+    as march.ensure_height_group): the surface EXACT's hits lie on, cells split as Blender splits
+    them, for the marches toward the sun and the glossy lobe that start there (a bilinear read
+    differs from the triangles by up to a quarter of a texel's rise, and a start under the surface
+    shadows the point itself: thin walls lost their lit sides). Marked ``bumpkit_fold`` for
+    march.surface_z's callers."""
     name = common.fit_name(f"BumpKit EXACT Grid Height v{VERSION} {{{cells_image.name}}}")
 
     def build(g):
         common.add_socket(g, "UV", "INPUT", "VECTOR")
+        common.add_socket(g, "Fold", "INPUT", "VECTOR", (0.0, 0.0, 0.0))
         common.add_socket(g, "Height", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
-        b.link(grid_height(b, cells_image, layout, gi.outputs["UV"]), go.inputs["Height"])
+        fold = _fold(b, layout, gi.outputs["Fold"])
+        b.link(grid_height(b, cells_image, layout, gi.outputs["UV"], fold), go.inputs["Height"])
 
-    return common.get_or_create(name, REVISION, build)
+    g = common.get_or_create(name, REVISION, build)
+    g["bumpkit_fold"] = True
+    return g
 
 
 def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loop, unrolled):
@@ -322,8 +381,9 @@ def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loo
     consts, z_top = ray_consts(b, ray, r, H, m, layout)
     z0 = b.math("MINIMUM", b.add(z_stop, back), z_top)
     for wider in (b.mul(back, 4.0), None):
-        inside = march.not_(b, b.math("GREATER_THAN", z0, grid_z(b, cells_image, layout,
-                                                                 march.uv_at(b, ray.t0, r, z0), H, m)))
+        uv0 = march.uv_at(b, ray.t0, r, z0)
+        inside = march.not_(b, b.math("GREATER_THAN", z0, grid_z(b, cells_image, layout, uv0, H, m,
+                                                                 (consts["A2"], consts["B2"]))))
         wide = z_top if wider is None else b.math("MINIMUM", b.add(z_stop, wider), z_top)
         z0 = _select(b, inside, z0, wide)
     state = traverse(b, cells_image, layout, consts, b.sub(z_top, z0), count_socket, loop, unrolled)
@@ -343,8 +403,9 @@ def _build(g, spec, cells_image, layout, loop):
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
     sampling = spec.march.sampling == "EXACT"
+    first, *slopes = hit_triangle(b, cells_image, layout, consts, state["Tau"])
     if spec.normal.source == "HEIGHT":
-        normal = facet_normal(b, cells_image, layout, consts, state["Tau"], ray, H)
+        normal = facet_normal(b, layout, slopes, ray, H)
     else:
         hgroup = march.ensure_height_group(spec.height_image, spec.wrap, sampling)
         normal = march.shading_normal(b, ray, hgroup, uv_hit, H, spec.height_image, spec.normal, spec.wrap)
@@ -356,4 +417,6 @@ def _build(g, spec, cells_image, layout, loop):
         lit = shadow.shadow_march(b, gi, ray, relief, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
                                   sampling)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
+    common.add_socket(g, "Facet", "OUTPUT", "FLOAT")
+    b.link(first, go.inputs["Facet"])
     shadow.add_reflection(g, b, gi, go, ray, relief, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal)

@@ -54,7 +54,7 @@ from .common import TreeBuilder, add_socket
 
 VERSION = 1
 #: Revision of the step groups built here (shadow steps).
-REVISION = 3
+REVISION = 4
 
 #: Outputs of every marching group, in order.
 OUTPUTS = (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT"))
@@ -144,11 +144,24 @@ def ensure_height_group(image, wrap="REPEAT", exact=False, channel=None):
                                           channel=channel or "LUMINANCE")
 
 
-def surface_z(b, hgroup, uv, H, m):
-    """(h(uv) - m) * H."""
+def surface_z(b, hgroup, uv, H, m, fold=None):
+    """(h(uv) - m) * H; ``fold`` (:func:`fold_vector`) into a height group that takes one."""
     n = group_node(b, hgroup)
     b.link(uv, n.inputs["UV"])
+    if fold is not None:
+        b.link(fold, n.inputs["Fold"])
     return b.mul(b.sub(n.outputs["Height"], m), H)
+
+
+def folds(hgroup):
+    """True for a height group on triangles that takes a Fold input (EXACT's grid height)."""
+    return hgroup is not None and bool(hgroup.get("bumpkit_fold"))
+
+
+def fold_vector(b, ray, H):
+    """``(H / |S|, H / |T|, 0)``: the rise per unit height per UV unit along s and t, from which a
+    triangle grid's split follows (core.exact.blender_split: ``a = H cx / S``)."""
+    return b.combine(b.div(H, b.vmath("LENGTH", ray.S)), b.div(H, b.vmath("LENGTH", ray.T)), 0.0)
 
 
 # ---------------------------------------------------------------------------

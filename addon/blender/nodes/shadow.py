@@ -12,8 +12,8 @@ from ...core.constants import MIN_VZ, SHADOW_BIAS
 from ...core.sunlight import MIN_RADIUS, MIN_TAN
 from . import common, march
 from .common import TreeBuilder
-from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, image_tag, io_nodes, lerp,
-                    not_, run_loop, step_sockets, surface_z, to_texture, transform)
+from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, fold_vector, folds, image_tag,
+                    io_nodes, lerp, not_, run_loop, step_sockets, surface_z, to_texture, transform)
 
 
 SHADOW_STATE = ("I", "Occ")
@@ -35,10 +35,12 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, chan
     tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "") + channel_tag(channel)
     kind = "Soft" if soft else "Hard"
     name = f"BumpKit {kind} Shadow Step v{VERSION}{tag} {image_tag(image)}{read}"
+    fold = ("Fold",) if folds(hgroup) else ()
 
     def build(g):
-        step_sockets(g, SHADOW_STATE + MARCH_STATE, ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness"),
-                     vectors=("UV", "UV0", "L", "DUV"))
+        step_sockets(g, SHADOW_STATE + MARCH_STATE,
+                     ("UV0", "L", "DUV", "Z0", "Step", "N", "H", "m", "Softness") + fold,
+                     vectors=("UV", "UV0", "L", "DUV", "Fold"))
         b = TreeBuilder(g)
         gi, go = io_nodes(b)
         o = gi.outputs
@@ -50,7 +52,7 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, chan
         go_on = b.math("LESS_THAN", o["Occ"], 1.0)
         z = b.add(o["Z"], b.mul(o["Step"], go_on))
         uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
-        zs = surface_z(b, hgroup, uv, o["H"], o["m"])
+        zs = surface_z(b, hgroup, uv, o["H"], o["m"], o["Fold"] if fold else None)
         # H = 0 would divide by zero; raymarch uses 1 then (e is 0 anyway).
         scale = b.add(o["H"], b.math("COMPARE", o["H"], 0.0, 0.0))
         e = b.div(b.sub(zs, z), scale)
@@ -79,7 +81,8 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     l_obj = b.normalize(transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
     ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
     if shadow.mode == "DISC":
-        return disc_shadow_march(b, gi, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact)
+        return disc_shadow_march(b, gi, ray, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop,
+                                 exact)
     lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
     lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
     sn = o["Shadow Steps"]
@@ -88,12 +91,15 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     # Start ON the surface at the hit UV: a start below it (parallax's z_hit
     # belongs to the unshifted UV; a sphere trace stops up to half a slice off)
     # shadows the point itself, one above it misses the walls next to it.
-    z_light = surface_z(b, hgroup, uv_hit, H, m)
+    fold = fold_vector(b, ray, H) if folds(hgroup) else None
+    z_light = surface_z(b, hgroup, uv_hit, H, m, fold)
     sstep = b.div(b.sub(z_top, z_light), sn)
     sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel,
                                       hgroup=hgroup)
     sconsts = {"UV0": uv_hit, "L": lr, "Z0": z_light, "Step": sstep, "N": sn, "H": H, "m": m,
                "Softness": o["Shadow Softness"]}
+    if fold is not None:
+        sconsts["Fold"] = fold
     ss = run_loop(b, sgroup, SHADOW_STATE, {"I": 0.0, "Occ": 0.0}, sconsts, o["Shadow Steps"], loop, shadow.steps)
     facing = b.math("GREATER_THAN", lz, 0.0)
     return b.mul(facing, not_(b, b.math("MINIMUM", b.math("MAXIMUM", ss["Occ"], 0.0), 1.0)))
@@ -124,10 +130,11 @@ def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False, hgroup=None
     hgroup, read = _step_height_group(image, wrap, exact, None, hgroup)
     tag = ("" if wrap == "REPEAT" else " clamp") + (" exact" if exact else "")
     name = f"BumpKit Disc Shadow Step v{VERSION}{tag} {image_tag(image)}{read}"
+    fold = ("Fold",) if folds(hgroup) else ()
 
     def build(g):
-        step_sockets(g, DISC_STATE + ("UV",), ("UV0", "DUV", "Z0", "D", "N", "H", "m", "TanTop"),
-                     vectors=("UV", "UV0", "DUV"))
+        step_sockets(g, DISC_STATE + ("UV",), ("UV0", "DUV", "Z0", "D", "N", "H", "m", "TanTop") + fold,
+                     vectors=("UV", "UV0", "DUV", "Fold"))
         b = TreeBuilder(g)
         gi, go = io_nodes(b)
         o = gi.outputs
@@ -135,7 +142,7 @@ def ensure_disc_shadow_step_group(image, wrap="REPEAT", exact=False, hgroup=None
         active = b.math("LESS_THAN", j, b.add(o["N"], 0.5))
         go_on = b.mul(b.math("LESS_THAN", o["Best"], o["TanTop"]), active)
         uv = b.vadd(o["UV"], b.vscale(o["DUV"], go_on))
-        rise = b.sub(surface_z(b, hgroup, uv, o["H"], o["m"]), o["Z0"])
+        rise = b.sub(surface_z(b, hgroup, uv, o["H"], o["m"], o["Fold"] if fold else None), o["Z0"])
         tan = b.div(rise, b.math("MAXIMUM", b.mul(j, o["D"]), 1e-12))
         best = lerp(b, go_on, o["Best"], b.math("MAXIMUM", o["Best"], tan))
         b.link(j, go.inputs["I"])
@@ -152,7 +159,8 @@ def disc_fraction(b, x, r):
     return b.madd(seg, 1.0 / math.pi, 0.5)
 
 
-def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, angle=None):
+def disc_shadow_march(b, gi, ray, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
+                      angle=None):
     """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
     against the disc of the Sun Angle input, or of ``angle`` (core/sunlight.sun_shadow, same samples)."""
     o = gi.outputs
@@ -165,13 +173,16 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     sn = o["Shadow Steps"]
     if loop == "UNROLLED":
         sn = b.math("MINIMUM", sn, float(shadow.steps))
-    z0 = surface_z(b, hgroup, uv_hit, H, m)
+    fold = fold_vector(b, ray, H) if folds(hgroup) else None
+    z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
     dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
     tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
     per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
     duv = b.vscale(b.combine(ls, lt, 0.0), b.mul(per_unit, dist))
     group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
     consts = {"UV0": uv_hit, "DUV": duv, "Z0": z0, "D": dist, "N": sn, "H": H, "m": m, "TanTop": tan_top}
+    if fold is not None:
+        consts["Fold"] = fold
     st = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"], loop,
                   shadow.steps)
     alpha = b.math("ARCTANGENT", st["Best"])
@@ -195,7 +206,7 @@ def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap,
     refl = b.vsub(b.vscale(n, b.mul(b.dot(n, eye), 2.0)), eye)
     r_obj = b.normalize(transform(b, refl, "VECTOR", "WORLD", "OBJECT"))
     r_ts = to_texture(b, r_obj, ray.S, ray.T, ray.N)
-    return disc_shadow_march(b, gi, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
+    return disc_shadow_march(b, gi, ray, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
                              angle=LOBE_ANGLE)
 
 
