@@ -17,7 +17,7 @@ from mathutils import Vector
 from mathutils.bvhtree import BVHTree
 
 import parallax_harness as ph
-from relief_maps import scanned, terraces, walls
+from relief_maps import noise, scanned, terraces, walls
 from addon.compare import scene as compare_scene
 from addon.blender import materials
 from addon.core import exact as ex
@@ -89,9 +89,11 @@ def cast(gt, uv0, E, uv_scale):
 
 @pytest.mark.parametrize("uv_scale", [1.0, 2.0])
 @pytest.mark.parametrize("maker,size,midlevel", [(scanned, 32, M), (terraces, 32, M), (walls, 24, M),
-                                                 (scanned, 32, 0.5)])
+                                                 (scanned, 32, 0.5), (noise, 128, M)])
 def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale, midlevel):
-    """m = 0.5: half the relief stands above the polygon, rays enter it from above."""
+    """m = 0.5: half the relief stands above the polygon, rays enter it from above. White noise:
+    Blender splits the quads that fold on the other diagonal (core/exact.Grid.flips), and the
+    marcher given the plane's size splits them the same way."""
     h = maker(size, 7)
     gt, levels = displace_plane(h, tmp_path, uv_scale, midlevel)
     cells = 2 ** levels / uv_scale
@@ -107,16 +109,26 @@ def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size
         uv0 = rng.uniform(0.25, 0.75, (n, 2)) * uv_scale
         S, T = [2.0 / uv_scale, 0, 0], [0, 2.0 / uv_scale, 0]
         v = rm.view_to_texture(E, S, T, [0, 0, 1])
-        uv, depth, _ = ex.exact(h, H, midlevel, uv0, v, grid=grid)
+        uv, depth, _ = ex.exact(h, H, midlevel, uv0, v, grid=grid, uv_size=(S[0], T[1]))
         mine = np.c_[uv / uv_scale * 2.0 - 1.0, -depth]
         theirs = cast(gt, uv0, E, uv_scale)
         inside = np.all((uv > 0.01 * uv_scale) & (uv < 0.99 * uv_scale), axis=1)
         assert np.all(np.isfinite(theirs[inside]))
         err = np.linalg.norm(mine - theirs, axis=1)[inside] / texel_obj
-        bad = np.mean(err > 1e-4)
+        # White noise rises up to 5 cells per cell here: float32 vertices put 1e-6 object units on a
+        # hit, a few 1e-4 cells along such slopes (measured; a wrong triangle is further off).
+        tol = 1e-3 if maker is noise else 1e-4
+        bad = np.mean(err > tol)
+        if maker is noise:
+            # Every quad on the UV diagonal is another surface on white noise: many hits differ.
+            plain_uv, plain_depth, _ = ex.exact(h, H, midlevel, uv0, v, grid=grid)
+            plain = np.linalg.norm(np.c_[plain_uv / uv_scale * 2.0 - 1.0, -plain_depth] - theirs, axis=1)
+            plain_bad = np.mean(plain[inside] / texel_obj > tol)
+            print("UV diagonal alone: over tol %.4f" % plain_bad)
+            assert plain_bad > max(0.01, 4 * bad), (plain_bad, bad)
         report.append((angle, float(np.median(err)), float(np.max(err)), bad))
-        print(maker.__name__, uv_scale, angle, "median %.2e max %.2e over1e-4 %.4f n=%d" % (report[-1][1], report[-1][2], bad, inside.sum()))
+        print(maker.__name__, uv_scale, angle, "median %.2e max %.2e over tol %.4f n=%d" % (report[-1][1], report[-1][2], bad, inside.sum()))
         # float32 vertices and BVH: 1e-5 of a cell; rays through an edge or a vertex may pick the
         # neighbour's triangle (same point) or graze past a silhouette edge.
-        assert np.median(err) < 5e-6, report
+        assert np.median(err) < (2e-5 if maker is noise else 5e-6), report
         assert bad <= 0.005, report

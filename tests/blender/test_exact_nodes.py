@@ -13,7 +13,7 @@ import pytest
 
 import bpy
 import parallax_harness as ph
-from relief_maps import scanned, terraces, walls
+from relief_maps import noise, scanned, terraces, walls
 import specs
 from specs import spec
 from addon.blender import materials
@@ -27,13 +27,16 @@ SIZE = 32
 RES = (48, 40)
 
 
-def reference(scene, height, wrap, steps, midlevel=M):
+def reference(scene, height, wrap, steps, midlevel=M, split=True):
     uv0, view_ts, hit, _ = scene.rays()
     h, w = hit.shape
     uv = np.full((h, w, 2), np.nan)
     depth = np.full((h, w), np.nan)
     idx = hit.ravel()
+    # The plane's cells split as Blender splits them (the group's fold from the frame's lengths).
     grid = ex.displace_grid(height, None, wrap)
+    if split:
+        grid = ex.blender_split(grid, H, (scene.S[0], scene.T[1]))
     u0, v = uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx]
     tau, _ = ex.intersect(grid, H, midlevel, u0, v, levels=0, max_cells=steps)
     z = (1.0 - midlevel) * H - tau
@@ -80,6 +83,27 @@ def test_cycles_group_matches_the_reference(clean_blender, tmp_path, elev, maker
     depth = ph.render_emission(scene, mat2, node2.outputs["Depth"], "CYCLES", tmp_path / "d.exr")
     d_err = np.abs(depth[..., 0] - ref.depth)[ref.valid]
     assert np.median(d_err) < H * 1e-3
+
+
+def test_cycles_group_splits_folded_quads_as_blender(clean_blender, tmp_path):
+    """White noise tiled 4 times: 7.7 % of the cells fold (core/exact.Grid.flips) and the group,
+    taking the fold from its frame's lengths, splits them on the other diagonal as the reference."""
+    height = noise(SIZE, 4)
+    scene = ph.build_plane_scene(35.0, resolution=RES, uv_repeat=(4, 4))
+    assert ex.split_flips(ex.displace_grid(height), H, (scene.S[0], scene.T[1])).mean() > 0.05
+    mat, node, _ = group_material(scene, height, tmp_path, steps=192)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "uv.exr")
+    ref = reference(scene, height, "repeat", 192)
+    err = errors(out, ref)
+    plain = reference(scene, height, "repeat", 192, split=False)
+    plain.valid = ref.valid.copy()
+    off = np.linalg.norm(out[..., :2] - plain.uv, axis=-1)[plain.valid] * SIZE
+    print("split: median %.2e, over 0.05 %.4f; UV diagonal: over 0.05 %.4f"
+          % (np.median(err), np.mean(err > 0.05), np.mean(off > 0.05)))
+    assert err.size > 300
+    assert np.median(err) < 8e-3, np.median(err)
+    assert np.mean(err > 0.05) < 0.02, np.mean(err > 0.05)
+    assert np.mean(off > 0.05) > 2 * np.mean(err > 0.05) + 0.01
 
 
 def test_eevee_group_matches_the_reference(clean_blender, tmp_path, no_aniso):

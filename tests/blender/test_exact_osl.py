@@ -10,7 +10,7 @@ from addon.blender import osl
 from addon.spec import March, MaterialSpec, NormalSource
 from addon.core import exact as ex
 from addon.core.errors import BumpKitError
-from relief_maps import scanned, terraces, walls
+from relief_maps import noise, scanned, terraces, walls
 
 RES = (48, 40)
 
@@ -34,13 +34,16 @@ def render(scene, tmp_path, path, layout, H, m, name, socket="UV"):
 @pytest.mark.parametrize("maker,kind,wrap,tiling,m", [(scanned, "DISPLACE", "repeat", 1, 1.0),
                                                      (terraces, "TEXELS", "repeat", 1, 1.0),
                                                      (walls, "DISPLACE", "clamp", 1, 1.0),
-                                                     (scanned, "DISPLACE", "repeat", 3, 0.5)])
+                                                     (scanned, "DISPLACE", "repeat", 3, 0.5),
+                                                     (noise, "DISPLACE", "repeat", 4, 1.0)])
 def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, kind, wrap, tiling, m):
     height = maker(32, 2)
     H = 0.12
     scene = ph.build_plane_scene(elev, resolution=RES, uv_repeat=(tiling, tiling))
     path, layout = osl.pyramid_file(height, kind, wrap=wrap, folder=str(tmp_path))
-    grid = ex.make_grid(kind, height, None, wrap)
+    # The cells split as Blender splits them, the fold from the frame's lengths (the shader's own).
+    plain = ex.make_grid(kind, height, None, wrap)
+    grid = ex.blender_split(plain, H, (scene.S[0], scene.T[1]))
     ref = reference(scene, height, H, m, grid)
     out = render(scene, tmp_path, path, layout, H, m, f"exact_{kind}")
     stats = ph.compare_uv(out, ref)
@@ -55,6 +58,10 @@ def test_osl_exact_matches_the_reference(clean_blender, tmp_path, elev, maker, k
     assert np.median(err) < 2e-3 * tiling, np.median(err)
     # Pixels whose jittered sample crosses a silhouette edge hit another face: at most 2 %.
     assert np.mean(err > 0.05) < 0.02, np.mean(err > 0.05)
+    if maker is noise:
+        # White noise tiled 4 times folds 7.7 % of its cells: on the UV diagonal alone the hits differ.
+        off = ph.compare_uv(out, reference(scene, height, H, m, plain))["error"][ref.valid] / texel
+        assert np.mean(off > 0.05) > 2 * np.mean(err > 0.05) + 0.01, np.mean(off > 0.05)
     depth = render(scene, tmp_path, path, layout, H, m, f"exact_{kind}", socket="Depth")
     d_err = np.abs(depth[..., 0] - ref.depth)[ref.valid]
     assert np.median(d_err) < H * 1e-3
