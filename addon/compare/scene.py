@@ -422,8 +422,7 @@ def build_scene(options):
         if share > 0.0:
             cs.notes.append(f"EXACT: Blender splits {100.0 * share:.1f} % of the Displace plane's quads on their "
                             "other diagonal (where the first diagonal's two triangles face more than 90 degrees "
-                            "apart, core/exact.split_flips); EXACT's triangles always take the UV diagonal, so "
-                            "its hits differ from the plane's in those cells.")
+                            "apart, core/exact.Grid.flips); EXACT splits the same cells the same way.")
     return cs
 
 

@@ -29,7 +29,7 @@ def _hits(scene, height, wrap, steps):
     """The reference's exact hit UVs (core/exact.intersect) and the valid pixels."""
     uv0, view_ts, hit, _ = scene.rays()
     uv = np.full(hit.shape + (2,), np.nan)
-    grid = ex.displace_grid(height, None, wrap)
+    grid = ex.blender_split(ex.displace_grid(height, None, wrap), H, (scene.S[0], scene.T[1]))
     tau, _ = ex.intersect(grid, H, M, uv0[hit], view_ts[hit], levels=0, max_cells=steps)
     uv[hit] = rm.ray_uv(uv0[hit], view_ts[hit], (1.0 - M) * H - tau)
     return grid, uv, hit & ~ph.discontinuity_mask(uv, uv0, hit)
@@ -44,8 +44,8 @@ def _expected(grid, values, uv):
         a, b = i % cols, j % rows
     else:
         a, b = np.clip(i, -1, cols - 1) + 1, np.clip(j, -1, rows - 1) + 1
-    lower = (x - i) + (y - j) > 1.0
-    return values[b, a, lower.astype(int)]
+    second = ~grid.locate(uv[:, 0], uv[:, 1])[-1]
+    return values[b, a, second.astype(int)]
 
 
 @pytest.mark.parametrize("wrap", ["REPEAT", "CLAMP"])
@@ -71,6 +71,7 @@ def test_facet_reads_keep_the_hit_triangles_value(clean_blender, tmp_path, wrap)
         read = mat.node_tree.nodes.new("ShaderNodeGroup")
         read.node_tree = exn.ensure_facet_read_group(images, layout)
         mat.node_tree.links.new(node.outputs["UV"], read.inputs["UV"])
+        mat.node_tree.links.new(node.outputs["Facet"], read.inputs["Facet"])
         out = ph.render_emission(scene, mat, read.outputs[0], "CYCLES", tmp_path / "facet.exr")
         ok = valid & (out[..., 3] > 0.999)
         got, want = check(out)

@@ -4,7 +4,11 @@
 The numpy authority is :func:`addon.core.exact.intersect` with ``levels=0``
 (the plain DDA) and ``max_cells = Steps``: the eye ray visits the grid's cells
 in ray order (Amanatides and Woo 1987) and intersects each cell's two
-triangles, split on Blender's UV diagonal, exactly (``exact._cell_hit``).
+triangles exactly (``exact._cell_hit``), split as Blender splits the displaced
+quads: on the UV diagonal, or on the other one where the quad folds
+(``exact.Grid.flips``; the fold ``A2, B2`` comes from the height scale and the
+frame's lengths, :func:`addon.blender.nodes.march.fold_vector`, so it follows
+the live inputs).
 The surface and the grid are those of ``core/exact.py`` (its module
 docstring): vertices with heights ``g``, grid coordinates
 ``x = s cx - ox``, ``y = (1 - t) cy - oy``; the ray at descent ``tau``
