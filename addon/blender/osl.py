@@ -444,7 +444,9 @@ def add_exact_script_node(tree, spec, *, uv_socket=None, scene=None, pyramid=Non
     budget (pyramid nodes and cells; default ``4 * march.steps``, the
     iterations of a ray that crosses ``march.steps`` cells). Returns the node,
     with outputs "UV", "Depth", "Mask", "Normal" (the hit triangle's), "Shadow"
-    (1) and "Reads" (texture reads of the march).
+    (1), "Facet" (1 on the hit cell's first triangle; cells split as Blender splits
+    the displaced quads, :meth:`addon.core.exact.Grid.flips`) and "Reads" (texture
+    reads of the march).
     """
     spec.check_options()
     if spec.technique != "EXACT":

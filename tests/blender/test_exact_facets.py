@@ -48,13 +48,17 @@ def _expected(grid, values, uv):
     return values[b, a, second.astype(int)]
 
 
-@pytest.mark.parametrize("wrap", ["REPEAT", "CLAMP"])
-def test_facet_reads_keep_the_hit_triangles_value(clean_blender, tmp_path, wrap):
-    height = relief_maps.terraces(SIZE, 5)
-    scene = ph.build_plane_scene(40.0, resolution=RES)
+@pytest.mark.parametrize("wrap,maker,tiling", [("REPEAT", relief_maps.terraces, 1), ("CLAMP", relief_maps.terraces, 1),
+                                               ("REPEAT", relief_maps.noise, 4)])
+def test_facet_reads_keep_the_hit_triangles_value(clean_blender, tmp_path, wrap, maker, tiling):
+    """White noise tiled 4 times: 7 % of the cells fold and split on the other diagonal; the read
+    keeps the value of the triangle of that split the ray hit (the group's Facet output)."""
+    height = maker(SIZE, 5)
+    scene = ph.build_plane_scene(40.0, resolution=RES, uv_repeat=(tiling, tiling))
     img, _ = ph.height_image(height, tmp_path)
     cells, layout = distance_maps.ensure_exact_cells(img, wrap=wrap.lower())
-    g = exn.ensure_exact_group(spec("EXACT", img, steps=64, wrap=wrap, tangent_source="ATTRIBUTE"), cells, layout)
+    steps = 64 * tiling
+    g = exn.ensure_exact_group(spec("EXACT", img, steps=steps, wrap=wrap, tangent_source="ATTRIBUTE"), cells, layout)
     rows, cols = cells.size[1], cells.size[0]
     rng = np.random.default_rng(4)
     values = rng.uniform(0.1, 0.9, (rows, cols, 2)).astype(np.float32)
@@ -62,7 +66,9 @@ def test_facet_reads_keep_the_hit_triangles_value(clean_blender, tmp_path, wrap)
     one = array_to_image("facet values", np.concatenate([values, np.zeros((rows, cols, 1), np.float32)], -1),
                          float_buffer=True)
     pair = [array_to_image(f"facet colour {k}", colours[k], float_buffer=True) for k in range(2)]
-    grid, uv, valid = _hits(scene, height, wrap.lower(), 64)
+    grid, uv, valid = _hits(scene, height, wrap.lower(), steps)
+    if tiling > 1:
+        assert ex.split_flips(grid, H, (scene.S[0], scene.T[1])).mean() > 0.04
     for images, check in (([one], lambda out: (out[..., 0], _expected(grid, values, uv[valid]))),
                           (pair, lambda out: (out[..., :3], np.stack(
                               [_expected(grid, np.moveaxis(colours[..., c], 0, -1), uv[valid]) for c in range(3)],
