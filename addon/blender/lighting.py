@@ -78,6 +78,10 @@ BOUNCE_DIRECTIONS = 8
 #: The bounce images' largest side: a larger map is averaged down by powers of two first
 #: (core/bounce.coarse); a 512 x 512 bake takes about 5 s on two cores.
 BOUNCE_MAX_SIZE = 512
+#: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
+#: the folded cells as Blender does (core/exact.Grid.flips). An older bake is baked again.
+FACET_REVISION = 2
+REVISION_PROP = "bumpkit_bake_revision"
 
 
 def needs_split(spec):
@@ -90,20 +94,28 @@ def occlusion_radius(height_scale, texel, radius=None):
     return float(radius) if radius is not None else max(RADIUS_PER_HEIGHT * float(height_scale), 2.0 * texel)
 
 
-def _occlusion_bake(kind, bake, height_image, height_scale, texel, wrap, radius, channel):
+def _current(img, height_image, revision):
+    """Whether ``img`` is BumpKit's bake of ``height_image`` at ``revision`` (1: the texel bakes)."""
+    return img is not None and img.get(BAKED_PROP) == height_image.name and img.get(REVISION_PROP, 1) == revision
+
+
+def _occlusion_bake(kind, bake, height_image, height_scale, texel, wrap, radius, channel, revision=1):
     """The occlusion image ``"NAME {kind} H=... r=..."`` of ``height_image``, baked by
-    ``bake(height, radius)`` (float pixels) once and reused; a user's image of that name is refused."""
+    ``bake(height, radius)`` (float pixels) once and reused (at ``revision``); a user's image of
+    that name is refused."""
     radius = occlusion_radius(height_scale, texel, radius)
     name = common.fit_name(f"{height_image.name} {kind} H={height_scale:.6g} r={radius:.6g}"
                            + (" clamp" if wrap == "CLAMP" else "") + (f" {channel}" if channel else ""))
     existing = bpy.data.images.get(name)
-    if existing is not None and existing.get(BAKED_PROP) == height_image.name:
+    if _current(existing, height_image, revision):
         return existing
     if existing is not None and existing.get(BAKED_PROP) is None:
         raise BumpKitError(f"image {existing.name!r} exists and is not a BumpKit bake; rename it")
     height, _ = height_of_image(height_image, channel=channel)
     img = array_to_image(name, bake(height, radius), float_buffer=True, overwrite=existing is not None)
     img[BAKED_PROP] = height_image.name
+    if revision != 1:
+        img[REVISION_PROP] = revision
     return img
 
 
@@ -128,13 +140,14 @@ def per_triangle(spec):
 def facet_occlusion_image(height_image, height_scale, texel, wrap="REPEAT", radius=None, channel=None):
     """EXACT's occlusion per hit triangle (core/facets.py) of the Displace grid its cells image holds
     (io/distance_maps.ensure_exact_cells: one cell per texel), in the cells' gather layout: red the
-    upper triangle's, green the lower's. Baked once and reused."""
+    first triangle's, green the second's (cells split as Blender splits them). Baked once and reused."""
     def bake(height, r):
         grid = core_exact.displace_grid(height, None, wrap.lower())
         occ = core_facets.facet_occlusion(grid.vertices, float(height_scale), float(texel), radius=r,
                                           directions=AO_DIRECTIONS, wrap=wrap.lower())
         return np.concatenate([occ, np.zeros(occ.shape[:2] + (1,), np.float32)], axis=-1)
-    return _occlusion_bake("facet AO", bake, height_image, height_scale, texel, wrap, radius, channel)
+    return _occlusion_bake("facet AO", bake, height_image, height_scale, texel, wrap, radius, channel,
+                           FACET_REVISION)
 
 
 def _srgb_to_linear(c):
@@ -238,13 +251,13 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     return tuple(out)
 
 
-def _baked_images(height_image, kind, parts, key):
+def _baked_images(height_image, kind, parts, key, revision=1):
     """``(names, found, done)`` of the bakes ``"NAME {kind} {part} {key}"``: ``found`` the images of
-    those names (None where missing), ``done`` whether all are BumpKit's bakes of this height (then
-    ``found`` is a tuple to reuse). A user's image under one of the names is refused."""
+    those names (None where missing), ``done`` whether all are BumpKit's bakes of this height at
+    ``revision`` (then ``found`` is a tuple to reuse). A user's image under one of the names is refused."""
     names = [common.fit_name(f"{height_image.name} {kind} {part} {key}") for part in parts]
     found = [bpy.data.images.get(n) for n in names]
-    if all(img is not None and img.get(BAKED_PROP) == height_image.name for img in found):
+    if all(_current(img, height_image, revision) for img in found):
         return names, tuple(found), True
     for existing in found:
         if existing is not None and existing.get(BAKED_PROP) is None:
@@ -254,10 +267,11 @@ def _baked_images(height_image, kind, parts, key):
 
 def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
     """EXACT's bounce per hit triangle (core/facets.facet_bounce): four float images in the cells'
-    gather layout, sun upper, sun lower, world upper, world lower; None as :func:`bounce_images`."""
+    gather layout, sun first, sun second, world first, world second (triangles of the cells split as
+    Blender splits them); None as :func:`bounce_images`."""
     height_image = spec.height_image
     names, found, done = _baked_images(height_image, "facet bounce",
-                                       ("sun upper", "sun lower", "world upper", "world lower"), key)
+                                       ("sun upper", "sun lower", "world upper", "world lower"), key, FACET_REVISION)
     if done:
         return found
     if hasattr(color, "pixels"):
@@ -279,6 +293,7 @@ def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
     for name, existing, part in zip(names, found, (sun[0], sun[1], world[0], world[1])):
         img = array_to_image(name, part, float_buffer=True, overwrite=existing is not None)
         img[BAKED_PROP] = height_image.name
+        img[REVISION_PROP] = FACET_REVISION
         out.append(img)
     return tuple(out)
 

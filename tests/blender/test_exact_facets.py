@@ -134,6 +134,18 @@ def test_exact_material_bakes_per_triangle_and_pom_per_texel(clean_blender, tmp_
     again = materials.build_material(plane, _lit_spec(img, sun))
     assert [bpy.data.images[n] for n in again["bumpkit_bounce_images"].split(", ")] == bounce
     assert again["bumpkit_occlusion_image"] == occ.name and len(bpy.data.images) == count
+    # A bake of the former revision (every cell on the UV diagonal) in a saved file is baked again.
+    stale = image_to_array(occ).copy()
+    stale[..., :2] = 0.25
+    array_to_image(occ.name, stale, float_buffer=True, overwrite=True)
+    for image in [occ] + bounce:
+        image[lighting.REVISION_PROP] = 1
+    third = materials.build_material(plane, _lit_spec(img, sun))
+    rebaked = bpy.data.images[third["bumpkit_occlusion_image"]]
+    assert rebaked[lighting.REVISION_PROP] == lighting.FACET_REVISION
+    np.testing.assert_allclose(image_to_array(rebaked)[..., :2], want, atol=1e-5)
+    assert all(bpy.data.images[n][lighting.REVISION_PROP] == lighting.FACET_REVISION
+               for n in third["bumpkit_bounce_images"].split(", "))
 
 
 def test_a_hybrid_maps_occlusion_reads_its_height_channel(clean_blender, tmp_path):

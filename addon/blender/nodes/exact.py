@@ -7,8 +7,7 @@ in ray order (Amanatides and Woo 1987) and intersects each cell's two
 triangles exactly (``exact._cell_hit``), split as Blender splits the displaced
 quads: on the UV diagonal, or on the other one where the quad folds
 (``exact.Grid.flips``; the fold ``A2, B2`` comes from the height scale and the
-frame's lengths, :func:`addon.blender.nodes.march.fold_vector`, so it follows
-the live inputs).
+frame's lengths, :func:`_fold`, so it follows the live inputs).
 The surface and the grid are those of ``core/exact.py`` (its module
 docstring): vertices with heights ``g``, grid coordinates
 ``x = s cx - ox``, ``y = (1 - t) cy - oy``; the ray at descent ``tau``
@@ -72,8 +71,8 @@ def _read_cell(b, image, layout, ci, cj):
         a = b.math("FLOORED_MODULO", ci, float(cols))
         c = b.math("FLOORED_MODULO", cj, float(rows))
     else:
-        a = b.add(b.math("MINIMUM", b.math("MAXIMUM", ci, -1.0), float(cols - 2)), 1.0)
-        c = b.add(b.math("MINIMUM", b.math("MAXIMUM", cj, -1.0), float(rows - 2)), 1.0)
+        a = b.add(_clamp(b, ci, -1.0, float(cols - 2)), 1.0)
+        c = b.add(_clamp(b, cj, -1.0, float(rows - 2)), 1.0)
     u = b.div(b.add(a, 0.5), float(cols))
     v = b.sub(1.0, b.div(b.add(c, 0.5), float(rows)))  # file row c is Blender row rows - 1 - c
     tex = b.node("ShaderNodeTexImage", interpolation="Closest", extension="EXTEND")
@@ -84,8 +83,17 @@ def _read_cell(b, image, layout, ci, cj):
 
 
 def _select(b, f, a, c):
-    """c where f = 1, a where f = 0 (f exactly 0 or 1)."""
-    return march.lerp(b, f, a, c)
+    """c where f = 1, a where f = 0 (f exactly 0 or 1): one Mix node, exact at both ends (a lerp
+    ``a + f (c - a)`` is two Math nodes and rounds)."""
+    return b.mix_float(f, a, c)
+
+
+def _clamp(b, x, lo, hi):
+    """min(max(x, lo), hi) as one Clamp node."""
+    n = b.node("ShaderNodeClamp", clamp_type="MINMAX")
+    for name, v in (("Value", x), ("Min", lo), ("Max", hi)):
+        b.set_input(n.inputs[name], v)
+    return n.outputs["Result"]
 
 
 def _flip(b, diffs, a2, b2):
@@ -127,7 +135,7 @@ def _cell_hit(b, o, g, fx0, fy0, lo, hi):
     # the inverse of dx + dy / dx - dy, 0 where that is 0: the diagonal then lies at lo (clamped).
     num = _select(b, flip, b.sub(1.0, b.add(fx0, fy0)), b.sub(fy0, fx0))
     nslope = _select(b, flip, o["NSD"], o["NSM"])
-    t_mid = b.math("MINIMUM", b.math("MAXIMUM", b.mul(num, _select(b, flip, o["ISD"], o["ISM"])), lo), hi)
+    t_mid = _clamp(b, b.mul(num, _select(b, flip, o["ISD"], o["ISM"])), lo, hi)
 
     def piece(p, q):
         mid = b.mul(b.add(p, q), 0.5)
@@ -136,7 +144,7 @@ def _cell_hit(b, o, g, fx0, fy0, lo, hi):
 
     def root(c, k, p, q):
         # Blender's Divide gives 0 for k = 0: clamped to p, as the reference's lo.
-        return b.math("MINIMUM", b.math("MAXIMUM", b.div(c, k), p), q)
+        return _clamp(b, b.div(c, k), p, q)
 
     c1, k1 = piece(lo, t_mid)
     c2, k2 = piece(t_mid, hi)
@@ -239,13 +247,12 @@ def facet_normal(b, layout, slopes, ray, H):
     return common.object_to_world_normal(b, n, ray.cols)
 
 
-def _fold(b, layout, fold):
-    """``(a2, b2)`` of the grid for a march.fold_vector socket (0, 0 for None: the UV diagonal)."""
-    if fold is None:
-        return 0.0, 0.0
+def _fold(b, layout, ray, H):
+    """``(a2, b2)`` of the grid for the frame ``ray`` and height scale ``H``: ``a = H cx / |S|``,
+    ``b = H cy / |T|`` (core.exact.blender_split), live with the inputs."""
     (cx, cy) = layout["per_uv"]
-    fs, ft, _ = b.separate(fold)
-    a, c = b.mul(fs, cx), b.mul(ft, cy)
+    a = b.div(b.mul(H, cx), b.vmath("LENGTH", ray.S))
+    c = b.div(b.mul(H, cy), b.vmath("LENGTH", ray.T))
     return b.mul(a, a), b.mul(c, c)
 
 
@@ -257,7 +264,7 @@ def _safe_inverse(b, d):
 
 def ray_consts(b, ray, r, H, m, layout):
     """The cell steps' constants for the eye ray (CELL_CONSTS) and z_top; the cells split as
-    Blender splits the displaced quads (A2, B2 from the frame's lengths, march.fold_vector)."""
+    Blender splits the displaced quads (A2, B2 from the frame's lengths, :func:`_fold`)."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     z_top, _ = march.z_range(b, H, m)
     top = b.separate(march.uv_at(b, ray.t0, r, z_top))
@@ -270,7 +277,7 @@ def ray_consts(b, ray, r, H, m, layout):
     sd, sm = b.add(dx, dy), b.sub(dx, dy)
     isd, _ = _safe_inverse(b, sd)
     ism, _ = _safe_inverse(b, sm)
-    a2, b2 = _fold(b, layout, march.fold_vector(b, ray, H))
+    a2, b2 = _fold(b, layout, ray, H)
     consts = {"XL": b.sub(x_top, bx0), "YL": b.sub(y_top, by0), "OX": bx0, "OY": by0, "DX": dx, "DY": dy,
               "IX": ix, "IY": iy, "BX": big_x, "BY": big_y,
               "PX": b.math("GREATER_THAN", dx, 0.0), "PY": b.math("GREATER_THAN", dy, 0.0),
@@ -356,8 +363,8 @@ def ensure_facet_read_group(images, layout):
 
 
 def ensure_grid_height_group(cells_image, layout):
-    """Height sampler group on the triangles (inputs UV and Fold, march.fold_vector; output Height,
-    as march.ensure_height_group): the surface EXACT's hits lie on, cells split as Blender splits
+    """Height sampler group on the triangles (inputs UV and Fold, the cells' ``(a2, b2, 0)``, the
+    constants A2, B2 of :func:`ray_consts`; output Height, as march.ensure_height_group): the surface EXACT's hits lie on, cells split as Blender splits
     them, for the marches toward the sun and the glossy lobe that start there (a bilinear read
     differs from the triangles by up to a quarter of a texel's rise, and a start under the surface
     shadows the point itself: thin walls lost their lit sides). Marked ``bumpkit_fold`` for
@@ -370,7 +377,7 @@ def ensure_grid_height_group(cells_image, layout):
         common.add_socket(g, "Height", "OUTPUT", "FLOAT")
         b = TreeBuilder(g)
         gi, go = march.io_nodes(b)
-        fold = _fold(b, layout, gi.outputs["Fold"])
+        fold = b.separate(gi.outputs["Fold"])[:2]
         b.link(grid_height(b, cells_image, layout, gi.outputs["UV"], fold), go.inputs["Height"])
 
     g = common.get_or_create(name, REVISION, build)
@@ -417,10 +424,12 @@ def _build(g, spec, cells_image, layout, loop):
     # The marches toward the sun and the glossy lobe start at the exact hit and read the relief on
     # the same triangles (core/sunlight.sun_shadow with the grid).
     relief = ensure_grid_height_group(cells_image, layout) if spec.shadow.on or march.reflects(spec) else None
+    fold = b.combine(consts["A2"], consts["B2"], 0.0) if relief is not None else None
     if spec.shadow.on:
         lit = shadow.shadow_march(b, gi, ray, relief, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
-                                  sampling)
+                                  sampling, fold=fold)
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
     common.add_socket(g, "Facet", "OUTPUT", "FLOAT")
     b.link(first, go.inputs["Facet"])
-    shadow.add_reflection(g, b, gi, go, ray, relief, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal)
+    shadow.add_reflection(g, b, gi, go, ray, relief, uv_hit, z_top, spec, spec.height_image, loop, sampling, normal,
+                          fold)

@@ -145,7 +145,7 @@ def ensure_height_group(image, wrap="REPEAT", exact=False, channel=None):
 
 
 def surface_z(b, hgroup, uv, H, m, fold=None):
-    """(h(uv) - m) * H; ``fold`` (:func:`fold_vector`) into a height group that takes one."""
+    """(h(uv) - m) * H; ``fold`` (a vector socket) into a height group that takes one (:func:`folds`)."""
     n = group_node(b, hgroup)
     b.link(uv, n.inputs["UV"])
     if fold is not None:
@@ -157,11 +157,6 @@ def folds(hgroup):
     """True for a height group on triangles that takes a Fold input (EXACT's grid height)."""
     return hgroup is not None and bool(hgroup.get("bumpkit_fold"))
 
-
-def fold_vector(b, ray, H):
-    """``(H / |S|, H / |T|, 0)``: the rise per unit height per UV unit along s and t, from which a
-    triangle grid's split follows (core.exact.blender_split: ``a = H cx / S``)."""
-    return b.combine(b.div(H, b.vmath("LENGTH", ray.S)), b.div(H, b.vmath("LENGTH", ray.T)), 0.0)
 
 
 # ---------------------------------------------------------------------------

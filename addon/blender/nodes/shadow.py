@@ -12,8 +12,8 @@ from ...core.constants import MIN_VZ, SHADOW_BIAS
 from ...core.sunlight import MIN_RADIUS, MIN_TAN
 from . import common, march
 from .common import TreeBuilder
-from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, fold_vector, folds, image_tag,
-                    io_nodes, lerp, not_, run_loop, step_sockets, surface_z, to_texture, transform)
+from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, folds, image_tag, io_nodes,
+                    lerp, not_, run_loop, step_sockets, surface_z, to_texture, transform)
 
 
 SHADOW_STATE = ("I", "Occ")
@@ -70,10 +70,12 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, chan
     return common.get_or_create(common.fit_name(name), REVISION, build)
 
 
-def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, channel=None):
+def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, channel=None,
+                 fold=None):
     """1 = lit: the march toward the light from the surface at the hit UV (raymarch.shadow,
     start='SURFACE'); 1.0 without shadows. The light direction goes world -> object ->
-    texture space like the eye vector."""
+    texture space like the eye vector. ``fold``: the Fold socket of a height group on triangles
+    (march.folds; EXACT's grid height, its cells' (a2, b2)), None for the others."""
     if not shadow.on:
         return 1.0
     o = gi.outputs
@@ -81,8 +83,8 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     l_obj = b.normalize(transform(b, o["Light Direction"], "VECTOR", "WORLD", "OBJECT"))
     ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
     if shadow.mode == "DISC":
-        return disc_shadow_march(b, gi, ray, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop,
-                                 exact)
+        return disc_shadow_march(b, gi, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop,
+                                 exact, fold=fold)
     lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
     lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
     sn = o["Shadow Steps"]
@@ -91,7 +93,7 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     # Start ON the surface at the hit UV: a start below it (parallax's z_hit
     # belongs to the unshifted UV; a sphere trace stops up to half a slice off)
     # shadows the point itself, one above it misses the walls next to it.
-    fold = fold_vector(b, ray, H) if folds(hgroup) else None
+    fold = fold if folds(hgroup) else None
     z_light = surface_z(b, hgroup, uv_hit, H, m, fold)
     sstep = b.div(b.sub(z_top, z_light), sn)
     sgroup = ensure_shadow_step_group(height_image, wrap, soft=(shadow.mode == "SOFT"), exact=exact, channel=channel,
@@ -159,8 +161,8 @@ def disc_fraction(b, x, r):
     return b.madd(seg, 1.0 / math.pi, 0.5)
 
 
-def disc_shadow_march(b, gi, ray, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
-                      angle=None):
+def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
+                      angle=None, fold=None):
     """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
     against the disc of the Sun Angle input, or of ``angle`` (core/sunlight.sun_shadow, same samples)."""
     o = gi.outputs
@@ -173,7 +175,7 @@ def disc_shadow_march(b, gi, ray, light_ts, hgroup, uv_hit, z_top, height_image,
     sn = o["Shadow Steps"]
     if loop == "UNROLLED":
         sn = b.math("MINIMUM", sn, float(shadow.steps))
-    fold = fold_vector(b, ray, H) if folds(hgroup) else None
+    fold = fold if folds(hgroup) else None
     z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
     dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
     tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
@@ -196,7 +198,8 @@ def disc_shadow_march(b, gi, ray, light_ts, hgroup, uv_hit, z_top, height_image,
 LOBE_ANGLE = 1.0
 
 
-def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, normal):
+def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, normal,
+                          fold=None):
     """The visible fraction of a disc of :data:`LOBE_ANGLE` around the mirror reflection of the
     eye about the world-space shading ``normal``, over the relief's horizon from the hit: the
     share of the glossy lobe that sees the sky (the rest sees the relief). The same disc march
@@ -206,15 +209,15 @@ def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap,
     refl = b.vsub(b.vscale(n, b.mul(b.dot(n, eye), 2.0)), eye)
     r_obj = b.normalize(transform(b, refl, "VECTOR", "WORLD", "OBJECT"))
     r_ts = to_texture(b, r_obj, ray.S, ray.T, ray.N)
-    return disc_shadow_march(b, gi, ray, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
-                             angle=LOBE_ANGLE)
+    return disc_shadow_march(b, gi, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
+                             angle=LOBE_ANGLE, fold=fold)
 
 
-def add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, exact, normal):
+def add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, exact, normal, fold=None):
     """The "Reflection" output (:func:`reflection_visibility`) of a marching group whose spec has the
     light split's glossy term (march.reflects); nothing otherwise."""
     if not march.reflects(spec):
         return
     common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
     b.link(reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
-                                 normal), go.inputs["Reflection"])
+                                 normal, fold), go.inputs["Reflection"])
