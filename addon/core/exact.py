@@ -152,15 +152,12 @@ class Grid:
         return self.vertex(i, j), self.vertex(i + 1, j), self.vertex(i, j + 1), self.vertex(i + 1, j + 1)
 
     def flips(self, i, j, corners=None):
-        """True for the cells ``(i, j)`` split on the other diagonal, ``(i, j)`` to ``(i + 1, j + 1)``.
-
-        Blender tessellates a quad on its first diagonal, the UV diagonal here, unless the two
-        triangles that makes face more than 90 degrees apart (measured on the comparison's Displace
-        plane in 5.0, every one of 65536 quads of a 256 px white-noise map at H = 0.08 on a 2 x 2
-        plane; 11.9 % took the other diagonal). With ``fold = (a2, b2)`` the two face normals' dot
-        product is, up to a positive factor, ``1 + a2 (g10 - g00)(g11 - g01) + b2 (g01 - g00)(g11 - g10)``;
-        the cell flips where it is < 0. Border cells of a clamped grid are flat across and never do.
-        """
+        """True for the cells ``(i, j)`` split on the other diagonal, ``(i, j)`` to ``(i + 1, j + 1)``:
+        where the UV diagonal's two triangles face more than 90 degrees apart, as Blender decides
+        (measured in 5.0 on every one of 65536 quads of a 256 px white noise at H = 0.08 on a 2 x 2
+        plane, 11.9 % flipped). Their normals' dot product is, up to a positive factor,
+        ``1 + a2 (g10 - g00)(g11 - g01) + b2 (g01 - g00)(g11 - g10)`` (``fold = (a2, b2)``); the cell
+        flips where it is < 0. A clamped grid's border cells are flat across and never do."""
         g00, g10, g01, g11 = self.corners(i, j) if corners is None else corners
         if self.fold is None:
             return np.zeros(np.shape(g00), dtype=bool)
@@ -584,9 +581,8 @@ def gather_cells(grid):
 
 
 def split_flips(grid, height_scale, uv_size):
-    """``(rows, cols)`` bool: the cells whose quad Blender splits on the *other* diagonal once
-    displaced (:meth:`Grid.flips` of :func:`blender_split`; cell ``(i, j)`` at ``[j, i]``; for
-    clamp the cells between the grid's vertices)."""
+    """``(rows, cols)`` bool, cell ``(i, j)`` at ``[j, i]``: :meth:`Grid.flips` of :func:`blender_split`
+    (for clamp the cells between the grid's vertices)."""
     i, j = np.meshgrid(*(np.arange(n) for n in grid.cells))
     return blender_split(grid, height_scale, uv_size).flips(i, j)
 
