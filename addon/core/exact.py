@@ -26,10 +26,9 @@ With ``fx = x - i``, ``fy = y - j`` and vertex heights ``g00 = g[j, i]``,
     fx + fy <= 1:  g = g00 + fx (g10 - g00) + fy (g01 - g00)
     fx + fy >= 1:  g = g11 + (1 - fx) (g01 - g11) + (1 - fy) (g10 - g11)
 
-Once displaced, Blender splits a quad whose two triangles would face more
-than 90 degrees apart on the other diagonal, ``(i, j)`` to ``(i+1, j+1)``
-(:meth:`Grid.flips`; it depends on the height scale and the plane's size, so
-a grid follows it once given them, :func:`blender_split`)::
+Once displaced, Blender splits a folded quad on the other diagonal, ``(i, j)``
+to ``(i+1, j+1)`` (:func:`folded`; a grid follows it once given the height
+scale and the plane's size, :func:`blender_split`)::
 
     fx <= fy:  g = g00 + fx (g11 - g01) + fy (g01 - g00)
     fx >= fy:  g = g00 + fx (g10 - g00) + fy (g11 - g10)
@@ -102,6 +101,15 @@ def cell_planes(g00, g10, g01, g11, flip):
     return first, second
 
 
+def folded(g00, g10, g01, g11, a2=1.0, b2=1.0):
+    """True where Blender splits cells on the other diagonal: where the UV diagonal's two triangles
+    face more than 90 degrees apart (measured in 5.0 on every one of 65536 quads of a 256 px white
+    noise at H = 0.08 on a 2 x 2 plane, 11.9 % flipped). Their normals' dot product is, up to a
+    positive factor, ``1 + a2 (g10 - g00)(g11 - g01) + b2 (g01 - g00)(g11 - g10)`` (``a2, b2``
+    the fold, :func:`blender_split`; 1, 1 for heights in cell units)."""
+    return 1.0 + a2 * (g10 - g00) * (g11 - g01) + b2 * (g01 - g00) * (g11 - g10) < 0.0
+
+
 def on_first(fx, fy, flip):
     """True where ``(fx, fy)`` in a cell lies on its first triangle (:func:`cell_planes`)."""
     return np.where(flip, fx <= fy, fx + fy <= 1.0)
@@ -152,17 +160,12 @@ class Grid:
         return self.vertex(i, j), self.vertex(i + 1, j), self.vertex(i, j + 1), self.vertex(i + 1, j + 1)
 
     def flips(self, i, j, corners=None):
-        """True for the cells ``(i, j)`` split on the other diagonal, ``(i, j)`` to ``(i + 1, j + 1)``:
-        where the UV diagonal's two triangles face more than 90 degrees apart, as Blender decides
-        (measured in 5.0 on every one of 65536 quads of a 256 px white noise at H = 0.08 on a 2 x 2
-        plane, 11.9 % flipped). Their normals' dot product is, up to a positive factor,
-        ``1 + a2 (g10 - g00)(g11 - g01) + b2 (g01 - g00)(g11 - g10)`` (``fold = (a2, b2)``); the cell
-        flips where it is < 0. A clamped grid's border cells are flat across and never do."""
+        """True for the cells ``(i, j)`` split on the other diagonal, ``(i, j)`` to ``(i + 1, j + 1)``
+        (:func:`folded` with ``fold = (a2, b2)``; a clamped grid's border cells never flip)."""
         g00, g10, g01, g11 = self.corners(i, j) if corners is None else corners
         if self.fold is None:
             return np.zeros(np.shape(g00), dtype=bool)
-        a2, b2 = self.fold
-        return 1.0 + a2 * (g10 - g00) * (g11 - g01) + b2 * (g01 - g00) * (g11 - g10) < 0.0
+        return folded(g00, g10, g01, g11, *self.fold)
 
     def locate(self, s, t):
         """``(i, j, fx, fy, corners, flip, first)`` of the cell and triangle holding ``(s, t)``."""
@@ -186,11 +189,10 @@ def blender_split(grid, height_scale, uv_size):
     ``uv_size = (S, T)`` object units per UV unit, ``height_scale`` H. ``uv_size`` None: unchanged."""
     if uv_size is None:
         return grid
-    S, T = (float(v) for v in uv_size)
-    if not (S > 0.0 and T > 0.0):
+    size = [float(v) for v in uv_size]
+    if not all(v > 0.0 for v in size):
         raise ValueError(f"uv_size must be positive, got {uv_size}")
-    a = float(height_scale) * grid.per_uv[0] / S
-    b = float(height_scale) * grid.per_uv[1] / T
+    a, b = (float(height_scale) * c / v for c, v in zip(grid.per_uv, size))
     return replace(grid, fold=(a * a, b * b))
 
 
@@ -498,9 +500,8 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
         or 'TEXELS' (:func:`texel_grid`); or a :class:`Grid`
     cells : (nx, ny) cells per UV unit for 'DISPLACE' (default the image size)
     levels : pyramid levels (None: all; 0: plain DDA)
-    uv_size : None (every cell split on the UV diagonal) or ``(S, T)`` object
-        units per UV unit: cells split as Blender splits the displaced quads
-        (:func:`blender_split`), the Displace plane's own triangles
+    uv_size : None (every cell on the UV diagonal) or ``(S, T)`` object units per UV
+        unit: the Displace plane's own triangles (:func:`blender_split`)
 
     Returns
     -------
@@ -581,8 +582,7 @@ def gather_cells(grid):
 
 
 def split_flips(grid, height_scale, uv_size):
-    """``(rows, cols)`` bool, cell ``(i, j)`` at ``[j, i]``: :meth:`Grid.flips` of :func:`blender_split`
-    (for clamp the cells between the grid's vertices)."""
+    """``(rows, cols)`` bool, cell ``(i, j)`` at ``[j, i]`` (the grid's cells): :func:`folded` cells."""
     i, j = np.meshgrid(*(np.arange(n) for n in grid.cells))
     return blender_split(grid, height_scale, uv_size).flips(i, j)
 

@@ -51,7 +51,7 @@ from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, chec
 from .ao import sample_distances as ao_distances
 from .bounce import _side_integral, texel_light
 from .errors import BumpKitError
-from .exact import blender_split
+from .exact import blender_split, cell_planes, folded
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
@@ -81,9 +81,7 @@ def sample_distances(radius_cells):
 def cell_flips(p):
     """``(rows, columns)`` bool: the cells of the padded vertex heights ``p`` (cell units) that
     Blender splits on the other diagonal (core/exact.Grid.flips; the last row and column: False)."""
-    g00 = p[:-1, :-1]
-    g10, g01, g11 = p[:-1, 1:], p[1:, :-1], p[1:, 1:]
-    flips = 1.0 + (g10 - g00) * (g11 - g01) + (g01 - g00) * (g11 - g10) < 0.0
+    flips = folded(p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:])
     return np.pad(flips, ((0, 1), (0, 1)), mode="constant")
 
 
@@ -92,12 +90,10 @@ def facet_normals(p, flips=None):
     (cell units, ``(rows, columns)``; a cell's origin is its vertex ``g00``; the last row and
     column have no cell and come out flat), along columns, rows and height; cells split as
     ``flips`` says (:func:`cell_flips`; None: all on the UV diagonal)."""
-    g00 = p[:-1, :-1]
-    g10, g01, g11 = p[:-1, 1:], p[1:, :-1], p[1:, 1:]
-    px0, px1, qy0, qy1 = g10 - g00, g11 - g01, g01 - g00, g11 - g10
-    flip = np.zeros(g00.shape, bool) if flips is None else flips[:-1, :-1]
+    corners = p[:-1, :-1], p[:-1, 1:], p[1:, :-1], p[1:, 1:]
+    flip = np.zeros(corners[0].shape, bool) if flips is None else flips[:-1, :-1]
     out = []
-    for qx, qy in ((np.where(flip, px1, px0), qy0), (np.where(flip, px0, px1), qy1)):
+    for _, qx, qy in cell_planes(*corners, flip):
         inv = np.float32(1.0) / np.sqrt(np.float32(1.0) + qx * qx + qy * qy)
         out.append(tuple(np.pad(a, ((0, 1), (0, 1)), mode="edge") for a in (-qx * inv, -qy * inv, inv)))
     return tuple(out)
@@ -269,7 +265,8 @@ def centroid_uv(shape, grid, flips=None):
     (cx, cy), (ox, oy) = grid.per_uv, grid.offset
     flip = np.zeros(shape, bool) if flips is None else np.asarray(flips, bool)
     out = []
-    for fx, fy in ((1.0 / 3.0, np.where(flip, 2.0 / 3.0, 1.0 / 3.0)), (2.0 / 3.0, np.where(flip, 1.0 / 3.0, 2.0 / 3.0))):
+    for fx, fy in ((1.0 / 3.0, np.where(flip, 2.0 / 3.0, 1.0 / 3.0)),
+                   (2.0 / 3.0, np.where(flip, 1.0 / 3.0, 2.0 / 3.0))):
         out.append(np.stack([(i + fx + ox) / cx, 1.0 - (j + fy + oy) / cy], axis=-1))
     return np.stack(out)
 

@@ -304,9 +304,9 @@ def _cell_at(b, layout, uv):
     return i, j, b.sub(x, i), b.sub(y, j)
 
 
-def grid_height(b, cells_image, layout, uv, fold=(0.0, 0.0)):
+def grid_height(b, cells_image, layout, uv, fold):
     """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read; ``fold`` the
-    grid's ``(a2, b2)`` (:func:`_fold`; zeros: every cell on the UV diagonal)."""
+    grid's ``(a2, b2)`` (:func:`_fold`)."""
     i, j, fx, fy = _cell_at(b, layout, uv)
     g = _read_cell(b, cells_image, layout, i, j)
     flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g, *fold)
@@ -316,7 +316,7 @@ def grid_height(b, cells_image, layout, uv, fold=(0.0, 0.0)):
     return _select(b, first, g2, g1)
 
 
-def grid_z(b, cells_image, layout, uv, H, m, fold=(0.0, 0.0)):
+def grid_z(b, cells_image, layout, uv, H, m, fold):
     """(g(uv) - m) H on the triangulated grid."""
     return b.mul(b.sub(grid_height(b, cells_image, layout, uv, fold), m), H)
 
