@@ -79,8 +79,9 @@ BOUNCE_DIRECTIONS = 8
 #: (core/bounce.coarse); a 512 x 512 bake takes about 5 s on two cores.
 BOUNCE_MAX_SIZE = 512
 #: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
-#: the folded cells as Blender does (core/exact.Grid.flips). An older bake is baked again.
-FACET_REVISION = 2
+#: the folded cells as Blender does (core/exact.Grid.flips), 3 walks the senders' sun shadow cell by
+#: cell (core/sunlight.grid_horizon). An older bake is baked again.
+FACET_REVISION = 3
 REVISION_PROP = "bumpkit_bake_revision"
 
 

@@ -130,17 +130,90 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     dist = np.maximum(z_top - z0, 0.0) / steps / tan_low
     lz = np.maximum(light_ts[:, 2], MIN_VZ)
     per_unit = light_ts[:, :2] * (np.tan(np.clip(theta, MIN_VZ, 0.5 * math.pi - 1e-6)) / lz)[:, None]
-    best = np.full(uv_hit.shape[0], -np.inf)
-    for j in range(1, steps + 1):
-        d = j * dist
-        uv = uv_hit + d[:, None] * per_unit
-        rise = relief_z(uv) - z0
-        best = np.maximum(best, rise / np.maximum(d, 1e-12))
+    if grid is not None:
+        tan_top = np.tan(np.minimum(theta + r, 0.5 * math.pi - 1e-6))
+        best = grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel, tan_top)
+    else:
+        best = np.full(uv_hit.shape[0], -np.inf)
+        for j in range(1, steps + 1):
+            d = j * dist
+            uv = uv_hit + d[:, None] * per_unit
+            rise = relief_z(uv) - z0
+            best = np.maximum(best, rise / np.maximum(d, 1e-12))
     alpha = np.arctan(np.maximum(best, -1e12))
     # Nothing above the start (a flat top, or no room to march): the polygon's own plane.
     alpha = np.where(dist > 0.0, alpha, 0.0)
     lit = disc_fraction(theta - alpha, r)
     return np.where(theta + r > 0.0, lit, 0.0)
+
+
+#: Cells a step of :func:`grid_horizon` moves past a boundary to pick the cell beyond (float32-safe).
+HORIZON_NUDGE = 2e-4
+
+
+def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel, tan_top=np.inf):
+    """The largest ``(z - z0) / d`` along the sun's azimuth over the triangles of ``grid``
+    (a :class:`core.exact.Grid`), walking cell by cell: ``(n,)``.
+
+    Along a straight line the triangulated surface is linear within each triangle, so the
+    tangent ``(z - z0) / d`` (a ratio of two linear functions, monotonic) is largest at a
+    cell's exit or its diagonal. Each step reads the cell ahead of distance ``d`` (start 0, the
+    hit) and takes the tangent at ``d`` (not at the hit itself), at the crossing of the cell's
+    diagonal ahead, and just before the cell's exit, up to the uniform samples' reach
+    ``steps * dist`` (nothing beyond it can block). Where the line crosses fewer cells than
+    ``steps`` up to the reach, each step moves on to the exit: the horizon is exact. Elsewhere it
+    moves to ``max(exit, d + dist)``, so that the steps still get there, searching every cell it
+    lands in and skipping cells as the uniform samples do. The walk stops at the reach, or once
+    the tangent reaches ``tan_top`` (the disc is hidden). ``per_unit``: ``(n, 2)`` UV per
+    horizontal object unit; ``dist``: ``(n,)`` the least step."""
+    from .exact import cell_planes, on_first
+
+    cx, cy = grid.per_uv
+    gx, gy = per_unit[:, 0] * cx, -per_unit[:, 1] * cy  # grid units per horizontal unit
+    x0, y0 = grid.to_grid(uv_hit[:, 0], uv_hit[:, 1])
+    nudge = HORIZON_NUDGE / np.maximum(np.maximum(np.abs(gx), np.abs(gy)), 1e-12)
+    d = np.zeros(len(x0))
+    reach = steps * np.asarray(dist, np.float64)
+    # Cell by cell where the steps suffice for every cell up to the reach (one spare for a start on
+    # a boundary); else no step shorter than dist, so that the steps still get there.
+    walk = (np.abs(np.floor(x0 + reach * gx) - np.floor(x0)) + np.abs(np.floor(y0 + reach * gy) - np.floor(y0))
+            + 2 <= steps)
+    best = np.full(len(x0), -np.inf)
+
+    def tangent(rise, at):
+        return rise / np.maximum(at, 1e-12)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(steps):
+            go = (best < tan_top) & (d < reach)
+            x, y = x0 + d * gx, y0 + d * gy
+            i = np.floor(x + nudge * gx).astype(np.int64)
+            j = np.floor(y + nudge * gy).astype(np.int64)
+            fx, fy = x - i, y - j
+            corners = grid.corners(i, j)
+            flip = grid.flips(i, j, corners)
+            planes = cell_planes(*corners, flip)
+
+            def z_at(px, py):
+                (a1, p1, q1), (a2, p2, q2) = planes
+                g = np.where(on_first(px, py, flip), a1 + px * p1 + py * q1, a2 + px * p2 + py * q2)
+                return (g - midlevel) * height_scale - z0
+
+            tx = np.where(gx > 0, 1.0 - fx, -fx) / np.where(gx == 0, np.inf, gx)
+            ty = np.where(gy > 0, 1.0 - fy, -fy) / np.where(gy == 0, np.inf, gy)
+            # Nothing beyond the uniform samples' reach can block (module docstring, 3).
+            t_exit = np.clip(np.minimum(np.where(gx == 0, np.inf, tx), np.where(gy == 0, np.inf, ty)), 0.0, reach - d)
+            here = np.where(d > 0, tangent(z_at(fx, fy), d), -np.inf)
+            # The diagonal: fx + fy = 1, or fx = fy where the cell folds.
+            s_mid = np.where(flip, (fy - fx) / (gx - gy), (1.0 - fx - fy) / (gx + gy))
+            on = np.isfinite(s_mid) & (s_mid > 0) & (s_mid < t_exit)
+            s_mid = np.where(on, s_mid, 0.0)
+            mid = np.where(on, tangent(z_at(fx + s_mid * gx, fy + s_mid * gy), d + s_mid), -np.inf)
+            s_end = np.maximum(t_exit - nudge, 0.0)
+            end = tangent(z_at(fx + s_end * gx, fy + s_end * gy), d + s_end)
+            best = np.where(go, np.maximum.reduce([best, here, mid, end]), best)
+            d = np.where(go, d + np.where(walk, t_exit, np.maximum(t_exit, dist)), d)
+    return best
 
 
 #: Cycles' bump terminator terms (module docstring): NONE, GGX (Blender 4.5 on), CUBIC (4.2).

@@ -191,10 +191,12 @@ def test_normal_is_the_hit_triangles_face_normal(clean_blender, tmp_path, tiling
     assert np.median(angle) < 0.05 and np.mean(angle > 1.0) < 0.05
 
 
-@pytest.mark.parametrize("maker", [terraces, walls])
-def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker):
+@pytest.mark.parametrize("maker, steps", [(terraces, 24), (walls, 24), (walls, 3)])
+def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker, steps):
     """EXACT's sun-disc shadow: core/sunlight.sun_shadow from the reference's exact hits, on the
-    Displace grid's triangles (the bilinear relief would shadow the hits on thin walls' sides)."""
+    Displace grid's triangles (the bilinear relief would shadow the hits on thin walls' sides),
+    walking the cells; with 3 steps most rays cross more cells than steps and take steps of at
+    least D (core/sunlight.grid_horizon)."""
     from addon.core import exact as core_exact
     from addon.core import sunlight
     from addon.spec import Shadow
@@ -204,25 +206,25 @@ def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker):
     img, _ = ph.height_image(height, tmp_path)
     cells, layout = distance_maps.ensure_exact_cells(img, wrap="repeat")
     angle = 0.15
-    sp = spec("EXACT", img, steps=64, tangent_source="ATTRIBUTE").with_(shadow=Shadow("DISC", steps=24,
+    sp = spec("EXACT", img, steps=64, tangent_source="ATTRIBUTE").with_(shadow=Shadow("DISC", steps=steps,
                                                                                       sun_angle=angle))
     g = exn.ensure_exact_group(sp, cells, layout)
     light = np.array([0.8, -0.3, 0.5])
     light /= np.linalg.norm(light)
     mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": M, "Light Direction": tuple(light),
-                                         "Shadow Steps": 24, "Sun Angle": angle}, "exact shadow")
+                                         "Shadow Steps": steps, "Sun Angle": angle}, "exact shadow")
     out = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "shadow.exr")
     ref = reference(scene, height, "repeat", 64)
     valid = ref.valid & (out[..., 3] > 0.999)
     l_ts = rm.view_to_texture(light, scene.S, scene.T, scene.N)
     grid = core_exact.displace_grid(height, wrap="repeat")
     lit = sunlight.sun_shadow(height, H, M, ref.uv[valid], np.repeat(l_ts, valid.sum(), 0), sun_angle=angle,
-                              steps=24, grid=grid)
+                              steps=steps, grid=grid)
     assert 0.1 < lit.mean() < 0.95
     diff = np.abs(out[..., 0][valid] - lit)
     bilinear = sunlight.sun_shadow(height, H, M, ref.uv[valid], np.repeat(l_ts, valid.sum(), 0), sun_angle=angle,
-                                   steps=24)
-    # Off by more than 0.05 where a sample falls on the other side of a step's edge in float32: 3.1 %
-    # on terraces, none on walls; the bilinear relief is off on 14 % of both.
+                                   steps=steps)
+    # The bilinear relief is off on 14 % of the points (walls, 24 steps); the node is off by more than
+    # 0.05 on none of them (measured).
     assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.04, (np.median(diff), np.mean(diff > 0.05))
     assert np.mean(np.abs(out[..., 0][valid] - bilinear) > 0.05) > 0.08

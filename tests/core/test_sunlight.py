@@ -92,8 +92,9 @@ def test_light_weight_is_the_split_of_a_lambertian_surface():
 def test_shadow_on_the_displace_triangles_against_a_ray_march():
     """``grid=``: the relief is the Displace grid's triangles, start and samples alike. Against hard
     shadow rays marched finely over the same triangles, on thin walls (one texel wide, 0.9 high):
-    the hit point's own triangle must not shadow it, as a bilinear start below it does (measured: 99.4 %
-    of the points agree with the rays, 85.3 % with the bilinear relief)."""
+    the hit point's own triangle must not shadow it, as a bilinear start below it does (measured: all
+    of the points agree with the rays walking the cells, 99.4 % with 64 uniform samples, 85.3 % with
+    the bilinear relief)."""
     import relief_maps
     from addon.core import exact
 
@@ -116,5 +117,54 @@ def test_shadow_on_the_displace_triangles_against_a_ray_march():
     bilinear = sunlight.sun_shadow(height, H, m, uv, l_ts, sun_angle=1e-4, steps=64)
     agree = np.mean((lit > 0.5) == ~blocked)
     assert 0.1 < blocked.mean() < 0.9
-    assert agree > 0.97, agree
+    assert agree > 0.999, agree
     assert np.mean((bilinear > 0.5) == ~blocked) < agree - 0.03
+
+
+def _fine_horizon(grid, uv, z0, per_unit, reach, H, m, samples=8000):
+    """The largest (z - z0) / d over ``samples`` points along the sun's azimuth up to ``reach``."""
+    best = np.full(len(uv), -np.inf)
+    for d in np.linspace(reach / samples, reach, samples):
+        p = uv + d[:, None] * per_unit
+        best = np.maximum(best, ((grid.height(p[:, 0], p[:, 1]) - m) * H - z0) / d)
+    return best
+
+
+@pytest.mark.parametrize("maker", ["noise", "terraces", "walls", "scanned"])
+def test_grid_horizon_walks_every_cell(maker):
+    """sunlight.grid_horizon against a fine march of the same line over the triangles (cells split as
+    Blender splits them, clamp and repeat): where the walk has steps for every cell it crosses, it
+    finds the largest tangent exactly (the fine march can only fall short of it, by less than its
+    spacing allows); where the ray crosses more cells than steps it still agrees with hard shadow rays
+    on nearly every point, better than uniform samples on the same count."""
+    import relief_maps
+    from addon.core import exact
+
+    height = relief_maps.MAPS[maker](40, 11)
+    H, m = 0.08, 1.0
+    rng = np.random.default_rng(5)
+    uv = rng.random((700, 2)) * 1.4 - 0.2
+    S, T, N = (2.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 1.0)
+    for wrap in ("repeat", "clamp"):
+        grid = exact.blender_split(exact.displace_grid(height, wrap=wrap), H, (2.0, 2.0))
+        z0 = (grid.height(uv[:, 0], uv[:, 1]) - m) * H
+        below = z0 < -1e-6  # a point on the top has nothing above it to search
+        for l_obj, steps in (((-0.45, -0.35, 0.82), 16), ((0.3, -0.9, 0.5), 24), ((0.8, 0.27, 0.3), 16)):
+            l_obj = np.asarray(l_obj) / np.linalg.norm(l_obj)
+            l_ts = np.repeat(raymarch.view_to_texture(l_obj, S, T, N), len(uv), 0)
+            theta = math.asin(l_ts[0, 2])
+            per_unit = l_ts[:, :2] * (math.tan(theta) / l_ts[0, 2])
+            dist = -z0 / steps / math.tan(theta)
+            got = sunlight.grid_horizon(grid, uv[below], z0[below], per_unit[below], dist[below], steps, H, m)
+            fine = _fine_horizon(grid, uv[below], z0[below], per_unit[below], steps * dist[below], H, m)
+            # cells the line crosses up to the reach, about: the walk goes cell by cell under steps - 2
+            enough = (steps * dist * np.abs(per_unit * 40.0).sum(axis=1))[below] < steps - 3
+            assert enough.mean() > 0.3 or theta < 0.4
+            # Exact where every cell gets a step: never below the fine march (but for the exit's
+            # pull-back of HORIZON_NUDGE cells), above it by little.
+            assert np.all(got[enough] >= fine[enough] - 2e-3), (got - fine)[enough].min()
+            assert np.quantile((got - fine)[enough], 0.99) < 0.05 * max(1.0, math.tan(theta))
+            # Hard shadows against the fine march: the walk agrees nearly everywhere.
+            blocked = fine > math.tan(theta)
+            agree = np.mean((got > math.tan(theta)) == blocked)
+            assert agree > 0.995, (maker, wrap, l_obj, agree)

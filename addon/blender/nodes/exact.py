@@ -50,7 +50,7 @@ from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 5
+REVISION = 6
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 
@@ -385,6 +385,105 @@ def ensure_grid_height_group(cells_image, layout):
     return g
 
 
+HORIZON_STATE = ("I", "Best", "Dist")
+HORIZON_CONSTS = ("XL", "YL", "OX", "OY", "GX", "GY", "IX", "IY", "BX", "BY", "PX", "PY", "NX", "NY", "NG",
+                  "ISD", "ISM", "A2", "B2", "D", "R", "W", "N", "Z0", "H", "m", "TanTop")
+
+
+def ensure_horizon_step_group(cells_image, layout):
+    """One step of the horizon toward the sun over the triangles, cell by cell
+    (core.sunlight.grid_horizon): the tangent at the step's start (not at the hit), at the cell's
+    diagonal ahead and just before the cell's exit (at most the reach R); then on to the exit
+    where W (the steps suffice for every cell up to the reach), else to ``max(exit, Dist + D)``. State I, Best, Dist (horizontal object units from the hit); positions
+    are ``(XL, YL) + Dist (GX, GY)`` in grid units relative to the hit's cell ``(OX, OY)``. Steps
+    past N or the reach, or once Best reaches TanTop, change nothing."""
+    name = common.fit_name(f"BumpKit EXACT Horizon Step v{VERSION} {{{cells_image.name}}}")
+
+    def build(g):
+        march.step_sockets(g, HORIZON_STATE, HORIZON_CONSTS)
+        b = TreeBuilder(g)
+        gi, go = march.io_nodes(b)
+        o = gi.outputs
+        j = b.add(o["I"], 1.0)
+        dist = o["Dist"]
+        left = b.sub(o["R"], dist)
+        go_on = b.mul(b.mul(b.math("LESS_THAN", o["Best"], o["TanTop"]), b.math("LESS_THAN", j, b.add(o["N"], 0.5))),
+                      b.math("GREATER_THAN", left, 0.0))
+        x, y = b.madd(dist, o["GX"], o["XL"]), b.madd(dist, o["GY"], o["YL"])
+        i, jj = b.math("FLOOR", b.add(x, o["NX"])), b.math("FLOOR", b.add(y, o["NY"]))
+        fx, fy = b.sub(x, i), b.sub(y, jj)
+        g4 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(jj, o["OY"]))
+        flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g4, o["A2"], o["B2"])
+
+        def rise(px, py, first=None):
+            g1 = b.madd(py, q1, b.madd(px, p1, a1))
+            if first is not None:
+                g1 = _select(b, first, b.madd(py, q2, b.madd(px, p2, a2)), g1)
+            return b.sub(b.mul(b.sub(g1, o["m"]), o["H"]), o["Z0"])
+
+        def tangent(r, at):
+            return b.div(r, b.math("MAXIMUM", at, 1e-12))
+
+        def exit_time(f, pos, inv, big):
+            return b.madd(_select(b, pos, b.mul(f, -1.0), b.sub(1.0, f)), inv, big)
+
+        t_exit = _clamp(b, b.math("MINIMUM", exit_time(fx, o["PX"], o["IX"], o["BX"]),
+                                  exit_time(fy, o["PY"], o["IY"], o["BY"])), 0.0, left)
+        here = _select(b, b.math("GREATER_THAN", dist, 0.0), -1e6,
+                       tangent(rise(fx, fy, _on_first(b, fx, fy, flip)), dist))
+        # The diagonal ahead (fx + fy = 1, or fx = fy where the cell folds): on it both planes agree.
+        s_mid = b.mul(_select(b, flip, b.sub(b.sub(1.0, fx), fy), b.sub(fy, fx)),
+                      _select(b, flip, o["ISD"], o["ISM"]))
+        on = b.mul(b.math("GREATER_THAN", s_mid, 0.0), b.math("LESS_THAN", s_mid, t_exit))
+        mid = _select(b, on, -1e6, tangent(rise(b.madd(s_mid, o["GX"], fx), b.madd(s_mid, o["GY"], fy)),
+                                           b.add(dist, s_mid)))
+        s_end = b.math("MAXIMUM", b.sub(t_exit, o["NG"]), 0.0)
+        ex, ey = b.madd(s_end, o["GX"], fx), b.madd(s_end, o["GY"], fy)
+        end = tangent(rise(ex, ey, _on_first(b, ex, ey, flip)), b.add(dist, s_end))
+        best = b.math("MAXIMUM", b.math("MAXIMUM", o["Best"], here), b.math("MAXIMUM", mid, end))
+        b.link(j, go.inputs["I"])
+        b.link(_select(b, go_on, o["Best"], best), go.inputs["Best"])
+        move = _select(b, o["W"], b.math("MAXIMUM", t_exit, o["D"]), t_exit)
+        b.link(_select(b, go_on, dist, b.add(dist, move)), go.inputs["Dist"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+def horizon_walk(cells_image, layout, loop, unrolled):
+    """The ``walk`` of shadow.disc_shadow_march for EXACT: the horizon toward the sun over the
+    triangles cell by cell (:func:`ensure_horizon_step_group`), ``unrolled`` steps at most."""
+    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+
+    def walk(b, c, fold, count_socket):
+        s, t, _ = b.separate(c["UV0"])
+        x0, y0 = b.sub(b.mul(s, cx), ox), b.sub(b.mul(b.sub(1.0, t), cy), oy)
+        bx, by = b.math("FLOOR", x0), b.math("FLOOR", y0)
+        ds, dt, _ = b.separate(c["Dir"])
+        gx, gy = b.mul(ds, cx), b.mul(dt, -cy)
+        ix, big_x = _safe_inverse(b, gx)
+        iy, big_y = _safe_inverse(b, gy)
+        ng = b.div(CELL_NUDGE_F32, b.math("MAXIMUM", b.math("MAXIMUM", b.math("ABSOLUTE", gx),
+                                                                  b.math("ABSOLUTE", gy)), 1e-12))
+        a2, b2, _ = b.separate(fold)
+        reach = b.mul(c["N"], c["D"])
+        consts = {"XL": b.sub(x0, bx), "YL": b.sub(y0, by), "OX": bx, "OY": by, "GX": gx, "GY": gy,
+                  "IX": ix, "IY": iy, "BX": big_x, "BY": big_y, "PX": b.math("GREATER_THAN", gx, 0.0),
+                  "PY": b.math("GREATER_THAN", gy, 0.0), "NX": b.mul(ng, gx), "NY": b.mul(ng, gy), "NG": ng,
+                  "ISD": _safe_inverse(b, b.add(gx, gy))[0], "ISM": _safe_inverse(b, b.sub(gx, gy))[0],
+                  "A2": a2, "B2": b2, "R": reach}
+        # Cell by cell where the steps suffice for every cell up to the reach (core.sunlight.grid_horizon).
+        cells = b.add(b.add(b.math("ABSOLUTE", b.math("FLOOR", b.madd(reach, gx, consts["XL"]))),
+                            b.math("ABSOLUTE", b.math("FLOOR", b.madd(reach, gy, consts["YL"])))), 2.0)
+        consts["W"] = b.math("LESS_THAN", cells, b.add(c["N"], 0.5))
+        consts.update((k, c[k]) for k in ("D", "N", "Z0", "H", "m", "TanTop"))
+        step = ensure_horizon_step_group(cells_image, layout)
+        state = march.run_loop(b, step, HORIZON_STATE, {"I": 0.0, "Best": -1e6, "Dist": 0.0}, consts, count_socket,
+                               loop, unrolled)
+        return state["Best"]
+
+    return walk
+
+
 def finish(b, cells_image, layout, ray, r, H, m, z_stop, back, count_socket, loop, unrolled):
     """The exact finish after another march (core.exact.finish): restart at ``z_stop + back``
     (``+ 4 back``, then z_top, where that point is inside the relief) and traverse the cells.
@@ -427,7 +526,7 @@ def _build(g, spec, cells_image, layout, loop):
     fold = b.combine(consts["A2"], consts["B2"], 0.0) if relief is not None else None
     if spec.shadow.on:
         lit = shadow.shadow_march(b, gi, ray, relief, uv_hit, z_top, spec.height_image, spec.wrap, spec.shadow, loop,
-                                  sampling, fold=fold)
+                                  sampling, fold=fold, walk=horizon_walk(cells_image, layout, loop, spec.shadow.steps))
     march.set_outputs(b, go, uv_hit, b.mul(z_hit, -1.0), normal, march.clamp_mask(b, uv_hit, spec.wrap), lit)
     common.add_socket(g, "Facet", "OUTPUT", "FLOAT")
     b.link(first, go.inputs["Facet"])

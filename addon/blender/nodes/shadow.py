@@ -71,7 +71,7 @@ def ensure_shadow_step_group(image, wrap="REPEAT", soft=False, exact=False, chan
 
 
 def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, channel=None,
-                 fold=None):
+                 fold=None, walk=None):
     """1 = lit: the march toward the light from the surface at the hit UV (raymarch.shadow,
     start='SURFACE'); 1.0 without shadows. The light direction goes world -> object ->
     texture space like the eye vector. ``fold``: the Fold socket of a height group on triangles
@@ -84,7 +84,7 @@ def shadow_march(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, 
     ls, lt, lz = to_texture(b, l_obj, ray.S, ray.T, ray.N)
     if shadow.mode == "DISC":
         return disc_shadow_march(b, gi, (ls, lt, lz), hgroup, uv_hit, z_top, height_image, wrap, shadow, loop,
-                                 exact, fold=fold)
+                                 exact, fold=fold, walk=walk)
     lz_safe = b.math("MAXIMUM", lz, MIN_VZ)
     lr = b.combine(b.div(ls, lz_safe), b.div(lt, lz_safe), 0.0)
     sn = o["Shadow Steps"]
@@ -162,9 +162,12 @@ def disc_fraction(b, x, r):
 
 
 def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
-                      angle=None, fold=None):
+                      angle=None, fold=None, walk=None):
     """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
-    against the disc of the Sun Angle input, or of ``angle`` (core/sunlight.sun_shadow, same samples)."""
+    against the disc of the Sun Angle input, or of ``angle`` (core/sunlight.sun_shadow, same samples).
+    ``walk``: a function giving the horizon's tangent instead of the uniform samples (EXACT's walk
+    over its cells, nodes/exact.horizon_walk), called with the builder and ``{UV0, Dir (UV per
+    horizontal unit), D, N, Z0, H, m, TanTop}``, the Fold and the loop's count socket."""
     o = gi.outputs
     H, m = o["Height Scale"], o["Midlevel"]
     ls, lt, lz = light_ts
@@ -180,14 +183,19 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
     tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
     per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
-    duv = b.vscale(b.combine(ls, lt, 0.0), b.mul(per_unit, dist))
-    group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
-    consts = {"UV0": uv_hit, "DUV": duv, "Z0": z0, "D": dist, "N": sn, "H": H, "m": m, "TanTop": tan_top}
-    if fold is not None:
-        consts["Fold"] = fold
-    st = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"], loop,
-                  shadow.steps)
-    alpha = b.math("ARCTANGENT", st["Best"])
+    direction = b.vscale(b.combine(ls, lt, 0.0), per_unit)
+    if walk is not None:
+        best = walk(b, {"UV0": uv_hit, "Dir": direction, "D": dist, "N": sn, "Z0": z0, "H": H, "m": m,
+                        "TanTop": tan_top}, fold, o["Shadow Steps"])
+    else:
+        group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
+        consts = {"UV0": uv_hit, "DUV": b.vscale(direction, dist), "Z0": z0, "D": dist, "N": sn, "H": H, "m": m,
+                  "TanTop": tan_top}
+        if fold is not None:
+            consts["Fold"] = fold
+        best = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"],
+                        loop, shadow.steps)["Best"]
+    alpha = b.math("ARCTANGENT", best)
     lit = disc_fraction(b, b.sub(theta, alpha), r)
     return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
 
