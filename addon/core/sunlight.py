@@ -158,8 +158,8 @@ def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel
     Along a straight line the triangulated surface is linear within each triangle, so the
     tangent ``(z - z0) / d`` (a ratio of two linear functions, monotonic) is largest at a
     cell's exit or its diagonal. Each step reads the cell ahead of distance ``d`` (start 0, the
-    hit) and takes the tangent at ``d`` (not at the hit itself), at the crossing of the cell's
-    diagonal ahead, and just before the cell's exit, up to the uniform samples' reach
+    hit) and takes the tangent at the crossing of the cell's diagonal ahead of ``d`` and just
+    before the cell's exit (its start is the last step's exit), up to the uniform samples' reach
     ``steps * dist`` (nothing beyond it can block). Where the line crosses fewer cells than
     ``steps`` up to the reach, each step moves on to the exit: the horizon is exact. Elsewhere it
     moves to ``max(exit, d + dist)``, so that the steps still get there, searching every cell it
@@ -203,7 +203,6 @@ def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel
             ty = np.where(gy > 0, 1.0 - fy, -fy) / np.where(gy == 0, np.inf, gy)
             # Nothing beyond the uniform samples' reach can block (module docstring, 3).
             t_exit = np.clip(np.minimum(np.where(gx == 0, np.inf, tx), np.where(gy == 0, np.inf, ty)), 0.0, reach - d)
-            here = np.where(d > 0, tangent(z_at(fx, fy), d), -np.inf)
             # The diagonal: fx + fy = 1, or fx = fy where the cell folds.
             s_mid = np.where(flip, (fy - fx) / (gx - gy), (1.0 - fx - fy) / (gx + gy))
             on = np.isfinite(s_mid) & (s_mid > 0) & (s_mid < t_exit)
@@ -211,7 +210,7 @@ def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel
             mid = np.where(on, tangent(z_at(fx + s_mid * gx, fy + s_mid * gy), d + s_mid), -np.inf)
             s_end = np.maximum(t_exit - nudge, 0.0)
             end = tangent(z_at(fx + s_end * gx, fy + s_end * gy), d + s_end)
-            best = np.where(go, np.maximum.reduce([best, here, mid, end]), best)
+            best = np.where(go, np.maximum.reduce([best, mid, end]), best)
             d = np.where(go, d + np.where(walk, t_exit, np.maximum(t_exit, dist)), d)
     return best
 

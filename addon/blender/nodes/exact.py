@@ -392,11 +392,12 @@ HORIZON_CONSTS = ("XL", "YL", "OX", "OY", "GX", "GY", "IX", "IY", "BX", "BY", "P
 
 def ensure_horizon_step_group(cells_image, layout):
     """One step of the horizon toward the sun over the triangles, cell by cell
-    (core.sunlight.grid_horizon): the tangent at the step's start (not at the hit), at the cell's
-    diagonal ahead and just before the cell's exit (at most the reach R); then on to the exit
-    where W (the steps suffice for every cell up to the reach), else to ``max(exit, Dist + D)``. State I, Best, Dist (horizontal object units from the hit); positions
-    are ``(XL, YL) + Dist (GX, GY)`` in grid units relative to the hit's cell ``(OX, OY)``. Steps
-    past N or the reach, or once Best reaches TanTop, change nothing."""
+    (core.sunlight.grid_horizon): the tangent at the cell's diagonal ahead of the step's start and
+    just before the cell's exit (at most the reach R); then on to the exit where W (the steps
+    suffice for every cell up to the reach), else to ``max(exit, Dist + D)``. State I, Best, Dist
+    (horizontal object units from the hit); positions are ``(XL, YL) + Dist (GX, GY)`` in grid
+    units relative to the hit's cell ``(OX, OY)``. Steps past N or the reach, or once Best
+    reaches TanTop, change nothing."""
     name = common.fit_name(f"BumpKit EXACT Horizon Step v{VERSION} {{{cells_image.name}}}")
 
     def build(g):
@@ -429,8 +430,6 @@ def ensure_horizon_step_group(cells_image, layout):
 
         t_exit = _clamp(b, b.math("MINIMUM", exit_time(fx, o["PX"], o["IX"], o["BX"]),
                                   exit_time(fy, o["PY"], o["IY"], o["BY"])), 0.0, left)
-        here = _select(b, b.math("GREATER_THAN", dist, 0.0), -1e6,
-                       tangent(rise(fx, fy, _on_first(b, fx, fy, flip)), dist))
         # The diagonal ahead (fx + fy = 1, or fx = fy where the cell folds): on it both planes agree.
         s_mid = b.mul(_select(b, flip, b.sub(b.sub(1.0, fx), fy), b.sub(fy, fx)),
                       _select(b, flip, o["ISD"], o["ISM"]))
@@ -440,7 +439,7 @@ def ensure_horizon_step_group(cells_image, layout):
         s_end = b.math("MAXIMUM", b.sub(t_exit, o["NG"]), 0.0)
         ex, ey = b.madd(s_end, o["GX"], fx), b.madd(s_end, o["GY"], fy)
         end = tangent(rise(ex, ey, _on_first(b, ex, ey, flip)), b.add(dist, s_end))
-        best = b.math("MAXIMUM", b.math("MAXIMUM", o["Best"], here), b.math("MAXIMUM", mid, end))
+        best = b.math("MAXIMUM", o["Best"], b.math("MAXIMUM", mid, end))
         b.link(j, go.inputs["I"])
         b.link(_select(b, go_on, o["Best"], best), go.inputs["Best"])
         move = _select(b, o["W"], b.math("MAXIMUM", t_exit, o["D"]), t_exit)
