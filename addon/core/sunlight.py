@@ -67,7 +67,8 @@ import math
 
 import numpy as np
 
-from .constants import MIN_VZ
+from .constants import CELL_NUDGE_F32, MIN_VZ
+from .exact import cell_planes, on_first
 from .raymarch import as_rays, check_relief, surface_z
 
 #: Blender's default sun angle (angular diameter, radians): ``bpy.types.SunLight.angle``.
@@ -147,8 +148,9 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     return np.where(theta + r > 0.0, lit, 0.0)
 
 
-#: Cells a step of :func:`grid_horizon` moves past a boundary to pick the cell beyond (float32-safe).
-HORIZON_NUDGE = 2e-4
+#: Cells a step of :func:`grid_horizon` moves past a boundary to pick the cell beyond (the node
+#: group's float32-safe nudge, so that both pick the same cells).
+HORIZON_NUDGE = CELL_NUDGE_F32
 
 
 def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel, tan_top=np.inf):
@@ -166,8 +168,6 @@ def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel
     lands in and skipping cells as the uniform samples do. The walk stops at the reach, or once
     the tangent reaches ``tan_top`` (the disc is hidden). ``per_unit``: ``(n, 2)`` UV per
     horizontal object unit; ``dist``: ``(n,)`` the least step."""
-    from .exact import cell_planes, on_first
-
     cx, cy = grid.per_uv
     gx, gy = per_unit[:, 0] * cx, -per_unit[:, 1] * cy  # grid units per horizontal unit
     x0, y0 = grid.to_grid(uv_hit[:, 0], uv_hit[:, 1])
@@ -199,10 +199,10 @@ def grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel
                 g = np.where(on_first(px, py, flip), a1 + px * p1 + py * q1, a2 + px * p2 + py * q2)
                 return (g - midlevel) * height_scale - z0
 
-            tx = np.where(gx > 0, 1.0 - fx, -fx) / np.where(gx == 0, np.inf, gx)
-            ty = np.where(gy > 0, 1.0 - fy, -fy) / np.where(gy == 0, np.inf, gy)
+            tx = np.where(gx == 0, np.inf, np.where(gx > 0, 1.0 - fx, -fx) / gx)
+            ty = np.where(gy == 0, np.inf, np.where(gy > 0, 1.0 - fy, -fy) / gy)
             # Nothing beyond the uniform samples' reach can block (module docstring, 3).
-            t_exit = np.clip(np.minimum(np.where(gx == 0, np.inf, tx), np.where(gy == 0, np.inf, ty)), 0.0, reach - d)
+            t_exit = np.clip(np.minimum(tx, ty), 0.0, reach - d)
             # The diagonal: fx + fy = 1, or fx = fy where the cell folds.
             s_mid = np.where(flip, (fy - fx) / (gx - gy), (1.0 - fx - fy) / (gx + gy))
             on = np.isfinite(s_mid) & (s_mid > 0) & (s_mid < t_exit)
