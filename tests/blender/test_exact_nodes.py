@@ -191,12 +191,14 @@ def test_normal_is_the_hit_triangles_face_normal(clean_blender, tmp_path, tiling
     assert np.median(angle) < 0.05 and np.mean(angle > 1.0) < 0.05
 
 
-@pytest.mark.parametrize("maker, steps", [(terraces, 24), (walls, 24), (walls, 3)])
-def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker, steps):
+@pytest.mark.parametrize("maker, steps, light", [(terraces, 24, (0.8, -0.3, 0.5)), (walls, 24, (0.8, -0.3, 0.5)),
+                                                 (walls, 3, (0.8, -0.3, 0.5)), (walls, 24, (0.6, 0.6, 0.5))])
+def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker, steps, light):
     """EXACT's sun-disc shadow: core/sunlight.sun_shadow from the reference's exact hits, on the
     Displace grid's triangles (the bilinear relief would shadow the hits on thin walls' sides),
     walking the cells; with 3 steps most rays cross more cells than steps and take steps of at
-    least D (core/sunlight.grid_horizon)."""
+    least D (core/sunlight.grid_horizon); a sun along the cells' diagonal (its crossing's
+    denominator 0)."""
     from addon.core import exact as core_exact
     from addon.core import sunlight
     from addon.spec import Shadow
@@ -209,8 +211,7 @@ def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker, steps):
     sp = spec("EXACT", img, steps=64, tangent_source="ATTRIBUTE").with_(shadow=Shadow("DISC", steps=steps,
                                                                                       sun_angle=angle))
     g = exn.ensure_exact_group(sp, cells, layout)
-    light = np.array([0.8, -0.3, 0.5])
-    light /= np.linalg.norm(light)
+    light = np.array(light) / np.linalg.norm(light)
     mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": M, "Light Direction": tuple(light),
                                          "Shadow Steps": steps, "Sun Angle": angle}, "exact shadow")
     out = ph.render_emission(scene, mat, node.outputs["Shadow"], "CYCLES", tmp_path / "shadow.exr")
