@@ -29,7 +29,7 @@ from .ppdm import GATHER_PROP, MAX_STEPS, PPDMOptionError, fit_name, footprint, 
 
 VERSION = 1
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
-REVISION = 4
+REVISION = 5
 
 
 CONE_STATE = ("U",)

@@ -50,7 +50,7 @@ from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 6
+REVISION = 7
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 

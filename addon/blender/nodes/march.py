@@ -54,7 +54,7 @@ from .common import TreeBuilder, add_socket
 
 VERSION = 1
 #: Revision of the step groups built here (shadow steps).
-REVISION = 4
+REVISION = 5
 
 #: Outputs of every marching group, in order.
 OUTPUTS = (("UV", "VECTOR"), ("Depth", "FLOAT"), ("Normal", "VECTOR"), ("Mask", "FLOAT"), ("Shadow", "FLOAT"))
@@ -101,8 +101,9 @@ def not_(b, x):
 
 
 def lerp(b, f, a, c):
-    """a + f * (c - a): picks ``c`` where f = 1, ``a`` where f = 0."""
-    return b.madd(f, b.sub(c, a), a)
+    """``(1 - f) a + f c`` as one Mix node: picks ``c`` where f = 1 and ``a`` where f = 0, exactly
+    (the former ``a + f (c - a)`` was two Math nodes and rounded at f = 1)."""
+    return b.mix_float(f, a, c)
 
 
 def uv_at(b, t0, r, z):

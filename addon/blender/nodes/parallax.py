@@ -87,7 +87,7 @@ VERSION = 1
 # 2: steps advance as state (Cycles SVM stack), exact sampling option.
 # 3: the shadow march starts on the surface at the hit UV.
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
-REVISION = 4
+REVISION = 5
 TECHNIQUES = techniques.ids(family=techniques.PARALLAX)
 SHADOWS = SHADOW_MODES
 

@@ -64,7 +64,7 @@ from .common import TreeBuilder
 
 VERSION = 1
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
-REVISION = 4
+REVISION = 5
 
 
 class PPDMOptionError(BumpKitError, ValueError):
