@@ -83,9 +83,8 @@ def _read_cell(b, image, layout, ci, cj):
 
 
 def _select(b, f, a, c):
-    """c where f = 1, a where f = 0 (f exactly 0 or 1): one Mix node, exact at both ends (a lerp
-    ``a + f (c - a)`` is two Math nodes and rounds)."""
-    return b.mix_float(f, a, c)
+    """c where f = 1, a where f = 0 (f exactly 0 or 1): march.lerp, one Mix node, exact at both ends."""
+    return march.lerp(b, f, a, c)
 
 
 def _clamp(b, x, lo, hi):
