@@ -264,11 +264,9 @@ def _safe_inverse(b, d):
 def ray_consts(b, ray, r, H, m, layout):
     """The cell steps' constants for the eye ray (CELL_CONSTS) and z_top; the cells split as
     Blender splits the displaced quads (A2, B2 from the frame's lengths, :func:`_fold`)."""
-    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+    cx, cy = layout["per_uv"]
     z_top, _ = march.z_range(b, H, m)
-    top = b.separate(march.uv_at(b, ray.t0, r, z_top))
-    x_top = b.sub(b.mul(top[0], cx), ox)
-    y_top = b.sub(b.mul(b.sub(1.0, top[1]), cy), oy)
+    x_top, y_top = _grid_xy(b, layout, march.uv_at(b, ray.t0, r, z_top))
     dx, dy = b.mul(ray.rs, -cx), b.mul(ray.rt, cy)
     bx0, by0 = b.math("FLOOR", x_top), b.math("FLOOR", y_top)
     ix, big_x = _safe_inverse(b, dx)
@@ -293,12 +291,16 @@ def traverse(b, cells_image, layout, consts, tau_start, count_socket, loop, unro
     return march.run_loop(b, step, CELL_STATE, init, consts, count_socket, loop, unrolled, guard=count_socket)
 
 
-def _cell_at(b, layout, uv):
-    """``(i, j, fx, fy)``: the cell holding ``uv`` (grid indices) and the offsets in it."""
+def _grid_xy(b, layout, uv):
+    """Grid coordinates ``x = s cx - ox``, ``y = (1 - t) cy - oy`` of ``uv`` (core.exact.Grid.to_grid)."""
     (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
     s, t, _ = b.separate(uv)
-    x = b.sub(b.mul(s, cx), ox)
-    y = b.sub(b.mul(b.sub(1.0, t), cy), oy)
+    return b.sub(b.mul(s, cx), ox), b.sub(b.mul(b.sub(1.0, t), cy), oy)
+
+
+def _cell_at(b, layout, uv):
+    """``(i, j, fx, fy)``: the cell holding ``uv`` (grid indices) and the offsets in it."""
+    x, y = _grid_xy(b, layout, uv)
     i, j = b.math("FLOOR", x), b.math("FLOOR", y)
     return i, j, b.sub(x, i), b.sub(y, j)
 
@@ -363,10 +365,11 @@ def ensure_facet_read_group(images, layout):
 
 def ensure_grid_height_group(cells_image, layout):
     """Height sampler group on the triangles (inputs UV and Fold, the cells' ``(a2, b2, 0)``, the
-    constants A2, B2 of :func:`ray_consts`; output Height, as march.ensure_height_group): the surface EXACT's hits lie on, cells split as Blender splits
-    them, for the marches toward the sun and the glossy lobe that start there (a bilinear read
-    differs from the triangles by up to a quarter of a texel's rise, and a start under the surface
-    shadows the point itself: thin walls lost their lit sides). Marked ``bumpkit_fold`` for
+    constants A2, B2 of :func:`ray_consts`; output Height, as march.ensure_height_group): the
+    surface EXACT's hits lie on, cells split as Blender splits them, for the marches toward the
+    sun and the glossy lobe that start there (a bilinear read differs from the triangles by up to a
+    quarter of a texel's rise, and a start under the surface shadows the point itself: thin walls
+    lost their lit sides). Marked ``bumpkit_fold`` for
     march.surface_z's callers."""
     name = common.fit_name(f"BumpKit EXACT Grid Height v{VERSION} {{{cells_image.name}}}")
 
@@ -450,11 +453,10 @@ def ensure_horizon_step_group(cells_image, layout):
 def horizon_walk(cells_image, layout, loop, unrolled):
     """The ``walk`` of shadow.disc_shadow_march for EXACT: the horizon toward the sun over the
     triangles cell by cell (:func:`ensure_horizon_step_group`), ``unrolled`` steps at most."""
-    (cx, cy), (ox, oy) = layout["per_uv"], layout["offset"]
+    cx, cy = layout["per_uv"]
 
     def walk(b, c, fold, count_socket):
-        s, t, _ = b.separate(c["UV0"])
-        x0, y0 = b.sub(b.mul(s, cx), ox), b.sub(b.mul(b.sub(1.0, t), cy), oy)
+        x0, y0 = _grid_xy(b, layout, c["UV0"])
         bx, by = b.math("FLOOR", x0), b.math("FLOOR", y0)
         ds, dt, _ = b.separate(c["Dir"])
         gx, gy = b.mul(ds, cx), b.mul(dt, -cy)
