@@ -68,15 +68,16 @@ def _say(options, message):
 
 
 def _scene_and_renders(options, staging):
-    """Generator: the scene and every render; returns (rows, pixels, (build, startup, unavailable, floors, notes))."""
+    """Generator: the scene and every render; returns (rows, pixels, the Displace plane's second-seed
+    renders, (build, startup, unavailable, floors, notes))."""
     before = _scene.snapshot()
     try:
         yield 0.0, "building the scene"
         cs = _scene.build_scene(options)
         for tech, why in cs.unavailable.items():
             yield 0.05, f"technique {tech} unavailable: {why}"
-        rows, pixels, startup, floors = yield from render.iter_renders(cs, options, staging)
-        return rows, pixels, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors, list(cs.notes))
+        rows, pixels, startup, floors, again = yield from render.iter_renders(cs, options, staging)
+        return rows, pixels, again, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors, list(cs.notes))
     finally:
         if not options.keep_scene:
             with report.signals_deferred():
@@ -102,9 +103,9 @@ def iter_comparison(options, command=None):
     staging = report.Staging(options.out_dir)
     finished = False
     try:
-        rows, pixels, info = yield from _scene_and_renders(options, staging)
+        rows, pixels, again, info = yield from _scene_and_renders(options, staging)
         yield 0.92, "scoring and writing the sheets"
-        scoring.score(rows, pixels)
+        scoring.score(rows, pixels, again)
         result = report.write_results(options, staging, rows, pixels, scoring.errors(pixels), info,
                                       command or command_line(options), labels.text_image)
         finished = True

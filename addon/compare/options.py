@@ -41,7 +41,7 @@ WRAPS = ("REPEAT", "CLAMP")
 DEFAULT_ANGLES = (90, 60, 45, 30, 15)
 OUTPUT_FILES = ("contact_sheet.png", "error_sheet.png", "metrics.json", "metrics.md")
 RESULT_KEYS = ("technique", "engine", "angle", "psnr", "ssim", "rmse", "psnr_inside", "ssim_inside",
-               "render_seconds", "peak_memory_mb", "vertices")
+               "psnr_inside_mean", "render_seconds", "peak_memory_mb", "vertices")
 
 
 @dataclass

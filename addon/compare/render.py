@@ -161,18 +161,22 @@ def iter_renders(cs, options, staging):
     Each render goes to ``staging.path(final name)``. Returns (through
     ``StopIteration.value`` / ``yield from``) the rows, the pixels
     ``{(engine, angle, technique): (H, W, 4) float}``, the untimed
-    start-up seconds and the noise floors ``{(engine, angle): PSNR inside}``.
+    start-up seconds, the noise floors ``{(engine, angle): PSNR inside}`` and
+    the renders they came from ``{(engine, angle): (H, W, 4) float}``.
 
     The noise floor (Cycles): the Displace plane rendered once more with
     another seed (:data:`NOISE_SEED`), scored against its render: how far the
     reference's own sampling noise reaches. The timed renders share seed 0,
     so part of a technique's noise cancels against the reference's and it can
-    score above the floor.
+    score above the floor; the second render also gives each technique's
+    distance from the reference's seed-averaged render (scoring.from_mean),
+    where that share no longer counts.
     """
     rows = []
     pixels = {}
     startup = {}
     floors = {}
+    again = {}
     cols = columns(options)
     todo = {e: [t for t in cols[e] if t in cs.objects] for e in options.engines}
     total = max(1, sum(len(t) * len(options.angles) for t in todo.values()))
@@ -202,9 +206,10 @@ def iter_renders(cs, options, staging):
                              "vertices": cs.vertices.get(tech)})
                 if tech == GROUND_TRUTH and engine == "cycles":
                     yield 0.05 + 0.85 * done / total, f"rendering {engine} {angle_label(angle)} deg {tech}, seed {NOISE_SEED}"
-                    floors[engine, angle] = noise_floor(cs, engine, angle, pixels[engine, angle, tech],
-                                                        staging.scratch(f"noise-{engine}-{angle_label(angle)}.png"))
-    return rows, pixels, startup, floors
+                    floors[engine, angle], again[engine, angle] = noise_floor(
+                        cs, engine, angle, pixels[engine, angle, tech],
+                        staging.scratch(f"noise-{engine}-{angle_label(angle)}.png"))
+    return rows, pixels, startup, floors, again
 
 
 #: The seed of the Displace plane's second render (the noise floor); the timed renders use seed 0.
@@ -212,7 +217,8 @@ NOISE_SEED = 1
 
 
 def noise_floor(cs, engine, angle, reference, path):
-    """PSNR inside of the Displace plane rendered with :data:`NOISE_SEED` against ``reference``."""
+    """PSNR inside of the Displace plane rendered with :data:`NOISE_SEED` against ``reference``, and
+    that render's pixels."""
     scene = cs.scene
     scene.cycles.seed = NOISE_SEED
     try:
@@ -222,4 +228,4 @@ def noise_floor(cs, engine, angle, reference, path):
         scene.cycles.seed = 0
         if os.path.exists(path):
             os.unlink(path)
-    return scores(again, reference)["psnr_inside"]
+    return scores(again, reference)["psnr_inside"], again

@@ -170,6 +170,7 @@ def metrics_document(options, rows):
             "rmse": _json_number(r["rmse"]),
             "psnr_inside": _json_number(r["psnr_inside"]),
             "ssim_inside": _json_number(r["ssim_inside"]),
+            "psnr_inside_mean": _json_number(r.get("psnr_inside_mean")),
             "render_seconds": round(float(r["render_seconds"]), 4),
             "peak_memory_mb": None if r["peak_memory_mb"] is None else round(float(r["peak_memory_mb"]), 1),
             "vertices": None if r["vertices"] is None else int(r["vertices"]),
@@ -213,21 +214,29 @@ def metrics_markdown(options, rows, build, startup, unavailable, command, floors
         f"Inside: the same on the pixels that both renders cover, at least {INSIDE_RADIUS} px from either "
         "outline (silhouette errors left out).",
         "",
-        "| engine | angle | technique | PSNR dB | SSIM | RMSE | PSNR inside dB | SSIM inside | render s | peak MB "
-        "| vertices |",
-        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| engine | angle | technique | PSNR dB | SSIM | RMSE | PSNR inside dB | SSIM inside | inside vs mean dB "
+        "| render s | peak MB | vertices |",
+        "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['engine']} | {angle_label(r['angle'])} | {r['technique']} | {_fmt(r['psnr'], 2)} | "
             f"{_fmt(r['ssim'], 4)} | {_fmt(r['rmse'], 4)} | {_fmt(r['psnr_inside'], 2)} | "
-            f"{_fmt(r['ssim_inside'], 4)} | {_fmt(r['render_seconds'], 2)} | "
+            f"{_fmt(r['ssim_inside'], 4)} | {_fmt(r.get('psnr_inside_mean'), 2)} | {_fmt(r['render_seconds'], 2)} | "
             f"{_fmt(r['peak_memory_mb'], 0)} | {r['vertices'] if r['vertices'] is not None else '-'} |")
     if floors:
         lines += ["", "Noise floor: the Displace plane rendered again with another seed, against its own render "
                   "(PSNR inside): how far the reference's own sampling noise reaches at these samples. Every "
                   "render here shares the reference's seed, so part of a technique's noise cancels and it can "
-                  "score above this; a score near it says more samples are needed to tell more.", ""]
+                  "score above this; a score near it says more samples are needed to tell more.",
+                  "",
+                  "Inside vs mean: PSNR inside against the Displace plane's render averaged over seeds (its "
+                  "converged render), estimated from its two renders here: mean((test - again)^2) - "
+                  "mean((displace - again)^2) / 2 on the RGB display values (core/metrics.mse_from_mean). It "
+                  "counts the technique's own sampling noise and no longer the noise it shares with the "
+                  "reference: how far it is from true displacement at these samples. The displace row's own "
+                  "value is its noise alone (the floor + 3.01 dB); `-` where the estimate is not above 0.",
+                  ""]
         for engine in dict.fromkeys(e for e, _ in floors):
             shown = ", ".join(f"{angle_label(a)} deg {_fmt(v, 2)} dB" for (e, a), v in floors.items() if e == engine)
             lines.append(f"- {engine}: {shown}")

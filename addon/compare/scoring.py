@@ -25,14 +25,30 @@ def scores(test_rgba, ref_rgba):
             "psnr_inside": M.psnr(a, b, inside), "ssim_inside": M.ssim(a, b, inside)}
 
 
-def score(rows, pixels):
-    """Add the :func:`scores` to each row (None where the ground truth is missing); returns ``rows``."""
+def from_mean(test_rgba, ref_rgba, again_rgba):
+    """PSNR inside of ``test_rgba`` against the Displace plane's seed-averaged render, estimated from
+    ``ref_rgba`` (seed 0, the test's own seed) and ``again_rgba`` (another seed): metrics.psnr_from_mean
+    on the pixels inside all three; ``nan`` where the estimate is not above 0."""
+    inside = inside_mask(test_rgba, ref_rgba) & inside_mask(again_rgba, ref_rgba)
+    return M.psnr_from_mean(M.over_black(test_rgba), M.over_black(ref_rgba), M.over_black(again_rgba), inside)
+
+
+def score(rows, pixels, again=None):
+    """Add the :func:`scores` to each row (None where the ground truth is missing); returns ``rows``.
+
+    ``again``: ``{(engine, angle): RGBA}``, the Displace plane rendered with another seed
+    (render.noise_floor); where given, each row also gets ``psnr_inside_mean`` (:func:`from_mean`),
+    else None."""
+    again = again or {}
     for row in rows:
-        ref = pixels.get((row["engine"], row["angle"], GROUND_TRUTH))
+        key = row["engine"], row["angle"]
+        ref = pixels.get((*key, GROUND_TRUTH))
         if ref is None:
-            row.update(psnr=None, ssim=None, rmse=None, psnr_inside=None, ssim_inside=None)
+            row.update(psnr=None, ssim=None, rmse=None, psnr_inside=None, ssim_inside=None, psnr_inside_mean=None)
             continue
-        row.update(scores(pixels[row["engine"], row["angle"], row["technique"]], ref))
+        test = pixels[(*key, row["technique"])]
+        row.update(scores(test, ref))
+        row["psnr_inside_mean"] = from_mean(test, ref, again[key]) if key in again else None
     return rows
 
 

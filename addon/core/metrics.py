@@ -244,6 +244,40 @@ def compare_images(test_rgba, ref_rgba):
     }
 
 
+def mse_from_mean(test, ref, ref_again, mask=None):
+    """Mean squared difference of ``test`` from the mean of ``ref``'s sampling, estimated.
+
+    ``ref`` and ``ref_again`` are two renders of the same reference with
+    different seeds (independent, zero-mean noises of the same variance s2 per
+    pixel around their mean R); ``test`` may share ``ref``'s noise (the same
+    seed) but not ``ref_again``'s. Then E[(test - ref_again)^2] =
+    E[(test - R)^2] + s2 and E[(ref - ref_again)^2] = 2 s2, so
+
+        mean((test - ref_again)^2) - mean((ref - ref_again)^2) / 2
+
+    is an unbiased estimate of mean((test - R)^2): how far ``test`` is from
+    the converged reference, its own noise included and the noise it shares
+    with ``ref`` no longer in its favour. It can come out at or below 0 when
+    ``test`` is closer to R than the estimate can resolve. ``nan`` for an
+    empty mask.
+    """
+    t, a, mask = _prepare(test, ref_again, mask)
+    r, _a, _m = _prepare(ref, ref_again, mask)
+    if not mask.any():
+        return float("nan")
+    d_test = (t - a)[mask]
+    d_ref = (r - a)[mask]
+    return float(np.mean(d_test * d_test) - 0.5 * np.mean(d_ref * d_ref))
+
+
+def psnr_from_mean(test, ref, ref_again, mask=None, peak=1.0):
+    """PSNR in dB of :func:`mse_from_mean`; ``nan`` when the estimate is not above 0 (or no pixel)."""
+    mse = mse_from_mean(test, ref, ref_again, mask)
+    if not mse > 0.0:
+        return float("nan")
+    return float(10.0 * np.log10(peak * peak / mse))
+
+
 def interior_psnr(test_rgba, ref_rgba, radius=3):
     """PSNR on the pixels that both renders cover, ``radius`` pixels away from either outline.
 

@@ -179,3 +179,47 @@ def test_interior_psnr_ignores_the_outline():
     test[10, 10, :3] = 0.6             # one inside pixel off by 0.1: 12 x 12 = 144 px inside
     expect = 20 * math.log10(1 / math.sqrt(0.01 / 144))
     assert metrics.interior_psnr(test, ref, radius=2) == pytest.approx(expect)
+
+
+def _renders(rng, shape=(96, 96, 3), sigma=0.04, share=0.8, own=0.02, offset=0.01):
+    """A converged reference R, two seeds of it, and a test that shares seed 0's noise."""
+    r = rng.random(shape) * 0.6 + 0.2
+    n0, n1 = rng.normal(0.0, sigma, shape), rng.normal(0.0, sigma, shape)
+    test = r + offset * np.sin(np.arange(shape[1]) / 3.0)[None, :, None] + share * n0 + rng.normal(0.0, own, shape)
+    return r, r + n0, r + n1, test
+
+
+@pytest.mark.parametrize("share", [0.0, 0.8, 1.0])
+def test_mse_from_mean_recovers_the_distance_from_the_converged_reference(share):
+    rng = _rng()
+    r, ref, again, test = _renders(rng, share=share)
+    truth = float(np.mean((test - r) ** 2))
+    est = metrics.mse_from_mean(test, ref, again)
+    assert est == pytest.approx(truth, rel=0.05)
+    # The plain score against the seed-0 render is not that distance: shared noise flatters it
+    # (share 1) and the reference's own noise adds to it (share 0).
+    plain = metrics.rmse(test, ref) ** 2
+    assert abs(plain - truth) > 0.2 * truth
+    assert metrics.psnr_from_mean(test, ref, again) == pytest.approx(-10.0 * np.log10(truth), abs=0.25)
+
+
+def test_mse_from_mean_of_the_reference_is_its_own_noise():
+    rng = _rng()
+    r, ref, again, _test = _renders(rng)
+    floor = metrics.psnr(again, ref)
+    assert metrics.psnr_from_mean(ref, ref, again) == pytest.approx(floor + 10.0 * np.log10(2.0), abs=1e-9)
+    assert metrics.mse_from_mean(ref, ref, again) == pytest.approx(np.mean((ref - r) ** 2), rel=0.05)
+
+
+def test_mse_from_mean_masks_and_unresolvable_estimates():
+    rng = _rng()
+    r, ref, again, test = _renders(rng)
+    mask = np.zeros(r.shape[:2], bool)
+    mask[10:50, 20:70] = True
+    truth = float(np.mean(((test - r) ** 2)[mask]))
+    assert metrics.mse_from_mean(test, ref, again, mask) == pytest.approx(truth, rel=0.1)
+    assert math.isnan(metrics.mse_from_mean(test, ref, again, np.zeros_like(mask)))
+    # A test closer to R than the two seeds can tell: the estimate may fall to 0 or below; no score then.
+    assert math.isnan(metrics.psnr_from_mean(r, r + 0.0, r + 0.0))
+    with pytest.raises(ValueError):
+        metrics.mse_from_mean(test, ref[:, :5], again)
