@@ -414,6 +414,7 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
             split.inputs[name].default_value = c
     if "Reflection" in tech_node.outputs:
         m.link(tech_node.outputs["Reflection"], split.inputs["Reflection"])
+        tech_node.inputs["Roughness"].default_value = rough  # the lobe's width in its march
     elif occlusion_socket is not None:
         m.link(occlusion_socket, split.inputs["Reflection"])  # the lobe's view of the sky, roughly
     if bounce_sockets is not None and spec.lighting.bounce:

@@ -97,3 +97,38 @@ def level_factor(k, mu, roughness, f0):
     """The Specular IOR Level factor that dims the lobe seen at ``mu`` by ``k``: ``k ^ (1 / p)``."""
     p = np.maximum(np.polyval(exponent_fit(roughness, f0), np.asarray(mu, np.float64)), MIN_EXPONENT)
     return np.power(np.clip(np.asarray(k, np.float64), 0.0, None), 1.0 / p)
+
+
+#: :func:`lobe_width`: ``sigma = LOBE_WIDTH_K * roughness ^ (4 / 3)`` (alpha = roughness^2).
+LOBE_WIDTH_K = 0.886
+#: The logistic that stands for the normal distribution's CDF (max error 0.0095; Bowling et al.,
+#: "A logistic approximation to the cumulative normal distribution", JIEM 2(1), 2009).
+LOGISTIC_K = 1.702
+
+
+def lobe_width(roughness):
+    """The spread (radians, one standard deviation) in elevation of a GGX lobe's reflected light,
+    as :func:`lobe_share` models it: ``0.886 roughness^(4/3)``, 0.35 at Blender's default 0.5.
+
+    Fitted to the lobe's light above the horizon along the mirror's azimuth (exact horizons, rays
+    into the lobe on thin walls at 25 degrees): the best widths were 0.10, 0.35 and 0.65 at
+    roughness 0.2, 0.5 and 0.8, within 0.01 of this curve."""
+    return LOBE_WIDTH_K * max(float(roughness), 1e-3) ** (4.0 / 3.0)
+
+
+def lobe_share(theta, horizon, width):
+    """The share of a glossy lobe's light above the polygon that comes from above ``horizon``.
+
+    The lobe's reflected light is taken as a normal distribution in elevation about the mirror
+    direction's elevation ``theta`` (radians over the polygon, may be below 0) with the standard
+    deviation ``width`` (:func:`lobe_width`), cut at the polygon's plane (a reflection closure on
+    the polygon gets no light from under it): ``(1 - P(max(horizon, 0))) / (1 - P(0))``, P its CDF
+    taken as the logistic of :data:`LOGISTIC_K`, which makes it
+    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))`` (exponents clipped at
+    80, as the node group's float32 must). ``horizon``: the elevation of the relief's horizon along
+    the mirror's azimuth, radians. Arrays broadcast; in [0, 1]."""
+    theta = np.asarray(theta, np.float64)
+    k = LOGISTIC_K / max(float(width), 1e-6)
+    top = 1.0 + np.exp(np.minimum(-k * theta, 80.0))
+    bottom = 1.0 + np.exp(np.minimum(k * (np.maximum(np.asarray(horizon, np.float64), 0.0) - theta), 80.0))
+    return np.clip(top / bottom, 0.0, 1.0)

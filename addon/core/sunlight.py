@@ -70,6 +70,7 @@ import numpy as np
 from .constants import CELL_NUDGE_F32, MIN_VZ
 from .exact import cell_planes, on_first
 from .raymarch import as_rays, check_relief, surface_z
+from .specular import lobe_share, lobe_width
 
 #: Blender's default sun angle (angular diameter, radians): ``bpy.types.SunLight.angle``.
 DEFAULT_SUN_ANGLE = 0.009180432185530663
@@ -146,6 +147,60 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
     alpha = np.where(dist > 0.0, alpha, 0.0)
     lit = disc_fraction(theta - alpha, r)
     return np.where(theta + r > 0.0, lit, 0.0)
+
+
+#: The lowest elevation (radians) whose horizon :func:`reflection_share` marches to: the glossy
+#: lobe's light from lower down is reached from so far off that 16 samples would pass every wall
+#: (measured on walls, terraces, white noise, bricks and rivets: 0.2 beats 0.1 and 0.3 overall).
+LOBE_MIN_ELEVATION = 0.2
+
+
+def reflection_share(height, height_scale, midlevel, uv_hit, mirror_ts, roughness=0.5, steps=16,
+                     wrap="repeat", grid=None):
+    """The share of a glossy lobe's light above the polygon that sees the sky over the relief: the
+    "Reflection" output of the marching groups (nodes/shadow.reflection_visibility).
+
+    The horizon ``alpha`` along the mirror direction's azimuth from the surface at ``uv_hit``:
+    ``steps`` evenly spaced height samples out to where the ray at elevation
+    ``max(theta - 2 w, LOBE_MIN_ELEVATION)`` leaves the polygon's top (``theta`` the mirror's
+    elevation, ``w`` = specular.lobe_width(roughness)); then specular.lobe_share(theta, alpha, w).
+    ``grid``: the relief is its triangles (EXACT), start and samples alike, else the bilinear
+    height. ``mirror_ts``: ``(n, 3)`` the mirror direction in texture space
+    (``raymarch.view_to_texture`` of a unit object-space vector). Returns ``(n,)`` in [0, 1].
+
+    It replaced a uniform disc of 1 rad about the mirror direction over a horizon marched along
+    that disc's lowest ray, which for a mirror below 29 degrees marched to 1000 times the relief's
+    depth and so passed every wall, and which as a uniform disc described the lobe's light above
+    the polygon poorly (with exact horizons, thin walls at 25 degrees: 0.32 RMS off, the normal
+    spread 0.10). Against rays into the lobe (GGX, roughness 0.5, 3000 hits of 256 px maps at
+    H = 0.08 on the 2 x 2 plane, 16 samples) the RMS error fell from 0.29 - 0.45 to 0.17 - 0.22 on
+    thin walls, terraces and white noise and from 0.16 - 0.28 to 0.06 - 0.12 on bricks and rivets,
+    at 25, 45 and 70 degrees; tests/core/test_lobe.py checks it on 96 px maps."""
+    height = check_relief(height, height_scale, midlevel, wrap)
+    uv_hit, mirror_ts = as_rays(uv_hit, mirror_ts)
+    steps = max(int(steps), 1)
+    if grid is None:
+        def relief_z(uv):
+            return surface_z(height, uv, height_scale, midlevel, wrap)
+    else:
+        def relief_z(uv):
+            return (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
+    w = lobe_width(roughness)
+    sin_t = np.clip(mirror_ts[:, 2], -1.0, 1.0)
+    theta = np.arcsin(sin_t)
+    z0 = relief_z(uv_hit)
+    z_top = (1.0 - midlevel) * height_scale
+    low = np.clip(theta - 2.0 * w, LOBE_MIN_ELEVATION, 0.5 * math.pi - 1e-3)
+    dist = np.maximum(z_top - z0, 0.0) / steps / np.tan(low)
+    # UV per horizontal object unit along the mirror's azimuth (its texture-space xy over cos theta).
+    per_unit = mirror_ts[:, :2] / np.maximum(np.sqrt(1.0 - sin_t * sin_t), MIN_VZ)[:, None]
+    best = np.full(uv_hit.shape[0], -np.inf)
+    for j in range(1, steps + 1):
+        d = j * dist
+        rise = relief_z(uv_hit + d[:, None] * per_unit) - z0
+        best = np.maximum(best, rise / np.maximum(d, 1e-12))
+    alpha = np.where(dist > 0.0, np.arctan(np.maximum(best, -1e12)), 0.0)
+    return lobe_share(theta, alpha, w)
 
 
 #: Cells a step of :func:`grid_horizon` moves past a boundary to pick the cell beyond (the node

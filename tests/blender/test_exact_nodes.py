@@ -229,3 +229,42 @@ def test_disc_shadow_from_the_exact_hit(clean_blender, tmp_path, maker, steps, l
     # 0.05 on none of them (measured).
     assert np.median(diff) < 1e-3 and np.mean(diff > 0.05) < 0.04, (np.median(diff), np.mean(diff > 0.05))
     assert np.mean(np.abs(out[..., 0][valid] - bilinear) > 0.05) > 0.08
+
+
+@pytest.mark.parametrize("maker", [walls, terraces])
+def test_reflection_share_from_the_exact_hit(clean_blender, tmp_path, maker):
+    """EXACT's Reflection output (the glossy lobe's sky share): core/sunlight.reflection_share from
+    the reference's exact hits, about the hit triangle's face normal, over the Displace grid's
+    triangles, with the uniform samples of the Shadow Steps."""
+    from addon.core import sunlight
+    from addon.spec import Lighting, Shadow
+
+    height = maker(SIZE, 6)
+    scene = ph.build_plane_scene(20.0, resolution=RES)
+    img, _ = ph.height_image(height, tmp_path)
+    cells, layout = distance_maps.ensure_exact_cells(img, wrap="repeat")
+    sp = spec("EXACT", img, steps=64, tangent_source="ATTRIBUTE").with_(
+        shadow=Shadow("DISC", steps=16), lighting=Lighting(occlusion="HEIGHT"))
+    g = exn.ensure_exact_group(sp, cells, layout)
+    assert "Reflection" in g.interface.items_tree and "Roughness" in g.interface.items_tree
+    mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": M, "Light Direction": (0.3, 0.2, 0.9),
+                                         "Shadow Steps": 16, "Roughness": 0.4}, "exact reflection")
+    out = ph.render_emission(scene, mat, node.outputs["Reflection"], "CYCLES", tmp_path / "refl.exr")
+    ref = reference(scene, height, "repeat", 64)
+    valid = ref.valid & (out[..., 3] > 0.999)
+    grid = ex.displace_grid(height, wrap="repeat")
+    uv = ref.uv[valid]
+    gs, gt = ex.facet_slopes(grid, uv[:, 0], uv[:, 1])
+    n = np.stack([-H * gs * 2.0, -H * gt * 2.0, np.full(gs.shape, 4.0)], axis=-1)  # S = T = 2 on the plane
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    _uv0, view_ts, _hit, _cos = scene.rays()
+    v = view_ts[valid]
+    eye = v[:, :1] * np.asarray(scene.S, float) + v[:, 1:2] * np.asarray(scene.T, float) + v[:, 2:] * np.asarray(
+        scene.N, float) / np.linalg.norm(scene.N)
+    eye /= np.linalg.norm(eye, axis=1, keepdims=True)
+    mirror = 2.0 * np.sum(n * eye, axis=1, keepdims=True) * n - eye
+    r_ts = rm.view_to_texture(mirror, scene.S, scene.T, scene.N)
+    seen = sunlight.reflection_share(height, H, M, uv, r_ts, roughness=0.4, steps=16, grid=grid)
+    assert 0.2 < seen.mean() < 0.97 and np.mean(seen < 0.9) > 0.05  # some lobes meet the relief
+    diff = np.abs(out[..., 0][valid] - seen)
+    assert np.median(diff) < 2e-3 and np.mean(diff > 0.05) < 0.05, (np.median(diff), np.mean(diff > 0.05))

@@ -166,11 +166,11 @@ def test_occlusion_and_disc_refused_where_they_cannot_work(clean_blender, tmp_pa
         Shadow("DISC", sun_angle=-0.1).check()
 
 
-def test_reflection_visibility_matches_reference(clean_blender, tmp_path):
-    """The Reflection output: the sun-disc march toward the eye mirrored about the shading normal,
-    with a disc of the glossy lobe's width, against core/sunlight.sun_shadow toward that direction."""
-    from addon.blender.nodes import shadow as shadow_nodes
-
+@pytest.mark.parametrize("roughness", [0.3, 0.7])
+def test_reflection_visibility_matches_reference(clean_blender, tmp_path, roughness):
+    """The Reflection output: the glossy lobe's sky share (the horizon along the azimuth of the eye
+    mirrored about the shading normal, the lobe's spread from the Roughness input) against
+    core/sunlight.reflection_share toward that direction."""
     hgt = _height()
     sc = ph.build_plane_scene(elevation_deg=35.0, resolution=(48, 48))
     img, _ = ph.height_image(hgt, tmp_path)
@@ -180,7 +180,7 @@ def test_reflection_visibility_matches_reference(clean_blender, tmp_path):
     assert "Reflection" not in px.ensure_parallax_group(_spec(img).with_(
         normal=NormalSource(tangent_source="ATTRIBUTE"))).interface.items_tree
     mat, node = _material(g, {"Light Direction": (0.0, 0.0, 1.0), "Shadow Steps": 24, "Sun Angle": 0.2,
-                              "Steps": STEPS, "Min Steps": MIN_STEPS})
+                              "Steps": STEPS, "Min Steps": MIN_STEPS, "Roughness": roughness})
     out = ph.render_emission(sc, mat, node.outputs["Reflection"], "CYCLES", tmp_path / "refl.exr")[..., 0]
     ref = ph.reference(sc, "POM", hgt, H, M, steps=STEPS, min_steps=MIN_STEPS)
     valid = ref.valid & np.isfinite(ref.depth)
@@ -192,7 +192,7 @@ def test_reflection_visibility_matches_reference(clean_blender, tmp_path):
     n = raymarch.surface_normal(hgt, H, ref.uv[valid], sc.S, sc.T, sc.N)
     mirror = 2.0 * np.sum(n * eye, axis=1, keepdims=True) * n - eye
     r_ts = raymarch.view_to_texture(mirror, sc.S, sc.T, sc.N)
-    seen = sunlight.sun_shadow(hgt, H, M, ref.uv[valid], r_ts, sun_angle=shadow_nodes.LOBE_ANGLE, steps=24)
-    assert 0.2 < seen.mean() < 0.98 and np.mean(seen < 0.5) > 0.02   # some lobes meet the relief
+    seen = sunlight.reflection_share(hgt, H, M, ref.uv[valid], r_ts, roughness=roughness, steps=24)
+    assert 0.2 < seen.mean() < 0.98 and np.mean(seen < 0.8) > 0.02   # some lobes meet the relief
     diff = np.abs(out[valid] - seen)
     assert np.median(diff) < 2e-3 and np.mean(diff > 0.05) < 0.05, (np.median(diff), np.mean(diff > 0.05))

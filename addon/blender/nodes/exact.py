@@ -50,7 +50,8 @@ from . import common, march, shadow
 from .common import TreeBuilder
 
 VERSION = 1
-REVISION = 7
+# 8: the Reflection output is the glossy lobe's sky share (Roughness input, sunlight.reflection_share).
+REVISION = 8
 #: Most cells a ray may visit (the Steps input's maximum).
 MAX_CELLS = 1024
 

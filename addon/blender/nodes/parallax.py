@@ -87,7 +87,8 @@ VERSION = 1
 # 2: steps advance as state (Cycles SVM stack), exact sampling option.
 # 3: the shadow march starts on the surface at the hit UV.
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
-REVISION = 5
+# 6: the Reflection output is the glossy lobe's sky share (Roughness input, sunlight.reflection_share).
+REVISION = 6
 TECHNIQUES = techniques.ids(family=techniques.PARALLAX)
 SHADOWS = SHADOW_MODES
 

@@ -64,7 +64,8 @@ from .common import TreeBuilder
 
 VERSION = 1
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
-REVISION = 5
+# 6: the Reflection output is the glossy lobe's sky share (Roughness input, sunlight.reflection_share).
+REVISION = 6
 
 
 class PPDMOptionError(BumpKitError, ValueError):

@@ -8,8 +8,9 @@ of a disc of the sun's angular diameter above the relief's horizon,
 
 import math
 
+from ...core import specular as core_specular
 from ...core.constants import MIN_VZ, SHADOW_BIAS
-from ...core.sunlight import MIN_RADIUS, MIN_TAN
+from ...core.sunlight import LOBE_MIN_ELEVATION, MIN_RADIUS, MIN_TAN
 from . import common, march
 from .common import TreeBuilder
 from .march import (MARCH_STATE, REVISION, VERSION, channel_tag, ensure_height_group, folds, image_tag, io_nodes,
@@ -200,25 +201,53 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
 
 
-#: The angular diameter (radians) of the disc that stands for a glossy lobe in
-#: :func:`reflection_visibility`: GGX of roughness 0.5 (Blender's default) spreads
-#: its reflection about 30 degrees around the mirror direction.
-LOBE_ANGLE = 1.0
+def lobe_share(b, theta, horizon, width):
+    """core/specular.lobe_share: the lobe's share above ``horizon`` of its light above the polygon,
+    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))``, exponents at most 80."""
+    k = b.div(core_specular.LOGISTIC_K, b.math("MAXIMUM", width, 1e-6))
+    top = b.add(1.0, b.math("EXPONENT", b.math("MINIMUM", b.mul(b.mul(k, theta), -1.0), 80.0)))
+    rise = b.sub(b.math("MAXIMUM", horizon, 0.0), theta)
+    bottom = b.add(1.0, b.math("EXPONENT", b.math("MINIMUM", b.mul(k, rise), 80.0)))
+    return b.math("MINIMUM", b.math("MAXIMUM", b.div(top, bottom), 0.0), 1.0)
 
 
 def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, normal,
                           fold=None):
-    """The visible fraction of a disc of :data:`LOBE_ANGLE` around the mirror reflection of the
-    eye about the world-space shading ``normal``, over the relief's horizon from the hit: the
-    share of the glossy lobe that sees the sky (the rest sees the relief). The same disc march
-    as the sun's shadow (:func:`disc_shadow_march`)."""
+    """The share of the glossy lobe's light above the polygon that sees the sky over the relief
+    (core/sunlight.reflection_share, the same samples): the eye mirrored about the world-space
+    shading ``normal``, the horizon along its azimuth from the surface at the hit, marched in
+    Shadow Steps even samples out to where the ray at ``max(theta - 2 w, LOBE_MIN_ELEVATION)``
+    leaves the top, and the lobe's normal spread in elevation (width ``w`` from the Roughness
+    input) cut at the polygon's plane (:func:`lobe_share`)."""
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
     eye = ray.geo.outputs["Incoming"]
     n = b.normalize(normal)
     refl = b.vsub(b.vscale(n, b.mul(b.dot(n, eye), 2.0)), eye)
     r_obj = b.normalize(transform(b, refl, "VECTOR", "WORLD", "OBJECT"))
-    r_ts = to_texture(b, r_obj, ray.S, ray.T, ray.N)
-    return disc_shadow_march(b, gi, r_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
-                             angle=LOBE_ANGLE, fold=fold)
+    ls, lt, lz = to_texture(b, r_obj, ray.S, ray.T, ray.N)
+    sin_t = b.math("MAXIMUM", b.math("MINIMUM", lz, 1.0), -1.0)
+    theta = b.math("ARCSINE", sin_t)
+    width = b.mul(core_specular.LOBE_WIDTH_K, b.math("POWER", b.math("MAXIMUM", o["Roughness"], 1e-3), 4.0 / 3.0))
+    low = b.math("MAXIMUM", b.math("MINIMUM", b.sub(theta, b.mul(width, 2.0)), 0.5 * math.pi - 1e-3),
+                 LOBE_MIN_ELEVATION)
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    fold = fold if folds(hgroup) else None
+    z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
+    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), b.math("TANGENT", low))
+    cos_t = b.math("MAXIMUM", b.math("SQRT", b.math("MAXIMUM", b.sub(1.0, b.mul(sin_t, sin_t)), 0.0)), MIN_VZ)
+    direction = b.vscale(b.combine(ls, lt, 0.0), b.div(1.0, cos_t))
+    group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
+    consts = {"UV0": uv_hit, "DUV": b.vscale(direction, dist), "Z0": z0, "D": dist, "N": sn, "H": H, "m": m,
+              "TanTop": 1e30}
+    if fold is not None:
+        consts["Fold"] = fold
+    best = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"],
+                    loop, shadow.steps)["Best"]
+    alpha = b.mul(b.math("ARCTANGENT", best), b.math("GREATER_THAN", dist, 0.0))
+    return lobe_share(b, theta, alpha, width)
 
 
 def add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, exact, normal, fold=None):
@@ -226,6 +255,8 @@ def add_reflection(g, b, gi, go, ray, hgroup, uv_hit, z_top, spec, image, loop, 
     light split's glossy term (march.reflects); nothing otherwise."""
     if not march.reflects(spec):
         return
+    common.add_socket(g, "Roughness", "INPUT", "FLOAT", 0.5, 0.0, 1.0,
+                      description="The glossy lobe's roughness (the BSDF's), for the Reflection output")
     common.add_socket(g, "Reflection", "OUTPUT", "FLOAT")
     b.link(reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, image, spec.wrap, spec.shadow, loop, exact,
                                  normal, fold), go.inputs["Reflection"])
