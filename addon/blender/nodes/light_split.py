@@ -28,7 +28,7 @@ from . import common
 from .common import TreeBuilder, add_socket
 
 SPLIT_VERSION = 2
-SPLIT_REVISION = 5
+SPLIT_REVISION = 4
 #: The first Blender whose Cycles fades a tilted normal's light by the GGX shadowing.
 TERMINATOR_GGX_FROM = (4, 5, 0)
 TERMINATOR_TABLE_LABEL = "BumpKit Terminator World Factor"
@@ -155,17 +155,7 @@ def ensure_split_group(model=None):
         scale = b.madd(a004, -1.04, b.madd(rough, -0.572, 1.04))
         bias = b.madd(a004, 1.04, b.madd(rough, 0.022, -0.04))
         albedo_spec = b.madd(o["F0"], scale, bias)
-        # Reflection is the share of the lobe's light above the polygon that sees the sky; the rest
-        # of the whole lobe meets the relief, also its part under the polygon's plane (a tilted
-        # face's): hidden = 1 - Reflection * the lobe's share above the plane (specular.lobe_share
-        # with the horizon at the plane: the normal spread's 1 - P(0)).
-        ng = geo.outputs["True Normal"]
-        sin_m = b.dot(b.vsub(b.vscale(n, b.mul(n_v, 2.0)), geo.outputs["Incoming"]), ng)
-        theta = b.math("ARCSINE", b.math("MAXIMUM", b.math("MINIMUM", sin_m, 1.0), -1.0))
-        width = b.mul(core_specular.LOBE_WIDTH_K, b.math("POWER", b.math("MAXIMUM", o["Roughness"], 1e-3), 4.0 / 3.0))
-        k_open = b.div(-core_specular.LOGISTIC_K, width)
-        above_plane = b.div(1.0, b.add(1.0, b.math("EXPONENT", b.math("MINIMUM", b.mul(k_open, theta), 80.0))))
-        hidden = b.sub(1.0, b.mul(b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0), above_plane))
+        hidden = b.sub(1.0, b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0))
         relief = b.vscale(gathered, b.div(1.0, b.math("MAXIMUM", b.sub(1.0, o["Occlusion"]), 0.02)))
         b.link(b.vscale(relief, b.mul(albedo_spec, hidden)), go.inputs["Glossy"])
         b.link(_specular_factor(b, o, geo, n, l_dir, cos_l, n_v, albedo_spec, world), go.inputs["Specular"])
