@@ -119,11 +119,13 @@ def _sun_only(height_path, out, technique):
 
 
 # Measured (128 x 128, seed 11, H = 0.1 on a 2 x 2 plane, 64 px, 64 samples), PSNR inside at 60 / 30
-# degrees with the gathered light and without: terraces (POM) 30.3 / 30.0 against 28.3 / 28.8;
-# scanned-like relief (EXACT) 54.3 / 50.8 against 53.9 / 49.9 (the glossy lobe's sky share of
-# 2026-12-17; with the former 1-rad disc 51.9 / 49.4 against 53.1 / 49.6: smooth relief has little
-# light of its own to gather, and the gather may cost up to 1.5 dB at a level above 49 dB).
-@pytest.mark.parametrize("maker,technique,gain", [(relief_maps.terraces, "pom", 0.8),
+# degrees with the gathered light and without: terraces (POM) 29.7 / 29.5 against 28.3 / 28.8;
+# scanned-like relief (EXACT) 54.3 / 50.1 against 53.9 / 49.9 (the glossy lobe's sky share of
+# 2026-12-17; with the former 1-rad disc 30.2 / 29.9 on terraces, and 51.9 / 49.4 against 53.1 /
+# 49.6 on the scanned-like relief, where smooth relief has little light of its own to gather). The
+# sky share is right more often (tests/core/test_lobe.py), so less of the lobe mirrors the relief,
+# whose radiance toward a sunlit face the gathered mean underestimates: terraces gain less.
+@pytest.mark.parametrize("maker,technique,gain", [(relief_maps.terraces, "pom", 0.5),
                                                   (relief_maps.scanned, "exact", -1.5)])
 def test_the_relief_lights_itself_as_the_displace_plane_does(clean_blender, tmp_path, monkeypatch, maker,
                                                               technique, gain):
