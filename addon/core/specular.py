@@ -124,11 +124,11 @@ def lobe_share(theta, horizon, width):
     deviation ``width`` (:func:`lobe_width`), cut at the polygon's plane (a reflection closure on
     the polygon gets no light from under it): ``(1 - P(max(horizon, 0))) / (1 - P(0))``, P its CDF
     taken as the logistic of :data:`LOGISTIC_K`, which makes it
-    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))`` (exponents clipped at
-    80, as the node group's float32 must). ``horizon``: the elevation of the relief's horizon along
-    the mirror's azimuth, radians. Arrays broadcast; in [0, 1]."""
+    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))``, the exponents clipped
+    to [-80, 80] as in the node group (float32). ``horizon``: the elevation of the relief's horizon
+    along the mirror's azimuth, radians. Arrays broadcast; in [0, 1]."""
     theta = np.asarray(theta, np.float64)
     k = LOGISTIC_K / max(float(width), 1e-6)
-    top = 1.0 + np.exp(np.minimum(-k * theta, 80.0))
-    bottom = 1.0 + np.exp(np.minimum(k * (np.maximum(np.asarray(horizon, np.float64), 0.0) - theta), 80.0))
+    top = 1.0 + np.exp(np.clip(-k * theta, -80.0, 80.0))
+    bottom = 1.0 + np.exp(np.clip(k * (np.maximum(np.asarray(horizon, np.float64), 0.0) - theta), -80.0, 80.0))
     return np.clip(top / bottom, 0.0, 1.0)

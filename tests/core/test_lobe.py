@@ -91,3 +91,26 @@ def test_lobe_share_limits():
         s = specular.lobe_share(-1.4, h, 0.05)
         assert np.all(np.isfinite(s)) and np.all(np.diff(s) <= 0) and np.all((s >= 0) & (s <= 1))
     assert specular.lobe_width(0.5) == pytest.approx(0.35, abs=0.005)
+
+
+def test_reflection_share_of_odd_directions_and_settings():
+    """Every numpy warning an error: a mirror straight up, straight down, grazing, under the
+    polygon; roughness 0 and 1; H = 0; clamp; one step: finite, in [0, 1]; H = 0 sees the sky."""
+    height = walls(32, 1)
+    grid = exact.displace_grid(height)
+    uv = np.random.default_rng(0).random((200, 2)) * 3.0 - 1.0
+    with np.errstate(all="raise"):
+        for d in ((0, 0, 1.0), (0, 0, -1.0), (1.0, 0, 1e-6), (0.7, 0.1, -0.3), (0.5, 0.5, 0.2)):
+            ts = np.repeat(raymarch.view_to_texture(np.array(d, float), S, T, N), len(uv), 0)
+            for roughness in (0.0, 0.5, 1.0):
+                for g in (None, grid):
+                    for wrap in ("repeat", "clamp"):
+                        for h in (0.0, 0.1):
+                            got = sunlight.reflection_share(height, h, M, uv, ts, roughness=roughness, steps=16,
+                                                            wrap=wrap, grid=g)
+                            assert np.all(np.isfinite(got)) and got.min() >= 0.0 and got.max() <= 1.0
+                            if h == 0.0:
+                                assert np.all(got == pytest.approx(1.0))
+        assert np.all(np.isfinite(sunlight.reflection_share(height, 0.1, M, uv, ts, steps=1)))
+    with pytest.raises(ValueError, match="finite"):
+        sunlight.reflection_share(height, float("nan"), M, uv, ts)

@@ -203,11 +203,13 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
 
 def lobe_share(b, theta, horizon, width):
     """core/specular.lobe_share: the lobe's share above ``horizon`` of its light above the polygon,
-    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))``, exponents at most 80."""
+    ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))``, exponents in [-80, 80]."""
     k = b.div(core_specular.LOGISTIC_K, b.math("MAXIMUM", width, 1e-6))
-    top = b.add(1.0, b.math("EXPONENT", b.math("MINIMUM", b.mul(b.mul(k, theta), -1.0), 80.0)))
-    rise = b.sub(b.math("MAXIMUM", horizon, 0.0), theta)
-    bottom = b.add(1.0, b.math("EXPONENT", b.math("MINIMUM", b.mul(k, rise), 80.0)))
+    def exp(x):
+        return b.math("EXPONENT", b.math("MAXIMUM", b.math("MINIMUM", x, 80.0), -80.0))
+
+    top = b.add(1.0, exp(b.mul(b.mul(k, theta), -1.0)))
+    bottom = b.add(1.0, exp(b.mul(k, b.sub(b.math("MAXIMUM", horizon, 0.0), theta))))
     return b.math("MINIMUM", b.math("MAXIMUM", b.div(top, bottom), 0.0), 1.0)
 
 
