@@ -95,6 +95,14 @@ def sun_geometry(light_z, sun_angle):
     return theta, r, np.maximum(np.tan(np.minimum(theta - r, 0.5 * math.pi - 1e-6)), MIN_TAN)
 
 
+def _relief_reader(height, height_scale, midlevel, wrap, grid):
+    """``relief_z(uv)``: the relief's height ``(h - m) H`` at ``(n, 2)`` UVs, on ``grid``'s
+    triangles where given (a :class:`core.exact.Grid`), else the bilinear height."""
+    if grid is None:
+        return lambda uv: surface_z(height, uv, height_scale, midlevel, wrap)
+    return lambda uv: (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
+
+
 def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAULT_SUN_ANGLE, steps=16,
                wrap="repeat", grid=None):
     """Visible fraction of the sun's disc at the relief over ``uv_hit`` (see the module docstring).
@@ -120,12 +128,7 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
         raise ValueError("the sun shadow needs steps >= 1")
     steps = int(steps)
     theta, r, tan_low = sun_geometry(light_ts[:, 2], sun_angle)
-    if grid is None:
-        def relief_z(uv):
-            return surface_z(height, uv, height_scale, midlevel, wrap)
-    else:
-        def relief_z(uv):
-            return (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
+    relief_z = _relief_reader(height, height_scale, midlevel, wrap, grid)
     z0 = relief_z(uv_hit)
     z_top = (1.0 - midlevel) * height_scale
     # Horizontal object units per step; UV per horizontal unit along the sun's azimuth.
@@ -179,12 +182,7 @@ def reflection_share(height, height_scale, midlevel, uv_hit, mirror_ts, roughnes
     height = check_relief(height, height_scale, midlevel, wrap)
     uv_hit, mirror_ts = as_rays(uv_hit, mirror_ts)
     steps = max(int(steps), 1)
-    if grid is None:
-        def relief_z(uv):
-            return surface_z(height, uv, height_scale, midlevel, wrap)
-    else:
-        def relief_z(uv):
-            return (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
+    relief_z = _relief_reader(height, height_scale, midlevel, wrap, grid)
     w = lobe_width(roughness)
     sin_t = np.clip(mirror_ts[:, 2], -1.0, 1.0)
     theta = np.arcsin(sin_t)

@@ -205,6 +205,7 @@ def lobe_share(b, theta, horizon, width):
     """core/specular.lobe_share: the lobe's share above ``horizon`` of its light above the polygon,
     ``(1 + exp(-K theta / w)) / (1 + exp(K (max(horizon, 0) - theta) / w))``, exponents in [-80, 80]."""
     k = b.div(core_specular.LOGISTIC_K, b.math("MAXIMUM", width, 1e-6))
+
     def exp(x):
         return b.math("EXPONENT", b.math("MAXIMUM", b.math("MINIMUM", x, 80.0), -80.0))
 
