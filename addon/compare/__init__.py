@@ -76,7 +76,8 @@ def _scene_and_renders(options, staging):
         cs = _scene.build_scene(options)
         for tech, why in cs.unavailable.items():
             yield 0.05, f"technique {tech} unavailable: {why}"
-        rows, pixels, startup, floors, again = yield from render.iter_renders(cs, options, staging)
+        rows, pixels, startup, again = yield from render.iter_renders(cs, options, staging)
+        floors = scoring.noise_floors(pixels, again)
         return rows, pixels, again, (dict(cs.build_seconds), startup, dict(cs.unavailable), floors, list(cs.notes))
     finally:
         if not options.keep_scene:

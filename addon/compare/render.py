@@ -18,7 +18,6 @@ from ..io import imageio
 from .options import GROUND_TRUTH, angle_label, columns, render_name
 from .report import signals_deferred
 from .scene import set_exact_cells
-from .scoring import scores
 
 
 def eevee_engine_id():
@@ -161,21 +160,19 @@ def iter_renders(cs, options, staging):
     Each render goes to ``staging.path(final name)``. Returns (through
     ``StopIteration.value`` / ``yield from``) the rows, the pixels
     ``{(engine, angle, technique): (H, W, 4) float}``, the untimed
-    start-up seconds, the noise floors ``{(engine, angle): PSNR inside}`` and
-    the renders they came from ``{(engine, angle): (H, W, 4) float}``.
+    start-up seconds and the Displace plane rendered once more with another
+    seed (:data:`NOISE_SEED`, Cycles) ``{(engine, angle): (H, W, 4) float}``.
 
-    The noise floor (Cycles): the Displace plane rendered once more with
-    another seed (:data:`NOISE_SEED`), scored against its render: how far the
-    reference's own sampling noise reaches. The timed renders share seed 0,
-    so part of a technique's noise cancels against the reference's and it can
-    score above the floor; the second render also gives each technique's
-    distance from the reference's seed-averaged render (scoring.from_mean),
-    where that share no longer counts.
+    That second render gives the noise floor (scoring.noise_floors: scored
+    against the reference's own render, how far its sampling noise reaches;
+    the timed renders share seed 0, so part of a technique's noise cancels
+    against the reference's and it can score above the floor) and each
+    technique's distance from the reference's seed-averaged render
+    (scoring.from_mean), where that share no longer counts.
     """
     rows = []
     pixels = {}
     startup = {}
-    floors = {}
     again = {}
     cols = columns(options)
     todo = {e: [t for t in cols[e] if t in cs.objects] for e in options.engines}
@@ -206,19 +203,17 @@ def iter_renders(cs, options, staging):
                              "vertices": cs.vertices.get(tech)})
                 if tech == GROUND_TRUTH and engine == "cycles":
                     yield 0.05 + 0.85 * done / total, f"rendering {engine} {angle_label(angle)} deg {tech}, seed {NOISE_SEED}"
-                    floors[engine, angle], again[engine, angle] = noise_floor(
-                        cs, engine, angle, pixels[engine, angle, tech],
-                        staging.scratch(f"noise-{engine}-{angle_label(angle)}.png"))
-    return rows, pixels, startup, floors, again
+                    again[engine, angle] = second_seed(cs, engine, angle,
+                                                       staging.scratch(f"noise-{engine}-{angle_label(angle)}.png"))
+    return rows, pixels, startup, again
 
 
 #: The seed of the Displace plane's second render (the noise floor); the timed renders use seed 0.
 NOISE_SEED = 1
 
 
-def noise_floor(cs, engine, angle, reference, path):
-    """PSNR inside of the Displace plane rendered with :data:`NOISE_SEED` against ``reference``, and
-    that render's pixels."""
+def second_seed(cs, engine, angle, path):
+    """The Displace plane rendered with :data:`NOISE_SEED`: its pixels (the render is not kept)."""
     scene = cs.scene
     scene.cycles.seed = NOISE_SEED
     try:
@@ -228,4 +223,4 @@ def noise_floor(cs, engine, angle, reference, path):
         scene.cycles.seed = 0
         if os.path.exists(path):
             os.unlink(path)
-    return scores(again, reference)["psnr_inside"], again
+    return again

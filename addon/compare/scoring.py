@@ -25,6 +25,12 @@ def scores(test_rgba, ref_rgba):
             "psnr_inside": M.psnr(a, b, inside), "ssim_inside": M.ssim(a, b, inside)}
 
 
+def noise_floors(pixels, again):
+    """``{(engine, angle): PSNR inside}`` of the Displace plane's second-seed render (``again``)
+    against its render in ``pixels``: how far the reference's own sampling noise reaches."""
+    return {key: scores(rgba, pixels[(*key, GROUND_TRUTH)])["psnr_inside"] for key, rgba in again.items()}
+
+
 def from_mean(test_rgba, ref_rgba, again_rgba):
     """PSNR inside of ``test_rgba`` against the Displace plane's seed-averaged render, estimated from
     ``ref_rgba`` (seed 0, the test's own seed) and ``again_rgba`` (another seed): metrics.psnr_from_mean
@@ -37,7 +43,7 @@ def score(rows, pixels, again=None):
     """Add the :func:`scores` to each row (None where the ground truth is missing); returns ``rows``.
 
     ``again``: ``{(engine, angle): RGBA}``, the Displace plane rendered with another seed
-    (render.noise_floor); where given, each row also gets ``psnr_inside_mean`` (:func:`from_mean`),
+    (render.second_seed); where given, each row also gets ``psnr_inside_mean`` (:func:`from_mean`),
     else None."""
     again = again or {}
     for row in rows:

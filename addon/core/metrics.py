@@ -261,13 +261,7 @@ def mse_from_mean(test, ref, ref_again, mask=None):
     ``test`` is closer to R than the estimate can resolve. ``nan`` for an
     empty mask.
     """
-    t, a, mask = _prepare(test, ref_again, mask)
-    r, _a, _m = _prepare(ref, ref_again, mask)
-    if not mask.any():
-        return float("nan")
-    d_test = (t - a)[mask]
-    d_ref = (r - a)[mask]
-    return float(np.mean(d_test * d_test) - 0.5 * np.mean(d_ref * d_ref))
+    return rmse(test, ref_again, mask) ** 2 - 0.5 * rmse(ref, ref_again, mask) ** 2
 
 
 def psnr_from_mean(test, ref, ref_again, mask=None, peak=1.0):

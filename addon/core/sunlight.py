@@ -103,6 +103,17 @@ def _relief_reader(height, height_scale, midlevel, wrap, grid):
     return lambda uv: (grid.height(uv[:, 0], uv[:, 1]) - midlevel) * height_scale
 
 
+def _uniform_horizon(relief_z, uv_hit, z0, per_unit, dist, steps):
+    """The largest ``(z - z0) / d`` over ``steps`` samples at ``d = j dist`` (j = 1..steps) along
+    ``per_unit`` (UV per horizontal unit) from ``uv_hit``: ``(n,)``, -inf where none rises."""
+    best = np.full(uv_hit.shape[0], -np.inf)
+    for j in range(1, steps + 1):
+        d = j * dist
+        rise = relief_z(uv_hit + d[:, None] * per_unit) - z0
+        best = np.maximum(best, rise / np.maximum(d, 1e-12))
+    return best
+
+
 def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAULT_SUN_ANGLE, steps=16,
                wrap="repeat", grid=None):
     """Visible fraction of the sun's disc at the relief over ``uv_hit`` (see the module docstring).
@@ -139,12 +150,7 @@ def sun_shadow(height, height_scale, midlevel, uv_hit, light_ts, sun_angle=DEFAU
         tan_top = np.tan(np.minimum(theta + r, 0.5 * math.pi - 1e-6))
         best = grid_horizon(grid, uv_hit, z0, per_unit, dist, steps, height_scale, midlevel, tan_top)
     else:
-        best = np.full(uv_hit.shape[0], -np.inf)
-        for j in range(1, steps + 1):
-            d = j * dist
-            uv = uv_hit + d[:, None] * per_unit
-            rise = relief_z(uv) - z0
-            best = np.maximum(best, rise / np.maximum(d, 1e-12))
+        best = _uniform_horizon(relief_z, uv_hit, z0, per_unit, dist, steps)
     alpha = np.arctan(np.maximum(best, -1e12))
     # Nothing above the start (a flat top, or no room to march): the polygon's own plane.
     alpha = np.where(dist > 0.0, alpha, 0.0)
@@ -192,11 +198,7 @@ def reflection_share(height, height_scale, midlevel, uv_hit, mirror_ts, roughnes
     dist = np.maximum(z_top - z0, 0.0) / steps / np.tan(low)
     # UV per horizontal object unit along the mirror's azimuth (its texture-space xy over cos theta).
     per_unit = mirror_ts[:, :2] / np.maximum(np.sqrt(1.0 - sin_t * sin_t), MIN_VZ)[:, None]
-    best = np.full(uv_hit.shape[0], -np.inf)
-    for j in range(1, steps + 1):
-        d = j * dist
-        rise = relief_z(uv_hit + d[:, None] * per_unit) - z0
-        best = np.maximum(best, rise / np.maximum(d, 1e-12))
+    best = _uniform_horizon(relief_z, uv_hit, z0, per_unit, dist, steps)
     alpha = np.where(dist > 0.0, np.arctan(np.maximum(best, -1e12)), 0.0)
     return lobe_share(theta, alpha, w)
 

@@ -162,6 +162,34 @@ def disc_fraction(b, x, r):
     return b.madd(seg, 1.0 / math.pi, 0.5)
 
 
+def _horizon(b, gi, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, fold, direction, tan_low,
+             tan_top, walk=None):
+    """``(best, D)``: the horizon's largest tangent from the surface at ``uv_hit`` along ``direction``
+    (UV per horizontal unit), over Shadow Steps samples ``D`` apart, ``D`` such that the last one
+    stands where a ray of tangent ``tan_low`` leaves the top (core/sunlight's ``dist``); uniform
+    samples (the disc step group, stopping once the tangent reaches ``tan_top``) or ``walk``
+    (:func:`disc_shadow_march`)."""
+    o = gi.outputs
+    H, m = o["Height Scale"], o["Midlevel"]
+    sn = o["Shadow Steps"]
+    if loop == "UNROLLED":
+        sn = b.math("MINIMUM", sn, float(shadow.steps))
+    fold = fold if folds(hgroup) else None
+    z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
+    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
+    if walk is not None:
+        return walk(b, {"UV0": uv_hit, "Dir": direction, "D": dist, "N": sn, "Z0": z0, "H": H, "m": m,
+                        "TanTop": tan_top}, fold, o["Shadow Steps"]), dist
+    group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
+    consts = {"UV0": uv_hit, "DUV": b.vscale(direction, dist), "Z0": z0, "D": dist, "N": sn, "H": H, "m": m,
+              "TanTop": tan_top}
+    if fold is not None:
+        consts["Fold"] = fold
+    best = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"],
+                    loop, shadow.steps)["Best"]
+    return best, dist
+
+
 def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact,
                       angle=None, fold=None, walk=None):
     """1 = the whole sun disc visible: the horizon toward the sun from the surface at the hit UV
@@ -170,32 +198,15 @@ def disc_shadow_march(b, gi, light_ts, hgroup, uv_hit, z_top, height_image, wrap
     over its cells, nodes/exact.horizon_walk), called with the builder and ``{UV0, Dir (UV per
     horizontal unit), D, N, Z0, H, m, TanTop}``, the Fold and the loop's count socket."""
     o = gi.outputs
-    H, m = o["Height Scale"], o["Midlevel"]
     ls, lt, lz = light_ts
     theta = b.math("ARCSINE", b.math("MAXIMUM", b.math("MINIMUM", lz, 1.0), -1.0))
     r = b.math("MAXIMUM", b.mul(o["Sun Angle"] if angle is None else angle, 0.5), MIN_RADIUS)
     tan_low = b.math("MAXIMUM", b.math("TANGENT", b.math("MINIMUM", b.sub(theta, r), 0.5 * math.pi - 1e-6)), MIN_TAN)
     tan_top = b.math("TANGENT", b.math("MINIMUM", b.add(theta, r), 0.5 * math.pi - 1e-6))
-    sn = o["Shadow Steps"]
-    if loop == "UNROLLED":
-        sn = b.math("MINIMUM", sn, float(shadow.steps))
-    fold = fold if folds(hgroup) else None
-    z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
-    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), tan_low)
     tan_sun = b.math("TANGENT", b.math("MAXIMUM", b.math("MINIMUM", theta, 0.5 * math.pi - 1e-6), MIN_VZ))
-    per_unit = b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ))
-    direction = b.vscale(b.combine(ls, lt, 0.0), per_unit)
-    if walk is not None:
-        best = walk(b, {"UV0": uv_hit, "Dir": direction, "D": dist, "N": sn, "Z0": z0, "H": H, "m": m,
-                        "TanTop": tan_top}, fold, o["Shadow Steps"])
-    else:
-        group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
-        consts = {"UV0": uv_hit, "DUV": b.vscale(direction, dist), "Z0": z0, "D": dist, "N": sn, "H": H, "m": m,
-                  "TanTop": tan_top}
-        if fold is not None:
-            consts["Fold"] = fold
-        best = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"],
-                        loop, shadow.steps)["Best"]
+    direction = b.vscale(b.combine(ls, lt, 0.0), b.div(tan_sun, b.math("MAXIMUM", lz, MIN_VZ)))
+    best, _dist = _horizon(b, gi, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, fold, direction,
+                           tan_low, tan_top, walk)
     alpha = b.math("ARCTANGENT", best)
     lit = disc_fraction(b, b.sub(theta, alpha), r)
     return b.mul(lit, b.math("GREATER_THAN", b.add(theta, r), 0.0))
@@ -223,7 +234,6 @@ def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap,
     leaves the top, and the lobe's normal spread in elevation (width ``w`` from the Roughness
     input) cut at the polygon's plane (:func:`lobe_share`)."""
     o = gi.outputs
-    H, m = o["Height Scale"], o["Midlevel"]
     eye = ray.geo.outputs["Incoming"]
     n = b.normalize(normal)
     refl = b.vsub(b.vscale(n, b.mul(b.dot(n, eye), 2.0)), eye)
@@ -234,21 +244,10 @@ def reflection_visibility(b, gi, ray, hgroup, uv_hit, z_top, height_image, wrap,
     width = b.mul(core_specular.LOBE_WIDTH_K, b.math("POWER", b.math("MAXIMUM", o["Roughness"], 1e-3), 4.0 / 3.0))
     low = b.math("MAXIMUM", b.math("MINIMUM", b.sub(theta, b.mul(width, 2.0)), 0.5 * math.pi - 1e-3),
                  LOBE_MIN_ELEVATION)
-    sn = o["Shadow Steps"]
-    if loop == "UNROLLED":
-        sn = b.math("MINIMUM", sn, float(shadow.steps))
-    fold = fold if folds(hgroup) else None
-    z0 = surface_z(b, hgroup, uv_hit, H, m, fold)
-    dist = b.div(b.div(b.math("MAXIMUM", b.sub(z_top, z0), 0.0), sn), b.math("TANGENT", low))
     cos_t = b.math("MAXIMUM", b.math("SQRT", b.math("MAXIMUM", b.sub(1.0, b.mul(sin_t, sin_t)), 0.0)), MIN_VZ)
     direction = b.vscale(b.combine(ls, lt, 0.0), b.div(1.0, cos_t))
-    group = ensure_disc_shadow_step_group(height_image, wrap, exact, hgroup)
-    consts = {"UV0": uv_hit, "DUV": b.vscale(direction, dist), "Z0": z0, "D": dist, "N": sn, "H": H, "m": m,
-              "TanTop": 1e30}
-    if fold is not None:
-        consts["Fold"] = fold
-    best = run_loop(b, group, DISC_STATE, {"I": 0.0, "Best": -1e6, "UV": uv_hit}, consts, o["Shadow Steps"],
-                    loop, shadow.steps)["Best"]
+    best, dist = _horizon(b, gi, hgroup, uv_hit, z_top, height_image, wrap, shadow, loop, exact, fold, direction,
+                          b.math("TANGENT", low), 1e30)
     alpha = b.mul(b.math("ARCTANGENT", best), b.math("GREATER_THAN", dist, 0.0))
     return lobe_share(b, theta, alpha, width)
 
