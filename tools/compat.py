@@ -23,6 +23,7 @@ line per version; exit status 0 when every version passed, 1 otherwise.
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -38,6 +39,9 @@ REQUIREMENTS = {
     "4.5": ["bpy==4.5.15", "numpy==1.26.4", "pytest"],
 }
 STAMP = ".bumpkit-compat-installed"
+#: About what one venv takes once installed (bpy 4.2: 1.0 GiB, 4.5: 0.95 GiB) plus pip's
+#: download and unpack space; below this a failed install is reported as a full disk.
+NEEDED_BYTES = 3 * 1024 ** 3
 #: Run on every version: the Blender-facing core, and how this version's Cycles lights a closure
 #: (the bump terminator term changed in 4.5; the light split follows it).
 COMPAT_TESTS = ("test_compat.py", "test_terminator.py", "test_specular_weight.py")
@@ -51,6 +55,34 @@ def _python_for_venvs():
 
 def venv_python(version):
     return os.path.join(COMPAT, version, "bin", "python")
+
+
+class SetupError(RuntimeError):
+    """A venv could not be made; the message says which command failed and why."""
+
+
+def free_bytes(path):
+    """Free bytes on the file system that holds ``path`` (its nearest existing parent)."""
+    while not os.path.exists(path):
+        path = os.path.dirname(path)
+    return shutil.disk_usage(path).free
+
+
+def _step(cmd):
+    """Run one set-up command; a failure raises SetupError with the tail of its own output,
+    and says so when the disk is nearly full (the usual cause of a pip failure here)."""
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode == 0:
+        return
+    tail = [ln for ln in (proc.stdout + proc.stderr).strip().splitlines() if ln.strip()][-3:]
+    message = f"{os.path.basename(cmd[0])} {' '.join(cmd[1:])} exited {proc.returncode}"
+    if tail:
+        message += ": " + " | ".join(tail)
+    free = free_bytes(COMPAT)
+    if free < NEEDED_BYTES:
+        message += (f" (only {free / 1024 ** 3:.1f} GiB free where {COMPAT} is; "
+                    f"a bpy venv needs about {NEEDED_BYTES / 1024 ** 3:.0f} GiB)")
+    raise SetupError(message)
 
 
 def setup(version, log=print):
@@ -68,9 +100,14 @@ def setup(version, log=print):
     # Keeps the (large) venvs out of git without touching the project's .gitignore.
     with open(os.path.join(COMPAT, ".gitignore"), "w", encoding="utf-8") as fh:
         fh.write("*\n")
-    subprocess.run([_python_for_venvs(), "-m", "venv", folder], check=True)
-    subprocess.run([py, "-m", "pip", "install", "--quiet", "--upgrade", "pip"], check=True)
-    subprocess.run([py, "-m", "pip", "install", "--quiet"] + REQUIREMENTS[version], check=True)
+    try:
+        _step([_python_for_venvs(), "-m", "venv", folder])
+        _step([py, "-m", "pip", "install", "--quiet", "--upgrade", "pip"])
+        _step([py, "-m", "pip", "install", "--quiet"] + REQUIREMENTS[version])
+    except SetupError:
+        # A half-made venv is a gigabyte that the next run would only remove again.
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
     # The same launcher as the main venv: the wheel's bundled site-packages on the path.
     # The bpy 4.2 wheel has no bundled site-packages (no OpenImageIO / oslquery Python
     # modules), so there is nothing to add; the compat tests do not need them.
@@ -118,7 +155,7 @@ def main(argv=None):
     for version in versions:
         try:
             py = venv_python(version) if (args.no_setup and version != "5.0") else setup(version)
-        except (subprocess.CalledProcessError, OSError) as exc:
+        except (SetupError, subprocess.CalledProcessError, OSError) as exc:
             results.append((version, 1, 0.0, f"setup failed: {exc}"))
             continue
         if not os.path.isfile(py):
