@@ -98,12 +98,16 @@ class March:
     #: RELIEF, POM: > 0 makes each ray's step count follow the texture, one step per
     #: ``step_texels`` texels crossed, capped by ``steps`` (core.raymarch.texel_steps); 0 = off.
     step_texels: float = 0.0
+    #: EXACT: > 0 searches this many even steps of the descent on the triangles first and walks
+    #: only the cells of the step where the ray first is below (core.exact.search_start); 0 = off.
+    search_steps: int = 0
 
     def check(self):
         _count(self.steps, 1, MAX_STEPS, "steps")
         _count(self.min_steps, 1, MAX_STEPS, "min steps")
         _count(self.refine_steps, 0, MAX_REFINE_STEPS, "refine steps")
         _count(self.finish_cells, 0, MAX_STEPS, "finish cells")
+        _count(self.search_steps, 0, MAX_STEPS, "search steps")
         _finite(self.step_texels, "step texels")
         if self.step_texels < 0.0:
             raise BumpKitError(f"step texels must be 0 (off) or above, got {self.step_texels!r}")
@@ -297,6 +301,11 @@ class MaterialSpec:
             raise BumpKitError("the exact finish of PPDM runs in the node groups; use engine NODES or finish cells 0")
         if self.march.finish_cells and not row.uses("finish_cells"):
             raise BumpKitError(f"{row.id} has no exact finish; set finish cells to 0")
+        if self.march.search_steps and not row.uses("search_steps"):
+            raise BumpKitError(f"{row.id} has no search before its cell walk; set search steps to 0")
+        if self.march.use_osl and self.march.search_steps:
+            raise BumpKitError("EXACT's search runs in the node groups (the OSL script skips empty space with its "
+                               "maximum mipmap); use engine NODES or search steps 0")
         if self.shadow.on and not row.uses("shadow"):
             raise BumpKitError(f"{row.id} has no self-shadowing; set the shadow mode to NONE")
         if (self.lighting.splits or self.lighting.cavity_image is not None) and not row.marches:

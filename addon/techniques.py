@@ -26,6 +26,7 @@ min_steps       POM's steps at normal incidence
 refine_steps    bisection steps after the linear search (relief, PPDM)
 step_texels     RELIEF, POM: steps that follow the texture (texels per step, 0 = off)
 finish_cells    PPDM: the exact cell traversal below the sphere trace's stop (0 = off)
+search_steps    EXACT: even search steps on the triangles before the cell walk (0 = off)
 shadow          self-shadowing mode and its steps, light and softness
 tangent_source  MikkTSpace or BumpKit's stored attributes
 wrap            repeat or clamp edges
@@ -124,7 +125,7 @@ TABLE = (
     Technique("EXACT", "Exact (Texel Grid)",
               "Cell-by-cell traversal with an exact hit on the Displace modifier's triangles (Amanatides and Woo "
               "1987; Tevs et al. 2008 maximum mipmaps in OSL)",
-              DISTANCE, options=MARCH_OPTIONS, marches=True, needs_exact_cells=True, osl=0,
+              DISTANCE, options=MARCH_OPTIONS | {"search_steps"}, marches=True, needs_exact_cells=True, osl=0,
               osl_shader="bumpkit_exact", reference="exact:exact", node_builder="exact:ensure_exact_group"),
     Technique("DISPLACE_MODIFIER", "Displace Modifier",
               "Ground truth: a subdivided copy with Blender's Displace modifier (true geometry)",

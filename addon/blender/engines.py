@@ -58,6 +58,7 @@ def auto_engine(spec, scene):
     """
     row = spec.row
     node_only = (spec.shadow.mode == "DISC" or spec.lighting.occlusion != "NONE" or spec.march.finish_cells
+                 or spec.march.search_steps
                  or spec.lighting.cavity_image is not None)  # built in the node groups only
     if row.has_osl and spec.normal.image is None and not node_only and scene_runs_osl(scene):
         return "OSL"

@@ -90,6 +90,7 @@ from mathutils import Vector
 from .. import techniques
 from ..core.constants import CONE_RADIUS, DISTANCE_SLICES
 from ..core.errors import BumpKitError, MeshError
+from ..core.exact import walk_cells
 from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas, ensure_exact_cells
 from ..spec import March, NormalSource, Shadow
 from . import compat, engines, lighting, material_sources, osl
@@ -400,6 +401,8 @@ def _set_march_inputs(node, spec, size):
               "Refine Steps": spec.march.refine_steps if spec.row.uses("refine_steps") else 0,
               "UV Size": (size[0], size[1], 0.0),
               "Finish Cells": spec.march.finish_cells, "Step Texels": float(spec.march.step_texels),
+              "Search Steps": spec.march.search_steps,
+              "Walk Cells": walk_cells(spec.march.steps, spec.march.search_steps) if spec.march.search_steps else 1,
               "Shadow Steps": spec.shadow.steps, "Light Direction": tuple(spec.shadow.direction),
               "Shadow Softness": float(spec.shadow.softness)}
     for key, value in values.items():

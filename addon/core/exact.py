@@ -169,7 +169,11 @@ class Grid:
 
     def locate(self, s, t):
         """``(i, j, fx, fy, corners, flip, first)`` of the cell and triangle holding ``(s, t)``."""
-        x, y = self.to_grid(s, t)
+        return self.locate_xy(*self.to_grid(s, t))
+
+    def locate_xy(self, x, y):
+        """:meth:`locate` for grid coordinates ``(x, y)``."""
+        x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
         i = np.floor(x).astype(np.int64)
         j = np.floor(y).astype(np.int64)
         fx, fy = x - i, y - j
@@ -179,7 +183,11 @@ class Grid:
 
     def height(self, s, t):
         """The triangulated surface's height ``g`` at ``(s, t)`` (arrays)."""
-        _, _, fx, fy, corners, flip, first = self.locate(s, t)
+        return self.height_xy(*self.to_grid(s, t))
+
+    def height_xy(self, x, y):
+        """:meth:`height` at grid coordinates ``(x, y)``."""
+        _, _, fx, fy, corners, flip, first = self.locate_xy(x, y)
         (a1, p1, q1), (a2, p2, q2) = cell_planes(*corners, flip)
         return np.where(first, a1 + fx * p1 + fy * q1, a2 + fx * p2 + fy * q2)
 
@@ -456,6 +464,47 @@ def intersect(grid, height_scale, midlevel, uv0, view_ts, levels=None, tau_start
     return hit_tau, np.stack([nodes, tested], axis=1)
 
 
+def walk_cells(cells, search_steps):
+    """The walk's cell budget after a search of ``search_steps`` even steps (:func:`search_start`)
+    for rays that cross at most ``cells`` cells over the whole descent (a shader's Steps): one
+    search step's Manhattan length is at most ``cells / search_steps`` cells, and a segment of
+    Manhattan length ``a + b`` visits at most ``ceil(a) + ceil(b) + 1 <= a + b + 3`` cells."""
+    cells, search_steps = int(cells), int(search_steps)
+    if cells < 1 or search_steps < 1:
+        raise ValueError(f"cells and search steps must be at least 1, got {cells} and {search_steps}")
+    return -(-cells // search_steps) + 3
+
+
+def search_start(grid, height_scale, midlevel, uv0, view_ts, search_steps):
+    """Where the walk of a searched EXACT starts: the descent of the last of ``search_steps`` even
+    samples of each eye ray (``tau = DT, 2 DT, ...``, ``DT = H / search_steps``, each the one before
+    plus DT, at most H) that is still above the grid's surface before the first one on or below it
+    (0 where the first sample is already there).
+
+    The walk from there (:func:`intersect` with ``tau_start``) needs only the cells of one search
+    step (:func:`walk_cells`), so a ray costs ``search_steps + walk_cells`` reads instead of every
+    cell of its descent. It finds the first crossing after that sample: the same hit as the plain
+    walk unless the ray passed through the relief and out again between two samples that are both
+    above it (a feature thinner than one search step along the ray, missed as relief mapping's
+    linear search misses it; Policarpo et al. 2005). A loop over the samples, vectorised over the
+    rays (the node group's repeat zone does the same in float32). Returns tau (n,) float64.
+    """
+    uv0, view_ts = as_rays(uv0, view_ts)
+    H, m, count = float(height_scale), float(midlevel), int(search_steps)
+    if count < 1:
+        raise ValueError(f"search steps must be at least 1, got {search_steps!r}")
+    x_top, y_top, dx, dy, z_top = _ray_setup(grid, H, m, uv0, view_ts)
+    dt = H / count
+    tau = np.zeros(uv0.shape[0])
+    open_ = np.full(uv0.shape[0], H > 0.0)
+    for _ in range(count):
+        t = np.minimum(tau + dt, H)
+        below = z_top - t <= (grid.height_xy(x_top + t * dx, y_top + t * dy) - m) * H
+        open_ &= ~below
+        tau = np.where(open_, t, tau)
+    return tau
+
+
 def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",
            max_cells=None, uv_size=None):
     """Exact search after another march: :func:`intersect` from above ``z_stop``.
@@ -487,7 +536,7 @@ def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="rep
 
 
 def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DISPLACE", cells=None, levels=None,
-          uv_size=None):
+          uv_size=None, search_steps=0, walk=None):
     """Technique EXACT: the first hit with the triangulated height field.
 
     Parameters
@@ -502,6 +551,9 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     levels : pyramid levels (None: all; 0: plain DDA)
     uv_size : None (every cell on the UV diagonal) or ``(S, T)`` object units per UV
         unit: the Displace plane's own triangles (:func:`blender_split`)
+    search_steps : 0 (walk every cell from the top) or the even samples of the descent
+        searched first (:func:`search_start`); the walk then starts at the last sample above
+        the surface, at most ``walk`` cells (None: unbounded; a shader's :func:`walk_cells`)
 
     Returns
     -------
@@ -511,7 +563,11 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     uv0, view_ts = as_rays(uv0, view_ts)
     g = grid if isinstance(grid, Grid) else make_grid(grid, height, cells, wrap)
     g = blender_split(g, height_scale, uv_size)
-    tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, levels)
+    if search_steps:
+        start = search_start(g, height_scale, midlevel, uv0, view_ts, search_steps)
+        tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, 0, tau_start=start, max_cells=walk)
+    else:
+        tau, _ = intersect(g, height_scale, midlevel, uv0, view_ts, levels)
     z = (1.0 - midlevel) * height_scale - tau
     uv = ray_uv(uv0, view_ts, z)
     return uv, -z, clamp_mask(uv, wrap)

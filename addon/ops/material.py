@@ -91,6 +91,11 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
     finish_cells: bpy.props.IntProperty(
         name="Exact Finish Cells", default=0, min=0, max=1024,
         description="PPDM: finish the sphere trace on the Displace surface's triangles, at most this many cells (0: off)")
+    search_steps: bpy.props.IntProperty(
+        name="Search Steps", default=0, min=0, max=1024,
+        description="Exact: search this many even steps on the triangles first, then walk only the cells of the "
+                    "step where the ray first is below: far fewer reads on large maps, but it misses features "
+                    "thinner than one step along the ray (0: walk every cell)")
     step_texels: bpy.props.FloatProperty(
         name="Texels per Step", default=0.0, min=0.0, soft_max=8.0,
         description="Relief, POM: step count follows the texels the ray crosses, capped by Steps (0: off)")
@@ -163,7 +168,8 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             raise BumpKitError(f"OSL offers {', '.join(techniques.osl_ids())}, not {self.technique}")
         # Built in the node groups only: the sun disc, the world's occlusion, PPDM's exact finish.
         node_only = (self.shadow == "DISC" or self.occlusion != "NONE"
-                     or (row.uses("finish_cells") and self.finish_cells > 0))
+                     or (row.uses("finish_cells") and self.finish_cells > 0)
+                     or (row.uses("search_steps") and self.search_steps > 0))
         use_osl = row.has_osl and self.engine == "OSL"
         engine = "OSL" if use_osl else ("AUTO" if self.engine == "AUTO" and row.has_osl and not node_only else "NODES")
         cavity = _image(self.cavity_image, "cavity", False)
@@ -173,6 +179,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             march=March(steps=self.steps, min_steps=self.min_steps, refine_steps=self.refine_steps,
                         sampling=self.sampling, engine=engine,
                         finish_cells=self.finish_cells if row.uses("finish_cells") and not use_osl else 0,
+                        search_steps=self.search_steps if row.uses("search_steps") and not use_osl else 0,
                         step_texels=self.step_texels if row.uses("step_texels") else 0.0),
             # Options the technique does not use stay at their defaults (the dialog hides them).
             shadow=Shadow(self.shadow if row.uses("shadow") else "NONE", steps=self.shadow_steps, softness=self.shadow_softness,
@@ -210,7 +217,7 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
                 layout.prop_search(self, option, bpy.data, "images")
         if self.hybrid_image:
             layout.prop(self, "hybrid_channel")
-        for option in ("steps", "min_steps", "refine_steps", "finish_cells", "step_texels"):
+        for option in ("steps", "min_steps", "refine_steps", "finish_cells", "search_steps", "step_texels"):
             if row.uses(option):
                 layout.prop(self, option)
         if row.uses("shadow"):

@@ -8,6 +8,8 @@ along the camera rays of the test scene (tests/support/parallax_harness.py).
 Pixels off the plane and on depth discontinuities are left out.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -27,7 +29,7 @@ SIZE = 32
 RES = (48, 40)
 
 
-def reference(scene, height, wrap, steps, midlevel=M, split=True):
+def reference(scene, height, wrap, steps, midlevel=M, split=True, search=0):
     uv0, view_ts, hit, _ = scene.rays()
     h, w = hit.shape
     uv = np.full((h, w, 2), np.nan)
@@ -38,7 +40,12 @@ def reference(scene, height, wrap, steps, midlevel=M, split=True):
     if split:
         grid = ex.blender_split(grid, H, (scene.S[0], scene.T[1]))
     u0, v = uv0.reshape(-1, 2)[idx], view_ts.reshape(-1, 3)[idx]
-    tau, _ = ex.intersect(grid, H, midlevel, u0, v, levels=0, max_cells=steps)
+    if search:
+        start = ex.search_start(grid, H, midlevel, u0, v, search)
+        tau, _ = ex.intersect(grid, H, midlevel, u0, v, levels=0, tau_start=start,
+                              max_cells=ex.walk_cells(steps, search))
+    else:
+        tau, _ = ex.intersect(grid, H, midlevel, u0, v, levels=0, max_cells=steps)
     z = (1.0 - midlevel) * H - tau
     uv.reshape(-1, 2)[idx] = rm.ray_uv(u0, v, z)
     depth.reshape(-1)[idx] = -z
@@ -46,11 +53,13 @@ def reference(scene, height, wrap, steps, midlevel=M, split=True):
     return ph.Reference(uv, depth, np.ones((h, w)), uv0, hit, valid)
 
 
-def group_material(scene, height, tmp_path, wrap="REPEAT", steps=48, loop=None, sampling="EXACT", midlevel=M):
+def group_material(scene, height, tmp_path, wrap="REPEAT", steps=48, loop=None, sampling="EXACT", midlevel=M,
+                   search=0):
     img, _ = ph.height_image(height, tmp_path)
     cells, layout = distance_maps.ensure_exact_cells(img, wrap=wrap.lower())
-    g = exn.ensure_exact_group(spec("EXACT", img, steps=steps, wrap=wrap, loop=loop, sampling=sampling,
-                                    tangent_source="ATTRIBUTE"), cells, layout)
+    sp = spec("EXACT", img, steps=steps, wrap=wrap, loop=loop, sampling=sampling, tangent_source="ATTRIBUTE")
+    sp = sp.with_(march=replace(sp.march, search_steps=search))
+    g = exn.ensure_exact_group(sp, cells, layout)
     mat, node = specs.group_material(g, {"Height Scale": H, "Midlevel": midlevel}, "exact test")
     return mat, node, g
 
@@ -147,6 +156,35 @@ def test_unrolled_equals_repeat_zone(clean_blender, tmp_path):
     zones = [n for n in ga.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
     assert len(zones) == 1 and zones[0].inputs["Iterations"].links[0].from_node.bl_idname == "NodeGroupInput"
     print("nodes: repeat", exn.march.count_nodes(ga), "unrolled 24", exn.march.count_nodes(gb))
+
+
+@pytest.mark.parametrize("loop", ["REPEAT", "UNROLLED"])
+def test_searched_walk_matches_the_reference(clean_blender, tmp_path, loop):
+    """Search Steps (core.exact.search_start, then a walk of walk_cells): the group lands where
+    the reference's searched walk lands, pixel for pixel, on a map whose thin walls the search
+    skips for some rays; where it differs from the plain walk, the hit is later along the ray."""
+    height = walls(SIZE, 6)
+    scene = ph.build_plane_scene(25.0, resolution=RES, uv_repeat=(2, 2))
+    steps, search = 96, 8
+    mat, node, g = group_material(scene, height, tmp_path, steps=steps, loop=loop, search=search)
+    assert node.inputs["Walk Cells"].default_value == ex.walk_cells(steps, search) == 15
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "uv.exr")
+    ref = reference(scene, height, "repeat", steps, search=search)
+    plain = reference(scene, height, "repeat", steps)
+    err = errors(out, ref)
+    moved = np.linalg.norm(plain.uv - ref.uv, axis=-1)[ref.valid] * SIZE
+    print(loop, "searched: median %.2e, over 0.05 %.4f; the plain walk lands elsewhere on %.3f"
+          % (np.median(err), np.mean(err > 0.05), np.mean(moved > 0.05)))
+    assert err.size > 300
+    assert np.median(err) < 4e-3, np.median(err)
+    assert np.mean(err > 0.05) < 0.02, np.mean(err > 0.05)
+    # The test can tell a search from none: the reference's searched walk misses walls here.
+    assert np.mean(moved > 0.05) > 2 * np.mean(err > 0.05) + 0.01
+    if loop == "REPEAT":
+        zones = [n for n in g.nodes if n.bl_idname == "GeometryNodeRepeatInput"]
+        assert len(zones) == 2
+        for z in zones:
+            assert z.inputs["Iterations"].links[0].from_node.bl_idname == "NodeGroupInput"
 
 
 def test_material_and_cell_cache(clean_blender, tmp_path):

@@ -236,3 +236,87 @@ def test_packed_pyramid_round_trips_and_marches_the_same(wrap):
     tau_a, _ = ex.intersect(grid, 0.1, 1.0, uv0, v)
     tau_b, _ = ex.intersect(back, 0.1, 1.0, uv0, v, pyramid=[ex.max_pyramid(back, 0)[0]] + levels)
     np.testing.assert_allclose(tau_b, tau_a, atol=1e-6)
+
+
+# --- the search before the walk (search_start, walk_cells) --------------------------------------
+
+@pytest.mark.parametrize("kind", sorted(MAPS))
+@pytest.mark.parametrize("angle", (45, 25, 15))
+def test_searched_walk_is_the_first_hit_after_the_search(kind, angle):
+    """The searched walk lands on the brute-force first hit after its start; the start is a
+    sample above the surface; the walk never needs more than walk_cells; and where the search
+    changes the hit, the plain hit lies between two samples that are both above the surface
+    (a feature thinner than one step, passed through), so the searched hit is later."""
+    h = MAPS[kind](16, seed=angle + 3)
+    H, m = 0.4, 0.9  # rays cross 4 to 12 cells
+    grid = ex.blender_split(ex.displace_grid(h, (16, 16)), H, (2.0, 2.0))
+    uv0, v = rays(600, angle, seed=angle)
+    x0, y0, dx, dy, z_top = ex._ray_setup(grid, H, m, uv0, v)
+    cells = int(np.ceil(np.max(np.abs(dx) + np.abs(dy)) * H)) + 2
+    plain, _ = ex.intersect(grid, H, m, uv0, v, levels=0)
+    for search in (3, 7, 20):
+        dt = H / search
+        start = ex.search_start(grid, H, m, uv0, v, search)
+        k = np.round(start / dt)
+        np.testing.assert_allclose(start, np.minimum(k * dt, H), atol=1e-12)
+        above = z_top - start > (grid.height_xy(x0 + start * dx, y0 + start * dy) - m) * H
+        assert np.all(above | (start == 0.0))
+        tau, visits = ex.intersect(grid, H, m, uv0, v, levels=0, tau_start=start)
+        assert visits[:, 1].max() <= ex.walk_cells(cells, search), (visits[:, 1].max(), ex.walk_cells(cells, search))
+        # the next sample is on or below the surface (or the descent's end): the hit is before it
+        assert np.all(tau <= np.minimum(start + dt, H) + 1e-12)
+        brute = brute_force_after(grid, H, m, uv0, v, start)
+        assert np.abs(tau - brute).max() < 1e-9 * H
+        assert np.all(tau >= plain - 1e-12)
+        moved = tau > plain + 1e-9 * H
+        if moved.any():
+            # the plain hit is before the start: the ray was below there and above again at a sample
+            assert np.all(plain[moved] < start[moved] + 1e-12)
+        if kind == "walls" and search == 3 and angle <= 25:
+            assert moved.mean() > 0.02, moved.mean()  # the thin walls are missed: the test can fail
+
+
+def brute_force_after(grid, H, m, uv0, view_ts, start):
+    """brute_force with the span before ``start`` left out: fine samples of the descent from
+    ``start`` on the triangulated surface, then the exact crossing in the bracketing sample."""
+    x0, y0, dx, dy, z_top = ex._ray_setup(grid, H, m, uv0, view_ts)
+    n = uv0.shape[0]
+    ts = start[:, None] + (H - start)[:, None] * np.linspace(0.0, 1.0, 4001)[None, :]
+    z = z_top - ts
+    g = (grid.height_xy(x0[:, None] + ts * dx[:, None], y0[:, None] + ts * dy[:, None]) - m) * H
+    below = z <= g
+    first = np.where(below.any(axis=1), below.argmax(axis=1), ts.shape[1] - 1)
+    lo = ts[np.arange(n), np.maximum(first - 1, 0)]
+    hi = ts[np.arange(n), first]
+    for _ in range(60):  # bisection on the continuous surface: z - g changes sign once in the bracket here
+        mid = 0.5 * (lo + hi)
+        gm = (grid.height_xy(x0 + mid * dx, y0 + mid * dy) - m) * H
+        inside = z_top - mid <= gm
+        hi = np.where(inside, mid, hi)
+        lo = np.where(inside, lo, mid)
+    return np.where(first == 0, start, hi)
+
+
+def test_search_with_small_steps_equals_the_plain_walk_on_smooth_relief():
+    h = scanned_map(16, 3)
+    grid = ex.displace_grid(h, (16, 16))
+    uv0, v = rays(800, 30, seed=5)
+    plain, _ = ex.intersect(grid, 0.08, 1.0, uv0, v, levels=0)
+    uv_a, d_a, _ = ex.exact(h, 0.08, 1.0, uv0, v, grid=grid, levels=0)
+    uv_b, d_b, _ = ex.exact(h, 0.08, 1.0, uv0, v, grid=grid, search_steps=64, walk=ex.walk_cells(40, 64))
+    np.testing.assert_allclose(d_b, d_a, atol=1e-12)
+    np.testing.assert_allclose(-d_a, (1.0 - 1.0) * 0.08 - plain, atol=1e-12)
+
+
+def test_walk_cells_and_bad_search_arguments():
+    assert ex.walk_cells(96, 8) == 15 and ex.walk_cells(97, 8) == 16 and ex.walk_cells(1, 1) == 4
+    with pytest.raises(ValueError, match="at least 1"):
+        ex.walk_cells(0, 4)
+    with pytest.raises(ValueError, match="at least 1"):
+        ex.walk_cells(32, 0)
+    grid = ex.displace_grid(np.zeros((4, 4)))
+    uv0, v = rays(5, 30, seed=1)
+    with pytest.raises(ValueError, match="search steps"):
+        ex.search_start(grid, 0.1, 1.0, uv0, v, 0)
+    # H = 0: no descent, the walk starts (and ends) at the top
+    assert np.all(ex.search_start(grid, 0.0, 1.0, uv0, v, 4) == 0.0)

@@ -46,6 +46,7 @@ Name: ``"BumpKit EXACT v1 [height] {cells}"`` plus tags (``unrolled32``,
 """
 
 from ...core.constants import CELL_NUDGE_F32
+from ...core.exact import walk_cells
 from . import common, march, shadow
 from .common import TreeBuilder
 
@@ -56,6 +57,7 @@ REVISION = 8
 MAX_CELLS = 1024
 
 CELL_STATE = ("Tau", "Done")
+SEARCH_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "A2", "B2", "Ztop", "H", "m", "DT")
 CELL_CONSTS = ("XL", "YL", "OX", "OY", "DX", "DY", "IX", "IY", "BX", "BY", "PX", "PY", "SX", "SY",
                "ISD", "NSD", "ISM", "NSM", "A2", "B2", "ZM", "NH", "Ztop", "H", "m")
 
@@ -191,8 +193,49 @@ def ensure_cell_step_group(cells_image, layout):
     return common.get_or_create(name, REVISION, build)
 
 
+def ensure_search_step_group(cells_image, layout):
+    """One search step (core.exact.search_start): state Tau (the last sample above the surface),
+    Done (a sample on or below it was met); constants SEARCH_CONSTS. The next sample is at
+    ``min(Tau + DT, H)``; it is above where ``Ztop - tau > (g - m) H`` on the triangles, read from
+    one cell as the cell step reads it (grid coordinates relative to the start cell ``OX, OY``)."""
+    name = common.fit_name(f"BumpKit EXACT Search Step v{VERSION} {{{cells_image.name}}}")
+
+    def build(g):
+        march.step_sockets(g, CELL_STATE, SEARCH_CONSTS)
+        b = TreeBuilder(g)
+        gi, go = march.io_nodes(b)
+        o = gi.outputs
+        t = b.math("MINIMUM", b.add(o["Tau"], o["DT"]), o["H"])
+        x, y = b.madd(t, o["DX"], o["XL"]), b.madd(t, o["DY"], o["YL"])
+        i, j = b.math("FLOOR", x), b.math("FLOOR", y)
+        fx, fy = b.sub(x, i), b.sub(y, j)
+        g4 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
+        flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g4, o["A2"], o["B2"])
+        height = _select(b, _on_first(b, fx, fy, flip), b.madd(fy, q2, b.madd(fx, p2, a2)),
+                         b.madd(fy, q1, b.madd(fx, p1, a1)))
+        above = b.math("GREATER_THAN", b.sub(o["Ztop"], t), b.mul(b.sub(height, o["m"]), o["H"]))
+        done = b.math("MAXIMUM", o["Done"], march.not_(b, above))
+        b.link(_select(b, done, t, o["Tau"]), go.inputs["Tau"])
+        b.link(done, go.inputs["Done"])
+
+    return common.get_or_create(name, REVISION, build)
+
+
+def search(b, cells_image, layout, consts, count_socket, loop, unrolled):
+    """The search before the walk: ``count_socket`` even steps of the descent
+    (:func:`ensure_search_step_group`); returns the descent the walk starts at."""
+    step = ensure_search_step_group(cells_image, layout)
+    keys = {k: consts[k] for k in SEARCH_CONSTS if k != "DT"}
+    keys["DT"] = b.div(consts["H"], b.math("MAXIMUM", count_socket, 1.0))
+    init = {"Tau": 0.0, "Done": b.math("LESS_THAN", consts["H"], 1e-30)}
+    state = march.run_loop(b, step, CELL_STATE, init, keys, count_socket, loop, unrolled, guard=count_socket)
+    return state["Tau"]
+
+
 def group_name(spec, cells_image, loop):
     tags = [f"unrolled{spec.march.steps}"] if loop == "UNROLLED" else []
+    if spec.march.search_steps:
+        tags.append("search" + (f"{spec.march.search_steps}" if loop == "UNROLLED" else ""))
     tags += march.frame_tags(spec.normal, spec.wrap, exact=spec.march.sampling == "EXACT")
     tags += march.shading_tags(spec.normal, spec.shadow, loop, march.reflects(spec))
     return march.tagged_name(f"BumpKit EXACT v{VERSION}", tags,
@@ -509,7 +552,19 @@ def _build(g, spec, cells_image, layout, loop):
     o = gi.outputs
     consts, z_top = ray_consts(b, ray, r, H, m, layout)
     b.next_column()
-    state = traverse(b, cells_image, layout, consts, 0.0, o["Steps"], loop, steps)
+    searched = int(spec.march.search_steps)
+    if searched:
+        common.add_socket(g, "Search Steps", "INPUT", "INT", searched, 1, MAX_CELLS,
+                          description="Even steps of the descent searched before the walk; keep unlinked for Cycles")
+        walk = walk_cells(steps, searched)
+        common.add_socket(g, "Walk Cells", "INPUT", "INT", walk, 1, MAX_CELLS,
+                          description="Most cells walked after the search: Steps / Search Steps rounded up, plus 3 "
+                                      "(core.exact.walk_cells); keep unlinked for Cycles")
+        start = search(b, cells_image, layout, consts, o["Search Steps"], loop, searched)
+        b.next_column()
+        state = traverse(b, cells_image, layout, consts, start, o["Walk Cells"], loop, walk)
+    else:
+        state = traverse(b, cells_image, layout, consts, 0.0, o["Steps"], loop, steps)
     z_hit = b.sub(z_top, state["Tau"])
     uv_hit = march.uv_at(b, ray.t0, r, z_hit)
     b.next_column()
