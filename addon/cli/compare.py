@@ -11,6 +11,7 @@ nothing new appears under a final name, and ``Interrupted`` goes up to
 the results to stdout.
 """
 
+import argparse
 import os
 import sys
 
@@ -21,6 +22,20 @@ from .signals import stop_on_signals
 #: The comparison's columns (the technique table's rows with ``compared``).
 _TECHNIQUES = techniques.keys(compared=True)
 
+
+
+def _exact_search(text):
+    """--exact-search: auto -> -1, off -> 0, else a whole number of cells >= 1."""
+    word = text.strip().lower()
+    if word in ("auto", "off"):
+        return -1 if word == "auto" else 0
+    try:
+        cells = int(word)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not auto, off or a whole number of cells") from None
+    if not 1 <= cells <= 1024:
+        raise argparse.ArgumentTypeError(f"{cells} cells is outside 1 to 1024")
+    return cells
 
 def _list(text, kind, allowed=None):
     items = [x.strip() for x in text.split(",") if x.strip()]
@@ -65,6 +80,10 @@ def add_parser(subparsers):
                    help="self-shadowing of the parallax family and PPDM toward the sun; disc: the fraction "
                         "of the sun's disc (its Angle) seen over the relief, as Cycles shades it (default disc)")
     p.add_argument("--shadow-steps", type=int, default=16, help="samples of the march toward the sun (default 16)")
+    p.add_argument("--exact-search", default="auto", metavar="auto|off|CELLS", type=_exact_search,
+                   help="EXACT: search the descent every CELLS cells on the triangles before walking the cells "
+                        "(far fewer reads on large maps; misses features thinner than CELLS cells along a ray). "
+                        "auto (default): half the texels one pixel spans, where that is 2 or more, else off")
     p.add_argument("--occlusion", default="height", choices=("none", "height"),
                    help="height: the world's light times the ambient occlusion baked from the height, at the "
                         "marched UV, for the marching techniques (default height); see --relief-light")
@@ -170,7 +189,7 @@ def run(args):
         shading=args.shading.upper(), lighting=args.lighting.upper(),
         reference_shadows=args.reference_shadows == "on", reference_shading=args.reference_shading.upper(),
         wrap=args.wrap.upper(), hybrid=args.hybrid.upper() if args.hybrid else None,
-        dicing_rate=args.dicing_rate, relief_light=args.relief_light == "on",
+        dicing_rate=args.dicing_rate, relief_light=args.relief_light == "on", exact_search=args.exact_search,
         progress=compare.stderr_progress,
     )
     try:

@@ -68,6 +68,8 @@ class CompareOptions:
     # The closest to the Displace plane measured (docs/comparison.md, "Sun-disc shadows"): on by default.
     shadow: str = "DISC"
     shadow_steps: int = 16
+    #: EXACT's search step in cells (spec.March.search_steps from it): -1 auto (scene.exact_search_cells), 0 off.
+    exact_search: int = -1
     occlusion: str = "HEIGHT"
     #: The relief's own light (bounce and glossy, blender/lighting.py) with DISC and HEIGHT.
     relief_light: bool = True
@@ -119,6 +121,8 @@ class CompareOptions:
             raise BumpKitError(f"resolution {self.resolution} px is outside 8 to 4096")
         if not (1 <= self.shadow_steps <= 1024):
             raise BumpKitError(f"shadow steps {self.shadow_steps} is outside 1 to 1024")
+        if not (isinstance(self.exact_search, int) and -1 <= self.exact_search <= 1024):
+            raise BumpKitError(f"exact search {self.exact_search!r} is not -1 (auto), 0 (off) or 1 to 1024 cells")
         if not (1 <= self.samples <= 4096):
             raise BumpKitError(f"samples {self.samples} is outside 1 to 4096")
         if self.hybrid not in (None, "ALPHA", "BLUE"):
@@ -238,6 +242,8 @@ def command_line(options):
               "--occlusion", options.occlusion.lower()]
     if not options.relief_light:
         parts += ["--relief-light", "off"]
+    if options.exact_search >= 0:
+        parts += ["--exact-search", str(options.exact_search) if options.exact_search else "off"]
     if options.shading != "LIT":
         parts += ["--shading", options.shading.lower()]
     if options.hybrid:

@@ -20,6 +20,7 @@ from .. import techniques
 from ..blender import images as bk_images
 from ..blender import material_sources, materials, uv_measure
 from ..blender.nodes.exact import MAX_CELLS
+from ..core.exact import walk_cells
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
@@ -211,17 +212,55 @@ def exact_cells(obj, image, options, elevation):
     return int(min(max(int(options.steps), need), MAX_CELLS))
 
 
+#: The least search step (cells) that auto turns the search on for: below it the search saves little.
+MIN_SEARCH_CELLS = 2
+
+
+def pixel_width(options):
+    """Object units one pixel spans across the view at the cameras' look-at point (all cameras
+    stand at one distance, with LENS_MM over SENSOR_MM)."""
+    distance = VIEW[options.surface][3]
+    return distance * SENSOR_MM / LENS_MM / options.resolution
+
+
+def exact_search_cells(obj, image, options):
+    """EXACT's search step in cells (0: no search): ``--exact-search`` as given, or with auto
+    half the texels one pixel spans, where that is at least MIN_SEARCH_CELLS. A feature that the
+    search can miss (core.exact.search_start) is then under half a pixel wide along the ray;
+    on the comparison's 256 px maps at 160 px a pixel spans under 2 texels, so auto is off."""
+    if options.exact_search >= 0:
+        return int(options.exact_search)
+    cells = int(pixel_width(options) / uv_measure.texel_size(obj.data, image) / 2.0)
+    return cells if cells >= MIN_SEARCH_CELLS else 0
+
+
+def exact_march_counts(obj, image, options, elevation):
+    """``(steps, search_steps)`` of EXACT for rays ``elevation`` degrees above the surface."""
+    steps = exact_cells(obj, image, options, elevation)
+    per_step = exact_search_cells(obj, image, options)
+    return steps, (-(-steps // per_step) if per_step else 0)
+
+
 def set_exact_cells(cs, options, angle):
     """Set the EXACT material's cell count (its groups' unlinked Steps, a constant for
-    Cycles) to what the camera at ``angle`` needs; returns it (None without EXACT)."""
+    Cycles) to what the camera at ``angle`` needs, and with a search its Search Steps and
+    Walk Cells; returns the cells (None without EXACT). Unrolled groups (Blender 4.x) keep
+    the counts they were built with for the lowest camera: their loops are that long."""
     obj = cs.objects.get("exact")
     if obj is None or obj.active_material is None:
         return None
-    cells = exact_cells(obj, cs.height_image or cs.hybrid_image, options, lowest_elevation(cs, options, angle))
+    image = cs.height_image or cs.hybrid_image
+    cells, search = exact_march_counts(obj, image, options, lowest_elevation(cs, options, angle))
     for node in obj.active_material.node_tree.nodes:
         tree = getattr(node, "node_tree", None)
-        if tree is not None and tree.get("bumpkit_technique") == "EXACT" and "Steps" in node.inputs:
-            node.inputs["Steps"].default_value = cells
+        if tree is None or tree.get("bumpkit_technique") != "EXACT" or "Steps" not in node.inputs:
+            continue
+        if "Search Steps" in node.inputs:
+            if tree.get("bumpkit_loop") != "REPEAT":
+                continue
+            node.inputs["Search Steps"].default_value = max(search, 1)
+            node.inputs["Walk Cells"].default_value = walk_cells(cells, max(search, 1))
+        node.inputs["Steps"].default_value = cells
     return cells
 
 
@@ -236,11 +275,11 @@ def _build(cs, obj, technique, options, name):
     shadow = Shadow(mode, steps=options.shadow_steps, direction=tuple(Vector(SUN_DIRECTION).normalized()),
                     light=cs.sun)
     lighting = Lighting(occlusion=options.occlusion if row.marches and lit else "NONE", bounce=options.relief_light)
-    steps = options.steps
+    steps, search = options.steps, 0
     if row.id == "EXACT":
         lowest = min(lowest_elevation(cs, options, a) for a in options.angles)
-        steps = exact_cells(obj, cs.height_image or cs.hybrid_image, options, lowest)
-    march = March(steps=steps, min_steps=options.min_steps, refine_steps=options.refine_steps)
+        steps, search = exact_march_counts(obj, cs.height_image or cs.hybrid_image, options, lowest)
+    march = March(steps=steps, min_steps=options.min_steps, refine_steps=options.refine_steps, search_steps=search)
     height, normal = cs.height_image, NormalSource()
     if cs.hybrid_image is not None and row.uses("hybrid_image"):
         # The one texture: the marching techniques read the hybrid's height and shade with its normal.

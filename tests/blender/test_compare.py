@@ -12,6 +12,7 @@ import pytest
 from mathutils import Vector
 
 from addon import compare
+from addon.core.exact import walk_cells
 from addon.io import imageio
 from addon.cli import main as cli_main
 from addon.core import metrics
@@ -478,3 +479,57 @@ def test_exact_budget_covers_the_lowest_camera(clean_blender, tmp_path, monkeypa
                                             height_scale=0.3, resolution=48, samples=1, shading="EMISSION",
                                             cycles_displacement=False))
     assert {r["technique"]: float(r["psnr_inside"]) for r in short.document["results"]}["exact"] < inside["exact"] - 10.0
+
+
+# ---------------------------------------------------------------------------
+# EXACT's search where a pixel spans many texels
+# ---------------------------------------------------------------------------
+def test_exact_search_where_a_pixel_spans_many_texels(clean_blender, tmp_path):
+    """Auto turns the search on where a pixel spans 4 texels or more, with a search step of half
+    of them, sets Search Steps and Walk Cells per camera, and lands as the full walk does on a
+    map whose features are wider than a step; off and a given step are what they say."""
+    path = _deep_tiles(tmp_path / "deep512.png", n=512)
+    opts = _options(path, tmp_path / "a", angles=(30,), techniques=("exact",), height_scale=0.3,
+                    resolution=48, samples=1, shading="EMISSION", cycles_displacement=False)
+    cs = compare.build_scene(opts)
+    sm = compare.scene
+    obj, img = cs.objects["exact"], cs.height_image
+    per_px = sm.pixel_width(opts) / (2.0 / 512)
+    assert 11.0 < per_px < 12.0  # 3 units away, 50 mm lens on 36 mm, 48 px, a 512 map on 2 units
+    assert sm.exact_search_cells(obj, img, opts) == int(per_px / 2) == 5
+    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=0)) == 0
+    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=9)) == 9
+    # 160 px: a pixel spans 1.7 texels of this map, under 2 x MIN_SEARCH_CELLS: off
+    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, resolution=320)) == 0
+    low = sm.lowest_elevation(cs, opts, 30)
+    cells, search = sm.exact_march_counts(obj, img, opts, low)
+    assert search == math.ceil(cells / 5) and cells > 100
+    nodes = [n for n in obj.active_material.node_tree.nodes
+             if getattr(n, "node_tree", None) is not None and n.node_tree.get("bumpkit_technique") == "EXACT"]
+    assert nodes and all(n.inputs["Search Steps"].default_value == search for n in nodes)
+    assert all(n.inputs["Walk Cells"].default_value == walk_cells(cells, search) for n in nodes)
+    # per camera (here the same camera with 3 cells of search step): Search Steps and Walk Cells follow
+    assert sm.set_exact_cells(cs, dataclasses.replace(opts, exact_search=3), 30) == cells
+    assert all(n.inputs["Search Steps"].default_value == math.ceil(cells / 3) for n in nodes)
+    assert all(n.inputs["Walk Cells"].default_value == walk_cells(cells, math.ceil(cells / 3)) for n in nodes)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    searched = compare.run_comparison(opts)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    full = compare.run_comparison(dataclasses.replace(opts, out_dir=str(tmp_path / "b"), exact_search=0))
+    row = {name: {r["technique"]: {k: float(r[k]) for k in ("psnr_inside", "render_seconds")}
+                  for r in run.document["results"]} for name, run in (("searched", searched), ("full", full))}
+    print("exact inside: searched %.2f, full %.2f dB; seconds %.2f / %.2f" % (
+        row["searched"]["exact"]["psnr_inside"], row["full"]["exact"]["psnr_inside"],
+        row["searched"]["exact"]["render_seconds"], row["full"]["exact"]["render_seconds"]))
+    assert row["full"]["exact"]["psnr_inside"] >= 45.0
+    # One sample per pixel shows every ray the search sends on: those that clip a tall tile's
+    # corner in under one step (5 cells) of travel land on what lies behind it. Measured: 14 of
+    # the 605 pixels inside (2.3 %); every other pixel is exactly the Displace plane's.
+    ref = compare.read_rgba(str(tmp_path / "a" / "cycles_30_displace.png"))
+    for out, most in (("a", 0.05), ("b", 0.0)):
+        got = compare.read_rgba(str(tmp_path / out / "cycles_30_exact.png"))
+        inside = compare.scoring.inside_mask(got, ref)
+        off = np.abs(got - ref)[..., :3].max(axis=-1)[inside] > 0.02
+        assert inside.sum() > 400 and off.mean() <= most, (out, off.mean())
+    assert "--exact-search off" in (tmp_path / "b" / "metrics.md").read_text()
+    assert "--exact-search" not in (tmp_path / "a" / "metrics.md").read_text()
