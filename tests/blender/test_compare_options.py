@@ -344,6 +344,27 @@ def test_new_options_round_trip_through_the_command_line(maps, tmp_path):
     assert code == 2 and not (tmp_path / "bad").exists()
 
 
+def test_exact_search_round_trips_and_refuses_bad_values(maps, tmp_path, capsys):
+    import shlex
+
+    from addon.cli import build_parser
+
+    parser = build_parser()
+    for given, value in (("auto", -1), ("off", 0), ("OFF", 0), ("6", 6)):
+        args = parser.parse_args(["compare", maps["bricks"], "--out", str(tmp_path / "x"), "--exact-search", given])
+        assert args.exact_search == value
+        line = compare.command_line(_opts(maps["bricks"], tmp_path, exact_search=value))
+        assert parser.parse_args(shlex.split(line)[3:]).exact_search == value
+        assert ("--exact-search" in line) == (value >= 0)
+    for bad in ("0.5", "-2", "2000", "fast"):
+        with pytest.raises(SystemExit) as info:
+            parser.parse_args(["compare", maps["bricks"], "--out", str(tmp_path / "x"), "--exact-search", bad])
+        assert info.value.code == 2
+    assert "exact-search" in capsys.readouterr().err
+    with pytest.raises(BumpKitError, match="exact search"):
+        _opts(maps["bricks"], tmp_path, exact_search=-5).check()
+
+
 def test_commit_renames_all_or_nothing(tmp_path):
     staging = report.Staging(str(tmp_path))
     for name in ("a.png", "metrics.json"):

@@ -77,9 +77,14 @@ def test_operator_passes_finish_cells_and_step_texels(clean_blender, tmp_path):
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="POM", height_scale=H,
                                           step_texels=0.5) == {"FINISHED"}
     assert materials.parallax_node(obj.active_material).inputs["Step Texels"].default_value == pytest.approx(0.5)
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="EXACT", height_scale=H, steps=40,
+                                          search_steps=8) == {"FINISHED"}
+    node = materials.parallax_node(obj.active_material)
+    assert node.inputs["Search Steps"].default_value == 8 and node.inputs["Walk Cells"].default_value == 8
     # options a technique does not use stay off
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="CONE", height_scale=H,
-                                          step_texels=0.5, finish_cells=3) == {"FINISHED"}
+                                          step_texels=0.5, finish_cells=3, search_steps=4) == {"FINISHED"}
+    assert "Search Steps" not in materials.parallax_node(obj.active_material).inputs
 
 
 def test_lit_material_with_many_cells_compiles_in_cycles(clean_blender, tmp_path):

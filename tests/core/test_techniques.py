@@ -185,6 +185,13 @@ def test_spec_refuses_what_the_technique_does_not_have():
     with pytest.raises(BumpKitError, match="normal"):
         S.MaterialSpec("POM", img, march=S.March(engine="OSL"), normal=S.NormalSource(normal_image=img)).check()
     S.MaterialSpec("PPDM", img, march=S.March(engine="OSL"), shadow=S.Shadow("SOFT")).check()
+    S.MaterialSpec("EXACT", img, march=S.March(search_steps=8)).check()
+    with pytest.raises(BumpKitError, match="no search"):
+        S.MaterialSpec("POM", img, march=S.March(search_steps=8)).check()
+    with pytest.raises(BumpKitError, match="search runs in the node groups"):
+        S.MaterialSpec("EXACT", img, march=S.March(search_steps=8, engine="OSL")).check()
+    with pytest.raises(BumpKitError, match="search steps"):
+        S.MaterialSpec("EXACT", img, march=S.March(search_steps=-1)).check()
 
 
 def test_spec_normal_source_and_frozen():
