@@ -20,6 +20,8 @@ from .. import techniques
 from ..blender import images as bk_images
 from ..blender import material_sources, materials, uv_measure
 from ..blender.nodes.exact import MAX_CELLS
+from ..core import exact as core_exact
+from ..core import raymarch
 from ..core.exact import walk_cells
 from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
@@ -64,6 +66,8 @@ class CompareScene:
     hybrid_image: object = None
     #: Lines for metrics.md about what the scores mean here (:func:`other_diagonal_share`).
     notes: list = field(default_factory=list)
+    #: EXACT's search step in cells (0: none), chosen once for the lowest camera (:func:`exact_search_cells`).
+    exact_search: int = 0
 
 
 def snapshot():
@@ -223,21 +227,49 @@ def pixel_width(options):
     return distance * SENSOR_MM / LENS_MM / options.resolution
 
 
-def exact_search_cells(obj, image, options):
-    """EXACT's search step in cells (0: no search): ``--exact-search`` as given, or with auto
-    half the texels one pixel spans, where that is at least MIN_SEARCH_CELLS. A feature that the
-    search can miss (core.exact.search_start) is then under half a pixel wide along the ray;
-    on the comparison's 256 px maps at 160 px a pixel spans under 2 texels, so auto is off."""
-    if options.exact_search >= 0:
-        return int(options.exact_search)
+#: Rays of the probe that auto's search step must keep on their hits (core.exact.choose_search).
+SEARCH_PROBE_RAYS = 4096
+
+
+def largest_search_cells(obj, image, options):
+    """Half the texels one pixel spans (auto's first search step), 0 under MIN_SEARCH_CELLS: on
+    the comparison's 256 and 512 px maps at 160 px a pixel spans under 4 texels, so auto is off."""
     cells = int(pixel_width(options) / uv_measure.texel_size(obj.data, image) / 2.0)
     return cells if cells >= MIN_SEARCH_CELLS else 0
 
 
-def exact_march_counts(obj, image, options, elevation):
-    """``(steps, search_steps)`` of EXACT for rays ``elevation`` degrees above the surface."""
+def exact_search_cells(obj, image, options, elevation, channel=None):
+    """EXACT's search step in cells (0: no search): ``--exact-search`` as given, or with auto
+    :func:`largest_search_cells`, halved until a probe of SEARCH_PROBE_RAYS rays at ``elevation``
+    (random places and headings on the Displace plane's own triangles) lands as the plain walk
+    does on all but core.exact.SEARCH_TOLERANCE of them (core.exact.choose_search): a map of
+    thin tall walls gets no search, smooth relief keeps half a pixel's texels per step."""
+    if options.exact_search >= 0:
+        return int(options.exact_search)
+    largest = largest_search_cells(obj, image, options)
+    if not largest:
+        return 0
+    height, _ = bk_images.height_of_image(image, channel=channel)
+    size = uv_measure.uv_size(obj.data)
+    grid = core_exact.blender_split(core_exact.make_grid("DISPLACE", np.asarray(height, dtype=np.float64), None,
+                                                         options.wrap.lower()), options.height_scale, size)
+    rng = np.random.default_rng(0)
+    n = SEARCH_PROBE_RAYS
+    heading = rng.random(n) * 2.0 * math.pi
+    el = math.radians(elevation)
+    toward = np.stack([np.cos(heading) * math.cos(el), np.sin(heading) * math.cos(el), np.full(n, math.sin(el))], 1)
+    view_ts = raymarch.view_to_texture(toward, np.tile([size[0], 0.0, 0.0], (n, 1)),
+                                       np.tile([0.0, size[1], 0.0], (n, 1)), np.tile([0.0, 0.0, 1.0], (n, 1)))
+    cells = exact_cells(obj, image, options, elevation)
+    step, _ = core_exact.choose_search(grid, options.height_scale, options.midlevel, rng.random((n, 2)),
+                                       view_ts, cells, largest, MIN_SEARCH_CELLS)
+    return step
+
+
+def exact_march_counts(obj, image, options, elevation, per_step):
+    """``(steps, search_steps)`` of EXACT for rays ``elevation`` degrees above the surface with a
+    search step of ``per_step`` cells (0: none)."""
     steps = exact_cells(obj, image, options, elevation)
-    per_step = exact_search_cells(obj, image, options)
     return steps, (-(-steps // per_step) if per_step else 0)
 
 
@@ -250,7 +282,7 @@ def set_exact_cells(cs, options, angle):
     if obj is None or obj.active_material is None:
         return None
     image = cs.height_image or cs.hybrid_image
-    cells, search = exact_march_counts(obj, image, options, lowest_elevation(cs, options, angle))
+    cells, search = exact_march_counts(obj, image, options, lowest_elevation(cs, options, angle), cs.exact_search)
     for node in obj.active_material.node_tree.nodes:
         tree = getattr(node, "node_tree", None)
         if tree is None or tree.get("bumpkit_technique") != "EXACT" or "Steps" not in node.inputs:
@@ -278,7 +310,10 @@ def _build(cs, obj, technique, options, name):
     steps, search = options.steps, 0
     if row.id == "EXACT":
         lowest = min(lowest_elevation(cs, options, a) for a in options.angles)
-        steps, search = exact_march_counts(obj, cs.height_image or cs.hybrid_image, options, lowest)
+        image = cs.height_image or cs.hybrid_image
+        channel = HYBRID_HEIGHT_CHANNEL.get(options.hybrid) if cs.height_image is None else None
+        cs.exact_search = exact_search_cells(obj, image, options, lowest, channel)
+        steps, search = exact_march_counts(obj, image, options, lowest, cs.exact_search)
     march = March(steps=steps, min_steps=options.min_steps, refine_steps=options.refine_steps, search_steps=search)
     height, normal = cs.height_image, NormalSource()
     if cs.hybrid_image is not None and row.uses("hybrid_image"):

@@ -505,6 +505,45 @@ def search_start(grid, height_scale, midlevel, uv0, view_ts, search_steps):
     return tau
 
 
+#: :func:`choose_search`: the most of its probe rays a search may send elsewhere (over one cell away).
+SEARCH_TOLERANCE = 0.01
+
+
+def search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, search_steps, plain=None):
+    """Share of the rays whose searched walk (``search_steps``, :func:`walk_cells` of ``cells``)
+    lands over one cell along the ray from the plain walk's hit (``plain``: its tau, else walked)."""
+    uv0, view_ts = as_rays(uv0, view_ts)
+    H, m = float(height_scale), float(midlevel)
+    if plain is None:
+        plain, _ = intersect(grid, H, m, uv0, view_ts, 0, max_cells=cells)
+    start = search_start(grid, H, m, uv0, view_ts, search_steps)
+    tau, _ = intersect(grid, H, m, uv0, view_ts, 0, tau_start=start, max_cells=walk_cells(cells, search_steps))
+    _, _, dx, dy, _ = _ray_setup(grid, H, m, uv0, view_ts)
+    return float(np.mean(np.abs(tau - plain) * np.hypot(dx, dy) > 1.0)) if tau.size else 0.0
+
+
+def choose_search(grid, height_scale, midlevel, uv0, view_ts, cells, largest, least=2,
+                  tolerance=SEARCH_TOLERANCE):
+    """The search step for EXACT that keeps its hits: ``largest`` cells, halved while more than
+    ``tolerance`` of the probe rays ``(uv0, view_ts)`` land over a cell away from the plain walk's
+    hit (:func:`search_moves`); 0 (no search) once the step would be under ``least`` cells.
+
+    Thin tall walls are what a search misses (a ray passes through one between two samples) and
+    what a grazing view shows large (its face, not its width): a 1024 px map of 1-texel walls
+    misses on a third of such rays at a 3-cell step. The probe tells such maps from smooth
+    relief, which keeps its hits at 3 to 6 cells (0.2 to 0.9 % of grazing rays moved).
+    Returns ``(step cells, share moved at that step or at the last step tried)``."""
+    uv0, view_ts = as_rays(uv0, view_ts)
+    plain, _ = intersect(grid, height_scale, midlevel, uv0, view_ts, 0, max_cells=cells)
+    step, share = int(largest), 0.0
+    while step >= least:
+        share = search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, -(-int(cells) // step), plain)
+        if share <= tolerance:
+            return step, share
+        step //= 2
+    return 0, share
+
+
 def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",
            max_cells=None, uv_size=None):
     """Exact search after another march: :func:`intersect` from above ``z_stop``.

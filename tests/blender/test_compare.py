@@ -485,33 +485,52 @@ def test_exact_budget_covers_the_lowest_camera(clean_blender, tmp_path, monkeypa
 # EXACT's search where a pixel spans many texels
 # ---------------------------------------------------------------------------
 def test_exact_search_where_a_pixel_spans_many_texels(clean_blender, tmp_path):
-    """Auto turns the search on where a pixel spans 4 texels or more, with a search step of half
-    of them, sets Search Steps and Walk Cells per camera, and lands as the full walk does on a
-    map whose features are wider than a step; off and a given step are what they say."""
+    """Auto's first search step is half the texels a pixel spans; a given step sets Search
+    Steps and Walk Cells per camera, and lands as the full walk does but on the rays that clip
+    a tall tile's corner; auto's probe keeps a step on smooth relief and drops it on thin walls."""
     path = _deep_tiles(tmp_path / "deep512.png", n=512)
     opts = _options(path, tmp_path / "a", angles=(30,), techniques=("exact",), height_scale=0.3,
-                    resolution=48, samples=1, shading="EMISSION", cycles_displacement=False)
+                    resolution=48, samples=1, shading="EMISSION", cycles_displacement=False, exact_search=5)
     cs = compare.build_scene(opts)
     sm = compare.scene
     obj, img = cs.objects["exact"], cs.height_image
     per_px = sm.pixel_width(opts) / (2.0 / 512)
     assert 11.0 < per_px < 12.0  # 3 units away, 50 mm lens on 36 mm, 48 px, a 512 map on 2 units
-    assert sm.exact_search_cells(obj, img, opts) == int(per_px / 2) == 5
-    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=0)) == 0
-    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=9)) == 9
-    # 160 px: a pixel spans 1.7 texels of this map, under 2 x MIN_SEARCH_CELLS: off
-    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, resolution=320)) == 0
+    assert sm.largest_search_cells(obj, img, opts) == int(per_px / 2) == 5
+    # 320 px: a pixel spans 1.7 texels of this map, under 2 x MIN_SEARCH_CELLS: off
+    assert sm.largest_search_cells(obj, img, dataclasses.replace(opts, resolution=320)) == 0
     low = sm.lowest_elevation(cs, opts, 30)
-    cells, search = sm.exact_march_counts(obj, img, opts, low)
+    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=0), low) == 0
+    assert sm.exact_search_cells(obj, img, dataclasses.replace(opts, exact_search=9), low) == 9
+    assert cs.exact_search == 5
+    cells, search = sm.exact_march_counts(obj, img, opts, low, 5)
     assert search == math.ceil(cells / 5) and cells > 100
     nodes = [n for n in obj.active_material.node_tree.nodes
              if getattr(n, "node_tree", None) is not None and n.node_tree.get("bumpkit_technique") == "EXACT"]
     assert nodes and all(n.inputs["Search Steps"].default_value == search for n in nodes)
     assert all(n.inputs["Walk Cells"].default_value == walk_cells(cells, search) for n in nodes)
-    # per camera (here the same camera with 3 cells of search step): Search Steps and Walk Cells follow
-    assert sm.set_exact_cells(cs, dataclasses.replace(opts, exact_search=3), 30) == cells
+    # per camera: Search Steps and Walk Cells follow the scene's step (here 3 cells)
+    cs.exact_search = 3
+    assert sm.set_exact_cells(cs, opts, 30) == cells
     assert all(n.inputs["Search Steps"].default_value == math.ceil(cells / 3) for n in nodes)
     assert all(n.inputs["Walk Cells"].default_value == walk_cells(cells, math.ceil(cells / 3)) for n in nodes)
+    # auto: the probe keeps a step on wide smooth tiles, none on 1-texel walls
+    smooth = tmp_path / "smooth512.png"
+    rng = np.random.default_rng(3)
+    s_, t_ = np.meshgrid(np.arange(512) / 512, np.arange(512) / 512)
+    imageio.write_image(str(smooth), 0.5 + 0.25 * np.sin(2 * np.pi * (2 * s_ + rng.random())) *
+                        np.cos(2 * np.pi * 3 * t_), bits=16, overwrite=True)
+    thin = tmp_path / "thin512.png"
+    walls = np.full((512, 512), 0.1)
+    walls[rng.integers(0, 512, 50), :] = 1.0
+    walls[:, rng.integers(0, 512, 50)] = 0.9
+    imageio.write_image(str(thin), walls, bits=16, overwrite=True)
+    auto = {}
+    for name, p in (("smooth", smooth), ("thin", thin)):
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        cs2 = compare.build_scene(dataclasses.replace(opts, height_path=str(p), exact_search=-1, height_scale=0.08))
+        auto[name] = cs2.exact_search
+    assert auto == {"smooth": 5, "thin": 0}, auto
     bpy.ops.wm.read_factory_settings(use_empty=True)
     searched = compare.run_comparison(opts)
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -532,4 +551,4 @@ def test_exact_search_where_a_pixel_spans_many_texels(clean_blender, tmp_path):
         off = np.abs(got - ref)[..., :3].max(axis=-1)[inside] > 0.02
         assert inside.sum() > 400 and off.mean() <= most, (out, off.mean())
     assert "--exact-search off" in (tmp_path / "b" / "metrics.md").read_text()
-    assert "--exact-search" not in (tmp_path / "a" / "metrics.md").read_text()
+    assert "--exact-search 5" in (tmp_path / "a" / "metrics.md").read_text()
