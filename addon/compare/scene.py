@@ -497,6 +497,11 @@ def build_scene(options):
             cs.notes.append(f"EXACT: Blender splits {100.0 * share:.1f} % of the Displace plane's quads on their "
                             "other diagonal (where the first diagonal's two triangles face more than 90 degrees "
                             "apart, core/exact.Grid.flips); EXACT splits the same cells the same way.")
+    if "exact" in cs.objects and cs.exact_search:
+        how = "auto: the largest step from half a pixel's texels that a probe at the lowest camera kept on its " \
+              "hits" if options.exact_search < 0 else "--exact-search"
+        cs.notes.append(f"EXACT: searched its descent every {cs.exact_search} cells before walking the cells "
+                        f"({how}; core/exact.search_start); a feature thinner than that along a ray can be missed.")
     return cs
 
 

@@ -552,3 +552,5 @@ def test_exact_search_where_a_pixel_spans_many_texels(clean_blender, tmp_path):
         assert inside.sum() > 400 and off.mean() <= most, (out, off.mean())
     assert "--exact-search off" in (tmp_path / "b" / "metrics.md").read_text()
     assert "--exact-search 5" in (tmp_path / "a" / "metrics.md").read_text()
+    assert "searched its descent every 5 cells" in (tmp_path / "a" / "metrics.md").read_text()
+    assert "searched its descent" not in (tmp_path / "b" / "metrics.md").read_text()
