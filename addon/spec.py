@@ -303,6 +303,9 @@ class MaterialSpec:
             raise BumpKitError(f"{row.id} has no exact finish; set finish cells to 0")
         if self.march.search_steps and not row.uses("search_steps"):
             raise BumpKitError(f"{row.id} has no search before its cell walk; set search steps to 0")
+        if self.march.search_steps and -(-self.march.steps // self.march.search_steps) + 3 > MAX_STEPS:
+            raise BumpKitError(f"{self.march.search_steps} search steps leave more than {MAX_STEPS} cells to walk "
+                               f"after them for {self.march.steps} steps; use at least 2")
         if self.march.use_osl and self.march.search_steps:
             raise BumpKitError("EXACT's search runs in the node groups (the OSL script skips empty space with its "
                                "maximum mipmap); use engine NODES or search steps 0")

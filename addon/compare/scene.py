@@ -270,7 +270,8 @@ def exact_march_counts(obj, image, options, elevation, per_step):
     """``(steps, search_steps)`` of EXACT for rays ``elevation`` degrees above the surface with a
     search step of ``per_step`` cells (0: none)."""
     steps = exact_cells(obj, image, options, elevation)
-    return steps, (-(-steps // per_step) if per_step else 0)
+    # at least the search steps that leave the walk within MAX_CELLS (walk_cells adds 3)
+    return steps, (max(-(-steps // per_step), -(-steps // (MAX_CELLS - 3))) if per_step else 0)
 
 
 def set_exact_cells(cs, options, angle):

@@ -192,6 +192,9 @@ def test_spec_refuses_what_the_technique_does_not_have():
         S.MaterialSpec("EXACT", img, march=S.March(search_steps=8, engine="OSL")).check()
     with pytest.raises(BumpKitError, match="search steps"):
         S.MaterialSpec("EXACT", img, march=S.March(search_steps=-1)).check()
+    with pytest.raises(BumpKitError, match="more than 1024 cells to walk"):
+        S.MaterialSpec("EXACT", img, march=S.March(steps=1024, search_steps=1)).check()
+    S.MaterialSpec("EXACT", img, march=S.March(steps=1024, search_steps=2)).check()
 
 
 def test_spec_normal_source_and_frozen():
