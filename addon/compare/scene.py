@@ -241,9 +241,10 @@ def largest_search_cells(obj, image, options):
 def exact_search_cells(obj, image, options, elevation, channel=None):
     """EXACT's search step in cells (0: no search): ``--exact-search`` as given, or with auto
     :func:`largest_search_cells`, halved until a probe of SEARCH_PROBE_RAYS rays at ``elevation``
-    (random places and headings on the Displace plane's own triangles) lands as the plain walk
-    does on all but core.exact.SEARCH_TOLERANCE of them (core.exact.choose_search): a map of
-    thin tall walls gets no search, smooth relief keeps half a pixel's texels per step."""
+    (random places and headings on the Displace plane's own triangles) lands within a pixel's
+    texels of the plain walk's hit on all but core.exact.SEARCH_TOLERANCE of them
+    (core.exact.choose_search): a map of thin tall walls gets no search, relief without them
+    keeps half a pixel's texels per step."""
     if options.exact_search >= 0:
         return int(options.exact_search)
     largest = largest_search_cells(obj, image, options)
@@ -262,7 +263,7 @@ def exact_search_cells(obj, image, options, elevation, channel=None):
                                        np.tile([0.0, size[1], 0.0], (n, 1)), np.tile([0.0, 0.0, 1.0], (n, 1)))
     cells = exact_cells(obj, image, options, elevation)
     step, _ = core_exact.choose_search(grid, options.height_scale, options.midlevel, rng.random((n, 2)),
-                                       view_ts, cells, largest, MIN_SEARCH_CELLS)
+                                       view_ts, cells, largest, MIN_SEARCH_CELLS, pixel=2.0 * largest)
     return step
 
 

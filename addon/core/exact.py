@@ -505,13 +505,14 @@ def search_start(grid, height_scale, midlevel, uv0, view_ts, search_steps):
     return tau
 
 
-#: :func:`choose_search`: the most of its probe rays a search may send elsewhere (over one cell away).
+#: :func:`choose_search`: the most of its probe rays a search may send elsewhere (over a pixel away).
 SEARCH_TOLERANCE = 0.01
 
 
-def search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, search_steps, plain=None):
+def search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, search_steps, plain=None, beyond=1.0):
     """Share of the rays whose searched walk (``search_steps``, :func:`walk_cells` of ``cells``)
-    lands over one cell along the ray from the plain walk's hit (``plain``: its tau, else walked)."""
+    lands over ``beyond`` cells along the ray from the plain walk's hit (``plain``: its tau, else
+    walked)."""
     uv0, view_ts = as_rays(uv0, view_ts)
     H, m = float(height_scale), float(midlevel)
     if plain is None:
@@ -519,25 +520,30 @@ def search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, search_steps
     start = search_start(grid, H, m, uv0, view_ts, search_steps)
     tau, _ = intersect(grid, H, m, uv0, view_ts, 0, tau_start=start, max_cells=walk_cells(cells, search_steps))
     _, _, dx, dy, _ = _ray_setup(grid, H, m, uv0, view_ts)
-    return float(np.mean(np.abs(tau - plain) * np.hypot(dx, dy) > 1.0)) if tau.size else 0.0
+    return float(np.mean(np.abs(tau - plain) * np.hypot(dx, dy) > float(beyond))) if tau.size else 0.0
 
 
 def choose_search(grid, height_scale, midlevel, uv0, view_ts, cells, largest, least=2,
-                  tolerance=SEARCH_TOLERANCE):
+                  tolerance=SEARCH_TOLERANCE, pixel=None):
     """The search step for EXACT that keeps its hits: ``largest`` cells, halved while more than
-    ``tolerance`` of the probe rays ``(uv0, view_ts)`` land over a cell away from the plain walk's
-    hit (:func:`search_moves`); 0 (no search) once the step would be under ``least`` cells.
+    ``tolerance`` of the probe rays ``(uv0, view_ts)`` land over ``pixel`` cells (one pixel's
+    width; default ``2 largest``) away from the plain walk's hit (:func:`search_moves`); 0 (no
+    search) once the step would be under ``least`` cells.
 
     Thin tall walls are what a search misses (a ray passes through one between two samples) and
-    what a grazing view shows large (its face, not its width): a 1024 px map of 1-texel walls
-    misses on a third of such rays at a 3-cell step. The probe tells such maps from smooth
-    relief, which keeps its hits at 3 to 6 cells (0.2 to 0.9 % of grazing rays moved).
+    what a grazing view shows large (its face, not its width): at a 3-cell step on 1024 px maps
+    at 12 degrees, 31.5 % of the rays move over a pixel on 1-texel walls and 5.8 % on 4-texel
+    ridges. Relief without such walls keeps its hits to within a pixel: 0.15 to 0.5 % moved
+    over a pixel on stones, ridged noise and planks, 0.27 % on scanned-like noise, whose
+    texel-sized bumps move 7.8 % of the rays by a cell or more but not by a pixel.
     Returns ``(step cells, share moved at that step or at the last step tried)``."""
     uv0, view_ts = as_rays(uv0, view_ts)
     plain, _ = intersect(grid, height_scale, midlevel, uv0, view_ts, 0, max_cells=cells)
+    reach = 2.0 * int(largest) if pixel is None else float(pixel)
     step, share = int(largest), 0.0
     while step >= least:
-        share = search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, -(-int(cells) // step), plain)
+        share = search_moves(grid, height_scale, midlevel, uv0, view_ts, cells, -(-int(cells) // step), plain,
+                             reach)
         if share <= tolerance:
             return step, share
         step //= 2

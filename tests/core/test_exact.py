@@ -325,19 +325,22 @@ def test_walk_cells_and_bad_search_arguments():
 def test_choose_search_keeps_a_step_on_smooth_relief_and_drops_it_on_thin_walls():
     H, m = 0.08, 1.0
     uv0, v = rays(3000, 12, seed=8)
-    smooth = ex.blender_split(ex.displace_grid(scanned_map(128, 2), (128, 128)), H, (2.0, 2.0))
-    thin = ex.blender_split(ex.displace_grid(walls_map(128, 2), (128, 128)), H, (2.0, 2.0))
-    cells = int(np.ceil(np.sqrt(2) * H / np.tan(np.radians(12)) * 64)) + 2
-    step, share = ex.choose_search(smooth, H, m, uv0, v, cells, 6)
-    assert step == 6 and share <= ex.SEARCH_TOLERANCE
-    step, share = ex.choose_search(thin, H, m, uv0, v, cells, 6)
+    # 512 px on a 2 x 2 plane, a pixel 8 texels wide: search steps of 4 cells first
+    smooth = ex.blender_split(ex.displace_grid(scanned_map(512, 2), (512, 512)), H, (2.0, 2.0))
+    thin = ex.blender_split(ex.displace_grid(walls_map(512, 2), (512, 512)), H, (2.0, 2.0))
+    cells = int(np.ceil(np.sqrt(2) * H / np.tan(np.radians(12)) * 256)) + 2
+    step, share = ex.choose_search(smooth, H, m, uv0, v, cells, 4)
+    assert step == 4 and share <= ex.SEARCH_TOLERANCE
+    step, share = ex.choose_search(thin, H, m, uv0, v, cells, 4)
     assert step == 0 and share > ex.SEARCH_TOLERANCE
+    # counted over a cell instead of a pixel, the texel-sized bumps of the smooth map move too many
+    assert ex.search_moves(smooth, H, m, uv0, v, cells, -(-cells // 4)) > ex.SEARCH_TOLERANCE
     # the share is what it says: rays whose searched hit is over a cell from the plain walk's
     plain, _ = ex.intersect(thin, H, m, uv0, v, 0, max_cells=cells)
     start = ex.search_start(thin, H, m, uv0, v, -(-cells // 3))
     tau, _ = ex.intersect(thin, H, m, uv0, v, 0, tau_start=start)
     p_uv = rm.ray_uv(uv0, v, (1 - m) * H - plain)
     s_uv = rm.ray_uv(uv0, v, (1 - m) * H - tau)
-    moved = np.linalg.norm((s_uv - p_uv) * 128, axis=1) > 1.0
+    moved = np.linalg.norm((s_uv - p_uv) * 512, axis=1) > 1.0
     assert ex.search_moves(thin, H, m, uv0, v, cells, -(-cells // 3)) == pytest.approx(moved.mean(), abs=2e-3)
     assert moved.mean() > 0.05

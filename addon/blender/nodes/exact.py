@@ -209,10 +209,8 @@ def ensure_search_step_group(cells_image, layout):
         x, y = b.madd(t, o["DX"], o["XL"]), b.madd(t, o["DY"], o["YL"])
         i, j = b.math("FLOOR", x), b.math("FLOOR", y)
         fx, fy = b.sub(x, i), b.sub(y, j)
-        g4 = _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"]))
-        flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g4, o["A2"], o["B2"])
-        height = _select(b, _on_first(b, fx, fy, flip), b.madd(fy, q2, b.madd(fx, p2, a2)),
-                         b.madd(fy, q1, b.madd(fx, p1, a1)))
+        height = _cell_height(b, _read_cell(b, cells_image, layout, b.add(i, o["OX"]), b.add(j, o["OY"])), fx, fy,
+                              (o["A2"], o["B2"]))
         above = b.math("GREATER_THAN", b.sub(o["Ztop"], t), b.mul(b.sub(height, o["m"]), o["H"]))
         done = b.math("MAXIMUM", o["Done"], march.not_(b, above))
         b.link(_select(b, done, t, o["Tau"]), go.inputs["Tau"])
@@ -349,16 +347,21 @@ def _cell_at(b, layout, uv):
     return i, j, b.sub(x, i), b.sub(y, j)
 
 
-def grid_height(b, cells_image, layout, uv, fold):
-    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read; ``fold`` the
-    grid's ``(a2, b2)`` (:func:`_fold`)."""
-    i, j, fx, fy = _cell_at(b, layout, uv)
-    g = _read_cell(b, cells_image, layout, i, j)
-    flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g, *fold)
+def _cell_height(b, g4, fx, fy, fold):
+    """g at offsets ``(fx, fy)`` in the cell whose four vertex heights ``g4`` were read, on the
+    triangle that holds them (cells split as ``fold = (a2, b2)`` says)."""
+    flip, (a1, p1, q1), (a2, p2, q2) = _cell_planes(b, g4, *fold)
     first = _on_first(b, fx, fy, flip)
     g1 = b.madd(fy, q1, b.madd(fx, p1, a1))
     g2 = b.madd(fy, q2, b.madd(fx, p2, a2))
     return _select(b, first, g2, g1)
+
+
+def grid_height(b, cells_image, layout, uv, fold):
+    """g(uv) on the triangulated grid (core.exact.Grid.height) from one cell read; ``fold`` the
+    grid's ``(a2, b2)`` (:func:`_fold`)."""
+    i, j, fx, fy = _cell_at(b, layout, uv)
+    return _cell_height(b, _read_cell(b, cells_image, layout, i, j), fx, fy, fold)
 
 
 def grid_z(b, cells_image, layout, uv, H, m, fold):
