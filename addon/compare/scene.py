@@ -20,10 +20,8 @@ from .. import techniques
 from ..blender import images as bk_images
 from ..blender import material_sources, materials, uv_measure
 from ..blender.nodes.exact import MAX_CELLS
-from ..core import exact as core_exact
-from ..core import raymarch
+from ..core import exact as core_exact, raymarch, sheets
 from ..core.exact import walk_cells
-from ..core import sheets
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading

@@ -593,7 +593,8 @@ def exact(height, height_scale, midlevel, uv0, view_ts, wrap="repeat", grid="DIS
     grid : 'DISPLACE' (:func:`displace_grid`, the comparison plane's surface)
         or 'TEXELS' (:func:`texel_grid`); or a :class:`Grid`
     cells : (nx, ny) cells per UV unit for 'DISPLACE' (default the image size)
-    levels : pyramid levels (None: all; 0: plain DDA)
+    levels : pyramid levels (None: all; 0: plain DDA); with ``search_steps`` the walk is the
+        plain DDA
     uv_size : None (every cell on the UV diagonal) or ``(S, T)`` object units per UV
         unit: the Displace plane's own triangles (:func:`blender_split`)
     search_steps : 0 (walk every cell from the top) or the even samples of the descent
