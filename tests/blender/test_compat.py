@@ -227,6 +227,28 @@ def test_one_tiny_render_per_technique(clean_blender, tmp_path, technique, flat_
         assert diff > 0.01, f"{technique}: looks like FLAT (mean difference {diff:.4f})"
 
 
+def test_exact_search_renders_as_the_full_walk(clean_blender, tmp_path):
+    """EXACT with Search Steps on this version's loop (unrolled on 4.x, repeat zones on 5.0):
+    on a raised square and a ramp (no feature thinner than a step) it renders as the full walk."""
+    from dataclasses import replace
+
+    from addon.blender import materials
+
+    scene = _scene()
+    img = _height(tmp_path)
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    shots = {}
+    for search in (0, 4):
+        sp = spec("EXACT", img, height_scale=0.15, midlevel=1.0, steps=24)
+        obj.data.materials.clear()
+        mat = materials.build_material(obj, sp.with_(march=replace(sp.march, search_steps=search)))
+        assert ("Search Steps" in materials.parallax_node(mat).inputs) == bool(search)
+        shots[search] = _render(scene, str(tmp_path / f"exact{search}.png"))[:, :, :3]
+    assert shots[0].std() > 0.005
+    assert np.abs(shots[4] - shots[0]).mean() < 2e-3, np.abs(shots[4] - shots[0]).mean()
+
+
 @pytest.mark.skipif(not os.environ.get("BUMPKIT_COMPAT_EEVEE"),
                     reason="Eevee through software OpenGL compiles for about a minute per shader: "
                            "set BUMPKIT_COMPAT_EEVEE=1 (tools/compat.py --eevee)")
