@@ -51,7 +51,7 @@ from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, chec
 from .ao import sample_distances as ao_distances
 from .bounce import _side_integral, texel_light
 from .errors import BumpKitError
-from .exact import blender_split, cell_planes, folded
+from .height_grid import blender_split, cell_planes, folded
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow

@@ -68,7 +68,7 @@ import math
 import numpy as np
 
 from .constants import CELL_NUDGE_F32, MIN_VZ
-from .exact import cell_planes, on_first
+from .height_grid import cell_planes, on_first
 from .raymarch import as_rays, check_relief, surface_z
 from .specular import lobe_share, lobe_width
 
