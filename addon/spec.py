@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 
 from . import techniques
 from .core.errors import BumpKitError, check_choice
+from .core.exact import walk_cells
 
 LOOPS = ("REPEAT", "UNROLLED")
 SAMPLINGS = ("EXACT", "LINEAR")
@@ -303,7 +304,7 @@ class MaterialSpec:
             raise BumpKitError(f"{row.id} has no exact finish; set finish cells to 0")
         if self.march.search_steps and not row.uses("search_steps"):
             raise BumpKitError(f"{row.id} has no search before its cell walk; set search steps to 0")
-        if self.march.search_steps and -(-self.march.steps // self.march.search_steps) + 3 > MAX_STEPS:
+        if self.march.search_steps and walk_cells(self.march.steps, self.march.search_steps) > MAX_STEPS:
             raise BumpKitError(f"{self.march.search_steps} search steps leave more than {MAX_STEPS} cells to walk "
                                f"after them for {self.march.steps} steps; use at least 2")
         if self.march.use_osl and self.march.search_steps:

@@ -20,7 +20,7 @@ from .. import techniques
 from ..blender import images as bk_images
 from ..blender import material_sources, materials, uv_measure
 from ..blender.nodes.exact import MAX_CELLS
-from ..core import exact as core_exact, raymarch, sheets
+from ..core import exact as core_exact, sheets
 from ..core.exact import walk_cells
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
@@ -249,20 +249,9 @@ def exact_search_cells(obj, image, options, elevation, channel=None):
     if not largest:
         return 0
     height, _ = bk_images.height_of_image(image, channel=channel)
-    size = uv_measure.uv_size(obj.data)
-    grid = core_exact.blender_split(core_exact.make_grid("DISPLACE", np.asarray(height, dtype=np.float64), None,
-                                                         options.wrap.lower()), options.height_scale, size)
-    rng = np.random.default_rng(0)
-    n = SEARCH_PROBE_RAYS
-    heading = rng.random(n) * 2.0 * math.pi
-    el = math.radians(elevation)
-    toward = np.stack([np.cos(heading) * math.cos(el), np.sin(heading) * math.cos(el), np.full(n, math.sin(el))], 1)
-    view_ts = raymarch.view_to_texture(toward, np.tile([size[0], 0.0, 0.0], (n, 1)),
-                                       np.tile([0.0, size[1], 0.0], (n, 1)), np.tile([0.0, 0.0, 1.0], (n, 1)))
-    cells = exact_cells(obj, image, options, elevation)
-    step, _ = core_exact.choose_search(grid, options.height_scale, options.midlevel, rng.random((n, 2)),
-                                       view_ts, cells, largest, MIN_SEARCH_CELLS, pixel=2.0 * largest)
-    return step
+    return core_exact.probe_search(height, options.height_scale, options.midlevel, options.wrap.lower(),
+                                   uv_measure.uv_size(obj.data), elevation, exact_cells(obj, image, options, elevation),
+                                   largest, MIN_SEARCH_CELLS, rays=SEARCH_PROBE_RAYS)
 
 
 def exact_march_counts(obj, image, options, elevation, per_step):
@@ -290,8 +279,8 @@ def set_exact_cells(cs, options, angle):
         if "Search Steps" in node.inputs:
             if tree.get("bumpkit_loop") != "REPEAT":
                 continue
-            node.inputs["Search Steps"].default_value = max(search, 1)
-            node.inputs["Walk Cells"].default_value = walk_cells(cells, max(search, 1))
+            node.inputs["Search Steps"].default_value = search
+            node.inputs["Walk Cells"].default_value = walk_cells(cells, search)
         node.inputs["Steps"].default_value = cells
     return cells
 

@@ -41,7 +41,7 @@ import numpy as np
 from .height_grid import (  # noqa: F401 - the surface's names are public here too
     GRIDS, Grid, blender_split, cell_planes, displace_grid, facet_slopes, folded, gather_cells, make_grid,
     max_pyramid, node_lookup, on_first, pack_pyramid, split_flips, texel_grid, unpack_pyramid)
-from .raymarch import MIN_VZ, as_rays, check_relief, clamp_mask, ray_uv
+from .raymarch import MIN_VZ, as_rays, check_relief, clamp_mask, ray_uv, view_to_texture
 
 #: Grid-space nudge along the ray used to pick the node a point on a boundary enters.
 NUDGE = 1e-9
@@ -293,6 +293,26 @@ def choose_search(grid, height_scale, midlevel, uv0, view_ts, cells, largest, le
             return step, share
         step //= 2
     return 0, share
+
+
+def probe_search(height, height_scale, midlevel, wrap, uv_size, elevation, cells, largest, least=2, rays=4096,
+                 seed=0):
+    """:func:`choose_search` on the Displace plane's own triangles of ``height`` (file order,
+    cells split as Blender splits them for a plane of ``uv_size`` object units per UV unit) with
+    ``rays`` probe rays ``elevation`` degrees above the plane, at random places and headings
+    (``seed``), counting a ray as moved over a pixel of ``2 largest`` cells. Returns the step."""
+    grid = blender_split(make_grid("DISPLACE", np.asarray(height, dtype=np.float64), None, wrap), height_scale,
+                         uv_size)
+    rng = np.random.default_rng(seed)
+    heading = rng.random(rays) * 2.0 * np.pi
+    el = np.radians(float(elevation))
+    toward = np.stack([np.cos(heading) * np.cos(el), np.sin(heading) * np.cos(el), np.full(rays, np.sin(el))], 1)
+    su, sv = (float(v) for v in uv_size)
+    view_ts = view_to_texture(toward, np.tile([su, 0.0, 0.0], (rays, 1)), np.tile([0.0, sv, 0.0], (rays, 1)),
+                              np.tile([0.0, 0.0, 1.0], (rays, 1)))
+    step, _ = choose_search(grid, height_scale, midlevel, rng.random((rays, 2)), view_ts, cells, largest, least,
+                            pixel=2.0 * largest)
+    return step
 
 
 def finish(height, height_scale, midlevel, uv0, view_ts, z_stop, back, wrap="repeat", grid="DISPLACE",

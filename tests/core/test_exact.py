@@ -344,3 +344,12 @@ def test_choose_search_keeps_a_step_on_smooth_relief_and_drops_it_on_thin_walls(
     moved = np.linalg.norm((s_uv - p_uv) * 512, axis=1) > 1.0
     assert ex.search_moves(thin, H, m, uv0, v, cells, -(-cells // 3)) == pytest.approx(moved.mean(), abs=2e-3)
     assert moved.mean() > 0.05
+
+
+def test_probe_search_on_the_displace_planes_triangles():
+    """The comparison's probe (core only): a step on smooth relief, none on thin walls."""
+    cells = int(np.ceil(np.sqrt(2) * 0.08 / np.tan(np.radians(12)) * 256)) + 2
+    kw = dict(height_scale=0.08, midlevel=1.0, wrap="repeat", uv_size=(2.0, 2.0), elevation=12.0, cells=cells,
+              largest=4, rays=2048)
+    assert ex.probe_search(scanned_map(512, 2), **kw) == 4
+    assert ex.probe_search(walls_map(512, 2), **kw) == 0
