@@ -72,6 +72,12 @@ RADIUS_PER_HEIGHT = 8.0
 AO_DIRECTIONS = 16
 #: Gathers of the relief's own light (core/bounce.py): the second adds light bounced twice.
 BOUNCES = 2
+#: The bounces EXACT's per-triangle light stands for: Cycles' default Diffuse bounces (4), the third
+#: and fourth extrapolated from the two gathers (core/bounce.bounce_tail). Measured in the comparison
+#: (EXACT, 256 px white noise and terraces, 16 samples) +0.1 to +0.2 dB; the texel bake keeps two
+#: bounces: on maps over 512 px its half-size copy is already 1 to 2 % too bright on thin ridges,
+#: where the tail cost 0.4 to 1.7 dB.
+BOUNCE_DEPTH = 4
 #: Azimuths of the bounce gather: on samples/bricks.png at 30 deg (96 px, 64 samples) 4, 8 and 16
 #: score within 0.1 dB of each other; 8 keeps a margin for relief that is not axis-aligned.
 BOUNCE_DIRECTIONS = 8
@@ -80,8 +86,12 @@ BOUNCE_DIRECTIONS = 8
 BOUNCE_MAX_SIZE = 512
 #: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
 #: the folded cells as Blender does (core/exact.Grid.flips), 3 walks the senders' sun shadow cell by
-#: cell (core/sunlight.grid_horizon). An older bake is baked again.
-FACET_REVISION = 3
+#: cell (core/sunlight.grid_horizon), 4 reads each band of gathered rays where it meets the relief
+#: (core/bounce.crossing) and adds the third and fourth bounce (core/bounce.bounce_tail). An older
+#: bake is baked again.
+FACET_REVISION = 4
+#: The texel bounce bakes' revision: 2 reads the gathered rays where they meet the relief.
+BOUNCE_REVISION = 2
 REVISION_PROP = "bumpkit_bake_revision"
 
 
@@ -225,7 +235,7 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
            + (" clamp" if spec.wrap == "CLAMP" else "") + (f" {spec.height_channel}" if spec.height_channel else ""))
     if per_triangle(spec) and max(height_image.size) <= BOUNCE_MAX_SIZE:
         return _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key)
-    names, found, done = _baked_images(height_image, "bounce", ("sun", "world"), key)
+    names, found, done = _baked_images(height_image, "bounce", ("sun", "world"), key, BOUNCE_REVISION)
     if done:
         return found
     height, _ = height_of_image(height_image, channel=spec.height_channel)
@@ -248,6 +258,7 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     for name, existing, part in zip(names, found, parts):
         img = array_to_image(name, part, float_buffer=True, overwrite=existing is not None)
         img[BAKED_PROP] = height_image.name
+        img[REVISION_PROP] = BOUNCE_REVISION
         out.append(img)
     return tuple(out)
 
@@ -289,7 +300,7 @@ def _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key):
                                                spec.lighting.occlusion_radius, spec.height_channel))[..., :2]
     sun, world = core_facets.facet_bounce(grid, height, float(spec.height_scale), float(texel), albedo, light_ts,
                                           sun_angle, radius, BOUNCE_DIRECTIONS, float(spec.midlevel), BOUNCES,
-                                          occlusion=occ)
+                                          occlusion=occ, depth=BOUNCE_DEPTH)
     out = []
     for name, existing, part in zip(names, found, (sun[0], sun[1], world[0], world[1])):
         img = array_to_image(name, part, float_buffer=True, overwrite=existing is not None)

@@ -62,6 +62,95 @@ def _read(padded, margin, rows, w, dy, dx):
     return bilinear_view(padded, margin + iy + rows[0], margin + ix, rows[1] - rows[0], w, dx - ix, dy - iy)
 
 
+def _bilinear_at(padded, y, x):
+    """``padded`` ``(rows, columns, C)`` read bilinearly at the points ``(y, x)`` (arrays, padded indices)."""
+    iy = np.floor(y).astype(np.intp)
+    ix = np.floor(x).astype(np.intp)
+    fy = (y - iy)[:, None].astype(np.float32)
+    fx = (x - ix)[:, None].astype(np.float32)
+    top = padded[iy, ix] * (1.0 - fx) + padded[iy, ix + 1] * fx
+    return top * (1.0 - fy) + (padded[iy + 1, ix] * (1.0 - fx) + padded[iy + 1, ix + 1] * fx) * fy
+
+
+def relief_at(m0, flips, y, x):
+    """The triangle relief ``m0`` (padded heights, the level 0 of core/ao.window_maxima; each cell split
+    from (row + 1, col) to (row, col + 1), or on the other diagonal where ``flips``, padded as ``m0``,
+    says so; None: none) at the points ``(y, x)`` (arrays of padded indices)."""
+    iy = np.floor(y).astype(np.intp)
+    ix = np.floor(x).astype(np.intp)
+    fy, fx = (y - iy).astype(np.float32), (x - ix).astype(np.float32)
+    g00, g10, g01, g11 = m0[iy, ix], m0[iy, ix + 1], m0[iy + 1, ix], m0[iy + 1, ix + 1]
+    z = np.where(fx + fy <= 1.0, g00 + fx * (g10 - g00) + fy * (g01 - g00),
+                 g11 + (1.0 - fx) * (g01 - g11) + (1.0 - fy) * (g10 - g11))
+    if flips is not None:
+        other = np.where(fx <= fy, g00 + fy * (g01 - g00) + fx * (g11 - g01), g00 + fx * (g10 - g00) + fy * (g11 - g10))
+        z = np.where(flips[iy, ix], other, z)
+    return z
+
+
+def median_tangent(low, high, nd, nz, floor, narrow=False, halvings=6):
+    """The elevation tangent that halves the cosine-weighted share of the rays between the tangents
+    ``low`` and ``high`` of a slice (:func:`_side_integral`, arrays): the band's middle ray by weight,
+    whose crossing stands for the band's. ``narrow``: the band lies between two exact samples half a
+    texel apart, where the middle tangent stands for it as well."""
+    lo = np.maximum(low, floor)
+    hi = np.maximum(high, lo)
+    if narrow:
+        return 0.5 * (lo + hi)
+    goal = 0.5 * (_side_integral(lo, nd, nz, floor) + _side_integral(hi, nd, nz, floor))
+    a, b = lo, hi
+    for _ in range(halvings):
+        mid = 0.5 * (a + b)
+        past = _side_integral(mid, nd, nz, floor) < goal  # G falls as the tangent rises
+        b = np.where(past, mid, b)
+        a = np.where(past, a, mid)
+    return 0.5 * (a + b)
+
+
+def read_at_crossing(share, slope, last, r, r_last, level):
+    """Which bands a horizon sample stops are read where their middle ray (:func:`median_tangent`)
+    crosses the relief (:func:`crossing`), not at the sample: None for the first sample (all at the
+    sample), every band of a window's maximum (``level`` > 0; the relief it stands for lies anywhere
+    in its window), and the bands of a relief that rises more than the step between two exact
+    samples (steeper than 45 degrees; on a gentler one the sample's own read is as good)."""
+    if last is None:
+        return None
+    far = share > 0.0
+    if level == 0:
+        far &= slope * np.float32(r) - last * np.float32(r_last) > np.float32(r - r_last)
+    return far
+
+
+#: The search for a ray's crossing between two horizon samples: even steps of at most half a
+#: texel (at most :data:`CROSSING_POINTS`), then :data:`CROSSING_HALVINGS` halvings of the step.
+CROSSING_STEP = 0.5
+CROSSING_POINTS = 8
+CROSSING_HALVINGS = 2
+
+
+def crossing(m0, flips, y0, x0, z0, tangent, cy, cx, r_from, r_to):
+    """Where along a slice (unit step ``(cy, cx)`` from the padded points ``(y0, x0)`` at height
+    ``z0``) a ray of elevation tangent ``tangent`` (arrays, one per point), above the relief at
+    ``r_from``, first passes under it before ``r_to`` (numbers): even steps on the triangles
+    (:func:`relief_at`), then halvings of the step where it went under; ``r_to`` where it stays
+    above (a window's maximum stopped it, not the relief in reach)."""
+    count = int(min(CROSSING_POINTS, max(1, math.ceil((r_to - r_from) / CROSSING_STEP))))
+    k = np.arange(1, count + 1, dtype=np.float32)[:, None] / np.float32(count)
+    r = np.float32(r_from) + k * np.float32(r_to - r_from) + np.zeros((1, tangent.shape[0]), np.float32)
+    under = relief_at(m0, flips, y0 + r * cy, x0 + r * cx) > z0 + r * tangent
+    found = under.any(axis=0)
+    first = np.argmax(under, axis=0)
+    cols = np.arange(r.shape[1])
+    hi = np.where(found, r[first, cols], np.float32(r_to))
+    lo = np.where(first > 0, r[np.maximum(first - 1, 0), cols], np.float32(r_from))
+    for _ in range(CROSSING_HALVINGS):
+        mid = 0.5 * (lo + hi)
+        below = relief_at(m0, flips, y0 + mid * cy, x0 + mid * cx) > z0 + mid * tangent
+        hi = np.where(found & below, mid, hi)
+        lo = np.where(found & ~below, mid, lo)
+    return np.where(found, 0.5 * (lo + hi), np.float32(r_to))
+
+
 def _side_integral(m, nd, nz, floor):
     """One side of a slice, visible from the zenith down to the elevation tangent ``m``: core/ao.py's
     ``G(h)`` with ``h = pi/2 - atan(m)``, written in the normal's components in the slice (``nd``
@@ -100,17 +189,30 @@ def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None):
             floor = -nd / nz
             best = np.full((h, w), -np.inf, np.float32)
             before = _side_integral(best, nd, nz, floor)
+            last, r_last = None, 0.0
             for r, level, cap in zip(dist, levels, caps):
                 slope = _shifted(maxima, level, rows, w, margin, r * cy, r * cx)
                 slope -= z0
                 slope *= np.float32(1.0 / r)
                 np.minimum(slope, cap, out=slope)
-                np.maximum(best, slope, out=best)
+                low = best
+                best = np.maximum(best, slope)
                 after = _side_integral(best, nd, nz, floor)
-                share = before - after
-                if np.any(share > 0.0):
-                    acc += np.maximum(share, 0.0)[..., None] * _read(light, margin, rows, w, r * cy, r * cx)
-                before = after
+                share = np.maximum(before - after, 0.0)
+                far = read_at_crossing(share, slope, last, r, r_last, level)
+                near = share if far is None else np.where(far, np.float32(0.0), share)
+                if near.any():
+                    acc += near[..., None] * _read(light, margin, rows, w, r * cy, r * cx)
+                if far is not None and far.any():
+                    sel = np.nonzero(far)
+                    middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
+                                           narrow=level == 0 and r - r_last <= CROSSING_STEP)
+                    y0 = (margin + rows[0] + sel[0]).astype(np.float32)
+                    x0 = (margin + sel[1]).astype(np.float32)
+                    at = crossing(maxima[0], None, y0, x0, z0[sel], middle, np.float32(cy), np.float32(cx),
+                                  r_last, r + ((1 << level) if level else 0.0))
+                    acc[sel] += share[sel][:, None] * _bilinear_at(light, y0 + at * cy, x0 + at * cx)
+                before, last, r_last = after, slope, r
         out[rows[0]:rows[1]] = acc * np.float32(2.0 / directions)
 
     in_blocks(block, range(0, z.shape[0], step))
@@ -197,8 +299,35 @@ def direct_light(height, height_scale, texel_size, light_ts, sun_angle=DEFAULT_S
     return sun, world
 
 
+def bounce_tail(previous, last, depth, gathers, gain=None):
+    """``last`` with the bounces after the last of ``gathers`` gathers up to ``depth`` bounces added,
+    taken geometric per texel and channel: each further bounce brings ``q`` times the one before,
+    ``q = (last - previous) / (previous - the gather before it)`` as the last two gathers show
+    (``previous`` the gather before ``last``: with two gathers the first bounce), clipped to [0, 0.9]
+    and to ``gain`` where given: the albedo times the share of the sky the relief hides, what a
+    bounce keeps of light that reaches a texel evenly (under a grazing sun the first bounce, off the
+    lit faces alone, grows faster than the later ones). Cycles' paths carry light through up to four diffuse bounces by
+    default; the relief's light from the third and fourth is about 4 % of its own on white noise at
+    H = 0.08 (256 px), which two gathers leave out. ``depth`` None or at most ``gathers``: ``last``."""
+    if depth is None or depth <= gathers:
+        return last
+    if gathers != 2:
+        raise BumpKitError(f"the bounce tail extrapolates two gathers (got {gathers})")
+    step = last - previous
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.clip(np.where(previous > 0.0, step / previous, 0.0), 0.0, 0.9)
+    if gain is not None:
+        q = np.minimum(q, gain)
+    tail = np.zeros_like(last)
+    term = step
+    for _ in range(int(depth) - int(gathers)):
+        term = term * q
+        tail += term
+    return (last + tail).astype(np.float32)
+
+
 def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
-                 directions=8, wrap="repeat", midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None):
+                 directions=8, wrap="repeat", midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None):
     """``(sun, world)``, each ``(H, W, 3)`` float32: the light bounced off the relief onto each texel,
     per unit sun strength and per unit world radiance, in the units of core/sunlight.light_weight.
 
@@ -213,6 +342,8 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     directions : azimuths of the gather (the relief's own light is smooth: 8 score as 16).
     bounces : gathers, each lit by the one before (at least 1).
     occlusion : the relief's ambient occlusion (core/ao.py, the same radius) if baked already.
+    depth : the bounces to stand for (None: ``bounces``); more than ``bounces`` (2) adds the rest
+        as :func:`bounce_tail` extrapolates them.
     """
     radius = None if radius is None else float(radius)
     check_options(height_scale, texel_size, radius, directions, wrap)
@@ -231,7 +362,10 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     direct = np.concatenate([albedo * sun[..., None], albedo * world[..., None]], axis=-1)
     radiance = direct
     setup = slice_setup(z, r_tex, wrap)
+    got = previous = None
     for _ in range(int(bounces)):
-        got = gather(z, radiance, r_tex, directions, wrap, setup)
+        previous, got = got, gather(z, radiance, r_tex, directions, wrap, setup)
         radiance = direct + np.concatenate([albedo, albedo], axis=-1) * got
+    gain = albedo * (1.0 - world[..., None])
+    got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
     return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])

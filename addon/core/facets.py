@@ -49,7 +49,8 @@ import numpy as np
 
 from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, check_options, window_maxima
 from .ao import sample_distances as ao_distances
-from .bounce import _side_integral, texel_light
+from .bounce import (CROSSING_STEP, _side_integral, bounce_tail, crossing, median_tangent, read_at_crossing,
+                     texel_light)
 from .errors import BumpKitError
 from .height_grid import blender_split, cell_planes, folded
 from .heightmap import finite_height
@@ -203,11 +204,24 @@ def _triangle_view(padded, margin, rows, w, dy, dx, flips):
     return np.where(flipped[..., None], padded[other, r0:r0 + rows[1] - rows[0], c0:c0 + w], view)
 
 
+def _triangle_at(padded, flips, y, x):
+    """Per-triangle values ``padded`` ``(2, rows, columns, C)`` at the points ``(y, x)`` (arrays of
+    padded indices): the triangle of the cell that holds each point, split as ``flips`` says."""
+    iy = np.floor(y).astype(np.intp)
+    ix = np.floor(x).astype(np.intp)
+    fy, fx = y - iy, x - ix
+    tri = np.where(flips[iy, ix], fx > fy, fx + fy > 1.0).astype(np.intp)
+    return padded[tri, iy, ix]
+
+
 def facet_gather(setup, radiance, r_cells, directions, wrap):
     """``(2, rows', cols', C)``: the radiance ``(2, rows', cols', C)`` that the relief's triangles send
     (constant per triangle) gathered on each triangle over the rays its horizons stop, about its face
     normal: core/bounce.gather on the Displace grid's triangles (the quadrature points of
-    :func:`facet_occlusion`, the directions dealt among them)."""
+    :func:`facet_occlusion`, the directions dealt among them). The rays a sample stops bring the
+    radiance of the triangle where their middle ray crosses the relief between that sample and the
+    one before (core/bounce.crossing), not of the sample itself: beside a wall many cells high the
+    next sample is often on the wall's top while the rays meet its face."""
     dist, levels, margin, maxima, normals, flips = setup
     mode = "wrap" if wrap == "repeat" else "edge"
     light = np.pad(np.asarray(radiance, np.float32), ((0, 0), (margin, margin), (margin, margin), (0, 0)), mode=mode)
@@ -236,18 +250,31 @@ def facet_gather(setup, radiance, r_cells, directions, wrap):
                     floor = -nd / nz
                     best = np.full(z0.shape, -np.inf, np.float32)
                     before = _side_integral(best, nd, nz, floor)
+                    last, r_last = None, 0.0
                     for r, level, cap in zip(dist, levels, caps):
                         slope = _shifted(maxima, level, rows, w, margin, oy + r * cy, ox + r * cx, flips)
                         slope -= z0
                         slope *= np.float32(1.0 / r)
                         np.minimum(slope, cap, out=slope)
-                        np.maximum(best, slope, out=best)
+                        low = best
+                        best = np.maximum(best, slope)
                         after = _side_integral(best, nd, nz, floor)
                         share = np.maximum(before - after, 0.0)
-                        if np.any(share > 0.0):
-                            acc += share[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy,
-                                                                     ox + r * cx, flips)
-                        before = after
+                        far = read_at_crossing(share, slope, last, r, r_last, level)
+                        near = share if far is None else np.where(far, np.float32(0.0), share)
+                        if near.any():
+                            acc += near[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy,
+                                                                    ox + r * cx, flips)
+                        if far is not None and far.any():
+                            sel = np.nonzero(far)
+                            middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
+                                           narrow=level == 0 and r - r_last <= CROSSING_STEP)
+                            y0 = (margin + rows[0] + sel[0] + oy).astype(np.float32)
+                            x0 = (margin + sel[1] + ox).astype(np.float32)
+                            at = crossing(maxima[0], flips, y0, x0, z0[sel], middle, np.float32(cy),
+                                          np.float32(cx), r_last, r + ((1 << level) if level else 0.0))
+                            acc[sel] += share[sel][:, None] * _triangle_at(light, flips, y0 + at * cy, x0 + at * cx)
+                        before, last, r_last = after, slope, r
                 parts[split] = acc
             out[tri, rows[0]:rows[1]] = _keep(parts, inner) * np.float32(2.0 / directions)
 
@@ -272,7 +299,7 @@ def centroid_uv(shape, grid, flips=None):
 
 
 def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
-                 directions=8, midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None):
+                 directions=8, midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None):
     """``(sun, world)``, each ``(2, rows', cols', 3)`` float32: core/bounce.bounce_light per triangle of
     the Displace grid ``grid`` (core/exact.displace_grid of ``height``), in the cells' gather layout.
 
@@ -281,7 +308,7 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     with the grid), ``A_f`` :func:`facet_occlusion` (``occlusion`` if baked already), ``rho``
     ``albedo`` ``(rows, cols, 3)`` linear (the colour image, read bilinearly at the centroid) or
     ``(3,)``; and gathers about its face normal (:func:`facet_gather`). Other parameters as
-    core/bounce.bounce_light.
+    core/bounce.bounce_light (``depth``: core/bounce.bounce_tail).
     """
     radius = None if radius is None else float(radius)
     wrap = grid.wrap
@@ -323,7 +350,10 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     direct = np.concatenate([rho * sun[..., None], rho * world[..., None]], axis=-1)
     radiance = direct
     both = np.concatenate([rho, rho], axis=-1)
+    got = previous = None
     for _ in range(int(bounces)):
-        got = facet_gather(setup, radiance, r_cells, directions, wrap)
+        previous, got = got, facet_gather(setup, radiance, r_cells, directions, wrap)
         radiance = direct + both * got
+    gain = rho * (1.0 - world[..., None])
+    got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
     return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])

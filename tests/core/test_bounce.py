@@ -160,3 +160,45 @@ def test_bad_options_are_named():
         bounce.bounce_light(h, 0.1, 0.1, np.ones(3), (0, 0, 0))
     with pytest.raises(BumpKitError, match="occlusion"):
         bounce.bounce_light(h, 0.1, 0.1, np.ones(3), (0, 0, 1), occlusion=np.ones((4, 4)))
+
+
+@pytest.mark.parametrize("row,tolerance", [(50, 0.1), (54, 0.15)])
+def test_a_tall_wall_seen_from_the_floor_brings_its_face_light(row, tolerance):
+    """A wall 40 texels high and eight thick: lit only on its top, it sends the floor before it
+    nothing; lit along its face as the texels' bilinear radiance is (rising from 0 at the floor to 1
+    at the top), it sends the face's view factor weighted by the height fraction,
+    F(h) - (1 / h) * integral_0^h F(z) dz with F(z) = (1 - d / sqrt(d^2 + z^2)) / 2 (measured 6 and
+    9 % under it at 9.5 and 5.5 texels; reading each band at the sample past its crossing gave 39 %
+    under at 9.5 and 0.018 from the top)."""
+    cells, radius = 40.0, 64.0
+    h = np.zeros((128, 64))
+    h[60:68, :] = 1.0
+    z = (h * cells).astype(np.float32)
+    d = 59.5 - row
+    for lit, goal in ((slice(62, 66), 0.0), (slice(60, 61), None)):
+        radiance = np.zeros(h.shape + (1,), np.float32)
+        radiance[lit] = 1.0
+        got = float(bounce.gather(z, radiance, radius, 16)[row, :, 0].mean())
+        if goal == 0.0:
+            assert got < 0.002, got
+        else:
+            full = 0.5 * (1.0 - d / math.hypot(d, cells))
+            mean_fraction = full - 0.5 * (cells - d * math.asinh(cells / d)) / cells
+            assert got == pytest.approx(mean_fraction, rel=tolerance), (got, mean_fraction)
+
+
+def test_the_tail_of_bounces_is_geometric_and_needs_two_gathers():
+    first = np.array([[0.2, 0.0, 0.1]], np.float32)
+    second = np.array([[0.25, 0.0, 0.3]], np.float32)
+    got = bounce.bounce_tail(first, second, 4, 2)
+    # q = 0.25 and 2 (clipped to 0.9): 0.05 (q + q^2) added; no light stays none.
+    assert got[0, 0] == pytest.approx(0.25 + 0.05 * (0.25 + 0.0625))
+    assert got[0, 1] == 0.0
+    assert got[0, 2] == pytest.approx(0.3 + 0.2 * (0.9 + 0.81))
+    # The gain (albedo times the hidden sky) caps q: 0.1 on the first texel, none on the last.
+    capped = bounce.bounce_tail(first, second, 4, 2, np.array([[0.1, 0.5, 1.0]], np.float32))
+    assert capped[0, 0] == pytest.approx(0.25 + 0.05 * (0.1 + 0.01))
+    assert capped[0, 2] == pytest.approx(got[0, 2])
+    assert bounce.bounce_tail(first, second, 2, 2) is second
+    with pytest.raises(BumpKitError, match="two gathers"):
+        bounce.bounce_tail(first, second, 4, 3)

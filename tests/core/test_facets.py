@@ -152,3 +152,60 @@ def test_cells_blender_splits_on_the_other_diagonal_get_their_own_triangles(monk
     uv = facets.centroid_uv((N, N), grid, flips)
     first = exact.blender_split(grid, hc, (N, N)).locate(uv[..., 0], uv[..., 1])[-1]
     assert np.all(first[0]) and not np.any(first[1])
+
+
+#: A wall across the map 40 cells high and four texels thick on a flat floor (as 4-texel ridges at
+#: H = 0.08 on a 2 x 2 plane at 1024 px), gathered over 64 cells.
+WALL_CELLS, WALL_RADIUS = 40.0, 64.0
+
+
+def _wall_facets():
+    h = np.zeros((128, 64))
+    h[60:64, :] = 1.0
+    grid = exact.displace_grid(h)
+    z = (grid.vertices * WALL_CELLS).astype(np.float32)
+    setup = facets._setup(z, WALL_RADIUS, "repeat")
+    margin = setup[2]
+    inner = (slice(margin, margin + z.shape[0]), slice(margin, margin + z.shape[1]))
+    nz = np.stack([tri[2][inner] for tri in setup[4]])
+    row = np.arange(z.shape[0])[None, :, None]
+    face = nz < 0.5
+    top = (nz > 0.99) & (row >= 60) & (row < 63)
+    return setup, face, top
+
+
+@pytest.mark.parametrize("row", [50, 54, 57])
+def test_the_floor_before_a_tall_wall_sees_its_face_and_never_its_top(row):
+    """From the floor a wall's top cannot be seen; its face fills the view factor of a vertical wall
+    of height h at distance d, (1 - d / sqrt(d^2 + h^2)) / 2 (measured 1.9 to 2.4 % over it, the face
+    being a ramp one cell deep). The gather once read each band of rays at the sample past the
+    crossing, which beside a wall many cells high is often its top: 0.07 from the top and 0.24 from
+    the face at 9.5 cells."""
+    setup, face, top = _wall_facets()
+    d = 60.0 - (row + 0.5)
+    for sender, goal in ((top, 0.0), (face, 0.5 * (1.0 - d / math.hypot(d, WALL_CELLS)))):
+        radiance = np.zeros(sender.shape + (1,), np.float32)
+        radiance[sender] = 1.0
+        got = float(facets.facet_gather(setup, radiance, WALL_RADIUS, 16, "repeat")[:, row, :, 0].mean())
+        if goal == 0.0:
+            assert got < 0.002, got
+        else:
+            assert got == pytest.approx(goal, rel=0.05), (got, goal)
+
+
+def test_two_gathers_and_their_tail_stand_for_four_bounces():
+    """The third and fourth bounce extrapolated from two gathers (core/bounce.bounce_tail) against four
+    gathers, on white noise and walls rising ten cells per unit height, under a grazing sun and one
+    55 degrees high: measured 0.6 to 0.8 % under the four gathers' mean, where two gathers alone
+    leave out 3.8 to 4.3 %."""
+    for light in ((-0.45, -0.35, 0.82), (-0.45 / 48, -0.35 / 48, 0.82)):
+        for maker in (noise, walls):
+            height = maker(48, 7)
+            grid = exact.displace_grid(height)
+            occ = facets.facet_occlusion(grid.vertices, 10.0, 1.0, 40.0, 16)
+            run = [facets.facet_bounce(grid, height, 10.0, 1.0, (0.4, 0.4, 0.4), light, 0.0092, 40.0, 8, 1.0, b,
+                                       occlusion=occ, depth=d) for b, d in ((2, None), (2, 4), (4, None))]
+            two, tail, four = (3.0 * s[..., 0].mean() + 0.25 * w[..., 0].mean() for s, w in run)
+            assert four > 1.03 * two
+            assert tail == pytest.approx(four, rel=0.015), (maker.__name__, two, tail, four)
+            assert np.all(run[1][0] >= run[0][0]) and np.all(run[1][1] >= run[0][1])
