@@ -88,7 +88,7 @@ def relief_at(m0, flips, y, x):
     return z
 
 
-def median_tangent(low, high, nd, nz, floor, narrow=False, halvings=6):
+def median_tangent(low, high, nd, nz, floor, narrow=False, halvings=4):
     """The elevation tangent that halves the cosine-weighted share of the rays between the tangents
     ``low`` and ``high`` of a slice (:func:`_side_integral`, arrays): the band's middle ray by weight,
     whose crossing stands for the band's. ``narrow``: the band lies between two exact samples half a
@@ -107,18 +107,15 @@ def median_tangent(low, high, nd, nz, floor, narrow=False, halvings=6):
     return 0.5 * (a + b)
 
 
-def read_at_crossing(share, slope, last, r, r_last, level):
+def read_at_crossing(share, slope, last, r, r_last):
     """Which bands a horizon sample stops are read where their middle ray (:func:`median_tangent`)
     crosses the relief (:func:`crossing`), not at the sample: None for the first sample (all at the
-    sample), every band of a window's maximum (``level`` > 0; the relief it stands for lies anywhere
-    in its window), and the bands of a relief that rises more than the step between two exact
-    samples (steeper than 45 degrees; on a gentler one the sample's own read is as good)."""
+    sample); else the bands where the relief (or a window's maximum) rises more from the last sample
+    to this one than the step between them (steeper than 45 degrees), where the sample may lie on a
+    wall's top while the rays meet its face. On gentler relief the sample's own read is as good."""
     if last is None:
         return None
-    far = share > 0.0
-    if level == 0:
-        far &= slope * np.float32(r) - last * np.float32(r_last) > np.float32(r - r_last)
-    return far
+    return (share > 0.0) & (slope * np.float32(r) - last * np.float32(r_last) > np.float32(r - r_last))
 
 
 #: The search for a ray's crossing between two horizon samples: even steps of at most half a
@@ -164,10 +161,11 @@ def _side_integral(m, nd, nz, floor):
     return np.float32(0.25) * ((cos2a + np.float32(1.0)) * nz - sin2a * nd + (np.float32(math.pi) - 2.0 * a) * nd)
 
 
-def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None):
+def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None, at_crossing=True):
     """``(H, W, C)``: the radiance ``(H, W, C)`` of the relief ``z`` (texel units) gathered at every
     texel over the rays its horizons stop (see the module docstring). ``setup``: core/ao.slice_setup
-    of the same relief and radius, when several gathers share it."""
+    of the same relief and radius, when several gathers share it. ``at_crossing`` False: each band
+    brings the radiance at the sample that stops it (the former read, for comparison)."""
     z = np.asarray(z, np.float32)
     radiance = np.asarray(radiance, np.float32)
     dist, levels, margin, maxima, normals = setup or slice_setup(z, texel_radius, wrap)
@@ -199,7 +197,7 @@ def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None):
                 best = np.maximum(best, slope)
                 after = _side_integral(best, nd, nz, floor)
                 share = np.maximum(before - after, 0.0)
-                far = read_at_crossing(share, slope, last, r, r_last, level)
+                far = read_at_crossing(share, slope, last if at_crossing else None, r, r_last)
                 near = share if far is None else np.where(far, np.float32(0.0), share)
                 if near.any():
                     acc += near[..., None] * _read(light, margin, rows, w, r * cy, r * cx)
@@ -327,7 +325,8 @@ def bounce_tail(previous, last, depth, gathers, gain=None):
 
 
 def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
-                 directions=8, wrap="repeat", midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None):
+                 directions=8, wrap="repeat", midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None,
+                 at_crossing=True):
     """``(sun, world)``, each ``(H, W, 3)`` float32: the light bounced off the relief onto each texel,
     per unit sun strength and per unit world radiance, in the units of core/sunlight.light_weight.
 
@@ -344,6 +343,7 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     occlusion : the relief's ambient occlusion (core/ao.py, the same radius) if baked already.
     depth : the bounces to stand for (None: ``bounces``); more than ``bounces`` (2) adds the rest
         as :func:`bounce_tail` extrapolates them.
+    at_crossing : as :func:`gather`.
     """
     radius = None if radius is None else float(radius)
     check_options(height_scale, texel_size, radius, directions, wrap)
@@ -364,7 +364,7 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     setup = slice_setup(z, r_tex, wrap)
     got = previous = None
     for _ in range(int(bounces)):
-        previous, got = got, gather(z, radiance, r_tex, directions, wrap, setup)
+        previous, got = got, gather(z, radiance, r_tex, directions, wrap, setup, at_crossing)
         radiance = direct + np.concatenate([albedo, albedo], axis=-1) * got
     gain = albedo * (1.0 - world[..., None])
     got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))

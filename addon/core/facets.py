@@ -214,14 +214,15 @@ def _triangle_at(padded, flips, y, x):
     return padded[tri, iy, ix]
 
 
-def facet_gather(setup, radiance, r_cells, directions, wrap):
+def facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing=True):
     """``(2, rows', cols', C)``: the radiance ``(2, rows', cols', C)`` that the relief's triangles send
     (constant per triangle) gathered on each triangle over the rays its horizons stop, about its face
     normal: core/bounce.gather on the Displace grid's triangles (the quadrature points of
     :func:`facet_occlusion`, the directions dealt among them). The rays a sample stops bring the
     radiance of the triangle where their middle ray crosses the relief between that sample and the
     one before (core/bounce.crossing), not of the sample itself: beside a wall many cells high the
-    next sample is often on the wall's top while the rays meet its face."""
+    next sample is often on the wall's top while the rays meet its face. ``at_crossing`` False: the
+    radiance at the sample (the former read, for comparison)."""
     dist, levels, margin, maxima, normals, flips = setup
     mode = "wrap" if wrap == "repeat" else "edge"
     light = np.pad(np.asarray(radiance, np.float32), ((0, 0), (margin, margin), (margin, margin), (0, 0)), mode=mode)
@@ -260,7 +261,7 @@ def facet_gather(setup, radiance, r_cells, directions, wrap):
                         best = np.maximum(best, slope)
                         after = _side_integral(best, nd, nz, floor)
                         share = np.maximum(before - after, 0.0)
-                        far = read_at_crossing(share, slope, last, r, r_last, level)
+                        far = read_at_crossing(share, slope, last if at_crossing else None, r, r_last)
                         near = share if far is None else np.where(far, np.float32(0.0), share)
                         if near.any():
                             acc += near[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy,
@@ -299,7 +300,7 @@ def centroid_uv(shape, grid, flips=None):
 
 
 def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_angle=DEFAULT_SUN_ANGLE, radius=None,
-                 directions=8, midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None):
+                 directions=8, midlevel=1.0, bounces=2, shadow_steps=16, occlusion=None, depth=None, at_crossing=True):
     """``(sun, world)``, each ``(2, rows', cols', 3)`` float32: core/bounce.bounce_light per triangle of
     the Displace grid ``grid`` (core/exact.displace_grid of ``height``), in the cells' gather layout.
 
@@ -308,7 +309,7 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     with the grid), ``A_f`` :func:`facet_occlusion` (``occlusion`` if baked already), ``rho``
     ``albedo`` ``(rows, cols, 3)`` linear (the colour image, read bilinearly at the centroid) or
     ``(3,)``; and gathers about its face normal (:func:`facet_gather`). Other parameters as
-    core/bounce.bounce_light (``depth``: core/bounce.bounce_tail).
+    core/bounce.bounce_light (``depth``: core/bounce.bounce_tail; ``at_crossing``: :func:`facet_gather`).
     """
     radius = None if radius is None else float(radius)
     wrap = grid.wrap
@@ -352,7 +353,7 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     both = np.concatenate([rho, rho], axis=-1)
     got = previous = None
     for _ in range(int(bounces)):
-        previous, got = got, facet_gather(setup, radiance, r_cells, directions, wrap)
+        previous, got = got, facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing)
         radiance = direct + both * got
     gain = rho * (1.0 - world[..., None])
     got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))

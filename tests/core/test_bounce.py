@@ -185,6 +185,8 @@ def test_a_tall_wall_seen_from_the_floor_brings_its_face_light(row, tolerance):
             full = 0.5 * (1.0 - d / math.hypot(d, cells))
             mean_fraction = full - 0.5 * (cells - d * math.asinh(cells / d)) / cells
             assert got == pytest.approx(mean_fraction, rel=tolerance), (got, mean_fraction)
+            former = float(bounce.gather(z, radiance, radius, 16, at_crossing=False)[row, :, 0].mean())
+            assert abs(former - mean_fraction) > abs(got - mean_fraction) or row != 50
 
 
 def test_the_tail_of_bounces_is_geometric_and_needs_two_gathers():

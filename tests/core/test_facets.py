@@ -191,6 +191,11 @@ def test_the_floor_before_a_tall_wall_sees_its_face_and_never_its_top(row):
             assert got < 0.002, got
         else:
             assert got == pytest.approx(goal, rel=0.05), (got, goal)
+    if row == 50:
+        radiance = np.zeros(top.shape + (1,), np.float32)
+        radiance[top] = 1.0
+        former = facets.facet_gather(setup, radiance, WALL_RADIUS, 16, "repeat", at_crossing=False)
+        assert float(former[:, row, :, 0].mean()) > 0.05
 
 
 def test_two_gathers_and_their_tail_stand_for_four_bounces():
