@@ -17,9 +17,18 @@ is ``G(h(m_{k-1})) - G(h(m_k))``, with ``h = pi/2 - atan(m)`` the angle from
 the zenith and ``G`` the one-sided slice integral of core/ao.py
 (``G(h) = |n_p| / 4 (-cos(2h - g) + cos g + 2 h sin g)``, ``h`` clipped to
 the normal's hemisphere). What they bring is the radiance the relief leaves
-there, read at the sample:
+where they meet it, ``y_k``:
 
     B(x) = 2 / D * sum over the D directions, sum over k of dG_k * L_out(y_k)
+
+Where the relief rises more than 45 degrees between sample ``k - 1`` and
+``k``, ``y_k`` is where the band's middle ray by weight (:func:`median_tangent`)
+crosses the triangles between them (:func:`crossing`); elsewhere it is the
+sample itself. Beside a wall many texels high the sample past the crossing is
+often on the wall's sunlit top while the rays meet its face, and a sample
+beyond the first few stands for a window's maximum anywhere in its window:
+reading there brought a floor before a wall 40 texels high 0.07 of the
+top's light it cannot see.
 
 in the units of core/sunlight.light_weight (irradiance over pi, where the
 sun's direct term is ``E cos / pi``). A Lambertian relief of albedo ``rho``
