@@ -313,9 +313,10 @@ def bounce_tail(previous, last, depth, gathers, gain=None):
     (``previous`` the gather before ``last``: with two gathers the first bounce), clipped to [0, 0.9]
     and to ``gain`` where given: the albedo times the share of the sky the relief hides, what a
     bounce keeps of light that reaches a texel evenly (under a grazing sun the first bounce, off the
-    lit faces alone, grows faster than the later ones). Cycles' paths carry light through up to four diffuse bounces by
-    default; the relief's light from the third and fourth is about 4 % of its own on white noise at
-    H = 0.08 (256 px), which two gathers leave out. ``depth`` None or at most ``gathers``: ``last``."""
+    lit faces alone, grows faster than the later ones). Cycles' paths carry light through up to four
+    diffuse bounces by default; the relief's light from the third and fourth is about 4 % of its own
+    on white noise rising ten cells per unit height, which two gathers leave out (tests/core/
+    test_facets.py). ``depth`` None or at most ``gathers``: ``last``."""
     if depth is None or depth <= gathers:
         return last
     if gathers != 2:

@@ -269,7 +269,7 @@ def facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing=True):
                         if far is not None and far.any():
                             sel = np.nonzero(far)
                             middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
-                                           narrow=level == 0 and r - r_last <= CROSSING_STEP)
+                                                    narrow=level == 0 and r - r_last <= CROSSING_STEP)
                             y0 = (margin + rows[0] + sel[0] + oy).astype(np.float32)
                             x0 = (margin + sel[1] + ox).astype(np.float32)
                             at = crossing(maxima[0], flips, y0, x0, z0[sel], middle, np.float32(cy),
