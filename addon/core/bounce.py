@@ -57,6 +57,7 @@ import numpy as np
 from .ao import (DEFAULT_RADIUS_TEXELS, _shifted, ambient_occlusion, bilinear_view, check_options, relief_normals,
                  slice_setup)
 from .errors import BumpKitError
+from .height_grid import cell_planes, on_first
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
@@ -82,19 +83,15 @@ def _bilinear_at(padded, y, x):
 
 
 def relief_at(m0, flips, y, x):
-    """The triangle relief ``m0`` (padded heights, the level 0 of core/ao.window_maxima; each cell split
-    from (row + 1, col) to (row, col + 1), or on the other diagonal where ``flips``, padded as ``m0``,
+    """The triangle relief ``m0`` (padded heights, the level 0 of core/ao.window_maxima; cells as
+    core/height_grid.cell_planes splits them, on the other diagonal where ``flips``, padded as ``m0``,
     says so; None: none) at the points ``(y, x)`` (arrays of padded indices)."""
     iy = np.floor(y).astype(np.intp)
     ix = np.floor(x).astype(np.intp)
     fy, fx = (y - iy).astype(np.float32), (x - ix).astype(np.float32)
-    g00, g10, g01, g11 = m0[iy, ix], m0[iy, ix + 1], m0[iy + 1, ix], m0[iy + 1, ix + 1]
-    z = np.where(fx + fy <= 1.0, g00 + fx * (g10 - g00) + fy * (g01 - g00),
-                 g11 + (1.0 - fx) * (g01 - g11) + (1.0 - fy) * (g10 - g11))
-    if flips is not None:
-        other = np.where(fx <= fy, g00 + fy * (g01 - g00) + fx * (g11 - g01), g00 + fx * (g10 - g00) + fy * (g11 - g10))
-        z = np.where(flips[iy, ix], other, z)
-    return z
+    flip = np.zeros(iy.shape, bool) if flips is None else flips[iy, ix]
+    (a1, p1, q1), (a2, p2, q2) = cell_planes(m0[iy, ix], m0[iy, ix + 1], m0[iy + 1, ix], m0[iy + 1, ix + 1], flip)
+    return np.where(on_first(fx, fy, flip), a1 + fx * p1 + fy * q1, a2 + fx * p2 + fy * q2)
 
 
 def median_tangent(low, high, nd, nz, floor, narrow=False, halvings=4):
@@ -157,6 +154,23 @@ def crossing(m0, flips, y0, x0, z0, tangent, cy, cx, r_from, r_to):
     return np.where(found, 0.5 * (lo + hi), np.float32(r_to))
 
 
+def band_crossings(far, low, best, z0, nd, nz, floor, m0, flips, base, offset, direction, r_last, r, level):
+    """``(sel, y, x)`` for the bands ``far`` (:func:`read_at_crossing`) one horizon sample stops:
+    their points' indices and the padded positions where each band's middle ray
+    (:func:`median_tangent`) meets the relief between the last sample ``r_last`` and this one ``r``
+    (a window's maximum, ``level`` > 0, reaches its window further on; :func:`crossing`). ``base``
+    the padded (row, column) of point (0, 0), ``offset`` the points' own (row, column) offset in
+    their cell, ``direction`` the slice's unit step (rows, columns)."""
+    sel = np.nonzero(far)
+    middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
+                            narrow=level == 0 and r - r_last <= CROSSING_STEP)
+    y0 = (base[0] + sel[0] + offset[0]).astype(np.float32)
+    x0 = (base[1] + sel[1] + offset[1]).astype(np.float32)
+    cy, cx = np.float32(direction[0]), np.float32(direction[1])
+    at = crossing(m0, flips, y0, x0, z0[sel], middle, cy, cx, r_last, r + ((1 << level) if level else 0.0))
+    return sel, y0 + at * cy, x0 + at * cx
+
+
 def _side_integral(m, nd, nz, floor):
     """One side of a slice, visible from the zenith down to the elevation tangent ``m``: core/ao.py's
     ``G(h)`` with ``h = pi/2 - atan(m)``, written in the normal's components in the slice (``nd``
@@ -211,14 +225,9 @@ def gather(z, radiance, texel_radius, directions=8, wrap="repeat", setup=None, a
                 if near.any():
                     acc += near[..., None] * _read(light, margin, rows, w, r * cy, r * cx)
                 if far is not None and far.any():
-                    sel = np.nonzero(far)
-                    middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
-                                           narrow=level == 0 and r - r_last <= CROSSING_STEP)
-                    y0 = (margin + rows[0] + sel[0]).astype(np.float32)
-                    x0 = (margin + sel[1]).astype(np.float32)
-                    at = crossing(maxima[0], None, y0, x0, z0[sel], middle, np.float32(cy), np.float32(cx),
-                                  r_last, r + ((1 << level) if level else 0.0))
-                    acc[sel] += share[sel][:, None] * _bilinear_at(light, y0 + at * cy, x0 + at * cx)
+                    sel, y, x = band_crossings(far, low, best, z0, nd, nz, floor, maxima[0], None,
+                                               (margin + rows[0], margin), (0, 0), (cy, cx), r_last, r, level)
+                    acc[sel] += share[sel][:, None] * _bilinear_at(light, y, x)
                 before, last, r_last = after, slope, r
         out[rows[0]:rows[1]] = acc * np.float32(2.0 / directions)
 
@@ -376,6 +385,7 @@ def bounce_light(height, height_scale, texel_size, albedo, light_ts, sun_angle=D
     for _ in range(int(bounces)):
         previous, got = got, gather(z, radiance, r_tex, directions, wrap, setup, at_crossing)
         radiance = direct + np.concatenate([albedo, albedo], axis=-1) * got
-    gain = albedo * (1.0 - world[..., None])
-    got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
+    if depth is not None:
+        gain = albedo * (1.0 - world[..., None])
+        got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
     return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])

@@ -49,10 +49,9 @@ import numpy as np
 
 from .ao import DEFAULT_RADIUS_TEXELS, _horizon, _shifted, _slice_integral, check_options, window_maxima
 from .ao import sample_distances as ao_distances
-from .bounce import (CROSSING_STEP, _side_integral, bounce_tail, crossing, median_tangent, read_at_crossing,
-                     texel_light)
+from .bounce import _side_integral, band_crossings, bounce_tail, read_at_crossing, texel_light
 from .errors import BumpKitError
-from .height_grid import blender_split, cell_planes, folded
+from .height_grid import blender_split, cell_planes, folded, on_first
 from .heightmap import finite_height
 from .parallel import in_blocks
 from .sunlight import DEFAULT_SUN_ANGLE, sun_shadow
@@ -209,8 +208,7 @@ def _triangle_at(padded, flips, y, x):
     padded indices): the triangle of the cell that holds each point, split as ``flips`` says."""
     iy = np.floor(y).astype(np.intp)
     ix = np.floor(x).astype(np.intp)
-    fy, fx = y - iy, x - ix
-    tri = np.where(flips[iy, ix], fx > fy, fx + fy > 1.0).astype(np.intp)
+    tri = (~on_first(x - ix, y - iy, flips[iy, ix])).astype(np.intp)
     return padded[tri, iy, ix]
 
 
@@ -220,7 +218,7 @@ def facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing=True):
     normal: core/bounce.gather on the Displace grid's triangles (the quadrature points of
     :func:`facet_occlusion`, the directions dealt among them). The rays a sample stops bring the
     radiance of the triangle where their middle ray crosses the relief between that sample and the
-    one before (core/bounce.crossing), not of the sample itself: beside a wall many cells high the
+    one before (core/bounce.band_crossings), not of the sample itself: beside a wall many cells high the
     next sample is often on the wall's top while the rays meet its face. ``at_crossing`` False: the
     radiance at the sample (the former read, for comparison)."""
     dist, levels, margin, maxima, normals, flips = setup
@@ -267,14 +265,10 @@ def facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing=True):
                             acc += near[..., None] * _triangle_view(light, margin, rows, w, oy + r * cy,
                                                                     ox + r * cx, flips)
                         if far is not None and far.any():
-                            sel = np.nonzero(far)
-                            middle = median_tangent(low[sel], best[sel], nd[sel], nz[sel], floor[sel],
-                                                    narrow=level == 0 and r - r_last <= CROSSING_STEP)
-                            y0 = (margin + rows[0] + sel[0] + oy).astype(np.float32)
-                            x0 = (margin + sel[1] + ox).astype(np.float32)
-                            at = crossing(maxima[0], flips, y0, x0, z0[sel], middle, np.float32(cy),
-                                          np.float32(cx), r_last, r + ((1 << level) if level else 0.0))
-                            acc[sel] += share[sel][:, None] * _triangle_at(light, flips, y0 + at * cy, x0 + at * cx)
+                            sel, y, x = band_crossings(far, low, best, z0, nd, nz, floor, maxima[0], flips,
+                                                       (margin + rows[0], margin), (oy, ox), (cy, cx), r_last, r,
+                                                       level)
+                            acc[sel] += share[sel][:, None] * _triangle_at(light, flips, y, x)
                         before, last, r_last = after, slope, r
                 parts[split] = acc
             out[tri, rows[0]:rows[1]] = _keep(parts, inner) * np.float32(2.0 / directions)
@@ -355,6 +349,7 @@ def facet_bounce(grid, height, height_scale, cell_size, albedo, light_ts, sun_an
     for _ in range(int(bounces)):
         previous, got = got, facet_gather(setup, radiance, r_cells, directions, wrap, at_crossing)
         radiance = direct + both * got
-    gain = rho * (1.0 - world[..., None])
-    got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
+    if depth is not None:
+        gain = rho * (1.0 - world[..., None])
+        got = bounce_tail(previous, got, depth, int(bounces), np.concatenate([gain, gain], axis=-1))
     return np.ascontiguousarray(got[..., :3]), np.ascontiguousarray(got[..., 3:])
