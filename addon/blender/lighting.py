@@ -87,9 +87,10 @@ BOUNCE_MAX_SIZE = 512
 #: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
 #: the folded cells as Blender does (core/exact.Grid.flips), 3 walks the senders' sun shadow cell by
 #: cell (core/sunlight.grid_horizon), 4 reads each band of gathered rays where it meets the relief
-#: (core/bounce.crossing) and adds the third and fourth bounce (core/bounce.bounce_tail). An older
+#: (core/bounce.crossing) and adds the third and fourth bounce (core/bounce.bounce_tail), 5 takes the
+#: occlusion's horizons where the lines cross the cells (core/facets.crossing_distances). An older
 #: bake is baked again.
-FACET_REVISION = 4
+FACET_REVISION = 5
 #: The texel bounce bakes' revision: 2 reads the gathered rays where they meet the relief.
 BOUNCE_REVISION = 2
 REVISION_PROP = "bumpkit_bake_revision"

@@ -59,6 +59,11 @@ from .texture import sample_bilinear
 
 _BLOCK_TEXELS = 1 << 15
 _DENSE = 6        # every half cell up to this distance, then 30 % apart as core/ao.py
+#: The occlusion's horizons are exact up to this many cells (:func:`crossing_distances`): on 24^2
+#: thin walls rising 4.6 cells (10 cells per unit height), against rays from each triangle, the mean
+#: bias went from +0.0127 (half cells to 6) to +0.0046 with the crossings to 6 cells and -0.0025 to
+#: 10; to 16 no better.
+EXACT_REACH = 10.0
 #: Quadrature points (row, column offsets from the cell's vertex ``g00``) per triangle.
 UPPER_POINTS = ((1.0 / 6.0, 1.0 / 6.0), (1.0 / 6.0, 2.0 / 3.0), (2.0 / 3.0, 1.0 / 6.0))
 LOWER_POINTS = tuple((1.0 - y, 1.0 - x) for y, x in UPPER_POINTS)
@@ -74,8 +79,50 @@ def sample_distances(radius_cells):
     with every half cell up to :data:`_DENSE` cells. On the Displace grid a one-texel wall is a
     plateau one cell wide, which whole-cell samples can pass on its slopes (measured on 24^2 walls
     and white noise against core/ao's distances, brute-force rays as the reference: the facets'
-    mean bias +0.021 and +0.017 with whole cells, +0.015 and +0.006 with halves)."""
+    mean bias +0.021 and +0.017 with whole cells, +0.015 and +0.006 with halves). The bounce
+    gathers on these; the occlusion on :func:`occlusion_distances`."""
     return ao_distances(radius_cells, dense=_DENSE, spacing=0.5)
+
+
+def occlusion_distances(radius_cells):
+    """``(distances, levels)`` of the occlusion's horizons beyond :data:`EXACT_REACH` (core/ao.py's
+    30 % apart), the radius last; up to the reach each slice samples :func:`crossing_distances`."""
+    dist, levels = ao_distances(radius_cells, dense=EXACT_REACH, spacing=0.5)
+    far = [(r, level) for r, level in zip(dist, levels) if r > EXACT_REACH] or [(dist[-1], levels[-1])]
+    return [r for r, _ in far], [level for _, level in far]
+
+
+def crossing_distances(phi, origin, reach):
+    """The distances (cells, ascending, in ``(0, reach]``) at which the line from ``origin`` (row,
+    column offsets from a cell's vertex ``g00``) toward azimuth ``phi`` crosses a cell's edge or
+    either diagonal, the same for every cell (the offsets are).
+
+    Along a line the triangles are linear piece by piece, so the horizon's tangent
+    ``(z - z0) / d`` (a ratio of two linear functions of ``d``, monotonic on each piece) is
+    largest at one of these crossings: sampled there the horizon is exact up to ``reach``
+    whichever diagonal each cell is split on, where half-cell samples pass the tops of one-cell
+    ridges crossed at a slant."""
+    oy, ox = origin
+    c, s = math.cos(phi), math.sin(phi)
+    found = set()
+    for a0, da in ((ox, c), (oy, s), (ox + oy, c + s), (ox - oy, c - s)):
+        if abs(da) < 1e-12:
+            continue
+        lo, hi = sorted((a0, a0 + reach * da))
+        for n in range(math.ceil(lo), math.floor(hi) + 1):
+            t = (n - a0) / da
+            if 1e-6 < t <= reach:
+                found.add(round(t, 9))
+    return sorted(found)
+
+
+def _exact_near(far, phi, origin):
+    """The occlusion's horizon samples toward ``phi`` from ``origin``: :func:`crossing_distances` up to
+    :data:`EXACT_REACH` (or the radius; level 0), then ``far`` (:func:`occlusion_distances`)."""
+    dist, levels = far
+    near = crossing_distances(phi, origin, min(EXACT_REACH, dist[-1]))
+    rest = [(r, level) for r, level in zip(dist, levels) if not near or r > near[-1]]
+    return near + [r for r, _ in rest], [0] * len(near) + [level for _, level in rest]
 
 
 def cell_flips(p):
@@ -121,7 +168,7 @@ def cell_heights(vertices, wrap):
     return v if wrap == "repeat" else np.pad(v, ((1, 0), (1, 0)), mode="edge")
 
 
-def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=16, wrap="repeat"):
+def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=16, wrap="repeat", crossings=True):
     """``(rows', cols', 2)`` float32 in [0, 1]: the occlusion of each cell's upper and lower
     triangle (1 = open), in core/exact.gather_cells' layout.
 
@@ -133,6 +180,9 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
     radius : the occlusion's distance in object units (default 16 cells).
     directions : azimuths sampled (even; opposite pairs make one slice).
     wrap : "repeat" | "clamp" (the grid's).
+    crossings : the horizons up to :data:`EXACT_REACH` sampled where the lines cross the cells
+        (:func:`crossing_distances`); False: every half cell up to 6 cells (the former samples, for
+        the benchmark and the tests).
     """
     radius = None if radius is None else float(radius)
     check_options(height_scale, cell_size, radius, directions, wrap)
@@ -142,6 +192,10 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
         raise BumpKitError(f"radius {radius} is under one cell ({cell_size}); nothing can occlude")
     z = cell_heights(g, wrap) * np.float32(height_scale / cell_size)
     dist, levels, margin, maxima, normals, flips = _setup(z, r_tex, wrap)
+    far = occlusion_distances(r_tex)
+
+    def samples(phi, origin):
+        return _exact_near(far, phi, origin) if crossings else (dist, levels)
     slices = int(directions) // 2
     out = np.zeros(z.shape + (2,), np.float32)
     step = max(1, _BLOCK_TEXELS // z.shape[1])
@@ -161,8 +215,9 @@ def facet_occlusion(vertices, height_scale, cell_size, radius=None, directions=1
                     oy, ox = points[k % len(points)]
                     z0 = _shifted(maxima, 0, rows, w, margin, oy, ox, flips)
                     phi = math.pi * (k + 0.5) / slices
-                    up = _horizon(maxima, margin, z0, rows, phi, dist, levels, r_tex, (oy, ox), flips)
-                    down = _horizon(maxima, margin, z0, rows, phi + math.pi, dist, levels, r_tex, (oy, ox), flips)
+                    up = _horizon(maxima, margin, z0, rows, phi, *samples(phi, (oy, ox)), r_tex, (oy, ox), flips)
+                    down = _horizon(maxima, margin, z0, rows, phi + math.pi, *samples(phi + math.pi, (oy, ox)),
+                                    r_tex, (oy, ox), flips)
                     h2 = np.float32(0.5 * math.pi) - np.arctan(up)
                     h1 = np.arctan(down) - np.float32(0.5 * math.pi)
                     nd = nx * np.float32(math.cos(phi)) + ny * np.float32(math.sin(phi))
@@ -179,7 +234,7 @@ def _setup(z, r_cells, wrap):
     horizon samples, the margin every read stays within, the padded window maxima, the padded face
     normals and the padded cells on the other diagonal."""
     dist, levels = sample_distances(r_cells)
-    margin = int(math.ceil(r_cells)) + (1 << max(levels)) + 3
+    margin = int(math.ceil(r_cells)) + (1 << max(levels + occlusion_distances(r_cells)[1])) + 3
     maxima = window_maxima(z, max(levels), margin, wrap)
     flips = cell_flips(maxima[0])
     return dist, levels, margin, maxima, facet_normals(maxima[0], flips), flips

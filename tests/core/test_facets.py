@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from addon.core import ao, exact, facets
+from addon.core import ao, exact, facets, height_grid
 from addon.core.errors import BumpKitError
 from addon.core.texture import sample_bilinear
 
@@ -43,6 +43,58 @@ def test_occlusion_matches_rays_from_each_triangle(maker, goal):
     texel = np.abs(_texel_occlusion_at_centroids(height, grid) - ref).mean()
     if maker is not scanned:
         assert texel > 2.5 * err, (texel, err)
+
+
+def _height_on_triangles(z, x, y):
+    """The periodic relief ``z`` (cell units, rows y, columns x) on its triangles, split as Blender
+    splits them (core/height_grid.folded), at the points (x, y): independent of core/ao's reads."""
+    n, m = z.shape
+    i, j = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - i, y - j
+    g00, g10 = z[j % n, i % m], z[j % n, (i + 1) % m]
+    g01, g11 = z[(j + 1) % n, i % m], z[(j + 1) % n, (i + 1) % m]
+    flip = height_grid.folded(g00, g10, g01, g11)
+    (a1, p1, q1), (a2, p2, q2) = height_grid.cell_planes(g00, g10, g01, g11, flip)
+    return np.where(height_grid.on_first(fx, fy, flip), a1 + fx * p1 + fy * q1, a2 + fx * p2 + fy * q2)
+
+
+def test_the_occlusion_horizon_sampled_at_the_crossings_is_the_exact_one():
+    """The largest (z - z0) / d along a line over the triangles, found by 40000 samples of the line,
+    is reached at facets.crossing_distances; half-cell samples (the former) fall short on steep relief."""
+    rng = np.random.default_rng(11)
+    z = rng.random((9, 9)) * 8.0
+    reach = 7.0
+    short = 0
+    for _ in range(40):
+        oy, ox = rng.random(2) * 3.0
+        phi = rng.uniform(0.0, 2.0 * math.pi)
+        c, s = math.cos(phi), math.sin(phi)
+        z0 = _height_on_triangles(z, np.array([ox]), np.array([oy]))[0]
+
+        def tangent(t):
+            t = np.asarray(t, np.float64)
+            return (_height_on_triangles(z, ox + t * c, oy + t * s) - z0) / t
+        fine = tangent(np.linspace(1e-3, reach, 40000)).max()
+        at = facets.crossing_distances(phi, (oy, ox), reach)
+        assert all(0.0 < t <= reach for t in at) and at == sorted(at)
+        best = tangent(at).max()
+        assert best >= fine - 1e-6 and best <= fine + 1e-3 * max(1.0, abs(fine)), (best, fine)
+        short += tangent(np.arange(1, 15) * 0.5).max() < fine - 0.01
+    assert short >= 10, short
+
+
+@pytest.mark.parametrize("maker", [walls, noise])
+def test_steep_relief_is_occluded_without_bias(maker):
+    """At ten cells per unit height (H = 0.08 on a 2 x 2 plane at 256 px) the horizons exact to the
+    radius: measured mean bias -0.002 (walls) and -0.004 (noise) against the rays, mean error 0.011
+    and 0.016; the former half-cell samples left the triangles too open, +0.026 and +0.019."""
+    grid = exact.displace_grid(maker(N, 3))
+    got = facets.facet_occlusion(grid.vertices, 10.0, 1.0, facets.EXACT_REACH, 16)
+    ref = brute_force_facets(grid.vertices, 10.0, 1.0, facets.EXACT_REACH, rings=6, sectors=24, step=0.1)
+    assert abs((got - ref).mean()) < 0.008, (got - ref).mean()
+    assert np.abs(got - ref).mean() < 0.02
+    former = facets.facet_occlusion(grid.vertices, 10.0, 1.0, facets.EXACT_REACH, 16, crossings=False)
+    assert (former - ref).mean() > 0.015
 
 
 def test_flat_and_tilted_grids_are_open_and_clamp_has_the_border_cells():
