@@ -234,8 +234,9 @@ def _setup(z, r_cells, wrap):
     horizon samples, the margin every read stays within, the padded window maxima, the padded face
     normals and the padded cells on the other diagonal."""
     dist, levels = sample_distances(r_cells)
-    margin = int(math.ceil(r_cells)) + (1 << max(levels + occlusion_distances(r_cells)[1])) + 3
-    maxima = window_maxima(z, max(levels), margin, wrap)
+    top = max(levels + occlusion_distances(r_cells)[1])  # the gather's levels and the occlusion's
+    margin = int(math.ceil(r_cells)) + (1 << top) + 3
+    maxima = window_maxima(z, top, margin, wrap)
     flips = cell_flips(maxima[0])
     return dist, levels, margin, maxima, facet_normals(maxima[0], flips), flips
 

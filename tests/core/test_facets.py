@@ -97,6 +97,17 @@ def test_steep_relief_is_occluded_without_bias(maker):
     assert (former - ref).mean() > 0.015
 
 
+def test_every_radius_has_the_window_maxima_its_samples_read():
+    """The occlusion's samples beyond the reach can stand for larger windows than the gather's (at
+    36.87 cells: level 3 against 2); the pyramid is built for both (an IndexError before)."""
+    grid = exact.displace_grid(np.random.default_rng(0).random((8, 8)))
+    for radius in (1.0, 9.99, 10.01, 36.87, 79.52, 81.92, 298.71):
+        assert max(facets.occlusion_distances(radius)[1]) >= 0
+        for wrap in ("repeat", "clamp"):
+            got = facets.facet_occlusion(grid.vertices, 4.0, 1.0, radius, 8, wrap)
+            assert np.isfinite(got).all() and 0.0 <= got.min() and got.max() <= 1.0
+
+
 def test_flat_and_tilted_grids_are_open_and_clamp_has_the_border_cells():
     flat = facets.facet_occlusion(np.zeros((8, 8)), 1.0, 1.0, 4.0)
     assert flat.shape == (8, 8, 2) and np.all(flat == 1.0)
