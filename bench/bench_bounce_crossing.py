@@ -11,7 +11,6 @@ what to compare across machines.
     .venv/bin/python bench/bench_bounce_crossing.py [--size 256] [--repeat 3]
 """
 
-import argparse
 import os
 import sys
 
@@ -48,11 +47,7 @@ def run(size, repeat, maps):
                                                directions=8, bounces=2, occlusion=focc, depth=4, at_crossing=at)
 
         for kind, make in (("texel", texel_bake), ("facets", facet_bake)):
-            times = {True: float("inf"), False: float("inf")}
-            for _ in range(repeat):
-                for at in (False, True):
-                    t, _ = common.best_of(make(at), 1)
-                    times[at] = min(times[at], t)
+            times = common.former_and_new(make, repeat)
             row = {"map": name, "bake": kind, "former_s": times[False], "crossing_s": times[True],
                    "ratio": times[True] / times[False]}
             rows.append(row)
@@ -62,13 +57,8 @@ def run(size, repeat, maps):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--size", type=int, default=256)
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--maps", default="scanned,walls,noise,terraces")
-    a = p.parse_args(argv)
-    rows = run(a.size, a.repeat, a.maps.split(","))
-    common.save("bounce_crossing", {"rows": rows})
+    a = common.map_options(__doc__.splitlines()[0], argv)
+    common.save("bounce_crossing", {"rows": run(a.size, a.repeat, a.maps)})
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ EXACT's build (the bounce bake and the shader build take most of it).
     .venv/bin/python bench/bench_occlusion_crossings.py [--size 256] [--repeat 3]
 """
 
-import argparse
 import os
 import sys
 
@@ -30,12 +29,8 @@ def run(size, repeat, maps):
     radius = 8 * H
     for name in maps:
         grid = exact.displace_grid(relief_maps.MAPS[name](size, 7))
-        times = {True: float("inf"), False: float("inf")}
-        for _ in range(repeat):
-            for on in (False, True):
-                t, _ = common.best_of(lambda: facets.facet_occlusion(grid.vertices, H, texel, radius, 16,
-                                                                     crossings=on), 1)
-                times[on] = min(times[on], t)
+        times = common.former_and_new(
+            lambda on: lambda: facets.facet_occlusion(grid.vertices, H, texel, radius, 16, crossings=on), repeat)
         row = {"map": name, "former_s": times[False], "crossings_s": times[True],
                "ratio": times[True] / times[False]}
         rows.append(row)
@@ -44,13 +39,8 @@ def run(size, repeat, maps):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--size", type=int, default=256)
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--maps", default="scanned,walls,noise,terraces")
-    a = p.parse_args(argv)
-    rows = run(a.size, a.repeat, a.maps.split(","))
-    common.save("occlusion_crossings", {"rows": rows})
+    a = common.map_options(__doc__.splitlines()[0], argv)
+    common.save("occlusion_crossings", {"rows": run(a.size, a.repeat, a.maps)})
 
 
 if __name__ == "__main__":

@@ -28,6 +28,30 @@ def best_of(fn, repeat=3):
     return best, result
 
 
+def former_and_new(make, repeat):
+    """``{False: s, True: s}``: the best time of ``make(False)()`` (the former way) and of
+    ``make(True)()`` (the new one), the two interleaved ``repeat`` times so that the machine's
+    drift falls on both."""
+    times = {True: float("inf"), False: float("inf")}
+    for _ in range(repeat):
+        for on in (False, True):
+            times[on] = min(times[on], best_of(make(on), 1)[0])
+    return times
+
+
+def map_options(description, argv=None):
+    """The options of the generated-map benchmarks: ``--size``, ``--repeat``, ``--maps``."""
+    import argparse
+
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--size", type=int, default=256)
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--maps", default="scanned,walls,noise,terraces")
+    a = p.parse_args(argv)
+    a.maps = a.maps.split(",")
+    return a
+
+
 def save(name, data):
     os.makedirs(RESULTS, exist_ok=True)
     path = os.path.join(RESULTS, name + ".json")
