@@ -63,7 +63,7 @@ from .images import BAKED_PROP, array_to_image, height_of_image, image_to_array,
 from .uv_measure import planar_frame
 from .nodes import common
 from .nodes import exact as exact_nodes
-from .nodes.light_split import EXPONENT_SOCKETS, ensure_split_group
+from .nodes.light_split import EXPONENT_SOCKETS, SLOPE_SOCKETS, ensure_split_group
 
 #: The world's luminance from linear RGB (Rec. 709), as the comparison's metrics weigh it.
 LUMA = (0.2126, 0.7152, 0.0722)
@@ -421,8 +421,9 @@ def weigh_closure(m, spec, tech_node, bsdf, occlusion_socket, albedo_socket=None
     split.inputs["Roughness"].default_value = rough
     split.inputs["F0"].default_value = f0
     if f0 > 0.0:
-        coefficients = core_specular.exponent_fit(rough, f0) + core_specular.exponent_fit(0.0, f0)
-        for name, c in zip(EXPONENT_SOCKETS, coefficients):
+        view_p0, view_p1 = core_specular.exponent_fit(rough, f0)
+        half_p0, half_p1 = core_specular.exponent_fit(0.0, f0)  # a mirror at the half vector: the sun's
+        for name, c in zip(EXPONENT_SOCKETS + SLOPE_SOCKETS, view_p0 + half_p0 + view_p1 + half_p1):
             split.inputs[name].default_value = c
     if "Reflection" in tech_node.outputs:
         m.link(tech_node.outputs["Reflection"], split.inputs["Reflection"])

@@ -13,9 +13,12 @@ Over the range that matters it is close to a power law,
 with ``E`` the lobe's directional albedo at ``mu = n . v`` (GGX with Smith shadowing and the
 dielectric Fresnel of the IOR, single scattering), and ``p`` between about 0.25 at grazing views
 and 1 at normal incidence; the exponent of a mirror (roughness 0) at the half vector's angle
-serves the sun's highlight. To dim the lobe by ``k`` the split sets the level's factor to
-``k ^ (1 / p)``. :func:`exponent_fit` gives ``p`` as a cubic in ``mu`` for one roughness and F0
-(within 0.01 of the quadrature), whose coefficients the split group takes as inputs.
+serves the sun's highlight. Below half the F0 the light falls more slowly than that power (at
+grazing views a lobe asked for 0.2 kept 0.10), so the exponent grows with ``u = -ln x``:
+``E(mu; x F0) / E(mu; F0) ~ x ^ (p0(mu) + p1(mu) u)`` (:func:`exponent_slope`). To dim the lobe by
+``k`` the split sets the level's factor to the ``x`` that solves it (:func:`scale_for`, within 0.01
+of the quadrature from k = 0.05 to 1). :func:`exponent_fit` gives ``p0`` and ``p1`` as cubics in
+``mu`` for one roughness and F0, whose coefficients the split group takes as inputs.
 """
 
 import math
@@ -74,29 +77,61 @@ def ggx_albedo(mu, f0, roughness):
 
 
 def level_exponent(mu, roughness, f0):
-    """``p(mu)`` of the module docstring: ``log(E(mu; F0 / 2) / E(mu; F0)) / log(1 / 2)``."""
+    """The single power of the half F0, ``log(E(mu; F0 / 2) / E(mu; F0)) / log(1 / 2)``: the factor
+    ``k ^ (1 / p)`` before :func:`scale_for` (kept for the tests' comparison)."""
     full = ggx_albedo(mu, f0, roughness)
     half = ggx_albedo(mu, _PROBE * f0, roughness)
     return np.log(np.maximum(half, 1e-30) / np.maximum(full, 1e-30)) / math.log(_PROBE)
 
 
+#: The F0 scales the exponent and its slope are fitted over (``u = -ln x`` from 0 to 5.3).
+_SCALES = np.geomspace(0.005, 1.0, 12)
 _FITS = {}
 
 
+def exponent_slope(mu, roughness, f0):
+    """``(p0, p1)`` per ``mu``: ``E(mu; x F0) / E(mu; F0) ~ x ^ (p0 + p1 u)``, ``u = -ln x``, by least
+    squares over :data:`_SCALES`. A single power (:func:`level_exponent`) fits from half the F0 to
+    all of it, but below that the lobe's light falls more slowly than the power: asked to dim a lobe
+    seen at ``mu = 0.1`` by 0.2, the power of the half F0 left 0.10."""
+    mu = np.atleast_1d(np.asarray(mu, np.float64))
+    full = ggx_albedo(mu, f0, roughness)
+    u = -np.log(_SCALES)
+    logs = np.stack([np.log(np.maximum(ggx_albedo(mu, x * f0, roughness), 1e-30) / np.maximum(full, 1e-30))
+                     for x in _SCALES], axis=1)           # (mu, scales): -ln r = p0 u + p1 u^2
+    design = np.stack([u, u * u], axis=1)
+    coef, *_ = np.linalg.lstsq(design, -logs.T, rcond=None)
+    return coef[0], coef[1]
+
+
 def exponent_fit(roughness, f0):
-    """Cubic coefficients ``(c3, c2, c1, c0)`` of ``p(mu)`` for one roughness and F0 (cached)."""
+    """Cubic coefficients ``((c3, c2, c1, c0) of p0, (c3, c2, c1, c0) of p1)`` of
+    :func:`exponent_slope` in ``mu`` for one roughness and F0 (cached)."""
     key = (round(float(roughness), 4), round(float(f0), 5))
     fit = _FITS.get(key)
     if fit is None:
-        fit = tuple(float(c) for c in np.polyfit(_MUS, level_exponent(_MUS, *key), 3))
+        p0, p1 = exponent_slope(_MUS, *key)
+        fit = (tuple(float(c) for c in np.polyfit(_MUS, p0, 3)), tuple(float(c) for c in np.polyfit(_MUS, p1, 3)))
         _FITS[key] = fit
     return fit
 
 
+def scale_for(k, p0, p1):
+    """The F0 scale ``x`` that leaves ``k`` of the lobe's light where it goes as ``x ^ (p0 + p1 u)``:
+    ``u = -ln x`` solves ``p1 u^2 + p0 u + ln k = 0``, taken as ``-2 ln k / (p0 + sqrt(p0^2 - 4 p1 ln k))``
+    (no division by ``p1``, which may be 0); ``p0`` at least :data:`MIN_EXPONENT`."""
+    k = np.clip(np.asarray(k, np.float64), 1e-30, None)
+    p0 = np.maximum(np.asarray(p0, np.float64), MIN_EXPONENT)
+    ln_k = np.minimum(np.log(k), 0.0)
+    root = np.sqrt(np.maximum(p0 * p0 - 4.0 * np.asarray(p1, np.float64) * ln_k, 0.0))
+    return np.where(np.asarray(k) > 1e-30, np.exp(2.0 * ln_k / (p0 + root)), 0.0) * np.maximum(k, 1.0) ** (1.0 / p0)
+
+
 def level_factor(k, mu, roughness, f0):
-    """The Specular IOR Level factor that dims the lobe seen at ``mu`` by ``k``: ``k ^ (1 / p)``."""
-    p = np.maximum(np.polyval(exponent_fit(roughness, f0), np.asarray(mu, np.float64)), MIN_EXPONENT)
-    return np.power(np.clip(np.asarray(k, np.float64), 0.0, None), 1.0 / p)
+    """The Specular IOR Level factor that dims the lobe seen at ``mu`` by ``k`` (:func:`scale_for`)."""
+    c0, c1 = exponent_fit(roughness, f0)
+    mu = np.asarray(mu, np.float64)
+    return scale_for(k, np.polyval(c0, mu), np.polyval(c1, mu))
 
 
 #: :func:`lobe_width`: ``sigma = LOBE_WIDTH_K * roughness ^ (4 / 3)`` (alpha = roughness^2).

@@ -33,15 +33,22 @@ def _spec_render(tmp_path, view_deg, level, sun_dir=None, sun=0.0, world=0.0, we
     return flat_plane.render_mean(sc, tmp_path)
 
 
-def test_exponent_is_a_power_law_of_the_lobe():
-    for mu in (0.25, 0.42, 0.7, 0.95):
-        p = np.polyval(specular.exponent_fit(ROUGHNESS, F0), mu)
-        for x in (0.2, 0.5, 0.8):
-            ratio = specular.ggx_albedo(mu, x * F0, ROUGHNESS)[0] / specular.ggx_albedo(mu, F0, ROUGHNESS)[0]
-            assert ratio == pytest.approx(x ** p, abs=0.02), (mu, x)
-    # Normal incidence: the reflectance is F0 itself, p = 1; grazing: far less.
-    assert np.polyval(specular.exponent_fit(ROUGHNESS, F0), 1.0) == pytest.approx(1.0, abs=0.03)
-    assert np.polyval(specular.exponent_fit(ROUGHNESS, F0), 0.3) < 0.45
+def test_level_factor_leaves_the_asked_share_of_the_lobe():
+    """By the quadrature itself: the factor of core/specular.level_factor leaves k of the lobe's
+    light (measured within 0.01 from k = 0.05 to 1, mu = 0.05 to 1), where the single power of the
+    half F0 it replaced left 0.10 of a lobe seen at mu = 0.1 asked for 0.2."""
+    for mu in (0.1, 0.25, 0.42, 0.7, 0.95):
+        full = specular.ggx_albedo(mu, F0, ROUGHNESS)[0]
+        for k in (0.1, 0.2, 0.5, 0.8):
+            x = float(specular.level_factor(k, mu, ROUGHNESS, F0))
+            assert specular.ggx_albedo(mu, x * F0, ROUGHNESS)[0] / full == pytest.approx(k, abs=0.015), (mu, k)
+    p = specular.level_exponent(0.1, ROUGHNESS, F0)[0]
+    former = specular.ggx_albedo(0.1, 0.2 ** (1.0 / p) * F0, ROUGHNESS)[0] / specular.ggx_albedo(0.1, F0, ROUGHNESS)[0]
+    assert former < 0.14
+    # Normal incidence: the reflectance is F0 itself, the exponent 1; grazing: far less.
+    p0, _ = specular.exponent_fit(ROUGHNESS, F0)
+    assert np.polyval(p0, 1.0) == pytest.approx(1.0, abs=0.05)
+    assert np.polyval(p0, 0.3) < 0.45
 
 
 @pytest.mark.parametrize("view, naive_excess", [(45.0, 0.04), (65.0, 0.12)])
@@ -53,6 +60,19 @@ def test_level_factor_dims_cycles_lobe_by_k(clean_blender, tmp_path, view, naive
     naive = _spec_render(tmp_path, view, LEVEL * k, world=1.0)
     assert dimmed / full == pytest.approx(k, abs=0.03)
     assert naive / full > k + naive_excess  # the level alone leaves a grazing lobe too bright
+
+
+def test_level_factor_dims_a_grazing_lobe_in_cycles_as_asked(clean_blender, tmp_path):
+    """Seen 80 degrees off the normal and asked for 0.15, Cycles' own lobe keeps 0.15; the single
+    power of the half F0 that the factor replaced dimmed it far more."""
+    view, k = 80.0, 0.15
+    mu = math.cos(math.radians(view))
+    full = _spec_render(tmp_path, view, LEVEL, world=1.0)
+    dimmed = _spec_render(tmp_path, view, LEVEL * float(specular.level_factor(k, mu, ROUGHNESS, F0)), world=1.0)
+    p = specular.level_exponent(mu, ROUGHNESS, F0)[0]
+    former = _spec_render(tmp_path, view, LEVEL * k ** (1.0 / p), world=1.0)
+    assert dimmed / full == pytest.approx(k, abs=0.03), dimmed / full
+    assert former / full < k - 0.04, former / full
 
 
 @pytest.mark.parametrize("shadow, reflection", [(0.2, 0.6), (0.9, 0.25)])
@@ -68,8 +88,10 @@ def test_split_specular_gives_the_shadowed_and_hidden_lobe(clean_blender, tmp_pa
     def weight(nt):
         node = nt.nodes.new("ShaderNodeGroup")
         node.node_tree = light_split.ensure_split_group()
-        coefficients = specular.exponent_fit(ROUGHNESS, F0) + specular.exponent_fit(0.0, F0)
-        for name, c in zip(light_split.EXPONENT_SOCKETS, coefficients):
+        view_p0, view_p1 = specular.exponent_fit(ROUGHNESS, F0)
+        half_p0, half_p1 = specular.exponent_fit(0.0, F0)
+        for name, c in zip(light_split.EXPONENT_SOCKETS + light_split.SLOPE_SOCKETS,
+                           view_p0 + half_p0 + view_p1 + half_p1):
             node.inputs[name].default_value = c
         for key, value in (("Shadow", shadow), ("Reflection", reflection), ("Light Direction", sun_dir),
                            ("Sun Strength", strength), ("World Radiance", world), ("Roughness", ROUGHNESS),

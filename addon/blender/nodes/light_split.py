@@ -12,7 +12,8 @@ blender/lighting.py wires the group into a material (:func:`addon.blender.lighti
   (:func:`terminator_table_image`).
 - Bounce and Glossy, added as emission: the gathered light (per unit sun strength and world
   radiance) and the glossy lobe's hidden share mirroring the relief's mean radiance.
-- Specular, on the Specular IOR Level: ``k_s ^ (1 / p)`` (:func:`_specular_factor`).
+- Specular, on the Specular IOR Level: the F0 scale that leaves ``k_s`` of the lobe
+  (core/specular.scale_for, :func:`_specular_factor`).
 """
 
 import math
@@ -28,13 +29,16 @@ from . import common
 from .common import TreeBuilder, add_socket
 
 SPLIT_VERSION = 2
-SPLIT_REVISION = 4
+SPLIT_REVISION = 5
 #: The first Blender whose Cycles fades a tilted normal's light by the GGX shadowing.
 TERMINATOR_GGX_FROM = (4, 5, 0)
 TERMINATOR_TABLE_LABEL = "BumpKit Terminator World Factor"
-#: The split's inputs for core/specular.exponent_fit: the view's cubic, then the mirror's.
+#: The split's inputs for core/specular.exponent_fit: the view's cubic, then the mirror's, of the
+#: exponent p0 and of its slope p1.
 EXPONENT_SOCKETS = ("View Exponent 3", "View Exponent 2", "View Exponent 1", "View Exponent 0",
                     "Half Exponent 3", "Half Exponent 2", "Half Exponent 1", "Half Exponent 0")
+SLOPE_SOCKETS = ("View Slope 3", "View Slope 2", "View Slope 1", "View Slope 0",
+                 "Half Slope 3", "Half Slope 2", "Half Slope 1", "Half Slope 0")
 
 
 def terminator_model(version=None):
@@ -91,7 +95,7 @@ def terminator_table_image(model):
 
 def ensure_split_group(model=None):
     """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo,
-    Bounce Sun, Bounce World, Reflection, Roughness, F0, the EXPONENT_SOCKETS -> Weight (on the
+    Bounce Sun, Bounce World, Reflection, Roughness, F0, the EXPONENT_SOCKETS and SLOPE_SOCKETS -> Weight (on the
     base colour), Bounce and Glossy (colours: the relief's light, added as emission), Specular (on
     the Specular IOR Level). ``model``: the bump terminator term it divides out (default: this
     Blender's)."""
@@ -111,6 +115,8 @@ def ensure_split_group(model=None):
         add_socket(g, "F0", "INPUT", "FLOAT", 0.04)
         for name in EXPONENT_SOCKETS:
             add_socket(g, name, "INPUT", "FLOAT", 1.0 if name.endswith("0") else 0.0)
+        for name in SLOPE_SOCKETS:
+            add_socket(g, name, "INPUT", "FLOAT", 0.0)
         add_socket(g, "Weight", "OUTPUT", "FLOAT")
         add_socket(g, "Bounce", "OUTPUT", "COLOR")
         add_socket(g, "Glossy", "OUTPUT", "COLOR")
@@ -176,8 +182,9 @@ def _specular_factor(b, o, geo, n, l_dir, cos_l, n_v, albedo_spec, world):
     """The Specular IOR Level factor of the split (core/specular.py): the lobe's light from the sun
     (a GGX highlight, Schlick's Fresnel) and from the world (its directional albedo) dimmed by the
     sun's Shadow and by the Reflection visibility, ``k_s = (S a + R b) / (a + b)``, turned into a
-    factor on F0 by ``k_s ^ (1 / p)``: p the exponents' mix, of the view for the world's light and
-    of a mirror at the half vector for the sun's. ``n``: the unit shading normal."""
+    factor on F0 by core/specular.scale_for, its exponent p0 and slope p1 each the mix of the
+    view's (for the world's light) and a mirror's at the half vector (for the sun's). ``n``: the
+    unit shading normal."""
     v = geo.outputs["Incoming"]
     alpha = b.mul(o["Roughness"], o["Roughness"])
     a2 = b.math("MAXIMUM", b.mul(alpha, alpha), 1e-8)
@@ -200,8 +207,18 @@ def _specular_factor(b, o, geo, n, l_dir, cos_l, n_v, albedo_spec, world):
     visible = b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0)
     total = b.math("MAXIMUM", b.add(sun, sky), 1e-12)
     k_s = b.div(b.add(b.mul(o["Shadow"], sun), b.mul(visible, sky)), total)
-    p_view = _cubic(b, [o[name] for name in EXPONENT_SOCKETS[:4]], mu)
-    p_half = _cubic(b, [o[name] for name in EXPONENT_SOCKETS[4:]], v_h)
-    p = b.math("MAXIMUM", b.div(b.add(b.mul(sun, p_half), b.mul(sky, p_view)), total), core_specular.MIN_EXPONENT)
+    def mixed(sockets):
+        view = _cubic(b, [o[name] for name in sockets[:4]], mu)
+        half = _cubic(b, [o[name] for name in sockets[4:]], v_h)
+        return b.div(b.add(b.mul(sun, half), b.mul(sky, view)), total)
+
+    # core/specular.scale_for: x = exp(2 ln k / (p0 + sqrt(p0^2 - 4 p1 ln k))), the lobe going as
+    # x ^ (p0 + p1 u), u = -ln x.
+    p0 = b.math("MAXIMUM", mixed(EXPONENT_SOCKETS), core_specular.MIN_EXPONENT)
+    p1 = mixed(SLOPE_SOCKETS)
+    ln_k = b.math("MINIMUM", b.math("LOGARITHM", b.math("MAXIMUM", k_s, 1e-30), math.e), 0.0)
+    root = b.math("SQRT", b.math("MAXIMUM", b.sub(b.mul(p0, p0), b.mul(b.mul(4.0, p1), ln_k)), 0.0))
+    x = b.math("EXPONENT", b.div(b.mul(2.0, ln_k), b.add(p0, root)))
+    x = b.mul(x, b.math("GREATER_THAN", k_s, 1e-30))
     none = b.math("LESS_THAN", b.add(sun, sky), 1e-12)
-    return b.add(b.math("POWER", b.math("MAXIMUM", k_s, 0.0), b.div(1.0, p)), none)
+    return b.add(x, none)
