@@ -117,14 +117,15 @@ def exponent_fit(roughness, f0):
 
 
 def scale_for(k, p0, p1):
-    """The F0 scale ``x`` that leaves ``k`` of the lobe's light where it goes as ``x ^ (p0 + p1 u)``:
-    ``u = -ln x`` solves ``p1 u^2 + p0 u + ln k = 0``, taken as ``-2 ln k / (p0 + sqrt(p0^2 - 4 p1 ln k))``
-    (no division by ``p1``, which may be 0); ``p0`` at least :data:`MIN_EXPONENT`."""
-    k = np.clip(np.asarray(k, np.float64), 1e-30, None)
+    """The F0 scale ``x`` that leaves ``k`` (in [0, 1]) of the lobe's light where it goes as
+    ``x ^ (p0 + p1 u)``: ``u = -ln x`` solves ``p1 u^2 + p0 u + ln k = 0``, taken as
+    ``-2 ln k / (p0 + sqrt(p0^2 - 4 p1 ln k))`` (no division by ``p1``, which may be 0); ``p0`` at
+    least :data:`MIN_EXPONENT`; 0 where ``k`` is 0. The split group's nodes compute the same."""
+    k = np.asarray(k, np.float64)
     p0 = np.maximum(np.asarray(p0, np.float64), MIN_EXPONENT)
-    ln_k = np.minimum(np.log(k), 0.0)
+    ln_k = np.minimum(np.log(np.maximum(k, 1e-30)), 0.0)
     root = np.sqrt(np.maximum(p0 * p0 - 4.0 * np.asarray(p1, np.float64) * ln_k, 0.0))
-    return np.where(np.asarray(k) > 1e-30, np.exp(2.0 * ln_k / (p0 + root)), 0.0) * np.maximum(k, 1.0) ** (1.0 / p0)
+    return np.exp(2.0 * ln_k / (p0 + root)) * (k > 1e-30)
 
 
 def level_factor(k, mu, roughness, f0):

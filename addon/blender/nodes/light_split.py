@@ -95,10 +95,10 @@ def terminator_table_image(model):
 
 def ensure_split_group(model=None):
     """Group: Shadow, Occlusion, Normal, Light Direction, Sun Strength, World Radiance, Albedo,
-    Bounce Sun, Bounce World, Reflection, Roughness, F0, the EXPONENT_SOCKETS and SLOPE_SOCKETS -> Weight (on the
-    base colour), Bounce and Glossy (colours: the relief's light, added as emission), Specular (on
-    the Specular IOR Level). ``model``: the bump terminator term it divides out (default: this
-    Blender's)."""
+    Bounce Sun, Bounce World, Reflection, Roughness, F0, the EXPONENT_SOCKETS and SLOPE_SOCKETS ->
+    Weight (on the base colour), Bounce and Glossy (colours: the relief's light, added as
+    emission), Specular (on the Specular IOR Level). ``model``: the bump terminator term it divides
+    out (default: this Blender's)."""
     model = terminator_model() if model is None else model
     name = f"BumpKit Light Split v{SPLIT_VERSION} {model.lower()}"
 
@@ -207,6 +207,7 @@ def _specular_factor(b, o, geo, n, l_dir, cos_l, n_v, albedo_spec, world):
     visible = b.math("MINIMUM", b.math("MAXIMUM", o["Reflection"], 0.0), 1.0)
     total = b.math("MAXIMUM", b.add(sun, sky), 1e-12)
     k_s = b.div(b.add(b.mul(o["Shadow"], sun), b.mul(visible, sky)), total)
+
     def mixed(sockets):
         view = _cubic(b, [o[name] for name in sockets[:4]], mu)
         half = _cubic(b, [o[name] for name in sockets[4:]], v_h)
