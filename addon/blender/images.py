@@ -190,6 +190,14 @@ def height_of_image(image, channel=None):
     return height, source[0]
 
 
+def height_range(image, channel=None):
+    """``(lo, hi)`` of a float height image; None for an integer one (its codes span [0, 1])."""
+    if not getattr(image, "is_float", False) or tuple(image.size) == (0, 0):
+        return None
+    height, _ = height_of_image(image, channel=channel)
+    return float(np.min(height)), float(np.max(height))
+
+
 def check_finite_height(image, channel=None):
     """Refuse a height image with NaN or infinite pixels (every technique reads it;
     ``channel``: a hybrid map's 'A' / 'B', None for the default height)."""

@@ -96,6 +96,7 @@ from ..spec import March, NormalSource, Shadow
 from . import compat, engines, lighting, material_sources, osl
 from .uv_measure import attribute_lengths, frame_uv_size, texel_size, uv_name, uv_size  # noqa: F401 - public here too (adaptive, material_sources, compare)
 from .images import BAKED_PROP, array_to_image, check_finite_height, height_of_image, set_non_color
+from .mesh import quad_grid
 from .nodes import cone, ppdm
 from .nodes import exact as exact_nodes
 from .nodes import parallax as px
@@ -543,11 +544,13 @@ def subdivision_levels(mesh, image, uv_map=None):
     return int(min(MAX_SUBDIV_LEVELS, max(0, math.ceil(math.log2(max(texels, 1.0))))))
 
 
-def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions=None):
+def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions=None, quads=None):
     """A subdivided copy of ``obj`` displaced by Blender's Displace modifier.
 
     Simple subdivision (``subdivisions`` levels; default: enough for one quad
-    per height texel, at most MAX_SUBDIV_LEVELS), then Displace with
+    per height texel, at most MAX_SUBDIV_LEVELS) or, for a single-quad ``obj``,
+    ``quads = (nx, ny)``: its quad cut into exactly that many (blender/mesh.quad_grid,
+    no subdivision), then Displace with
     direction NORMAL, texture coordinates UV, strength H, mid_level m, on an
     IMAGE texture of the height image (extension repeat). The copy has its
     own mesh and is linked to the same collections; ``obj`` is not changed.
@@ -559,11 +562,15 @@ def add_displace_copy(obj, height_image, *, height_scale, midlevel, subdivisions
     uv_map = uv_name(obj.data)
     set_non_color(height_image)
     copy = obj.copy()
-    copy.data = obj.data.copy()
     copy.name = f"{obj.name} BumpKit Displace"
+    if quads is None:
+        copy.data = obj.data.copy()
+        levels = subdivision_levels(obj.data, height_image, uv_map) if subdivisions is None else int(subdivisions)
+    else:
+        copy.data = quad_grid(obj.data, quads, copy.name)
+        levels = 0
     for coll in obj.users_collection:
         coll.objects.link(copy)
-    levels = subdivision_levels(obj.data, height_image, uv_map) if subdivisions is None else int(subdivisions)
     if levels > 0:
         sub = copy.modifiers.new("BumpKit Subdivide", "SUBSURF")
         sub.subdivision_type = "SIMPLE"

@@ -302,3 +302,52 @@ def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True):
         compat.shade_smooth(me)
     me.validate()
     return me
+
+
+def quad_grid(mesh, cells, name):
+    """A new mesh: the single quad of ``mesh`` cut into ``cells = (nx, ny)`` quads along its UVs.
+
+    Positions and UVs are the quad's bilinear interpolation at ``(i / nx, j / ny)``; every new
+    quad keeps the winding of the source and starts at its corner of smallest ``s + t``, so
+    Blender's tessellation of an unfolded quad (first corner to third) takes its UV diagonal
+    ``(s0, t0)-(s1, t1)``, as on the simple-subdivided plane. ``nx`` runs along the source's
+    first side, where ``s`` changes. Face shading, UV map name and materials are kept.
+    """
+    if len(mesh.polygons) != 1 or len(mesh.loops) != 4:
+        raise MeshError(f"mesh '{mesh.name}' is not a single quad")
+    nx, ny = int(cells[0]), int(cells[1])
+    if nx < 1 or ny < 1:
+        raise MeshError(f"a quad grid needs at least one cell each way, got {cells}")
+    uv_map = uv_map_name(mesh)
+    corner_verts = np.empty(4, np.int64)
+    mesh.loops.foreach_get("vertex_index", corner_verts)
+    co = np.empty(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)[corner_verts]
+    uv = np.empty(8)
+    mesh.uv_layers[uv_map].data.foreach_get("uv", uv)
+    uv = uv.reshape(4, 2)
+    k0 = int(np.argmin(uv.sum(axis=1)))
+    order = (np.arange(4) + k0) % 4
+    co, uv = co[order], uv[order]
+    if abs(uv[1, 0] - uv[0, 0]) < abs(uv[3, 0] - uv[0, 0]):
+        # s changes along the last side: walk the other way round so nx follows s (winding kept
+        # by reading the corners 0, 3, 2, 1 and writing each quad's loops back in reverse).
+        co, uv, flip = co[[0, 3, 2, 1]], uv[[0, 3, 2, 1]], True
+    else:
+        flip = False
+    a, b = np.meshgrid(np.arange(nx + 1) / nx, np.arange(ny + 1) / ny)
+    w = np.stack([(1 - a) * (1 - b), a * (1 - b), a * b, (1 - a) * b], axis=-1).reshape(-1, 4)
+    positions, vert_uv = w @ co, w @ uv
+    idx = np.arange((nx + 1) * (ny + 1)).reshape(ny + 1, nx + 1)
+    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], axis=-1).reshape(-1, 4)
+    if flip:
+        quads = quads[:, [0, 3, 2, 1]]
+    corner = quads.reshape(-1)
+    me = new_mesh(name, positions, corner, np.full(len(quads), 4), uvs=vert_uv[corner],
+                  smooth=bool(mesh.polygons[0].use_smooth))
+    if uv_map != "UVMap":
+        me.uv_layers["UVMap"].name = uv_map
+    for mat in mesh.materials:
+        me.materials.append(mat)
+    return me

@@ -20,8 +20,10 @@ from .. import techniques
 from ..blender import images as bk_images
 from ..blender import material_sources, materials, uv_measure
 from ..blender.nodes.exact import MAX_CELLS
+from ..blender.mesh import quad_grid
 from ..core import exact as core_exact, sheets
 from ..core.exact import walk_cells
+from ..core.heightmap import range_note
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
@@ -151,6 +153,23 @@ def subdivision_levels(mesh, texels):
     spans = longest * texels
     # float32 UVs: an edge of exactly 8 texels may read 8.0000005; no extra level for that.
     return max(0, int(math.ceil(math.log2(max(spans, 1.0)) - 1e-4)))
+
+
+def texel_quads(mesh, size):
+    """``(nx, ny)``: the quads of a single-quad ``mesh`` whose vertices land on the texel corners of
+    an image of ``size = (columns, rows)``, one quad per texel (``columns`` times the quad's span in
+    s, ``rows`` times its span in t); None for any other mesh or where a span does not hold a
+    whole number of texels (float32 UVs: within 1e-4 of one)."""
+    if len(mesh.polygons) != 1 or len(mesh.loops) != 4:
+        return None
+    uv = np.empty(8, dtype=np.float64)
+    mesh.uv_layers.active.data.foreach_get("uv", uv)
+    uv = uv.reshape(4, 2)
+    spans = (uv.max(axis=0) - uv.min(axis=0)) * np.asarray(size, dtype=np.float64)
+    cells = np.rint(spans)
+    if np.any(cells < 1) or np.any(np.abs(spans - cells) > 1e-4):
+        return None
+    return int(cells[0]), int(cells[1])
 
 
 def camera_matrix(target, normal, toward, elevation, distance):
@@ -384,12 +403,14 @@ def _cycles_displacement(cs, obj, options):
     return mat
 
 
-def _add_references(cs, options, levels):
-    """The Displace-modifier ground truth and (Cycles) the material-displacement reference."""
+def _add_references(cs, options, levels, quads=None):
+    """The Displace-modifier ground truth and (Cycles) the material-displacement reference: the
+    surface cut into ``quads`` (one per texel, :func:`texel_quads`) where given, else simple
+    subdivided ``levels`` times."""
     scene, surface = cs.scene, cs.surface
     t0 = time.perf_counter()
     gt = materials.add_displace_copy(surface, cs.height_image, height_scale=options.height_scale,
-                                     midlevel=options.midlevel, subdivisions=levels)
+                                     midlevel=options.midlevel, subdivisions=levels, quads=quads)
     for coll in list(gt.users_collection):
         coll.objects.unlink(gt)
     scene.collection.objects.link(gt)
@@ -400,10 +421,15 @@ def _add_references(cs, options, levels):
     if "cycles" in options.engines and options.cycles_displacement:
         t0 = time.perf_counter()
         obj = _copy_surface(surface, scene, f"BumpKit Compare {CYCLES_DISPLACEMENT}")
-        mod = obj.modifiers.new("BumpKit fine subdivision", "SUBSURF")
-        mod.subdivision_type = "SIMPLE"
-        mod.levels = mod.render_levels = levels
-        mod.uv_smooth = "NONE"
+        if quads is not None:
+            flat = obj.data
+            obj.data = quad_grid(flat, quads, obj.name)
+            bpy.data.meshes.remove(flat)
+        else:
+            mod = obj.modifiers.new("BumpKit fine subdivision", "SUBSURF")
+            mod.subdivision_type = "SIMPLE"
+            mod.levels = mod.render_levels = levels
+            mod.uv_smooth = "NONE"
         _cycles_displacement(cs, obj, options)
         cs.objects[CYCLES_DISPLACEMENT] = obj
         cs.build_seconds[CYCLES_DISPLACEMENT] = time.perf_counter() - t0
@@ -472,14 +498,21 @@ def build_scene(options):
                       hybrid_image=hybrid_image)
     _add_lights(cs, options)
     _add_cameras(cs, options)
-    # At least one quad per height texel (the interactive default caps the level; the reference must not).
-    _add_references(cs, options, subdivision_levels(mesh, max(w, h)))
+    # One quad per height texel on the plane, the surface EXACT intersects (vertices on the texel
+    # corners at any size and whole-texel tiling); elsewhere at least one quad per texel (the
+    # interactive default caps the level; the reference must not).
+    _add_references(cs, options, subdivision_levels(mesh, max(w, h)),
+                    texel_quads(mesh, (w, h)) if options.surface == "plane" else None)
     _add_techniques(cs, options)
     if options.shading == "EMISSION":
         for obj in cs.objects.values():
             for mat in obj.data.materials:
                 emission_only(mat)
     cs.vertices = evaluated_vertices(scene, cs.objects)
+    span = bk_images.height_range(height_image)
+    note = None if span is None else range_note(*span, options.height_scale, options.midlevel)
+    if note:
+        cs.notes.append(note[0].upper() + note[1:] + ".")
     if "exact" in options.techniques and GROUND_TRUTH in cs.objects:
         share = other_diagonal_share(scene, cs.objects[GROUND_TRUTH])
         if share > 0.0:

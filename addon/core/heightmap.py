@@ -99,6 +99,28 @@ def check_options(method, wrap, convention, hybrid, bits):
         raise BumpKitError(f"unsupported bit depth {bits}; use 8, 16 or 32 (float)")
 
 
+#: How far a float height may stray from [0, 1] (filtering, rounding) before :func:`range_note` speaks.
+RANGE_SLACK = 1e-4
+
+
+def range_note(lo, hi, height_scale, midlevel, what="the height"):
+    """None when heights ``lo .. hi`` lie in [0, 1] (within RANGE_SLACK), else what the marching
+    techniques do with the rest and the settings that show the same surface within [0, 1].
+
+    They march the slab between heights 0 and 1 (conventions.md) and cut the relief outside it,
+    where the Displace modifier shows it all. The surface ``(h - m) H`` is unchanged by
+    ``h' = (h - lo) / (hi - lo)`` with ``H' = H (hi - lo)`` and ``m' = (m - lo) / (hi - lo)``.
+    """
+    lo, hi = float(lo), float(hi)
+    if lo >= -RANGE_SLACK and hi <= 1.0 + RANGE_SLACK:
+        return None
+    span = hi - lo
+    return (f"{what} runs from {lo:.4g} to {hi:.4g}, outside [0, 1]: the marching techniques march "
+            "heights 0 to 1 only and cut the rest (the Displace modifier shows all of it). For the same "
+            f"surface, rescale the image to (h {'-' if lo >= 0 else '+'} {abs(lo):.4g}) / {span:.4g} and set Height Scale "
+            f"{height_scale * span:.4g} and Midlevel {(midlevel - lo) / span:.4g}")
+
+
 def finite_height(height):
     """``height`` as an array, checked: (H, W), non-empty, every texel finite (any dtype kept)."""
     height = np.asarray(height)

@@ -327,7 +327,10 @@ def pom(height, height_scale, midlevel, uv0, view_ts, min_steps=8, max_steps=32,
         steps = texel_steps(height.shape, height_scale, view_ts, step_texels, min_steps, max_steps)
     za, zb, da, db = _linear_search(height, height_scale, midlevel, uv0, view_ts, steps, wrap)
     denom = da - db
-    f = np.where(denom > 0.0, da / np.where(denom > 0.0, denom, 1.0), 0.0)
+    # In [0, 1]: the hit stays between the two samples. A height outside [0, 1] (a float image)
+    # lies outside the march's slab: below z_bottom the forced last sample is still above it
+    # (d_below > 0), and da / (da - db) would land past it, or anywhere where db nears da.
+    f = np.clip(np.where(denom > 0.0, da / np.where(denom > 0.0, denom, 1.0), 0.0), 0.0, 1.0)
     z = za + f * (zb - za)
     uv = ray_uv(uv0, view_ts, z)
     return uv, -z, clamp_mask(uv, wrap)

@@ -30,8 +30,9 @@ import os
 import bpy
 
 from .. import techniques
-from ..blender import materials
+from ..blender import images as bk_images, materials
 from ..core.errors import BumpKitError
+from ..core.heightmap import range_note
 from ..spec import Lighting, March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
 
@@ -137,7 +138,19 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
             return {"CANCELLED"}
         self.report({"INFO"}, f"added material {mat.name!r} ({self.technique}, H = {self.height_scale:g}, "
                               f"m = {self.midlevel:g})")
+        note = self._range_note()
+        if note:
+            self.report({"WARNING"}, note)
         return {"FINISHED"}
+
+    def _range_note(self):
+        """core/heightmap.range_note for a marching technique on a float height image, else None."""
+        image = bpy.data.images.get(self.height_image)
+        if image is None or not techniques.get(self.technique).marches:
+            return None
+        span = bk_images.height_range(image)
+        return None if span is None else range_note(*span, self.height_scale, self.midlevel,
+                                                    what=f"height image {image.name!r}")
 
     def _run(self, context):
         obj = context.active_object

@@ -104,8 +104,8 @@ def test_scene_builder_cameras_and_height_scale(clean_blender, height_path, tmp_
     assert len(disp) == 1
     assert disp[0].strength == pytest.approx(H) and disp[0].mid_level == pytest.approx(M)
     assert disp[0].direction == "NORMAL" and disp[0].texture_coords == "UV"
-    # At least one quad per texel of the 64 px map on the 1-quad plane: 64 x 64 quads.
-    assert cs.vertices["displace"] >= 65 * 65
+    # One quad per texel of the 64 px map on the 1-quad plane: 64 x 64 quads.
+    assert cs.vertices["displace"] == 65 * 65
     cd = cs.objects["cycles_displacement"].active_material
     dnode = next(n for n in cd.node_tree.nodes if n.bl_idname == "ShaderNodeDisplacement")
     assert dnode.inputs["Scale"].default_value == pytest.approx(H)
@@ -140,6 +140,51 @@ def test_subdivision_levels_one_quad_per_texel(clean_blender):
     assert compare.scene.subdivision_levels(mesh, 100) == 7  # 128 >= 100
     mesh2 = compare.scene.surface_mesh("plane", 2.0, "p2")
     assert compare.scene.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
+
+
+def test_texel_quads_put_the_plane_vertices_on_the_texel_corners(clean_blender):
+    plane = compare.scene.surface_mesh("plane", 1.0, "p")
+    assert compare.scene.texel_quads(plane, (64, 64)) == (64, 64)
+    assert compare.scene.texel_quads(plane, (100, 37)) == (100, 37)  # no power of two, not square
+    assert compare.scene.texel_quads(compare.scene.surface_mesh("plane", 2.0, "p2"), (100, 37)) == (200, 74)
+    # 1.3 tiles of 64 texels end inside a texel: no grid puts every vertex on a corner.
+    assert compare.scene.texel_quads(compare.scene.surface_mesh("plane", 1.3, "p3"), (64, 64)) is None
+    assert compare.scene.texel_quads(compare.scene.surface_mesh("sphere", 1.0, "s"), (64, 64)) is None
+
+
+def test_references_of_a_map_of_no_power_of_two_size_have_one_quad_per_texel(clean_blender, tmp_path):
+    path = tmp_path / "h40x24.png"
+    imageio.write_image(path, np.random.default_rng(5).random((24, 40)), bits=16, overwrite=True)
+    cs = compare.build_scene(_options(str(path), tmp_path, angles=(45,), techniques=("flat",)))
+    assert cs.vertices["displace"] == cs.vertices["cycles_displacement"] == 41 * 25
+    # Vertices where the Displace modifier displaced them: on the texel corners, at the bilinear
+    # height there (the mean of the four texels around each corner).
+    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
+        me = cs.objects["displace"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        co = np.empty(len(me.vertices) * 3)
+        me.vertices.foreach_get("co", co)
+    z = np.sort(co.reshape(-1, 3)[:, 2])
+    h = imageio.read_height(path).astype(np.float64)
+    corners = (h + np.roll(h, 1, 0) + np.roll(h, 1, 1) + np.roll(np.roll(h, 1, 0), 1, 1)) / 4.0
+    # 41 x 25 vertices repeat the first row and column of the 40 x 24 corners.
+    rows = np.r_[np.arange(24), 0]
+    cols = np.r_[np.arange(40), 0]
+    want = np.sort(((corners[np.ix_(rows, cols)] - M) * H).ravel())
+    np.testing.assert_allclose(z, want, atol=2e-6)
+
+
+def test_heights_outside_the_unit_range_are_noted_with_the_settings_that_fit(clean_blender, tmp_path):
+    path = tmp_path / "signed.exr"
+    imageio.write_image(path, np.linspace(-1.0, 2.0, 16 * 16, dtype=np.float32).reshape(16, 16), bits=32,
+                        overwrite=True)
+    cs = compare.build_scene(_options(str(path), tmp_path, angles=(45,), techniques=("pom",)))
+    note = [n for n in cs.notes if "outside [0, 1]" in n]
+    assert len(note) == 1 and f"Height Scale {3.0 * H:.4g}" in note[0], cs.notes
+    ok = tmp_path / "unit.exr"
+    imageio.write_image(ok, np.linspace(0.0, 1.0, 16 * 16, dtype=np.float32).reshape(16, 16), bits=32,
+                        overwrite=True)
+    cs2 = compare.build_scene(_options(str(ok), tmp_path, angles=(45,), techniques=("pom",)))
+    assert not [n for n in cs2.notes if "outside [0, 1]" in n]
 
 
 def test_unavailable_technique_is_reported_not_faked(clean_blender, height_path, tmp_path, monkeypatch):

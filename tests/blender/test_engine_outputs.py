@@ -165,3 +165,18 @@ def test_operator_auto_reports_instead_of_switching(clean_blender, tmp_path):
     assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="RELIEF", engine="AUTO") == {"FINISHED"}
     assert obj.active_material["bumpkit_engine"] == "OSL"
     assert materials.parallax_node(obj.active_material).bl_idname == "ShaderNodeScript"
+
+
+def test_operator_warns_of_heights_outside_the_unit_range(clean_blender, tmp_path, capfd):
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    img, _ = ph.height_image((_height() * 3.0 - 1.0).astype(np.float32), tmp_path)  # a float image, -1 .. 2
+    lo, hi = float(np.min(_height() * 3.0 - 1.0)), float(np.max(_height() * 3.0 - 1.0))
+    capfd.readouterr()
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="POM", height_scale=0.1,
+                                          midlevel=1.0) == {"FINISHED"}
+    out = "".join(capfd.readouterr())
+    assert "outside [0, 1]" in out and f"Height Scale {0.1 * (hi - lo):.4g}" in out, out
+    # In range (the plain map): no warning.
+    img2, _ = ph.height_image(_height(), tmp_path, name="plain.exr")
+    assert bpy.ops.bumpkit.setup_material(height_image=img2.name, technique="POM") == {"FINISHED"}
+    assert "outside [0, 1]" not in "".join(capfd.readouterr())

@@ -1,8 +1,9 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The exact marcher (core/exact.py) against the comparison's Displace plane, hit for hit.
 
-The plane is built as the comparison builds it (compare.scene.surface_mesh,
-compare.scene.subdivision_levels, materials.add_displace_copy); its evaluated mesh
+The plane is built as the comparison builds it (compare.scene.surface_mesh, one quad per texel
+by compare.scene.texel_quads, materials.add_displace_copy), or simple-subdivided to a power of
+two per side (compare.scene.subdivision_levels, the default elsewhere); its evaluated mesh
 is read back to confirm the surface core/exact.py assumes (vertices = the
 bilinear height at the vertex UV, the UV diagonal (s0, t0)-(s1, t1) in every
 quad), and rays are cast at it with mathutils' BVH tree.
@@ -27,15 +28,18 @@ from addon.core.texture import sample_bilinear
 H, M = 0.08, 1.0
 
 
-def displace_plane(height, folder, uv_scale, midlevel=M):
+def displace_plane(height, folder, uv_scale, midlevel=M, per_texel=False):
+    """The Displace plane simple-subdivided to a power of two per side, or (``per_texel``) cut
+    into one quad per texel as the comparison's reference is (compare.scene.texel_quads)."""
     image, _ = ph.height_image(height, folder)
     mesh = compare_scene.surface_mesh("plane", uv_scale, "Exact Plane")
     obj = bpy.data.objects.new("Exact Plane", mesh)
     bpy.context.scene.collection.objects.link(obj)
     levels = compare_scene.subdivision_levels(mesh, max(image.size))
-    gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=midlevel, subdivisions=levels)
+    quads = compare_scene.texel_quads(mesh, tuple(image.size)) if per_texel else None
+    gt = materials.add_displace_copy(obj, image, height_scale=H, midlevel=midlevel, subdivisions=levels, quads=quads)
     bpy.context.view_layer.update()
-    return gt, levels
+    return gt, (quads if per_texel else levels)
 
 
 def evaluated(obj):
@@ -75,6 +79,31 @@ def test_displace_plane_is_the_bilinear_height_at_vertices_split_on_the_uv_diago
     np.testing.assert_allclose((grid.height(vuv[:, 0], vuv[:, 1]) - M) * H, co[:, 2], atol=1e-7)
 
 
+@pytest.mark.parametrize("uv_scale", [1.0, 2.0])
+def test_the_comparison_plane_has_one_quad_per_texel_on_the_texel_corners(tmp_path, uv_scale):
+    """Any map size (here 40 x 24, no power of two), whole-texel tiling: the surface the EXACT
+    material's cell image holds (core/exact.displace_grid with one cell per texel)."""
+    h = scanned(40, 2)[:24, :]
+    gt, quads = displace_plane(h, tmp_path, uv_scale, per_texel=True)
+    assert quads == (40 * uv_scale, 24 * uv_scale)
+    co, vuv, tri_uv = evaluated(gt)
+    assert len(co) == (quads[0] + 1) * (quads[1] + 1)
+    assert len(tri_uv) == 2 * quads[0] * quads[1]
+    lo, hi = tri_uv.min(axis=1), tri_uv.max(axis=1)
+
+    def holds(p):
+        return np.any(np.all(np.abs(tri_uv - p[:, None, :]) < 1e-6, axis=2), axis=1)
+
+    assert np.all(holds(lo) & holds(hi))  # every triangle has the (s0, t0)-(s1, t1) diagonal
+    # Vertices on the texel corners: s * 40 and t * 24 whole numbers.
+    np.testing.assert_allclose(vuv * (40, 24), np.rint(vuv * (40, 24)), atol=1e-4)
+    grid = ex.displace_grid(h)
+    np.testing.assert_allclose((grid.height(vuv[:, 0], vuv[:, 1]) - M) * H, co[:, 2], atol=1e-7)
+    # The power-of-two subdivision (64 cells over 40 and 24 texels) is another surface.
+    far = np.abs((ex.displace_grid(h, (64, 64)).height(vuv[:, 0], vuv[:, 1]) - M) * H - co[:, 2])
+    assert np.max(far) > 100 * 1e-7
+
+
 def cast(gt, uv0, E, uv_scale):
     dg = bpy.context.evaluated_depsgraph_get()
     tree = BVHTree.FromObject(gt, dg)
@@ -88,17 +117,26 @@ def cast(gt, uv0, E, uv_scale):
 
 
 @pytest.mark.parametrize("uv_scale", [1.0, 2.0])
-@pytest.mark.parametrize("maker,size,midlevel", [(scanned, 32, M), (terraces, 32, M), (walls, 24, M),
-                                                 (scanned, 32, 0.5), (noise, 128, M)])
-def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale, midlevel):
+@pytest.mark.parametrize("maker,size,midlevel,per_texel", [
+    (scanned, 32, M, False), (terraces, 32, M, False), (walls, 24, M, False), (scanned, 32, 0.5, False),
+    (noise, 128, M, False), (walls, 40, M, True), (noise, 128, M, True)])
+def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size, uv_scale, midlevel, per_texel):
     """m = 0.5: half the relief stands above the polygon, rays enter it from above. White noise:
     Blender splits the quads that fold on the other diagonal (core/exact.Grid.flips), and the
     marcher given the plane's size splits them the same way."""
     h = maker(size, 7)
-    gt, levels = displace_plane(h, tmp_path, uv_scale, midlevel)
-    cells = 2 ** levels / uv_scale
-    grid = ex.displace_grid(h, (cells, cells))
-    texel_obj = 2.0 / (uv_scale * cells)  # object units per cell
+    if per_texel:
+        # The comparison's plane of a map of no power-of-two size, rectangular: one quad per
+        # texel, the EXACT material's own grid (one cell per texel).
+        h = h[: size * 3 // 4]
+        gt, quads = displace_plane(h, tmp_path, uv_scale, midlevel, per_texel=True)
+        grid = ex.displace_grid(h)
+        cells = (quads[0] / uv_scale, quads[1] / uv_scale)
+    else:
+        gt, levels = displace_plane(h, tmp_path, uv_scale, midlevel)
+        cells = (2 ** levels / uv_scale,) * 2
+        grid = ex.displace_grid(h, cells)
+    texel_obj = 2.0 / (uv_scale * max(cells))  # object units per cell (the smaller side)
     rng = np.random.default_rng(3)
     report = []
     for angle in (70, 45, 25, 15):
@@ -119,8 +157,9 @@ def test_exact_marcher_hits_the_displace_plane_hit_for_hit(tmp_path, maker, size
         # hit, a few 1e-4 cells along such slopes (measured; a wrong triangle is further off).
         tol = 1e-3 if maker is noise else 1e-4
         bad = np.mean(err > tol)
-        if maker is noise:
-            # Every quad on the UV diagonal is another surface on white noise: many hits differ.
+        if maker is noise and not per_texel:
+            # Every quad on the UV diagonal is another surface on white noise: many hits differ
+            # (on the 128 x 96 plane fewer quads fold, 0.7 to 1.7 % of the hits).
             plain_uv, plain_depth, _ = ex.exact(h, H, midlevel, uv0, v, grid=grid)
             plain = np.linalg.norm(np.c_[plain_uv / uv_scale * 2.0 - 1.0, -plain_depth] - theirs, axis=1)
             plain_bad = np.mean(plain[inside] / texel_obj > tol)

@@ -165,6 +165,24 @@ def test_osl_techniques_match_reference(clean_blender, tmp_path, elev):
         assert d_err.max() < H * 5e-3, (tech, d_err.max())
 
 
+def test_osl_pom_on_a_height_outside_the_unit_range_stays_on_its_ray(clean_blender, tmp_path):
+    """As tests/blender/test_parallax_nodes.py: heights -1 .. 1.5 from a float file; the POM
+    shader's interpolation stays between its two samples, as the numpy reference's."""
+    height = (_smooth_height() * 2.5 - 1.0).astype(np.float32)
+    H, m = 0.15, 1.0
+    scene = ph.build_plane_scene(20.0, resolution=RES)
+    _, path = ph.height_image(height, tmp_path)
+    mat, node = _osl_material("POM", "POM", path, height_scale=H, midlevel=m, steps=24, min_steps=6,
+                              refine_steps=5, scene=scene.scene)
+    out = ph.render_emission(scene, mat, node.outputs["UV"], "CYCLES", tmp_path / "pom.exr", shading_system=True)
+    ref = ph.reference(scene, "POM", height, H, m, steps=24, min_steps=6, refine_steps=5)
+    assert np.all(ref.depth[ref.valid] <= m * H + 1e-6)
+    stats = ph.compare_uv(out, ref)
+    assert stats["valid"] > 0.7 * stats["pixels"], stats
+    assert stats["max"] < UV_MAX, stats["max"]
+    assert stats["median"] < UV_MEDIAN, stats["median"]
+
+
 def test_osl_step_discontinuities_are_excluded_and_counted(clean_blender, tmp_path):
     height = _step_height()
     H, m = 0.2, 1.0

@@ -475,3 +475,23 @@ def test_exact_sampling_matches_in_cycles(clean_blender, tmp_path, wrap):
     ref = ph.reference(sc, "RELIEF", hgt, 0.4, M, steps=STEPS, refine_steps=REFINE, wrap=wrap.lower())
     st = _compare(out, ref)
     assert st["valid"] > 150 and st["median"] < 1e-4 and st["p99"] < 1e-3, st
+
+
+@pytest.mark.parametrize("elevation", [45.0, 20.0])
+def test_pom_on_a_height_outside_the_unit_range_stays_on_its_ray(clean_blender, tmp_path, elevation):
+    """A float image may hold heights below 0 and above 1. POM's search then ends past the slab's
+    bottom with the ray still above the relief; the interpolation stays between the two samples
+    (it went as far as 1e12 samples off in the nodes, anywhere in the numpy reference)."""
+    hgt = (_height() * 2.5 - 1.0).astype(np.float32)  # -1 .. 1.5
+    sc = ph.build_plane_scene(elevation_deg=elevation, resolution=(48, 48))
+    img, _ = ph.height_image(hgt, tmp_path)
+    out = _render(sc, _group("POM", img), "CYCLES", tmp_path, "pom_signed")
+    ref = ph.reference(sc, "POM", hgt, H, M, steps=STEPS, min_steps=MIN_STEPS, refine_steps=REFINE)
+    # Every reference hit on the ray inside the slab [-m H, (1 - m) H].
+    assert np.all(ref.depth[ref.valid] >= -(1.0 - M) * H - 1e-6)
+    assert np.all(ref.depth[ref.valid] <= M * H + 1e-6)
+    st = _compare(out, ref)
+    assert st["valid"] > 0.6 * np.count_nonzero(out[..., 3] > 0.999), st
+    assert st["median"] < 1e-4, st
+    assert st["p99"] < 1e-3, st
+    assert st["max"] < 0.01, st

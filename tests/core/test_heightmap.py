@@ -273,3 +273,22 @@ def test_repeat_equals_the_middle_of_a_tiled_bake(method):
     one = hm.bake_normal_map(h, strength=3, method=method, wrap="repeat", bits=32)
     big = hm.bake_normal_map(tiled, strength=3, method=method, wrap="clamp", bits=32)
     assert np.allclose(one, big[9:18, 13:26], atol=1e-6)
+
+
+def test_range_note_speaks_only_outside_the_unit_range_and_keeps_the_surface():
+    from addon.core.heightmap import RANGE_SLACK, range_note
+
+    assert range_note(0.0, 1.0, 0.08, 1.0) is None
+    assert range_note(-RANGE_SLACK / 2, 1.0 + RANGE_SLACK / 2, 0.08, 1.0) is None  # filtering's overshoot
+    note = range_note(-1.0, 2.0, 0.05, 1.0)
+    assert "-1 to 2" in note and "(h + 1) / 3" in note
+    assert "Height Scale 0.15" in note and "Midlevel 0.6667" in note
+    # The settings it gives show the same surface (h - m) H as the image and settings it was given.
+    rng = np.random.default_rng(0)
+    h = rng.uniform(-0.3, 1.7, 1000)
+    lo, hi, H, m = h.min(), h.max(), 0.08, 0.9
+    words = range_note(lo, hi, H, m).split()
+    H2 = float(words[words.index("Scale") + 1])
+    m2 = float(words[words.index("Midlevel") + 1])
+    np.testing.assert_allclose(((h - lo) / (hi - lo) - m2) * H2, (h - m) * H, atol=2e-4 * H)
+    assert range_note(0.2, 1.5, 0.1, 1.0) is not None and range_note(-0.5, 0.8, 0.1, 1.0) is not None

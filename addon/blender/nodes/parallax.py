@@ -88,7 +88,7 @@ VERSION = 1
 # 3: the shadow march starts on the surface at the hit UV.
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
 # 6: the Reflection output is the glossy lobe's sky share (Roughness input, sunlight.reflection_share).
-REVISION = 6
+REVISION = 7
 TECHNIQUES = techniques.ids(family=techniques.PARALLAX)
 SHADOWS = SHADOW_MODES
 
@@ -300,8 +300,11 @@ def _hit(b, o, spec, loop, ray, r, hgroup, exact):
         bs = march.run_loop(b, bis, BISECT_STATE, binit, bconsts, o["Refine Steps"], loop, spec.march.refine_steps)
         z_hit = b.mul(b.add(bs["zA"], bs["zB"]), 0.5)
     else:
+        # core/raymarch.pom: f = dA / (dA - dB) where dA > dB, else 0, clamped to [0, 1] (a height
+        # outside [0, 1] ends the search past the slab's bottom with dB > 0).
         denom = b.sub(state["dA"], state["dB"])
-        f = b.div(state["dA"], b.math("MAXIMUM", denom, 1e-12))
+        f = b.mul(b.div(state["dA"], b.math("MAXIMUM", denom, 1e-12)), b.math("GREATER_THAN", denom, 0.0))
+        f = b.math("MINIMUM", b.math("MAXIMUM", f, 0.0), 1.0)
         z_hit = lerp(b, f, state["zA"], state["zB"])
     return z_hit, uv_at(b, t0, r, z_hit)
 
