@@ -76,10 +76,11 @@ def run(args):
     from ..io import distance_maps
 
     def bake(src, dst, options):
-        layout = distance_maps.bake_distance_file(src, dst, **options)
+        notes = []
+        layout = distance_maps.bake_distance_file(src, dst, notes=notes, **options)
         return (f"{layout['slices']} slices of {layout['tile_width']} x {layout['tile_height']} "
                 f"({layout['atlas_width']} x {layout['atlas_height']} atlas), "
-                f"layout in {distance_maps.sidecar_path(dst)}")
+                f"layout in {distance_maps.sidecar_path(dst)}" + "".join(f"; warning: {n}" for n in notes))
 
     def complete(dst):
         """The atlas decodes whole and its sidecar holds the layout in its metadata."""

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..core import distance as core
 from ..core.errors import BumpKitError, OutputExistsError
+from ..core.heightmap import RANGE_SLACK
 from . import atomic
 from .imageio import encoded, check_bits, check_writable, image_writer, output_extension, read_height, read_image
 from ..core.constants import MAX_NAME_FREE as _MAX_NAME_FREE
@@ -120,7 +121,7 @@ def bake_atlas(height, slices=16, size=None, wrap="repeat"):
 
 
 def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwrite=False, channel=None,
-                       wrap="repeat"):
+                       wrap="repeat", notes=None):
     """Bake the distance atlas of a height file into ``out_path`` (+ sidecar).
 
     Parameters
@@ -130,6 +131,8 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
     bits : 8 | 16 (PNG, TIFF) or 16 | 32 (EXR: half or float)
     overwrite : replace existing output and sidecar
     channel : None (luminance) or 'R' | 'G' | 'B' | 'A'
+    notes : None or a list that gets a sentence where the heights leave [0, 1] (a float file):
+        the atlas voxelises heights 0 to 1 only
 
     Returns
     -------
@@ -148,6 +151,10 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
     check_writable(out_path, overwrite)
     check_writable(side, overwrite)
     height = read_height(in_path, channel=channel)
+    lo, hi = float(np.min(height)), float(np.max(height))
+    if notes is not None and (lo < -RANGE_SLACK or hi > 1.0 + RANGE_SLACK):
+        notes.append(f"heights run from {lo:.4g} to {hi:.4g}, outside [0, 1]: the atlas holds heights 0 to 1 "
+                     f"only; rescale the map to [0, 1] (Height Scale times {hi - lo:.4g}) to keep the rest")
     atlas, layout = bake_atlas(height, slices, size, wrap)
     layout = dict(layout, source=os.path.basename(in_path),
                   source_hash=content_hash(height, slices=int(slices), size=size, wrap=wrap))

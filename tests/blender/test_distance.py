@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
-from addon.io import distance_maps
+from addon.io import distance_maps, imageio
 from addon.cli import main as cli_main
 from addon.core import distance as dist
 from addon.core.errors import BumpKitError, OutputExistsError
@@ -163,3 +163,16 @@ def test_operator_cone_map(clean_blender):
     assert json.loads(cones[0][distance_maps.CONE_PROP])["radius"] == 8
     with pytest.raises(RuntimeError, match="Save To"):
         bpy.ops.bumpkit.bake_distance_map(image="height", kind="CONE", filepath="/tmp/x.png")
+
+
+def test_cli_warns_of_heights_outside_the_unit_range(tmp_path, capsys):
+    src = str(tmp_path / "signed.exr")
+    imageio.write_image(src, np.linspace(-0.5, 1.5, 24 * 24, dtype=np.float32).reshape(24, 24), bits=32)
+    assert cli_main(["bake-distance", src, "-o", str(tmp_path / "d.png"), "--slices", "4"]) == 0
+    captured = capsys.readouterr()
+    out = captured.out + captured.err
+    assert "warning: heights run from -0.5 to 1.5, outside [0, 1]" in out and "times 2" in out, out
+    ok = str(tmp_path / "unit.exr")
+    imageio.write_image(ok, np.linspace(0.0, 1.0, 24 * 24, dtype=np.float32).reshape(24, 24), bits=32)
+    assert cli_main(["bake-distance", ok, "-o", str(tmp_path / "u.png"), "--slices", "4"]) == 0
+    assert "warning" not in "".join(capsys.readouterr())
