@@ -278,11 +278,12 @@ def object_mode(context=None):
                 o.select_set(True)
 
 
-def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True):
+def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True, validate=True):
     """A new mesh datablock from arrays (``foreach_set``, no per-element Python loop).
 
     positions (V, 3), corner_verts (L,), poly_sizes (P,), optional uvs (L, 2)
-    stored as the UV map "UVMap". Used by benchmarks and tests.
+    stored as the UV map "UVMap". Used by benchmarks, tests and :func:`quad_grid`
+    (``validate=False``: arrays known to be a valid mesh).
     """
     pos = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
     cv = np.ascontiguousarray(corner_verts, dtype=np.int32).reshape(-1)
@@ -300,7 +301,8 @@ def new_mesh(name, positions, corner_verts, poly_sizes, uvs=None, smooth=True):
         layer.uv.foreach_set("vector", np.ascontiguousarray(uvs, dtype=np.float32).ravel())
     if smooth:
         compat.shade_smooth(me)
-    me.validate()
+    if validate:
+        me.validate()
     return me
 
 
@@ -336,16 +338,21 @@ def quad_grid(mesh, cells, name):
         co, uv, flip = co[[0, 3, 2, 1]], uv[[0, 3, 2, 1]], True
     else:
         flip = False
-    a, b = np.meshgrid(np.arange(nx + 1) / nx, np.arange(ny + 1) / ny)
-    w = np.stack([(1 - a) * (1 - b), a * (1 - b), a * b, (1 - a) * b], axis=-1).reshape(-1, 4)
-    positions, vert_uv = w @ co, w @ uv
-    idx = np.arange((nx + 1) * (ny + 1)).reshape(ny + 1, nx + 1)
-    quads = np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, 1:], idx[1:, :-1]], axis=-1).reshape(-1, 4)
-    if flip:
-        quads = quads[:, [0, 3, 2, 1]]
+    a = (np.arange(nx + 1) / nx)[None, :, None]
+    b = (np.arange(ny + 1) / ny)[:, None, None]
+
+    def bilinear(c):  # c[0] + a (c[1] - c[0]) + b (c[3] - c[0]) + a b (c[0] - c[1] + c[2] - c[3])
+        return (c[0] + a * (c[1] - c[0]) + b * (c[3] - c[0]) + (a * b) * (c[0] - c[1] + c[2] - c[3])).reshape(-1, c.shape[1])
+
+    positions, vert_uv = bilinear(co).astype(np.float32), bilinear(uv).astype(np.float32)
+    idx = np.arange((nx + 1) * (ny + 1), dtype=np.int32).reshape(ny + 1, nx + 1)
+    quads = np.empty((ny, nx, 4), dtype=np.int32)
+    quads[..., 0], quads[..., 2] = idx[:-1, :-1], idx[1:, 1:]
+    quads[..., 1], quads[..., 3] = (idx[1:, :-1], idx[:-1, 1:]) if flip else (idx[:-1, 1:], idx[1:, :-1])
     corner = quads.reshape(-1)
-    me = new_mesh(name, positions, corner, np.full(len(quads), 4), uvs=vert_uv[corner],
-                  smooth=bool(mesh.polygons[0].use_smooth))
+    # Built whole here (every quad valid, no duplicate), so Blender's validation is skipped.
+    me = new_mesh(name, positions, corner, np.full(nx * ny, 4, dtype=np.int32), uvs=vert_uv[corner],
+                  smooth=bool(mesh.polygons[0].use_smooth), validate=False)
     if uv_map != "UVMap":
         me.uv_layers["UVMap"].name = uv_map
     for mat in mesh.materials:

@@ -408,6 +408,8 @@ def _add_references(cs, options, levels, quads=None):
     surface cut into ``quads`` (one per texel, :func:`texel_quads`) where given, else simple
     subdivided ``levels`` times."""
     scene, surface = cs.scene, cs.surface
+    if quads == (2 ** levels, 2 ** levels):
+        quads = None  # the same quads, simple-subdivided when the render evaluates them
     t0 = time.perf_counter()
     gt = materials.add_displace_copy(surface, cs.height_image, height_scale=options.height_scale,
                                      midlevel=options.midlevel, subdivisions=levels, quads=quads)

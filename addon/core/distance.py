@@ -59,10 +59,12 @@ of this; it is written into the file's metadata and a sidecar JSON.
 """
 
 import json
+import math
 
 import numpy as np
 
 from .errors import BumpKitError, InvalidImageError
+from .parallel import in_blocks
 from .texture import sample_bilinear
 
 LAYOUT_FORMAT = "bumpkit-distance-atlas"
@@ -463,7 +465,7 @@ def sample_gathered(quads, layout, s, t, level):
 # Cone step mapping (Dummer 2006): cone ratios of a height map
 # --------------------------------------------------------------------------
 
-def cone_ratios(height, radius=32, wrap="repeat"):
+def cone_ratios(height, radius=32, wrap="repeat", former=False):
     """Conservative cone ratio of every texel (J. Dummer, "Cone Step Mapping", 2006).
 
     The cone with its apex on the relief at texel ``p``, opening upward with
@@ -472,7 +474,13 @@ def cone_ratios(height, radius=32, wrap="repeat"):
     ``q`` higher than ``p``. Texels farther than ``radius`` are not visited;
     the ratio is capped at ``radius`` instead, which keeps the cone
     conservative (a farther texel is more than ``radius`` away and at most
-    1 higher). Vectorised over texels, one pass per offset of the window.
+    1 higher).
+
+    Computed as ``1 / max(1 / radius, max_q (h(q) - h(p)) / |q - p|)``, the
+    steepest rise seen from ``p``: three in-place passes per offset of the window
+    over blocks of rows small enough to stay in the cache, handed to worker
+    threads (core/parallel.py). ``former=True``: the former whole-map passes of
+    ``|q - p| / (h(q) - h(p))`` (for the benchmark and the tests; the same ratios).
 
     height (rows, cols) in [0, 1], file order; wrap 'repeat' or 'clamp'.
     Returns float32 (rows, cols), in [1 / sqrt(2) ... radius] where a higher
@@ -489,14 +497,33 @@ def cone_ratios(height, radius=32, wrap="repeat"):
     if mode is None:
         raise BumpKitError(f"unknown wrap mode {wrap!r}; use 'repeat' or 'clamp'")
     padded = np.pad(h, r, mode=mode)
+    offsets = [(dy, dx, math.sqrt(dy * dy + dx * dx)) for dy in range(-r, r + 1) for dx in range(-r, r + 1)
+               if 0 < dy * dy + dx * dx <= r * r]
+    if former:
+        return _former_cone_ratios(h, padded, r, offsets)
+    rise = np.full(h.shape, 1.0 / r)
+    # About 256 KiB of float64 a block: the block, its rise and one temporary stay in the cache.
+    step = max(1, (1 << 15) // cols)
+
+    def block(r0):
+        r1 = min(r0 + step, rows)
+        here, best = h[r0:r1], rise[r0:r1]
+        tmp = np.empty_like(here)
+        for dy, dx, d in offsets:
+            np.subtract(padded[r + dy + r0:r + dy + r1, r + dx:r + dx + cols], here, out=tmp)
+            tmp *= 1.0 / d
+            np.maximum(best, tmp, out=best)
+
+    in_blocks(block, range(0, rows, step))
+    return (1.0 / rise).astype(np.float32)
+
+
+def _former_cone_ratios(h, padded, r, offsets):
+    rows, cols = h.shape
     best = np.full(h.shape, float(r))
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            dist2 = dx * dx + dy * dy
-            if dist2 == 0 or dist2 > r * r:
-                continue
-            dh = padded[r + dy:r + dy + rows, r + dx:r + dx + cols] - h
-            with np.errstate(divide="ignore"):
-                ratio = np.where(dh > 0.0, np.sqrt(dist2) / np.where(dh > 0.0, dh, 1.0), np.inf)
-            np.minimum(best, ratio, out=best)
+    for dy, dx, d in offsets:
+        dh = padded[r + dy:r + dy + rows, r + dx:r + dx + cols] - h
+        with np.errstate(divide="ignore"):
+            ratio = np.where(dh > 0.0, d / np.where(dh > 0.0, dh, 1.0), np.inf)
+        np.minimum(best, ratio, out=best)
     return best.astype(np.float32)
