@@ -193,8 +193,9 @@ def displace_grid(height, cells=None, wrap="repeat"):
 
     Vertex ``(i, j)`` at ``s = i / nx``, ``t = 1 - j / ny`` holds the bilinear
     height there. ``cells`` defaults to the image size (vertices on the texel
-    corners, the comparison's plane at any map size and whole-texel tiling). ``'repeat'`` keeps ``nx x ny`` vertices (the last row and column
-    repeat the first), ``'clamp'`` ``(nx + 1) x (ny + 1)``.
+    corners, the comparison's plane at any map size and whole-texel tiling).
+    ``'repeat'`` keeps ``nx x ny`` vertices (the last row and column repeat the
+    first), ``'clamp'`` ``(nx + 1) x (ny + 1)``.
     """
     _check_wrap(wrap)
     height = np.asarray(height, dtype=np.float64)

@@ -88,6 +88,7 @@ VERSION = 1
 # 3: the shadow march starts on the surface at the hit UV.
 # 4: normals through the hand-built inverse transpose (Eevee under non-uniform scale).
 # 6: the Reflection output is the glossy lobe's sky share (Roughness input, sunlight.reflection_share).
+# 7: POM's interpolation stays between its two samples (heights outside [0, 1]).
 REVISION = 7
 TECHNIQUES = techniques.ids(family=techniques.PARALLAX)
 SHADOWS = SHADOW_MODES
