@@ -81,9 +81,14 @@ BOUNCE_DEPTH = 4
 #: Azimuths of the bounce gather: on samples/bricks.png at 30 deg (96 px, 64 samples) 4, 8 and 16
 #: score within 0.1 dB of each other; 8 keeps a margin for relief that is not axis-aligned.
 BOUNCE_DIRECTIONS = 8
-#: The bounce images' largest side: a larger map is averaged down by powers of two first
+#: The texel bounce images' largest side: a larger map is averaged down by powers of two first
 #: (core/bounce.coarse); a 512 x 512 bake takes about 5 s on two cores.
 BOUNCE_MAX_SIZE = 512
+#: EXACT's per-triangle bounce up to this largest side (larger maps take the texel bake). On
+#: 1024 px maps it scored 1.2 to 3.4 dB above the texel bake of the half-size copy (the issue's
+#: setup: scanned-like 36.5 / 36.3 / 36.2 -> 39.9 / 39.6 / 39.0, 4-texel ridges 31.8 / 32.8 / 34.0
+#: -> 33.3 / 34.1 / 35.2) for a build of about 50 s instead of 15 (BENCHMARKS.md).
+FACET_BOUNCE_MAX_SIZE = 1024
 #: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
 #: the folded cells as Blender does (core/exact.Grid.flips), 3 walks the senders' sun shadow cell by
 #: cell (core/sunlight.grid_horizon), 4 reads each band of gathered rays where it meets the relief
@@ -234,7 +239,7 @@ def bounce_images(obj, spec, texel, color, uv_map=None):
     key = (f"H={spec.height_scale:.6g} m={spec.midlevel:.6g} r={radius:.6g} t={texel:.6g} "
            f"l={light_ts[0]:.4g},{light_ts[1]:.4g},{light_ts[2]:.4g} a={sun_angle:.4g} c={color_name}"
            + (" clamp" if spec.wrap == "CLAMP" else "") + (f" {spec.height_channel}" if spec.height_channel else ""))
-    if per_triangle(spec) and max(height_image.size) <= BOUNCE_MAX_SIZE:
+    if per_triangle(spec) and max(height_image.size) <= FACET_BOUNCE_MAX_SIZE:
         return _facet_bounce_images(spec, texel, color, light_ts, sun_angle, radius, key)
     names, found, done = _baked_images(height_image, "bounce", ("sun", "world"), key, BOUNCE_REVISION)
     if done:

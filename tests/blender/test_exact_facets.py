@@ -148,6 +148,21 @@ def test_exact_material_bakes_per_triangle_and_pom_per_texel(clean_blender, tmp_
                for n in third["bumpkit_bounce_images"].split(", "))
 
 
+def test_exact_bakes_per_triangle_up_to_its_own_size_limit(clean_blender, tmp_path, monkeypatch):
+    """Maps up to FACET_BOUNCE_MAX_SIZE (1024: twice the texel bake's) bounce per triangle; a
+    larger one takes the texel bake of its averaged copy."""
+    assert lighting.FACET_BOUNCE_MAX_SIZE == 2 * lighting.BOUNCE_MAX_SIZE == 1024
+    monkeypatch.setattr(lighting, "FACET_BOUNCE_MAX_SIZE", 16)
+    monkeypatch.setattr(lighting, "BOUNCE_MAX_SIZE", 16)
+    plane, sun, height, img, mat = _lit_walls(tmp_path)  # 32 px
+    texel = mat["bumpkit_bounce_images"].split(", ")
+    assert len(texel) == 2 and not any("facet" in n for n in texel)
+    monkeypatch.setattr(lighting, "FACET_BOUNCE_MAX_SIZE", 32)
+    again = materials.build_material(plane, _lit_spec(img, sun))
+    facet = again["bumpkit_bounce_images"].split(", ")
+    assert len(facet) == 4 and all("facet bounce" in n for n in facet)
+
+
 def test_a_hybrid_maps_occlusion_reads_its_height_channel(clean_blender, tmp_path):
     """The occlusion of a hybrid map alone is that of its alpha height, not of its normal's colours."""
     from addon.core import ao
