@@ -32,6 +32,7 @@ import bpy
 from .. import techniques
 from ..blender import images as bk_images, materials
 from ..core.errors import BumpKitError
+from ..core import parallel
 from ..core.heightmap import range_note
 from ..spec import Lighting, March, MaterialSpec, NormalSource, Shadow
 from ..ui.items import SHADOWS
@@ -130,12 +131,23 @@ class BUMPKIT_OT_setup_material(bpy.types.Operator):
         return context.mode == "OBJECT"
 
     def execute(self, context):
+        wm = context.window_manager
+
+        def progress(done, total):
+            # Blender's cursor counter: the share done of the bake pass under way (a build of EXACT's
+            # light runs several, its bounce bake up to a minute on a 1024 px map).
+            wm.progress_update(int(100 * done / total))
+
+        wm.progress_begin(0, 100)
         try:
-            mat = self._run(context)
+            with parallel.reporting(progress):
+                mat = self._run(context)
         except BumpKitError as exc:
             # A warning, not an error: scripts calling the operator get CANCELLED, not an exception.
             self.report({"WARNING"}, str(exc))
             return {"CANCELLED"}
+        finally:
+            wm.progress_end()
         self.report({"INFO"}, f"added material {mat.name!r} ({self.technique}, H = {self.height_scale:g}, "
                               f"m = {self.midlevel:g})")
         note = self._range_note()

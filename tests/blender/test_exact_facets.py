@@ -263,3 +263,29 @@ def test_a_users_image_under_a_facet_bake_name_is_refused(clean_blender, tmp_pat
             materials.build_material(plane, _lit_spec(img, sun))
         assert np.allclose(np.array(mine.pixels[:]), 0.25, atol=1.0 / 255) and lighting.BAKED_PROP not in mine
         bpy.data.images.remove(mine)
+
+
+def test_the_build_operator_reports_the_bakes_progress(clean_blender, tmp_path, monkeypatch):
+    """Build Material runs EXACT's bakes under core/parallel.reporting: Blender's cursor counter
+    moves through every block of every bake pass (the occlusion, the bounce gathers)."""
+    from addon.core import parallel
+    from addon.ops import material as material_ops
+
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    _sun()
+    img, _ = ph.height_image(relief_maps.walls(32, 3).astype(np.float32), tmp_path)
+    calls = []
+    real = parallel.reporting
+
+    def spy(callback):
+        def counted(done, total):
+            calls.append((done, total))
+            callback(done, total)
+        return real(counted)
+
+    monkeypatch.setattr(material_ops.parallel, "reporting", spy)
+    assert bpy.ops.bumpkit.setup_material(height_image=img.name, technique="EXACT", height_scale=0.1,
+                                          shadow="DISC", occlusion="HEIGHT") == {"FINISHED"}
+    ends = [c for c in calls if c[0] == c[1]]
+    assert len(ends) >= 3, calls  # the occlusion and at least two bounce passes, each to its end
+    assert parallel._listener is None

@@ -41,3 +41,38 @@ def test_single_core_runs_in_order(monkeypatch):
     seen = []
     parallel.in_blocks(seen.append, range(5))
     assert seen == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_reporting_counts_every_block_from_the_calling_thread(monkeypatch, cores):
+    monkeypatch.setattr(parallel.os, "cpu_count", lambda: cores)
+    calls = []
+    caller = threading.get_ident()
+
+    def listen(done, total):
+        calls.append((done, total, threading.get_ident() == caller))
+
+    with parallel.reporting(listen):
+        parallel.in_blocks(lambda b: time.sleep(0.001), range(7))
+        parallel.in_blocks(lambda b: None, range(3))
+    assert calls == [(k, 7, True) for k in range(1, 8)] + [(k, 3, True) for k in range(1, 4)]
+    parallel.in_blocks(lambda b: None, range(4))  # outside the block: nobody listens
+    assert len(calls) == 10
+
+
+def test_a_listener_that_raises_stops_the_pass(monkeypatch):
+    monkeypatch.setattr(parallel.os, "cpu_count", lambda: 2)
+    started = []
+
+    def job(b):
+        started.append(b)
+        time.sleep(0.005)
+
+    def listen(done, total):
+        if done == 2:
+            raise KeyboardInterrupt  # the user gave up
+
+    with pytest.raises(KeyboardInterrupt), parallel.reporting(listen):
+        parallel.in_blocks(job, range(100))
+    assert len(started) < 20
+    assert parallel._listener is None
