@@ -3,21 +3,23 @@
 
 import contextlib
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 #: Threads at most (the machine's cores, capped).
 MAX_WORKERS = 8
-#: The callback of :func:`reporting` in force (None: no one listens).
+#: ``(callback, thread id)`` of the :func:`reporting` in force (None: no one listens).
 _listener = None
 
 
 @contextlib.contextmanager
 def reporting(callback):
-    """Within the block, every :func:`in_blocks` pass calls ``callback(done, total)`` from the calling
-    thread after each of its blocks (a long bake's progress, e.g. Blender's cursor counter). A
-    callback's exception stops the pass as a block's would."""
+    """Within the block, every :func:`in_blocks` pass that this thread runs calls
+    ``callback(done, total)`` from this thread after each of its blocks (a long bake's progress,
+    e.g. Blender's cursor counter, which only the main thread may touch; a pass started inside a
+    worker's block reports nothing). A callback's exception stops the pass as a block's would."""
     global _listener
-    before, _listener = _listener, callback
+    before, _listener = _listener, (callback, threading.get_ident())
     try:
         yield
     finally:
@@ -28,7 +30,8 @@ def in_blocks(job, blocks):
     """Run ``job(block)`` for every block, on the machine's cores; exceptions propagate
     (the first block's to fail), and no block starts after one has failed."""
     blocks = list(blocks)
-    listener, total = _listener, len(blocks)
+    total = len(blocks)
+    listener = _listener[0] if _listener is not None and _listener[1] == threading.get_ident() else None
     workers = min(len(blocks), os.cpu_count() or 1, MAX_WORKERS)
     if workers <= 1:
         for done, block in enumerate(blocks, 1):

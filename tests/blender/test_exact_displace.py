@@ -79,7 +79,7 @@ def test_displace_plane_is_the_bilinear_height_at_vertices_split_on_the_uv_diago
     np.testing.assert_allclose((grid.height(vuv[:, 0], vuv[:, 1]) - M) * H, co[:, 2], atol=1e-7)
 
 
-@pytest.mark.parametrize("uv_scale", [1.0, 2.0])
+@pytest.mark.parametrize("uv_scale", [1.0, 2.0, 1.5])
 def test_the_comparison_plane_has_one_quad_per_texel_on_the_texel_corners(tmp_path, uv_scale):
     """Any map size (here 40 x 24, no power of two), whole-texel tiling: the surface the EXACT
     material's cell image holds (core/exact.displace_grid with one cell per texel)."""
@@ -99,8 +99,11 @@ def test_the_comparison_plane_has_one_quad_per_texel_on_the_texel_corners(tmp_pa
     np.testing.assert_allclose(vuv * (40, 24), np.rint(vuv * (40, 24)), atol=1e-4)
     grid = ex.displace_grid(h)
     np.testing.assert_allclose((grid.height(vuv[:, 0], vuv[:, 1]) - M) * H, co[:, 2], atol=1e-7)
-    # The power-of-two subdivision (64 cells over 40 and 24 texels) is another surface.
-    far = np.abs((ex.displace_grid(h, (64, 64)).height(vuv[:, 0], vuv[:, 1]) - M) * H - co[:, 2])
+    # The power-of-two subdivision (2^L cells over 40 x uv_scale and 24 x uv_scale texels) is
+    # another surface.
+    levels = compare_scene.subdivision_levels(compare_scene.surface_mesh("plane", uv_scale, "p"), 40)
+    cells = 2 ** levels / uv_scale
+    far = np.abs((ex.displace_grid(h, (cells, cells)).height(vuv[:, 0], vuv[:, 1]) - M) * H - co[:, 2])
     assert np.max(far) > 100 * 1e-7
 
 

@@ -58,6 +58,10 @@ def test_reporting_counts_every_block_from_the_calling_thread(monkeypatch, cores
     assert calls == [(k, 7, True) for k in range(1, 8)] + [(k, 3, True) for k in range(1, 4)]
     parallel.in_blocks(lambda b: None, range(4))  # outside the block: nobody listens
     assert len(calls) == 10
+    # A pass inside a worker's block (another thread) reports nothing.
+    with parallel.reporting(listen):
+        parallel.in_blocks(lambda b: parallel.in_blocks(lambda c: None, range(5)), range(2))
+    assert calls[10:] == [(1, 2, True), (2, 2, True)] or cores == 1
 
 
 def test_a_listener_that_raises_stops_the_pass(monkeypatch):
