@@ -17,13 +17,14 @@ from .nodes import normal_map
 
 
 def hybrid_height_image(hybrid_image, channel):
-    """The height of a hybrid map (``channel`` 'A' or 'B') as its own float image (reused when present).
+    """The height of a hybrid map (``channel`` 'A' or 'B'; None: the default height, the Rec.709
+    luminance of RGB with the alpha left out) as its own float image (reused when present).
 
     For the techniques that read a plain height image (FLAT, BUMP, NORMAL_MAP's
-    bake, the Displace modifier, whose image texture knows no channel): the
-    marching groups read the hybrid's channel directly.
+    bake, the Displace modifier, whose image texture knows no channel and reads an
+    alpha channel into its intensity): the marching groups read the hybrid's channel directly.
     """
-    name = f"{hybrid_image.name} height {channel}"
+    name = f"{hybrid_image.name} height" + ("" if channel is None else f" {channel}")
     existing = bpy.data.images.get(name)
     if existing is not None and existing.get(BAKED_PROP) == f"{hybrid_image.name} {channel}":
         return existing

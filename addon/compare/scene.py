@@ -24,6 +24,7 @@ from ..blender.mesh import quad_grid
 from ..core import exact as core_exact, sheets
 from ..core.exact import walk_cells
 from ..core.heightmap import range_note
+from ..io.imageio import image_channels
 from ..core.errors import BumpKitError, ImageReadError
 from ..spec import HYBRID_HEIGHT_CHANNEL, Lighting, March, MaterialSpec, NormalSource, Shadow
 from .options import CYCLES_DISPLACEMENT, GROUND_TRUTH, REFERENCES, angle_label, reference_shading
@@ -491,6 +492,11 @@ def build_scene(options):
         # The references (Displace modifier, material displacement) read a plain image of its height.
         hybrid_image = height_image
         height_image = material_sources.hybrid_height_image(hybrid_image, HYBRID_HEIGHT_CHANNEL[options.hybrid])
+    elif image_channels(options.height_path) in (2, 4):
+        # A height map with alpha: every render reads a plain float image of its height (the
+        # luminance, alpha left out, conventions.md); the Displace modifier's image texture would
+        # fold the alpha into its intensity (31 dB from every other render on a map with holes).
+        height_image = material_sources.hybrid_height_image(height_image, None)
     color_image = load_color(options)
     if tuple(color_image.size) == (0, 0):
         raise ImageReadError(f"{options.color_path}: Blender cannot read its pixels (colour image)")

@@ -16,6 +16,7 @@ from addon.core.exact import walk_cells
 from addon.io import imageio
 from addon.cli import main as cli_main
 from addon.core import metrics
+from addon.core.texture import sample_bilinear
 from addon.core.errors import BumpKitError, OutputExistsError
 
 from specs import break_technique
@@ -171,6 +172,33 @@ def test_references_of_a_map_of_no_power_of_two_size_have_one_quad_per_texel(cle
     cols = np.r_[np.arange(40), 0]
     want = np.sort(((corners[np.ix_(rows, cols)] - M) * H).ravel())
     np.testing.assert_allclose(z, want, atol=2e-6)
+
+
+def test_a_height_map_with_alpha_displaces_the_reference_by_its_luminance_alone(clean_blender, tmp_path):
+    """conventions.md: the height of RGB(A) is the Rec.709 luminance, alpha never multiplied in. The
+    Displace modifier's image texture folds an alpha channel into its intensity; the references
+    read a plain float image of the height instead, as every technique does."""
+    rng = np.random.default_rng(8)
+    rgb = rng.random((16, 16, 3))
+    alpha = (rng.random((16, 16)) > 0.3).astype(np.float64)  # holes
+    path = tmp_path / "rgba.png"
+    imageio.write_image(path, np.dstack([rgb, alpha]), bits=16, overwrite=True)
+    cs = compare.build_scene(_options(str(path), tmp_path, angles=(45,), techniques=("pom",)))
+    assert cs.height_image.name.endswith(" height") and cs.height_image.is_float
+    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
+        me = cs.objects["displace"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        n = len(me.vertices)
+        co = np.empty(n * 3)
+        me.vertices.foreach_get("co", co)
+        uv = np.empty(len(me.loops) * 2)
+        me.uv_layers.active.data.foreach_get("uv", uv)
+        corner = np.empty(len(me.loops), dtype=np.int64)
+        me.loops.foreach_get("vertex_index", corner)
+    vuv = np.zeros((n, 2))
+    vuv[corner] = uv.reshape(-1, 2)
+    lum = imageio.read_height(path).astype(np.float64)  # Rec.709 of RGB, alpha left out
+    want = (sample_bilinear(lum, vuv[:, 0], vuv[:, 1], "repeat") - M) * H
+    np.testing.assert_allclose(co.reshape(-1, 3)[:, 2], want, atol=2e-6)
 
 
 def test_heights_outside_the_unit_range_are_noted_with_the_settings_that_fit(clean_blender, tmp_path):
