@@ -190,6 +190,14 @@ def height_of_image(image, channel=None):
     return height, source[0]
 
 
+def alpha_below_one(image):
+    """Whether a Blender image has a pixel whose alpha is under 1 (an alpha channel that Blender's
+    texture system, the Displace modifier's, would fold into the height)."""
+    if tuple(image.size) == (0, 0):
+        return False
+    return bool(np.min(image_to_array(image)[..., 3]) < 1.0)
+
+
 def height_range(image, channel=None):
     """``(lo, hi)`` of a float height image; None for an integer one (its codes span [0, 1])."""
     if not getattr(image, "is_float", False) or tuple(image.size) == (0, 0):

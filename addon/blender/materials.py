@@ -95,7 +95,7 @@ from ..io.distance_maps import ensure_cone_map, ensure_distance_atlas, ensure_ex
 from ..spec import March, NormalSource, Shadow
 from . import compat, engines, lighting, material_sources, osl
 from .uv_measure import attribute_lengths, frame_uv_size, texel_size, uv_name, uv_size  # noqa: F401 - public here too (adaptive, material_sources, compare)
-from .images import BAKED_PROP, array_to_image, check_finite_height, height_of_image, set_non_color
+from .images import BAKED_PROP, alpha_below_one, array_to_image, check_finite_height, height_of_image, set_non_color
 from .mesh import quad_grid
 from .nodes import cone, ppdm
 from .nodes import exact as exact_nodes
@@ -268,7 +268,11 @@ def _build_geometry(obj, spec):
         from . import adaptive  # it builds on this module's FLAT material
 
         return adaptive.build_adaptive(obj, spec)
-    copy = add_displace_copy(obj, spec.height_image, height_scale=spec.height_scale, midlevel=spec.midlevel)
+    height = spec.height_image
+    if alpha_below_one(height):
+        # The modifier's image texture folds alpha into the height; its height alone (conventions.md).
+        height = material_sources.hybrid_height_image(height, None)
+    copy = add_displace_copy(obj, height, height_scale=spec.height_scale, midlevel=spec.midlevel)
     flat = spec.with_(technique="FLAT", name=_name(spec), assign=True, march=March(), shadow=Shadow(),
                       normal=NormalSource())
     mat = build_material(copy, flat)

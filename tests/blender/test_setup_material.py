@@ -176,6 +176,35 @@ def test_same_height_everywhere(clean_blender, tmp_path):
     assert node.inputs["Midlevel"].default_value == pytest.approx(M)
 
 
+def test_displace_modifier_technique_leaves_a_height_maps_alpha_out(clean_blender, tmp_path):
+    """conventions.md: RGB(A) heights are the luminance of RGB, alpha never multiplied in; the
+    modifier's image texture would fold alpha into its heights, so it gets the height alone."""
+    from addon.core.texture import sample_bilinear
+    from addon.io import imageio
+
+    rng = np.random.default_rng(4)
+    rgba = np.dstack([rng.random((16, 16, 3)), (rng.random((16, 16)) > 0.3).astype(float)])
+    path = tmp_path / "rgba.png"
+    imageio.write_image(path, rgba, bits=16, overwrite=True)
+    img = bpy.data.images.load(str(path))
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    obj = bpy.context.active_object
+    mat = materials.build_material(obj, spec("DISPLACE_MODIFIER", img, height_scale=H, midlevel=M))
+    copy = bpy.data.objects[mat["bumpkit_displace_object"]]
+    assert copy.modifiers["BumpKit Displace"].texture.image.name == f"{img.name} height"
+    me = copy.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    co = np.empty(len(me.vertices) * 3)
+    me.vertices.foreach_get("co", co)
+    co = co.reshape(-1, 3)
+    s, t = co[:, 0] / 2 + 0.5, co[:, 1] / 2 + 0.5
+    lum = imageio.read_height(path).astype(np.float64)
+    np.testing.assert_allclose(co[:, 2], (sample_bilinear(lum, s, t) - M) * H, atol=2e-6)
+    # An opaque height image is used as it is.
+    plain, _ = ph.height_image(_height(), tmp_path)
+    mat2 = materials.build_material(obj, spec("DISPLACE_MODIFIER", plain, height_scale=H, midlevel=M))
+    assert bpy.data.objects[mat2["bumpkit_displace_object"]].modifiers["BumpKit Displace"].texture.image == plain
+
+
 def test_displace_copy_shows_the_relief(clean_blender, tmp_path):
     """The evaluated copy's vertices sit at P + (h - m) H N (bilinear h at their UV)."""
     from addon.core.texture import sample_bilinear
