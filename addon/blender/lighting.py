@@ -87,8 +87,8 @@ BOUNCE_MAX_SIZE = 512
 #: EXACT's per-triangle bounce up to this largest side (larger maps take the texel bake). On
 #: 1024 px maps it scored 1.0 to 3.4 dB above the texel bake of the half-size copy (the issue's
 #: setup: scanned-like 36.5 / 36.3 / 36.2 -> 39.9 / 39.6 / 39.0, 4-texel ridges 31.8 / 32.8 / 34.0
-#: -> 33.3 / 34.1 / 35.2) for a bounce bake of 51 s instead of 4.5 on the scanned-like map, about
-#: twice that on sharp steps (BENCHMARKS.md, docs/comparison.md).
+#: -> 33.3 / 34.1 / 35.2) for a bounce bake of 51 s instead of 4.5 on the scanned-like map, 90 s on
+#: 1-texel walls and 172 s on terraces (BENCHMARKS.md, docs/comparison.md).
 FACET_BOUNCE_MAX_SIZE = 1024
 #: The per-triangle bakes' revision (the custom property ``REVISION_PROP`` of each image): 2 splits
 #: the folded cells as Blender does (core/exact.Grid.flips), 3 walks the senders' sun shadow cell by
