@@ -103,6 +103,11 @@ def check_options(method, wrap, convention, hybrid, bits):
 RANGE_SLACK = 1e-4
 
 
+def outside_unit_range(lo, hi):
+    """Whether heights ``lo .. hi`` leave [0, 1] by more than RANGE_SLACK."""
+    return float(lo) < -RANGE_SLACK or float(hi) > 1.0 + RANGE_SLACK
+
+
 def range_note(lo, hi, height_scale, midlevel, what="the height"):
     """None when heights ``lo .. hi`` lie in [0, 1] (within RANGE_SLACK), else what the marching
     techniques do with the rest and the settings that show the same surface within [0, 1].
@@ -111,9 +116,9 @@ def range_note(lo, hi, height_scale, midlevel, what="the height"):
     where the Displace modifier shows it all. The surface ``(h - m) H`` is unchanged by
     ``h' = (h - lo) / (hi - lo)`` with ``H' = H (hi - lo)`` and ``m' = (m - lo) / (hi - lo)``.
     """
-    lo, hi = float(lo), float(hi)
-    if lo >= -RANGE_SLACK and hi <= 1.0 + RANGE_SLACK:
+    if not outside_unit_range(lo, hi):
         return None
+    lo, hi = float(lo), float(hi)
     span = hi - lo
     return (f"{what} runs from {lo:.4g} to {hi:.4g}, outside [0, 1]: the marching techniques march "
             "heights 0 to 1 only and cut the rest (the Displace modifier shows all of it). For the same "

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..core import distance as core
 from ..core.errors import BumpKitError, OutputExistsError
-from ..core.heightmap import RANGE_SLACK
+from ..core.heightmap import outside_unit_range
 from . import atomic
 from .imageio import encoded, check_bits, check_writable, image_writer, output_extension, read_height, read_image
 from ..core.constants import MAX_NAME_FREE as _MAX_NAME_FREE
@@ -151,8 +151,8 @@ def bake_distance_file(in_path, out_path, slices=16, size=None, bits=16, overwri
     check_writable(out_path, overwrite)
     check_writable(side, overwrite)
     height = read_height(in_path, channel=channel)
-    lo, hi = float(np.min(height)), float(np.max(height))
-    if notes is not None and (lo < -RANGE_SLACK or hi > 1.0 + RANGE_SLACK):
+    lo, hi = (float(np.min(height)), float(np.max(height))) if notes is not None else (0.0, 1.0)
+    if outside_unit_range(lo, hi):
         notes.append(f"heights run from {lo:.4g} to {hi:.4g}, outside [0, 1]: the atlas holds heights 0 to 1 "
                      f"only; rescale the map to [0, 1] (Height Scale times {hi - lo:.4g}) to keep the rest")
     atlas, layout = bake_atlas(height, slices, size, wrap)

@@ -143,6 +143,22 @@ def test_subdivision_levels_one_quad_per_texel(clean_blender):
     assert compare.scene.subdivision_levels(mesh2, 64) == 7  # the map tiles twice
 
 
+def _displaced_vertices(cs):
+    """``(co (V, 3), uv (V, 2))`` of the comparison's Displace plane as its scene evaluates it."""
+    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
+        me = cs.objects["displace"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+        n = len(me.vertices)
+        co = np.empty(n * 3)
+        me.vertices.foreach_get("co", co)
+        uv = np.empty(len(me.loops) * 2)
+        me.uv_layers.active.data.foreach_get("uv", uv)
+        corner = np.empty(len(me.loops), dtype=np.int64)
+        me.loops.foreach_get("vertex_index", corner)
+    vuv = np.zeros((n, 2))
+    vuv[corner] = uv.reshape(-1, 2)
+    return co.reshape(-1, 3), vuv
+
+
 def test_texel_quads_put_the_plane_vertices_on_the_texel_corners(clean_blender):
     plane = compare.scene.surface_mesh("plane", 1.0, "p")
     assert compare.scene.texel_quads(plane, (64, 64)) == (64, 64)
@@ -160,11 +176,7 @@ def test_references_of_a_map_of_no_power_of_two_size_have_one_quad_per_texel(cle
     assert cs.vertices["displace"] == cs.vertices["cycles_displacement"] == 41 * 25
     # Vertices where the Displace modifier displaced them: on the texel corners, at the bilinear
     # height there (the mean of the four texels around each corner).
-    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
-        me = cs.objects["displace"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
-        co = np.empty(len(me.vertices) * 3)
-        me.vertices.foreach_get("co", co)
-    z = np.sort(co.reshape(-1, 3)[:, 2])
+    z = np.sort(_displaced_vertices(cs)[0][:, 2])
     h = imageio.read_height(path).astype(np.float64)
     corners = (h + np.roll(h, 1, 0) + np.roll(h, 1, 1) + np.roll(np.roll(h, 1, 0), 1, 1)) / 4.0
     # 41 x 25 vertices repeat the first row and column of the 40 x 24 corners.
@@ -185,20 +197,10 @@ def test_a_height_map_with_alpha_displaces_the_reference_by_its_luminance_alone(
     imageio.write_image(path, np.dstack([rgb, alpha]), bits=16, overwrite=True)
     cs = compare.build_scene(_options(str(path), tmp_path, angles=(45,), techniques=("pom",)))
     assert cs.height_image.name.endswith(" height") and cs.height_image.is_float
-    with bpy.context.temp_override(scene=cs.scene, view_layer=cs.scene.view_layers[0]):
-        me = cs.objects["displace"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
-        n = len(me.vertices)
-        co = np.empty(n * 3)
-        me.vertices.foreach_get("co", co)
-        uv = np.empty(len(me.loops) * 2)
-        me.uv_layers.active.data.foreach_get("uv", uv)
-        corner = np.empty(len(me.loops), dtype=np.int64)
-        me.loops.foreach_get("vertex_index", corner)
-    vuv = np.zeros((n, 2))
-    vuv[corner] = uv.reshape(-1, 2)
+    co, vuv = _displaced_vertices(cs)
     lum = imageio.read_height(path).astype(np.float64)  # Rec.709 of RGB, alpha left out
     want = (sample_bilinear(lum, vuv[:, 0], vuv[:, 1], "repeat") - M) * H
-    np.testing.assert_allclose(co.reshape(-1, 3)[:, 2], want, atol=2e-6)
+    np.testing.assert_allclose(co[:, 2], want, atol=2e-6)
 
 
 def test_heights_outside_the_unit_range_are_noted_with_the_settings_that_fit(clean_blender, tmp_path):
